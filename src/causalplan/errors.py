@@ -1,0 +1,39 @@
+"""Every error causalplan raises on purpose derives from :class:`CausalplanError`.
+
+Messages say what was wrong, where (file and entry), and what to do; the CLI prints
+them on one line and exits with status 2.
+"""
+
+from __future__ import annotations
+
+
+class CausalplanError(Exception):
+    """Root of the errors causalplan raises for bad input or a failed backend."""
+
+
+class ObjectFileError(CausalplanError):
+    """An object file (YAML) or a causal-model file is malformed."""
+
+
+class UnknownObjectError(CausalplanError):
+    """An object name that is neither in the catalogue nor an existing file."""
+
+
+class UnknownPartError(CausalplanError):
+    """A part name that the object does not have (after aliases and case)."""
+
+
+class UnknownPlannerError(CausalplanError):
+    """A planner name that is not registered."""
+
+
+class FaultError(CausalplanError):
+    """A fault that is not in the object's fault list."""
+
+
+class ConfigError(CausalplanError):
+    """An experiment or planner configuration that cannot be used."""
+
+
+class BackendError(CausalplanError):
+    """An LLM backend failed in a way a retry will not fix (wrong key, unknown model...)."""

@@ -1,0 +1,59 @@
+"""Human causal models (HCM): a graph over an object's parts (paper §3.3, Fig. 3).
+
+An edge ``a–b`` marks the pair attribute; a self-mark ``a`` (``a,a`` in the basu2025
+files) marks the part attribute itself, which troubleshooting models use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import networkx as nx
+
+from causalplan.objects.attribute import Attribute, Task
+
+
+@dataclass(frozen=True)
+class CausalModel:
+    """A causal model of one object for one task.
+
+    ``attributes`` is the set of state attributes the model marks: the pairs it links and
+    the parts it marks on their own. Edges are kept unordered (the paper's belief is over
+    unordered pairs); ``source`` says where the model came from (file and line, or "expert").
+    """
+
+    name: str
+    task: Task
+    attributes: frozenset[Attribute]
+    source: str = ""
+
+    @property
+    def edges(self) -> list[tuple[str, str]]:
+        return sorted((a.parts[0], a.parts[1]) for a in self.attributes if a.is_pair)
+
+    @property
+    def marked_parts(self) -> list[str]:
+        return sorted(a.parts[0] for a in self.attributes if not a.is_pair)
+
+    def graph(self) -> nx.Graph:
+        """The model as an undirected networkx graph; self-marked parts carry ``marked=True``."""
+        g = nx.Graph()
+        for a in self.attributes:
+            if a.is_pair:
+                g.add_edge(*a.parts)
+            else:
+                g.add_node(a.parts[0], marked=True)
+        return g
+
+    def __contains__(self, attribute: object) -> bool:
+        return attribute in self.attributes
+
+    def __len__(self) -> int:
+        return len(self.attributes)
+
+    @classmethod
+    def from_attributes(
+        cls, name: str, task: Task, attributes: Iterable[Attribute], source: str = ""
+    ) -> CausalModel:
+        return cls(name=name, task=task, attributes=frozenset(attributes), source=source)

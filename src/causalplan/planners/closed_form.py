@@ -1,0 +1,96 @@
+"""Exact expected rewards of the greedy and random planners (no simulation).
+
+Greedy on the factored belief never re-ranks: filtering only removes attributes, so it
+plays the attributes in order of prior probability, uniformly at random within a tie
+group. With the HCM prior there are two groups: the h attributes in the causal model
+(probability α > 0.5) first, then the m others. Random play is one group of all A.
+
+The episode ends on the step that acts on the last true attribute. If t of the k true
+attributes lie in the first group and k - t in the second, the expected position of the
+last one is
+
+    E[s] = t (h + 1) / (t + 1)                  if k - t = 0
+    E[s] = h + (k - t)(m + 1) / (k - t + 1)     otherwise
+
+(the expected maximum of j positions drawn without replacement from 1..N is
+j (N + 1) / (j + 1)). Then the paper reward is (P + n) - (E[s] - 1) and the Basu et al.
+reward is A - E[s] (greedy never repeats). For troubleshooting, average over the faults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from causalplan.objects.attribute import Task
+from causalplan.objects.causal_model import CausalModel
+from causalplan.objects.object_model import EXPERT, ObjectModel
+from causalplan.pomdp.problem import Problem
+from causalplan.pomdp.problems import make_problems
+
+
+def expected_max_position(j: int, n: int) -> float:
+    """E[max] of j distinct positions drawn uniformly from 1..n (0 if j = 0)."""
+    return j * (n + 1) / (j + 1) if j else 0.0
+
+
+def expected_steps(problem: Problem, prior: str = "hcm", alpha: float = 0.9) -> float:
+    """E[steps] of greedy with the given prior (``none`` = random order, which is also the random planner)."""
+    k = len(problem.truth)
+    if prior == "none" or alpha == 0.5:
+        return expected_max_position(k, problem.n_actions)
+    first = problem.hcm_attributes()
+    if alpha < 0.5:  # the causal model's attributes come last
+        first = frozenset(problem.attributes) - first
+    h = len(first)
+    m = problem.n_actions - h
+    t = len(problem.truth & first)
+    if t == k:
+        return expected_max_position(t, h)
+    return h + expected_max_position(k - t, m)
+
+
+@dataclass(frozen=True)
+class ExpectedReward:
+    steps: float
+    reward: float  # paper units
+    max_reward: float
+    basu_reward: float
+    basu_max_reward: float
+
+    @property
+    def reward_pct(self) -> float:
+        return 100 * self.reward / self.max_reward
+
+    @property
+    def basu_reward_pct(self) -> float:
+        return 100 * self.basu_reward / self.basu_max_reward
+
+
+def expected_reward(problem: Problem, prior: str = "hcm", alpha: float = 0.9) -> ExpectedReward:
+    s = expected_steps(problem, prior, alpha)
+    return ExpectedReward(
+        steps=s,
+        reward=problem.terminal_bonus - (s - 1),
+        max_reward=problem.max_reward,
+        basu_reward=problem.n_actions - s,
+        basu_max_reward=problem.basu_max_reward,
+    )
+
+
+def expected_task_reward(
+    obj: ObjectModel,
+    task: Task | str,
+    prior: str = "hcm",
+    alpha: float = 0.9,
+    causal_model: CausalModel | str = EXPERT,
+) -> ExpectedReward:
+    """Expected reward on a task, averaged over every fault location for troubleshooting."""
+    rows = [expected_reward(p, prior, alpha) for p in make_problems(obj, task, causal_model=causal_model)]
+    n = len(rows)
+    return ExpectedReward(
+        steps=sum(r.steps for r in rows) / n,
+        reward=sum(r.reward for r in rows) / n,
+        max_reward=sum(r.max_reward for r in rows) / n,
+        basu_reward=sum(r.basu_reward for r in rows) / n,
+        basu_max_reward=sum(r.basu_max_reward for r in rows) / n,
+    )

@@ -1,0 +1,67 @@
+"""Greedy on the factored belief (DESIGN §5): act on the attribute of highest belief.
+
+With the HCM prior (α for attributes in the causal model, 1 - α otherwise) and only
+filtering as update, this is the paper's Greedy_π(B(h, HCM)) played on its own. For
+troubleshooting with one fault it is Bayes-optimal when the prior is right, so it is the
+ceiling to beat without extra knowledge (see :mod:`causalplan.planners.closed_form`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from causalplan.errors import ConfigError
+from causalplan.planners.base import Decision
+from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
+from causalplan.pomdp.problem import Problem, StepOutcome
+from causalplan.pomdp.trajectory import Step
+
+Prior = Literal["hcm", "none"]
+
+
+def initial_belief(problem: Problem, prior: str, alpha: float) -> FactoredBelief:
+    """B_0: the HCM prior (α / 1 - α) or the uninformative one (0.5)."""
+    if prior == "hcm":
+        return FactoredBelief.from_hcm(problem.attributes, problem.hcm_attributes(), alpha)
+    if prior == "none":
+        return FactoredBelief.uninformative(problem.attributes)
+    raise ConfigError(f"unknown prior {prior!r}; use 'hcm' or 'none'")
+
+
+class GreedyPolicy:
+    def __init__(self, problem: Problem, belief: FactoredBelief, rng: np.random.Generator, tie_break: str):
+        self.problem = problem
+        self.belief = belief
+        self.rng = rng
+        self.tie_break = TIE_BREAKERS[tie_break]
+
+    def decide(self, history: Sequence[Step]) -> Decision:
+        attr = self.belief.greedy(self.rng, self.tie_break)
+        return Decision(self.problem.action_for(attr), {"belief": self.belief[attr]})
+
+    def observe(self, decision: Decision, outcome: StepOutcome) -> None:
+        self.belief.filter(decision.action.attribute)
+
+
+@dataclass
+class GreedyPlanner:
+    prior: Prior = "hcm"
+    alpha: float = 0.9
+    tie_break: str = "random"
+    name: str = "greedy"
+
+    def __post_init__(self) -> None:
+        if self.tie_break not in TIE_BREAKERS:
+            raise ConfigError(f"unknown tie_break {self.tie_break!r}; use one of {', '.join(TIE_BREAKERS)}")
+        if self.prior not in ("hcm", "none"):
+            raise ConfigError(f"unknown prior {self.prior!r}; use 'hcm' or 'none'")
+
+    def start(self, problem: Problem, rng: np.random.Generator) -> GreedyPolicy:
+        return GreedyPolicy(problem, initial_belief(problem, self.prior, self.alpha), rng, self.tie_break)
+
+    def settings(self) -> dict[str, Any]:
+        return {"prior": self.prior, "alpha": self.alpha, "tie_break": self.tie_break}

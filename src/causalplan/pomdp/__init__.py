@@ -1,0 +1,35 @@
+"""The assembly and troubleshooting POMDPs, their rewards and the factored belief."""
+
+from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, AnyAction, InvalidAction
+from causalplan.pomdp.assembly import AssemblyProblem, assembly_problem
+from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
+from causalplan.pomdp.problem import Environment, Problem, StepOutcome
+from causalplan.pomdp.reward import basu_reward, paper_reward, percent
+from causalplan.pomdp.trajectory import EpisodeResult, Step
+from causalplan.pomdp.troubleshooting import TroubleshootingProblem, troubleshooting_problem
+
+__all__ = [
+    "CONNECT",
+    "INSPECT",
+    "REPLACE",
+    "TIE_BREAKERS",
+    "Action",
+    "AnyAction",
+    "AssemblyProblem",
+    "Environment",
+    "EpisodeResult",
+    "FactoredBelief",
+    "InvalidAction",
+    "Problem",
+    "Step",
+    "StepOutcome",
+    "TroubleshootingProblem",
+    "assembly_problem",
+    "basu_reward",
+    "make_problems",
+    "paper_reward",
+    "percent",
+    "troubleshooting_problem",
+]
+
+from causalplan.pomdp.problems import make_problems  # noqa: E402

@@ -1,0 +1,43 @@
+"""The two reward functions, computed from the same trajectory (DESIGN §3).
+
+**Paper reward** (§3.1.1.6, §3.1.2.6): -1 for each step that does not reach the terminal
+state; the step that reaches it gives +(P + n) instead. An episode finished in s steps
+scores (P + n) - (s - 1); one that runs out of steps scores -s. Reported as a percentage
+of the maximum: assembly (P + n) - (k - 1) with k true connections, troubleshooting P + n.
+
+**Basu et al. (2025) reward**: every step -1, a repeated action -10 instead, and the
+terminal step adds +A (A = number of actions: P for assembly, P + n for troubleshooting).
+Max = P - k (assembly), P + n - 1 (troubleshooting).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+NEW, REPEAT, INVALID = "new", "repeat", "invalid"
+
+
+def paper_step_reward(terminal: bool, bonus: int) -> int:
+    """R(s, a) = +bonus (= P + n) on reaching the terminal state, else -1."""
+    return bonus if terminal else -1
+
+
+def basu_step_reward(kind: str, terminal: bool, n_actions: int) -> int:
+    """-1 per step (-10 for a repeat); the terminal step adds +A."""
+    r = -10 if kind == REPEAT else -1
+    return r + n_actions if terminal else r
+
+
+def paper_reward(steps: Iterable[tuple[str, bool]], bonus: int) -> int:
+    """Total paper reward of a trajectory given as (kind, terminal) pairs."""
+    return sum(paper_step_reward(t, bonus) for _, t in steps)
+
+
+def basu_reward(steps: Iterable[tuple[str, bool]], n_actions: int) -> int:
+    """Total Basu et al. (2025) reward of a trajectory given as (kind, terminal) pairs."""
+    return sum(basu_step_reward(k, t, n_actions) for k, t in steps)
+
+
+def percent(reward: float, maximum: float) -> float:
+    """Reward as a percentage of the maximum achievable."""
+    return 100.0 * reward / maximum

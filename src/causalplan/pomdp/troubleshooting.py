@@ -1,0 +1,64 @@
+"""Object troubleshooting as a POMDP (paper §3.1.2; Basu et al. 2025).
+
+Description
+    An observable malfunction (the object's ``problem``) has one true cause, drawn from the
+    object's fault list; find and fix it in as few steps as possible.
+State space S
+    Which parts and pairs were inspected or replaced; whether the object works again.
+Action space A
+    ``Inspect_and_correct_if_necessary(a, b)`` for every pair and ``Replace(a)`` for every
+    part: P + n actions.
+Observation Ω
+    Success iff the action addresses the true fault (deterministic).
+Transition T
+    Deterministic: the attribute is marked tried; the object is fixed if it was the fault.
+Rewards R
+    -1 per step; the step that fixes the fault gives +(P + n) instead.
+Episode end
+    Fault fixed (terminal), or P + n steps (truncated).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from causalplan.errors import FaultError
+from causalplan.objects.attribute import Attribute, Task
+from causalplan.objects.causal_model import CausalModel
+from causalplan.objects.object_model import EXPERT, ObjectModel
+from causalplan.pomdp.actions import INSPECT, REPLACE, Action
+from causalplan.pomdp.problem import Problem
+
+
+@dataclass(frozen=True)
+class TroubleshootingProblem(Problem):
+    def action_for(self, attribute: Attribute) -> Action:
+        return Action(INSPECT if attribute.is_pair else REPLACE, attribute.parts)
+
+    @property
+    def verbs(self) -> tuple[str, ...]:
+        return (INSPECT, REPLACE)
+
+
+def troubleshooting_problem(
+    obj: ObjectModel, fault: Attribute | str, causal_model: CausalModel | str = EXPERT
+) -> TroubleshootingProblem:
+    """The troubleshooting POMDP of ``obj`` with ``fault`` (an attribute or its label) as the true cause."""
+    if isinstance(fault, str):
+        try:
+            fault = obj.parse_attribute(fault)
+        except Exception:
+            fault_attr = None
+        else:
+            fault_attr = fault
+    else:
+        fault_attr = fault
+    if fault_attr not in obj.faults:
+        raise FaultError(
+            f"{obj.name}: {fault if isinstance(fault, str) else fault.label!r} is not a fault location; "
+            f"choose one of {', '.join(f.label for f in obj.faults)}"
+        )
+    hcm = obj.causal_model(Task.TROUBLESHOOTING, causal_model) if isinstance(causal_model, str) else causal_model
+    return TroubleshootingProblem(
+        object=obj, task=Task.TROUBLESHOOTING, truth=frozenset({fault_attr}), causal_model=hcm, fault=fault_attr
+    )
