@@ -13,6 +13,10 @@ PLANNERS: dict[str, str] = {
     "greedy": "causalplan.planners.greedy:GreedyPlanner",
     "random": "causalplan.planners.random_planner:RandomPlanner",
     "oracle": "causalplan.planners.oracle:OraclePlanner",
+    "llm": "causalplan.planners.llm:LLMPlanner",
+    "llm+hcm": "causalplan.planners.hybrid:HybridPlanner",
+    "pomcp": "causalplan.planners.pomcp:pomcp_planner",
+    "pomcp+hcm": "causalplan.planners.pomcp:pomcp_hcm_planner",
 }
 
 
@@ -32,7 +36,10 @@ def make_planner(name: str, **options: Any) -> Planner:
     except KeyError:
         raise UnknownPlannerError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}") from None
     module, _, attr = target.partition(":")
-    factory = getattr(importlib.import_module(module), attr)
+    try:
+        factory = getattr(importlib.import_module(module), attr)
+    except ImportError as exc:
+        raise ConfigError(f"planner {name!r} is not available: {exc}") from None
     try:
         planner: Planner = factory(**options)
     except TypeError as exc:
