@@ -4,7 +4,14 @@ causal model (Frontiers in AI, 2025), compared with POMCP planners (Basu et al.,
 from causalplan.errors import CausalplanError
 from causalplan.objects import Attribute, CausalModel, ObjectModel, Task, list_objects, load_object
 from causalplan.planners import expected_task_reward, make_planner, planner_names, run_episode
-from causalplan.pomdp import EpisodeResult, FactoredBelief, Problem, assembly_problem, make_problems, troubleshooting_problem
+from causalplan.pomdp import (
+    EpisodeResult,
+    FactoredBelief,
+    Problem,
+    assembly_problem,
+    make_problems,
+    troubleshooting_problem,
+)
 
 __version__ = "0.1.0"
 

@@ -7,17 +7,14 @@ for troubleshooting every pair and every part (is it the fault?).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 
-class Task(str, Enum):
+class Task(StrEnum):
     """The two tasks of the paper (§3.1)."""
 
     ASSEMBLY = "assembly"
     TROUBLESHOOTING = "troubleshooting"
-
-    def __str__(self) -> str:
-        return self.value
 
 
 @dataclass(frozen=True, order=True)

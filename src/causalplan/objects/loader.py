@@ -62,23 +62,19 @@ def load_object_file(path: str | Path) -> ObjectModel:
 
 
 @lru_cache(maxsize=64)
-def _load_cached(key: str) -> ObjectModel:
-    if key in CATALOGUE:
-        obj = load_object_file(_catalogue_file(key))
-        return obj
+def _load_cached(key: str, mtime_ns: int) -> ObjectModel:
+    """Parsed objects, cached by path and modification time (an edited file is read again)."""
     return load_object_file(key)
 
 
 def load_object(name_or_path: str | Path) -> ObjectModel:
     """An object by catalogue name (``wall_lamp``) or by the path of a YAML file."""
     key = str(name_or_path)
-    if key in CATALOGUE:
-        return _load_cached(key)
-    path = Path(key)
-    if path.suffix.lower() in {".yaml", ".yml"} or path.exists():
-        if not path.exists():
+    path = _catalogue_file(key) if key in CATALOGUE else Path(key)
+    if key in CATALOGUE or path.suffix.lower() in {".yaml", ".yml"} or path.exists():
+        if not path.is_file():
             raise UnknownObjectError(f"{key}: no such object file")
-        return _load_cached(str(path.resolve()))
+        return _load_cached(str(path.resolve()), path.stat().st_mtime_ns)
     raise UnknownObjectError(
         f"unknown object {key!r}; choose one of {', '.join(CATALOGUE)} or give the path of an object file"
     )

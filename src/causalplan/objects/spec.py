@@ -23,12 +23,10 @@ Part references may use a part's canonical name, any alias, in any case.
 
 from __future__ import annotations
 
-from typing import Union
-
 from pydantic import BaseModel, ConfigDict, Field
 
 #: An entry of an edge list: ``[a, b]`` (a pair) or ``a`` (the part itself).
-EntrySpec = Union[str, list[str]]
+EntrySpec = str | list[str]
 
 
 class PartSpec(BaseModel):

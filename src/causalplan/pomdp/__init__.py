@@ -32,4 +32,4 @@ __all__ = [
     "troubleshooting_problem",
 ]
 
-from causalplan.pomdp.problems import make_problems  # noqa: E402
+from causalplan.pomdp.problems import make_problems

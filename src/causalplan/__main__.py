@@ -1,0 +1,3 @@
+from causalplan.cli import app
+
+app()

@@ -1,0 +1,7 @@
+"""Command-line interface: ``causalplan objects | show | references | run | experiment | report``."""
+
+from causalplan.cli import objects_cmd as _objects_cmd  # noqa: F401  (registers commands)
+from causalplan.cli import run_cmd as _run_cmd  # noqa: F401
+from causalplan.cli.app import app
+
+__all__ = ["app"]

@@ -1,0 +1,111 @@
+"""`causalplan run`: play episodes with one planner and print their traces."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import typer
+import yaml
+
+from causalplan.cli.app import app
+from causalplan.errors import ConfigError
+from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object, read_causal_models
+from causalplan.planners import make_planner, run_episode
+from causalplan.pomdp import make_problems
+from causalplan.pomdp.trajectory import EpisodeResult, Step
+
+
+def parse_options(pairs: list[str]) -> dict[str, Any]:
+    """``key=value`` pairs; values are read as YAML scalars (``0.7``, ``true``, ``logprobs``)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"planner option {pair!r} is not of the form key=value")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def resolve_causal_model(obj: ObjectModel, task: Task, spec: str) -> CausalModel:
+    """An attached model by name, or ``FILE[:LINE]`` in the basu2025 line format."""
+    path, _, line = spec.rpartition(":") if ":" in spec and not Path(spec).exists() else (spec, "", "")
+    if Path(path).exists():
+        models = read_causal_models(path, obj, task)
+        if not line:
+            return models[0]
+        chosen = [m for m in models if m.source.endswith(f":{line}")]
+        if not chosen:
+            raise ConfigError(f"{path}: no causal model on line {line}")
+        return chosen[0]
+    return obj.causal_model(task, spec)
+
+
+def print_step(step: Step, total: int) -> None:
+    if "case" in step.info or "llm" in step.info:
+        from causalplan.planners.decision_log import format_step
+
+        typer.echo(format_step(step))
+    obs = "Success" if step.observation else "Failure"
+    note = "" if step.kind == "new" else f"  [{step.kind}: wasted step]"
+    typer.echo(f"STEP {step.step:>3}  {step.action:<48} {obs:<8} reward so far {total:>4}{note}")
+
+
+def print_summary(result: EpisodeResult) -> None:
+    status = "solved" if result.terminal else "step limit reached"
+    typer.echo(
+        f"{result.object} {result.task} fault={result.fault or '-'} seed={result.seed}: {status} in "
+        f"{result.n_steps} steps; reward {result.reward} / {result.max_reward} ({result.reward_pct:.1f} %); "
+        f"Basu et al. units {result.basu_reward} / {result.basu_max_reward} ({result.basu_reward_pct:.1f} %)"
+    )
+
+
+@app.command("run")
+def run_command(
+    obj_name: str = typer.Option(..., "--object", help="Catalogue name or object file."),
+    task: Task = typer.Option(..., "--task", help="assembly or troubleshooting."),
+    planner_name: str = typer.Option("greedy", "--planner", help="greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm."),
+    fault: list[str] = typer.Option([], "--fault", help="Fault location (troubleshooting), e.g. Cord-Lightbulb; repeatable."),
+    all_faults: bool = typer.Option(False, "--all-faults", help="Every fault location (the default when no --fault)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first run; run i uses seed + i."),
+    runs: int = typer.Option(1, "--runs", min=1, help="Runs per fault location."),
+    causal_model: str = typer.Option(EXPERT, "--causal-model", help="Attached model name or basu2025 FILE[:LINE]."),
+    alpha: float | None = typer.Option(None, "--alpha", help="α, confidence in the causal model (default 0.9)."),
+    prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
+    llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
+    beta: str | None = typer.Option(None, "--beta", help="β: a number, or 'logprobs'."),
+    simulations: int | None = typer.Option(None, "--simulations", help="POMCP simulations per step."),
+    option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
+    as_json: bool = typer.Option(False, "--json", help="One JSON record per episode instead of the trace."),
+) -> None:
+    """Play episodes and print the step-by-step trace and the final reward in both units."""
+    obj = load_object(obj_name)
+    if fault and all_faults:
+        raise ConfigError("give --fault or --all-faults, not both")
+    if task is Task.ASSEMBLY and fault:
+        raise ConfigError("--fault is for troubleshooting; assembly has one ground truth")
+    options = parse_options(option)
+    for key, value in (("alpha", alpha), ("prior", prior), ("llm", llm), ("simulations", simulations)):
+        if value is not None:
+            options[key] = value
+    if beta is not None:
+        options["beta"] = beta if beta == "logprobs" else float(beta)
+    planner = make_planner(planner_name, **options)
+    hcm = resolve_causal_model(obj, task, causal_model)
+    problems = make_problems(obj, task, faults=fault or None, causal_model=hcm)
+    for problem in problems:
+        for i in range(runs):
+            if as_json:
+                result = run_episode(problem, planner, seed + i)
+                print(json.dumps(result.to_record(include_info=True)))
+                continue
+            typer.echo(f"--- {problem.describe()} | planner {planner.name} | seed {seed + i}")
+            totals = [0]
+
+            def show(step: Step, totals: list[int] = totals) -> None:
+                totals[0] += step.reward
+                print_step(step, totals[0])
+
+            result = run_episode(problem, planner, seed + i, on_step=show)
+            print_summary(result)
