@@ -4,6 +4,7 @@ from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, AnyActio
 from causalplan.pomdp.assembly import AssemblyProblem, assembly_problem
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
 from causalplan.pomdp.problem import Environment, Problem, StepOutcome
+from causalplan.pomdp.problems import make_problems
 from causalplan.pomdp.reward import basu_reward, paper_reward, percent
 from causalplan.pomdp.trajectory import EpisodeResult, Step
 from causalplan.pomdp.troubleshooting import TroubleshootingProblem, troubleshooting_problem
@@ -32,4 +33,3 @@ __all__ = [
     "troubleshooting_problem",
 ]
 
-from causalplan.pomdp.problems import make_problems
