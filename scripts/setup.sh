@@ -16,5 +16,11 @@ PY="${PYTHON:-python3.11}"
 command -v "$PY" >/dev/null 2>&1 || PY=python3
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[${EXTRAS}]"
+LOG=.venv/pip-install.log
+if ! .venv/bin/python -m pip install -q -e ".[${EXTRAS}]" >"$LOG" 2>&1; then
+  grep -v "^WARNING: Location" "$LOG" || true
+  echo "error: pip install failed (full log: $LOG)" >&2
+  exit 1
+fi
+grep -v -e "^WARNING: Location" -e "^ *$" "$LOG" | tail -5 || true
 echo "causalplan installed in .venv (extras: ${EXTRAS})"

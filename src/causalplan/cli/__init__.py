@@ -5,3 +5,5 @@ from causalplan.cli import run_cmd as _run_cmd  # noqa: F401
 from causalplan.cli.app import app
 
 __all__ = ["app"]
+from causalplan.cli.experiment_cmd import register as _register_experiment
+_register_experiment(app)
