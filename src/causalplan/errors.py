@@ -37,3 +37,7 @@ class ConfigError(CausalplanError):
 
 class BackendError(CausalplanError):
     """An LLM backend failed in a way a retry will not fix (wrong key, unknown model...)."""
+
+
+class TransientBackendError(CausalplanError):
+    """A backend failure that a retry may fix (rate limit, server error, timeout, lost connection)."""

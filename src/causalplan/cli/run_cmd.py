@@ -75,6 +75,10 @@ def run_command(
     prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
     beta: str | None = typer.Option(None, "--beta", help="β: a number, or 'logprobs'."),
+    temperature: float | None = typer.Option(None, "--temperature", help="LLM sampling temperature (default 0.7)."),
+    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible endpoint (with --llm openai:MODEL)."),
+    reasoning_effort: str | None = typer.Option(None, "--reasoning-effort", help="o-series models: low, medium, high."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Bypass the LLM response cache."),
     simulations: int | None = typer.Option(None, "--simulations", help="POMCP simulations per step."),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
     as_json: bool = typer.Option(False, "--json", help="One JSON record per episode instead of the trace."),
@@ -86,9 +90,11 @@ def run_command(
     if task is Task.ASSEMBLY and fault:
         raise ConfigError("--fault is for troubleshooting; assembly has one ground truth")
     options = parse_options(option)
-    for key, value in (("alpha", alpha), ("prior", prior), ("llm", llm), ("simulations", simulations)):
-        if value is not None:
-            options[key] = value
+    flags = {
+        "alpha": alpha, "prior": prior, "llm": llm, "simulations": simulations, "temperature": temperature,
+        "base_url": base_url, "reasoning_effort": reasoning_effort, "cache": False if no_cache else None,
+    }
+    options.update({key: value for key, value in flags.items() if value is not None})
     if beta is not None:
         options["beta"] = beta if beta == "logprobs" else float(beta)
     planner = make_planner(planner_name, **options)

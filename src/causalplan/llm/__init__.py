@@ -1,0 +1,47 @@
+"""LLM side of causalplan: prompts, answer parsing, backends, response cache.
+
+Depends only on the core types (objects, pomdp). The planners ``llm`` and ``llm+hcm`` live
+in :mod:`causalplan.planners.llm` and :mod:`causalplan.planners.hybrid`.
+"""
+
+from causalplan.errors import TransientBackendError
+from causalplan.llm.backend import (
+    GenerationSettings,
+    LLMBackend,
+    LLMRequest,
+    LLMResponse,
+    Message,
+)
+from causalplan.llm.backends.scripted import ScriptedBackend
+from causalplan.llm.cache import CachedBackend, ResponseCache, cache_key, default_cache_path, open_cache
+from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
+from causalplan.llm.prompts import HistoryEntry, build_messages, render
+from causalplan.llm.resolve import BACKEND_SPECS, DEFAULT_SPEC, resolve_backend, wrap_backend
+from causalplan.llm.wrappers import LoggingBackend, RetryingBackend
+
+__all__ = [
+    "BACKEND_SPECS",
+    "DEFAULT_SPEC",
+    "CachedBackend",
+    "GenerationSettings",
+    "HistoryEntry",
+    "LLMBackend",
+    "LLMRequest",
+    "LLMResponse",
+    "LoggingBackend",
+    "Message",
+    "ParsedAnswer",
+    "ResponseCache",
+    "RetryingBackend",
+    "ScriptedBackend",
+    "TransientBackendError",
+    "answer_schema",
+    "build_messages",
+    "cache_key",
+    "default_cache_path",
+    "open_cache",
+    "parse_answer",
+    "render",
+    "resolve_backend",
+    "wrap_backend",
+]

@@ -1,0 +1,1 @@
+"""LLM backends: embedded llama.cpp (default), OpenAI-compatible HTTP, scripted/replay."""

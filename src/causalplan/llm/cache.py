@@ -1,0 +1,193 @@
+"""SQLite response cache: a rerun with the same seed is free and identical (STYLE: lmms-eval, inspect_ai).
+
+The key is a SHA-256 over backend name, model, messages, generation settings and sample
+index (:func:`cache_key`). Every stored response keeps its token counts and latency; every
+call through :class:`CachedBackend` (hit or miss) is also appended to the ``calls`` table.
+The schema changes only through the named, append-only :data:`MIGRATIONS`.
+
+Default location: ``$CAUSALPLAN_CACHE_DIR/llm_cache.sqlite``, else
+``~/.cache/causalplan/llm_cache.sqlite``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+from .backend import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
+
+#: (name, SQL) pairs, applied once each, in order. Append only.
+MIGRATIONS: list[tuple[str, str]] = [
+    (
+        "m001_responses",
+        """
+        CREATE TABLE responses (
+            key TEXT PRIMARY KEY,
+            backend TEXT NOT NULL,
+            model TEXT NOT NULL,
+            sample_index INTEGER NOT NULL,
+            request TEXT NOT NULL,
+            response TEXT NOT NULL,
+            prompt_tokens INTEGER,
+            completion_tokens INTEGER,
+            latency_s REAL,
+            created_at REAL NOT NULL
+        )
+        """,
+    ),
+    (
+        "m002_calls",
+        """
+        CREATE TABLE calls (
+            id INTEGER PRIMARY KEY AUTOINCREMENT,
+            key TEXT NOT NULL,
+            cache_hit INTEGER NOT NULL,
+            prompt_tokens INTEGER,
+            completion_tokens INTEGER,
+            cached_prompt_tokens INTEGER,
+            latency_s REAL,
+            at REAL NOT NULL
+        )
+        """,
+    ),
+]
+
+
+def default_cache_path() -> Path:
+    root = os.environ.get("CAUSALPLAN_CACHE_DIR")
+    base = Path(root) if root else Path.home() / ".cache" / "causalplan"
+    return base / "llm_cache.sqlite"
+
+
+def cache_key(backend: str, model: str, request: LLMRequest) -> str:
+    """SHA-256 of the canonical JSON of (backend, model, messages, settings, sample index)."""
+    payload = {
+        "backend": backend,
+        "model": model,
+        "messages": [m.model_dump() for m in request.messages],
+        "settings": request.settings.model_dump(),
+        "sample_index": request.sample_index,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, ensure_ascii=False).encode()).hexdigest()
+
+
+class ResponseCache:
+    """The SQLite store. Safe to share between threads of one process."""
+
+    def __init__(self, path: str | os.PathLike[str] | None = None):
+        self.path = Path(path) if path is not None else default_cache_path()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(str(self.path), check_same_thread=False, timeout=30)
+        with contextlib.suppress(sqlite3.OperationalError):  # WAL: parallel experiment processes share the file
+            self._db.execute("PRAGMA journal_mode=WAL")
+        self._migrate()
+
+    def _migrate(self) -> None:
+        with self._lock, self._db:
+            self._db.execute("CREATE TABLE IF NOT EXISTS _migrations (name TEXT PRIMARY KEY, applied_at REAL)")
+            done = {r[0] for r in self._db.execute("SELECT name FROM _migrations")}
+            for name, sql in MIGRATIONS:
+                if name not in done:
+                    self._db.execute(sql)
+                    self._db.execute("INSERT INTO _migrations VALUES (?, ?)", (name, time.time()))
+
+    def get(self, key: str) -> LLMResponse | None:
+        with self._lock:
+            row = self._db.execute("SELECT response FROM responses WHERE key = ?", (key,)).fetchone()
+        return LLMResponse.model_validate_json(row[0]) if row else None
+
+    def put(self, key: str, backend: str, model: str, request: LLMRequest, response: LLMResponse) -> None:
+        with self._lock, self._db:
+            self._db.execute(
+                "INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    key,
+                    backend,
+                    model,
+                    request.sample_index,
+                    request.model_dump_json(),
+                    response.model_dump_json(),
+                    response.prompt_tokens,
+                    response.completion_tokens,
+                    response.latency_s,
+                    time.time(),
+                ),
+            )
+
+    def log_call(self, key: str, response: LLMResponse) -> None:
+        with self._lock, self._db:
+            self._db.execute(
+                "INSERT INTO calls (key, cache_hit, prompt_tokens, completion_tokens, cached_prompt_tokens,"
+                " latency_s, at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (
+                    key,
+                    int(response.cache_hit),
+                    response.prompt_tokens,
+                    response.completion_tokens,
+                    response.cached_prompt_tokens,
+                    response.latency_s,
+                    time.time(),
+                ),
+            )
+
+    def __len__(self) -> int:
+        with self._lock:
+            return int(self._db.execute("SELECT COUNT(*) FROM responses").fetchone()[0])
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+
+_OPEN: dict[Path, ResponseCache] = {}
+_OPEN_LOCK = threading.Lock()
+
+
+def open_cache(path: str | os.PathLike[str] | None = None) -> ResponseCache:
+    """One :class:`ResponseCache` per file per process."""
+    p = (Path(path) if path is not None else default_cache_path()).resolve()
+    with _OPEN_LOCK:
+        if p not in _OPEN:
+            _OPEN[p] = ResponseCache(p)
+        return _OPEN[p]
+
+
+class CachedBackend:
+    """Serves a request from the cache when it can, otherwise asks ``inner`` and stores the answer.
+
+    A hit returns the stored response with ``cache_hit=True`` and ``latency_s`` of the
+    lookup. ``bypass=True`` skips lookups and stores (the ``--no-cache`` switch).
+    """
+
+    def __init__(self, inner: LLMBackend, cache: ResponseCache, *, bypass: bool = False):
+        self.inner = inner
+        self.cache = cache
+        self.bypass = bypass
+        self.name = backend_name(inner)
+        self.model = backend_model(inner)
+        self.default_constrained = bool(getattr(inner, "default_constrained", False))
+        self.hits = 0
+        self.misses = 0
+
+    def generate(self, request: LLMRequest) -> LLMResponse:
+        if self.bypass:
+            return self.inner.generate(request)
+        key = cache_key(self.name, self.model, request)
+        t0 = time.perf_counter()
+        stored = self.cache.get(key)
+        if stored is not None:
+            self.hits += 1
+            response = stored.model_copy(update={"cache_hit": True, "latency_s": time.perf_counter() - t0})
+        else:
+            self.misses += 1
+            response = self.inner.generate(request)
+            self.cache.put(key, self.name, self.model, request, response)
+        self.cache.log_call(key, response)
+        return response

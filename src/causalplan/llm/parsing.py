@@ -1,0 +1,268 @@
+"""The LLM's answer: its JSON schema (for constrained decoding) and a lenient parser.
+
+The answer asked for is ``{"reasoning": "...", "next_step": {"action": ..., "parts": [...]}}``
+(DESIGN §6). :func:`parse_answer` accepts it inside prose or code fences, with part names in
+any case or by alias, a ``next_step`` given as ``"Replace(Cord)"``, or ``parts`` as one
+string — but it never guesses an action the answer does not name: anything else becomes a
+typed :class:`~causalplan.pomdp.actions.InvalidAction`. It never raises.
+"""
+
+from __future__ import annotations
+
+import ast
+import itertools
+import json
+import re
+from collections.abc import Collection, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from causalplan.objects.attribute import Attribute
+from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, VERBS, Action, AnyAction, InvalidAction
+from causalplan.pomdp.problem import Problem
+
+OK = "ok"
+REPEAT = "repeat"
+UNPARSEABLE = "unparseable"
+UNKNOWN_PART = "unknown_part"
+WRONG_ARITY = "wrong_arity"
+WRONG_VERB = "wrong_verb"
+
+#: The number of parts each verb takes.
+ARITY = {CONNECT: 2, INSPECT: 2, REPLACE: 1}
+
+REASONING_MAX_CHARS = 200
+
+
+@dataclass(frozen=True)
+class ParsedAnswer:
+    """The outcome of parsing one answer.
+
+    ``action`` is an :class:`Action` (``status`` ``ok``, or ``repeat`` when it was already
+    tried — still an action, the environment scores the repeat) or an :class:`InvalidAction`
+    whose ``reason`` is the status. ``named`` is the action as the answer named it
+    (``Replace(Socket)``), for the prompt history; None if it named none.
+    """
+
+    action: AnyAction
+    status: str
+    reasoning: str | None = None
+    named: str | None = None
+
+    @property
+    def attribute(self) -> Attribute | None:
+        return self.action.attribute
+
+    @property
+    def valid(self) -> bool:
+        return isinstance(self.action, Action)
+
+
+# ----- the schema for constrained decoding ---------------------------------------------
+def answer_schema(problem: Problem, reasoning_max_chars: int | None = REASONING_MAX_CHARS) -> dict[str, Any]:
+    """JSON schema of an answer for ``problem``: the task's verbs, its part names as an enum,
+    and the arity fixed per verb (``Replace`` one part; ``Connect``/``Inspect…`` two
+    different parts, as one of the object's pairs in part order).
+
+    ``reasoning_max_chars`` bounds the reasoning string, which bounds the cost of a step.
+    """
+    obj = problem.object
+    options = []
+    for verb in problem.verbs:
+        if ARITY[verb] == 1:
+            parts: dict[str, Any] = {
+                "type": "array",
+                "items": {"type": "string", "enum": list(obj.parts)},
+                "minItems": 1,
+                "maxItems": 1,
+            }
+        else:
+            parts = {"enum": [list(p.parts) for p in obj.pairs]}
+        options.append(
+            {
+                "type": "object",
+                "properties": {"action": {"const": verb}, "parts": parts},
+                "required": ["action", "parts"],
+            }
+        )
+    reasoning: dict[str, Any] = {"type": "string"}
+    if reasoning_max_chars is not None:
+        reasoning["maxLength"] = reasoning_max_chars
+    next_step = options[0] if len(options) == 1 else {"anyOf": options}
+    return {
+        "type": "object",
+        "properties": {"reasoning": reasoning, "next_step": next_step},
+        "required": ["reasoning", "next_step"],
+    }
+
+
+# ----- finding the JSON ------------------------------------------------------------------
+_FENCE = re.compile(r"```(?:json|JSON)?\s*(.*?)```", re.DOTALL)
+_CALL = re.compile(r"([A-Za-z][A-Za-z_]{2,60})\s*\(([^()]{1,200})\)")
+
+
+def _json_candidates(text: str) -> Iterator[Any]:
+    """Values decoded from the text, the whole text first, then code fences, then each ``{...}``."""
+    stripped = text.strip()
+    for chunk in [stripped, *_FENCE.findall(text)]:
+        try:
+            yield json.loads(chunk)
+        except (ValueError, RecursionError):
+            pass
+    decoder = json.JSONDecoder()
+    for m in itertools.islice(re.finditer(r"\{", text), 200):
+        try:
+            value, _ = decoder.raw_decode(text, m.start())
+        except (ValueError, RecursionError):
+            continue
+        yield value
+    # A Python-style dict ({'next_step': ...}), as some models print: one try, first { to last }.
+    start, end = text.find("{"), text.rfind("}")
+    if 0 <= start < end and ("'next_step'" in text or "'action'" in text):
+        try:
+            yield ast.literal_eval(text[start : end + 1])
+        except (ValueError, SyntaxError, MemoryError, RecursionError, TypeError):
+            pass
+
+
+def _find_step(value: Any) -> tuple[Any, str | None] | None:
+    """The ``next_step`` part of a decoded answer (and its reasoning), or None."""
+    if not isinstance(value, dict):
+        return None
+    lowered = {str(k).strip().lower(): v for k, v in value.items()}
+    reasoning = lowered.get("reasoning")
+    reasoning = reasoning if isinstance(reasoning, str) else None
+    for key in ("next_step", "nextstep", "next step", "step"):
+        if key in lowered:
+            return lowered[key], reasoning
+    if "action" in lowered:
+        return value, reasoning
+    return None
+
+
+# ----- names -----------------------------------------------------------------------------
+def _norm(s: str) -> str:
+    return re.sub(r"[\s_\-]+", "", s).lower()
+
+
+_VERB_NAMES = {_norm(v): v for v in VERBS} | {"inspect": INSPECT, "inspectandcorrect": INSPECT}
+
+
+def _resolve_verb(name: str) -> str | None:
+    return _VERB_NAMES.get(_norm(name))
+
+
+def _resolve_part(problem: Problem, name: str) -> str | None:
+    obj = problem.object
+    name = name.strip().strip("'\"` ").strip()
+    found = obj.find_part(name)
+    if found is None:
+        found = obj.find_part(re.sub(r"[\s\-]+", "_", name))
+    if found is None:
+        key = _norm(name)
+        matches = [p for p in obj.parts if _norm(p) == key]
+        found = matches[0] if len(matches) == 1 else None
+    return found
+
+
+def _split_parts(value: Any) -> list[str] | None:
+    if isinstance(value, str):
+        return [p for p in re.split(r"\s*(?:,|;|\band\b|&)\s*", value) if p.strip()]
+    if isinstance(value, list | tuple) and all(isinstance(p, str) for p in value):
+        return list(value)
+    return None
+
+
+# ----- the parser ----------------------------------------------------------------------
+def _invalid(status: str, detail: str, reasoning: str | None = None, named: str | None = None) -> ParsedAnswer:
+    return ParsedAnswer(InvalidAction(status, detail[:200]), status, reasoning, named)
+
+
+def _from_call(text: str) -> tuple[str, list[str]] | None:
+    """``Verb(a, b)`` written as text."""
+    m = _CALL.fullmatch(text.strip().strip("'\"` ").strip())
+    if not m:
+        return None
+    return m.group(1).strip(), [p for p in m.group(2).split(",") if p.strip()]
+
+
+def build_action(
+    problem: Problem,
+    verb_name: str,
+    part_names: list[str],
+    tried: Collection[Attribute] = (),
+    reasoning: str | None = None,
+) -> ParsedAnswer:
+    """The action ``verb_name(part_names)`` checked against ``problem``."""
+    named = f"{verb_name}({', '.join(p.strip() for p in part_names)})"[:200]
+    verb = _resolve_verb(verb_name)
+    if verb is None or verb not in problem.verbs:
+        return _invalid(WRONG_VERB, f"{verb_name!r} is not one of {', '.join(problem.verbs)}", reasoning, named)
+    parts = []
+    for name in part_names:
+        part = _resolve_part(problem, name)
+        if part is None:
+            return _invalid(UNKNOWN_PART, f"{name.strip()!r}", reasoning, named)
+        parts.append(part)
+    if len(parts) != ARITY[verb] or len(set(parts)) != len(parts):
+        want = "one part" if ARITY[verb] == 1 else "two different parts"
+        return _invalid(WRONG_ARITY, f"{verb} takes {want}, got {len(parts)}: {', '.join(parts)}", reasoning, named)
+    attribute = problem.object.attribute(*parts)
+    action = problem.action_for(attribute)
+    if action.verb != verb:  # cannot happen for the two built-in tasks; kept for user tasks
+        return _invalid(WRONG_VERB, f"{verb} does not act on {attribute.label}", reasoning, named)
+    status = REPEAT if attribute in tried else OK
+    return ParsedAnswer(action, status, reasoning, str(action))
+
+
+def _parse_step(problem: Problem, step: Any, tried: Collection[Attribute], reasoning: str | None) -> ParsedAnswer:
+    if isinstance(step, str):
+        call = _from_call(step)
+        if call is None:
+            return _invalid(UNPARSEABLE, f"next_step {step!r} is not an action", reasoning)
+        return build_action(problem, call[0], call[1], tried, reasoning)
+    if not isinstance(step, dict):
+        return _invalid(UNPARSEABLE, f"next_step is a {type(step).__name__}", reasoning)
+    fields = {str(k).strip().lower(): v for k, v in step.items()}
+    verb = fields.get("action")
+    if not isinstance(verb, str) or not verb.strip():
+        return _invalid(UNPARSEABLE, "next_step has no action", reasoning)
+    parts = _split_parts(fields.get("parts", fields.get("part")))
+    if parts is None:
+        call = _from_call(verb)  # {"action": "Replace(Cord)"}
+        if call is None:
+            return _invalid(UNPARSEABLE, "next_step has no list of parts", reasoning)
+        return build_action(problem, call[0], call[1], tried, reasoning)
+    return build_action(problem, verb, parts, tried, reasoning)
+
+
+def parse_answer(text: str, problem: Problem, tried: Collection[Attribute] = ()) -> ParsedAnswer:
+    """The action an answer names, or a typed invalid result. Never raises.
+
+    ``tried`` are the attributes already acted on: an action on one of them parses with
+    status ``repeat``.
+    """
+    try:
+        return _parse(str(text), problem, tried)
+    except Exception as exc:  # the contract: garbage in, typed result out
+        return _invalid(UNPARSEABLE, f"{type(exc).__name__}: {exc}")
+
+
+def _parse(text: str, problem: Problem, tried: Collection[Attribute]) -> ParsedAnswer:
+    if not text.strip():
+        return _invalid(UNPARSEABLE, "empty answer")
+    saw_json = False
+    for value in _json_candidates(text[:50_000]):
+        saw_json = True
+        found = _find_step(value)
+        if found is not None:
+            return _parse_step(problem, found[0], tried, found[1])
+    # No JSON answer: accept a prose answer only if it names exactly one action call.
+    calls = {(m.group(1), m.group(2).strip()) for m in _CALL.finditer(text[:20_000]) if _resolve_verb(m.group(1))}
+    if len(calls) == 1:
+        verb, args = calls.pop()
+        return build_action(problem, verb, [p for p in args.split(",") if p.strip()], tried)
+    why = "no JSON object with a next_step" if saw_json or "{" in text else "no JSON answer"
+    if len(calls) > 1:
+        why += f"; the text names {len(calls)} different actions"
+    return _invalid(UNPARSEABLE, why)

@@ -1,0 +1,91 @@
+"""The hybrid planner ``llm+hcm`` (paper §3.3, DESIGN §5): the LLM's suggestion weighed by a
+human causal model (HCM) through a factored belief.
+
+B starts as the HCM prior: B(att) = α if att ∈ HCM, else 1 − α. Each step LLM_a ← LLM and
+att ← the attribute LLM_a acts on:
+
+1. att ∉ B (already tried, hallucinated, unparseable)  →  Final_a = Greedy_π(B)
+2. att ∈ B, att ∉ HCM  →  B(att) ← (B(att) + β) / 2 (the update persists: the same
+   suggestion made again raises it again, Fig. 8: 0.1 → 0.4 → 0.55), then Final_a = Greedy_π(B)
+3. att ∈ B, att ∈ HCM  →  Final_a = LLM_a
+
+Final_a is executed; B is filtered (att of Final_a leaves it); the next prompt's history
+shows Final_a and its observation. β is fixed (0.7) or the mean token probability of the
+answer (``beta="logprobs"``).
+
+Decision log (``Decision.info``)::
+
+    {"llm": {...as for the llm planner...}, "case": 1 | 2 | 3,
+     "belief_before": {label: p}, "belief_after": {label: p}, "updated": label | None,
+     "final_action": "Replace(Cord)"}
+
+``belief_after`` is B after the case-2 update and before filtering.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from causalplan.planners.base import Decision
+from causalplan.planners.greedy import initial_belief
+from causalplan.planners.llm import LLMPlannerBase, LLMPolicyBase
+from causalplan.pomdp.actions import Action
+from causalplan.pomdp.belief import TIE_BREAKERS
+from causalplan.pomdp.problem import Problem, StepOutcome
+from causalplan.pomdp.trajectory import Step
+
+CASE_NOT_IN_BELIEF = 1
+CASE_NOT_IN_HCM = 2
+CASE_IN_HCM = 3
+
+
+class HybridPolicy(LLMPolicyBase):
+    def __init__(self, planner: HybridPlanner, problem: Problem, rng: np.random.Generator):
+        super().__init__(planner, problem, rng)
+        self.hcm = problem.hcm_attributes()
+        self.belief = initial_belief(problem, "hcm", planner.alpha)
+        self.tie_break = TIE_BREAKERS[planner.tie_break]
+
+    def decide(self, history: Sequence[Step]) -> Decision:
+        answer = self.ask()
+        attribute = answer.parsed.attribute
+        before = self.belief.as_dict()
+        updated = None
+        if attribute is None or attribute not in self.belief:
+            case = CASE_NOT_IN_BELIEF
+            final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
+        elif attribute not in self.hcm:
+            case = CASE_NOT_IN_HCM
+            self.belief.average_with(attribute, answer.beta)
+            updated = attribute.label
+            final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
+        else:
+            case = CASE_IN_HCM
+            assert isinstance(answer.parsed.action, Action)
+            final = answer.parsed.action
+        info = {
+            "llm": answer.log(),
+            "case": case,
+            "belief_before": before,
+            "belief_after": self.belief.as_dict(),
+            "updated": updated,
+            "final_action": str(final),
+        }
+        return Decision(final, info)
+
+    def observe(self, decision: Decision, outcome: StepOutcome) -> None:
+        action = decision.action
+        assert isinstance(action, Action)
+        self.belief.filter(action.attribute)
+        self.record(str(action), action, outcome)
+
+
+class HybridPlanner(LLMPlannerBase):
+    """``llm+hcm``: see the module docstring; options as :class:`~causalplan.planners.llm.LLMPlannerBase`."""
+
+    name = "llm+hcm"
+
+    def start(self, problem: Problem, rng: np.random.Generator) -> HybridPolicy:
+        return HybridPolicy(self, problem, rng)
