@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 from causalplan.pomdp.reward import percent
@@ -58,11 +58,20 @@ class EpisodeResult:
         return percent(self.basu_reward, self.basu_max_reward)
 
     def to_record(self, *, include_info: bool = True) -> dict[str, Any]:
-        """A JSON-ready record of the episode."""
-        steps = [asdict(s) for s in self.steps]
-        if not include_info:
-            for s in steps:
-                s.pop("info", None)
+        """A JSON-ready record of the episode (decision logs are shared, not copied)."""
+        steps = [
+            {
+                "step": s.step,
+                "action": s.action,
+                "attribute": s.attribute,
+                "kind": s.kind,
+                "observation": s.observation,
+                "reward": s.reward,
+                "basu_reward": s.basu_reward,
+                **({"info": s.info} if include_info else {}),
+            }
+            for s in self.steps
+        ]
         return {
             "object": self.object,
             "task": self.task,

@@ -1,0 +1,41 @@
+"""Experiments: configs, the episode grid, executors, the runner and the results store (DESIGN §7).
+
+    from causalplan.experiments import load_config, run_experiment
+    summary = run_experiment(load_config("quick"), "results/quick.sqlite")
+"""
+
+from causalplan.experiments.config import (
+    Experiment,
+    ExperimentConfig,
+    PlannerSpec,
+    list_presets,
+    load_config,
+    preset_path,
+    validate_config,
+)
+from causalplan.experiments.executors import EpisodeError, LocalExecutor, RayExecutor, make_executor
+from causalplan.experiments.grid import EpisodeSpec, episode_seed, expand
+from causalplan.experiments.runner import RunSummary, run_experiment
+from causalplan.experiments.store import MIGRATIONS, VOLATILE_COLUMNS, Store
+
+__all__ = [
+    "MIGRATIONS",
+    "VOLATILE_COLUMNS",
+    "EpisodeError",
+    "EpisodeSpec",
+    "Experiment",
+    "ExperimentConfig",
+    "LocalExecutor",
+    "PlannerSpec",
+    "RayExecutor",
+    "RunSummary",
+    "Store",
+    "episode_seed",
+    "expand",
+    "list_presets",
+    "load_config",
+    "make_executor",
+    "preset_path",
+    "run_experiment",
+    "validate_config",
+]

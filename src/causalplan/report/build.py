@@ -1,0 +1,155 @@
+"""Build the report of one experiment from its results store (and nothing else).
+
+Writes into the output folder:
+- ``cells.csv`` / ``averages.csv`` / ``comparisons.csv`` and ``report.md`` (the same tables in
+  Markdown): mean reward % with 95 % intervals per planner × object × task, the average over
+  objects, and the paired headline comparison (llm+hcm vs llm, pomcp+hcm vs pomcp);
+- ``fig_average_TASK.{png,svg}`` (Figs. 4/6) and ``fig_heatmap_TASK.{png,svg}`` (Figs. 5/7);
+- ``report.html``: one self-contained page with the figures, the tables and the decision log.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from causalplan.errors import ConfigError
+from causalplan.experiments.store import Store
+from causalplan.report import figures
+from causalplan.report.html import render_page
+from causalplan.report.tables import (
+    TASK_ORDER,
+    average_rows,
+    averages,
+    cell_rows,
+    cells_markdown,
+    compare,
+    comparison_rows,
+    comparisons_markdown,
+    default_comparisons,
+    markdown_table,
+    summarize,
+    write_csv,
+)
+
+
+@dataclass
+class ReportResult:
+    out: Path
+    html: Path
+    files: list[Path] = field(default_factory=list)
+    comparisons: list[dict[str, Any]] = field(default_factory=list)
+    averages: list[dict[str, Any]] = field(default_factory=list)
+    cells: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
+    stored = st.experiments()
+    if not stored:
+        raise ConfigError(f"the store {st.url} holds no experiment; run `causalplan experiment run` first")
+    if experiment is None:
+        if len(stored) > 1:
+            names = ", ".join(e.id for e in stored)
+            raise ConfigError(f"the store {st.url} holds several experiments ({names}); choose one with --experiment")
+        return {"id": stored[0].id, **stored[0].config}
+    for e in stored:
+        if e.id == experiment:
+            return {"id": e.id, **e.config}
+    raise ConfigError(f"the store {st.url} has no experiment {experiment!r} ({', '.join(e.id for e in stored)})")
+
+
+def build_report(
+    store: Store | str | Path,
+    out: str | Path,
+    *,
+    experiment: str | None = None,
+    max_log_episodes: int = 400,
+) -> ReportResult:
+    """Tables, figures and the HTML page of one experiment of ``store``."""
+    st = store if isinstance(store, Store) else Store(store, migrate=False)
+    if not isinstance(store, Store) and "://" not in str(store) and not Path(store).exists():
+        raise ConfigError(f"{store}: no such results store")
+    exp = _pick_experiment(st, experiment)
+    episodes = st.episodes(exp["id"], with_trajectory=False)
+    if not episodes:
+        raise ConfigError(f"experiment {exp['id']!r} in {st.url} has no stored episodes yet")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stored_planners = [p["label"] for p in exp.get("planners", [])]
+    planners = stored_planners + sorted({e["planner_label"] for e in episodes} - set(stored_planners))
+    tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in episodes)]
+
+    cells = summarize(episodes)
+    avgs = averages(cells)
+    pairs = [tuple(p) for p in exp.get("comparisons") or []] or default_comparisons(exp.get("planners", []))
+    comps = [c for t, b in pairs for c in compare(episodes, str(t), str(b))]
+    result = ReportResult(out=out, html=out / "report.html")
+    result.cells = cell_rows(cells, planners)
+    result.averages = average_rows(avgs, planners)
+    result.comparisons = comparison_rows(comps)
+
+    for name, rows in (("cells", result.cells), ("averages", result.averages), ("comparisons", result.comparisons)):
+        write_csv(out / f"{name}.csv", rows)
+        result.files.append(out / f"{name}.csv")
+    avg_md = markdown_table(
+        ["task", "planner", "objects", "reward %", "95 % CI"],
+        [[r["task"], r["planner"], r["objects"], f"{r['reward_pct']:.1f}",
+          "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]"] for r in result.averages],
+    )
+    headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
+    md = (
+        f"# Experiment {exp['id']} (config {exp.get('config_hash')})\n\n{len(episodes)} stored episodes. "
+        "Reward is the paper's reward as % of the maximum achievable.\n\n"
+        f"## Headline comparison\n\n{headline}\n"
+        f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
+    )
+    (out / "report.md").write_text(md, encoding="utf-8")
+    result.files.append(out / "report.md")
+
+    figs: list[tuple[str, Path]] = []
+    for task in tasks:
+        num_a, num_h = figures.FIGURE_NUMBER[("average", task)], figures.FIGURE_NUMBER[("heatmap", task)]
+        paths = figures.average_bar_chart(avgs, task, planners, out)
+        figs.append((f"{task}: average reward % over objects (cf. the paper's Fig. {num_a})", paths[1]))
+        result.files += paths
+        paths = figures.heatmap(cells, task, planners, out)
+        figs.append((f"{task}: reward % per object and planner (cf. Fig. {num_h})", paths[1]))
+        result.files += paths
+
+    keys = [e["episode_key"] for e in episodes]
+    if len(keys) <= max_log_episodes:
+        note = f"All {len(keys)} episodes. Click one to see each step's decision."
+    else:
+        first_runs = [e["episode_key"] for e in episodes if e["run_index"] == 0]
+        keys = first_runs[:max_log_episodes]
+        note = (f"{len(keys)} of {len(episodes)} episodes (run 0 of each cell"
+                + (", cut at --max-log-episodes" if len(first_runs) > max_log_episodes else "")
+                + "); every episode's log is in the store.")
+    logged = st.episodes(exp["id"], keys=keys) if keys else []
+    order = {p: i for i, p in enumerate(planners)}
+    logged.sort(key=lambda e: (e["object"], e["task"], e["fault"] or "", e["run_index"], order.get(e["planner_label"], 99)))
+    provenance = dict(episodes[0]["provenance"])
+    versions = {(e["provenance"].get("git_commit"), e["provenance"].get("source_sha256")) for e in episodes}
+    if len(versions) > 1:
+        provenance["warning"] = (f"the episodes come from {len(versions)} different source versions "
+                                 "(git commit, source hash); this table shows the first episode's")
+    provenance["store"] = st.url
+    stored = st.experiment(exp["id"])
+    provenance["experiment created"] = stored.created_at if stored else ""
+    page = render_page(
+        title=f"causalplan experiment {exp['id']}",
+        experiment=exp,
+        provenance=provenance,
+        n_episodes=len(episodes),
+        figures=figs,
+        averages=result.averages,
+        cells=result.cells,
+        comparisons=result.comparisons,
+        logged=logged,
+        log_note=note,
+        planners=planners,
+    )
+    result.html.write_text(page, encoding="utf-8")
+    result.files.append(result.html)
+    return result

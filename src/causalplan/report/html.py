@@ -1,0 +1,238 @@
+"""One self-contained HTML page: figures (inline SVG), tables, and a browsable decision log.
+
+No external files, fonts or scripts. A few lines of inline JavaScript filter the episode
+list and, once the page has rendered, record on ``<body>`` how many figures have a
+non-empty drawing (``data-figures-rendered``) and how many episode logs exist
+(``data-episodes``) — which a headless browser test reads back. ``report.html#episode=KEY``
+shows only that episode's log, opened.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from causalplan.report.tables import TASK_ORDER, object_order
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2rem auto;max-width:1200px;
+padding:0 1rem;color:#222;line-height:1.4}
+h1{font-size:1.6rem}h2{margin-top:2.2rem;border-bottom:1px solid #ddd}
+table{border-collapse:collapse;margin:.6rem 0;font-size:.85rem}
+th,td{border:1px solid #ccc;padding:.2rem .5rem;text-align:left;vertical-align:top}
+th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
+figure{display:inline-block;margin:.5rem 1rem .5rem 0;vertical-align:top}figure svg{max-width:100%;height:auto}
+figcaption{font-size:.8rem;color:#555}
+details.episode{margin:.15rem 0;border:1px solid #e2e2e2;border-radius:4px;padding:.15rem .5rem}
+details.episode>summary{cursor:pointer;font-family:ui-monospace,Menlo,Consolas,monospace;font-size:.82rem}
+.ok{color:#17803d}.bad{color:#b42318}.muted{color:#777}
+pre{white-space:pre-wrap;background:#f7f7f7;padding:.3rem;margin:.1rem 0;font-size:.78rem;max-height:18rem;overflow:auto}
+dl.info{margin:0;display:grid;grid-template-columns:max-content 1fr;gap:0 .6rem;font-size:.8rem}
+dl.info dt{font-weight:600}dl.info dd{margin:0}
+.chips{display:flex;flex-wrap:wrap;gap:.15rem .3rem}.chip{font-size:.75rem;background:#f1f1f1;border-radius:3px;
+padding:0 .25rem;white-space:nowrap}.chip.changed{background:#fff3c4}
+body.focus>*:not(#log-section){display:none}body.focus .filters{display:none}
+.filters{position:sticky;top:0;background:#fff;padding:.4rem 0;border-bottom:1px solid #eee}
+"""
+
+SCRIPT = """
+function cpFilter(){
+  const v=id=>document.getElementById(id).value;
+  const planner=v('f-planner'),object=v('f-object'),task=v('f-task'),text=v('f-text').toLowerCase();
+  let shown=0;
+  document.querySelectorAll('details.episode').forEach(d=>{
+    const ok=(!planner||d.dataset.planner===planner)&&(!object||d.dataset.object===object)&&
+      (!task||d.dataset.task===task)&&(!text||d.dataset.key.toLowerCase().includes(text));
+    d.style.display=ok?'':'none'; if(ok) shown++;
+  });
+  document.getElementById('f-count').textContent=shown+' shown';
+}
+window.addEventListener('load',()=>{
+  let rendered=0;
+  document.querySelectorAll('figure.plot svg').forEach(s=>{
+    const b=s.getBoundingClientRect(); if(b.width>50&&b.height>50&&s.querySelectorAll('path,use,rect').length>5) rendered++;
+  });
+  document.body.dataset.figuresRendered=String(rendered);
+  document.body.dataset.episodes=String(document.querySelectorAll('details.episode').length);
+  cpFilter();
+  // report.html#episode=KEY opens that episode's log (links can point at one decision log)
+  const m=location.hash.match(/^#episode=(.+)$/);
+  if(m){const key=decodeURIComponent(m[1]);
+    document.querySelectorAll('details.episode').forEach(d=>{
+      if(d.dataset.key===key){d.open=true;document.body.dataset.opened=key;}else{d.style.display='none';}});
+    document.body.classList.add('focus');}
+});
+"""
+
+
+def esc(x: Any) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def inline_svg(path: Path) -> str:
+    """The ``<svg>`` element of a matplotlib SVG file (XML prolog and doctype dropped)."""
+    text = path.read_text(encoding="utf-8")
+    start = text.find("<svg")
+    return text[start:] if start >= 0 else ""
+
+
+def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -> str:
+    head = "".join(f"<th>{esc(title)}</th>" for _, title in columns)
+    body = []
+    for r in rows:
+        tds = []
+        for key, _ in columns:
+            v = r.get(key)
+            if isinstance(v, float):
+                tds.append(f'<td class="num">{v:.3g}</td>' if key == "p_value" else f'<td class="num">{v:.1f}</td>')
+            elif isinstance(v, int) and not isinstance(v, bool):
+                tds.append(f'<td class="num">{v}</td>')
+            else:
+                tds.append(f"<td>{'–' if v is None else esc(v)}</td>")
+        body.append("<tr>" + "".join(tds) + "</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _numbers(v: dict[str, Any], before: dict[str, Any] | None = None) -> str:
+    """A numeric mapping (a belief) as compact ``name value`` chips; changed values marked."""
+    chips = []
+    for k, x in v.items():
+        old = before.get(k) if before is not None else None
+        changed = old is not None and _is_number(old) and abs(float(old) - float(x)) > 1e-12
+        val = f"{float(old):.3g} → {float(x):.3g}" if changed and old is not None else f"{float(x):.3g}"
+        chips.append(f'<span class="chip{" changed" if changed else ""}">{esc(k)} <b>{val}</b></span>')
+    return f'<div class="chips">{"".join(chips)}</div>'
+
+
+def _render_value(v: Any, depth: int = 0) -> str:
+    if isinstance(v, dict):
+        if not v:
+            return '<span class="muted">{}</span>'
+        if all(_is_number(x) for x in v.values()):
+            return _numbers(v)
+        if depth >= 3:
+            return f"<pre>{esc(json.dumps(v, indent=1))}</pre>"
+        v = dict(v)
+        rows = []
+        if isinstance(v.get("belief_before"), dict) and isinstance(v.get("belief_after"), dict):
+            # the hybrid's belief update in one place: before → after for what changed
+            before, after = v.pop("belief_before"), v.pop("belief_after")
+            gone = [k for k in before if k not in after]
+            note = f'<div class="muted">acted on: {esc(", ".join(gone))}</div>' if gone else ""
+            rows.append(f"<dt>belief before → after</dt><dd>{_numbers(after, before)}{note}</dd>")
+        rows += [f"<dt>{esc(k)}</dt><dd>{_render_value(x, depth + 1)}</dd>" for k, x in v.items()]
+        return f'<dl class="info">{"".join(rows)}</dl>'
+    if isinstance(v, list):
+        text = json.dumps(v)
+        return f"<pre>{esc(text)}</pre>" if len(text) > 60 else f"<code>{esc(text)}</code>"
+    if isinstance(v, str) and (len(v) > 80 or "\n" in v):
+        return f"<pre>{esc(v)}</pre>"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return esc(v)
+
+
+def _episode(e: dict[str, Any]) -> str:
+    status = '<span class="ok">solved</span>' if e["terminal"] else '<span class="bad">not solved</span>'
+    fault = f" fault {e['fault']}" if e["fault"] else ""
+    tokens = e["prompt_tokens"] + e["completion_tokens"]
+    summary = (
+        f"{esc(e['object'])} · {esc(e['task'])}{esc(fault)} · run {e['run_index']} · <b>{esc(e['planner_label'])}</b>"
+        f" — reward {e['reward']} ({e['reward_pct']:.1f} %), {e['steps']} steps, {status}"
+        + (f", {tokens:,} tokens" if tokens else "")
+    )
+    steps = []
+    for s in e.get("trajectory") or []:
+        obs = '<span class="ok">success</span>' if s.get("observation") else '<span class="bad">failure</span>'
+        steps.append(
+            f"<tr><td class=num>{s.get('step')}</td><td>{esc(s.get('action'))}</td><td>{esc(s.get('kind'))}</td>"
+            f"<td>{obs}</td><td class=num>{s.get('reward')}</td><td>{_render_value(s.get('info') or {})}</td></tr>"
+        )
+    table = (
+        "<table><thead><tr><th>step</th><th>final action</th><th>kind</th><th>observation</th><th>reward</th>"
+        f"<th>decision log</th></tr></thead><tbody>{''.join(steps)}</tbody></table>"
+    )
+    settings = esc(json.dumps(e.get("planner_settings")))
+    meta = f'<p class="muted">seed {e["seed"]} · key {esc(e["episode_key"])} · settings {settings}</p>'
+    return (
+        f'<details class="episode" data-planner="{esc(e["planner_label"])}" data-object="{esc(e["object"])}" '
+        f'data-task="{esc(e["task"])}" data-key="{esc(e["episode_key"])}"><summary>{summary}</summary>{meta}{table}</details>'
+    )
+
+
+def _select(ident: str, label: str, values: Sequence[str]) -> str:
+    opts = "".join(f'<option value="{esc(v)}">{esc(v)}</option>' for v in values)
+    return f'<label>{esc(label)} <select id="{ident}" onchange="cpFilter()"><option value="">all</option>{opts}</select></label>'
+
+
+def render_page(
+    *,
+    title: str,
+    experiment: dict[str, Any],
+    provenance: dict[str, Any],
+    n_episodes: int,
+    figures: Sequence[tuple[str, Path]],
+    averages: Sequence[dict[str, Any]],
+    cells: Sequence[dict[str, Any]],
+    comparisons: Sequence[dict[str, Any]],
+    logged: Sequence[dict[str, Any]],
+    log_note: str,
+    planners: Sequence[str],
+) -> str:
+    figs = "".join(
+        f'<figure class="plot" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
+        for cap, p in figures
+    )
+    comp_cols = [("treatment", "treatment"), ("baseline", "baseline"), ("task", "task"), ("pairs", "pairs"),
+                 ("treatment_pct", "treatment %"), ("baseline_pct", "baseline %"), ("mean_diff_pp", "Δ (pp)"),
+                 ("diff_ci_low", "Δ 95 % CI low"), ("diff_ci_high", "Δ 95 % CI high"),
+                 ("relative_improvement_pct", "improvement %"), ("wins", "wins"), ("ties", "ties"),
+                 ("losses", "losses"), ("p_value", "p"), ("test", "test")]
+    avg_cols = [("task", "task"), ("planner", "planner"), ("objects", "objects"), ("reward_pct", "reward %"),
+                ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high")]
+    cell_cols = [("task", "task"), ("object", "object"), ("planner", "planner"), ("episodes", "episodes"),
+                 ("reward_pct", "reward %"), ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high"),
+                 ("basu_reward_pct", "Basu reward %"), ("success_rate", "solved share"), ("mean_steps", "steps"),
+                 ("llm_tokens_per_episode", "LLM tokens / episode")]
+    objects = object_order(sorted({e["object"] for e in logged}))
+    tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in logged)]
+    filters = (
+        '<div class="filters">' + _select("f-planner", "planner", planners) + " " + _select("f-object", "object", objects)
+        + " " + _select("f-task", "task", tasks)
+        + ' <label>key contains <input id="f-text" oninput="cpFilter()" size="18"></label> '
+        + '<span id="f-count" class="muted"></span></div>'
+    )
+    no_pair = "<p class='muted'>No treatment/baseline pair in this experiment.</p>"
+    comps = _table(comparisons, comp_cols) if comparisons else no_pair
+    prov = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in provenance.items())
+    cfg = esc(json.dumps(experiment, indent=2, sort_keys=True))
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{esc(title)}</title>
+<meta name="viewport" content="width=device-width, initial-scale=1"><style>{CSS}</style></head>
+<body>
+<h1>{esc(title)}</h1>
+<p>{n_episodes} stored episodes · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
+reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built from the results store only.</p>
+<h2 id="figures">Figures</h2>{figs}
+<h2 id="headline">Headline comparison (paired over matching object, task, fault and run)</h2>{comps}
+<p class="muted">Δ is the mean paired difference in percentage points with a percentile-bootstrap 95 % interval
+(10,000 resamples, fixed seed); the improvement is that of the mean over objects, relative to the baseline,
+as the paper reports it; p is a two-sided Wilcoxon signed-rank test.</p>
+<h2 id="averages">Average over objects</h2>{_table(averages, avg_cols)}
+<h2 id="cells">Per planner, object and task</h2>{_table(cells, cell_cols)}
+<section id="log-section"><h2 id="log">Decision log</h2><p class="muted">{esc(log_note)}</p>{filters}
+<div id="episodes">{"".join(_episode(e) for e in logged)}</div></section>
+<h2 id="provenance">Provenance</h2><table>{prov}</table>
+<details><summary>Experiment config</summary><pre>{cfg}</pre></details>
+<script>{SCRIPT}</script>
+</body></html>
+"""
+    return re.sub(r"[ \t]+\n", "\n", page)

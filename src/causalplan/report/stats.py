@@ -1,0 +1,183 @@
+"""Small statistics for the report, in numpy only (no scipy).
+
+- :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n.
+- :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference.
+- :func:`wilcoxon_signed_rank` — two-sided Wilcoxon signed-rank test of paired differences
+  (zeros dropped, average ranks for ties). Exact (conditional on the ranks, so valid with
+  ties) for up to :data:`EXACT_MAX_N` non-zero differences, else the normal approximation
+  with tie and continuity corrections.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+EXACT_MAX_N = 60
+
+
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the incomplete beta function (modified Lentz)."""
+    tiny = 1e-300
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 300):
+        m2 = 2 * m
+        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        h *= d * c
+        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-14:
+            break
+    return h
+
+
+def betainc(a: float, b: float, x: float) -> float:
+    """Regularized incomplete beta function I_x(a, b)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    ln = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    front = math.exp(ln)
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def t_cdf(t: float, df: float) -> float:
+    """P(T ≤ t) for Student's t with ``df`` degrees of freedom."""
+    tail = 0.5 * betainc(df / 2.0, 0.5, df / (df + t * t))
+    return 1.0 - tail if t >= 0 else tail
+
+
+def t_ppf(q: float, df: float) -> float:
+    """The q-quantile of Student's t (bisection on :func:`t_cdf`)."""
+    if not 0.0 < q < 1.0:
+        raise ValueError("q must be in (0, 1)")
+    if q < 0.5:
+        return -t_ppf(1.0 - q, df)
+    lo, hi = 0.0, 1.0
+    while t_cdf(hi, df) < q:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if t_cdf(mid, df) < q:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-12:
+            break
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class MeanCI:
+    n: int
+    mean: float
+    low: float
+    high: float
+    se: float
+
+    @property
+    def half_width(self) -> float:
+        return (self.high - self.low) / 2.0
+
+
+def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
+    """Mean and the t interval m ± t · s/√n (NaN bounds for fewer than two values)."""
+    x = np.asarray(values, dtype=float)
+    n = int(x.size)
+    if n == 0:
+        return MeanCI(0, math.nan, math.nan, math.nan, math.nan)
+    m = float(x.mean())
+    if n < 2:
+        return MeanCI(n, m, math.nan, math.nan, math.nan)
+    se = float(x.std(ddof=1)) / math.sqrt(n)
+    half = t_ppf(0.5 + level / 2.0, n - 1) * se
+    return MeanCI(n, m, m - half, m + half, se)
+
+
+def paired_bootstrap_ci(
+    diffs: Sequence[float], level: float = 0.95, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of mean(diffs), from a seeded generator."""
+    d = np.asarray(diffs, dtype=float)
+    if d.size < 2:
+        return (math.nan, math.nan)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, d.size, size=(resamples, d.size))
+    means = d[idx].mean(axis=1)
+    alpha = (1.0 - level) / 2.0
+    return (float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha)))
+
+
+def _ranks(a: np.ndarray) -> np.ndarray:
+    """Average ranks (1-based) with ties sharing the mean rank."""
+    order = np.argsort(a, kind="mergesort")
+    ranks = np.empty(a.size, dtype=float)
+    sorted_a = a[order]
+    i = 0
+    while i < a.size:
+        j = i
+        while j + 1 < a.size and sorted_a[j + 1] == sorted_a[i]:
+            j += 1
+        ranks[order[i : j + 1]] = (i + j) / 2.0 + 1.0
+        i = j + 1
+    return ranks
+
+
+@dataclass(frozen=True)
+class Wilcoxon:
+    n: int  # non-zero differences
+    w_plus: float
+    p_value: float
+    method: str  # exact | normal | none
+
+
+def wilcoxon_signed_rank(diffs: Sequence[float]) -> Wilcoxon:
+    """Two-sided Wilcoxon signed-rank test of H0: the differences are symmetric about 0."""
+    d = np.asarray(diffs, dtype=float)
+    d = d[np.abs(d) > 1e-12]
+    n = int(d.size)
+    if n == 0:
+        return Wilcoxon(0, 0.0, 1.0, "none")
+    ranks = _ranks(np.abs(d))
+    w_plus = float(ranks[d > 0].sum())
+    if n <= EXACT_MAX_N:
+        # Under H0 every sign is ± with probability 1/2: count the sums of 2·rank (integers).
+        doubled = np.rint(2 * ranks).astype(int)
+        total = int(doubled.sum())
+        counts = np.zeros(total + 1, dtype=float)
+        counts[0] = 1.0
+        for r in doubled:
+            counts[r:] = counts[r:] + counts[: total + 1 - r].copy()
+        probs = counts / counts.sum()
+        w2 = round(2 * w_plus)
+        mean2 = total / 2.0
+        dev = abs(w2 - mean2)
+        support = np.arange(total + 1)
+        p = float(probs[np.abs(support - mean2) >= dev - 1e-9].sum())
+        return Wilcoxon(n, w_plus, min(1.0, p), "exact")
+    mean = n * (n + 1) / 4.0
+    _, tie_counts = np.unique(np.abs(d), return_counts=True)
+    var = n * (n + 1) * (2 * n + 1) / 24.0 - float(((tie_counts**3) - tie_counts).sum()) / 48.0
+    if var <= 0:
+        return Wilcoxon(n, w_plus, 1.0, "normal")
+    z = (abs(w_plus - mean) - 0.5) / math.sqrt(var)
+    p = math.erfc(max(z, 0.0) / math.sqrt(2.0))
+    return Wilcoxon(n, w_plus, min(1.0, p), "normal")

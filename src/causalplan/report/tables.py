@@ -1,0 +1,255 @@
+"""Summaries of stored episodes: per-cell means with 95 % intervals and the paired headline.
+
+Reward % is the paper's reward as a percentage of the maximum (DESIGN §3). A cell is
+(planner, object, task); troubleshooting cells pool every fault location and run, as the
+paper averages over fault locations. The average over objects gives every object the same
+weight (Figs. 4 and 6); its interval is m ± 1.96 · √(Σ se²)/K over the K object means.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from causalplan.objects import CATALOGUE
+from causalplan.report.stats import MeanCI, mean_ci, paired_bootstrap_ci, wilcoxon_signed_rank
+
+TASK_ORDER = ("assembly", "troubleshooting")
+
+
+@dataclass(frozen=True)
+class CellSummary:
+    planner: str
+    object: str
+    task: str
+    reward: MeanCI  # reward % (paper)
+    basu_reward_pct: float
+    success: float  # share of episodes reaching the terminal state
+    steps: float
+    tokens: float  # LLM tokens per episode
+
+
+@dataclass(frozen=True)
+class AverageSummary:
+    planner: str
+    task: str
+    mean: float
+    low: float
+    high: float
+    objects: int
+
+
+@dataclass(frozen=True)
+class Comparison:
+    treatment: str
+    baseline: str
+    task: str  # a task, or "all"
+    pairs: int
+    treatment_mean: float
+    baseline_mean: float
+    diff_mean: float  # percentage points, mean of paired differences
+    diff_low: float
+    diff_high: float
+    relative_pct: float  # improvement of the object-averaged means over the baseline's, in %
+    wins: int
+    ties: int
+    losses: int
+    p_value: float
+    test: str
+
+
+def object_order(names: Sequence[str]) -> list[str]:
+    known = [o for o in CATALOGUE if o in names]
+    return known + sorted(set(names) - set(known))
+
+
+def summarize(episodes: Sequence[dict[str, Any]]) -> list[CellSummary]:
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+    for e in episodes:
+        groups[(e["planner_label"], e["object"], e["task"])].append(e)
+    out = []
+    for (planner, obj, task), rows in groups.items():
+        out.append(
+            CellSummary(
+                planner=planner,
+                object=obj,
+                task=task,
+                reward=mean_ci([r["reward_pct"] for r in rows]),
+                basu_reward_pct=float(np.mean([r["basu_reward_pct"] for r in rows])),
+                success=float(np.mean([bool(r["terminal"]) for r in rows])),
+                steps=float(np.mean([r["steps"] for r in rows])),
+                tokens=float(np.mean([r["prompt_tokens"] + r["completion_tokens"] for r in rows])),
+            )
+        )
+    return out
+
+
+def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
+    """Mean over objects of the per-object means, per planner and task."""
+    groups: dict[tuple[str, str], list[CellSummary]] = defaultdict(list)
+    for c in cells:
+        groups[(c.planner, c.task)].append(c)
+    out = []
+    for (planner, task), cs in groups.items():
+        m = float(np.mean([c.reward.mean for c in cs]))
+        ses = [c.reward.se for c in cs]
+        if any(math.isnan(s) for s in ses):
+            low = high = math.nan
+        else:
+            half = 1.96 * math.sqrt(sum(s * s for s in ses)) / len(cs)
+            low, high = m - half, m + half
+        out.append(AverageSummary(planner, task, m, low, high, len(cs)))
+    return out
+
+
+def default_comparisons(planners: Sequence[dict[str, Any]]) -> list[tuple[str, str]]:
+    """Pair each ``X+hcm`` planner with its ``X`` baseline (same other options when ambiguous)."""
+    ignore = {"alpha", "beta", "prior", "name"}
+    pairs = []
+    for p in planners:
+        if not p["name"].endswith("+hcm"):
+            continue
+        base = [q for q in planners if q["name"] == p["name"].removesuffix("+hcm")]
+        if len(base) > 1:
+            same = {k: v for k, v in p["options"].items() if k not in ignore}
+            base = [q for q in base if {k: v for k, v in q["options"].items() if k not in ignore} == same]
+        if len(base) == 1:
+            pairs.append((p["label"], base[0]["label"]))
+    return pairs
+
+
+def compare(
+    episodes: Sequence[dict[str, Any]], treatment: str, baseline: str, seed: int = 0
+) -> list[Comparison]:
+    """Paired comparison over matching episodes (same object, task, fault and run)."""
+    by_cell: dict[tuple[Any, ...], dict[str, float]] = defaultdict(dict)
+    for e in episodes:
+        if e["planner_label"] in (treatment, baseline):
+            by_cell[(e["object"], e["task"], e["fault"], e["run_index"])][e["planner_label"]] = e["reward_pct"]
+    paired = [(k, v[treatment], v[baseline]) for k, v in sorted(by_cell.items(), key=str) if len(v) == 2]
+    tasks = [t for t in TASK_ORDER if any(k[1] == t for k, _, _ in paired)]
+    out = []
+    for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
+        rows = [(k, a, b) for k, a, b in paired if task in ("all", k[1])]
+        if not rows:
+            continue
+        diffs = [a - b for _, a, b in rows]
+        low, high = paired_bootstrap_ci(diffs, seed=seed)
+        test = wilcoxon_signed_rank(diffs)
+        # the paper's "improvement over the baseline": of the means over objects
+        per_obj: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
+        for k, a, b in rows:
+            per_obj[(k[0], k[1])].append((a, b))
+        t_mean = float(np.mean([np.mean([a for a, _ in v]) for v in per_obj.values()]))
+        b_mean = float(np.mean([np.mean([b for _, b in v]) for v in per_obj.values()]))
+        rel = 100.0 * (t_mean - b_mean) / abs(b_mean) if abs(b_mean) > 1e-12 else math.nan
+        out.append(
+            Comparison(
+                treatment, baseline, task, len(rows), t_mean, b_mean, float(np.mean(diffs)), low, high, rel,
+                sum(d > 1e-12 for d in diffs), sum(abs(d) <= 1e-12 for d in diffs), sum(d < -1e-12 for d in diffs),
+                test.p_value, f"Wilcoxon signed-rank ({test.method})",
+            )
+        )
+    return out
+
+
+# ----- writing ----------------------------------------------------------------------------
+def _fmt(x: float, digits: int = 1) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def cell_rows(cells: Sequence[CellSummary], planners: Sequence[str]) -> list[dict[str, Any]]:
+    order = {p: i for i, p in enumerate(planners)}
+    objs = {o: i for i, o in enumerate(object_order([c.object for c in cells]))}
+    ordered = sorted(cells, key=lambda c: (TASK_ORDER.index(c.task) if c.task in TASK_ORDER else 9,
+                                           objs[c.object], order.get(c.planner, 99), c.planner))
+    return [
+        {
+            "task": c.task,
+            "object": c.object,
+            "planner": c.planner,
+            "episodes": c.reward.n,
+            "reward_pct": round(c.reward.mean, 3),
+            "ci_low": None if math.isnan(c.reward.low) else round(c.reward.low, 3),
+            "ci_high": None if math.isnan(c.reward.high) else round(c.reward.high, 3),
+            "basu_reward_pct": round(c.basu_reward_pct, 3),
+            "success_rate": round(c.success, 4),
+            "mean_steps": round(c.steps, 3),
+            "llm_tokens_per_episode": round(c.tokens, 1),
+        }
+        for c in ordered
+    ]
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        if not rows:
+            return
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def cells_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    body = [
+        [r["task"], r["object"], r["planner"], r["episodes"], _fmt(r["reward_pct"]),
+         "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]",
+         _fmt(r["basu_reward_pct"]), _fmt(100 * r["success_rate"], 0), _fmt(r["mean_steps"])]
+        for r in rows
+    ]
+    return markdown_table(
+        ["task", "object", "planner", "episodes", "reward %", "95 % CI", "Basu reward %", "solved %", "steps"], body
+    )
+
+
+def average_rows(avgs: Sequence[AverageSummary], planners: Sequence[str]) -> list[dict[str, Any]]:
+    order = {p: i for i, p in enumerate(planners)}
+    ordered = sorted(avgs, key=lambda a: (TASK_ORDER.index(a.task) if a.task in TASK_ORDER else 9,
+                                          order.get(a.planner, 99)))
+    return [
+        {"task": a.task, "planner": a.planner, "objects": a.objects, "reward_pct": round(a.mean, 3),
+         "ci_low": None if math.isnan(a.low) else round(a.low, 3),
+         "ci_high": None if math.isnan(a.high) else round(a.high, 3)}
+        for a in ordered
+    ]
+
+
+def comparison_rows(comps: Sequence[Comparison]) -> list[dict[str, Any]]:
+    return [
+        {"treatment": c.treatment, "baseline": c.baseline, "task": c.task, "pairs": c.pairs,
+         "treatment_pct": round(c.treatment_mean, 3), "baseline_pct": round(c.baseline_mean, 3),
+         "mean_diff_pp": round(c.diff_mean, 3),
+         "diff_ci_low": None if math.isnan(c.diff_low) else round(c.diff_low, 3),
+         "diff_ci_high": None if math.isnan(c.diff_high) else round(c.diff_high, 3),
+         "relative_improvement_pct": None if math.isnan(c.relative_pct) else round(c.relative_pct, 2),
+         "wins": c.wins, "ties": c.ties, "losses": c.losses, "p_value": c.p_value, "test": c.test}
+        for c in comps
+    ]
+
+
+def comparisons_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    body = [
+        [f"{r['treatment']} vs {r['baseline']}", r["task"], r["pairs"], _fmt(r["treatment_pct"]),
+         _fmt(r["baseline_pct"]), _fmt(r["mean_diff_pp"]),
+         "–" if r["diff_ci_low"] is None else f"[{r['diff_ci_low']:.1f}, {r['diff_ci_high']:.1f}]",
+         "–" if r["relative_improvement_pct"] is None else f"{r['relative_improvement_pct']:+.1f} %",
+         f"{r['wins']}/{r['ties']}/{r['losses']}", f"{r['p_value']:.3g}"]
+        for r in rows
+    ]
+    return markdown_table(
+        ["comparison", "task", "pairs", "treatment %", "baseline %", "Δ (pp)", "95 % CI of Δ (bootstrap)",
+         "improvement", "wins/ties/losses", "p (Wilcoxon)"], body
+    )

@@ -1,0 +1,66 @@
+"""Helpers for the experiment tests: small configs and store snapshots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from causalplan.experiments import VOLATILE_COLUMNS, Store
+
+REFERENCE_PLANNERS: list[dict[str, Any]] = [
+    {"name": "greedy", "label": "greedy+hcm"},
+    {"name": "greedy", "label": "greedy", "options": {"prior": "none"}},
+    {"name": "random"},
+    {"name": "oracle"},
+]
+
+
+def write_config(path: Path, **fields: Any) -> Path:
+    raw: dict[str, Any] = {
+        "name": "t",
+        "objects": ["wall_lamp", "flashlight"],
+        "tasks": ["assembly", "troubleshooting"],
+        "planners": REFERENCE_PLANNERS,
+        "runs": 2,
+        "seed": 11,
+    }
+    raw.update(fields)
+    path.write_text(yaml.safe_dump(raw, sort_keys=False), encoding="utf-8")
+    return path
+
+
+#: Entries of an LLM call's log that depend on timing or on what the worker ran before (KV cache).
+VOLATILE_LLM_KEYS = ("latency_s", "cache_hit", "cached_prompt_tokens")
+
+
+def _scrub(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _scrub(v) for k, v in value.items() if k not in VOLATILE_LLM_KEYS}
+    if isinstance(value, list):
+        return [_scrub(v) for v in value]
+    return value
+
+
+def snapshot(store: str | Path, experiment: str | None = None) -> list[dict[str, Any]]:
+    """Every stored episode without what differs between runs (timing, provenance, LLM latency)."""
+    st = Store(store, migrate=False)
+    try:
+        rows = st.episodes(experiment)
+    finally:
+        st.close()
+    return [{k: _scrub(v) for k, v in r.items() if k not in VOLATILE_COLUMNS} for r in rows]
+
+
+def first_difference(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> str:
+    """A short description of where two snapshots differ (for assertion messages)."""
+    keys_a, keys_b = [r["episode_key"] for r in a], [r["episode_key"] for r in b]
+    if keys_a != keys_b:
+        return f"episode keys differ: only in first {sorted(set(keys_a) - set(keys_b))[:5]}, " \
+               f"only in second {sorted(set(keys_b) - set(keys_a))[:5]}"
+    for ra, rb in zip(a, b, strict=True):
+        if ra != rb:
+            fields = {k: (ra.get(k), rb.get(k)) for k in ra if ra.get(k) != rb.get(k)}
+            return f"{ra['episode_key']}: {str(fields)[:1500]}"
+    return "no difference"

@@ -1,0 +1,84 @@
+"""The store does not depend on the executor: in-process, process pool, threads and Ray agree."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from experiment_helpers import REFERENCE_PLANNERS, first_difference, snapshot, write_config
+
+from causalplan.experiments import load_config, run_experiment
+
+
+def _grid(tmp_path: Path, **fields: object) -> Path:
+    planners = [*REFERENCE_PLANNERS, {"name": "greedy", "label": "greedy (threads)", "concurrency": "thread"}]
+    return write_config(tmp_path / "grid.yaml", objects=["wall_lamp", "desk_lamp"], planners=planners, **fields)
+
+
+def test_local_executors_agree(tmp_path: Path) -> None:
+    config = _grid(tmp_path, runs=2)
+    a = run_experiment(load_config(config), tmp_path / "inline.sqlite", workers=1, progress=False)
+    b = run_experiment(load_config(config), tmp_path / "pool.sqlite", workers=2, llm_concurrency=3, progress=False)
+    assert a.played == b.played == a.total
+    rows, pool = snapshot(tmp_path / "inline.sqlite"), snapshot(tmp_path / "pool.sqlite")
+    assert rows == pool, first_difference(rows, pool)
+    # thread-run greedy plays exactly what process-run greedy plays (same cell seed, same planner)
+    by_key = {r["episode_key"]: r for r in rows}
+    for key, r in by_key.items():
+        if r["planner_label"] == "greedy (threads)":
+            assert r["trajectory"] == by_key[key.replace("greedy (threads)", "greedy+hcm")]["trajectory"]
+
+
+def test_an_episode_error_stops_the_run_and_keeps_what_finished(tmp_path: Path) -> None:
+    from causalplan.experiments import EpisodeError, Store
+    from causalplan.experiments import executors as ex
+
+    config = write_config(tmp_path / "c.yaml", runs=1)  # in-process only: a deterministic order
+    calls = {"n": 0}
+    real = ex.play_episode
+
+    def flaky(spec):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 7:
+            raise RuntimeError("backend exploded")
+        return real(spec)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ex, "play_episode", flaky)
+        with pytest.raises(EpisodeError, match="backend exploded"):
+            run_experiment(load_config(config), tmp_path / "s.sqlite", workers=1, progress=False)
+    assert Store(tmp_path / "s.sqlite").count() == 6
+    rest = run_experiment(load_config(config), tmp_path / "s.sqlite", workers=1, progress=False)
+    assert rest.skipped == 6 and rest.played == rest.total - 6
+
+
+@pytest.mark.slow
+def test_ray_executor_matches_local(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray", reason="the Ray executor test needs ray (pip install 'causalplan[ray]')")
+    config = _grid(tmp_path, runs=1)
+    run_experiment(load_config(config), tmp_path / "local.sqlite", workers=2, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    try:
+        summary = run_experiment(load_config(config), tmp_path / "ray.sqlite", executor="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert summary.played == summary.total
+    a, b = snapshot(tmp_path / "ray.sqlite"), snapshot(tmp_path / "local.sqlite")
+    assert a == b, first_difference(a, b)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_every_episode_comes_back_even_when_all_in_flight_finish_together(tmp_path: Path, workers: int) -> None:
+    from dataclasses import replace
+
+    from causalplan.experiments import LocalExecutor, expand
+
+    specs = expand(load_config(write_config(tmp_path / "c.yaml", runs=4)))
+    # half on threads, half on processes (or inline): many tiny episodes finish in the same instant
+    mixed = [replace(s, concurrency="thread") if i % 2 else s for i, s in enumerate(specs)]
+    ex = LocalExecutor(workers=workers, llm_concurrency=2)
+    try:
+        keys = [spec.key for spec, _ in ex.run(mixed)]
+    finally:
+        ex.close()
+    assert sorted(keys) == sorted(s.key for s in specs)

@@ -1,0 +1,79 @@
+"""The report's statistics against known values and brute force."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from causalplan.report.stats import (
+    betainc,
+    mean_ci,
+    paired_bootstrap_ci,
+    t_cdf,
+    t_ppf,
+    wilcoxon_signed_rank,
+)
+
+
+@pytest.mark.parametrize(("df", "expected"), [(1, 12.7062), (2, 4.3027), (9, 2.2622), (30, 2.0423), (1e6, 1.9600)])
+def test_t_quantiles(df: float, expected: float) -> None:
+    assert t_ppf(0.975, df) == pytest.approx(expected, abs=1e-4)
+    assert t_cdf(t_ppf(0.9, df), df) == pytest.approx(0.9, abs=1e-9)
+
+
+def test_betainc_symmetry() -> None:
+    for a, b, x in [(0.5, 0.5, 0.3), (2.0, 5.0, 0.2), (10.0, 0.5, 0.9)]:
+        assert betainc(a, b, x) == pytest.approx(1 - betainc(b, a, 1 - x), abs=1e-12)
+
+
+def test_mean_ci() -> None:
+    ci = mean_ci([1.0, 2.0, 3.0, 4.0])
+    assert ci.mean == 2.5
+    assert ci.half_width == pytest.approx(3.1824 * math.sqrt(5 / 3) / 2, abs=1e-3)
+    assert math.isnan(mean_ci([5.0]).low) and mean_ci([5.0]).mean == 5.0
+    same = mean_ci([7.0, 7.0, 7.0])
+    assert same.low == same.high == 7.0
+
+
+def _brute_force_p(diffs: list[float]) -> float:
+    """Two-sided p by enumerating every sign pattern of the ranked |differences|."""
+    d = np.array([x for x in diffs if x != 0])
+    absd = np.abs(d)
+    ranks = np.array([np.mean(np.where(np.sort(absd) == v)[0] + 1) for v in absd])
+    w = ranks[d > 0].sum()
+    mean = ranks.sum() / 2
+    patterns = itertools.product([0, 1], repeat=len(d))
+    hits = sum(1 for signs in patterns if abs((ranks * np.array(signs)).sum() - mean) >= abs(w - mean) - 1e-9)
+    return hits / 2 ** len(d)
+
+
+@pytest.mark.parametrize(
+    "diffs",
+    [[1, 2, 3, 4, 5], [1, -2, 3, 4, 5, 6, 7, 8, 9, 10], [5, 5, -5, 10, 10, 0, -2, 3, 3, 3, 8], [-1, -1, -1, 2]],
+)
+def test_wilcoxon_exact_matches_enumeration(diffs: list[float]) -> None:
+    res = wilcoxon_signed_rank(diffs)
+    assert res.method == "exact"
+    assert res.p_value == pytest.approx(_brute_force_p(diffs), abs=1e-12)
+
+
+def test_wilcoxon_known_values_and_normal_branch() -> None:
+    assert wilcoxon_signed_rank([1, 2, 3, 4, 5]).p_value == pytest.approx(0.0625)
+    assert wilcoxon_signed_rank([0, 0]).p_value == 1.0
+    rng = np.random.default_rng(0)
+    d = rng.normal(0.0, 1.0, 60)
+    exact = wilcoxon_signed_rank(d).p_value
+    normal = wilcoxon_signed_rank(np.concatenate([d, [0.0001]])).p_value  # 61 values: normal approximation
+    assert wilcoxon_signed_rank(np.concatenate([d, [0.0001]])).method == "normal"
+    assert normal == pytest.approx(exact, abs=0.03)
+
+
+def test_bootstrap_is_seeded_and_covers_the_mean() -> None:
+    d = [1.0, 2.0, 3.0, 4.0, 10.0]
+    assert paired_bootstrap_ci(d, seed=1) == paired_bootstrap_ci(d, seed=1)
+    low, high = paired_bootstrap_ci(d)
+    assert low < np.mean(d) < high
+    assert all(math.isnan(x) for x in paired_bootstrap_ci([1.0]))
