@@ -1,0 +1,285 @@
+"""POMCP planners (Silver & Veness, 2010) as Basu et al. (2025) used them: ``pomcp`` and ``pomcp+hcm``.
+
+Belief. The root belief is a set of particles, each a full hidden state: for every
+attribute a bit "present" (a true connection / a fault; a particle may hold several or
+none). At the start there are as many particles as simulations per step, sampled attribute
+by attribute from the prior
+
+    P(present(att)) = α if att ∈ HCM else 1 − α      (``pomcp+hcm``, α = 0.9)
+    P(present(att)) = 0.5                             (``pomcp``)
+
+Search. ``simulations`` simulations per real step with UCB1 (exploration constant c = 1),
+one node expansion per simulation, uniform rollouts over untried actions, no discount, the
+Basu et al. step reward (−1 a step, −10 a repeat, +A on termination) — see
+:mod:`._kernel`. The real action is the root action of highest mean return.
+
+Update. After the real action a and observation o the new root belief is the particles
+stored at the (a, o) child plus ``transforms`` (default simulations / 16) local moves of
+old root particles.
+
+Modes
+    ``faithful`` (default) reproduces the authors' C++: flip transforms, kept if they
+    agree with every successful observation. For troubleshooting their code's search
+    observes only whether a step ended the episode (so a particle with several faults
+    does not see one of them fixed, and no observation before the end is a success: no
+    transform is rejected); for assembly it observes success. One published version of
+    their assembly code checks failures too (``check="all"``); checking successes only
+    (DESIGN §5a) matches their assembly numbers a little better.
+    ``corrected``: the search observes success for both tasks, transforms redraw one
+    untried attribute from the prior and are checked against every observation.
+
+``observation`` and ``check`` override the mode's choice ("auto" keeps it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from causalplan.errors import ConfigError
+from causalplan.objects.attribute import Task
+from causalplan.planners.base import Decision
+from causalplan.planners.pomcp import _kernel
+from causalplan.pomdp.problem import Problem, StepOutcome
+from causalplan.pomdp.trajectory import Step
+
+Mode = Literal["faithful", "corrected"]
+Prior = Literal["hcm", "none"]
+Observation = Literal["auto", "present", "terminal"]
+Check = Literal["auto", "successes", "all"]
+
+MODES = ("faithful", "corrected")
+SEED_BOUND = 2**32  # numba seeds its Mersenne Twister with a 32-bit integer
+
+
+def prior_probabilities(problem: Problem, prior: str, alpha: float) -> np.ndarray:
+    """P(present(att)) for every attribute in ``problem.attributes`` order."""
+    if prior == "none":
+        return np.full(problem.n_actions, 0.5)
+    if prior != "hcm":
+        raise ConfigError(f"unknown prior {prior!r}; use 'hcm' or 'none'")
+    hcm = problem.hcm_attributes()
+    return np.array([alpha if a in hcm else 1.0 - alpha for a in problem.attributes])
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """The per-task choices a mode makes (see the module docstring)."""
+
+    observation: str  # present | terminal
+    check: str  # successes | all
+    transform: str  # flip | prior
+
+
+def resolve(mode: str, task: Task, observation: str = "auto", check: str = "auto") -> Resolved:
+    if mode == "faithful":
+        obs = "terminal" if task is Task.TROUBLESHOOTING else "present"
+        chk = "successes"
+        kind = "flip"
+    else:
+        obs, chk, kind = "present", "all", "prior"
+    return Resolved(
+        observation=obs if observation == "auto" else observation,
+        check=chk if check == "auto" else check,
+        transform=kind,
+    )
+
+
+class POMCPPolicy:
+    """One episode of POMCP: the root particles, the tree buffers, the observations so far."""
+
+    def __init__(self, planner: POMCPPlanner, problem: Problem, rng: np.random.Generator):
+        self.planner = planner
+        self.problem = problem
+        self.rng = rng
+        self.resolved = resolve(planner.mode, problem.task, planner.observation, planner.check)
+        self.obs_mode = _kernel.OBS_TERMINAL if self.resolved.observation == "terminal" else _kernel.OBS_PRESENT
+        a = problem.n_actions
+        sims = planner.simulations
+        self.prior = prior_probabilities(problem, planner.prior, planner.alpha)
+        n_start = planner.start_particles or sims
+        self.particles = _kernel.sample_prior(self.prior, n_start, self._seed())
+        self.n_particles = n_start
+        self.visited = np.zeros(a, dtype=np.uint8)
+        self.success = np.zeros(a, dtype=np.uint8)
+        self.failure = np.zeros(a, dtype=np.uint8)
+        nodes = sims + 2
+        self.n_count = np.zeros(nodes, dtype=np.int64)
+        self.q_count = np.zeros(nodes * a, dtype=np.int32)
+        self.q_total = np.zeros(nodes * a, dtype=np.float64)
+        self.child = np.full(nodes * a * 2, -1, dtype=np.int32)
+        self.d1_node = np.zeros(sims, dtype=np.int64)
+        self.d1_states = np.zeros((sims, a), dtype=np.uint8)
+        self.n_d1 = 0
+        self.searched = False
+        self.out_of_particles = False
+        self.last_transforms = 0
+        self.last_from_tree = 0
+
+    def _seed(self) -> int:
+        return int(self.rng.integers(SEED_BOUND))
+
+    # ----- Policy protocol --------------------------------------------------------
+    def decide(self, history: Sequence[Step]) -> Decision:
+        p = self.problem
+        if self.out_of_particles:  # as their experiment loop: finish with uniform untried actions
+            untried = np.flatnonzero(self.visited == 0)
+            a = int(untried[int(self.rng.integers(len(untried)))])
+            self.searched = False
+            return Decision(p.action_for(p.attributes[a]), {"particles": 0, "random": True})
+        best, n_nodes, n_d1 = _kernel.search(
+            self.particles,
+            self.n_particles,
+            self.visited,
+            self.planner.simulations,
+            self.planner.exploration,
+            self.planner.horizon,
+            self.planner.expand_count,
+            self.obs_mode,
+            self._seed(),
+            self.n_count,
+            self.q_count,
+            self.q_total,
+            self.child,
+            self.d1_node,
+            self.d1_states,
+        )
+        self.n_d1 = int(n_d1)
+        self.searched = True
+        n = int(self.q_count[best])
+        info = {
+            "value": round(float(self.q_total[best] / n), 4) if n else 0.0,
+            "visits": n,
+            "particles": int(self.n_particles),
+            "nodes": int(n_nodes),
+        }
+        return Decision(p.action_for(p.attributes[int(best)]), info)
+
+    def observe(self, decision: Decision, outcome: StepOutcome) -> None:
+        attr = decision.action.attribute
+        if attr is None or attr not in self.problem.attribute_index or outcome.kind != "new":
+            return  # a wasted step leaves the belief unchanged (POMCP never takes one)
+        a = self.problem.attribute_index[attr]
+        if outcome.done:
+            self.visited[a] = 1
+            return
+        if self.resolved.observation == "terminal":
+            o = 1 if outcome.terminal else 0
+        else:
+            o = 1 if outcome.observation else 0
+        if outcome.observation:
+            self.success[a] = 1
+        else:
+            self.failure[a] = 1
+        if self.out_of_particles or not self.searched:
+            self.visited[a] = 1
+            return
+        child_node = int(self.child[a * 2 + o])
+        n_t = self.planner.n_transforms
+        out = np.empty((self.n_d1 + n_t, self.problem.n_actions), dtype=np.uint8)
+        # the search's observations: in "terminal" mode none is a success before the end
+        success = self.success if self.obs_mode == _kernel.OBS_PRESENT else np.zeros_like(self.success)
+        kind = _kernel.TRANSFORM_FLIP if self.resolved.transform == "flip" else _kernel.TRANSFORM_PRIOR
+        n, from_tree, added = _kernel.update(
+            self.particles,
+            self.n_particles,
+            self.visited,
+            a,
+            o,
+            child_node,
+            self.d1_node,
+            self.d1_states,
+            self.n_d1,
+            n_t,
+            n_t * self.planner.transform_attempts,
+            kind,
+            self.prior,
+            success,
+            self.failure,
+            self.resolved.check == "all",
+            self._seed(),
+            out,
+        )
+        self.visited[a] = 1
+        self.last_from_tree, self.last_transforms = int(from_tree), int(added)
+        if n == 0:
+            self.out_of_particles = True
+            self.n_particles = 0
+            return
+        self.particles = out
+        self.n_particles = int(n)
+
+
+@dataclass
+class POMCPPlanner:
+    """POMCP with the uninformative (``prior="none"``) or the HCM prior (``prior="hcm"``).
+
+    Not frozen: the :class:`~causalplan.planners.base.Planner` protocol declares ``name`` as
+    a settable attribute, which a frozen dataclass does not satisfy for type checkers.
+    """
+
+    prior: Prior = "none"
+    alpha: float = 0.9
+    simulations: int = 16384
+    exploration: float = 1.0
+    transforms: int | None = None  # default: simulations // 16
+    transform_attempts: int = 1000
+    horizon: int = 1000
+    expand_count: int = 1
+    start_particles: int | None = None  # default: simulations
+    mode: Mode = "faithful"
+    observation: Observation = "auto"
+    check: Check = "auto"
+    name: str = "pomcp"
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"unknown POMCP mode {self.mode!r}; use 'faithful' or 'corrected'")
+        if self.prior not in ("hcm", "none"):
+            raise ConfigError(f"unknown prior {self.prior!r}; use 'hcm' or 'none'")
+        if self.observation not in ("auto", "present", "terminal"):
+            raise ConfigError(f"unknown observation {self.observation!r}; use 'auto', 'present' or 'terminal'")
+        if self.check not in ("auto", "successes", "all"):
+            raise ConfigError(f"unknown check {self.check!r}; use 'auto', 'successes' or 'all'")
+        if self.simulations < 1:
+            raise ConfigError(f"simulations must be at least 1, got {self.simulations}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ConfigError(f"alpha must be in [0, 1], got {self.alpha}")
+
+    @property
+    def n_transforms(self) -> int:
+        return self.transforms if self.transforms is not None else max(1, self.simulations // 16)
+
+    def start(self, problem: Problem, rng: np.random.Generator) -> POMCPPolicy:
+        return POMCPPolicy(self, problem, rng)
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            "prior": self.prior,
+            "alpha": self.alpha,
+            "simulations": self.simulations,
+            "exploration": self.exploration,
+            "transforms": self.n_transforms,
+            "transform_attempts": self.transform_attempts,
+            "horizon": self.horizon,
+            "expand_count": self.expand_count,
+            "start_particles": self.start_particles or self.simulations,
+            "mode": self.mode,
+            "observation": self.observation,
+            "check": self.check,
+        }
+
+
+def pomcp_planner(**options: Any) -> POMCPPlanner:
+    """``pomcp``: the uninformative prior, 0.5 for every attribute."""
+    options.setdefault("name", "pomcp")
+    return POMCPPlanner(prior="none", **options)
+
+
+def pomcp_hcm_planner(**options: Any) -> POMCPPlanner:
+    """``pomcp+hcm``: the α prior from ``problem.causal_model`` (α = 0.9 by default)."""
+    options.setdefault("name", "pomcp+hcm")
+    return POMCPPlanner(prior="hcm", **options)
