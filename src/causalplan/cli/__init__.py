@@ -3,7 +3,8 @@
 from causalplan.cli import objects_cmd as _objects_cmd  # noqa: F401  (registers commands)
 from causalplan.cli import run_cmd as _run_cmd  # noqa: F401
 from causalplan.cli.app import app
+from causalplan.cli.experiment_cmd import register as _register_experiment
+
+_register_experiment(app)
 
 __all__ = ["app"]
-from causalplan.cli.experiment_cmd import register as _register_experiment
-_register_experiment(app)

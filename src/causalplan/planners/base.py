@@ -39,8 +39,10 @@ class Policy(Protocol):
 
 @runtime_checkable
 class Planner(Protocol):
-    #: The name under which results are stored (``greedy``, ``llm+hcm``...).
-    name: str
+    @property
+    def name(self) -> str:
+        """The name under which results are stored (``greedy``, ``llm+hcm``...)."""
+        ...
 
     def start(self, problem: Problem, rng: np.random.Generator) -> Policy:
         """A fresh policy for one episode; all its randomness comes from ``rng``."""
