@@ -41,6 +41,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from causalplan._yaml import read_yaml_mapping
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.objects import CATALOGUE, ObjectModel, Task, load_object
 from causalplan.planners.registry import PLANNERS, make_planner
@@ -225,16 +226,7 @@ def load_config(config: str | Path, *, skip_unavailable: bool = False) -> Experi
     if not path.exists() and "/" not in text and not text.endswith((".yaml", ".yml")):
         path = preset_path(text)
     source = str(path)
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{source}: cannot read the config ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f"line {mark.line + 1}" if mark is not None else "YAML"
-        raise ConfigError(f"{source}: {at}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{source}: the config must be a YAML mapping with objects, tasks and planners")
+    raw = read_yaml_mapping(path, ConfigError, "objects, tasks and planners")
     raw.setdefault("name", path.stem)
     return validate_config(raw, source=source, base_dir=path.parent, skip_unavailable=skip_unavailable)
 

@@ -6,9 +6,9 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-import yaml
 from pydantic import ValidationError
 
+from causalplan._yaml import read_yaml_mapping
 from causalplan.errors import ObjectFileError, UnknownObjectError
 from causalplan.objects.object_model import EXPERT, ObjectModel, build_object
 from causalplan.objects.spec import ObjectFile
@@ -30,16 +30,7 @@ def load_object_file(path: str | Path) -> ObjectModel:
     """Read and validate one object file; errors name the file and the entry."""
     path = Path(path)
     source = str(path)
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ObjectFileError(f"{source}: cannot read the file ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f"line {mark.line + 1}" if mark is not None else "YAML"
-        raise ObjectFileError(f"{source}: {at}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    if not isinstance(raw, dict):
-        raise ObjectFileError(f"{source}: the file must be a YAML mapping with name, parts, assembly, troubleshooting")
+    raw = read_yaml_mapping(path, ObjectFileError, "name, parts, assembly, troubleshooting")
     try:
         spec = ObjectFile.model_validate(raw)
     except ValidationError as exc:
