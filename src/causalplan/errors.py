@@ -6,6 +6,8 @@ them on one line and exits with status 2.
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 
 class CausalplanError(Exception):
     """Root of the errors causalplan raises for bad input or a failed backend."""
@@ -41,3 +43,9 @@ class BackendError(CausalplanError):
 
 class TransientBackendError(CausalplanError):
     """A backend failure that a retry may fix (rate limit, server error, timeout, lost connection)."""
+
+
+def check_choice(what: str, value: object, choices: Collection[str]) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is one of ``choices`` (names the option and the choices)."""
+    if value not in choices:
+        raise ConfigError(f"unknown {what} {value!r}; use one of {', '.join(map(str, choices))}")

@@ -30,7 +30,9 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
 
 def resolve_causal_model(obj: ObjectModel, task: Task, spec: str) -> CausalModel:
     """An attached model by name, or ``FILE[:LINE]`` in the basu2025 line format."""
-    path, _, line = spec.rpartition(":") if ":" in spec and not Path(spec).exists() else (spec, "", "")
+    path, line = spec, ""
+    if not Path(spec).exists() and ":" in spec:
+        path, _, line = spec.rpartition(":")
     if Path(path).exists():
         models = read_causal_models(path, obj, task)
         if not line:

@@ -14,8 +14,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from causalplan.errors import ConfigError
-from causalplan.planners.base import Decision
+from causalplan.errors import check_choice
+from causalplan.planners.base import PRIORS, Decision
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.trajectory import Step
@@ -25,11 +25,10 @@ Prior = Literal["hcm", "none"]
 
 def initial_belief(problem: Problem, prior: str, alpha: float) -> FactoredBelief:
     """B_0: the HCM prior (α / 1 - α) or the uninformative one (0.5)."""
+    check_choice("prior", prior, PRIORS)
     if prior == "hcm":
         return FactoredBelief.from_hcm(problem.attributes, problem.hcm_attributes(), alpha)
-    if prior == "none":
-        return FactoredBelief.uninformative(problem.attributes)
-    raise ConfigError(f"unknown prior {prior!r}; use 'hcm' or 'none'")
+    return FactoredBelief.uninformative(problem.attributes)
 
 
 class GreedyPolicy:
@@ -55,10 +54,8 @@ class GreedyPlanner:
     name: str = "greedy"
 
     def __post_init__(self) -> None:
-        if self.tie_break not in TIE_BREAKERS:
-            raise ConfigError(f"unknown tie_break {self.tie_break!r}; use one of {', '.join(TIE_BREAKERS)}")
-        if self.prior not in ("hcm", "none"):
-            raise ConfigError(f"unknown prior {self.prior!r}; use 'hcm' or 'none'")
+        check_choice("tie_break", self.tie_break, TIE_BREAKERS)
+        check_choice("prior", self.prior, PRIORS)
 
     def start(self, problem: Problem, rng: np.random.Generator) -> GreedyPolicy:
         return GreedyPolicy(problem, initial_belief(problem, self.prior, self.alpha), rng, self.tie_break)

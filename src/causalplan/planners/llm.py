@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, check_choice
 from causalplan.llm.backend import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
 from causalplan.llm.parsing import REASONING_MAX_CHARS, ParsedAnswer, answer_schema, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
@@ -128,8 +128,7 @@ class LLMPlannerBase:
             raise ConfigError(f"beta must be in [0, 1], got {beta}")
         if not 0.0 <= alpha <= 1.0:
             raise ConfigError(f"alpha must be in [0, 1], got {alpha}")
-        if tie_break not in TIE_BREAKERS:
-            raise ConfigError(f"unknown tie_break {tie_break!r}; use one of {', '.join(TIE_BREAKERS)}")
+        check_choice("tie_break", tie_break, TIE_BREAKERS)
         self.beta: float | str = beta if beta == LOGPROBS else float(beta)
         self.alpha = float(alpha)
         self.temperature = temperature

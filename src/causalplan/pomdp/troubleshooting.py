@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from causalplan.errors import FaultError
+from causalplan.errors import FaultError, UnknownPartError
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import EXPERT, ObjectModel
@@ -44,19 +44,14 @@ def troubleshooting_problem(
     obj: ObjectModel, fault: Attribute | str, causal_model: CausalModel | str = EXPERT
 ) -> TroubleshootingProblem:
     """The troubleshooting POMDP of ``obj`` with ``fault`` (an attribute or its label) as the true cause."""
-    if isinstance(fault, str):
-        try:
-            fault = obj.parse_attribute(fault)
-        except Exception:
-            fault_attr = None
-        else:
-            fault_attr = fault
-    else:
-        fault_attr = fault
-    if fault_attr not in obj.faults:
+    label = fault if isinstance(fault, str) else fault.label
+    try:
+        fault_attr = obj.parse_attribute(fault) if isinstance(fault, str) else fault
+    except UnknownPartError:
+        fault_attr = None
+    if fault_attr is None or fault_attr not in obj.faults:
         raise FaultError(
-            f"{obj.name}: {fault if isinstance(fault, str) else fault.label!r} is not a fault location; "
-            f"choose one of {', '.join(f.label for f in obj.faults)}"
+            f"{obj.name}: {label!r} is not a fault location; choose one of {', '.join(f.label for f in obj.faults)}"
         )
     hcm = obj.causal_model(Task.TROUBLESHOOTING, causal_model) if isinstance(causal_model, str) else causal_model
     return TroubleshootingProblem(

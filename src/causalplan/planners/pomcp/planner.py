@@ -39,9 +39,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, check_choice
 from causalplan.objects.attribute import Task
-from causalplan.planners.base import Decision
+from causalplan.planners.base import PRIORS, Decision
 from causalplan.planners.pomcp import _kernel
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.trajectory import Step
@@ -57,10 +57,9 @@ SEED_BOUND = 2**32  # numba seeds its Mersenne Twister with a 32-bit integer
 
 def prior_probabilities(problem: Problem, prior: str, alpha: float) -> np.ndarray:
     """P(present(att)) for every attribute in ``problem.attributes`` order."""
+    check_choice("prior", prior, PRIORS)
     if prior == "none":
         return np.full(problem.n_actions, 0.5)
-    if prior != "hcm":
-        raise ConfigError(f"unknown prior {prior!r}; use 'hcm' or 'none'")
     hcm = problem.hcm_attributes()
     return np.array([alpha if a in hcm else 1.0 - alpha for a in problem.attributes])
 
@@ -236,14 +235,10 @@ class POMCPPlanner:
     name: str = "pomcp"
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ConfigError(f"unknown POMCP mode {self.mode!r}; use 'faithful' or 'corrected'")
-        if self.prior not in ("hcm", "none"):
-            raise ConfigError(f"unknown prior {self.prior!r}; use 'hcm' or 'none'")
-        if self.observation not in ("auto", "present", "terminal"):
-            raise ConfigError(f"unknown observation {self.observation!r}; use 'auto', 'present' or 'terminal'")
-        if self.check not in ("auto", "successes", "all"):
-            raise ConfigError(f"unknown check {self.check!r}; use 'auto', 'successes' or 'all'")
+        check_choice("POMCP mode", self.mode, MODES)
+        check_choice("prior", self.prior, PRIORS)
+        check_choice("observation", self.observation, ("auto", "present", "terminal"))
+        check_choice("check", self.check, ("auto", "successes", "all"))
         if self.simulations < 1:
             raise ConfigError(f"simulations must be at least 1, got {self.simulations}")
         if not 0.0 <= self.alpha <= 1.0:
