@@ -27,7 +27,7 @@ from pathlib import Path
 import yaml
 
 from causalplan.experiments import load_config, run_experiment
-from causalplan.experiments.episode import play_episode
+from causalplan.experiments.episode import play_spec
 from causalplan.experiments.grid import expand
 from causalplan.objects import CATALOGUE
 
@@ -56,9 +56,9 @@ def bench_greedy(folder: Path, runs: int) -> None:
     t0 = time.perf_counter()
     planner_s = 0.0
     for spec in specs:  # the bare loop: same episodes, no store, no executor
-        planner_s += play_episode(spec)["planner_s"]
+        planner_s += play_spec(spec)["planner_s"]
     wall = time.perf_counter() - t0
-    print(f"{'bare loop (play_episode, no store)':34s} {wall:8.2f} {n / wall:11.0f} {planner_s:12.3f} "
+    print(f"{'bare loop (play_spec, no store)':34s} {wall:8.2f} {n / wall:11.0f} {planner_s:12.3f} "
           f"{100 * (1 - planner_s / wall):16.1f}%")
 
     one = folder / "one.yaml"

@@ -35,7 +35,7 @@ def test_an_episode_error_stops_the_run_and_keeps_what_finished(tmp_path: Path) 
 
     config = write_config(tmp_path / "c.yaml", runs=1)  # in-process only: a deterministic order
     calls = {"n": 0}
-    real = ex.play_episode
+    real = ex.play_spec
 
     def flaky(spec):  # type: ignore[no-untyped-def]
         calls["n"] += 1
@@ -44,7 +44,7 @@ def test_an_episode_error_stops_the_run_and_keeps_what_finished(tmp_path: Path) 
         return real(spec)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(ex, "play_episode", flaky)
+        mp.setattr(ex, "play_spec", flaky)
         with pytest.raises(EpisodeError, match="backend exploded"):
             run_experiment(load_config(config), tmp_path / "s.sqlite", workers=1, progress=False)
     assert Store(tmp_path / "s.sqlite").count() == 6

@@ -23,7 +23,7 @@ from causalplan.llm import (
     cache_key,
     resolve_backend,
 )
-from causalplan.llm.backend import LLMBackend
+from causalplan.llm.backends.base import LLMBackend
 
 REQ = LLMRequest(messages=(Message(role="user", content="hi"),))
 
@@ -80,8 +80,6 @@ def test_cached_backend_hits_and_records(tmp_path):
         assert db.execute("SELECT cache_hit, prompt_tokens FROM calls ORDER BY id").fetchall() == [(0, 10), (1, 10)]
         assert [r[0] for r in db.execute("SELECT name FROM _migrations")] == ["m001_responses", "m002_calls"]
     ResponseCache(tmp_path / "c.sqlite")  # reopening applies no migration twice
-    bypass = CachedBackend(ScriptedBackend(["fresh"]), cache, bypass=True)
-    assert bypass.generate(REQ).text == "fresh"
 
 
 def test_logprobs_survive_the_cache(tmp_path):

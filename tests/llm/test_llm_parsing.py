@@ -9,16 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from causalplan import assembly_problem, load_object, troubleshooting_problem
-from causalplan.llm.parsing import (
-    OK,
-    REPEAT,
-    UNKNOWN_PART,
-    UNPARSEABLE,
-    WRONG_ARITY,
-    WRONG_VERB,
-    answer_schema,
-    parse_answer,
-)
+from causalplan.llm.parsing import ParseStatus, answer_schema, parse_answer
 from causalplan.pomdp.actions import Action, InvalidAction
 
 LAMP = load_object("wall_lamp")
@@ -53,23 +44,23 @@ def answer(action, parts, reasoning="because"):
 )
 def test_lenient_forms(text, expected):
     parsed = parse_answer(text, TS)
-    assert parsed.status == OK, parsed
+    assert parsed.status == ParseStatus.OK, parsed
     assert str(parsed.action) == expected
 
 
 @pytest.mark.parametrize(
     ("text", "status"),
     [
-        ("", UNPARSEABLE),
-        ("I am not sure what to do.", UNPARSEABLE),
-        ('{"reasoning": "hmm"}', UNPARSEABLE),
-        ("First Replace(Cord), then Replace(Lightbulb).", UNPARSEABLE),  # two actions: no guessing
-        (answer("Replace", ["Socket"]), UNKNOWN_PART),
-        (answer("Replace", ["Cord", "Lightbulb"]), WRONG_ARITY),
-        (answer("Inspect_and_correct_if_necessary", ["Cord"]), WRONG_ARITY),
-        (answer("Inspect_and_correct_if_necessary", ["Cord", "cord"]), WRONG_ARITY),
-        (answer("Connect", ["Cord", "Lightbulb"]), WRONG_VERB),
-        (answer("Unplug", ["Cord"]), WRONG_VERB),
+        ("", ParseStatus.UNPARSEABLE),
+        ("I am not sure what to do.", ParseStatus.UNPARSEABLE),
+        ('{"reasoning": "hmm"}', ParseStatus.UNPARSEABLE),
+        ("First Replace(Cord), then Replace(Lightbulb).", ParseStatus.UNPARSEABLE),  # two actions: no guessing
+        (answer("Replace", ["Socket"]), ParseStatus.UNKNOWN_PART),
+        (answer("Replace", ["Cord", "Lightbulb"]), ParseStatus.WRONG_ARITY),
+        (answer("Inspect_and_correct_if_necessary", ["Cord"]), ParseStatus.WRONG_ARITY),
+        (answer("Inspect_and_correct_if_necessary", ["Cord", "cord"]), ParseStatus.WRONG_ARITY),
+        (answer("Connect", ["Cord", "Lightbulb"]), ParseStatus.WRONG_VERB),
+        (answer("Unplug", ["Cord"]), ParseStatus.WRONG_VERB),
     ],
 )
 def test_typed_invalid_results(text, status):
@@ -85,19 +76,19 @@ def test_named_is_kept_for_the_history():
 
 def test_repeat_is_an_action_with_status_repeat():
     parsed = parse_answer(answer("Replace", ["Cord"]), TS, tried={LAMP.attribute("Cord")})
-    assert parsed.status == REPEAT and parsed.action == Action("Replace", ("Cord",))
+    assert parsed.status == ParseStatus.REPEAT and parsed.action == Action("Replace", ("Cord",))
 
 
 def test_assembly_verbs():
     assert str(parse_answer(answer("Connect", ["cord", "lightbulb"]), AS).action) == "Connect(Lightbulb, Cord)"
-    assert parse_answer(answer("Replace", ["Cord"]), AS).status == WRONG_VERB
+    assert parse_answer(answer("Replace", ["Cord"]), AS).status == ParseStatus.WRONG_VERB
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.text(max_size=400))
 def test_never_raises_on_garbage_text(text):
     parsed = parse_answer(text, TS)
-    assert parsed.status in {OK, REPEAT, UNPARSEABLE, UNKNOWN_PART, WRONG_ARITY, WRONG_VERB}
+    assert parsed.status in set(ParseStatus)
 
 
 json_values = st.recursive(
@@ -117,7 +108,7 @@ json_values = st.recursive(
 def test_never_raises_on_garbage_json(value):
     text = json.dumps(value)
     parsed = parse_answer(text, TS)
-    if parsed.status == OK:  # whatever parsed must be an action of the task
+    if parsed.status == ParseStatus.OK:  # whatever parsed must be an action of the task
         assert parsed.action in TS.actions
 
 

@@ -9,6 +9,7 @@ from rich.table import Table
 from causalplan.cli.app import app
 from causalplan.objects import CATALOGUE, Task, load_object
 from causalplan.planners.closed_form import expected_task_reward
+from causalplan.pomdp.belief import DEFAULT_ALPHA
 
 console = Console()
 
@@ -46,7 +47,7 @@ def show_command(obj_name: str = typer.Argument(..., metavar="OBJECT", help="Cat
 
 @app.command("references")
 def references_command(
-    alpha: float = typer.Option(0.9, help="α of the HCM prior."),
+    alpha: float = typer.Option(DEFAULT_ALPHA, help="α of the HCM prior."),
 ) -> None:
     """Exact expected rewards of greedy (HCM prior) and random play, for every object and task."""
     table = Table(

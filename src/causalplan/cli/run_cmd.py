@@ -14,6 +14,8 @@ from causalplan.errors import ConfigError
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object, read_causal_models
 from causalplan.planners import make_planner, run_episode
 from causalplan.pomdp import make_problems
+from causalplan.pomdp.belief import DEFAULT_ALPHA
+from causalplan.pomdp.reward import StepKind
 from causalplan.pomdp.trajectory import EpisodeResult, Step
 
 
@@ -50,7 +52,7 @@ def print_step(step: Step, total: int) -> None:
 
         typer.echo(format_step(step))
     obs = "Success" if step.observation else "Failure"
-    note = "" if step.kind == "new" else f"  [{step.kind}: wasted step]"
+    note = "" if step.kind == StepKind.NEW else f"  [{step.kind}: wasted step]"
     typer.echo(f"STEP {step.step:>3}  {step.action:<48} {obs:<8} reward so far {total:>4}{note}")
 
 
@@ -73,7 +75,7 @@ def run_command(
     seed: int = typer.Option(0, "--seed", help="Seed of the first run; run i uses seed + i."),
     runs: int = typer.Option(1, "--runs", min=1, help="Runs per fault location."),
     causal_model: str = typer.Option(EXPERT, "--causal-model", help="Attached model name or basu2025 FILE[:LINE]."),
-    alpha: float | None = typer.Option(None, "--alpha", help="α, confidence in the causal model (default 0.9)."),
+    alpha: float | None = typer.Option(None, "--alpha", help=f"α, confidence in the causal model (default {DEFAULT_ALPHA})."),
     prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
     beta: str | None = typer.Option(None, "--beta", help="β: a number, or 'logprobs'."),

@@ -45,6 +45,7 @@ from causalplan._yaml import read_yaml_mapping
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.objects import CATALOGUE, ObjectModel, Task, load_object
 from causalplan.planners.registry import PLANNERS, make_planner
+from causalplan.pomdp.belief import DEFAULT_ALPHA
 
 #: Config-wide settings handed to every planner whose factory has a parameter of that name.
 GLOBAL_SETTINGS = ("alpha", "beta", "simulations")
@@ -78,7 +79,7 @@ class ExperimentConfig(BaseModel):
     objects: list[str] = Field(min_length=1, description="Catalogue names or object-file paths.")
     tasks: list[Task] = Field(default_factory=lambda: [Task.ASSEMBLY, Task.TROUBLESHOOTING], min_length=1)
     planners: list[PlannerSpec] = Field(min_length=1)
-    alpha: float = Field(default=0.9, ge=0.0, le=1.0)
+    alpha: float = Field(default=DEFAULT_ALPHA, ge=0.0, le=1.0)
     beta: float | Literal["logprobs"] = Field(default=0.7, description="β in [0, 1], or 'logprobs'.")
     simulations: int = Field(default=16384, ge=1)
     runs: int = Field(default=10, ge=1, description="Runs per (object, task, fault, planner) cell.")

@@ -136,8 +136,9 @@ def _trajectory(result: EpisodeResult) -> list[dict[str, Any]]:
     return list(json.loads(json.dumps(steps, default=_json_default)))
 
 
-def play_episode(spec: EpisodeSpec) -> dict[str, Any]:
-    """Run one episode and return its store record (a JSON-ready dict)."""
+def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
+    """Play one grid episode (an :class:`EpisodeSpec`) with :func:`~causalplan.planners.run.run_episode`
+    and return its store record (a JSON-ready dict)."""
     problem = _problem(spec.object_ref, spec.task, spec.fault, spec.causal_model)
     planner = _planner(spec)
     result = run_episode(problem, planner, spec.seed)

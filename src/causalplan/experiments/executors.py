@@ -25,7 +25,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any, Protocol
 
 from causalplan.errors import CausalplanError, ConfigError
-from causalplan.experiments.episode import play_episode
+from causalplan.experiments.episode import play_spec
 from causalplan.experiments.grid import EpisodeSpec
 
 Result = tuple[EpisodeSpec, dict[str, Any]]
@@ -57,7 +57,7 @@ def default_workers() -> int:
 
 def play_chunk(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     """Several short episodes in one task (one round trip to a worker process)."""
-    return [play_episode(s) for s in specs]
+    return [play_spec(s) for s in specs]
 
 
 class _ChunkSize:
@@ -148,7 +148,7 @@ class LocalExecutor:
                     assert label is not None
                     spec = queues[label].popleft()
                     try:
-                        record = play_episode(spec)
+                        record = play_spec(spec)
                     except Exception as exc:
                         raise EpisodeError(spec, exc) from exc
                     yield spec, record
@@ -168,7 +168,7 @@ def _first_failing(batch: Sequence[EpisodeSpec]) -> EpisodeSpec:
     """Which episode of a failed chunk raised (replayed here; the others' results are discarded)."""
     for spec in batch:
         try:
-            play_episode(spec)
+            play_spec(spec)
         except Exception:
             return spec
     return batch[0]
@@ -195,8 +195,8 @@ class RayExecutor:
             self._started = True
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.in_flight = max(1, 2 * (workers or cpus))
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(play_episode)
-        self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(play_episode)
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(play_spec)
+        self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(play_spec)
 
     def run(self, specs: Sequence[EpisodeSpec]) -> Iterator[Result]:
         ray = self.ray

@@ -5,7 +5,7 @@ in :mod:`causalplan.planners.llm` and :mod:`causalplan.planners.hybrid`.
 """
 
 from causalplan.errors import TransientBackendError
-from causalplan.llm.backend import (
+from causalplan.llm.backends.base import (
     GenerationSettings,
     LLMBackend,
     LLMRequest,

@@ -20,7 +20,7 @@ import threading
 import time
 from pathlib import Path
 
-from .backend import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
+from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
 
 #: (name, SQL) pairs, applied once each, in order. Append only.
 MIGRATIONS: list[tuple[str, str]] = [
@@ -163,13 +163,12 @@ class CachedBackend:
     """Serves a request from the cache when it can, otherwise asks ``inner`` and stores the answer.
 
     A hit returns the stored response with ``cache_hit=True`` and ``latency_s`` of the
-    lookup. ``bypass=True`` skips lookups and stores (the ``--no-cache`` switch).
+    lookup. (``--no-cache`` does not wrap the backend in a cache at all: :func:`wrap_backend`.)
     """
 
-    def __init__(self, inner: LLMBackend, cache: ResponseCache, *, bypass: bool = False):
+    def __init__(self, inner: LLMBackend, cache: ResponseCache):
         self.inner = inner
         self.cache = cache
-        self.bypass = bypass
         self.name = backend_name(inner)
         self.model = backend_model(inner)
         self.default_constrained = bool(getattr(inner, "default_constrained", False))
@@ -177,8 +176,6 @@ class CachedBackend:
         self.misses = 0
 
     def generate(self, request: LLMRequest) -> LLMResponse:
-        if self.bypass:
-            return self.inner.generate(request)
         key = cache_key(self.name, self.model, request)
         t0 = time.perf_counter()
         stored = self.cache.get(key)

@@ -15,18 +15,24 @@ import json
 import re
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 from causalplan.objects.attribute import Attribute
-from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, VERBS, Action, AnyAction, InvalidAction
+from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, VERBS, AnyAction, InvalidAction
 from causalplan.pomdp.problem import Problem
 
-OK = "ok"
-REPEAT = "repeat"
-UNPARSEABLE = "unparseable"
-UNKNOWN_PART = "unknown_part"
-WRONG_ARITY = "wrong_arity"
-WRONG_VERB = "wrong_verb"
+
+class ParseStatus(StrEnum):
+    """What parsing made of one answer (stored as its value in decision logs)."""
+
+    OK = "ok"  # a valid action not tried before
+    REPEAT = "repeat"  # a valid action already tried (the environment scores the repeat)
+    UNPARSEABLE = "unparseable"  # no action found in the text
+    UNKNOWN_PART = "unknown_part"  # names a part the object does not have
+    WRONG_ARITY = "wrong_arity"  # the wrong number of parts for the verb
+    WRONG_VERB = "wrong_verb"  # a verb of the other task, or one that does not act on the attribute
+
 
 #: The number of parts each verb takes.
 ARITY = {CONNECT: 2, INSPECT: 2, REPLACE: 1}
@@ -45,17 +51,13 @@ class ParsedAnswer:
     """
 
     action: AnyAction
-    status: str
+    status: ParseStatus
     reasoning: str | None = None
     named: str | None = None
 
     @property
     def attribute(self) -> Attribute | None:
         return self.action.attribute
-
-    @property
-    def valid(self) -> bool:
-        return isinstance(self.action, Action)
 
 
 # ----- the schema for constrained decoding ---------------------------------------------
@@ -174,7 +176,7 @@ def _split_parts(value: Any) -> list[str] | None:
 
 
 # ----- the parser ----------------------------------------------------------------------
-def _invalid(status: str, detail: str, reasoning: str | None = None, named: str | None = None) -> ParsedAnswer:
+def _invalid(status: ParseStatus, detail: str, reasoning: str | None = None, named: str | None = None) -> ParsedAnswer:
     return ParsedAnswer(InvalidAction(status, detail[:200]), status, reasoning, named)
 
 
@@ -197,21 +199,21 @@ def build_action(
     named = f"{verb_name}({', '.join(p.strip() for p in part_names)})"[:200]
     verb = _resolve_verb(verb_name)
     if verb is None or verb not in problem.verbs:
-        return _invalid(WRONG_VERB, f"{verb_name!r} is not one of {', '.join(problem.verbs)}", reasoning, named)
+        return _invalid(ParseStatus.WRONG_VERB, f"{verb_name!r} is not one of {', '.join(problem.verbs)}", reasoning, named)
     parts = []
     for name in part_names:
         part = _resolve_part(problem, name)
         if part is None:
-            return _invalid(UNKNOWN_PART, f"{name.strip()!r}", reasoning, named)
+            return _invalid(ParseStatus.UNKNOWN_PART, f"{name.strip()!r}", reasoning, named)
         parts.append(part)
     if len(parts) != ARITY[verb] or len(set(parts)) != len(parts):
         want = "one part" if ARITY[verb] == 1 else "two different parts"
-        return _invalid(WRONG_ARITY, f"{verb} takes {want}, got {len(parts)}: {', '.join(parts)}", reasoning, named)
+        return _invalid(ParseStatus.WRONG_ARITY, f"{verb} takes {want}, got {len(parts)}: {', '.join(parts)}", reasoning, named)
     attribute = problem.object.attribute(*parts)
     action = problem.action_for(attribute)
     if action.verb != verb:  # cannot happen for the two built-in tasks; kept for user tasks
-        return _invalid(WRONG_VERB, f"{verb} does not act on {attribute.label}", reasoning, named)
-    status = REPEAT if attribute in tried else OK
+        return _invalid(ParseStatus.WRONG_VERB, f"{verb} does not act on {attribute.label}", reasoning, named)
+    status = ParseStatus.REPEAT if attribute in tried else ParseStatus.OK
     return ParsedAnswer(action, status, reasoning, str(action))
 
 
@@ -219,19 +221,19 @@ def _parse_step(problem: Problem, step: Any, tried: Collection[Attribute], reaso
     if isinstance(step, str):
         call = _from_call(step)
         if call is None:
-            return _invalid(UNPARSEABLE, f"next_step {step!r} is not an action", reasoning)
+            return _invalid(ParseStatus.UNPARSEABLE, f"next_step {step!r} is not an action", reasoning)
         return build_action(problem, call[0], call[1], tried, reasoning)
     if not isinstance(step, dict):
-        return _invalid(UNPARSEABLE, f"next_step is a {type(step).__name__}", reasoning)
+        return _invalid(ParseStatus.UNPARSEABLE, f"next_step is a {type(step).__name__}", reasoning)
     fields = {str(k).strip().lower(): v for k, v in step.items()}
     verb = fields.get("action")
     if not isinstance(verb, str) or not verb.strip():
-        return _invalid(UNPARSEABLE, "next_step has no action", reasoning)
+        return _invalid(ParseStatus.UNPARSEABLE, "next_step has no action", reasoning)
     parts = _split_parts(fields.get("parts", fields.get("part")))
     if parts is None:
         call = _from_call(verb)  # {"action": "Replace(Cord)"}
         if call is None:
-            return _invalid(UNPARSEABLE, "next_step has no list of parts", reasoning)
+            return _invalid(ParseStatus.UNPARSEABLE, "next_step has no list of parts", reasoning)
         return build_action(problem, call[0], call[1], tried, reasoning)
     return build_action(problem, verb, parts, tried, reasoning)
 
@@ -245,12 +247,12 @@ def parse_answer(text: str, problem: Problem, tried: Collection[Attribute] = ())
     try:
         return _parse(str(text), problem, tried)
     except Exception as exc:  # the contract: garbage in, typed result out
-        return _invalid(UNPARSEABLE, f"{type(exc).__name__}: {exc}")
+        return _invalid(ParseStatus.UNPARSEABLE, f"{type(exc).__name__}: {exc}")
 
 
 def _parse(text: str, problem: Problem, tried: Collection[Attribute]) -> ParsedAnswer:
     if not text.strip():
-        return _invalid(UNPARSEABLE, "empty answer")
+        return _invalid(ParseStatus.UNPARSEABLE, "empty answer")
     saw_json = False
     for value in _json_candidates(text[:50_000]):
         saw_json = True
@@ -265,4 +267,4 @@ def _parse(text: str, problem: Problem, tried: Collection[Attribute]) -> ParsedA
     why = "no JSON object with a next_step" if saw_json or "{" in text else "no JSON answer"
     if len(calls) > 1:
         why += f"; the text names {len(calls)} different actions"
-    return _invalid(UNPARSEABLE, why)
+    return _invalid(ParseStatus.UNPARSEABLE, why)

@@ -23,7 +23,7 @@ from causalplan.objects.attribute import Task
 from causalplan.objects.object_model import ObjectModel
 from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE
 
-from .backend import Message
+from .backends.base import Message
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from typing import Any
 
 from causalplan.errors import BackendError
 
-from .backend import LLMBackend
+from .backends.base import LLMBackend
 from .cache import CachedBackend, open_cache
 from .wrappers import LoggingBackend, RetryingBackend
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 from causalplan.errors import TransientBackendError
 
-from .backend import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
+from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
 
 log = logging.getLogger("causalplan.llm")
 

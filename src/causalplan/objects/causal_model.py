@@ -9,8 +9,6 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-import networkx as nx
-
 from causalplan.objects.attribute import Attribute, Task
 
 
@@ -27,24 +25,6 @@ class CausalModel:
     task: Task
     attributes: frozenset[Attribute]
     source: str = ""
-
-    @property
-    def edges(self) -> list[tuple[str, str]]:
-        return sorted((a.parts[0], a.parts[1]) for a in self.attributes if a.is_pair)
-
-    @property
-    def marked_parts(self) -> list[str]:
-        return sorted(a.parts[0] for a in self.attributes if not a.is_pair)
-
-    def graph(self) -> nx.Graph:
-        """The model as an undirected networkx graph; self-marked parts carry ``marked=True``."""
-        g = nx.Graph()
-        for a in self.attributes:
-            if a.is_pair:
-                g.add_edge(*a.parts)
-            else:
-                g.add_node(a.parts[0], marked=True)
-        return g
 
     def __contains__(self, attribute: object) -> bool:
         return attribute in self.attributes

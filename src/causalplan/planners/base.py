@@ -17,9 +17,6 @@ from causalplan.pomdp.actions import AnyAction
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.trajectory import Step
 
-#: The priors of the planners that have one: the HCM prior (α / 1 - α) or uninformative (0.5).
-PRIORS = ("hcm", "none")
-
 
 @dataclass
 class Decision:

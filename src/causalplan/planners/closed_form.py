@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from causalplan.objects.attribute import Task
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import EXPERT, ObjectModel
-from causalplan.pomdp.problem import Problem
-from causalplan.pomdp.problems import make_problems
+from causalplan.pomdp.belief import DEFAULT_ALPHA
+from causalplan.pomdp.problem import Problem, make_problems
 
 
 def expected_max_position(j: int, n: int) -> float:
@@ -33,7 +33,7 @@ def expected_max_position(j: int, n: int) -> float:
     return j * (n + 1) / (j + 1) if j else 0.0
 
 
-def expected_steps(problem: Problem, prior: str = "hcm", alpha: float = 0.9) -> float:
+def expected_steps(problem: Problem, prior: str = "hcm", alpha: float = DEFAULT_ALPHA) -> float:
     """E[steps] of greedy with the given prior (``none`` = random order, which is also the random planner)."""
     k = len(problem.truth)
     if prior == "none" or alpha == 0.5:
@@ -66,7 +66,7 @@ class ExpectedReward:
         return 100 * self.basu_reward / self.basu_max_reward
 
 
-def expected_reward(problem: Problem, prior: str = "hcm", alpha: float = 0.9) -> ExpectedReward:
+def expected_reward(problem: Problem, prior: str = "hcm", alpha: float = DEFAULT_ALPHA) -> ExpectedReward:
     s = expected_steps(problem, prior, alpha)
     return ExpectedReward(
         steps=s,
@@ -81,7 +81,7 @@ def expected_task_reward(
     obj: ObjectModel,
     task: Task | str,
     prior: str = "hcm",
-    alpha: float = 0.9,
+    alpha: float = DEFAULT_ALPHA,
     causal_model: CausalModel | str = EXPERT,
 ) -> ExpectedReward:
     """Expected reward on a task, averaged over every fault location for troubleshooting."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from causalplan.pomdp.reward import StepKind
 from causalplan.pomdp.trajectory import Step
 
 _CASE_LINES = {
@@ -49,7 +50,7 @@ def format_step(step: Step) -> str:
         after = {k: v for k, v in info.get("belief_after", {}).items() if k != step.attribute}
         lines.append(f"Updated belief:\n{format_belief(after)}")
     outcome = "Success" if step.observation else "Failure"
-    if step.kind != "new":
+    if step.kind != StepKind.NEW:
         outcome += f" ({step.kind} action: a wasted step)"
     lines.append(outcome)
     return "\n".join(lines)

@@ -15,20 +15,18 @@ from typing import Any, Literal
 import numpy as np
 
 from causalplan.errors import check_choice
-from causalplan.planners.base import PRIORS, Decision
-from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
+from causalplan.planners.base import Decision
+from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS, TIE_BREAKERS, FactoredBelief, prior
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.trajectory import Step
 
 Prior = Literal["hcm", "none"]
 
 
-def initial_belief(problem: Problem, prior: str, alpha: float) -> FactoredBelief:
+def initial_belief(problem: Problem, prior_kind: str, alpha: float) -> FactoredBelief:
     """B_0: the HCM prior (α / 1 - α) or the uninformative one (0.5)."""
-    check_choice("prior", prior, PRIORS)
-    if prior == "hcm":
-        return FactoredBelief.from_hcm(problem.attributes, problem.hcm_attributes(), alpha)
-    return FactoredBelief.uninformative(problem.attributes)
+    check_choice("prior", prior_kind, PRIORS)
+    return FactoredBelief(prior(problem.attributes, problem.hcm_attributes(), prior_kind, alpha))
 
 
 class GreedyPolicy:
@@ -49,7 +47,7 @@ class GreedyPolicy:
 @dataclass
 class GreedyPlanner:
     prior: Prior = "hcm"
-    alpha: float = 0.9
+    alpha: float = DEFAULT_ALPHA
     tie_break: str = "random"
     name: str = "greedy"
 

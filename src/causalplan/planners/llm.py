@@ -26,16 +26,16 @@ from typing import Any
 import numpy as np
 
 from causalplan.errors import ConfigError, check_choice
-from causalplan.llm.backend import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
+from causalplan.llm.backends.base import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
 from causalplan.llm.parsing import REASONING_MAX_CHARS, ParsedAnswer, answer_schema, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 from causalplan.llm.resolve import DEFAULT_SPEC, resolve_backend, spec_of, wrap_backend
 from causalplan.objects.attribute import Attribute
 from causalplan.planners.base import Decision
 from causalplan.pomdp.actions import Action
-from causalplan.pomdp.belief import TIE_BREAKERS
+from causalplan.pomdp.belief import DEFAULT_ALPHA, TIE_BREAKERS
 from causalplan.pomdp.problem import Problem, StepOutcome
-from causalplan.pomdp.reward import NEW
+from causalplan.pomdp.reward import StepKind
 from causalplan.pomdp.trajectory import Step
 
 log = logging.getLogger("causalplan.llm")
@@ -102,7 +102,7 @@ class LLMPlannerBase:
         llm: str | LLMBackend = DEFAULT_SPEC,
         *,
         beta: float | str = DEFAULT_BETA,
-        alpha: float = 0.9,
+        alpha: float = DEFAULT_ALPHA,
         temperature: float | None = 0.7,
         constrained: bool | None = None,
         tie_break: str = "random",
@@ -218,7 +218,7 @@ class LLMPolicyBase:
 
     def record(self, action_text: str, action: Action | None, outcome: StepOutcome) -> None:
         self.history.append(HistoryEntry(action_text, outcome.observation))
-        if action is not None and outcome.kind == NEW:
+        if action is not None and outcome.kind == StepKind.NEW:
             self.tried.add(action.attribute)
 
 

@@ -11,7 +11,7 @@ B(h, HCM) = ∏_{att ∈ F} P(att ∈ TS | h, HCM), one independent probability 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 
 import numpy as np
 
@@ -19,6 +19,22 @@ from causalplan.objects.attribute import Attribute
 
 #: Beliefs closer than this count as tied.
 TIE_TOLERANCE = 1e-12
+
+#: α, the prior belief in an attribute the HCM marks (paper §4.2: 0.9).
+DEFAULT_ALPHA = 0.9
+
+#: The priors: ``hcm`` (α on the HCM's attributes, 1 − α elsewhere) or ``none`` (0.5 everywhere).
+PRIORS = ("hcm", "none")
+
+
+def prior(attributes: Iterable[Attribute], hcm: Collection[Attribute], kind: str, alpha: float) -> dict[Attribute, float]:
+    """B_0(att), the one prior of every planner (factored belief and POMCP's particles alike):
+    α if att ∈ HCM else 1 − α (``kind="hcm"``), or 0.5 (``kind="none"``)."""
+    if kind == "none":
+        return {a: 0.5 for a in attributes}
+    if kind != "hcm":
+        raise ValueError(f"unknown prior {kind!r}; use one of {', '.join(PRIORS)}")
+    return {a: (alpha if a in hcm else 1.0 - alpha) for a in attributes}
 
 TieBreaker = Callable[[Sequence[Attribute], np.random.Generator], Attribute]
 
@@ -54,15 +70,12 @@ class FactoredBelief:
     @classmethod
     def uninformative(cls, attributes: Iterable[Attribute]) -> FactoredBelief:
         """P(att ∈ TS) = 0.5 for every attribute."""
-        return cls({a: 0.5 for a in attributes})
+        return cls(prior(attributes, (), "none", DEFAULT_ALPHA))
 
     @classmethod
     def from_hcm(cls, attributes: Iterable[Attribute], hcm: Iterable[Attribute], alpha: float) -> FactoredBelief:
         """P(att ∈ TS | HCM) = α if att ∈ HCM else 1 - α."""
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"alpha must be in [0, 1], got {alpha}")
-        marked = frozenset(hcm)
-        return cls({a: (alpha if a in marked else 1 - alpha) for a in attributes})
+        return cls(prior(attributes, frozenset(hcm), "hcm", alpha))
 
     # ----- queries ----------------------------------------------------------------
     def __contains__(self, attribute: object) -> bool:

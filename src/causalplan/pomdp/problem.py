@@ -13,9 +13,9 @@ from functools import cached_property
 
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
-from causalplan.objects.object_model import ObjectModel
+from causalplan.objects.object_model import EXPERT, ObjectModel
 from causalplan.pomdp.actions import Action, AnyAction, InvalidAction
-from causalplan.pomdp.reward import INVALID, NEW, REPEAT, basu_step_reward, paper_step_reward
+from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ class StepOutcome:
     """What the environment returns for one step."""
 
     observation: bool
-    kind: str  # new | repeat | invalid
+    kind: StepKind
     terminal: bool
     truncated: bool
     reward: int  # paper reward of this step
@@ -136,15 +136,15 @@ class Environment:
         p = self.problem
         self.steps += 1
         if isinstance(action, InvalidAction) or action.attribute not in p.attribute_index:
-            kind = INVALID
+            kind = StepKind.INVALID
         elif action.verb != p.action_for(action.attribute).verb:
-            kind = INVALID
+            kind = StepKind.INVALID
         elif action.attribute in self.tried:
-            kind = REPEAT
+            kind = StepKind.REPEAT
         else:
-            kind = NEW
+            kind = StepKind.NEW
         observation = False
-        if kind == NEW:
+        if kind == StepKind.NEW:
             attr = action.attribute
             assert attr is not None
             self.tried.add(attr)
@@ -161,3 +161,22 @@ class Environment:
             reward=paper_step_reward(terminal, p.terminal_bonus),
             basu_reward=basu_step_reward(kind, terminal, p.n_actions),
         )
+
+
+def make_problems(
+    obj: ObjectModel,
+    task: Task | str,
+    faults: list[str] | None = None,
+    causal_model: CausalModel | str = EXPERT,
+) -> list[Problem]:
+    """The problems an experiment cell runs: assembly, the one problem; troubleshooting, one
+    problem per fault (all, or those named)."""
+    # the task modules build on Problem, so they are imported here, not at the top
+    from causalplan.pomdp.assembly import assembly_problem
+    from causalplan.pomdp.troubleshooting import troubleshooting_problem
+
+    task = Task(task)
+    if task is Task.ASSEMBLY:
+        return [assembly_problem(obj, causal_model)]
+    chosen = faults if faults else [f.label for f in obj.faults]
+    return [troubleshooting_problem(obj, f, causal_model) for f in chosen]

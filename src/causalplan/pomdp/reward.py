@@ -13,8 +13,15 @@ Max = P - k (assembly), P + n - 1 (troubleshooting).
 from __future__ import annotations
 
 from collections.abc import Iterable
+from enum import StrEnum
 
-NEW, REPEAT, INVALID = "new", "repeat", "invalid"
+
+class StepKind(StrEnum):
+    """What the environment made of an executed action (stored as its value)."""
+
+    NEW = "new"  # an action of this task on an attribute not acted on before
+    REPEAT = "repeat"  # an attribute acted on before: a wasted step
+    INVALID = "invalid"  # not an action of this object and task: a wasted step
 
 
 def paper_step_reward(terminal: bool, bonus: int) -> int:
@@ -22,9 +29,9 @@ def paper_step_reward(terminal: bool, bonus: int) -> int:
     return bonus if terminal else -1
 
 
-def basu_step_reward(kind: str, terminal: bool, n_actions: int) -> int:
+def basu_step_reward(kind: StepKind | str, terminal: bool, n_actions: int) -> int:
     """-1 per step (-10 for a repeat); the terminal step adds +A."""
-    r = -10 if kind == REPEAT else -1
+    r = -10 if kind == StepKind.REPEAT else -1
     return r + n_actions if terminal else r
 
 

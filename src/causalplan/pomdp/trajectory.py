@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from causalplan.pomdp.reward import percent
+from causalplan.pomdp.reward import StepKind, percent
 
 
 @dataclass(frozen=True)
@@ -15,7 +15,7 @@ class Step:
     step: int
     action: str
     attribute: str | None
-    kind: str  # new | repeat | invalid
+    kind: StepKind
     observation: bool
     reward: int
     basu_reward: int

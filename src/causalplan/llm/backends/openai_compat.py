@@ -27,7 +27,7 @@ from typing import Any
 
 from causalplan.errors import BackendError, TransientBackendError
 
-from ..backend import LLMRequest, LLMResponse
+from .base import LLMRequest, LLMResponse
 
 #: Response-format modes, most specific first.
 MODES = ("json_schema", "json_object_schema", "json_object", "none")

@@ -16,7 +16,7 @@ from typing import Any
 
 from causalplan.errors import BackendError
 
-from ..backend import LLMRequest, LLMResponse
+from .base import LLMRequest, LLMResponse
 
 
 class ScriptedBackend:

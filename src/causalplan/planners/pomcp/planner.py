@@ -41,9 +41,12 @@ import numpy as np
 
 from causalplan.errors import ConfigError, check_choice
 from causalplan.objects.attribute import Task
-from causalplan.planners.base import PRIORS, Decision
+from causalplan.planners.base import Decision
 from causalplan.planners.pomcp import _kernel
+from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS
+from causalplan.pomdp.belief import prior as belief_prior
 from causalplan.pomdp.problem import Problem, StepOutcome
+from causalplan.pomdp.reward import StepKind
 from causalplan.pomdp.trajectory import Step
 
 Mode = Literal["faithful", "corrected"]
@@ -56,12 +59,9 @@ SEED_BOUND = 2**32  # numba seeds its Mersenne Twister with a 32-bit integer
 
 
 def prior_probabilities(problem: Problem, prior: str, alpha: float) -> np.ndarray:
-    """P(present(att)) for every attribute in ``problem.attributes`` order."""
+    """P(present(att)) for every attribute in ``problem.attributes`` order (:func:`belief.prior`)."""
     check_choice("prior", prior, PRIORS)
-    if prior == "none":
-        return np.full(problem.n_actions, 0.5)
-    hcm = problem.hcm_attributes()
-    return np.array([alpha if a in hcm else 1.0 - alpha for a in problem.attributes])
+    return np.array(list(belief_prior(problem.attributes, problem.hcm_attributes(), prior, alpha).values()))
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,7 @@ class POMCPPolicy:
 
     def observe(self, decision: Decision, outcome: StepOutcome) -> None:
         attr = decision.action.attribute
-        if attr is None or attr not in self.problem.attribute_index or outcome.kind != "new":
+        if attr is None or attr not in self.problem.attribute_index or outcome.kind != StepKind.NEW:
             return  # a wasted step leaves the belief unchanged (POMCP never takes one)
         a = self.problem.attribute_index[attr]
         if outcome.done:
@@ -221,7 +221,7 @@ class POMCPPlanner:
     """
 
     prior: Prior = "none"
-    alpha: float = 0.9
+    alpha: float = DEFAULT_ALPHA
     simulations: int = 16384
     exploration: float = 1.0
     transforms: int | None = None  # default: simulations // 16

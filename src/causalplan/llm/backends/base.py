@@ -101,7 +101,3 @@ def backend_name(backend: object) -> str:
 
 def backend_model(backend: object) -> str:
     return str(getattr(backend, "model", ""))
-
-
-def default_constrained(backend: object) -> bool:
-    return bool(getattr(backend, "default_constrained", False))
