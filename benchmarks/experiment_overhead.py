@@ -6,7 +6,7 @@
    a bare loop (run_episode only, no store), the in-process executor with the SQLite store
    (--workers 1) and the process pool (--workers 2).
 2. The embedded LLM: llm+hcm on SmolLM2 (wall-lamp troubleshooting, every fault, response
-   cache off so the model really runs). Model time is Σ step.info["llm"]["latency_s"]; the
+   cache off so the model really runs). Model time is the record's llm_s (Σ of the steps' LLM latency_s); the
    framework's overhead is (wall − model time) / model time.
 
     .venv/bin/python benchmarks/experiment_overhead.py [--runs 5] [--skip-llm]

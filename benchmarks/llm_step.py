@@ -32,6 +32,7 @@ import time
 
 from causalplan import assembly_problem, load_object
 from causalplan.planners.llm import LLMPlanner
+from causalplan.planners.record import llm_calls
 from causalplan.pomdp.problem import Environment
 
 
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         after = n_p_eval(llama)
         outcome = env.step(decision.action)
         policy.observe(decision, outcome)
-        info = decision.info["llm"]
+        info = llm_calls(decision.info)[0].model_dump()
         perf_served = info["prompt_tokens"] - (after - before) if before is not None and after is not None else None
         rows.append(
             {

@@ -4,8 +4,8 @@ causal model (Frontiers in AI, 2025), compared with POMCP planners (Basu et al.,
 from causalplan.errors import CausalplanError
 from causalplan.objects import Attribute, CausalModel, ObjectModel, Task, list_objects, load_object
 from causalplan.planners import expected_task_reward, make_planner, planner_names, run_episode
+from causalplan.planners.record import EpisodeRecord
 from causalplan.pomdp import (
-    EpisodeResult,
     FactoredBelief,
     Problem,
     assembly_problem,
@@ -19,7 +19,7 @@ __all__ = [
     "Attribute",
     "CausalModel",
     "CausalplanError",
-    "EpisodeResult",
+    "EpisodeRecord",
     "FactoredBelief",
     "ObjectModel",
     "Problem",

@@ -1,4 +1,10 @@
-"""Reading YAML input files with errors that name the file and the line."""
+"""Reading YAML input files with errors that name the file and the line.
+
+Every YAML input (object files, experiment configs) goes through :class:`StrictLoader`: the
+safe loader, plus a duplicate mapping key is an error (YAML forbids it; PyYAML keeps the last
+one silently) and so is nesting deeper than :data:`~causalplan.limits.MAX_YAML_DEPTH`. Files
+must be UTF-8 and at most :data:`~causalplan.limits.MAX_YAML_BYTES` long.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +12,84 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from yaml.constructor import ConstructorError
+from yaml.nodes import MappingNode, Node, ScalarNode
 
 from causalplan.errors import CausalplanError
+from causalplan.limits import MAX_YAML_BYTES, MAX_YAML_DEPTH
+
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
+class InputLimitError(yaml.YAMLError):
+    """A YAML document that breaks one of causalplan's rules (duplicate key, too deep)."""
+
+    def __init__(self, problem: str, line: int | None):
+        super().__init__(problem)
+        self.problem = problem
+        self.line = line
+
+
+class StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that rejects duplicate mapping keys and very deep nesting."""
+
+    _depth = 0
+
+    def compose_node(self, parent: Node | None, index: Any) -> Node | None:  # type: ignore[override]
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                mark = self.peek_event().start_mark
+                raise InputLimitError(f"nested more than {MAX_YAML_DEPTH} levels deep", mark.line + 1)
+            return super().compose_node(parent, index)  # type: ignore[no-any-return]
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:  # type: ignore[override]
+        if isinstance(node, MappingNode):
+            first: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == _MERGE_TAG or not isinstance(key_node, ScalarNode):
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                line = key_node.start_mark.line + 1
+                if key in first:
+                    raise InputLimitError(f"duplicate key {key!r} (first on line {first[key]})", line)
+                first[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml_text(text: str) -> Any:
+    """Parse YAML text with :class:`StrictLoader` (raises ``yaml.YAMLError``, or RecursionError)."""
+    return yaml.load(text, Loader=StrictLoader)  # noqa: S506 (a SafeLoader subclass)
+
+
+def yaml_error_message(exc: yaml.YAMLError) -> str:
+    """``line N: what`` for a YAML error, on one line."""
+    if isinstance(exc, InputLimitError):
+        at = f"line {exc.line}: " if exc.line else ""
+        return f"{at}{exc.problem}"
+    mark = getattr(exc, "problem_mark", None)
+    at = f"line {mark.line + 1}" if mark is not None else "YAML"
+    problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
+    return f"{at}: not valid YAML ({problem})"
+
+
+def read_text_file(path: Path, error: type[CausalplanError], *, max_bytes: int | None = None, encoding: str = "utf-8") -> str:
+    """The text of ``path``; unreadable, too large or non-UTF-8 content raises ``error`` naming the file."""
+    source = str(path)
+    try:
+        if max_bytes is not None and path.stat().st_size > max_bytes:
+            raise error(f"{source}: the file is larger than {max_bytes / 2**20:g} MiB (the limit for an input file)")
+        data = path.read_bytes()
+    except OSError as exc:
+        raise error(f"{source}: cannot read the file ({exc.strerror or exc})") from None
+    try:
+        return data.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise error(
+            f"{source}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); save the file as UTF-8"
+        ) from None
 
 
 def read_yaml_mapping(path: Path, error: type[CausalplanError], expected: str) -> dict[str, Any]:
@@ -16,14 +98,13 @@ def read_yaml_mapping(path: Path, error: type[CausalplanError], expected: str) -
     ``expected`` completes "must be a YAML mapping with ..." in the message.
     """
     source = str(path)
+    text = read_text_file(path, error, max_bytes=MAX_YAML_BYTES)
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise error(f"{source}: cannot read the file ({exc.strerror})") from None
+        raw = load_yaml_text(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f"line {mark.line + 1}" if mark is not None else "YAML"
-        raise error(f"{source}: {at}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        raise error(f"{source}: {yaml_error_message(exc)}") from None
+    except RecursionError:
+        raise error(f"{source}: nested too deeply (at most {MAX_YAML_DEPTH} levels)") from None
     if not isinstance(raw, dict):
         raise error(f"{source}: the file must be a YAML mapping with {expected}")
     return raw

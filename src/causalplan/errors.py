@@ -6,7 +6,13 @@ them on one line and exits with status 2.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Collection
+
+
+def one_line(message: object) -> str:
+    """A message on one line (line breaks and the indentation after them become one space)."""
+    return re.sub(r"\s*[\r\n]+\s*", " ", str(message)).strip()
 
 
 class CausalplanError(Exception):
@@ -42,7 +48,17 @@ class BackendError(CausalplanError):
 
 
 class TransientBackendError(CausalplanError):
-    """A backend failure that a retry may fix (rate limit, server error, timeout, lost connection)."""
+    """A backend failure that a retry may fix (rate limit, server error, timeout, lost connection,
+    a malformed or empty answer). ``retry_after_s``: how long the server asked us to wait
+    (its ``Retry-After`` header), if it said."""
+
+    def __init__(self, message: str, *, retry_after_s: float | None = None):
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+class StepTimeoutError(BackendError):
+    """One step's LLM call took longer than ``step_timeout_s`` across all its attempts: the run stops."""
 
 
 def check_choice(what: str, value: object, choices: Collection[str]) -> None:

@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from causalplan.cli import app
+from causalplan.planners.record import EpisodeRecord
 
 runner = CliRunner()
 
@@ -45,16 +46,80 @@ def test_run_json_one_record_per_episode() -> None:
     records = [json.loads(line) for line in r.output.splitlines()]
     assert len(records) == 6  # 3 faults x 2 runs
     assert {rec["seed"] for rec in records} == {5, 6}
-    keys = {"object", "task", "planner", "fault", "seed", "steps", "actions", "reward", "reward_pct", "basu_reward"}
+    keys = {"object", "task", "planner", "fault", "seed", "steps", "trajectory", "reward", "reward_pct", "basu_reward"}
     assert keys <= set(records[0])
     assert sum(rec["reward"] for rec in records) / sum(rec["max_reward"] for rec in records) == pytest.approx(0.9)
+    # the same typed record as the store: it reads back, and says what produced it
+    record = EpisodeRecord.from_row(records[0])
+    assert record.steps[0].info.type == "greedy" and record.n_steps == records[0]["steps"] == len(records[0]["trajectory"])
+    assert records[0]["planner_settings"] == {"alpha": 0.9, "prior": "hcm", "tie_break": "random"}
+    assert records[0]["causal_model"]["name"] == "expert" and records[0]["provenance"]["causalplan"]
+    assert records[0]["initial_belief"]["Cord"] == pytest.approx(0.9)
+
+
+FIG8 = Path(__file__).resolve().parents[1] / "golden" / "wall_lamp_fig8_log.txt"
+FIG8_ANSWERS = Path(__file__).resolve().parents[1] / "fixtures" / "fig8_answers.json"  # o3-mini's two answers
+
+
+def _fig8_answers(tmp_path: Path) -> Path:
+    return FIG8_ANSWERS
+
+
+def test_run_json_says_what_produced_the_record(tmp_path: Path) -> None:
+    r = invoke("run", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "llm+hcm", "--fault", "Lightbulb",
+               "--llm", f"scripted:{_fig8_answers(tmp_path)}", "--beta", "0.6", "--alpha", "0.8", "--temperature", "0.2",
+               "--json")
+    assert r.exit_code == 0, r.output
+    (line,) = r.output.splitlines()
+    row = json.loads(line)
+    settings = row["planner_settings"]
+    assert (settings["backend"], settings["beta"], settings["alpha"], settings["temperature"]) == ("scripted", 0.6, 0.8, 0.2)
+    assert settings["constrained"] is False and "base_url" in settings and settings["llm"].startswith("scripted:")
+    assert row["causal_model"]["name"] == "expert" and {"git_commit", "source_sha256"} <= set(row["provenance"])
+    record = EpisodeRecord.from_row(row)
+    first = record.steps[0].info
+    assert first.type == "hybrid" and first.case == 2 and first.llm.beta == 0.6  # type: ignore[union-attr]
+    assert first.update.before == pytest.approx(0.2) and first.update.after == pytest.approx(0.4)  # type: ignore[union-attr]
+
+
+def test_run_trace_prints_each_step_once(tmp_path: Path) -> None:
+    answers = _fig8_answers(tmp_path)
+    r = invoke("run", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "llm+hcm", "--fault", "Lightbulb",
+               "--llm", f"scripted:{answers}", "-o", "tie_break=last")
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert [line for line in lines if line.startswith("STEP")] == ["STEP 1:", "STEP 2:"]
+    assert sum("Replace(Cord)" in line for line in lines) == 1  # "Final action taken: Replace(Cord)", not again
+    assert [line for line in lines if line.startswith("reward so far")] == ["reward so far -1", "reward so far 9"]
+    # the decision log is the paper's Fig. 8, belief replayed from the prior
+    log = [line for line in lines if not line.startswith(("---", "reward so far")) and "solved in" not in line]
+    assert "\n".join(log) == FIG8.read_text(encoding="utf-8").replace("\n\n", "\n").rstrip("\n")
+    r = invoke("run", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "greedy", "--fault", "Lightbulb")
+    steps = [line for line in r.output.splitlines() if line.startswith("STEP")]
+    assert steps and len(steps) == len(set(steps)) and all("reward so far" in line for line in steps)
 
 
 def test_run_with_a_crowd_model_from_a_basu2025_file(basu2025_dir: Path) -> None:
+    """Line 3 of the file marks only the lightbulb (line 2 marks what the expert model marks):
+    greedy on it replaces the lightbulb first and finds the cord late; on the expert model it
+    replaces the cord first."""
     path = basu2025_dir / "troubleshooting" / "Troubleshooting Wall_planner_embeddings.txt"
-    r = invoke("run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Cord",
-               "--causal-model", f"{path}:2", "--json")
-    assert r.exit_code == 0, r.output
+    assert path.read_text().splitlines()[2] == "lightbulb,lightbulb"
+
+    def run(*extra: str) -> dict:
+        r = invoke("run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Cord", "--json", *extra)
+        assert r.exit_code == 0, r.output
+        return json.loads(r.output)
+
+    crowd, expert = run("--causal-model", f"{path}:3"), run()
+    actions = {name: [s["action"] for s in r["trajectory"]] for name, r in (("crowd", crowd), ("expert", expert))}
+    assert expert["causal_model"]["name"] == "expert"
+    assert actions["expert"] == ["Replace(Cord)"] and expert["reward"] == 10
+    assert crowd["causal_model"]["name"].endswith(":3")
+    assert actions["crowd"][0] == "Replace(Lightbulb)" and crowd["trajectory"][0]["info"]["belief"] == pytest.approx(0.9)
+    # the cord is outside this model (belief 1 - α), so it comes only after the lightbulb
+    assert crowd["steps"] > 1 and actions["crowd"][-1] == "Replace(Cord)"
+    assert crowd["reward"] == 10 - (crowd["steps"] - 1) < expert["reward"]
 
 
 def test_run_accepts_a_user_object_file(tmp_path: Path) -> None:

@@ -34,10 +34,18 @@ def test_seeds_are_stable_and_shared_within_a_cell(tmp_path: Path) -> None:
         by_cell.setdefault(s.cell, set()).add(s.seed)
     assert all(len(v) == 1 for v in by_cell.values())
     assert len({next(iter(v)) for v in by_cell.values()}) == len(by_cell)
-    # pinned: the derivation must not change silently (it would change every stored result)
-    assert episode_seed(11, "wall_lamp/assembly/-/0") == episode_seed(11, "wall_lamp/assembly/-/0")
-    assert episode_seed(11, "wall_lamp/assembly/-/0") != episode_seed(12, "wall_lamp/assembly/-/0")
-    assert 0 <= episode_seed(0, "x") < 2**63
+
+
+def test_seed_derivation_is_pinned(tmp_path: Path) -> None:
+    """Literal values: a change to the derivation (hash, SeedSequence use, bit packing) or to the
+    cell-key format would silently change every stored result, so it must fail here first."""
+    assert episode_seed(11, "wall_lamp/assembly/-/0") == 4563813225086173937
+    assert episode_seed(12, "wall_lamp/assembly/-/0") == 3889350671215758250
+    assert episode_seed(0, "x") == 7425568379721408537
+    specs = {s.key: s.seed for s in expand(load_config(write_config(tmp_path / "c.yaml")))}
+    assert specs["wall_lamp/assembly/-/0/greedy+hcm"] == 4563813225086173937
+    assert specs["wall_lamp/troubleshooting/Lightbulb-Cord/1/random"] == 1843720934488483251
+    assert specs["flashlight/assembly/-/1/greedy+hcm"] == 2186625023103413731
 
 
 def test_faults_subset_and_first_n(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from causalplan.errors import BackendError
+from causalplan.errors import BackendError, ConfigError
 from causalplan.llm import (
     CachedBackend,
     GenerationSettings,
@@ -54,7 +54,29 @@ def test_scripted_from_files(tmp_path):
 
 
 def _drain(b: ScriptedBackend) -> list[LLMResponse]:
-    return [b.generate(REQ) for _ in range(b.remaining)]
+    """A file is a per-episode script: answer i for step i (every episode gets the whole list)."""
+    script = b.script or []
+    out = [b.generate(REQ.model_copy(update={"step": i})) for i in range(len(script))]
+    assert b.generate(REQ).text == out[0].text  # another episode's first step: the first answer again
+    with pytest.raises(BackendError, match=f"no answer for step {len(script) + 1}"):
+        b.generate(REQ.model_copy(update={"step": len(script)}))
+    return out
+
+
+def test_scripted_replays_stored_records_by_episode(tmp_path):
+    def record(index, *raws):
+        return {"episode_key": f"e{index}", "trajectory": [
+            {"info": {"llm": {"raw": r, "sample_index": index}}} for r in raws]}
+
+    (tmp_path / "run.json").write_text(json.dumps([record(7, "a", "b"), record(9, "c")]))
+    b = ScriptedBackend.from_file(tmp_path / "run.json")
+    at = lambda index, step: b.generate(REQ.model_copy(update={"sample_index": index, "step": step})).text  # noqa: E731
+    assert [at(9, 0), at(7, 1), at(7, 0)] == ["c", "b", "a"]
+    with pytest.raises(BackendError, match="no recorded episode with sample index 8"):
+        at(8, 0)
+    (tmp_path / "clash.json").write_text(json.dumps([record(7, "a"), record(7, "z")]))
+    with pytest.raises(BackendError, match="same sample index 7"):
+        ScriptedBackend.from_file(tmp_path / "clash.json")
 
 
 def test_cache_key_covers_every_field():
@@ -109,8 +131,9 @@ def test_retry_backs_off_on_transient_errors():
     b = RetryingBackend(inner, attempts=5, base_delay_s=1.0, sleep=delays.append)
     assert b.generate(REQ).text == "ok"
     assert delays == [1.0, 2.0, 4.0] and b.name == "flaky"
-    with pytest.raises(TransientBackendError):
+    with pytest.raises(BackendError, match="gave up after 2 attempts.*: x") as info:
         RetryingBackend(Flaky(9, TransientBackendError("x")), attempts=2, sleep=delays.append).generate(REQ)
+    assert not isinstance(info.value, TransientBackendError)  # an outer layer must not retry again
 
 
 def test_no_retry_on_permanent_errors():
@@ -121,9 +144,9 @@ def test_no_retry_on_permanent_errors():
 
 
 def test_resolve_specs(tmp_path):
-    with pytest.raises(BackendError, match="unknown LLM spec"):
+    with pytest.raises(ConfigError, match="unknown LLM spec 'nonsense'; use one of: smollm2, embedded"):
         resolve_backend("nonsense")
-    with pytest.raises(BackendError, match="no such GGUF"):
+    with pytest.raises(ConfigError, match="option model_path=.*: no such GGUF file"):
         resolve_backend(str(tmp_path / "missing.gguf"))
     b = ScriptedBackend()
     assert resolve_backend(b) is b
@@ -149,24 +172,28 @@ def _status_error(cls_name: str, status: int, message: str):
 
 
 class FakeCompletions:
+    """``client.chat.completions`` with ``with_raw_response.create`` (what the backend calls)."""
+
     def __init__(self, script):
         self.script, self.calls = list(script), []
+        self.with_raw_response = self
 
     def create(self, **kwargs):
+        kwargs.pop("timeout", None)
         self.calls.append(kwargs)
         item = self.script.pop(0)
         if isinstance(item, Exception):
             raise item
-        return item
+        return SimpleNamespace(text=json.dumps(item), headers={"content-type": "application/json"})
 
 
 def _completion(text="{}", logprobs=None):
-    lp = SimpleNamespace(content=[SimpleNamespace(logprob=x) for x in logprobs]) if logprobs else None
-    return SimpleNamespace(
-        model="fake",
-        choices=[SimpleNamespace(message=SimpleNamespace(content=text), logprobs=lp, finish_reason="stop")],
-        usage=SimpleNamespace(prompt_tokens=7, completion_tokens=2, prompt_tokens_details=None),
-    )
+    lp = {"content": [{"logprob": x} for x in logprobs]} if logprobs else None
+    return {
+        "model": "fake",
+        "choices": [{"message": {"role": "assistant", "content": text}, "logprobs": lp, "finish_reason": "stop"}],
+        "usage": {"prompt_tokens": 7, "completion_tokens": 2, "prompt_tokens_details": None},
+    }
 
 
 def _backend(script, **kw):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 from hypothesis import given, settings
@@ -10,7 +11,7 @@ from hypothesis import strategies as st
 
 from causalplan import assembly_problem, load_object, troubleshooting_problem
 from causalplan.llm.parsing import ParseStatus, answer_schema, parse_answer
-from causalplan.pomdp.actions import Action, InvalidAction
+from causalplan.pomdp.actions import VERBS, Action, InvalidAction
 
 LAMP = load_object("wall_lamp")
 TS = troubleshooting_problem(LAMP, "Lightbulb")
@@ -84,11 +85,93 @@ def test_assembly_verbs():
     assert parse_answer(answer("Replace", ["Cord"]), AS).status == ParseStatus.WRONG_VERB
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.text(max_size=400))
-def test_never_raises_on_garbage_text(text):
+@pytest.mark.parametrize(
+    ("text", "status", "action"),
+    [
+        ("\x00\x01\x02", ParseStatus.UNPARSEABLE, None),
+        ("🙂" * 100, ParseStatus.UNPARSEABLE, None),
+        ("[[[[" * 5000, ParseStatus.UNPARSEABLE, None),  # deeper than the JSON decoder's recursion limit
+        ("{" * 5000, ParseStatus.UNPARSEABLE, None),
+        ("{{}}", ParseStatus.UNPARSEABLE, None),
+        ('"]}"', ParseStatus.UNPARSEABLE, None),
+        ("null", ParseStatus.UNPARSEABLE, None),
+        ("42", ParseStatus.UNPARSEABLE, None),
+        ('["Replace", "Cord"]', ParseStatus.UNPARSEABLE, None),  # a list is not an answer
+        ('{"next_step": null}', ParseStatus.UNPARSEABLE, None),
+        ('{"next_step": 5}', ParseStatus.UNPARSEABLE, None),
+        ('{"next_step": {"action": ""}}', ParseStatus.UNPARSEABLE, None),
+        ('{"next_step": {"action": "Replace"}}', ParseStatus.UNPARSEABLE, None),
+        ('{"next_step": {"action": "Replace", "parts": [1]}}', ParseStatus.UNPARSEABLE, None),
+        ('{"next_step": {"action": "Replace", "parts": []}}', ParseStatus.WRONG_ARITY, None),
+        ('{"next_step": {"action": "Replace", "parts": "cord and lightbulb"}}', ParseStatus.WRONG_ARITY, None),
+        ('{"next_step": "Replace(Socket)"}', ParseStatus.UNKNOWN_PART, None),
+        ("Replace()", ParseStatus.UNPARSEABLE, None),
+        ("Replace(Cord", ParseStatus.UNPARSEABLE, None),
+        ("Replace(Lamp_bod)", ParseStatus.UNKNOWN_PART, None),  # no fuzzy matching
+        ("Connect(Cord, Lightbulb)", ParseStatus.WRONG_VERB, None),
+        ("x" * 60_000 + "Replace(Cord)", ParseStatus.UNPARSEABLE, None),  # prose is searched for calls only so far
+        ('"Replace(Cord)"', ParseStatus.OK, "Replace(Cord)"),  # a JSON string: read as prose
+        ("Replace(Cord) Replace(Cord)", ParseStatus.OK, "Replace(Cord)"),  # the same call twice is one action
+        ("replace(lamp body)", ParseStatus.OK, "Replace(Lamp_body)"),
+        ('{"next_step": {"action": "Replace", "parts": ["Cord"]}', ParseStatus.OK, "Replace(Cord)"),  # unclosed outer
+    ],
+)
+def test_garbage_is_classified(text, status, action):
     parsed = parse_answer(text, TS)
-    assert parsed.status in set(ParseStatus)
+    assert parsed.status == status, parsed
+    if action is None:
+        assert isinstance(parsed.action, InvalidAction) and parsed.action.reason == status
+    else:
+        assert str(parsed.action) == action
+
+
+# Names under which parse_answer may recognise each part: its name and aliases, compared as the
+# parser compares them (case, spaces, "_" and "-" ignored).
+def _norm(s: str) -> str:
+    return re.sub(r"[\s_\-]+", "", s).lower()
+
+
+PART_KEYS = {p: {_norm(p)} | {_norm(a) for a, q in LAMP.aliases.items() if q == p} for p in LAMP.parts}
+# Words that look like parts but are none of the lamp's (nor contain one).
+DECOYS = ["Socket", "Switch", "Lamp", "Bulb", "Plug", "Wire", "Shade", "Cor", "Back_plat", "Lightbul"]
+# No backslashes or quotes in the filler: a JSON or Python escape ("\\u0063ord") or two adjacent
+# Python strings ('co' 'rd') could spell a part name that the raw text does not contain.
+filler = st.text(st.characters(blacklist_characters="\\'\"", blacklist_categories=("Cs",)), max_size=40)
+# Mostly the task's verbs with one or two names, so that many answers parse as actions.
+verbs = st.sampled_from([*TS.verbs, "replace", "inspect"]) | st.sampled_from([*VERBS, "Unplug", "Fix", ""])
+name = st.sampled_from([*LAMP.parts, "lamp body", "CORD"]) | st.sampled_from(DECOYS)
+names = st.lists(name, min_size=1, max_size=2) | st.lists(name, max_size=3)
+
+
+@st.composite
+def answer_like(draw) -> str:
+    """Filler around an answer in one of the forms the parser reads, naming parts or decoys."""
+    verb, parts = draw(verbs), draw(names)
+    form = draw(st.sampled_from(["json", "fenced", "call", "python", "step_string", "none"]))
+    body = {
+        "json": answer(verb, parts),
+        "fenced": "```json\n" + answer(verb, parts) + "\n```",
+        "call": f"{verb}({', '.join(parts)})",
+        "python": str({"next_step": {"action": verb, "parts": parts}}),
+        "step_string": json.dumps({"next_step": f"{verb}({', '.join(parts)})"}),
+        "none": "",
+    }[form]
+    return draw(filler) + body + draw(filler)
+
+
+@settings(max_examples=400, deadline=None)
+@given(answer_like(), st.sets(st.sampled_from(TS.attributes), max_size=8))
+def test_an_action_is_only_read_from_names_in_the_text(text, tried):
+    """OK or REPEAT only if the text names every part of the action (by name or alias); so a text
+    naming no part of the object is never read as an action — the parser does not guess."""
+    parsed = parse_answer(text, TS, tried=tried)
+    if parsed.status in (ParseStatus.OK, ParseStatus.REPEAT):
+        assert isinstance(parsed.action, Action) and parsed.action in TS.actions
+        flat = _norm(text)
+        assert all(any(k in flat for k in PART_KEYS[p]) for p in parsed.action.parts), (text, parsed)
+        assert (parsed.status == ParseStatus.REPEAT) == (parsed.action.attribute in tried)
+    else:
+        assert isinstance(parsed.action, InvalidAction) and parsed.action.reason == parsed.status
 
 
 json_values = st.recursive(

@@ -7,21 +7,28 @@ from pathlib import Path
 import pytest
 
 from causalplan.errors import ObjectFileError
-from causalplan.objects import BASU2025_FILES, Task, load_object, read_causal_models
+from causalplan.objects import Task, basu2025_files, load_object, read_causal_models
+
+_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "basu2025"
+FILES = basu2025_files(_DATA) if (_DATA / "README.md").is_file() else ()
 
 
-@pytest.mark.parametrize("entry", BASU2025_FILES, ids=lambda e: e.path)
+@pytest.mark.parametrize("entry", FILES, ids=lambda e: e.path)
 def test_every_file_loads_with_its_participant_count(basu2025_dir: Path, entry) -> None:
+    """One model per line; the manifest counts the non-empty ones (flashlight assembly: 100 lines,
+    line 84 blank, 99 models) — a blank line is a participant with an empty model."""
     obj = load_object(entry.object)
-    models = read_causal_models(basu2025_dir / entry.path, obj, entry.task)
-    assert len(models) == entry.models
+    path = basu2025_dir / entry.path
+    models = read_causal_models(path, obj, entry.task)
+    assert len(models) == len(path.read_text(encoding="utf-8-sig").splitlines())
+    assert sum(1 for m in models if m.attributes) == entry.models
     attrs = set(obj.attributes(entry.task))
-    assert all(m.attributes and m.attributes <= attrs for m in models)
+    assert all(m.attributes <= attrs for m in models)
 
 
-def test_the_table_covers_every_file(basu2025_dir: Path) -> None:
+def test_the_manifest_covers_every_file(basu2025_dir: Path) -> None:
     on_disk = {str(p.relative_to(basu2025_dir)) for p in basu2025_dir.rglob("*.txt")}
-    assert on_disk == {e.path for e in BASU2025_FILES}
+    assert on_disk == {e.path for e in basu2025_files(basu2025_dir)}
 
 
 @pytest.mark.parametrize(

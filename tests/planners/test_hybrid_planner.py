@@ -11,8 +11,9 @@ import pytest
 from causalplan import load_object, make_planner, run_episode, troubleshooting_problem
 from causalplan.errors import ConfigError
 from causalplan.llm import LLMResponse, ScriptedBackend
-from causalplan.planners.decision_log import format_step
+from causalplan.planners.decision_log import format_episode
 from causalplan.planners.hybrid import HybridPlanner
+from causalplan.planners.record import EpisodeRecord, LLMCall
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden"
 
@@ -48,53 +49,55 @@ def fig8_episode(lamp):
 
 def test_fig8_trace(lamp):
     result, backend = fig8_episode(lamp)
-    cases = [s.info["case"] for s in result.steps]
+    cases = [s.info.case for s in result.steps]
     assert cases == [2, 2]
-    trace = [s.info["belief_before"]["Lamp_body-Lightbulb"] for s in result.steps]
-    trace.append(result.steps[-1].info["belief_after"]["Lamp_body-Lightbulb"])
+    beliefs = result.beliefs()
+    trace = [b.before["Lamp_body-Lightbulb"] for b in beliefs]
+    trace.append(beliefs[-1].after["Lamp_body-Lightbulb"])
     assert trace == pytest.approx([0.1, 0.4, 0.55])
-    assert [s.info["final_action"] for s in result.steps] == ["Replace(Cord)", "Replace(Lightbulb)"]
+    # only the change is stored: the case-2 update and the filtered attribute
+    changes = [x for s in result.steps for x in (s.info.update.before, s.info.update.after)]
+    assert changes == pytest.approx([0.1, 0.4, 0.4, 0.55])
+    assert [s.info.filtered for s in result.steps] == ["Cord", "Lightbulb"]
+    assert result.initial_belief["Cord"] == pytest.approx(0.9) and len(result.initial_belief) == len(beliefs[0].before)
+    assert [s.info.final_action for s in result.steps] == ["Replace(Cord)", "Replace(Lightbulb)"]
     assert [s.observation for s in result.steps] == [False, True]
     assert result.terminal and result.n_steps == 2 and result.reward_pct == pytest.approx(90.0)
     # The second prompt's history shows Final_a (not the LLM's suggestion) and its observation.
     assert backend.requests[1].messages[1].content.endswith("History:\nSTEP 1:\nACTION: Replace(Cord)\nOBSERVATION: Failure")
-    assert "Cord" not in result.steps[1].info["belief_before"]  # filtered after step 1
+    assert "Cord" not in beliefs[1].before  # filtered after step 1
 
 
 def test_fig8_log_matches_golden(lamp):
     result, _ = fig8_episode(lamp)
-    text = "\n\n".join(format_step(s) for s in result.steps) + "\n"
+    text = format_episode(result) + "\n"
     golden = GOLDEN / "wall_lamp_fig8_log.txt"
     assert text == golden.read_text(encoding="utf-8"), f"log format changed; if intended, rewrite {golden}"
     assert "conflict with causal model. updated belief" in text
     assert "Final action taken: Replace(Cord)" in text and text.rstrip().endswith("Success")
 
 
-def test_info_is_json_serializable_with_the_runner_keys(lamp):
+def test_record_round_trips_through_json_and_replays_the_same_belief(lamp):
     result, _ = fig8_episode(lamp)
-    for step in result.steps:
-        info = json.loads(json.dumps(step.info))
-        assert set(info) >= {"llm", "case", "belief_before", "belief_after", "final_action"}
-        assert set(info["llm"]) >= {
-            "raw",
-            "parsed_action",
-            "prompt_tokens",
-            "completion_tokens",
-            "cached_prompt_tokens",
-            "latency_s",
-            "cache_hit",
-            "beta",
-        }
-    json.dumps(result.to_record())
+    row = json.loads(result.to_json())
+    again = EpisodeRecord.from_row(row)
+    assert again == result
+    assert again.beliefs() == result.beliefs()
+    step = row["trajectory"][0]["info"]
+    assert step["type"] == "hybrid" and step["update"]["attribute"] == "Lamp_body-Lightbulb"
+    assert "belief_before" not in step and "belief_after" not in step  # the change, not two copies
+    assert set(step["llm"]) == set(LLMCall.model_fields)
 
 
 def test_case_3_executes_the_llm_action(lamp):
     backend = ScriptedBackend([answer("Inspect_and_correct_if_necessary", "Cord", "Lightbulb"), answer("Replace", "Cord")])
     planner = HybridPlanner(llm=backend, tie_break="first")
     result = run_episode(troubleshooting_problem(lamp, "Cord"), planner, seed=1)
-    assert [s.info["case"] for s in result.steps] == [3, 3]
+    assert [s.info.case for s in result.steps] == [3, 3]
     assert [s.action for s in result.steps] == ["Inspect_and_correct_if_necessary(Lightbulb, Cord)", "Replace(Cord)"]
-    assert result.steps[0].info["belief_before"] == result.steps[0].info["belief_after"]
+    assert result.steps[0].info.update is None
+    before, after = result.beliefs()[0]
+    assert before == after
 
 
 def test_case_1_on_invalid_or_repeated_answers(lamp):
@@ -102,17 +105,17 @@ def test_case_1_on_invalid_or_repeated_answers(lamp):
     planner = HybridPlanner(llm=backend, tie_break="first")
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), planner, seed=2)
     # greedy "first" over the 0.9 attributes: Lightbulb-Cord, Lightbulb, then Cord
-    assert [s.info["case"] for s in result.steps] == [1, 1]
+    assert [s.info.case for s in result.steps] == [1, 1]
     assert [s.action for s in result.steps] == ["Inspect_and_correct_if_necessary(Lightbulb, Cord)", "Replace(Lightbulb)"]
-    assert [s.info["llm"]["status"] for s in result.steps] == ["unparseable", "unknown_part"]
+    assert [s.info.llm.status for s in result.steps] == ["unparseable", "unknown_part"]
     assert all(s.kind == "new" for s in result.steps)  # the hybrid never wastes a step
 
 
 def test_repeat_suggestion_is_case_1(lamp):
     backend = ScriptedBackend([answer("Replace", "Cord"), answer("Replace", "Cord"), answer("Replace", "Cord")])
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), HybridPlanner(llm=backend, tie_break="last"), seed=0)
-    assert [s.info["case"] for s in result.steps] == [3, 1]
-    assert result.steps[1].info["llm"]["status"] == "repeat"
+    assert [s.info.case for s in result.steps] == [3, 1]
+    assert result.steps[1].info.llm.status == "repeat"
 
 
 def test_beta_from_logprobs(lamp):
@@ -122,8 +125,8 @@ def test_beta_from_logprobs(lamp):
     planner = HybridPlanner(llm=backend, beta="logprobs", tie_break="last")
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), planner, seed=0)
     assert backend.requests[0].settings.logprobs is True
-    assert result.steps[0].info["llm"]["beta"] == pytest.approx(p)
-    assert result.steps[0].info["belief_after"]["Lamp_body-Lightbulb"] == pytest.approx((0.1 + p) / 2)
+    assert result.steps[0].info.llm.beta == pytest.approx(p)
+    assert result.beliefs()[0].after["Lamp_body-Lightbulb"] == pytest.approx((0.1 + p) / 2)
 
 
 def test_beta_falls_back_when_no_logprobs(lamp):
@@ -131,8 +134,8 @@ def test_beta_falls_back_when_no_logprobs(lamp):
     result = run_episode(
         troubleshooting_problem(lamp, "Lightbulb"), HybridPlanner(llm=backend, beta="logprobs", tie_break="last"), seed=0
     )
-    assert result.steps[0].info["llm"]["beta_source"] == "fallback"
-    assert result.steps[0].info["llm"]["beta"] == 0.7
+    assert result.steps[0].info.llm.beta_source == "fallback"
+    assert result.steps[0].info.llm.beta == 0.7
 
 
 def test_rerun_with_same_seed_is_served_from_cache(lamp, tmp_path):
@@ -140,10 +143,10 @@ def test_rerun_with_same_seed_is_served_from_cache(lamp, tmp_path):
     cache = tmp_path / "cache.sqlite"
     first = ScriptedBackend(FIG8_ANSWERS)
     r1 = run_episode(problem, HybridPlanner(llm=first, tie_break="last", cache=True, cache_path=cache), seed=7)
-    assert first.remaining == 0 and not any(s.info["llm"]["cache_hit"] for s in r1.steps)
+    assert first.remaining == 0 and not any(s.info.llm.cache_hit for s in r1.steps)
     again = ScriptedBackend()  # nothing queued: every answer must come from the cache
     r2 = run_episode(problem, HybridPlanner(llm=again, tie_break="last", cache=True, cache_path=cache), seed=7)
-    assert all(s.info["llm"]["cache_hit"] for s in r2.steps) and not again.requests
+    assert all(s.info.llm.cache_hit for s in r2.steps) and not again.requests
     assert [s.action for s in r2.steps] == [s.action for s in r1.steps]
     other = ScriptedBackend(FIG8_ANSWERS)
     run_episode(problem, HybridPlanner(llm=other, tie_break="last", cache=True, cache_path=cache), seed=8)

@@ -34,7 +34,7 @@ FAST = {"reasoning_max_chars": 24, "max_tokens": 120}
 
 
 def summary(result, hcm) -> dict:
-    infos = [s.info["llm"] for s in result.steps]
+    infos = [s.info.llm.model_dump() for s in result.steps]
     return {
         "steps": result.n_steps,
         "terminal": result.terminal,
@@ -42,7 +42,7 @@ def summary(result, hcm) -> dict:
         "valid": sum(i["status"] in ("ok", "repeat") for i in infos),
         "new": sum(i["status"] == "ok" for i in infos),
         "in_hcm": sum(i["status"] in ("ok", "repeat") and _attr(i["parsed_action"]) in hcm for i in infos),
-        "cases": [s.info.get("case") for s in result.steps],
+        "cases": [getattr(s.info, "case", None) for s in result.steps],
         "actions": [s.action for s in result.steps],
     }
 
@@ -64,7 +64,7 @@ def hcm_labels(lamp_problem):
 def check_log(result):
     assert result.n_steps >= 1 and (result.terminal or result.n_steps == 10)
     for step in result.steps:
-        info = json.loads(json.dumps(step.info))
+        info = json.loads(json.dumps(step.info.model_dump(mode="json")))
         assert info["llm"]["prompt_tokens"] > 0 and info["llm"]["completion_tokens"] > 0
         assert info["llm"]["raw"]
         assert format_step(step).startswith(f"STEP {step.step}:")
@@ -74,7 +74,7 @@ def test_embedded_llm_planner(lamp_problem, hcm_labels, tmp_path, capsys):
     planner = make_planner("llm", llm="smollm2", cache_path=tmp_path / "c.sqlite", **FAST)
     result = run_episode(lamp_problem, planner, seed=11)
     check_log(result)
-    infos = [s.info["llm"] for s in result.steps]
+    infos = [s.info.llm.model_dump() for s in result.steps]
     # schema-constrained decoding (the embedded default): every answer is a parseable action
     assert all(i["status"] in ("ok", "repeat") for i in infos)
     # KV cache: after the first call, the shared prefix of the prompt is not evaluated again
@@ -84,7 +84,7 @@ def test_embedded_llm_planner(lamp_problem, hcm_labels, tmp_path, capsys):
     # a rerun of the same seed is served from the response cache
     again = run_episode(lamp_problem, make_planner("llm", llm="smollm2", cache_path=tmp_path / "c.sqlite", **FAST), seed=11)
     assert [s.action for s in again.steps] == [s.action for s in result.steps]
-    assert all(s.info["llm"]["cache_hit"] for s in again.steps)
+    assert all(s.info.llm.cache_hit for s in again.steps)
 
 
 def test_embedded_hybrid_planner(lamp_problem, hcm_labels, tmp_path, capsys):
@@ -92,7 +92,7 @@ def test_embedded_hybrid_planner(lamp_problem, hcm_labels, tmp_path, capsys):
     result = run_episode(lamp_problem, planner, seed=5)
     check_log(result)
     assert result.terminal and result.n_steps <= 3  # Lightbulb is in the HCM: greedy finds it among 3
-    assert all(s.info["case"] in (1, 2, 3) for s in result.steps)
+    assert all(s.info.case in (1, 2, 3) for s in result.steps)
     with capsys.disabled():
         print("\n[embedded llm+hcm]", summary(result, hcm_labels))
         print("\n\n".join(format_step(s) for s in result.steps))
@@ -168,7 +168,7 @@ def test_server_hybrid_with_logprobs(llama_server, lamp_problem, hcm_labels, cap
     result = run_episode(lamp_problem, planner, seed=3)
     check_log(result)
     assert result.terminal
-    infos = [s.info["llm"] for s in result.steps]
+    infos = [s.info.llm.model_dump() for s in result.steps]
     for info in infos:
         assert info["beta_source"] == "logprobs" and 0.0 < info["beta"] <= 1.0
         # the server rejects json_schema (HTTP 500); the backend fell back to llama.cpp's json_object + schema
@@ -183,6 +183,6 @@ def test_server_llm_planner(llama_server, lamp_problem, hcm_labels, capsys):
     planner = make_planner("llm", llm="openai:smollm2", base_url=llama_server, constrained=True, cache=False, **FAST)
     result = run_episode(lamp_problem, planner, seed=4)
     check_log(result)
-    assert all(s.info["llm"]["status"] in ("ok", "repeat") for s in result.steps)
+    assert all(s.info.llm.status in ("ok", "repeat") for s in result.steps)
     with capsys.disabled():
         print("\n[server llm]", summary(result, hcm_labels))

@@ -33,7 +33,7 @@ def test_actions_are_executed_as_is(lamp):
     )
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), make_planner("llm", llm=backend), seed=0)
     assert [s.kind for s in result.steps] == ["invalid", "invalid", "new", "repeat", "new"]
-    assert [s.info["llm"]["status"] for s in result.steps] == ["unparseable", "unknown_part", "ok", "repeat", "ok"]
+    assert [s.info.llm.status for s in result.steps] == ["unparseable", "unknown_part", "ok", "repeat", "ok"]
     assert result.terminal and result.n_steps == 5
     assert result.reward == (6 + 4) - 4
     assert result.basu_reward == -1 - 1 - 1 - 10 + (-1 + 10)
@@ -58,8 +58,8 @@ def test_log_and_settings(lamp):
     planner = LLMPlanner(llm=backend, constrained=True)
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), planner, seed=0)
     step = result.steps[0]
-    assert "case" not in step.info and step.info["final_action"] == "Replace(Lightbulb)"
-    assert step.info["llm"]["parsed_action"] == "Replace(Lightbulb)"
+    assert step.info.type == "llm" and step.info.final_action == "Replace(Lightbulb)"
+    assert step.info.llm.parsed_action == "Replace(Lightbulb)"
     text = format_step(step)
     assert "Final action taken: Replace(Lightbulb)" in text and text.endswith("Success")
     settings = planner.settings()

@@ -133,7 +133,7 @@ def test_root_values_converge_to_exact_values(tiny, task, prior_kind, obs_mode):
 
 # ----- reproducibility -------------------------------------------------------------------
 def actions(result):
-    return [(s.action, s.observation, s.info.get("value")) for s in result.steps]
+    return [(s.action, s.observation, s.info.value) for s in result.steps]
 
 
 def test_same_seed_same_trajectory():
@@ -198,17 +198,23 @@ def test_check_all_keeps_particles_consistent_with_failures_too():
 
 
 def test_faithful_troubleshooting_transforms_fill_the_belief():
-    problem = make_problems(load_object("desk_lamp"), "troubleshooting")[0]
+    """After a first step that does not end the episode, the faithful update keeps the tree's
+    particles for the observed branch and adds exactly simulations / 16 transforms."""
+    obj = load_object("desk_lamp")
+    problem = make_problems(obj, "troubleshooting", faults=["Cord"])[0]
     planner = pomcp_planner(simulations=1024)
-    rng = np.random.default_rng(0)
-    policy = planner.start(problem, rng)
+    policy = planner.start(problem, np.random.default_rng(0))
     env = Environment(problem)
     d = policy.decide([])
+    # with seed 0 the search picks Replace(Shade); the Shade is no fault location of the desk lamp
+    assert str(d.action) == "Replace(Shade)" and d.action.attribute not in obj.faults
     out = env.step(d.action)
+    assert not out.done and not out.observation
     policy.observe(d, out)
-    if not out.done:
-        assert policy.last_transforms == planner.n_transforms == 64
-        assert policy.n_particles == policy.last_from_tree + 64
+    assert planner.n_transforms == 64
+    assert policy.last_transforms == 64
+    assert 0 < policy.last_from_tree < 1024
+    assert policy.n_particles == policy.last_from_tree + 64
 
 
 # ----- quality -----------------------------------------------------------------------------
@@ -253,8 +259,8 @@ def test_info_is_small_and_json_ready():
     problem = make_problems(load_object("wall_lamp"), "troubleshooting")[0]
     result = run_episode(problem, pomcp_hcm_planner(simulations=256), seed=0)
     for step in result.steps:
-        assert set(step.info) <= {"value", "visits", "particles", "nodes", "random"}
-        json.dumps(step.info)
+        assert step.info.type == "pomcp"
+        json.dumps(step.info.model_dump(mode="json"))
     assert result.terminal
 
 
@@ -273,4 +279,4 @@ def test_out_of_particles_finishes_with_random_untried_actions():
     result = run_episode(problem, pomcp_planner(simulations=2, transforms=0), seed=4)
     assert result.terminal
     assert all(s.kind == "new" for s in result.steps)
-    assert any(s.info.get("random") for s in result.steps[1:])
+    assert any(s.info.random for s in result.steps[1:])

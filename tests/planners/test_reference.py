@@ -59,7 +59,7 @@ def test_random_planner_matches_closed_form_and_never_repeats() -> None:
     p = make_problems(load_object("flashlight"), Task.TROUBLESHOOTING)[0]
     planner = make_planner("random")
     results = [run_episode(p, planner, s) for s in range(600)]
-    assert all(len(set(r.to_record()["actions"])) == r.n_steps for r in results)
+    assert all(len(set(r.actions)) == r.n_steps for r in results)
     steps = np.array([r.n_steps for r in results])
     assert abs(steps.mean() - expected_reward(p, "none").steps) < 4 * steps.std(ddof=1) / np.sqrt(len(steps))
 
@@ -75,9 +75,9 @@ def test_same_seed_same_trajectory_different_seeds_differ() -> None:
     p = assembly_problem(load_object("bicycle"))
     for name in ("greedy", "random"):
         planner = make_planner(name)
-        a = run_episode(p, planner, 42).to_record()["actions"]
-        assert a == run_episode(p, planner, 42).to_record()["actions"]
-        assert any(run_episode(p, planner, s).to_record()["actions"] != a for s in range(43, 48))
+        a = run_episode(p, planner, 42).actions
+        assert a == run_episode(p, planner, 42).actions
+        assert any(run_episode(p, planner, s).actions != a for s in range(43, 48))
 
 
 def test_uninformative_greedy_is_not_the_hcm_greedy() -> None:
@@ -90,7 +90,7 @@ def test_uninformative_greedy_is_not_the_hcm_greedy() -> None:
 def test_unknown_option_is_a_config_error() -> None:
     from causalplan.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="planner 'random'"):
+    with pytest.raises(ConfigError, match="^planner random: unknown option alpha=0.9; its options: none$"):
         make_planner("random", alpha=0.9)
-    with pytest.raises(ConfigError, match="unknown tie_break"):
+    with pytest.raises(ConfigError, match="^planner greedy: option tie_break='alphabetical': must be one of 'random', 'first', 'last'$"):
         make_planner("greedy", tie_break="alphabetical")

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from causalplan.objects import Task, load_object
-from causalplan.pomdp import FactoredBelief, basu_reward, paper_reward, troubleshooting_problem
+from causalplan.pomdp import FactoredBelief
 
 WALL = load_object("wall_lamp")
 ATTRS = WALL.attributes(Task.TROUBLESHOOTING)
@@ -50,17 +50,3 @@ def test_belief_stays_in_unit_interval_and_filter_removes_exactly_one(alpha, bet
     before = {a for a, _ in b.items()}
     b.filter(ATTRS[drop])
     assert before - {a for a, _ in b.items()} == {ATTRS[drop]}
-
-
-@settings(max_examples=200, deadline=None)
-@given(kinds=st.lists(st.sampled_from(["new", "repeat", "invalid"]), min_size=1, max_size=10), solved=st.booleans())
-def test_both_rewards_agree_on_the_same_trajectory(kinds, solved) -> None:
-    p = troubleshooting_problem(WALL, "Cord")
-    if solved:
-        kinds = [*kinds, "new"]
-    steps = [(k, solved and i == len(kinds) - 1) for i, k in enumerate(kinds)]
-    paper = paper_reward(steps, p.terminal_bonus)
-    basu = basu_reward(steps, p.n_actions)
-    repeats = kinds.count("repeat")
-    # paper - basu = 9 per repeat, plus (P + n) - A + 1 on the terminal step (= 1 here: A = P + n)
-    assert paper - basu == 9 * repeats + (p.terminal_bonus - p.n_actions + 1 if solved else 0)

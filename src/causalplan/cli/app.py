@@ -1,4 +1,10 @@
-"""The typer application, with one-line errors (exit status 2) for bad input."""
+"""The typer application, with one-line errors (exit status 2) for bad input.
+
+The error boundary is the command group's ``main``, so it holds for ``causalplan ...``,
+``python -m causalplan ...`` and typer's ``CliRunner`` alike: a :class:`CausalplanError` and a
+usage error (a bad option value, a missing argument) print one line, ``error: ...``, on stderr
+and exit with status 2; no traceback, no box.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +12,37 @@ import sys
 from typing import Any
 
 import typer
+from typer._click import exceptions as click_exceptions  # typer >= 0.20 vendors click as typer._click
+from typer.core import TyperGroup
 
-from causalplan.errors import CausalplanError
+from causalplan.errors import CausalplanError, one_line
+from causalplan.redact import redact
+
+
+def fail(message: object, status: int = 2) -> None:
+    """Print ``error: message`` on one line to stderr and exit with ``status``."""
+    print(f"error: {redact(one_line(message))}", file=sys.stderr)
+    sys.exit(status)
+
+
+class CausalplanGroup(TyperGroup):
+    """The command group whose ``main`` turns bad input into one line on stderr and exit status 2."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:  # type: ignore[override]
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except click_exceptions.NoArgsIsHelpError as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except click_exceptions.ClickException as exc:  # usage errors: bad option values, missing arguments
+            fail(exc.format_message(), 2)
+        except typer.Abort:
+            fail("aborted", 1)
+        except CausalplanError as exc:
+            fail(exc)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 
 class CausalplanApp(typer.Typer):
@@ -17,8 +52,7 @@ class CausalplanApp(typer.Typer):
         try:
             return super().__call__(*args, **kwargs)
         except CausalplanError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            sys.exit(2)
+            fail(exc)
 
 
 app = CausalplanApp(
@@ -27,4 +61,5 @@ app = CausalplanApp(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=CausalplanGroup,
 )

@@ -50,7 +50,7 @@ def run_command(
     if dropped:
         console.print(f"[yellow]skipping {dropped} unavailable planner(s)[/yellow]")
     target = store or str(default_store(exp.name))
-    st = Store(target)
+    st = _open_store(Store, target)
     try:
         summary = run_experiment(
             exp, st, executor=executor, workers=workers, llm_concurrency=llm_concurrency, progress=not no_progress,
@@ -59,12 +59,23 @@ def run_command(
     except KeyboardInterrupt:
         print(f"interrupted: {st.count(exp.name)} episodes of {exp.name} are stored; rerun to resume", file=sys.stderr)
         raise typer.Exit(130) from None
+    others = f", {summary.by_others} played by another run" if summary.by_others else ""
     print(
         f"{summary.experiment} ({summary.config_hash}): {summary.played} episodes played, {summary.skipped} "
-        f"already stored, {summary.total} in the grid; {summary.tokens:,} LLM tokens; {summary.wall_s:.1f} s"
+        f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM tokens; {summary.wall_s:.1f} s"
     )
     print(f"results: {summary.store}")
     print(f"next: causalplan report {target}")
+
+
+def _open_store(store_class: Any, target: str) -> Any:
+    """The results store at ``target``; a path that cannot hold one is a one-line ConfigError."""
+    from causalplan.errors import ConfigError
+
+    try:
+        return store_class(target)
+    except OSError as exc:  # the folder cannot be created, or the file cannot be opened
+        raise ConfigError(f"--store {target}: cannot create the results store there ({exc.strerror or exc})") from None
 
 
 @experiment_app.command("list-presets")

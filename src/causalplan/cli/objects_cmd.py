@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from causalplan.cli.app import app
 from causalplan.objects import CATALOGUE, Task, load_object
@@ -20,29 +21,35 @@ def objects_command() -> None:
     table = Table("object", "parts", "pairs P", "true connections", "faults", "problem")
     for name in CATALOGUE:
         obj = load_object(name)
-        table.add_row(name, str(obj.n_parts), str(obj.n_pairs), str(len(obj.connections)), str(len(obj.faults)), obj.problem)
+        table.add_row(name, str(obj.n_parts), str(obj.n_pairs), str(len(obj.connections)), str(len(obj.faults)),
+                      Text(obj.problem))
     console.print(table)
 
 
 @app.command("show")
 def show_command(obj_name: str = typer.Argument(..., metavar="OBJECT", help="Catalogue name or object file.")) -> None:
-    """Print an object's parts, functions, ground truth and causal models."""
+    """Print an object's parts, functions, ground truth and causal models.
+
+    Every text from the object file is printed as plain text (``Text``, ``markup=False``): a part
+    named ``[/bold]`` is shown, not interpreted as rich markup.
+    """
     obj = load_object(obj_name)
-    console.print(f"[bold]{obj.name}[/bold] ({obj.display_name}): {obj.function}")
+    say = console.print
+    say(Text.assemble((obj.name, "bold"), f" ({obj.display_name}): {obj.function}"))
     table = Table("part", "function", "aliases")
     for part in obj.parts:
         aliases = sorted(k for k, v in obj.aliases.items() if v == part and k != part.lower())
-        table.add_row(part, obj.part_functions[part], ", ".join(aliases))
-    console.print(table)
-    console.print("[bold]Assembly[/bold]")
-    console.print("  true connections: " + ", ".join(sorted(a.label for a in obj.connections)))
+        table.add_row(Text(part), Text(obj.part_functions[part]), Text(", ".join(aliases)))
+    say(table)
+    say(Text("Assembly", "bold"))
+    say("  true connections: " + ", ".join(sorted(a.label for a in obj.connections)), markup=False)
     for name, model in obj.causal_models.get(Task.ASSEMBLY, {}).items():
-        console.print(f"  causal model {name}: " + ", ".join(sorted(a.label for a in model.attributes)))
-    console.print("[bold]Troubleshooting[/bold]")
-    console.print(f"  problem: {obj.problem}")
-    console.print("  fault locations: " + ", ".join(f.label for f in obj.faults))
+        say(f"  causal model {name}: " + ", ".join(sorted(a.label for a in model.attributes)), markup=False)
+    say(Text("Troubleshooting", "bold"))
+    say(f"  problem: {obj.problem}", markup=False)
+    say("  fault locations: " + ", ".join(f.label for f in obj.faults), markup=False)
     for name, model in obj.causal_models.get(Task.TROUBLESHOOTING, {}).items():
-        console.print(f"  causal model {name}: " + ", ".join(sorted(a.label for a in model.attributes)))
+        say(f"  causal model {name}: " + ", ".join(sorted(a.label for a in model.attributes)), markup=False)
 
 
 @app.command("references")
@@ -50,6 +57,9 @@ def references_command(
     alpha: float = typer.Option(DEFAULT_ALPHA, help="α of the HCM prior."),
 ) -> None:
     """Exact expected rewards of greedy (HCM prior) and random play, for every object and task."""
+    from causalplan.planners.options import AlphaOption
+
+    alpha = AlphaOption.validated("--alpha", {"alpha": alpha}).alpha
     table = Table(
         "object", "task", "max", "greedy+hcm", "%", "random", "%", "max (Basu)", "greedy (Basu)", "random (Basu)",
         title="Closed-form references (paper units, then Basu et al. 2025 units)",

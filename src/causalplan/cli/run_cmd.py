@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
 
 import typer
@@ -11,12 +9,14 @@ import yaml
 
 from causalplan.cli.app import app
 from causalplan.errors import ConfigError
-from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object, read_causal_models
+from causalplan.experiments.episode import provenance
+from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
+from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
+from causalplan.planners.record import BeliefReplay, EpisodeRecord, Step
 from causalplan.pomdp import make_problems
 from causalplan.pomdp.belief import DEFAULT_ALPHA
 from causalplan.pomdp.reward import StepKind
-from causalplan.pomdp.trajectory import EpisodeResult, Step
 
 
 def parse_options(pairs: list[str]) -> dict[str, Any]:
@@ -26,37 +26,50 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"planner option {pair!r} is not of the form key=value")
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            problem = getattr(exc, "problem", None) or type(exc).__name__
+            raise ConfigError(f"-o {key.strip()}: {value!r} is not a YAML value ({problem})") from None
     return out
 
 
-def resolve_causal_model(obj: ObjectModel, task: Task, spec: str) -> CausalModel:
-    """An attached model by name, or ``FILE[:LINE]`` in the basu2025 line format."""
-    path, line = spec, ""
-    if not Path(spec).exists() and ":" in spec:
-        path, _, line = spec.rpartition(":")
-    if Path(path).exists():
-        models = read_causal_models(path, obj, task)
-        if not line:
-            return models[0]
-        chosen = [m for m in models if m.source.endswith(f":{line}")]
-        if not chosen:
-            raise ConfigError(f"{path}: no causal model on line {line}")
-        return chosen[0]
-    return obj.causal_model(task, spec)
+def resolve_causal_model(obj: ObjectModel, task: Task, spec: str, seed: int | None = None) -> CausalModel:
+    """The one HCM a ``--causal-model`` spec names (:mod:`causalplan.objects.sources`: expert, none, crowd#K,
+    aggregate, ensemble, chatgpt, llm:SPEC, FILE:LINE, an attached name; ``crowd:N`` draws from ``seed``).
+
+    A spec naming several models (``crowd``, ``crowd:N`` with N > 1, a whole FILE) is refused with a
+    message: ``run`` plays one model; the experiment grid plays each of many.
+    """
+    return resolve_one_causal_model(obj, task, spec, seed=seed)
 
 
-def print_step(step: Step, total: int) -> None:
-    if "case" in step.info or "llm" in step.info:
-        from causalplan.planners.decision_log import format_step
+class Trace:
+    """The live ``causalplan run`` trace: each step printed once — an LLM step as its decision log
+    (Fig. 8 style, belief replayed from the prior), any other step as one line — with the reward so far."""
 
-        typer.echo(format_step(step))
-    obs = "Success" if step.observation else "Failure"
-    note = "" if step.kind == StepKind.NEW else f"  [{step.kind}: wasted step]"
-    typer.echo(f"STEP {step.step:>3}  {step.action:<48} {obs:<8} reward so far {total:>4}{note}")
+    def __init__(self) -> None:
+        self.total = 0
+        self.replay: BeliefReplay | None = None
+
+    def start(self, prior: dict[str, float] | None) -> None:
+        self.total = 0
+        self.replay = BeliefReplay(prior) if prior is not None else None
+
+    def step(self, step: Step) -> None:
+        from causalplan.planners.decision_log import format_step, has_llm_log
+
+        self.total += step.reward
+        belief = self.replay.advance(step) if self.replay is not None else None
+        if has_llm_log(step):
+            typer.echo(f"{format_step(step, belief)}\nreward so far {self.total}")
+            return
+        obs = "Success" if step.observation else "Failure"
+        note = "" if step.kind == StepKind.NEW else f"  [{step.kind}: wasted step]"
+        typer.echo(f"STEP {step.step:>3}  {step.action:<48} {obs:<8} reward so far {self.total:>4}{note}")
 
 
-def print_summary(result: EpisodeResult) -> None:
+def print_summary(result: EpisodeRecord) -> None:
     status = "solved" if result.terminal else "step limit reached"
     typer.echo(
         f"{result.object} {result.task} fault={result.fault or '-'} seed={result.seed}: {status} in "
@@ -72,9 +85,9 @@ def run_command(
     planner_name: str = typer.Option("greedy", "--planner", help="greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm."),
     fault: list[str] = typer.Option([], "--fault", help="Fault location (troubleshooting), e.g. Cord-Lightbulb; repeatable."),
     all_faults: bool = typer.Option(False, "--all-faults", help="Every fault location (the default when no --fault)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the first run; run i uses seed + i."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the first run; run i uses seed + i."),
     runs: int = typer.Option(1, "--runs", min=1, help="Runs per fault location."),
-    causal_model: str = typer.Option(EXPERT, "--causal-model", help="Attached model name or basu2025 FILE[:LINE]."),
+    causal_model: str = typer.Option(EXPERT, "--causal-model", help="expert, none, crowd#K, aggregate, llm:SPEC, FILE:LINE…"),
     alpha: float | None = typer.Option(None, "--alpha", help=f"α, confidence in the causal model (default {DEFAULT_ALPHA})."),
     prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
@@ -100,22 +113,17 @@ def run_command(
     }
     options.update({key: value for key, value in flags.items() if value is not None})
     if beta is not None:
-        options["beta"] = beta if beta == "logprobs" else float(beta)
+        options["beta"] = beta  # a number or 'logprobs': the declaration (planners/options.py) checks it
     planner = make_planner(planner_name, **options)
-    hcm = resolve_causal_model(obj, task, causal_model)
+    hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
     problems = make_problems(obj, task, faults=fault or None, causal_model=hcm)
     for problem in problems:
         for i in range(runs):
             if as_json:
                 result = run_episode(problem, planner, seed + i)
-                print(json.dumps(result.to_record(include_info=True)))
+                print(result.model_copy(update={"provenance": provenance()}).to_json())
                 continue
             typer.echo(f"--- {problem.describe()} | planner {planner.name} | seed {seed + i}")
-            totals = [0]
-
-            def show(step: Step, totals: list[int] = totals) -> None:
-                totals[0] += step.reward
-                print_step(step, totals[0])
-
-            result = run_episode(problem, planner, seed + i, on_step=show)
+            trace = Trace()
+            result = run_episode(problem, planner, seed + i, on_step=trace.step, on_start=trace.start)
             print_summary(result)

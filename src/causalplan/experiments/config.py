@@ -29,9 +29,7 @@ causal_model: expert            # the HCM given to the planners that use one
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
-import typing
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
@@ -43,12 +41,17 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from causalplan._yaml import read_yaml_mapping
 from causalplan.errors import CausalplanError, ConfigError
+from causalplan.limits import MAX_EPISODES, has_control_chars
 from causalplan.objects import CATALOGUE, ObjectModel, Task, load_object
-from causalplan.planners.registry import PLANNERS, make_planner
-from causalplan.pomdp.belief import DEFAULT_ALPHA
+from causalplan.options import Options
+from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
+from causalplan.planners.registry import planner_info
+from causalplan.planners.registry import planners as registered_planners
+from causalplan.redact import redact_json
 
-#: Config-wide settings handed to every planner whose factory has a parameter of that name.
+#: Config-wide settings handed to every planner that declares an option of that name.
 GLOBAL_SETTINGS = ("alpha", "beta", "simulations")
+_GLOBAL_DECLARATIONS: dict[str, type[Options]] = {"alpha": AlphaOption, "beta": BetaOption, "simulations": POMCPOptions}
 
 
 class PlannerSpec(BaseModel):
@@ -74,14 +77,17 @@ class ExperimentConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(default="experiment", min_length=1, description="Experiment id in the store.")
+    name: str = Field(default="experiment", min_length=1, max_length=200, description="Experiment id in the store.")
     description: str = ""
     objects: list[str] = Field(min_length=1, description="Catalogue names or object-file paths.")
     tasks: list[Task] = Field(default_factory=lambda: [Task.ASSEMBLY, Task.TROUBLESHOOTING], min_length=1)
     planners: list[PlannerSpec] = Field(min_length=1)
-    alpha: float = Field(default=DEFAULT_ALPHA, ge=0.0, le=1.0)
-    beta: float | Literal["logprobs"] = Field(default=0.7, description="β in [0, 1], or 'logprobs'.")
-    simulations: int = Field(default=16384, ge=1)
+    # alpha, beta and simulations are checked by the planners' declarations (validate_config)
+    alpha: Any = Field(default=AlphaOption.model_fields["alpha"].default, description="Given to planners that take `alpha`.")
+    beta: Any = Field(default=BetaOption.model_fields["beta"].default, description="Given to planners that take `beta`.")
+    simulations: Any = Field(
+        default=POMCPOptions.model_fields["simulations"].default, description="Given to planners that take `simulations`."
+    )
     runs: int = Field(default=10, ge=1, description="Runs per (object, task, fault, planner) cell.")
     seed: int = Field(default=0, ge=0)
     faults: Literal["all"] | int | dict[str, list[str]] = "all"
@@ -95,13 +101,8 @@ class ExperimentConfig(BaseModel):
     def _name_is_simple(cls, v: str) -> str:
         if any(c in v for c in "/\\") or v.strip() != v:
             raise ValueError("use a plain name without slashes or surrounding spaces")
-        return v
-
-    @field_validator("beta")
-    @classmethod
-    def _beta_range(cls, v: Any) -> Any:
-        if isinstance(v, float) and not 0.0 <= v <= 1.0:
-            raise ValueError("beta must be in [0, 1] or 'logprobs'")
+        if has_control_chars(v):
+            raise ValueError("a name cannot contain newlines or other control characters")
         return v
 
     @field_validator("faults")
@@ -167,12 +168,21 @@ class Experiment:
         return {
             "objects": [{"name": o.name, "sha256": o.digest} for o in self.objects],
             "tasks": [str(t) for t in c.tasks],
-            "planners": [{"name": p.name, "label": p.label, "options": p.options} for p in self.planners],
+            "planners": [
+                {"name": p.name, "label": p.label, "options": redact_json(p.options),  # no credentials stored or hashed
+                 **({"files": files} if (files := self.option_files.get(p.label)) else {})}
+                for p in self.planners
+            ],
             "runs": c.runs,
             "seed": c.seed,
             "faults": self.faults,
             "causal_model": c.causal_model,
         }
+
+    @cached_property
+    def option_files(self) -> dict[str, dict[str, str]]:
+        """Planner label -> {option: digest of the file the option names}, for planners with any."""
+        return {p.label: files for p in self.planners if (files := option_file_digests(p.options))}
 
     @cached_property
     def config_hash(self) -> str:
@@ -192,6 +202,47 @@ class Experiment:
             "beta": self.config.beta,
             "simulations": self.config.simulations,
         }
+
+
+#: Option values that name a file after a prefix (``scripted:FILE``, ``gguf:PATH``).
+_FILE_PREFIXES = ("scripted:", "gguf:")
+_WHOLE_FILE_LIMIT = 16 * 2**20
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's content; for files over 16 MiB (models) of its size and first and last MiB."""
+    h = hashlib.sha256()
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        if size <= _WHOLE_FILE_LIMIT:
+            h.update(f.read())
+        else:
+            h.update(f"size={size};".encode())
+            h.update(f.read(2**20))
+            f.seek(size - 2**20)
+            h.update(f.read(2**20))
+    return h.hexdigest()[:16]
+
+
+def option_file_digests(options: dict[str, Any]) -> dict[str, str]:
+    """{option: file digest} for every option whose value names an existing file (``scripted:FILE``,
+    ``gguf:PATH``, ``PATH.gguf``, any path), so the config hash follows the file's content."""
+    out: dict[str, str] = {}
+    for key, value in sorted(options.items()):
+        if not isinstance(value, str) or not value.strip():
+            continue
+        text = value.strip()
+        for prefix in _FILE_PREFIXES:
+            if text.lower().startswith(prefix):
+                text = text[len(prefix):]
+                break
+        try:
+            path = Path(text).expanduser()
+            if path.is_file():
+                out[key] = file_digest(path)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"option {key}: cannot read {text}: {exc}") from None
+    return out
 
 
 # ----- presets ------------------------------------------------------------------------
@@ -300,28 +351,39 @@ def validate_config(
                 raise fail(f"faults.{name}", "the list is empty")
         faults[name] = chosen
 
+    cells = sum(len(faults[name]) if Task(t) is Task.TROUBLESHOOTING else 1 for name in models for t in cfg.tasks)
+    n_episodes = cells * cfg.runs * len(cfg.planners)  # counted before anything is expanded
+    if n_episodes > MAX_EPISODES:
+        raise fail("runs", f"the grid has {n_episodes:,} episodes; at most {MAX_EPISODES:,} (split it into several experiments)")
+
+    settings = {}
+    for key, model in _GLOBAL_DECLARATIONS.items():  # α, β, simulations: checked by their declarations
+        settings[key] = getattr(model.validated(source, {key: getattr(cfg, key)}), key)
+    cfg = cfg.model_copy(update=settings)
+
     planners: list[ResolvedPlanner] = []
     for i, spec in enumerate(cfg.planners):
         where = f"planners[{i}] ({spec.display})"
-        if spec.name not in PLANNERS:
-            raise fail(where, f"unknown planner {spec.name!r}; choose one of {', '.join(PLANNERS)}")
-        try:
-            params = _factory_parameters(spec.name)
-        except ConfigError as exc:
-            if skip_unavailable:
-                continue
-            raise fail(where, f"{exc}; remove it from the config or pass --skip-unavailable") from None
+        known = registered_planners()
+        if spec.name not in known:
+            raise fail(where, f"unknown planner {spec.name!r}; choose one of {', '.join(known)}")
+        info = planner_info(spec.name)
         options = dict(spec.options)
         for key in GLOBAL_SETTINGS:
-            if key in params and key not in options:
+            if info.declares(key) and key not in options:
                 options[key] = getattr(cfg, key)
         try:
-            make_planner(spec.name, **options)
+            info.validate(options)  # the declaration only: no planner is built, no model loaded
+            concurrency = spec.concurrency if spec.concurrency != "auto" else info.runs_in(options)
         except CausalplanError as exc:
             raise fail(f"{where}.options", str(exc)) from None
-        except (ValueError, TypeError) as exc:
-            raise fail(f"{where}.options", f"{type(exc).__name__}: {exc}") from None
-        planners.append(ResolvedPlanner(spec.name, spec.display, _jsonable(options), _concurrency(spec)))
+        missing = info.missing(options)
+        if missing:
+            if skip_unavailable:
+                continue
+            raise fail(where, f"planner {spec.name!r} is not available ({missing}); remove it from the config "
+                       "or pass --skip-unavailable")
+        planners.append(ResolvedPlanner(spec.name, spec.display, _jsonable(options), concurrency))
     if not planners:
         raise fail("planners", "none of the planners is available")
     available = {p.label for p in planners}
@@ -331,48 +393,9 @@ def validate_config(
     return Experiment(config=cfg, source=source, objects=objects, planners=planners, faults=faults)
 
 
-def _factory_parameters(name: str) -> set[str]:
-    """Parameter names of a planner's factory (importing its module; ConfigError if missing)."""
-    import importlib
-
-    module, _, attr = PLANNERS[name].partition(":")
-    try:
-        factory = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"planner {name!r} is not available ({exc})") from None
-    return _parameters(factory)
-
-
-def _parameters(factory: Any, depth: int = 0) -> set[str]:
-    """Named parameters; for ``f(**options) -> SomePlanner`` those of the returned class."""
-    try:
-        sig = inspect.signature(factory)
-    except (TypeError, ValueError):
-        return set()
-    names = {p.name for p in sig.parameters.values() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
-    if depth == 0 and any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-        try:
-            returned = typing.get_type_hints(factory).get("return")
-        except Exception:  # unresolvable annotations: only the named parameters are known
-            returned = None
-        if isinstance(returned, type):
-            names |= _parameters(returned, depth + 1)
-    return names
-
-
 def _jsonable(options: dict[str, Any]) -> dict[str, Any]:
     """Options as plain JSON values (so they hash and store the same everywhere)."""
     try:
         return dict(json.loads(json.dumps(options, sort_keys=True)))
     except TypeError as exc:
         raise ConfigError(f"planner options must be plain YAML values: {exc}") from None
-
-
-def _concurrency(spec: PlannerSpec) -> str:
-    """Processes for CPU-bound planners; threads for LLM planners that call an HTTP endpoint."""
-    if spec.concurrency != "auto":
-        return spec.concurrency
-    if not spec.name.startswith("llm"):
-        return "process"
-    llm = str(spec.options.get("llm", "")).strip().lower()
-    return "thread" if llm.startswith(("openai:", "http://", "https://")) or spec.options.get("base_url") else "process"

@@ -10,8 +10,16 @@
   instance. Workers on other machines need causalplan installed (or a ``runtime_env``).
 
 Both yield ``(spec, record)`` pairs as episodes finish and keep only a bounded number of
-episodes in flight, so stopping early wastes little work. Fast episodes (reference planners)
+episodes in flight, so stopping early wastes little work. They take the episodes from a list,
+or pull them as they need them from a :class:`SpecSource` (the runner's claims on a shared
+store: other runs may be playing the same grid). Fast episodes (reference planners)
 go to worker processes in chunks of about 50 ms of work, to save round trips.
+
+Worker processes exit when the process that started them dies, even by ``kill -9``: on Linux
+they ask the kernel for SIGKILL when their parent exits (``PR_SET_PDEATHSIG``), and on every
+platform a watchdog thread waits on the parent's sentinel and polls its pid. Once the workers
+are gone the multiprocessing resource tracker sees its pipe close and exits too, so nothing
+keeps the runner's stdout open.
 """
 
 from __future__ import annotations
@@ -20,13 +28,16 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import sys
+import threading
 from collections import deque
 from collections.abc import Iterator, Sequence
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.experiments.episode import play_spec
 from causalplan.experiments.grid import EpisodeSpec
+from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
 
 Result = tuple[EpisodeSpec, dict[str, Any]]
 
@@ -43,8 +54,51 @@ class EpisodeError(CausalplanError):
         )
 
 
+@runtime_checkable
+class SpecSource(Protocol):
+    """Episodes handed out as an executor asks for them."""
+
+    def take(self, n: int) -> list[EpisodeSpec]:
+        """Up to ``n`` episodes to play now; [] if none is available now (more may come later)."""
+        ...
+
+    @property
+    def exhausted(self) -> bool:
+        """True when no episode will come any more."""
+        ...
+
+    def wait(self) -> None:
+        """Block a little while when nothing is available and nothing is in flight."""
+        ...
+
+
+class ListSource:
+    """The episodes of a list, in order."""
+
+    def __init__(self, specs: Sequence[EpisodeSpec]):
+        self._specs = deque(specs)
+
+    def take(self, n: int) -> list[EpisodeSpec]:
+        return [self._specs.popleft() for _ in range(min(n, len(self._specs)))]
+
+    @property
+    def exhausted(self) -> bool:
+        return not self._specs
+
+    def wait(self) -> None:
+        pass
+
+
+def as_source(specs: Sequence[EpisodeSpec] | SpecSource) -> SpecSource:
+    return specs if isinstance(specs, SpecSource) else ListSource(specs)
+
+
+#: How long executors wait before asking a source that had nothing again.
+POLL_S = 0.5
+
+
 class Executor(Protocol):
-    def run(self, specs: Sequence[EpisodeSpec]) -> Iterator[Result]:
+    def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
         """Play the episodes, yielding each as it finishes (in any order)."""
         ...
 
@@ -58,6 +112,49 @@ def default_workers() -> int:
 def play_chunk(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     """Several short episodes in one task (one round trip to a worker process)."""
     return [play_spec(s) for s in specs]
+
+
+_PR_SET_PDEATHSIG = 1
+_WATCHDOG_POLL_S = 1.0
+
+
+def _worker_init(parent_pid: int, registrations: Registrations | None = None) -> None:
+    """Initializer of the worker processes: die with the parent (see the module docstring), and
+    repeat the parent's run-time planner/backend registrations (a spawned worker rebuilds the registry)."""
+    if registrations is not None:
+        install_registrations(registrations)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl: the watchdog below still works
+            pass
+    # the parent may have died before the death signal was set: then we are already orphaned
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="causalplan-parent-watchdog", daemon=True).start()
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """Exit this worker as soon as its parent is gone (its sentinel closes, or we are re-parented)."""
+    from multiprocessing.connection import wait
+
+    parent = multiprocessing.parent_process()
+    sentinel = getattr(parent, "sentinel", None)
+    while True:
+        if sentinel is not None:
+            try:
+                if wait([sentinel], timeout=_WATCHDOG_POLL_S):
+                    os._exit(1)
+            except OSError:
+                sentinel = None
+        else:
+            threading.Event().wait(_WATCHDOG_POLL_S)
+        if os.name == "posix" and os.getppid() != parent_pid:
+            os._exit(1)
 
 
 class _ChunkSize:
@@ -89,29 +186,52 @@ class LocalExecutor:
             pool: cf.Executor = cf.ThreadPoolExecutor(self.llm_concurrency, thread_name_prefix="causalplan-llm")
         else:
             # spawn, not fork: workers may start native threads (llama.cpp, numba) of their own.
-            pool = cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+            pool = cf.ProcessPoolExecutor(
+                self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_init, initargs=(os.getpid(), runtime_registrations()),
+            )
         self._pools.append(pool)
         return pool
 
-    def run(self, specs: Sequence[EpisodeSpec]) -> Iterator[Result]:
-        # Specs are queued per planner label (grid order within a label) and taken round-robin
-        # across labels; a future runs a chunk of one label's episodes, sized from that label's
-        # mean episode time (one for threads and for slow planners).
+    def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
+        # Specs are pulled from the source as slots free up, queued per planner label (source
+        # order within a label) and taken round-robin across labels; a future runs a chunk of one
+        # label's episodes, sized from that label's mean episode time (one for threads and for
+        # slow planners). Enough is pulled to fill every free slot with a full chunk.
+        source = as_source(specs)
         queues: dict[str, deque[EpisodeSpec]] = {}
-        for spec in specs:
-            queues.setdefault(spec.planner_label, deque()).append(spec)
-        kind_of = {label: q[0].concurrency if q[0].concurrency == "thread" else "process" for label, q in queues.items()}
+        kind_of: dict[str, str] = {}
+        chunks: dict[str, _ChunkSize] = {}
         inline = self.workers == 1
         pools: dict[str, cf.Executor] = {}
-        if any(k == "process" for k in kind_of.values()) and not inline:
-            pools["process"] = self._pool("process")
-        if any(k == "thread" for k in kind_of.values()):
-            pools["thread"] = self._pool("thread")
         limits = {"process": 2 * self.workers, "thread": self.llm_concurrency}
-        chunks = {label: _ChunkSize() for label in queues}
         in_flight = {"process": 0, "thread": 0}
         pending: dict[cf.Future[list[dict[str, Any]]], list[EpisodeSpec]] = {}
         turn = 0
+
+        def queued() -> int:
+            return sum(len(q) for q in queues.values())
+
+        def refill() -> None:
+            if source.exhausted:
+                return
+            target = sum(
+                limits[kind] * max([chunks[label]() for label in queues if kind_of[label] == kind] or [1])
+                for kind in (set(kind_of.values()) or {"process"})
+            )
+            have = queued()
+            if 2 * have > target:
+                return
+            for spec in source.take(target - have):
+                label = spec.planner_label
+                if label not in queues:
+                    queues[label] = deque()
+                    kind_of[label] = "thread" if spec.concurrency == "thread" else "process"
+                    chunks[label] = _ChunkSize()
+                    kind = kind_of[label]
+                    if kind not in pools and not (kind == "process" and inline):
+                        pools[kind] = self._pool(kind)
+                queues[label].append(spec)
 
         def next_label(kind: str) -> str | None:
             nonlocal turn
@@ -123,6 +243,7 @@ class LocalExecutor:
 
         try:
             while True:
+                refill()
                 for kind, pool in pools.items():
                     while in_flight[kind] < limits[kind] and (label := next_label(kind)) is not None:
                         size = 1 if kind == "thread" else chunks[label]()
@@ -131,8 +252,10 @@ class LocalExecutor:
                         in_flight[kind] += 1
                 inline_left = inline and any(q and kind_of[label] == "process" for label, q in queues.items())
                 if pending:
-                    # poll while this process has episodes of its own to play (workers=1)
-                    done, _ = cf.wait(pending, timeout=0 if inline_left else None, return_when=cf.FIRST_COMPLETED)
+                    # poll while this process has episodes of its own to play (workers=1), or the
+                    # source may have more later
+                    timeout = 0 if inline_left else None if source.exhausted or queued() else POLL_S
+                    done, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
                     for fut in done:
                         batch = pending.pop(fut)
                         in_flight[kind_of[batch[0].planner_label]] -= 1
@@ -151,9 +274,12 @@ class LocalExecutor:
                         record = play_spec(spec)
                     except Exception as exc:
                         raise EpisodeError(spec, exc) from exc
+                    chunks[label].update(float(record["elapsed_s"]))
                     yield spec, record
-                elif not pending and not any(queues.values()):
-                    return
+                elif not pending and not queued():
+                    if source.exhausted:
+                        return
+                    source.wait()
         finally:
             for fut in pending:
                 fut.cancel()
@@ -198,18 +324,20 @@ class RayExecutor:
         self._remote = ray.remote(num_cpus=1, max_retries=0)(play_spec)
         self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(play_spec)
 
-    def run(self, specs: Sequence[EpisodeSpec]) -> Iterator[Result]:
+    def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
         ray = self.ray
+        source = as_source(specs)
         pending: dict[Any, EpisodeSpec] = {}
-        cursor = 0
         try:
-            while cursor < len(specs) or pending:
-                while cursor < len(specs) and len(pending) < self.in_flight:
-                    spec = specs[cursor]
-                    cursor += 1
-                    fn = self._remote_io if spec.concurrency == "thread" else self._remote
-                    pending[fn.remote(spec)] = spec
-                done, _ = ray.wait(list(pending), num_returns=1)
+            while not source.exhausted or pending:
+                if len(pending) < self.in_flight and not source.exhausted:
+                    for spec in source.take(self.in_flight - len(pending)):
+                        fn = self._remote_io if spec.concurrency == "thread" else self._remote
+                        pending[fn.remote(spec)] = spec
+                if not pending:
+                    source.wait()
+                    continue
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=None if source.exhausted else POLL_S)
                 for ref in done:
                     spec = pending.pop(ref)
                     try:

@@ -3,12 +3,22 @@
 Resuming is the same command: the episodes already in the store (same experiment id and
 config hash) are skipped. Finished episodes are written by this process only (workers
 return records), one transaction each, so a killed run loses at most the episodes in flight.
+
+Several runs of one experiment on one store (processes, or machines sharing a database)
+share the grid: an episode is claimed (a lease, :meth:`Store.claim`) before it is played, in
+batches sized to the executor's free slots, so two runs finish a grid in about half the time
+and none plays an episode another has claimed. A background thread refreshes this run's
+heartbeat; the leases of a run that died (its pid is gone on this host, or its heartbeat is
+older than :attr:`LeaseSource.STALE_AFTER_S`) are claimed again. A run returns when every
+episode of the grid is stored, waiting for the episodes other runs are still playing.
 """
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +36,9 @@ from rich.progress import (
 from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.executors import Executor, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
-from causalplan.experiments.store import Store
+from causalplan.experiments.store import LeaseOwner, Store
+
+log = logging.getLogger("causalplan.experiments")
 
 
 @dataclass
@@ -37,6 +49,7 @@ class RunSummary:
     total: int
     skipped: int
     played: int
+    by_others: int = 0  # episodes of this run's to-do list that another run on the store played
     prompt_tokens: int = 0
     completion_tokens: int = 0
     wall_s: float = 0.0
@@ -74,12 +87,11 @@ def run_experiment(
     finished = st.finished_keys(exp.name)
     todo = [s for s in specs if s.key not in finished]
     summary = RunSummary(exp.name, exp.config_hash, st.url, len(specs), len(specs) - len(todo), 0)
-    if limit is not None:
-        todo = todo[:limit]
     started = time.perf_counter()
-    if not todo:
+    if not todo or limit == 0:
         return summary
     ex = make_executor(executor, workers, llm_concurrency) if isinstance(executor, str) else executor
+    source = LeaseSource(st, exp.name, todo, limit=limit)
     console = console or Console(stderr=True)
     bar = Progress(
         TextColumn("[bold]{task.description}"),
@@ -99,8 +111,10 @@ def run_experiment(
     try:
         with bar:
             task = bar.add_task(exp.name, total=len(specs), completed=summary.skipped, tokens=0)
-            for spec, record in ex.run(todo):
-                st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
+            for spec, record in ex.run(source):
+                # one transaction per episode, which also releases its lease
+                st.add_episodes(exp.name, exp.config_hash, [record], lease_owner=source.owner.id)
+                source.finished(spec)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
                 summary.completion_tokens += int(record["completion_tokens"])
@@ -110,13 +124,97 @@ def run_experiment(
                 summary.by_planner[spec.planner_label] = summary.by_planner.get(spec.planner_label, 0) + 1
                 if on_record is not None:
                     on_record(spec, record)
-                bar.update(task, advance=1, tokens=f"{summary.tokens:,}")
+                others = source.by_others - summary.by_others
+                summary.by_others = source.by_others
+                bar.update(task, advance=1 + others, tokens=f"{summary.tokens:,}")
                 if plain is not None:
-                    plain.update(summary.played, summary.tokens)
+                    plain.update(summary.played + summary.by_others, summary.tokens)
     finally:
         ex.close()
+        source.close()
+        summary.by_others = source.by_others
         summary.wall_s = time.perf_counter() - started
     return summary
+
+
+class LeaseSource:
+    """The runner's episodes for an executor: each claimed on the store before it is handed out.
+
+    ``take(n)`` claims up to ``n`` episodes in grid order in one transaction (the executor asks
+    for as many as fill its free slots, so fast planners claim in large batches). Episodes
+    another live run holds are set aside and looked at again, at most every ``POLL_S``, once
+    nothing else is left: they are stored by that run (counted in ``by_others``), or its lease
+    goes stale and this run claims them.
+    """
+
+    HEARTBEAT_S = 5.0
+    STALE_AFTER_S = 60.0
+    POLL_S = 1.0
+
+    def __init__(self, store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], *, limit: int | None = None):
+        self.store = store
+        self.experiment_id = experiment_id
+        self.owner = LeaseOwner()
+        self._specs = {s.key: s for s in specs}
+        self._todo = [s.key for s in specs]  # not yet examined, in grid order
+        self._busy: list[str] = []  # held by another live run when last examined
+        self._mine: set[str] = set()  # claimed, not yet stored
+        self._left = limit  # episodes this run may still claim (None: no limit)
+        self._last_busy_check = 0.0
+        self.by_others = 0
+        self._stop = threading.Event()
+        self._beat = threading.Thread(target=self._heartbeat, name="causalplan-lease-heartbeat", daemon=True)
+        self._beat.start()
+
+    @property
+    def exhausted(self) -> bool:
+        return self._left == 0 or (not self._todo and not self._busy)
+
+    def take(self, n: int) -> list[EpisodeSpec]:
+        if self.exhausted or n <= 0:
+            return []
+        n = n if self._left is None else min(n, self._left)
+        if self._todo:
+            keys, from_todo = self._todo, True
+        elif time.monotonic() - self._last_busy_check >= self.POLL_S:
+            keys, from_todo = self._busy, False
+            self._last_busy_check = time.monotonic()
+        else:
+            return []
+        claim = self.store.claim(self.experiment_id, keys, self.owner, n=n, stale_after_s=self.STALE_AFTER_S)
+        examined = set(claim.claimed) | set(claim.stored) | set(claim.busy)
+        if from_todo:
+            # the examined keys are a prefix of the to-do list; busy ones wait for the end
+            self._todo = self._todo[len(examined):] if examined else self._todo
+            self._busy.extend(claim.busy)
+        else:
+            self._busy = claim.busy + [k for k in self._busy if k not in examined]
+        self.by_others += len(claim.stored)
+        self._mine.update(claim.claimed)
+        if self._left is not None:
+            self._left -= len(claim.claimed)
+        return [self._specs[k] for k in claim.claimed]
+
+    def wait(self) -> None:
+        self._stop.wait(self.POLL_S)
+
+    def finished(self, spec: EpisodeSpec) -> None:
+        self._mine.discard(spec.key)
+
+    def _heartbeat(self) -> None:
+        while not self._stop.wait(self.HEARTBEAT_S):
+            try:
+                self.store.heartbeat(self.owner)
+            except Exception as exc:  # a busy or unreachable database: the next beat may do; never die
+                log.warning("lease heartbeat failed: %s: %s", type(exc).__name__, exc)
+
+    def close(self) -> None:
+        """Stop the heartbeat and give up the leases of episodes claimed but not stored."""
+        self._stop.set()
+        self._beat.join(timeout=5)
+        if self._mine:
+            self.store.release(self.experiment_id, self.owner, sorted(self._mine))
+            self._mine.clear()
 
 
 class _PlainProgress:

@@ -7,20 +7,37 @@ Tables
 - ``experiments``: one row per experiment id (the config's ``name``) with its config hash
   and the config itself. A store refuses a config whose hash differs from the stored one
   for the same id.
-- ``episodes``: one row per episode — experiment id, config hash, episode key, object, task,
-  planner and label, fault, run index, seed, both rewards and percents, steps, the full
-  trajectory with each step's decision log (JSON), LLM tokens, time spent, planner settings
-  and provenance (package versions, git commit). ``(experiment_id, episode_key)`` is unique.
+- ``episodes``: one row per episode, the store form of
+  :class:`~causalplan.planners.record.EpisodeRecord` (:meth:`Store.records` reads them back as
+  records) — experiment id, config hash, episode key, object, task, planner and label, fault, run
+  index, seed, both rewards and percents, steps, the trajectory with each step's typed decision
+  log (JSON), the initial belief and the causal model (JSON), LLM tokens, time spent, planner
+  settings and provenance (package versions, git commit). ``(experiment_id, episode_key)`` is unique.
+
+- ``episode_leases``: the episodes some run is playing now — experiment id, episode key, the
+  owner (a token naming host and pid), its pid and host, when it claimed the episode and its
+  last heartbeat. A lease is taken before an episode is played and deleted in the transaction
+  that stores it; one whose heartbeat is older than the timeout, or whose owner's pid is dead
+  on this host, is stale and may be claimed again. So several runs (processes or machines) on
+  one store share a grid, and none plays an episode another is playing or has stored.
 
 Writes are transactional: a batch of finished episodes is committed together, so a killed
-run loses only the episodes that were still in flight.
+run loses only the episodes that were still in flight. Concurrent starts are safe: on SQLite
+every write transaction takes the write lock first (``BEGIN IMMEDIATE``, with a busy
+timeout), and migrations and registration re-check what is there inside it; on PostgreSQL
+they hold a transaction-level advisory lock.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+import os
+import socket
+import time
+import uuid
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -31,6 +48,8 @@ from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from causalplan.errors import ConfigError
 from causalplan.experiments.config import Experiment
+from causalplan.planners.record import EpisodeRecord
+from causalplan.redact import redact_json
 
 # ----- the schema, as the migrations leave it -------------------------------------------
 metadata = sa.MetaData()
@@ -92,10 +111,29 @@ def _schema_v1(md: sa.MetaData) -> tuple[sa.Table, sa.Table]:
 #: The current schema, for queries: v1 plus what later migrations add (append columns here
 #: when a migration adds them).
 EXPERIMENTS, EPISODES = _schema_v1(metadata)
+EPISODES.append_column(sa.Column("initial_belief", sa.Text))  # m003: B_0 of a factored-belief planner (JSON)
+EPISODES.append_column(sa.Column("causal_model", sa.Text))  # m003: the causal model's name and source (JSON)
+
+def _leases_v1(md: sa.MetaData) -> sa.Table:
+    """The lease table as migration m004 creates it (frozen)."""
+    return sa.Table(
+        "episode_leases",
+        md,
+        sa.Column("experiment_id", sa.String(200), primary_key=True),
+        sa.Column("episode_key", sa.String(500), primary_key=True),
+        sa.Column("owner", sa.String(200), nullable=False, index=True),
+        sa.Column("pid", sa.Integer, nullable=False),
+        sa.Column("host", sa.String(255), nullable=False),
+        sa.Column("claimed_at", sa.Float, nullable=False),
+        sa.Column("heartbeat_at", sa.Float, nullable=False),
+    )
+
+
+LEASES = _leases_v1(metadata)
 
 #: Columns that differ between two runs of the same config (timing and provenance).
 VOLATILE_COLUMNS = ("id", "elapsed_s", "planner_s", "llm_s", "provenance", "created_at")
-JSON_COLUMNS = ("trajectory", "planner_settings", "provenance")
+JSON_COLUMNS = ("trajectory", "planner_settings", "provenance", "initial_belief", "causal_model")
 
 
 # ----- migrations (append only) -----------------------------------------------------------
@@ -113,9 +151,81 @@ def _m002_episode_cell_index(conn: Connection) -> None:
     ))
 
 
+#: The keys of an LLM call's log in m003's format.
+_M003_LLM_KEYS = (
+    "raw", "parsed_action", "named", "status", "prompt_tokens", "completion_tokens", "cached_prompt_tokens",
+    "latency_s", "cache_hit", "beta", "beta_source", "mean_token_probability", "response_format", "sample_index",
+    "finish_reason",
+)
+_M003_POMCP_KEYS = {"value", "visits", "particles", "nodes", "random"}
+
+
+def _m003_step(step: dict[str, Any]) -> dict[str, Any]:
+    """One step's untyped decision log as a typed one (``type`` names it); the hybrid's two belief
+    copies become its change: the case-2 update (``attribute: before → after``) and the filtered attribute."""
+    info = step.get("info") or {}
+    if "type" in info:
+        return step
+    attribute = step.get("attribute")
+    llm = {k: v for k, v in (info.get("llm") or {}).items() if k in _M003_LLM_KEYS}
+    final = info.get("final_action", step.get("action"))
+    if "case" in info:
+        updated = info.get("updated")
+        before, after = info.get("belief_before") or {}, info.get("belief_after") or {}
+        update = {"attribute": updated, "before": before[updated], "after": after[updated]} if updated else None
+        new: dict[str, Any] = {"type": "hybrid", "llm": llm, "case": info["case"], "update": update,
+                               "filtered": attribute, "final_action": final}
+    elif "llm" in info:
+        new = {"type": "llm", "llm": llm, "final_action": final}
+    elif set(info) == {"belief"}:
+        new = {"type": "greedy", "belief": info["belief"], "update": None, "filtered": attribute}
+    elif info and set(info) <= _M003_POMCP_KEYS:
+        new = {"type": "pomcp", **info}
+    elif not info:
+        new = {"type": "none"}
+    else:
+        new = {"type": "extra", "values": info}
+    return {**step, "info": new}
+
+
+def _m003_typed_records(conn: Connection) -> None:
+    """Typed episode records: each step's decision log gets a ``type`` and stores the belief change
+    instead of the belief before and after; new columns ``initial_belief`` (B_0, taken from the first
+    hybrid step's old ``belief_before``; unknown, so null, for older greedy episodes) and
+    ``causal_model`` (the experiment config's causal model)."""
+    conn.execute(sa.text("ALTER TABLE episodes ADD COLUMN initial_belief TEXT"))
+    conn.execute(sa.text("ALTER TABLE episodes ADD COLUMN causal_model TEXT"))
+    models = {
+        row[0]: json.loads(row[1]).get("causal_model")
+        for row in conn.execute(sa.text("SELECT id, config FROM experiments"))
+    }
+    rows = conn.execute(sa.text("SELECT id, experiment_id, trajectory FROM episodes")).all()
+    for episode_id, experiment_id, text in rows:
+        steps = json.loads(text) or []
+        first = (steps[0].get("info") or {}) if steps else {}
+        prior = first.get("belief_before") if "case" in first else None
+        model = models.get(experiment_id)
+        conn.execute(
+            sa.text("UPDATE episodes SET trajectory = :t, initial_belief = :b, causal_model = :m WHERE id = :i"),
+            {
+                "t": json.dumps([_m003_step(s) for s in steps], sort_keys=True),
+                "b": json.dumps(prior, sort_keys=False),
+                "m": json.dumps({"name": model, "source": ""} if isinstance(model, str) else None),
+                "i": episode_id,
+            },
+        )
+
+
+def _m004_episode_leases(conn: Connection) -> None:
+    """Leases: the episodes a run is playing now (shared grids, see the module docstring)."""
+    _leases_v1(sa.MetaData()).create(conn, checkfirst=True)
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
+    ("m003_typed_records", _m003_typed_records),
+    ("m004_episode_leases", _m004_episode_leases),
 ]
 
 
@@ -131,6 +241,38 @@ def store_url(store: str | Path) -> str:
     path = Path(text).expanduser().resolve()
     path.parent.mkdir(parents=True, exist_ok=True)
     return f"sqlite:///{path}"
+
+
+@dataclass(frozen=True)
+class LeaseOwner:
+    """Who holds a lease: this process (``token`` tells two runs of one process apart)."""
+
+    host: str = field(default_factory=socket.gethostname)
+    pid: int = field(default_factory=os.getpid)
+    token: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+
+    @property
+    def id(self) -> str:
+        return f"{self.host}:{self.pid}:{self.token}"
+
+
+@dataclass
+class Claim:
+    """What one claim found: the keys now leased to us, those stored already, those another live run holds."""
+
+    claimed: list[str] = field(default_factory=list)
+    stored: list[str] = field(default_factory=list)
+    busy: list[str] = field(default_factory=list)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # PermissionError: someone else's live process
+        return True
+    return True
 
 
 @dataclass
@@ -152,6 +294,7 @@ class Store:
             raise ConfigError(f"cannot open the results store {store!s}: {exc}") from None
         if self.engine.dialect.name == "sqlite":
             sa.event.listen(self.engine, "connect", _sqlite_pragmas)
+            sa.event.listen(self.engine, "begin", _sqlite_begin)
         if migrate:
             self.migrate()
 
@@ -162,19 +305,33 @@ class Store:
                 return []
             return [r[0] for r in conn.execute(sa.select(MIGRATIONS_TABLE.c.name))]
 
+    @contextmanager
+    def _write(self) -> Iterator[Connection]:
+        """A write transaction that holds the database's write lock from its start (see the module
+        docstring), so what it reads stays true until it commits."""
+        with self.engine.connect() as conn:
+            conn.execution_options(causalplan_write=True)
+            with conn.begin():
+                if self.engine.dialect.name == "postgresql":
+                    conn.execute(sa.text("SELECT pg_advisory_xact_lock(7270231)"))
+                yield conn
+
     def migrate(self, upto: str | None = None) -> list[str]:
-        """Apply the migrations not yet applied (each in its own transaction); return their names."""
+        """Apply the migrations not yet applied (each in its own transaction); return their names.
+
+        Safe when several processes start on one store at once: each migration re-checks, under
+        the write lock, that no other process applied it meanwhile."""
         done: list[str] = []
         try:
-            with self.engine.begin() as conn:
+            with self._write() as conn:
                 MIGRATIONS_TABLE.create(conn, checkfirst=True)
-            applied = set(self.applied_migrations())
             for name, fn in MIGRATIONS:
-                if name not in applied:
-                    with self.engine.begin() as conn:
+                with self._write() as conn:
+                    applied = {r[0] for r in conn.execute(sa.select(MIGRATIONS_TABLE.c.name))}
+                    if name not in applied:
                         fn(conn)
                         conn.execute(sa.insert(MIGRATIONS_TABLE).values(name=name, applied_at=_now()))
-                    done.append(name)
+                        done.append(name)
                 if name == upto:
                     break
         except SQLAlchemyError as exc:
@@ -195,8 +352,30 @@ class Store:
         return [StoredExperiment(r["id"], r["config_hash"], json.loads(r["config"]), r["created_at"]) for r in rows]
 
     def register(self, experiment: Experiment) -> StoredExperiment:
-        """Record the experiment, or check that the stored one has the same config hash."""
-        stored = self.experiment(experiment.name)
+        """Record the experiment, or check that the stored one has the same config hash (under the
+        write lock, so two runs starting at once agree on one row)."""
+        try:
+            return self._register(experiment)
+        except IntegrityError:  # a database without a write lock at BEGIN: the other run won, compare
+            return self._register(experiment)
+
+    def _register(self, experiment: Experiment) -> StoredExperiment:
+        with self._write() as conn:
+            row = conn.execute(sa.select(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)).mappings().first()
+            stored = None if row is None else StoredExperiment(
+                row["id"], row["config_hash"], json.loads(row["config"]), row["created_at"]
+            )
+            if stored is None:
+                created = _now()
+                conn.execute(
+                    sa.insert(EXPERIMENTS).values(
+                        id=experiment.name,
+                        config_hash=experiment.config_hash,
+                        config=json.dumps(experiment.to_json(), sort_keys=True),
+                        created_at=created,
+                    )
+                )
+                return StoredExperiment(experiment.name, experiment.config_hash, experiment.to_json(), created)
         if stored is not None:
             if stored.config_hash != experiment.config_hash:
                 raise ConfigError(
@@ -205,18 +384,7 @@ class Store:
                     f"config hashes to {experiment.config_hash}; its episodes would not match. Use another "
                     "--store, or give the changed config a new `name`."
                 )
-            return stored
-        created = _now()
-        with self.engine.begin() as conn:
-            conn.execute(
-                sa.insert(EXPERIMENTS).values(
-                    id=experiment.name,
-                    config_hash=experiment.config_hash,
-                    config=json.dumps(experiment.to_json(), sort_keys=True),
-                    created_at=created,
-                )
-            )
-        return StoredExperiment(experiment.name, experiment.config_hash, experiment.to_json(), created)
+        return stored
 
     # ----- episodes -------------------------------------------------------------------
     def finished_keys(self, experiment_id: str) -> set[str]:
@@ -231,19 +399,25 @@ class Store:
         with self.engine.connect() as conn:
             return int(conn.execute(q).scalar_one())
 
-    def add_episodes(self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any]]) -> int:
-        """Insert finished episodes in one transaction; episodes already stored are skipped."""
-        rows = [self._row(experiment_id, config_hash, r) for r in records]
+    def add_episodes(
+        self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord],
+        *, lease_owner: str | None = None,
+    ) -> int:
+        """Insert finished episodes (store rows or records) in one transaction; episodes already stored are skipped."""
+        rows = [self._row(experiment_id, config_hash, r.to_row() if isinstance(r, EpisodeRecord) else r) for r in records]
         if not rows:
             return 0
+        keys = [str(r["episode_key"]) for r in rows]  # with lease_owner: its leases on them go in the same transaction
         try:
-            with self.engine.begin() as conn:
+            with self._write() as conn:
                 conn.execute(sa.insert(EPISODES), rows)
+                self._release(conn, experiment_id, lease_owner, keys)
             return len(rows)
         except IntegrityError:
             pass  # some were stored already (e.g. a retried task): insert the others one by one
         added = 0
-        with self.engine.begin() as conn:
+        with self._write() as conn:
+            self._release(conn, experiment_id, lease_owner, keys)
             for row in rows:
                 try:
                     with conn.begin_nested():
@@ -253,11 +427,93 @@ class Store:
                     continue
         return added
 
+    # ----- leases ---------------------------------------------------------------------
+    def claim(
+        self, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, *, n: int, stale_after_s: float
+    ) -> Claim:
+        """Lease up to ``n`` of ``keys`` (taken in order) to ``owner``: those neither stored nor
+        leased by a live owner (a lease is stale when its heartbeat is older than
+        ``stale_after_s``, or its pid is dead on this host). One transaction, under the write
+        lock; the keys after the ``n``-th claimed one are not examined."""
+        out = Claim()
+        now = time.time()
+        window = max(64, 2 * n)
+        with self._write() as conn:
+            for start in range(0, len(keys), window):
+                if len(out.claimed) >= n:
+                    break
+                part = list(keys[start : start + window])
+                stored = {r[0] for r in conn.execute(
+                    sa.select(EPISODES.c.episode_key).where(
+                        EPISODES.c.experiment_id == experiment_id, EPISODES.c.episode_key.in_(part)
+                    )
+                )}
+                leases = {r.episode_key: r for r in conn.execute(
+                    sa.select(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(part))
+                )}
+                fresh: list[dict[str, Any]] = []
+                stale: list[str] = []
+                for key in part:
+                    if len(out.claimed) >= n:
+                        break
+                    if key in stored:
+                        out.stored.append(key)
+                        continue
+                    lease = leases.get(key)
+                    if lease is not None and lease.owner != owner.id and not _stale(lease, now, stale_after_s, owner):
+                        out.busy.append(key)
+                        continue
+                    if lease is not None:
+                        stale.append(key)
+                    fresh.append({"experiment_id": experiment_id, "episode_key": key, "owner": owner.id,
+                                  "pid": owner.pid, "host": owner.host, "claimed_at": now, "heartbeat_at": now})
+                    out.claimed.append(key)
+                if stale:
+                    conn.execute(sa.delete(LEASES).where(
+                        LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stale)
+                    ))
+                if fresh:
+                    conn.execute(sa.insert(LEASES), fresh)
+        return out
+
+    def heartbeat(self, owner: LeaseOwner) -> int:
+        """Refresh the heartbeat of every lease ``owner`` holds; return how many it holds."""
+        with self._write() as conn:
+            result = conn.execute(sa.update(LEASES).where(LEASES.c.owner == owner.id).values(heartbeat_at=time.time()))
+        return int(result.rowcount or 0)
+
+    def release(self, experiment_id: str, owner: LeaseOwner, keys: Iterable[str] | None = None) -> None:
+        """Give up ``owner``'s leases (on ``keys``, or all it holds in the experiment)."""
+        with self._write() as conn:
+            self._release(conn, experiment_id, owner.id, None if keys is None else list(keys))
+
+    @staticmethod
+    def _release(conn: Connection, experiment_id: str, owner: str | None, keys: list[str] | None) -> None:
+        if owner is None:
+            return
+        q = sa.delete(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.owner == owner)
+        if keys is None:
+            conn.execute(q)
+            return
+        for i in range(0, len(keys), 500):
+            conn.execute(q.where(LEASES.c.episode_key.in_(keys[i : i + 500])))
+
+    def leases(self, experiment_id: str | None = None) -> list[dict[str, Any]]:
+        """The leases held now (for tests and diagnostics)."""
+        q = sa.select(LEASES).order_by(LEASES.c.experiment_id, LEASES.c.episode_key)
+        if experiment_id is not None:
+            q = q.where(LEASES.c.experiment_id == experiment_id)
+        with self.engine.connect() as conn:
+            return [dict(r) for r in conn.execute(q).mappings()]
+
     @staticmethod
     def _row(experiment_id: str, config_hash: str, record: dict[str, Any]) -> dict[str, Any]:
         row = {c.name: record.get(c.name) for c in EPISODES.columns if c.name not in ("id", "experiment_id")}
         for name in JSON_COLUMNS:
-            row[name] = json.dumps(record.get(name), sort_keys=True)
+            value = record.get(name)
+            if name in ("planner_settings", "provenance"):
+                value = redact_json(value)  # no credentials in the store (base_url with user:pass@...)
+            row[name] = json.dumps(value, sort_keys=True)
         row.update(experiment_id=experiment_id, config_hash=config_hash, created_at=_now())
         return row
 
@@ -285,6 +541,12 @@ class Store:
                     row[name] = json.loads(row[name])
         return rows
 
+    def records(
+        self, experiment_id: str | None = None, *, with_trajectory: bool = True, keys: Iterable[str] | None = None
+    ) -> list[EpisodeRecord]:
+        """Stored episodes as typed records (without the trajectory, ``steps`` is empty; the totals hold)."""
+        return [EpisodeRecord.from_row(r) for r in self.episodes(experiment_id, with_trajectory=with_trajectory, keys=keys)]
+
     def close(self) -> None:
         self.engine.dispose()
 
@@ -295,10 +557,24 @@ class Store:
         self.close()
 
 
+def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> bool:
+    """A lease whose heartbeat is too old, or whose owner's pid is gone from this host."""
+    if now - float(lease.heartbeat_at) > stale_after_s:
+        return True
+    return bool(lease.host == owner.host and not _pid_alive(int(lease.pid)))
+
+
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur = dbapi_conn.cursor()
+    cur.execute("PRAGMA busy_timeout=30000")  # first: switching to WAL needs a lock another starter may hold
     cur.execute("PRAGMA journal_mode=WAL")
     cur.execute("PRAGMA synchronous=NORMAL")
-    cur.execute("PRAGMA busy_timeout=30000")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.close()
+    # SQLAlchemy, not the sqlite3 module, begins transactions (_sqlite_begin), so they can be IMMEDIATE
+    dbapi_conn.isolation_level = None
+
+
+def _sqlite_begin(conn: Connection) -> None:
+    """Write transactions (:meth:`Store._write`) take the write lock at BEGIN; reads stay deferred."""
+    conn.exec_driver_sql("BEGIN IMMEDIATE" if conn.get_execution_options().get("causalplan_write") else "BEGIN")

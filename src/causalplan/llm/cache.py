@@ -1,8 +1,14 @@
 """SQLite response cache: a rerun with the same seed is free and identical (STYLE: lmms-eval, inspect_ai).
 
-The key is a SHA-256 over backend name, model, messages, generation settings and sample
-index (:func:`cache_key`). Every stored response keeps its token counts and latency; every
-call through :class:`CachedBackend` (hit or miss) is also appended to the ``calls`` table.
+The key is a SHA-256 over backend name, model, the backend's identity, messages, generation
+settings and sample index (:func:`cache_key`). The identity is what else changes answers
+(:func:`~causalplan.llm.backends.base.backend_identity`): for an HTTP backend the normalised
+endpoint (``scheme://host:port/path``, credentials and query dropped), so a dead or another
+server is never answered from this one's answers; for a GGUF model a digest of the file
+(size, mtime, SHA-256 of its first and last MiB), so another file under the same name never
+is. An empty answer is never stored. Every stored response keeps its token counts and
+latency; every call through :class:`CachedBackend` (hit or miss) is also appended to the
+``calls`` table.
 The schema changes only through the named, append-only :data:`MIGRATIONS`.
 
 Default location: ``$CAUSALPLAN_CACHE_DIR/llm_cache.sqlite``, else
@@ -19,8 +25,9 @@ import sqlite3
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
-from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
+from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_identity, backend_max_tokens, backend_model, backend_name
 
 #: (name, SQL) pairs, applied once each, in order. Append only.
 MIGRATIONS: list[tuple[str, str]] = [
@@ -65,15 +72,21 @@ def default_cache_path() -> Path:
     return base / "llm_cache.sqlite"
 
 
-def cache_key(backend: str, model: str, request: LLMRequest) -> str:
-    """SHA-256 of the canonical JSON of (backend, model, messages, settings, sample index)."""
-    payload = {
+def cache_key(backend: str, model: str, request: LLMRequest, identity: dict[str, Any] | None = None) -> str:
+    """SHA-256 of the canonical JSON of (backend, model, identity, messages, settings, sample index).
+
+    ``identity`` (the backend's endpoint, model-file digest...) is left out of the JSON when
+    empty. ``request.step`` is not part of the key: the messages determine it.
+    """
+    payload: dict[str, Any] = {
         "backend": backend,
         "model": model,
         "messages": [m.model_dump() for m in request.messages],
         "settings": request.settings.model_dump(),
         "sample_index": request.sample_index,
     }
+    if identity:
+        payload["identity"] = identity
     return hashlib.sha256(json.dumps(payload, sort_keys=True, ensure_ascii=False).encode()).hexdigest()
 
 
@@ -163,7 +176,8 @@ class CachedBackend:
     """Serves a request from the cache when it can, otherwise asks ``inner`` and stores the answer.
 
     A hit returns the stored response with ``cache_hit=True`` and ``latency_s`` of the
-    lookup. (``--no-cache`` does not wrap the backend in a cache at all: :func:`wrap_backend`.)
+    lookup. An answer with no text is passed on but not stored. (``--no-cache`` does not wrap
+    the backend in a cache at all: :func:`wrap_backend`.)
     """
 
     def __init__(self, inner: LLMBackend, cache: ResponseCache):
@@ -174,9 +188,21 @@ class CachedBackend:
         self.default_constrained = bool(getattr(inner, "default_constrained", False))
         self.hits = 0
         self.misses = 0
+        self._identity: dict[str, Any] | None = None
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        """The inner backend's identity (read once: a model-file digest reads the file)."""
+        if self._identity is None:
+            self._identity = backend_identity(self.inner)
+        return self._identity
+
+    @property
+    def default_max_tokens(self) -> int:
+        return backend_max_tokens(self.inner)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
-        key = cache_key(self.name, self.model, request)
+        key = cache_key(self.name, self.model, request, self.identity)
         t0 = time.perf_counter()
         stored = self.cache.get(key)
         if stored is not None:
@@ -185,6 +211,7 @@ class CachedBackend:
         else:
             self.misses += 1
             response = self.inner.generate(request)
-            self.cache.put(key, self.name, self.model, request, response)
+            if response.text.strip():
+                self.cache.put(key, self.name, self.model, request, response)
         self.cache.log_call(key, response)
         return response

@@ -32,6 +32,7 @@ class ParseStatus(StrEnum):
     UNKNOWN_PART = "unknown_part"  # names a part the object does not have
     WRONG_ARITY = "wrong_arity"  # the wrong number of parts for the verb
     WRONG_VERB = "wrong_verb"  # a verb of the other task, or one that does not act on the attribute
+    TRUNCATED = "truncated"  # cut at the token limit (finish_reason "length") before it named a valid action
 
 
 #: The number of parts each verb takes.
@@ -238,16 +239,22 @@ def _parse_step(problem: Problem, step: Any, tried: Collection[Attribute], reaso
     return build_action(problem, verb, parts, tried, reasoning)
 
 
-def parse_answer(text: str, problem: Problem, tried: Collection[Attribute] = ()) -> ParsedAnswer:
+def parse_answer(text: str, problem: Problem, tried: Collection[Attribute] = (), *, truncated: bool = False) -> ParsedAnswer:
     """The action an answer names, or a typed invalid result. Never raises.
 
     ``tried`` are the attributes already acted on: an action on one of them parses with
-    status ``repeat``.
+    status ``repeat``. ``truncated``: the answer was cut at the token limit (finish_reason
+    ``length``); if it names no valid action its status is ``truncated`` (the detail keeps
+    what parsing found), so a limit set too low is told apart from a wrong answer.
     """
     try:
-        return _parse(str(text), problem, tried)
+        parsed = _parse(str(text), problem, tried)
     except Exception as exc:  # the contract: garbage in, typed result out
-        return _invalid(ParseStatus.UNPARSEABLE, f"{type(exc).__name__}: {exc}")
+        parsed = _invalid(ParseStatus.UNPARSEABLE, f"{type(exc).__name__}: {exc}")
+    if truncated and parsed.status not in (ParseStatus.OK, ParseStatus.REPEAT):
+        detail = getattr(parsed.action, "detail", "")
+        return _invalid(ParseStatus.TRUNCATED, f"cut at the token limit: {detail}", parsed.reasoning, parsed.named)
+    return parsed
 
 
 def _parse(text: str, problem: Problem, tried: Collection[Attribute]) -> ParsedAnswer:

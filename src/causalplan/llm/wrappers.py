@@ -5,12 +5,29 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from typing import Any
 
-from causalplan.errors import TransientBackendError
+from causalplan.errors import BackendError, StepTimeoutError, TransientBackendError
+from causalplan.redact import install_log_filter, redact
 
-from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_model, backend_name
+from .backends.base import (
+    LLMBackend,
+    LLMRequest,
+    LLMResponse,
+    backend_identity,
+    backend_max_tokens,
+    backend_model,
+    backend_name,
+    step_deadline,
+)
 
 log = logging.getLogger("causalplan.llm")
+
+#: The longest wait a server's ``Retry-After`` may impose on one retry.
+MAX_RETRY_AFTER_S = 60.0
+
+#: The total time one step's request may take across all attempts (planner option ``step_timeout_s``).
+DEFAULT_STEP_TIMEOUT_S = 300.0
 
 
 class _Wrapper:
@@ -20,9 +37,26 @@ class _Wrapper:
         self.model = backend_model(inner)
         self.default_constrained = bool(getattr(inner, "default_constrained", False))
 
+    @property
+    def identity(self) -> dict[str, Any]:
+        return backend_identity(self.inner)
+
+    @property
+    def default_max_tokens(self) -> int:
+        return backend_max_tokens(self.inner)
+
 
 class RetryingBackend(_Wrapper):
-    """Retries :class:`TransientBackendError` with exponential backoff: delay = base · 2^k, capped."""
+    """Retries :class:`TransientBackendError`, within a time budget per request.
+
+    The wait before retry k (0-based) is the server's ``Retry-After`` when it sent one
+    (capped at ``max_retry_after_s``, 60 s), else ``base_delay_s · 2^k`` capped at
+    ``max_delay_s``. ``step_timeout_s`` bounds the whole request — every attempt and every
+    wait: each attempt's HTTP timeout is capped by what is left (:func:`~.backends.base.step_deadline`),
+    a wait that would overrun it is not started, and when it is spent
+    :class:`~causalplan.errors.StepTimeoutError` stops the run. When the attempts run out, one
+    :class:`~causalplan.errors.BackendError` says how many were made and what the last fault was.
+    """
 
     def __init__(
         self,
@@ -31,25 +65,59 @@ class RetryingBackend(_Wrapper):
         attempts: int = 5,
         base_delay_s: float = 1.0,
         max_delay_s: float = 30.0,
+        max_retry_after_s: float = MAX_RETRY_AFTER_S,
         sleep: Callable[[float], None] = time.sleep,
+        step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
     ):
         super().__init__(inner)
+        if step_timeout_s is not None and not step_timeout_s > 0:
+            raise BackendError(f"step_timeout_s must be > 0, got {step_timeout_s}")
+        self.step_timeout_s = step_timeout_s
         self.attempts = max(1, attempts)
         self.base_delay_s = base_delay_s
         self.max_delay_s = max_delay_s
+        self.max_retry_after_s = max_retry_after_s
         self.sleep = sleep
+        install_log_filter()
+
+    def delay(self, k: int, exc: TransientBackendError) -> float:
+        """The wait before retry ``k`` after ``exc``."""
+        asked = getattr(exc, "retry_after_s", None)
+        if asked is not None:
+            return max(0.0, min(self.max_retry_after_s, float(asked)))
+        return min(self.max_delay_s, self.base_delay_s * 2**k)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
-        for k in range(self.attempts):
-            try:
-                return self.inner.generate(request)
-            except TransientBackendError as exc:
-                if k == self.attempts - 1:
-                    raise
-                delay = min(self.max_delay_s, self.base_delay_s * 2**k)
-                log.warning("%s/%s: %s; retry %d in %.1f s", self.name, self.model, exc, k + 1, delay)
-                self.sleep(delay)
+        start = time.monotonic()
+        budget = self.step_timeout_s
+        who = f"{self.name}/{self.model}" if self.model else self.name
+        with step_deadline(budget):
+            for k in range(self.attempts):
+                try:
+                    return self.inner.generate(request)
+                except TransientBackendError as exc:
+                    elapsed = time.monotonic() - start
+                    last = redact(exc)
+                    if budget is not None and elapsed >= budget - 0.05:
+                        raise self._timeout(who, budget, elapsed, k + 1, last) from None
+                    if k == self.attempts - 1:
+                        raise BackendError(f"{who}: gave up after {k + 1} attempts in {elapsed:.1f} s: {last}") from None
+                    delay = self.delay(k, exc)
+                    if budget is not None and elapsed + delay >= budget:
+                        raise self._timeout(who, budget, elapsed, k + 1, last, waiting=delay) from None
+                    log.warning("%s: %s; retry %d in %.1f s", who, last, k + 1, delay)
+                    self.sleep(delay)
         raise AssertionError("unreachable")
+
+    @staticmethod
+    def _timeout(
+        who: str, budget: float, elapsed: float, attempts: int, last: str, waiting: float | None = None
+    ) -> StepTimeoutError:
+        wait = f" (the next wait, {waiting:.0f} s, would overrun it)" if waiting is not None else ""
+        return StepTimeoutError(
+            f"{who}: one step's LLM request took {elapsed:.1f} s over {attempts} attempt(s), more than "
+            f"step_timeout_s={budget:g}{wait}; last fault: {last}"
+        )
 
 
 class LoggingBackend(_Wrapper):

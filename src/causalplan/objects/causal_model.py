@@ -6,6 +6,7 @@ files) marks the part attribute itself, which troubleshooting models use.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -31,6 +32,12 @@ class CausalModel:
 
     def __len__(self) -> int:
         return len(self.attributes)
+
+    def digest(self) -> str:
+        """A short digest of the attribute set: the first 12 hex digits of the SHA-256 of the sorted
+        attribute labels, one per line. Models marking the same attributes share it, whatever their name."""
+        text = "\n".join(sorted(a.label for a in self.attributes))
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     @classmethod
     def from_attributes(

@@ -10,6 +10,7 @@ from pydantic import ValidationError
 
 from causalplan._yaml import read_yaml_mapping
 from causalplan.errors import ObjectFileError, UnknownObjectError
+from causalplan.limits import MAX_NAME_CHARS, has_control_chars, short_list
 from causalplan.objects.object_model import EXPERT, ObjectModel, build_object
 from causalplan.objects.spec import ObjectFile
 
@@ -34,10 +35,7 @@ def load_object_file(path: str | Path) -> ObjectModel:
     try:
         spec = ObjectFile.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
-        more = f" (and {len(exc.errors()) - 1} more problems)" if len(exc.errors()) > 1 else ""
-        raise ObjectFileError(f"{source}: {loc}: {err['msg']}{more}") from None
+        raise ObjectFileError(f"{source}: {validation_message(exc)}") from None
     return build_object(
         name=spec.name,
         display_name=spec.display_name,
@@ -52,6 +50,26 @@ def load_object_file(path: str | Path) -> ObjectModel:
     )
 
 
+def _loc_part(x: object) -> str:
+    """One element of an error location, printable on one line (odd names quoted and cut)."""
+    text = str(x)
+    if has_control_chars(text) or len(text) > MAX_NAME_CHARS or text.strip() != text or not text:
+        shown = repr(text[:MAX_NAME_CHARS])
+        return shown + ("…" if len(text) > MAX_NAME_CHARS else "")
+    return text
+
+
+def validation_message(exc: ValidationError) -> str:
+    """``where: what`` of the first problem pydantic found (with a count of the others), on one line."""
+    errors = exc.errors()
+    err = errors[0]
+    loc = [x for x in err["loc"] if x != "[key]"]
+    where = "".join(f"[{x}]" if isinstance(x, int) else f".{_loc_part(x)}" for x in loc).lstrip(".") or "(top level)"
+    msg = " ".join(str(err["msg"]).removeprefix("Value error, ").split())
+    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
+    return f"{where}: {msg}{more}"
+
+
 @lru_cache(maxsize=64)
 def _load_cached(key: str, mtime_ns: int) -> ObjectModel:
     """Parsed objects, cached by path and modification time (an edited file is read again)."""
@@ -64,8 +82,8 @@ def load_object(name_or_path: str | Path) -> ObjectModel:
     path = _catalogue_file(key) if key in CATALOGUE else Path(key)
     if key in CATALOGUE or path.suffix.lower() in {".yaml", ".yml"} or path.exists():
         if not path.is_file():
-            raise UnknownObjectError(f"{key}: no such object file")
+            raise UnknownObjectError(f"{_loc_part(key)}: no such object file")
         return _load_cached(str(path.resolve()), path.stat().st_mtime_ns)
     raise UnknownObjectError(
-        f"unknown object {key!r}; choose one of {', '.join(CATALOGUE)} or give the path of an object file"
+        f"unknown object {key[:MAX_NAME_CHARS]!r}; choose one of {short_list(CATALOGUE)} or give the path of an object file"
     )

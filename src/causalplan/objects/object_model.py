@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 from causalplan.errors import ObjectFileError, UnknownPartError
+from causalplan.limits import MAX_NAME_CHARS, MAX_PARTS, short_list
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 
@@ -53,8 +54,8 @@ class ObjectModel:
         except KeyError:
             at = f" ({where})" if where else ""
             raise UnknownPartError(
-                f"{self.source or self.name}{at}: unknown part {name!r}; "
-                f"the parts are {', '.join(self.parts)}"
+                f"{self.source or self.name}{at}: unknown part {str(name)[:MAX_NAME_CHARS]!r}; "
+                f"the parts are {short_list(self.parts)}"
             ) from None
 
     def find_part(self, name: str) -> str | None:
@@ -92,8 +93,8 @@ class ObjectModel:
             return models[name]
         except KeyError:
             raise UnknownPartError(
-                f"{self.name}: no {task} causal model named {name!r}; "
-                f"known: {', '.join(models) or 'none'}"
+                f"{self.name}: no {task} causal model named {name[:MAX_NAME_CHARS]!r}; "
+                f"known: {short_list(models) or 'none'}"
             ) from None
 
     def with_causal_model(self, model: CausalModel) -> ObjectModel:
@@ -126,6 +127,8 @@ def build_object(
 
     if not parts:
         raise fail("parts", "the object has no parts; list at least two")
+    if len(parts) > MAX_PARTS:
+        raise fail("parts", f"{len(parts):,} parts; an object has at most {MAX_PARTS}")
     aliases: dict[str, str] = {}
     for part, (_, part_aliases) in parts.items():
         for alias in [part, *part_aliases]:
@@ -152,6 +155,7 @@ def build_object(
         if not items:
             raise fail(where, "the list is empty")
         out: list[Attribute] = []
+        seen: set[Attribute] = set()
         for i, item in enumerate(items):
             at = f"{where}[{i}]"
             names = [item] if isinstance(item, str) else list(item)
@@ -161,13 +165,14 @@ def build_object(
             for n in names:
                 part = proto.find_part(n)
                 if part is None:
-                    raise fail(at, f"unknown part {n!r}; the parts are {', '.join(proto.parts)}")
+                    raise fail(at, f"unknown part {n!r}; the parts are {short_list(proto.parts)}")
                 resolved.append(part)
             if pairs_only and (len(resolved) != 2 or resolved[0] == resolved[1]):
                 raise fail(at, f"assembly entries must be two different parts, got {item!r}")
             attr = proto.attribute(*resolved)
-            if attr in out:
+            if attr in seen:
                 raise fail(at, f"duplicate entry {attr.label!r}")
+            seen.add(attr)
             out.append(attr)
         return out
 

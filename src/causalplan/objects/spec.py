@@ -19,38 +19,119 @@ One YAML file per object::
       causal_models: {...}
 
 Part references may use a part's canonical name, any alias, in any case.
+
+Limits (``causalplan.limits``): at most 64 parts, 32 aliases a part, 2,080 entries in an edge
+list and 256 further causal models per task; names (object, part, alias, causal model, display
+name) are 1–64 characters without control characters, surrounding spaces or the separators of
+a pair label (``- , | + –``); texts (functions, the problem) are one line of at most 2,000
+characters; the file itself is UTF-8, at most 1 MiB, without duplicate keys.
 """
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator
+
+from causalplan.limits import (
+    MAX_ALIASES,
+    MAX_CAUSAL_MODELS,
+    MAX_ENTRIES,
+    MAX_NAME_CHARS,
+    MAX_PARTS,
+    MAX_TEXT_CHARS,
+    has_control_chars,
+)
+
+#: Characters that separate the two parts of a pair label (``Cord-Lightbulb``, ``cord,lightbulb``).
+PAIR_SEPARATORS = "-,|+–"
+
+
+def _check_name(value: str) -> str:
+    if not value.strip():
+        raise ValueError("a name cannot be empty")
+    if has_control_chars(value):
+        raise ValueError("a name cannot contain newlines or other control characters")
+    if len(value) > MAX_NAME_CHARS:
+        raise ValueError(f"a name is at most {MAX_NAME_CHARS} characters, this one has {len(value):,}")
+    if value.strip() != value:
+        raise ValueError("a name cannot start or end with spaces")
+    return value
+
+
+def _check_part_name(value: str) -> str:
+    _check_name(value)
+    bad = sorted({c for c in value if c in PAIR_SEPARATORS})
+    if bad:
+        raise ValueError(f"a part name cannot contain {' '.join(repr(c) for c in bad)} (they separate pair labels); use '_'")
+    return value
+
+
+def _check_text(value: str) -> str:
+    if len(value) > MAX_TEXT_CHARS:
+        raise ValueError(f"a text is at most {MAX_TEXT_CHARS:,} characters, this one has {len(value):,}")
+    if has_control_chars(value.strip()):
+        raise ValueError("a text is one line, without control characters")
+    return value.strip()
+
+
+#: An object, display or causal-model name.
+Name = Annotated[str, AfterValidator(_check_name)]
+#: A part's name or alias.
+PartName = Annotated[str, AfterValidator(_check_part_name)]
+#: A one-line text: a function or the problem.
+Text = Annotated[str, Field(min_length=1), AfterValidator(_check_text)]
+def _check_entry(value: Any) -> str | list[str]:
+    names = [value] if isinstance(value, str) else value
+    if not isinstance(names, list) or not 1 <= len(names) <= 2 or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"an entry is a part name or a pair [a, b] of part names, got {_short(value)}")
+    for n in names:
+        if len(n) > MAX_NAME_CHARS:
+            raise ValueError(f"a name is at most {MAX_NAME_CHARS} characters, this one has {len(n):,}")
+    return value  # type: ignore[no-any-return]
+
+
+def _check_pair(value: Any) -> list[str]:
+    entry = _check_entry(value)
+    if not isinstance(entry, list) or len(entry) != 2:
+        raise ValueError(f"an entry here is a pair [a, b] of part names, got {_short(value)}")
+    return entry
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:80] + "…"
+
 
 #: An entry of an edge list: ``[a, b]`` (a pair) or ``a`` (the part itself).
-EntrySpec = str | list[str]
+EntrySpec = Annotated[str | list[str], PlainValidator(_check_entry)]
+EntryList = Annotated[list[EntrySpec], Field(max_length=MAX_ENTRIES)]
+PairList = Annotated[list[Annotated[list[str], PlainValidator(_check_pair)]], Field(max_length=MAX_ENTRIES)]
+ModelDict = Annotated[dict[Name, EntryList], Field(max_length=MAX_CAUSAL_MODELS)]
 
 
 class PartSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    function: str = Field(min_length=1, description="One-line function of the part.")
-    aliases: list[str] = Field(default_factory=list, description="Other names, e.g. basu2025 ids.")
+    function: Text = Field(description="One-line function of the part.")
+    aliases: list[PartName] = Field(default_factory=list, max_length=MAX_ALIASES, description="Other names, e.g. basu2025 ids.")
 
 
 class AssemblySpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    connections: list[list[str]] = Field(description="Ground-truth connections (pairs).")
-    causal_model: list[list[str]] = Field(description="Expert causal model (pairs).")
-    causal_models: dict[str, list[EntrySpec]] = Field(default_factory=dict)
+    connections: PairList = Field(description="Ground-truth connections (pairs).")
+    causal_model: PairList = Field(description="Expert causal model (pairs).")
+    causal_models: ModelDict = Field(default_factory=dict)
 
 
 class TroubleshootingSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    problem: str = Field(min_length=1, description="The observable malfunction.")
-    faults: list[EntrySpec] = Field(description="Possible fault locations (parts or pairs).")
-    causal_model: list[EntrySpec] = Field(description="Expert causal model, trimmed at the malfunction.")
-    causal_models: dict[str, list[EntrySpec]] = Field(default_factory=dict)
+    problem: Text = Field(description="The observable malfunction.")
+    faults: EntryList = Field(description="Possible fault locations (parts or pairs).")
+    causal_model: EntryList = Field(description="Expert causal model, trimmed at the malfunction.")
+    causal_models: ModelDict = Field(default_factory=dict)
 
 
 class ObjectFile(BaseModel):
@@ -58,9 +139,9 @@ class ObjectFile(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(pattern=r"^[A-Za-z0-9_\-]+$")
-    display_name: str | None = None
-    function: str = Field(min_length=1, description="Function of the whole object.")
-    parts: dict[str, PartSpec]
+    name: str = Field(pattern=r"^[A-Za-z0-9_\-]+$", max_length=MAX_NAME_CHARS)
+    display_name: Name | None = None
+    function: Text = Field(description="Function of the whole object.")
+    parts: dict[PartName, PartSpec] = Field(max_length=MAX_PARTS)
     assembly: AssemblySpec
     troubleshooting: TroubleshootingSpec

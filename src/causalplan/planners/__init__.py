@@ -5,17 +5,20 @@ from causalplan.planners.closed_form import ExpectedReward, expected_reward, exp
 from causalplan.planners.greedy import GreedyPlanner
 from causalplan.planners.oracle import OraclePlanner
 from causalplan.planners.random_planner import RandomPlanner
+from causalplan.planners.record import EpisodeRecord, Step
 from causalplan.planners.registry import make_planner, planner_names, register_planner
 from causalplan.planners.run import run_episode
 
 __all__ = [
     "Decision",
+    "EpisodeRecord",
     "ExpectedReward",
     "GreedyPlanner",
     "OraclePlanner",
     "Planner",
     "Policy",
     "RandomPlanner",
+    "Step",
     "expected_reward",
     "expected_task_reward",
     "make_planner",

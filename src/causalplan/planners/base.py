@@ -7,27 +7,36 @@ to ``decide`` on an action, executes it, and reports the outcome with ``observe`
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from causalplan.planners.record import DecisionLog, ExtraLog, NoLog, Step
 from causalplan.pomdp.actions import AnyAction
 from causalplan.pomdp.problem import Problem, StepOutcome
-from causalplan.pomdp.trajectory import Step
 
 
 @dataclass
 class Decision:
-    """The action a policy chose, and what it wants logged about the choice."""
+    """The action a policy chose, and its typed decision log (:mod:`causalplan.planners.record`;
+    a plain mapping, e.g. from a third-party planner, is kept as an :class:`ExtraLog`)."""
 
     action: AnyAction
-    info: dict[str, Any] = field(default_factory=dict)
+    info: DecisionLog = field(default_factory=NoLog)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.info, Mapping):
+            self.info = ExtraLog(values=dict(self.info))
 
 
 @runtime_checkable
 class Policy(Protocol):
+    """One episode's decision maker. A policy with a factored belief exposes it as ``belief``
+    (a :class:`~causalplan.pomdp.belief.FactoredBelief`): the episode record stores its prior once
+    and each step's :class:`~causalplan.planners.record.BeliefChange`, from which the belief is replayed."""
+
     def decide(self, history: Sequence[Step]) -> Decision:
         """The next action given the history of executed steps."""
         ...

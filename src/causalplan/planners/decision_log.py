@@ -1,11 +1,17 @@
-"""Render a step's decision log in the style of the paper's Fig. 8 (for ``causalplan run``)."""
+"""Render a step's decision log in the style of the paper's Fig. 8 (for ``causalplan run``).
+
+The step's log is typed (:mod:`causalplan.planners.record`); the belief shown is replayed
+from the episode's prior (:func:`~causalplan.planners.record.replay_beliefs`), since steps
+store only the belief change.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
+from causalplan.planners.record import EpisodeRecord, ExtraLog, HybridLog, LLMLog, POMCPLog, Step, StepBelief, iter_beliefs
 from causalplan.pomdp.reward import StepKind
-from causalplan.pomdp.trajectory import Step
 
 _CASE_LINES = {
     1: "suggested action invalid (already tried or not an action of this object). Returning action with highest belief",
@@ -14,43 +20,71 @@ _CASE_LINES = {
 }
 
 
-def format_belief(belief: dict[str, Any]) -> str:
+def format_belief(belief: Mapping[str, float]) -> str:
     """``{'Backplate-Lamp_body': 0.1, ..., 'Cord': 0.9}`` with values to 4 significant digits."""
     return "{" + ", ".join(f"'{k}': {float(v):.4g}" for k, v in belief.items()) + "}"
 
 
-def format_step(step: Step) -> str:
-    """The decision log of one step: the LLM's answer, the case and belief (``llm+hcm``), the
-    final action and the observation. Steps without an LLM log render as one line."""
-    info = step.info or {}
+def has_llm_log(step: Step) -> bool:
+    """Whether the step carries an LLM call (``llm`` and ``llm+hcm``), which :func:`format_step` renders in full."""
+    return isinstance(step.info, LLMLog | HybridLog)
+
+
+def format_step(step: Step, belief: StepBelief | None = None) -> str:
+    """The decision log of one step: the LLM's answer, the case and belief (``llm+hcm``; ``belief``
+    is the step's replayed belief), the final action and the observation. Steps without an LLM log
+    render the final action and the observation."""
+    info = step.info
     lines = [f"STEP {step.step}:"]
-    llm = info.get("llm") if isinstance(info.get("llm"), dict) else None
+    llm = info.llm if isinstance(info, LLMLog | HybridLog) else None
     if llm is not None:
-        lines.append(str(llm.get("raw", "")).strip() or "(empty answer)")
-        cost = [f"{llm.get('prompt_tokens', 0)} prompt tokens"]
-        if llm.get("cached_prompt_tokens") is not None:
-            cost.append(f"{llm['cached_prompt_tokens']} from KV cache")
-        cost.append(f"{llm.get('completion_tokens', 0)} completion tokens")
-        cost.append("cache hit" if llm.get("cache_hit") else f"{float(llm.get('latency_s') or 0):.2f} s")
-        lines.append(f"next step suggested by LLM: {llm.get('parsed_action')} [{llm.get('status')}; {', '.join(cost)}]")
-    case = info.get("case")
-    if case is not None:
-        lines.append(_CASE_LINES.get(int(case), f"case {case}"))
-        if case == 2:
-            beta = llm.get("beta") if llm else None
-            source = llm.get("beta_source") if llm else None
-            lines.append(f"B({info.get('updated')}) <- (B + beta)/2 with beta = {float(beta or 0):.4g} ({source})")
-            lines.append(f"Updated belief: {format_belief(info.get('belief_after', {}))}")
+        lines.append(llm.raw.strip() or "(empty answer)")
+        cost = [f"{llm.prompt_tokens} prompt tokens"]
+        if llm.cached_prompt_tokens is not None:
+            cost.append(f"{llm.cached_prompt_tokens} from KV cache")
+        cost.append(f"{llm.completion_tokens} completion tokens")
+        cost.append("cache hit" if llm.cache_hit else f"{float(llm.latency_s or 0):.2f} s")
+        lines.append(f"next step suggested by LLM: {llm.parsed_action} [{llm.status}; {', '.join(cost)}]")
+    hybrid = info if isinstance(info, HybridLog) else None
+    after = belief.after if belief is not None else {}
+    if hybrid is not None:
+        case = hybrid.case
+        lines.append(_CASE_LINES.get(case, f"case {case}"))
+        if case == 2 and llm is not None:
+            lines.append(f"B({hybrid.updated}) <- (B + beta)/2 with beta = {float(llm.beta or 0):.4g} ({llm.beta_source})")
+            lines.append(f"Updated belief: {format_belief(after)}")
         elif case == 1:
-            lines.append(f"current belief: {format_belief(info.get('belief_after', {}))}")
+            lines.append(f"current belief: {format_belief(after)}")
         if case in (1, 2) and step.attribute:
             lines.append(f"New Action to be taken: {step.attribute}")
-    lines.append(f"Final action taken: {info.get('final_action', step.action)}")
-    if case is not None:
-        after = {k: v for k, v in info.get("belief_after", {}).items() if k != step.attribute}
-        lines.append(f"Updated belief:\n{format_belief(after)}")
+    final = info.final_action if isinstance(info, LLMLog | HybridLog) else step.action
+    lines.append(f"Final action taken: {final}")
+    if hybrid is not None:
+        remaining = {k: v for k, v in after.items() if k != step.attribute}
+        lines.append(f"Updated belief:\n{format_belief(remaining)}")
     outcome = "Success" if step.observation else "Failure"
     if step.kind != StepKind.NEW:
         outcome += f" ({step.kind} action: a wasted step)"
     lines.append(outcome)
     return "\n".join(lines)
+
+
+def format_episode(record: EpisodeRecord) -> str:
+    """Every step's decision log, separated by blank lines (the whole of Fig. 8 for its episode)."""
+    return "\n\n".join(format_step(step, belief) for step, belief in iter_beliefs(record))
+
+
+def log_mapping(step: Step, belief: StepBelief | None = None) -> dict[str, Any]:
+    """The step's decision log as the mapping the HTML report's log shows: the log's fields (no
+    ``type``), with the belief change shown as B before and after the step's update
+    (``belief_before`` / ``belief_after``, replayed) and the case-2 attribute as ``updated``."""
+    info = step.info
+    # POMCP logs only what applies (a uniform step after the particles ran out has no value or visits)
+    data = info.model_dump(mode="json", exclude={"type", "update", "filtered"}, exclude_defaults=isinstance(info, POMCPLog))
+    if isinstance(info, ExtraLog):
+        return dict(info.values)
+    if isinstance(info, HybridLog):
+        data = {"llm": data["llm"], "case": info.case, "updated": info.updated, "final_action": info.final_action}
+        if belief is not None:
+            data = {"belief_before": belief.before, "belief_after": belief.after, **data}
+    return data

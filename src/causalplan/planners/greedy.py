@@ -9,23 +9,19 @@ ceiling to beat without extra knowledge (see :mod:`causalplan.planners.closed_fo
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from causalplan.errors import check_choice
 from causalplan.planners.base import Decision
-from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS, TIE_BREAKERS, FactoredBelief, prior
+from causalplan.planners.options import GreedyOptions
+from causalplan.planners.record import GreedyLog, Step
+from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief, prior
 from causalplan.pomdp.problem import Problem, StepOutcome
-from causalplan.pomdp.trajectory import Step
-
-Prior = Literal["hcm", "none"]
 
 
 def initial_belief(problem: Problem, prior_kind: str, alpha: float) -> FactoredBelief:
     """B_0: the HCM prior (α / 1 - α) or the uninformative one (0.5)."""
-    check_choice("prior", prior_kind, PRIORS)
     return FactoredBelief(prior(problem.attributes, problem.hcm_attributes(), prior_kind, alpha))
 
 
@@ -38,22 +34,22 @@ class GreedyPolicy:
 
     def decide(self, history: Sequence[Step]) -> Decision:
         attr = self.belief.greedy(self.rng, self.tie_break)
-        return Decision(self.problem.action_for(attr), {"belief": self.belief[attr]})
+        return Decision(self.problem.action_for(attr), GreedyLog(belief=self.belief[attr], filtered=attr.label))
 
     def observe(self, decision: Decision, outcome: StepOutcome) -> None:
         self.belief.filter(decision.action.attribute)
 
 
-@dataclass
 class GreedyPlanner:
-    prior: Prior = "hcm"
-    alpha: float = DEFAULT_ALPHA
-    tie_break: str = "random"
-    name: str = "greedy"
+    """Options: :class:`~causalplan.planners.options.GreedyOptions` (prior, alpha, tie_break)."""
 
-    def __post_init__(self) -> None:
-        check_choice("tie_break", self.tie_break, TIE_BREAKERS)
-        check_choice("prior", self.prior, PRIORS)
+    name = "greedy"
+
+    def __init__(self, **options: Any) -> None:
+        o = GreedyOptions.validated(f"planner {self.name}", options)
+        self.prior: str = o.prior
+        self.alpha: float = o.alpha
+        self.tie_break: str = o.tie_break
 
     def start(self, problem: Problem, rng: np.random.Generator) -> GreedyPolicy:
         return GreedyPolicy(problem, initial_belief(problem, self.prior, self.alpha), rng, self.tie_break)

@@ -13,13 +13,9 @@ Final_a is executed; B is filtered (att of Final_a leaves it); the next prompt's
 shows Final_a and its observation. β is fixed (0.7) or the mean token probability of the
 answer (``beta="logprobs"``).
 
-Decision log (``Decision.info``)::
-
-    {"llm": {...as for the llm planner...}, "case": 1 | 2 | 3,
-     "belief_before": {label: p}, "belief_after": {label: p}, "updated": label | None,
-     "final_action": "Replace(Cord)"}
-
-``belief_after`` is B after the case-2 update and before filtering.
+Decision log: :class:`~causalplan.planners.record.HybridLog` — the LLM call, the case, the
+case-2 update (``attribute: before → after``) and the filtered attribute; B itself is replayed
+from the episode's prior (:func:`~causalplan.planners.record.replay_beliefs`).
 """
 
 from __future__ import annotations
@@ -31,10 +27,10 @@ import numpy as np
 from causalplan.planners.base import Decision
 from causalplan.planners.greedy import initial_belief
 from causalplan.planners.llm import LLMPlannerBase, LLMPolicyBase
+from causalplan.planners.record import BeliefUpdate, HybridLog, Step
 from causalplan.pomdp.actions import Action
 from causalplan.pomdp.belief import TIE_BREAKERS
 from causalplan.pomdp.problem import Problem, StepOutcome
-from causalplan.pomdp.trajectory import Step
 
 CASE_NOT_IN_BELIEF = 1
 CASE_NOT_IN_HCM = 2
@@ -51,28 +47,23 @@ class HybridPolicy(LLMPolicyBase):
     def decide(self, history: Sequence[Step]) -> Decision:
         answer = self.ask()
         attribute = answer.parsed.attribute
-        before = self.belief.as_dict()
-        updated = None
+        update = None
         if attribute is None or attribute not in self.belief:
             case = CASE_NOT_IN_BELIEF
             final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
         elif attribute not in self.hcm:
             case = CASE_NOT_IN_HCM
-            self.belief.average_with(attribute, answer.beta)
-            updated = attribute.label
+            before = self.belief[attribute]
+            after = self.belief.average_with(attribute, answer.beta)
+            update = BeliefUpdate(attribute=attribute.label, before=before, after=after)
             final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
         else:
             case = CASE_IN_HCM
             assert isinstance(answer.parsed.action, Action)
             final = answer.parsed.action
-        info = {
-            "llm": answer.log(),
-            "case": case,
-            "belief_before": before,
-            "belief_after": self.belief.as_dict(),
-            "updated": updated,
-            "final_action": str(final),
-        }
+        info = HybridLog(
+            llm=answer.log(), case=case, update=update, filtered=final.attribute.label, final_action=str(final)
+        )
         return Decision(final, info)
 
     def observe(self, decision: Decision, outcome: StepOutcome) -> None:

@@ -5,12 +5,8 @@ returns one action, which is executed as is. A repeat, a part not in the object,
 number of parts, the wrong verb or an answer that cannot be parsed is a wasted step
 (the environment scores it; the history shows the action as the LLM named it, failed).
 
-Decision log (``Decision.info``, JSON-serializable)::
-
-    {"llm": {"raw", "parsed_action", "named", "status", "prompt_tokens", "completion_tokens",
-             "cached_prompt_tokens", "latency_s", "cache_hit", "beta", "beta_source",
-             "sample_index"},
-     "final_action": "Replace(Cord)"}
+Decision log: :class:`~causalplan.planners.record.LLMLog` (the call as an
+:class:`~causalplan.planners.record.LLMCall`, and the action executed).
 
 The machinery shared with ``llm+hcm`` (options, backend stack, asking the LLM) is here too.
 """
@@ -20,29 +16,32 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from causalplan.errors import ConfigError, check_choice
-from causalplan.llm.backends.base import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
-from causalplan.llm.parsing import REASONING_MAX_CHARS, ParsedAnswer, answer_schema, parse_answer
+from causalplan.llm.backends.base import (
+    GenerationSettings,
+    LLMBackend,
+    LLMRequest,
+    LLMResponse,
+    backend_identity,
+    backend_max_tokens,
+)
+from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
-from causalplan.llm.resolve import DEFAULT_SPEC, resolve_backend, spec_of, wrap_backend
+from causalplan.llm.resolve import resolve_backend, spec_of, wrap_backend
 from causalplan.objects.attribute import Attribute
 from causalplan.planners.base import Decision
+from causalplan.planners.options import DEFAULT_BETA, LOGPROBS, LLMOptions
+from causalplan.planners.record import LLMCall, LLMLog, Step
 from causalplan.pomdp.actions import Action
-from causalplan.pomdp.belief import DEFAULT_ALPHA, TIE_BREAKERS
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.reward import StepKind
-from causalplan.pomdp.trajectory import Step
+from causalplan.redact import redact_url
 
 log = logging.getLogger("causalplan.llm")
 
-#: β when it is not taken from logprobs (paper §4.2, o3-mini/o4-mini).
-DEFAULT_BETA = 0.7
-LOGPROBS = "logprobs"
 
 
 @dataclass(frozen=True)
@@ -55,103 +54,69 @@ class LLMAnswer:
     beta_source: str  # fixed | logprobs | fallback
     sample_index: int
 
-    def log(self) -> dict[str, Any]:
+    def log(self) -> LLMCall:
         r = self.response
-        return {
-            "raw": r.text,
-            "parsed_action": str(self.parsed.action),
-            "named": self.parsed.named,
-            "status": self.parsed.status,
-            "prompt_tokens": r.prompt_tokens,
-            "completion_tokens": r.completion_tokens,
-            "cached_prompt_tokens": r.cached_prompt_tokens,
-            "latency_s": r.latency_s,
-            "cache_hit": r.cache_hit,
-            "beta": self.beta,
-            "beta_source": self.beta_source,
-            "mean_token_probability": r.mean_token_probability,
-            "response_format": r.response_format,
-            "sample_index": self.sample_index,
-        }
+        return LLMCall(
+            raw=r.text,
+            parsed_action=str(self.parsed.action),
+            named=self.parsed.named,
+            status=self.parsed.status,
+            prompt_tokens=r.prompt_tokens,
+            completion_tokens=r.completion_tokens,
+            cached_prompt_tokens=r.cached_prompt_tokens,
+            latency_s=r.latency_s,
+            cache_hit=r.cache_hit,
+            beta=self.beta,
+            beta_source=self.beta_source,  # type: ignore[arg-type]
+            mean_token_probability=r.mean_token_probability,
+            response_format=r.response_format,
+            sample_index=self.sample_index,
+            finish_reason=r.finish_reason,
+        )
 
 
 class LLMPlannerBase:
-    """Options shared by ``llm`` and ``llm+hcm``.
-
-    llm            backend spec (``smollm2``, ``PATH.gguf``, ``openai:MODEL``, ``scripted:FILE``)
-                   or a backend object
-    beta           β: a float in [0, 1] or ``"logprobs"`` (mean token probability of the answer)
-    alpha          α of the HCM prior (used by ``llm+hcm``)
-    temperature    sampling temperature (None: the backend's default / not sent)
-    constrained    JSON-schema-constrained answers; None = the backend's default (on for the
-                   embedded model, off for OpenAI-compatible and scripted backends)
-    tie_break      greedy tie-breaking: ``random`` (seeded), ``first`` or ``last``
-    cache          SQLite response cache; None = on, except for scripted backends
-    cache_path     the cache file (default ``~/.cache/causalplan/llm_cache.sqlite``)
-    max_tokens     answer token limit (None: backend default; 160 for the embedded model)
-    reasoning_max_chars  bound on the reasoning string under constrained decoding
-    base_url, reasoning_effort, timeout_s   OpenAI-compatible options
-    n_ctx, n_threads                         embedded options
-    retries        attempts on rate limits / server errors
+    """Options shared by ``llm`` and ``llm+hcm``: :class:`~causalplan.planners.options.LLMOptions`
+    (``llm``, ``beta``, ``alpha``, ``temperature``, ``constrained``, ``max_tokens``, ``step_timeout_s``,
+    ``retries``, ``cache``, ``cache_path``, ``reasoning_max_chars``, ``tie_break``), plus the options
+    of the backend ``llm`` names (``base_url``, ``timeout_s``, ``reasoning_effort``, ``n_ctx``,
+    ``n_threads``…: :mod:`causalplan.llm.backends.registry`). ``llm`` may also be a backend object.
+    ``name`` (not an option) renames the planner.
     """
 
     name = "llm"
 
-    def __init__(
-        self,
-        llm: str | LLMBackend = DEFAULT_SPEC,
-        *,
-        beta: float | str = DEFAULT_BETA,
-        alpha: float = DEFAULT_ALPHA,
-        temperature: float | None = 0.7,
-        constrained: bool | None = None,
-        tie_break: str = "random",
-        cache: bool | None = None,
-        cache_path: str | Path | None = None,
-        max_tokens: int | None = None,
-        reasoning_max_chars: int | None = REASONING_MAX_CHARS,
-        base_url: str | None = None,
-        reasoning_effort: str | None = None,
-        timeout_s: float | None = None,
-        n_ctx: int | None = None,
-        n_threads: int | None = None,
-        retries: int = 5,
-        name: str | None = None,
-    ):
-        if isinstance(beta, str):
-            if beta != LOGPROBS:
-                try:
-                    beta = float(beta)
-                except ValueError:
-                    raise ConfigError(f"beta must be a number in [0, 1] or 'logprobs', got {beta!r}") from None
-        if isinstance(beta, int | float) and not 0.0 <= float(beta) <= 1.0:
-            raise ConfigError(f"beta must be in [0, 1], got {beta}")
-        if not 0.0 <= alpha <= 1.0:
-            raise ConfigError(f"alpha must be in [0, 1], got {alpha}")
-        check_choice("tie_break", tie_break, TIE_BREAKERS)
-        self.beta: float | str = beta if beta == LOGPROBS else float(beta)
-        self.alpha = float(alpha)
-        self.temperature = temperature
-        self.tie_break = tie_break
-        self.max_tokens = max_tokens
-        self.reasoning_max_chars = reasoning_max_chars
-        self.base_url = base_url
-        self.reasoning_effort = reasoning_effort
-        self.cache_path = str(cache_path) if cache_path is not None else None
+    def __init__(self, llm: str | LLMBackend | None = None, *, name: str | None = None, **options: Any):
         if name is not None:
             self.name = name
-        raw = resolve_backend(
-            llm,
-            base_url=base_url,
-            reasoning_effort=reasoning_effort,
-            timeout_s=timeout_s,
-            n_ctx=n_ctx,
-            n_threads=n_threads,
+        if llm is not None:
+            options["llm"] = llm
+        owner = f"planner {self.name}"
+        o = LLMOptions.validated(owner, options)
+        backend_opts = o.backend_options(owner)
+        self.beta: float | str = o.beta
+        self.alpha: float = o.alpha
+        self.temperature = o.temperature
+        self.tie_break: str = o.tie_break
+        self.max_tokens = o.max_tokens
+        self.step_timeout_s = o.step_timeout_s
+        self.reasoning_max_chars = o.reasoning_max_chars
+        self.base_url: str | None = backend_opts.get("base_url")
+        self.reasoning_effort: str | None = backend_opts.get("reasoning_effort")
+        self.cache_path = o.cache_path
+        raw = resolve_backend(o.llm, **backend_opts)
+        self.llm_spec = o.llm if isinstance(o.llm, str) else spec_of(raw)
+        self.constrained = bool(getattr(raw, "default_constrained", False)) if o.constrained is None else o.constrained
+        self.cache = (getattr(raw, "name", "") != "scripted") if o.cache is None else o.cache
+        self.backend: LLMBackend = wrap_backend(
+            raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s
         )
-        self.llm_spec = llm if isinstance(llm, str) else spec_of(raw)
-        self.constrained = bool(getattr(raw, "default_constrained", False)) if constrained is None else constrained
-        self.cache = (getattr(raw, "name", "") != "scripted") if cache is None else bool(cache)
-        self.backend: LLMBackend = wrap_backend(raw, cache=self.cache, cache_path=cache_path, retries=retries)
+
+    @property
+    def answer_max_tokens(self) -> int:
+        """The answer token limit sent: the ``max_tokens`` option, else the backend's default
+        (:data:`~causalplan.llm.backends.base.DEFAULT_MAX_TOKENS`, more for reasoning models)."""
+        return self.max_tokens if self.max_tokens is not None else backend_max_tokens(self.backend)
 
     def settings(self) -> dict[str, Any]:
         return {
@@ -165,9 +130,10 @@ class LLMPlannerBase:
             "tie_break": self.tie_break,
             "cache": self.cache,
             "cache_path": self.cache_path,
-            "max_tokens": self.max_tokens,
+            "max_tokens": self.answer_max_tokens,
             "reasoning_max_chars": self.reasoning_max_chars if self.constrained else None,
-            "base_url": self.base_url,
+            "base_url": redact_url(self.base_url),
+            "backend_identity": backend_identity(self.backend),
             "reasoning_effort": self.reasoning_effort,
         }
 
@@ -192,7 +158,7 @@ class LLMPolicyBase:
         want_logprobs = p.beta == LOGPROBS
         settings = GenerationSettings(
             temperature=p.temperature,
-            max_tokens=p.max_tokens,
+            max_tokens=p.answer_max_tokens,
             logprobs=want_logprobs,
             response_schema=self.schema,
             reasoning_effort=p.reasoning_effort,
@@ -202,9 +168,10 @@ class LLMPolicyBase:
             messages=build_messages(self.problem.object, self.problem.task, self.history),
             settings=settings,
             sample_index=self.sample_index,
+            step=len(self.history),
         )
         response = p.backend.generate(request)
-        parsed = parse_answer(response.text, self.problem, self.tried)
+        parsed = parse_answer(response.text, self.problem, self.tried, truncated=response.finish_reason == "length")
         if not want_logprobs:
             beta, source = float(p.beta), "fixed"
         elif response.mean_token_probability is not None:
@@ -226,8 +193,7 @@ class LLMPolicy(LLMPolicyBase):
     def decide(self, history: Sequence[Step]) -> Decision:
         answer = self.ask()
         action = answer.parsed.action
-        info = {"llm": answer.log(), "final_action": str(action)}
-        return Decision(action, info)
+        return Decision(action, LLMLog(llm=answer.log(), final_action=str(action)))
 
     def observe(self, decision: Decision, outcome: StepOutcome) -> None:
         action = decision.action if isinstance(decision.action, Action) else None
@@ -237,9 +203,8 @@ class LLMPolicy(LLMPolicyBase):
 
 def _invalid_text(decision: Decision) -> str:
     """How the history shows an invalid answer: the action as named, else a placeholder."""
-    llm = decision.info.get("llm")
-    named = llm.get("named") if isinstance(llm, dict) else None
-    if isinstance(named, str) and named:
+    named = decision.info.llm.named if isinstance(decision.info, LLMLog) else None
+    if named:
         return named
     reason = getattr(decision.action, "reason", "invalid")
     return f"(no valid action: {reason})"

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 
 from causalplan.planners.base import Decision
+from causalplan.planners.record import Step
 from causalplan.pomdp.problem import Problem, StepOutcome
-from causalplan.pomdp.trajectory import Step
 
 
 class OraclePolicy:

@@ -5,7 +5,6 @@ from causalplan.pomdp.assembly import AssemblyProblem, assembly_problem
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
 from causalplan.pomdp.problem import Environment, Problem, StepOutcome, make_problems
 from causalplan.pomdp.reward import basu_reward, paper_reward, percent
-from causalplan.pomdp.trajectory import EpisodeResult, Step
 from causalplan.pomdp.troubleshooting import TroubleshootingProblem, troubleshooting_problem
 
 __all__ = [
@@ -17,11 +16,9 @@ __all__ = [
     "AnyAction",
     "AssemblyProblem",
     "Environment",
-    "EpisodeResult",
     "FactoredBelief",
     "InvalidAction",
     "Problem",
-    "Step",
     "StepOutcome",
     "TroubleshootingProblem",
     "assembly_problem",

@@ -34,7 +34,8 @@ class Action:
 class InvalidAction:
     """An answer that names no action of the task: it costs a step and observes failure.
 
-    ``reason`` is one of ``unparseable``, ``unknown_part``, ``wrong_arity``, ``wrong_verb``.
+    ``reason`` is one of ``unparseable``, ``unknown_part``, ``wrong_arity``, ``wrong_verb``,
+    ``truncated`` (:class:`~causalplan.llm.parsing.ParseStatus`).
     (A *repeat* is a valid action on an attribute already acted on; the environment
     recognises it.)
     """

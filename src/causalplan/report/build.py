@@ -10,12 +10,19 @@ Writes into the output folder:
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from causalplan.errors import ConfigError
+import sqlalchemy as sa
+from pydantic import ValidationError
+from sqlalchemy.exc import SQLAlchemyError
+
+from causalplan.errors import ConfigError, one_line
 from causalplan.experiments.store import Store
+from causalplan.planners.decision_log import log_mapping
+from causalplan.planners.record import EpisodeRecord, iter_beliefs
 from causalplan.report import figures
 from causalplan.report.html import render_page
 from causalplan.report.tables import (
@@ -29,6 +36,7 @@ from causalplan.report.tables import (
     comparisons_markdown,
     default_comparisons,
     markdown_table,
+    md_cell,
     summarize,
     write_csv,
 )
@@ -42,6 +50,18 @@ class ReportResult:
     comparisons: list[dict[str, Any]] = field(default_factory=list)
     averages: list[dict[str, Any]] = field(default_factory=list)
     cells: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _log_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A stored episode for the HTML log, read through the typed record: its steps' decision logs
+    as the mappings the log shows, with the belief replayed (:func:`~causalplan.planners.decision_log.log_mapping`).
+    A row that is not a valid record (a damaged or crafted store) is shown as stored, escaped."""
+    try:
+        record = EpisodeRecord.from_row(row)
+    except ValidationError:
+        return row
+    steps = [{**s.model_dump(mode="json"), "info": log_mapping(s, b)} for s, b in iter_beliefs(record)]
+    return {**row, "trajectory": json.loads(json.dumps(steps, sort_keys=True))}  # keys in the stored (sorted) order
 
 
 def _pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
@@ -67,11 +87,22 @@ def build_report(
     max_log_episodes: int = 400,
 ) -> ReportResult:
     """Tables, figures and the HTML page of one experiment of ``store``."""
+    if not isinstance(store, Store) and "://" not in str(store) and not Path(store).is_file():
+        raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
+    if not isinstance(store, Store) and "://" not in str(store):
+        with Path(store).open("rb") as f:  # check before SQLite opens it (and could write to it)
+            if f.read(16) != b"SQLite format 3\x00":
+                raise ConfigError(f"{store}: not a causalplan results store (not an SQLite database file)")
     st = store if isinstance(store, Store) else Store(store, migrate=False)
-    if not isinstance(store, Store) and "://" not in str(store) and not Path(store).exists():
-        raise ConfigError(f"{store}: no such results store")
-    exp = _pick_experiment(st, experiment)
-    episodes = st.episodes(exp["id"], with_trajectory=False)
+    try:
+        if "experiments" not in sa.inspect(st.engine).get_table_names():
+            raise ConfigError(f"{store}: not a causalplan results store (it has no experiments table)")
+        st.migrate()  # a store written by an earlier version is brought up to date (m003_typed_records, ...)
+        exp = _pick_experiment(st, experiment)
+        episodes = st.episodes(exp["id"], with_trajectory=False)
+    except (SQLAlchemyError, ValueError) as exc:  # not SQLite, or a damaged / foreign database
+        reason = getattr(exc, "orig", None) or exc
+        raise ConfigError(f"{store}: not a readable causalplan results store ({one_line(reason)[:200]})") from None
     if not episodes:
         raise ConfigError(f"experiment {exp['id']!r} in {st.url} has no stored episodes yet")
     out = Path(out)
@@ -99,7 +130,7 @@ def build_report(
     )
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
     md = (
-        f"# Experiment {exp['id']} (config {exp.get('config_hash')})\n\n{len(episodes)} stored episodes. "
+        f"# Experiment {md_cell(exp['id'])} (config {md_cell(exp.get('config_hash'))})\n\n{len(episodes)} stored episodes. "
         "Reward is the paper's reward as % of the maximum achievable.\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
@@ -126,7 +157,7 @@ def build_report(
         note = (f"{len(keys)} of {len(episodes)} episodes (run 0 of each cell"
                 + (", cut at --max-log-episodes" if len(first_runs) > max_log_episodes else "")
                 + "); every episode's log is in the store.")
-    logged = st.episodes(exp["id"], keys=keys) if keys else []
+    logged = [_log_row(row) for row in st.episodes(exp["id"], keys=keys)] if keys else []
     order = {p: i for i, p in enumerate(planners)}
     logged.sort(key=lambda e: (e["object"], e["task"], e["fault"] or "", e["run_index"], order.get(e["planner_label"], 99)))
     provenance = dict(episodes[0]["provenance"])

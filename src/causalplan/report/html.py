@@ -70,7 +70,22 @@ window.addEventListener('load',()=>{
 
 
 def esc(x: Any) -> str:
+    """Any value as HTML text (quotes escaped too: safe in attributes)."""
     return html.escape(str(x), quote=True)
+
+
+def num(x: Any, spec: str = "") -> str:
+    """A number formatted with ``spec``; anything else (a crafted store's text) escaped as text.
+
+    Every value from the store goes through :func:`esc` or this, whatever its declared type:
+    SQLite keeps whatever was written into an INTEGER or REAL column.
+    """
+    if _is_number(x):
+        try:
+            return esc(format(x, spec))
+        except (ValueError, TypeError):
+            pass
+    return esc(x)
 
 
 def inline_svg(path: Path) -> str:
@@ -88,9 +103,9 @@ def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -
         for key, _ in columns:
             v = r.get(key)
             if isinstance(v, float):
-                tds.append(f'<td class="num">{v:.3g}</td>' if key == "p_value" else f'<td class="num">{v:.1f}</td>')
+                tds.append(f'<td class="num">{num(v, ".3g" if key == "p_value" else ".1f")}</td>')
             elif isinstance(v, int) and not isinstance(v, bool):
-                tds.append(f'<td class="num">{v}</td>')
+                tds.append(f'<td class="num">{num(v)}</td>')
             else:
                 tds.append(f"<td>{'–' if v is None else esc(v)}</td>")
         body.append("<tr>" + "".join(tds) + "</tr>")
@@ -106,8 +121,8 @@ def _numbers(v: dict[str, Any], before: dict[str, Any] | None = None) -> str:
     chips = []
     for k, x in v.items():
         old = before.get(k) if before is not None else None
-        changed = old is not None and _is_number(old) and abs(float(old) - float(x)) > 1e-12
-        val = f"{float(old):.3g} → {float(x):.3g}" if changed and old is not None else f"{float(x):.3g}"
+        changed = _is_number(old) and _is_number(x) and abs(float(old) - float(x)) > 1e-12
+        val = f"{num(old, '.3g')} → {num(x, '.3g')}" if changed else num(x, ".3g")
         chips.append(f'<span class="chip{" changed" if changed else ""}">{esc(k)} <b>{val}</b></span>')
     return f'<div class="chips">{"".join(chips)}</div>'
 
@@ -136,32 +151,35 @@ def _render_value(v: Any, depth: int = 0) -> str:
     if isinstance(v, str) and (len(v) > 80 or "\n" in v):
         return f"<pre>{esc(v)}</pre>"
     if isinstance(v, float):
-        return f"{v:.4g}"
+        return num(v, ".4g")
     return esc(v)
 
 
 def _episode(e: dict[str, Any]) -> str:
-    status = '<span class="ok">solved</span>' if e["terminal"] else '<span class="bad">not solved</span>'
+    status = '<span class="ok">solved</span>' if e["terminal"] is True or e["terminal"] == 1 else '<span class="bad">not solved</span>'
     fault = f" fault {e['fault']}" if e["fault"] else ""
-    tokens = e["prompt_tokens"] + e["completion_tokens"]
+    counts = (e.get("prompt_tokens"), e.get("completion_tokens"))
+    tokens = sum(counts) if all(_is_number(t) for t in counts) else " + ".join(map(str, counts))  # type: ignore[arg-type]
     summary = (
-        f"{esc(e['object'])} · {esc(e['task'])}{esc(fault)} · run {e['run_index']} · <b>{esc(e['planner_label'])}</b>"
-        f" — reward {e['reward']} ({e['reward_pct']:.1f} %), {e['steps']} steps, {status}"
-        + (f", {tokens:,} tokens" if tokens else "")
+        f"{esc(e['object'])} · {esc(e['task'])}{esc(fault)} · run {num(e['run_index'])} · <b>{esc(e['planner_label'])}</b>"
+        f" — reward {num(e['reward'])} ({num(e['reward_pct'], '.1f')} %), {num(e['steps'])} steps, {status}"
+        + (f", {num(tokens, ',')} tokens" if tokens else "")
     )
     steps = []
     for s in e.get("trajectory") or []:
+        if not isinstance(s, dict):
+            s = {"action": s}
         obs = '<span class="ok">success</span>' if s.get("observation") else '<span class="bad">failure</span>'
         steps.append(
-            f"<tr><td class=num>{s.get('step')}</td><td>{esc(s.get('action'))}</td><td>{esc(s.get('kind'))}</td>"
-            f"<td>{obs}</td><td class=num>{s.get('reward')}</td><td>{_render_value(s.get('info') or {})}</td></tr>"
+            f"<tr><td class=num>{num(s.get('step'))}</td><td>{esc(s.get('action'))}</td><td>{esc(s.get('kind'))}</td>"
+            f"<td>{obs}</td><td class=num>{num(s.get('reward'))}</td><td>{_render_value(s.get('info') or {})}</td></tr>"
         )
     table = (
         "<table><thead><tr><th>step</th><th>final action</th><th>kind</th><th>observation</th><th>reward</th>"
         f"<th>decision log</th></tr></thead><tbody>{''.join(steps)}</tbody></table>"
     )
     settings = esc(json.dumps(e.get("planner_settings")))
-    meta = f'<p class="muted">seed {e["seed"]} · key {esc(e["episode_key"])} · settings {settings}</p>'
+    meta = f'<p class="muted">seed {num(e["seed"])} · key {esc(e["episode_key"])} · settings {settings}</p>'
     return (
         f'<details class="episode" data-planner="{esc(e["planner_label"])}" data-object="{esc(e["object"])}" '
         f'data-task="{esc(e["task"])}" data-key="{esc(e["episode_key"])}"><summary>{summary}</summary>{meta}{table}</details>'
@@ -219,7 +237,7 @@ def render_page(
 <meta name="viewport" content="width=device-width, initial-scale=1"><style>{CSS}</style></head>
 <body>
 <h1>{esc(title)}</h1>
-<p>{n_episodes} stored episodes · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
+<p>{num(n_episodes)} stored episodes · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
 reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built from the results store only.</p>
 <h2 id="figures">Figures</h2>{figs}
 <h2 id="headline">Headline comparison (paired over matching object, task, fault and run)</h2>{comps}

@@ -9,6 +9,7 @@ weight (Figs. 4 and 6); its interval is m ± 1.96 · √(Σ se²)/K over the K o
 from __future__ import annotations
 
 import csv
+import html
 import math
 from collections import defaultdict
 from collections.abc import Sequence
@@ -110,13 +111,17 @@ def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
 
 
 def default_comparisons(planners: Sequence[dict[str, Any]]) -> list[tuple[str, str]]:
-    """Pair each ``X+hcm`` planner with its ``X`` baseline (same other options when ambiguous)."""
+    """Pair each planner that declares a ``baseline`` (``llm+hcm`` → ``llm``, ``pomcp+hcm`` → ``pomcp``;
+    :class:`~causalplan.planners.registry.PlannerInfo`) with it (same other options when ambiguous)."""
+    from causalplan.planners.registry import baseline_of
+
     ignore = {"alpha", "beta", "prior", "name"}
     pairs = []
     for p in planners:
-        if not p["name"].endswith("+hcm"):
+        baseline = baseline_of(p["name"])
+        if baseline is None:
             continue
-        base = [q for q in planners if q["name"] == p["name"].removesuffix("+hcm")]
+        base = [q for q in planners if q["name"] == baseline]
         if len(base) > 1:
             same = {k: v for k, v in p["options"].items() if k not in ignore}
             base = [q for q in base if {k: v for k, v in q["options"].items() if k not in ignore} == same]
@@ -188,18 +193,38 @@ def cell_rows(cells: Sequence[CellSummary], planners: Sequence[str]) -> list[dic
     ]
 
 
+#: First characters that make a spreadsheet read a cell as a formula (CSV injection).
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def csv_cell(value: Any) -> Any:
+    """A CSV cell: a text that a spreadsheet would run as a formula gets a leading ``'``.
+
+    Only texts are changed; numbers (negative ones too) stay numbers.
+    """
+    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+        return "'" + value
+    return value
+
+
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     with path.open("w", newline="", encoding="utf-8") as f:
         if not rows:
             return
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w = csv.DictWriter(f, fieldnames=[csv_cell(k) for k in rows[0]])
         w.writeheader()
-        w.writerows(rows)
+        w.writerows({csv_cell(k): csv_cell(v) for k, v in r.items()} for r in rows)
+
+
+def md_cell(value: Any) -> str:
+    """A Markdown table cell: HTML escaped (no raw tags from labels), ``|`` escaped, on one line."""
+    text = html.escape(str(value), quote=False).replace("|", "\\|")
+    return " ".join(text.splitlines()) if "\n" in text or "\r" in text else text
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
+    lines = ["| " + " | ".join(md_cell(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(md_cell(x) for x in r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 

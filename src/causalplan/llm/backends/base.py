@@ -10,10 +10,23 @@ pydantic models; both are frozen.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import time
+from collections.abc import Iterator
+from contextvars import ContextVar
 from typing import Any, Literal, Protocol, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict, Field
+
+#: The answer token limit a backend applies when the planner option ``max_tokens`` is None.
+DEFAULT_MAX_TOKENS = 160
+
+#: The same for reasoning models (o-series, gpt-5), where the limit is sent as
+#: ``max_completion_tokens`` and covers the hidden reasoning tokens too: OpenAI's reasoning
+#: guide advises reserving at least 25,000 tokens for reasoning and output, and a smaller cap
+#: returns an empty answer cut at the limit (an error, see the OpenAI-compatible backend).
+DEFAULT_REASONING_MAX_TOKENS = 25_000
 
 
 class Message(BaseModel):
@@ -44,13 +57,18 @@ class GenerationSettings(BaseModel):
 
 
 class LLMRequest(BaseModel):
-    """A chat completion request. ``sample_index`` tells repeated samples of one prompt apart."""
+    """A chat completion request. ``sample_index`` tells repeated samples of one prompt apart.
+
+    ``step`` is the 0-based step of the episode the request is for (scripted answers are
+    addressed by it). It is determined by the messages, so the response cache leaves it out.
+    """
 
     model_config = ConfigDict(frozen=True)
 
     messages: tuple[Message, ...]
     settings: GenerationSettings = Field(default_factory=GenerationSettings)
     sample_index: int = 0
+    step: int = Field(default=0, ge=0)
 
 
 class LLMResponse(BaseModel):
@@ -101,3 +119,44 @@ def backend_name(backend: object) -> str:
 
 def backend_model(backend: object) -> str:
     return str(getattr(backend, "model", ""))
+
+
+def backend_identity(backend: object) -> dict[str, Any]:
+    """What else identifies a backend's answers beside name and model (the response cache keys
+    on it): the normalised endpoint of an HTTP backend, the digest of a GGUF file... Backends
+    expose it as an ``identity`` property (a JSON-ready dict, no secrets); wrappers pass it on."""
+    identity = getattr(backend, "identity", None)
+    return dict(identity) if isinstance(identity, dict) else {}
+
+
+def backend_max_tokens(backend: object) -> int:
+    """The answer token limit a backend applies when a request sets none (``default_max_tokens``)."""
+    value = getattr(backend, "default_max_tokens", None)
+    return int(value) if isinstance(value, int) and value > 0 else DEFAULT_MAX_TOKENS
+
+
+# ----- the time budget of one step ---------------------------------------------------------
+_DEADLINE: ContextVar[float | None] = ContextVar("causalplan_llm_deadline", default=None)
+
+
+@contextlib.contextmanager
+def step_deadline(seconds: float | None) -> Iterator[None]:
+    """Within this block, :func:`remaining_s` counts down from ``seconds`` (the earlier of this
+    and an enclosing deadline). :class:`~causalplan.llm.wrappers.RetryingBackend` sets it for
+    each request; HTTP backends cap each attempt's timeout by it."""
+    if seconds is None:
+        yield
+        return
+    end = time.monotonic() + seconds
+    outer = _DEADLINE.get()
+    token = _DEADLINE.set(end if outer is None else min(outer, end))
+    try:
+        yield
+    finally:
+        _DEADLINE.reset(token)
+
+
+def remaining_s() -> float | None:
+    """Seconds left of the current step's budget (None outside :func:`step_deadline`)."""
+    end = _DEADLINE.get()
+    return None if end is None else end - time.monotonic()

@@ -7,10 +7,21 @@
   given, or a model named ``o1``/``o3``/``o4``…/``gpt-5``…) temperature and logprobs are not
   sent (those models reject them; β from logprobs then falls back to 0.7 with a warning),
   and ``max_tokens`` goes as ``max_completion_tokens``.
+- ``max_tokens``: a request without one gets :data:`~.base.DEFAULT_MAX_TOKENS` (160), or
+  :data:`~.base.DEFAULT_REASONING_MAX_TOKENS` (25,000, sent as ``max_completion_tokens``)
+  for a reasoning model. ``finish_reason`` is kept in the response (``length``: cut at the limit).
 - Errors: a wrong key, a missing permission or an unknown model → :class:`BackendError`
   with what to do; rate limits, 5xx, timeouts and lost connections →
   :class:`TransientBackendError` (retried with backoff by
-  :class:`~causalplan.llm.wrappers.RetryingBackend`; the SDK's own retries are off).
+  :class:`~causalplan.llm.wrappers.RetryingBackend`, which honours the server's
+  ``Retry-After``; the SDK's own retries are off). A malformed HTTP 200 — a body that is not
+  JSON (an HTML page), no ``choices``, a choice without ``message``, ``content`` null or
+  empty — is a transient fault too: retried, never returned as an answer (so never cached or
+  scored). An empty answer cut at the token limit is a :class:`BackendError` (raise
+  ``max_tokens``). Every message names the endpoint with its credentials removed
+  (:mod:`causalplan.redact`); the API key is never printed, even if the server echoes it.
+- Each attempt's timeout is ``timeout_s``, capped by what is left of the step's budget
+  (:func:`~.base.remaining_s`, set by ``RetryingBackend(step_timeout_s=...)``).
 - Constrained answers: ``response_format={"type": "json_schema", ...}`` first; a server
   that rejects it (llama-cpp-python's server answers HTTP 500 "Input should be 'text' or
   'json_object'") is retried with llama.cpp's ``{"type": "json_object", "schema": ...}``,
@@ -20,21 +31,31 @@
 
 from __future__ import annotations
 
+import email.utils
+import json
+import math
 import os
 import re
 import time
+from collections.abc import Mapping
 from typing import Any
 
 from causalplan.errors import BackendError, TransientBackendError
+from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_url, register_secret
 
-from .base import LLMRequest, LLMResponse
+from .base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_MAX_TOKENS, LLMRequest, LLMResponse, remaining_s
 
 #: Response-format modes, most specific first.
 MODES = ("json_schema", "json_object_schema", "json_object", "none")
 
+OPENAI_BASE_URL = "https://api.openai.com/v1"
+
 _FORMAT_WORDS = ("response_format", "json_schema", "json_object", "schema")
 
 _REASONING_MODEL = re.compile(r"^(o\d|gpt-5)", re.IGNORECASE)
+
+#: Shortest per-attempt timeout worth starting when the step budget is nearly spent.
+_MIN_ATTEMPT_S = 0.05
 
 
 def is_reasoning_model(model: str) -> bool:
@@ -60,6 +81,42 @@ def _response_format(mode: str, schema: dict[str, Any]) -> dict[str, Any] | None
     return None
 
 
+def retry_after_s(headers: Mapping[str, str] | None, now: float | None = None) -> float | None:
+    """The wait a server asks for: ``retry-after-ms``, or ``Retry-After`` in seconds or as an
+    HTTP date (RFC 9110); None if absent or unreadable. Not capped here (the retrier caps it)."""
+    if not headers:
+        return None
+    get = headers.get
+    ms = get("retry-after-ms") or get("Retry-After-Ms")
+    if ms:
+        try:
+            value = float(ms) / 1000.0
+            return value if math.isfinite(value) and value >= 0 else None
+        except ValueError:
+            pass
+    text = get("retry-after") or get("Retry-After")
+    if not text:
+        return None
+    text = text.strip()
+    try:
+        value = float(text)
+        return value if math.isfinite(value) and value >= 0 else None
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(text)
+    except (TypeError, ValueError, IndexError):
+        return None
+    if when is None:
+        return None
+    return max(0.0, when.timestamp() - (time.time() if now is None else now))
+
+
+def _short(text: str, n: int = 120) -> str:
+    text = " ".join(str(text).split())
+    return redact(text if len(text) <= n else text[: n - 1] + "…")
+
+
 class OpenAICompatBackend:
     """Chat completions over HTTP with the ``openai`` SDK."""
 
@@ -79,10 +136,12 @@ class OpenAICompatBackend:
     ):
         if not model:
             raise BackendError("openai backend: name a model, e.g. 'openai:gpt-4o'")
+        install_log_filter()
         self.model = model
         self.base_url = base_url or os.environ.get("OPENAI_BASE_URL") or None
         self.reasoning_effort = reasoning_effort
         self.top_logprobs = top_logprobs
+        self.timeout_s = float(timeout_s)
         self._mode_index = 0
         if client is None:
             openai = _openai()
@@ -91,12 +150,32 @@ class OpenAICompatBackend:
                 if self.base_url is None:
                     raise BackendError("openai backend: no API key; set OPENAI_API_KEY (or pass base_url for a local server)")
                 key = "not-needed"
-            client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=timeout_s, max_retries=0)
+            register_secret(key)
+            client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=self.timeout_s, max_retries=0)
         self.client = client
 
     @property
     def where(self) -> str:
-        return self.base_url or "api.openai.com"
+        """The endpoint for messages: the base URL without credentials or query secrets."""
+        return redact_url(self.base_url) or "api.openai.com"
+
+    @property
+    def endpoint(self) -> str:
+        """``scheme://host:port/path`` of the server (what the response cache keys on)."""
+        return normalise_endpoint(self.base_url or OPENAI_BASE_URL)
+
+    @property
+    def reasoning(self) -> bool:
+        return bool(self.reasoning_effort) or is_reasoning_model(self.model)
+
+    @property
+    def default_max_tokens(self) -> int:
+        return DEFAULT_REASONING_MAX_TOKENS if self.reasoning else DEFAULT_MAX_TOKENS
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        """Beside name and model, what changes answers: the server, and backend-level options."""
+        return {"endpoint": self.endpoint, "reasoning_effort": self.reasoning_effort, "top_logprobs": self.top_logprobs}
 
     def _kwargs(self, request: LLMRequest, mode: str) -> dict[str, Any]:
         s = request.settings
@@ -105,13 +184,11 @@ class OpenAICompatBackend:
         if effort or is_reasoning_model(self.model):
             if effort:
                 kwargs["reasoning_effort"] = effort
-            if s.max_tokens:
-                kwargs["max_completion_tokens"] = s.max_tokens
+            kwargs["max_completion_tokens"] = s.max_tokens or DEFAULT_REASONING_MAX_TOKENS
         else:
             if s.temperature is not None:
                 kwargs["temperature"] = s.temperature
-            if s.max_tokens:
-                kwargs["max_tokens"] = s.max_tokens
+            kwargs["max_tokens"] = s.max_tokens or DEFAULT_MAX_TOKENS
             if s.logprobs:
                 kwargs["logprobs"] = True
                 kwargs["top_logprobs"] = self.top_logprobs
@@ -123,35 +200,57 @@ class OpenAICompatBackend:
                 kwargs["response_format"] = fmt
         return kwargs
 
+    def _timeout(self) -> float:
+        left = remaining_s()
+        if left is None:
+            return self.timeout_s
+        if left <= _MIN_ATTEMPT_S:
+            raise TransientBackendError(f"{self.where}: no time left in this step's budget")
+        return min(self.timeout_s, left)
+
     def generate(self, request: LLMRequest) -> LLMResponse:
         openai = _openai()
+        where = self.where
         while True:
             mode = MODES[self._mode_index] if request.settings.response_schema is not None else "none"
+            kwargs = self._kwargs(request, mode)
             t0 = time.perf_counter()
             try:
-                out = self.client.chat.completions.create(**self._kwargs(request, mode))
+                raw = self.client.chat.completions.with_raw_response.create(**kwargs, timeout=self._timeout())
             except openai.AuthenticationError as exc:
-                raise BackendError(f"{self.where}: the API key was refused ({exc}); check OPENAI_API_KEY") from None
+                raise BackendError(f"{where}: the API key was refused ({_short(exc)}); check OPENAI_API_KEY") from None
             except openai.PermissionDeniedError as exc:
-                raise BackendError(f"{self.where}: no access to model {self.model!r} ({exc})") from None
+                raise BackendError(f"{where}: no access to model {self.model!r} ({_short(exc)})") from None
             except openai.NotFoundError as exc:
                 raise BackendError(
-                    f"{self.where}: unknown model {self.model!r} or wrong base URL ({exc}); "
+                    f"{where}: unknown model {self.model!r} or wrong base URL ({_short(exc)}); "
                     "check the model name (e.g. openai:gpt-4o) and base_url"
                 ) from None
             except openai.RateLimitError as exc:
-                raise TransientBackendError(f"{self.where}: rate limited ({exc})") from None
+                wait = retry_after_s(_headers(exc))
+                raise TransientBackendError(f"{where}: rate limited ({_short(exc)})", retry_after_s=wait) from None
             except (openai.APITimeoutError, openai.APIConnectionError) as exc:
-                raise TransientBackendError(f"{self.where}: {type(exc).__name__}: {exc}") from None
+                raise TransientBackendError(f"{where}: {type(exc).__name__}: {_short(exc)}") from None
             except openai.APIStatusError as exc:
                 if mode != "none" and _is_format_rejection(exc):
                     self._mode_index += 1  # fall back to the next response format and ask again
                     continue
-                if exc.status_code >= 500 or exc.status_code == 408:
-                    raise TransientBackendError(f"{self.where}: server error {exc.status_code} ({exc})") from None
-                raise BackendError(f"{self.where}: request rejected ({exc.status_code}): {exc}") from None
+                if exc.status_code >= 500 or exc.status_code in (408, 409):
+                    wait = retry_after_s(_headers(exc))
+                    raise TransientBackendError(
+                        f"{where}: server error {exc.status_code} ({_short(exc)})", retry_after_s=wait
+                    ) from None
+                raise BackendError(f"{where}: request rejected ({exc.status_code}): {_short(exc)}") from None
+            except openai.APIError as exc:  # anything else the SDK raises about the exchange
+                raise TransientBackendError(f"{where}: {type(exc).__name__}: {_short(exc)}") from None
             latency = time.perf_counter() - t0
-            return _response(out, mode, latency, request.settings.logprobs, self.model)
+            body = _decode(raw, where)
+            return _response(body, mode, latency, request.settings.logprobs, self.model, where, kwargs)
+
+
+def _headers(exc: Any) -> Mapping[str, str] | None:
+    response = getattr(exc, "response", None)
+    return getattr(response, "headers", None)
 
 
 def _is_format_rejection(exc: Any) -> bool:
@@ -161,25 +260,88 @@ def _is_format_rejection(exc: Any) -> bool:
     return any(w in text for w in _FORMAT_WORDS)
 
 
-def _response(out: Any, mode: str, latency: float, want_logprobs: bool, model: str) -> LLMResponse:
-    choice = out.choices[0]
-    usage = getattr(out, "usage", None)
-    cached = None
-    details = getattr(usage, "prompt_tokens_details", None) if usage is not None else None
-    if details is not None and getattr(details, "cached_tokens", None) is not None:
-        cached = int(details.cached_tokens)
+def _malformed(where: str, what: str) -> TransientBackendError:
+    return TransientBackendError(f"{where}: malformed response: {what}")
+
+
+def _decode(raw: Any, where: str) -> dict[str, Any]:
+    """The JSON body of an HTTP 200, or a transient 'malformed response' error saying what it was."""
+    headers = getattr(raw, "headers", None) or {}
+    content_type = str(headers.get("content-type", "")).split(";")[0].strip().lower()
+    try:
+        text = raw.text
+    except Exception as exc:  # a body that cannot be read or decoded
+        raise _malformed(where, f"unreadable body ({type(exc).__name__})") from None
+    if not str(text).strip():
+        raise _malformed(where, "an empty body")
+    if content_type and "json" not in content_type:
+        raise _malformed(where, f"a {content_type} body instead of JSON: {_short(text, 80)!r}")
+    try:
+        body = json.loads(text)
+    except ValueError:
+        raise _malformed(where, f"a body that is not JSON: {_short(text, 80)!r}") from None
+    if not isinstance(body, dict):
+        raise _malformed(where, f"a JSON {type(body).__name__} instead of an object")
+    if "error" in body and not body.get("choices"):
+        raise _malformed(where, f"an error in an HTTP 200 body: {_short(json.dumps(body['error']), 160)}")
+    return body
+
+
+def _get(value: Any, key: str) -> Any:
+    return value.get(key) if isinstance(value, dict) else None
+
+
+def _response(
+    body: dict[str, Any], mode: str, latency: float, want_logprobs: bool, model: str, where: str, sent: dict[str, Any]
+) -> LLMResponse:
+    choices = body.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise _malformed(where, "no choices" if not choices else f"'choices' is a {type(choices).__name__}")
+    choice = choices[0]
+    message = _get(choice, "message")
+    if not isinstance(message, dict):
+        raise _malformed(where, "a choice without a message")
+    content = message.get("content")
+    finish = _get(choice, "finish_reason")
+    finish = str(finish) if finish is not None else None
+    if content is not None and not isinstance(content, str):
+        raise _malformed(where, f"the message content is a {type(content).__name__}, not text")
+    if not content or not content.strip():
+        what = "null" if content is None else "empty"
+        if finish == "length":
+            limit = sent.get("max_completion_tokens", sent.get("max_tokens"))
+            name = "max_completion_tokens" if "max_completion_tokens" in sent else "max_tokens"
+            raise BackendError(
+                f"{where}: the answer was cut at {name}={limit} before any text (a reasoning model spends the limit "
+                "on hidden reasoning); raise max_tokens"
+            )
+        raise _malformed(where, f"{what} message content (finish_reason {finish})")
+    usage = body.get("usage") if isinstance(body.get("usage"), dict) else {}
+    details = usage.get("prompt_tokens_details") if isinstance(usage.get("prompt_tokens_details"), dict) else {}
+    cached = details.get("cached_tokens")
     logprobs = None
-    if want_logprobs and getattr(choice, "logprobs", None) is not None:
-        content = getattr(choice.logprobs, "content", None) or []
-        logprobs = tuple(float(t.logprob) for t in content if getattr(t, "logprob", None) is not None)
+    if want_logprobs:
+        lp = _get(choice, "logprobs")
+        tokens = _get(lp, "content") or []
+        if isinstance(tokens, list):
+            logprobs = tuple(
+                float(t["logprob"]) for t in tokens if isinstance(t, dict) and isinstance(t.get("logprob"), int | float)
+            )
     return LLMResponse(
-        text=choice.message.content or "",
-        model=getattr(out, "model", None) or model,
-        prompt_tokens=int(getattr(usage, "prompt_tokens", 0) or 0),
-        completion_tokens=int(getattr(usage, "completion_tokens", 0) or 0),
-        cached_prompt_tokens=cached,
+        text=content,
+        model=str(body.get("model") or model),
+        prompt_tokens=_int(usage.get("prompt_tokens")),
+        completion_tokens=_int(usage.get("completion_tokens")),
+        cached_prompt_tokens=_int(cached) if cached is not None else None,
         latency_s=latency,
         token_logprobs=logprobs or None,
-        finish_reason=getattr(choice, "finish_reason", None),
+        finish_reason=finish,
         response_format=mode,
     )
+
+
+def _int(value: Any) -> int:
+    try:
+        return int(value or 0)
+    except (TypeError, ValueError):
+        return 0

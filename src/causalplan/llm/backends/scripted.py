@@ -1,16 +1,32 @@
-"""The scripted backend: answers from a list (``enqueue``) or replayed from a recorded run.
+"""The scripted backend: answers from a queue, a per-episode script, or a recorded run.
 
-For exact tests (feed Fig. 8's two answers) and for re-analysing a stored run without
-calling a model: :meth:`ScriptedBackend.from_file` reads a JSON list of answers, a JSONL
-file (one answer per line, a JSON string or an object with ``raw``/``text``), or a stored
-episode record / list of records whose steps carry ``info.llm.raw``.
+Three ways to give the answers, for exact tests and for re-analysing a stored run without
+calling a model:
+
+- **queue** (``ScriptedBackend(answers)``, :meth:`~ScriptedBackend.enqueue`): answers in the
+  order requests arrive, whatever episode they belong to. For single-episode tests (feed
+  Fig. 8's two answers).
+- **per-episode script** (:meth:`~ScriptedBackend.from_file` on a JSON list, a JSONL file or
+  one stored episode record; or ``ScriptedBackend(script=[...])``): every episode gets the
+  same list, addressed by the request's step — answer *i* for the episode's *i*-th LLM call
+  (``LLMRequest.step == i``). A grid with ``llm: scripted:FILE`` therefore gives the same
+  results whichever worker plays which episode, in whatever order (``--workers 1`` or not);
+  an episode that asks for more answers than the list has fails.
+- **replay by episode** (:meth:`~ScriptedBackend.from_file` on several stored episode
+  records): each record's answers are addressed by the sample index its steps logged
+  (``info.llm.sample_index``, derived from the episode seed) and then by step, so replaying a
+  stored run with its config replays each episode's own answers.
+
+Files: a JSON list of answers, a JSONL file (one answer per line, a JSON string or an object
+with ``raw``/``text``), or a stored episode record / list of records whose steps carry
+``info.llm.raw``. The experiment config hash covers the file's content.
 """
 
 from __future__ import annotations
 
 import json
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +34,12 @@ from causalplan.errors import BackendError
 
 from .base import LLMRequest, LLMResponse
 
+Answer = str | LLMResponse
+
 
 class ScriptedBackend:
-    """Returns queued answers in order; raises :class:`BackendError` when the queue is empty.
+    """Returns scripted answers (see the module docstring); raises :class:`BackendError` when
+    there is none for a request.
 
     Answers may be strings or :class:`LLMResponse` objects (for token counts and logprobs).
     ``requests`` keeps every request received, for tests.
@@ -29,44 +48,135 @@ class ScriptedBackend:
     name = "scripted"
     default_constrained = False
 
-    def __init__(self, answers: Iterable[str | LLMResponse] = (), *, model: str = "script"):
+    def __init__(
+        self,
+        answers: Iterable[Answer] = (),
+        *,
+        model: str = "script",
+        script: Sequence[Answer] | None = None,
+        episodes: Mapping[int, Sequence[Answer]] | None = None,
+    ):
         self.model = model
-        self._queue: deque[str | LLMResponse] = deque(answers)
+        self._queue: deque[Answer] = deque(answers)
+        self._script = list(script) if script is not None else None
+        self._episodes = {int(k): list(v) for k, v in episodes.items()} if episodes is not None else None
+        if self._queue and (self._script is not None or self._episodes is not None):
+            raise BackendError("scripted backend: give queued answers or a per-episode script, not both")
         self.requests: list[LLMRequest] = []
 
-    def enqueue(self, *answers: str | LLMResponse) -> None:
+    def enqueue(self, *answers: Answer) -> None:
+        if self._script is not None or self._episodes is not None:
+            raise BackendError(f"scripted backend {self.model!r} answers per episode; it has no queue")
         self._queue.extend(answers)
 
     @property
     def remaining(self) -> int:
+        """Queued answers not yet returned (0 for a per-episode script)."""
         return len(self._queue)
+
+    @property
+    def script(self) -> list[Answer] | None:
+        """The per-episode script (answer i for step i), or None."""
+        return None if self._script is None else list(self._script)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
         self.requests.append(request)
+        if self._episodes is not None:
+            answers = self._episodes.get(request.sample_index)
+            if answers is None:
+                raise BackendError(
+                    f"scripted backend {self.model!r}: no recorded episode with sample index {request.sample_index} "
+                    f"({len(self._episodes)} recorded); replay a stored run with the config and seed that recorded it"
+                )
+            return self._at(answers, request, f" of the episode with sample index {request.sample_index}")
+        if self._script is not None:
+            return self._at(self._script, request, "")
         if not self._queue:
             raise BackendError(
                 f"scripted backend {self.model!r}: no answer left for request {len(self.requests)}; enqueue more answers"
             )
-        answer = self._queue.popleft()
+        return self._response(self._queue.popleft())
+
+    def _at(self, answers: Sequence[Answer], request: LLMRequest, which: str) -> LLMResponse:
+        if request.step >= len(answers):
+            raise BackendError(
+                f"scripted backend {self.model!r}: no answer for step {request.step + 1}{which} "
+                f"(the script has {len(answers)} per episode)"
+            )
+        return self._response(answers[request.step])
+
+    def _response(self, answer: Answer) -> LLMResponse:
         if isinstance(answer, LLMResponse):
             return answer
         return LLMResponse(text=answer, model=self.model)
 
     @classmethod
     def from_file(cls, path: str | Path) -> ScriptedBackend:
+        """A per-episode script, or a replay by episode for several stored records (module docstring)."""
         path = Path(path)
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise BackendError(f"cannot read scripted answers from {path}: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise BackendError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
         try:
-            answers = _answers(json.loads(text))
+            value: Any = json.loads(text)
         except ValueError:
             try:
-                answers = [a for line in text.splitlines() if line.strip() for a in _answers(json.loads(line))]
+                value = [json.loads(line) for line in text.splitlines() if line.strip()]
             except ValueError as exc:
                 raise BackendError(f"{path}: neither JSON nor JSON lines: {exc}") from None
-        return cls(answers, model=path.name)
+        records = _records(value)
+        try:
+            if len(records) > 1:
+                return cls(model=path.name, episodes=_by_episode(records, path))
+            return cls(model=path.name, script=_answers(value))
+        except ValueError as exc:
+            raise BackendError(f"{path}: {exc}") from None
+
+
+def _records(value: Any) -> list[dict[str, Any]]:
+    """Stored episode records in a decoded file (a record, or a list of records), else []."""
+    def is_record(v: Any) -> bool:
+        return isinstance(v, dict) and isinstance(v.get("trajectory", v.get("steps")), list)
+
+    if is_record(value):
+        return [value]
+    if isinstance(value, list) and value and all(is_record(v) for v in value):
+        return list(value)
+    return []
+
+
+def _by_episode(records: list[dict[str, Any]], path: Path) -> dict[int, list[Answer]]:
+    """Each record's answers under the sample index its steps logged."""
+    episodes: dict[int, list[Answer]] = {}
+    for i, record in enumerate(records):
+        steps = [s for s in record.get("trajectory", record.get("steps")) or [] if isinstance(s, dict)]
+        indexes = {_sample_index(s) for s in steps} - {None}
+        name = record.get("episode_key", f"record {i}")
+        if len(indexes) != 1:
+            raise ValueError(f"{name}: cannot tell which episode it is (its steps log no single llm.sample_index)")
+        index = int(indexes.pop())  # type: ignore[arg-type]
+        answers = [a for s in steps for a in _from_step(s)]
+        if index in episodes and _texts(episodes[index]) != _texts(answers):
+            raise ValueError(
+                f"{name}: another record has the same sample index {index} but other answers "
+                "(records of several planners of one cell): replay one planner's records at a time"
+            )
+        episodes[index] = answers
+    return episodes
+
+
+def _texts(answers: Sequence[Answer]) -> list[str]:
+    return [a.text if isinstance(a, LLMResponse) else a for a in answers]
+
+
+def _sample_index(step: dict[str, Any]) -> int | None:
+    info = step.get("info", step)
+    llm = info.get("llm") if isinstance(info, dict) else None
+    value = llm.get("sample_index") if isinstance(llm, dict) else None
+    return int(value) if isinstance(value, int) else None
 
 
 def _answers(value: Any) -> list[str | LLMResponse]:

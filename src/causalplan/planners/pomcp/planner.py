@@ -39,28 +39,21 @@ from typing import Any, Literal
 
 import numpy as np
 
-from causalplan.errors import ConfigError, check_choice
 from causalplan.objects.attribute import Task
 from causalplan.planners.base import Decision
+from causalplan.planners.options import POMCPOptions
 from causalplan.planners.pomcp import _kernel
-from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS
+from causalplan.planners.record import POMCPLog, Step
 from causalplan.pomdp.belief import prior as belief_prior
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.reward import StepKind
-from causalplan.pomdp.trajectory import Step
 
-Mode = Literal["faithful", "corrected"]
 Prior = Literal["hcm", "none"]
-Observation = Literal["auto", "present", "terminal"]
-Check = Literal["auto", "successes", "all"]
-
-MODES = ("faithful", "corrected")
 SEED_BOUND = 2**32  # numba seeds its Mersenne Twister with a 32-bit integer
 
 
 def prior_probabilities(problem: Problem, prior: str, alpha: float) -> np.ndarray:
     """P(present(att)) for every attribute in ``problem.attributes`` order (:func:`belief.prior`)."""
-    check_choice("prior", prior, PRIORS)
     return np.array(list(belief_prior(problem.attributes, problem.hcm_attributes(), prior, alpha).values()))
 
 
@@ -128,7 +121,7 @@ class POMCPPolicy:
             untried = np.flatnonzero(self.visited == 0)
             a = int(untried[int(self.rng.integers(len(untried)))])
             self.searched = False
-            return Decision(p.action_for(p.attributes[a]), {"particles": 0, "random": True})
+            return Decision(p.action_for(p.attributes[a]), POMCPLog(particles=0, random=True))
         best, n_nodes, n_d1 = _kernel.search(
             self.particles,
             self.n_particles,
@@ -149,12 +142,12 @@ class POMCPPolicy:
         self.n_d1 = int(n_d1)
         self.searched = True
         n = int(self.q_count[best])
-        info = {
-            "value": round(float(self.q_total[best] / n), 4) if n else 0.0,
-            "visits": n,
-            "particles": int(self.n_particles),
-            "nodes": int(n_nodes),
-        }
+        info = POMCPLog(
+            value=round(float(self.q_total[best] / n), 4) if n else 0.0,
+            visits=n,
+            particles=int(self.n_particles),
+            nodes=int(n_nodes),
+        )
         return Decision(p.action_for(p.attributes[int(best)]), info)
 
     def observe(self, decision: Decision, outcome: StepOutcome) -> None:
@@ -212,37 +205,28 @@ class POMCPPolicy:
         self.n_particles = int(n)
 
 
-@dataclass
 class POMCPPlanner:
     """POMCP with the uninformative (``prior="none"``) or the HCM prior (``prior="hcm"``).
 
-    Not frozen: the :class:`~causalplan.planners.base.Planner` protocol declares ``name`` as
-    a settable attribute, which a frozen dataclass does not satisfy for type checkers.
+    Options: :class:`~causalplan.planners.options.POMCPOptions`; ``prior`` and ``name`` are
+    the registered planner's (``pomcp``: none, ``pomcp+hcm``: hcm), not options.
     """
 
-    prior: Prior = "none"
-    alpha: float = DEFAULT_ALPHA
-    simulations: int = 16384
-    exploration: float = 1.0
-    transforms: int | None = None  # default: simulations // 16
-    transform_attempts: int = 1000
-    horizon: int = 1000
-    expand_count: int = 1
-    start_particles: int | None = None  # default: simulations
-    mode: Mode = "faithful"
-    observation: Observation = "auto"
-    check: Check = "auto"
-    name: str = "pomcp"
-
-    def __post_init__(self) -> None:
-        check_choice("POMCP mode", self.mode, MODES)
-        check_choice("prior", self.prior, PRIORS)
-        check_choice("observation", self.observation, ("auto", "present", "terminal"))
-        check_choice("check", self.check, ("auto", "successes", "all"))
-        if self.simulations < 1:
-            raise ConfigError(f"simulations must be at least 1, got {self.simulations}")
-        if not 0.0 <= self.alpha <= 1.0:
-            raise ConfigError(f"alpha must be in [0, 1], got {self.alpha}")
+    def __init__(self, prior: Prior = "none", name: str = "pomcp", **options: Any) -> None:
+        self.prior: Prior = prior
+        self.name = name
+        o = POMCPOptions.validated(f"planner {name}", options)
+        self.alpha: float = o.alpha
+        self.simulations: int = o.simulations
+        self.exploration: float = o.exploration
+        self.transforms: int | None = o.transforms  # None: simulations // 16
+        self.transform_attempts: int = o.transform_attempts
+        self.horizon: int = o.horizon
+        self.expand_count: int = o.expand_count
+        self.start_particles: int | None = o.start_particles  # None: simulations
+        self.mode: str = o.mode
+        self.observation: str = o.observation
+        self.check: str = o.check
 
     @property
     def n_transforms(self) -> int:
@@ -270,11 +254,9 @@ class POMCPPlanner:
 
 def pomcp_planner(**options: Any) -> POMCPPlanner:
     """``pomcp``: the uninformative prior, 0.5 for every attribute."""
-    options.setdefault("name", "pomcp")
-    return POMCPPlanner(prior="none", **options)
+    return POMCPPlanner(prior="none", name="pomcp", **options)
 
 
 def pomcp_hcm_planner(**options: Any) -> POMCPPlanner:
     """``pomcp+hcm``: the α prior from ``problem.causal_model`` (α = 0.9 by default)."""
-    options.setdefault("name", "pomcp+hcm")
-    return POMCPPlanner(prior="hcm", **options)
+    return POMCPPlanner(prior="hcm", name="pomcp+hcm", **options)

@@ -1,0 +1,43 @@
+"""Size limits on input, in one place (README "Failure behaviour"; the object-file format in objects/spec.py).
+
+Every limit is checked before the expensive work it protects (parsing, expanding a grid,
+rendering), and its error is one short line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+#: Bytes of one YAML input file (an object file or an experiment config).
+MAX_YAML_BYTES = 1024 * 1024
+#: Nesting depth of a YAML document (mappings and lists inside each other).
+MAX_YAML_DEPTH = 64
+#: Parts of one object (P = n(n-1)/2 pairs: 2,016 at 64 parts).
+MAX_PARTS = 64
+#: Aliases of one part.
+MAX_ALIASES = 32
+#: Characters of a name: object, part, alias, causal model, display name.
+MAX_NAME_CHARS = 64
+#: Characters of a text: the object's function, a part's function, the problem.
+MAX_TEXT_CHARS = 2000
+#: Entries of one edge list (every pair and every part of a 64-part object).
+MAX_ENTRIES = MAX_PARTS * (MAX_PARTS - 1) // 2 + MAX_PARTS
+#: Further causal models per task in one object file.
+MAX_CAUSAL_MODELS = 256
+#: Episodes in one experiment grid (counted from the config before it is expanded).
+MAX_EPISODES = 1_000_000
+#: Names an error message lists before "… and N more".
+MAX_LISTED = 10
+
+
+def short_list(names: Iterable[object], limit: int = MAX_LISTED) -> str:
+    """``a, b, c`` — or the first ``limit`` names and ``… and N more``."""
+    items = [str(n) for n in names]
+    if len(items) <= limit:
+        return ", ".join(items)
+    return ", ".join(items[:limit]) + f", … and {len(items) - limit} more"
+
+
+def has_control_chars(text: str) -> bool:
+    """True when ``text`` holds a newline, tab or another control character."""
+    return any(ord(c) < 32 or 0x7F <= ord(c) < 0xA0 or c in "\u2028\u2029" for c in text)

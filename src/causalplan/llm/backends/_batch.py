@@ -1,0 +1,527 @@
+"""Batched decoding for the embedded backend: one llama.cpp context, many sequences.
+
+Requests from many threads (the episodes of a grid, the k samples of a step) are decoded
+together: every forward pass of the model carries one new token of every sequence that is
+generating, plus chunks of the prompts still being read, so the cost of reading the weights
+(what bounds a small model on a CPU) is shared by all of them.
+
+How it works (llama.cpp's low-level API through llama-cpp-python's ctypes bindings):
+
+- **One context, ``slots`` sequences** (``llama_batch_init`` / ``llama_decode`` with a
+  sequence id per token), with a *unified* KV cache (``kv_unified``): all sequences share one
+  pool of ``n_ctx_total`` cells, and a cell holding a token of a shared prefix belongs to every
+  sequence that shares it, so a prefix is stored and evaluated once.
+- **Prefix reuse.** A request goes to the free sequence whose tokens share the longest prefix
+  with its prompt (an episode's next prompt extends its last one: only the new history entry is
+  read). If another sequence — or a *pinned prefix* — shares more, that prefix is copied
+  (``llama_memory_seq_cp``, which in a unified cache only tags the cells) instead of evaluated.
+  When two requests share a prefix, the engine pins it in a spare sequence id (the system
+  prompt and the object description of an object × task, in practice), so later episodes of
+  that object start from it even after the sequences that read it moved on.
+- **Sampling per sequence**, with llama.cpp's samplers, the chain of ``Llama.generate``
+  (greedy at temperature 0, else top-k 40, typical 1, top-p 0.95, min-p 0.05, temperature,
+  seeded dist). A JSON-schema grammar is one grammar sampler per sequence. As in llama.cpp's
+  own server, a token is first drawn without the grammar and checked against it; only if the
+  grammar rejects it is it drawn again from the grammar-masked distribution — the same token
+  at temperature 0, the same distribution otherwise (up to where top-k/top-p cut), and the
+  grammar is applied to one token instead of the whole vocabulary on most steps.
+- **Log-probabilities** of the sampled tokens come from the raw logits (log-softmax over the
+  vocabulary, before the grammar masks it), as ``create_chat_completion(logprobs=True)`` reports
+  them, without ``logits_all``.
+- **Thread-safe front.** :meth:`BatchEngine.submit` returns a :class:`~concurrent.futures.Future`;
+  one worker thread owns the context and runs the decode loop (continuous batching: requests
+  join and leave between forward passes). ctypes releases the GIL during ``llama_decode``, so
+  the episodes' own Python work overlaps it.
+
+Outputs at temperature 0 equal the sequential path's up to floating-point rounding (a batch
+of several sequences sums in another order than one sequence alone), which can flip a near
+tie; ``tests/llm/test_batch_engine.py`` measures the agreement.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from causalplan.errors import BackendError
+
+log = logging.getLogger("causalplan.llm")
+
+#: A shared prefix shorter than this is not worth pinning in a sequence of its own.
+MIN_PIN_TOKENS = 64
+
+
+@dataclass(frozen=True)
+class Job:
+    """One completion to decode: prompt token ids and how to sample."""
+
+    prompt: tuple[int, ...]
+    max_tokens: int
+    temperature: float = 0.0
+    seed: int = 0
+    grammar: Any = None  # a llama_cpp.LlamaGrammar, or None for a free answer
+    logprobs: bool = False
+    stop: tuple[bytes, ...] = ()
+    top_k: int = 40
+    top_p: float = 0.95
+    min_p: float = 0.05
+    typical_p: float = 1.0
+
+
+@dataclass(frozen=True)
+class Completion:
+    """What a job produced."""
+
+    tokens: tuple[int, ...]
+    text: str
+    prompt_tokens: int
+    cached_prompt_tokens: int
+    finish_reason: str
+    token_logprobs: tuple[float, ...] | None
+    latency_s: float
+
+
+@dataclass
+class _Slot:
+    seq: int
+    pinned: bool = False
+    tokens: list[int] = field(default_factory=list)  # the tokens held in the KV cache, by position
+    job: Job | None = None
+    future: Future[Completion] | None = None
+    todo: list[int] = field(default_factory=list)  # prompt tokens still to evaluate
+    next_token: int | None = None  # sampled, to be evaluated in the next pass
+    out: list[int] = field(default_factory=list)
+    logprobs: list[float] = field(default_factory=list)
+    text_tail: bytes = b""
+    reused: int = 0
+    started: float = 0.0
+    last_used: float = 0.0
+    chain_free: Any = None  # sampler chain without the grammar
+    chain_grammar: Any = None  # grammar + sampler chain (None for free answers)
+
+    @property
+    def busy(self) -> bool:
+        return self.job is not None
+
+
+def _lcp(a: Sequence[int], b: Sequence[int]) -> int:
+    n = min(len(a), len(b))
+    i = 0
+    # compare in blocks first (prompts share hundreds of tokens)
+    while i + 64 <= n and list(a[i : i + 64]) == list(b[i : i + 64]):
+        i += 64
+    while i < n and a[i] == b[i]:
+        i += 1
+    return i
+
+
+class BatchEngine:
+    """Decodes many requests together in one llama.cpp context (see the module docstring).
+
+    ``llama`` is a loaded ``llama_cpp.Llama`` whose model (weights, vocabulary) the engine
+    shares; the engine makes a context of its own with ``slots`` generating sequences and
+    ``pins`` pinned prefixes in a unified KV cache of ``n_ctx_total`` cells. ``n_ctx_seq``
+    bounds one request (prompt + answer), as ``n_ctx`` does on the sequential path.
+    """
+
+    def __init__(
+        self,
+        llama: Any,
+        *,
+        slots: int,
+        n_threads: int,
+        n_ctx_seq: int,
+        n_ctx_total: int | None = None,
+        pins: int | None = None,
+        n_batch: int = 512,
+        flash_attn: bool = True,
+    ):
+        import llama_cpp
+
+        self._lib = llama_cpp
+        self.llama = llama
+        self.model = llama._model
+        self.vocab = self.model.vocab
+        self.n_vocab = int(llama_cpp.llama_vocab_n_tokens(self.vocab))
+        self.slots_n = max(1, int(slots))
+        self.pins_n = max(1, int(pins if pins is not None else min(8, max(2, self.slots_n // 2))))
+        self.n_ctx_seq = int(n_ctx_seq)
+        self.n_ctx_total = int(n_ctx_total or (self.n_ctx_seq + (self.slots_n - 1) * max(1024, self.n_ctx_seq // 4)))
+        self.n_batch = int(n_batch)
+        self.n_threads = int(n_threads)
+        params = llama_cpp.llama_context_default_params()
+        params.n_ctx = self.n_ctx_total
+        params.n_batch = self.n_batch
+        params.n_ubatch = self.n_batch
+        params.n_seq_max = self.slots_n + self.pins_n
+        params.n_threads = self.n_threads
+        params.n_threads_batch = self.n_threads
+        params.kv_unified = True
+        params.embeddings = False
+        params.no_perf = False
+        params.flash_attn_type = llama_cpp.LLAMA_FLASH_ATTN_TYPE_ENABLED if flash_attn else llama_cpp.LLAMA_FLASH_ATTN_TYPE_DISABLED
+        ctx = llama_cpp.llama_init_from_model(self.model.model, params)
+        if ctx is None:
+            raise BackendError(f"cannot create a batched llama.cpp context ({self.n_ctx_total} cells, {params.n_seq_max} sequences)")
+        self.ctx = ctx
+        self.mem = llama_cpp.llama_get_memory(ctx)
+        self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, 1)
+        self.slots = [_Slot(seq=i) for i in range(self.slots_n)]
+        self.pinned = [_Slot(seq=self.slots_n + i, pinned=True) for i in range(self.pins_n)]
+        self._queue: deque[tuple[Job, Future[Completion], float]] = deque()
+        self._cv = threading.Condition()
+        self._closed = False
+        self._grammar_templates: dict[int, Any] = {}
+        self._one = llama_cpp.llama_token_data()
+        self._one_arr = llama_cpp.llama_token_data_array(
+            data=ctypes.pointer(self._one), size=1, selected=-1, sorted=False
+        )
+        # counters (read by benchmarks)
+        self.passes = 0
+        self.tokens_evaluated = 0
+        self.tokens_generated = 0
+        self.grammar_resamples = 0
+        self._thread = threading.Thread(target=self._run, name="causalplan-llm-batch", daemon=True)
+        self._thread.start()
+        atexit.register(self.close)
+
+    # ----- the front -------------------------------------------------------------------------
+    def submit(self, job: Job) -> Future[Completion]:
+        """Queue a job; the future resolves to its :class:`Completion` (or a BackendError)."""
+        fut: Future[Completion] = Future()
+        if len(job.prompt) == 0:
+            fut.set_exception(BackendError("empty prompt"))
+            return fut
+        if len(job.prompt) >= self.n_ctx_seq:
+            fut.set_exception(
+                BackendError(f"Requested tokens ({len(job.prompt)}) exceed context window of {self.n_ctx_seq}; pass a larger n_ctx")
+            )
+            return fut
+        with self._cv:
+            if self._closed:
+                fut.set_exception(BackendError("the batched llama.cpp engine is closed"))
+                return fut
+            self._queue.append((job, fut, time.perf_counter()))
+            self._cv.notify()
+        return fut
+
+    def generate_many(self, jobs: Sequence[Job]) -> list[Completion]:
+        """Decode the jobs together; their completions in order."""
+        futures = [self.submit(j) for j in jobs]
+        return [f.result() for f in futures]
+
+    def close(self) -> None:
+        with self._cv:
+            if self._closed:
+                return
+            self._closed = True
+            self._cv.notify_all()
+        self._thread.join(timeout=30)
+        if self._thread.is_alive():  # pragma: no cover - a decode that never returns
+            return
+        for slot in self.slots:
+            self._free_samplers(slot)
+        for g in self._grammar_templates.values():
+            self._lib.llama_sampler_free(g)
+        self._grammar_templates.clear()
+        self._lib.llama_batch_free(self.batch)
+        self._lib.llama_free(self.ctx)
+        self.ctx = None
+
+    # ----- the worker ------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._closed and not self._queue and not any(s.busy for s in self.slots):
+                    self._cv.wait()
+                if self._closed:
+                    pending = list(self._queue)
+                    self._queue.clear()
+                    break
+                admit = []
+                free = [s for s in self.slots if not s.busy]
+                while self._queue and len(admit) < len(free):
+                    admit.append(self._queue.popleft())
+            try:
+                for job, fut, t0 in admit:
+                    if fut.set_running_or_notify_cancel():
+                        self._admit(job, fut, t0)
+                self._step()
+            except Exception as exc:  # a failed decode: fail every running job, keep serving
+                log.warning("batched decode failed: %s", exc)
+                for s in self.slots:
+                    if s.busy:
+                        self._finish(s, error=exc)
+                self._reset_all()
+        for s in self.slots:
+            if s.busy:
+                self._finish(s, error=BackendError("the batched llama.cpp engine was closed"))
+        for _, fut, _ in pending:
+            fut.set_exception(BackendError("the batched llama.cpp engine was closed"))
+
+    def _admit(self, job: Job, fut: Future[Completion], t0: float) -> None:
+        prompt = list(job.prompt)
+        free = [s for s in self.slots if not s.busy]
+        # the free sequence sharing the most with the prompt (least recently used on ties)
+        target = max(free, key=lambda s: (_lcp(s.tokens, prompt), -s.last_used))
+        own = _lcp(target.tokens, prompt)
+        best, source = own, None
+        for s in [*self.pinned, *self.slots]:
+            if s is target or not s.tokens:
+                continue
+            n = _lcp(s.tokens, prompt)
+            if n > best:
+                best, source = n, s
+        seq = target.seq
+        if source is not None:
+            self._lib.llama_memory_seq_rm(self.mem, seq, -1, -1)
+            self._lib.llama_memory_seq_cp(self.mem, source.seq, seq, 0, best)
+            target.tokens = prompt[:best]
+            if not source.pinned and best >= MIN_PIN_TOKENS:
+                self._pin(source, best)
+        else:
+            self._lib.llama_memory_seq_rm(self.mem, seq, own, -1)
+            del target.tokens[own:]
+        reused = len(target.tokens)
+        if reused >= len(prompt):  # the whole prompt is cached: replay its last token for the logits
+            reused = len(prompt) - 1
+            self._lib.llama_memory_seq_rm(self.mem, seq, reused, -1)
+            del target.tokens[reused:]
+        target.job = job
+        target.future = fut
+        target.todo = prompt[reused:]
+        target.next_token = None
+        target.out = []
+        target.logprobs = []
+        target.text_tail = b""
+        target.reused = reused
+        target.started = t0
+        target.last_used = time.perf_counter()
+        self._make_samplers(target, job)
+        if reused < MIN_PIN_TOKENS or source is None:
+            # no other sequence shares much of this prompt yet; pin what it shares with a pin?
+            pass
+
+    def _pin(self, source: _Slot, n: int) -> None:
+        """Keep ``source.tokens[:n]`` in a pinned sequence (reuse a pin it extends, else the LRU one)."""
+        prefix = source.tokens[:n]
+        for p in self.pinned:
+            if p.tokens and _lcp(p.tokens, prefix) >= n:
+                p.last_used = time.perf_counter()
+                return  # already pinned (or a longer one)
+        extends = [p for p in self.pinned if p.tokens and _lcp(p.tokens, prefix) == len(p.tokens)]
+        empty = [p for p in self.pinned if not p.tokens]
+        pin = (extends or empty or sorted(self.pinned, key=lambda p: p.last_used))[0]
+        self._lib.llama_memory_seq_rm(self.mem, pin.seq, -1, -1)
+        self._lib.llama_memory_seq_cp(self.mem, source.seq, pin.seq, 0, n)
+        pin.tokens = list(prefix)
+        pin.last_used = time.perf_counter()
+
+    # ----- samplers ----------------------------------------------------------------------------
+    def _grammar_template(self, grammar: Any) -> Any:
+        key = id(grammar)
+        if key not in self._grammar_templates:
+            g = self._lib.llama_sampler_init_grammar(self.vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
+            if not g:
+                raise BackendError("llama.cpp could not compile the answer grammar")
+            self._grammar_templates[key] = g
+        return self._grammar_templates[key]
+
+    def _chain(self, job: Job, seed: int, grammar: Any = None) -> Any:
+        lib = self._lib
+        chain = lib.llama_sampler_chain_init(lib.llama_sampler_chain_default_params())
+        if grammar is not None:
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_clone(self._grammar_template(grammar)))
+        if job.temperature <= 0.0:
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_greedy())
+        else:
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_top_k(job.top_k))
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_typical(job.typical_p, 1))
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_top_p(job.top_p, 1))
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_min_p(job.min_p, 1))
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_temp(job.temperature))
+            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_dist(seed & 0xFFFFFFFF))
+        return chain
+
+    def _make_samplers(self, slot: _Slot, job: Job) -> None:
+        self._free_samplers(slot)
+        slot.chain_free = self._chain(job, job.seed)
+        slot.chain_grammar = self._chain(job, job.seed ^ 0x5BD1E995, job.grammar) if job.grammar is not None else None
+
+    def _free_samplers(self, slot: _Slot) -> None:
+        for name in ("chain_free", "chain_grammar"):
+            chain = getattr(slot, name)
+            if chain is not None:
+                self._lib.llama_sampler_free(chain)
+                setattr(slot, name, None)
+
+    def _sample(self, slot: _Slot, idx: int) -> int:
+        lib = self._lib
+        job = slot.job
+        assert job is not None
+        logits = None
+        if job.temperature <= 0.0:
+            logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
+            token = int(np.argmax(logits))
+        else:
+            token = int(lib.llama_sampler_sample(slot.chain_free, self.ctx, idx))
+        if slot.chain_grammar is not None:
+            grammar = lib.llama_sampler_chain_get(slot.chain_grammar, 0)
+            if logits is None:
+                logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
+            self._one.id = token
+            self._one.logit = float(logits[token])
+            self._one.p = 0.0
+            self._one_arr.size = 1
+            self._one_arr.selected = -1
+            self._one_arr.sorted = False
+            lib.llama_sampler_apply(grammar, ctypes.byref(self._one_arr))
+            if math.isinf(self._one.logit) and self._one.logit < 0:
+                self.grammar_resamples += 1
+                token = int(lib.llama_sampler_sample(slot.chain_grammar, self.ctx, idx))  # also accepts it
+            else:
+                lib.llama_sampler_accept(slot.chain_grammar, token)
+        if job.logprobs:
+            if logits is None:
+                logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
+            row = logits.astype(np.float64)
+            top = float(row.max())
+            lse = top + math.log(float(np.exp(row - top).sum()))
+            slot.logprobs.append(float(row[token]) - lse)
+        return token
+
+    # ----- one forward pass ---------------------------------------------------------------------
+    def _step(self) -> None:
+        lib = self._lib
+        b = self.batch
+        n = 0
+        outputs: list[tuple[_Slot, int]] = []
+        budget = self.n_batch
+        running = [s for s in self.slots if s.busy]
+        for s in running:  # one generated token each
+            if s.next_token is not None and n < budget:
+                self._put(n, s.next_token, len(s.tokens), s.seq, True)
+                outputs.append((s, n))
+                s.tokens.append(s.next_token)
+                s.next_token = None
+                n += 1
+        for s in sorted((s for s in running if s.todo), key=lambda s: s.started):  # prompts, oldest first
+            if n >= budget:
+                break
+            take = min(len(s.todo), budget - n)
+            for k in range(take):
+                last = k == take - 1 and take == len(s.todo)
+                self._put(n, s.todo[k], len(s.tokens), s.seq, last)
+                s.tokens.append(s.todo[k])
+                if last:
+                    outputs.append((s, n))
+                n += 1
+            del s.todo[:take]
+        if n == 0:
+            return
+        b.n_tokens = n
+        ret = lib.llama_decode(self.ctx, b)
+        if ret == 1 and self._evict():
+            ret = lib.llama_decode(self.ctx, b)
+        if ret != 0:
+            raise BackendError(
+                f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); pass a larger batch_ctx or fewer parallel"
+            )
+        self.passes += 1
+        self.tokens_evaluated += n
+        for s, idx in outputs:
+            self._after_output(s, idx)
+
+    def _put(self, i: int, token: int, pos: int, seq: int, logits: bool) -> None:
+        b = self.batch
+        b.token[i] = token
+        b.pos[i] = pos
+        b.n_seq_id[i] = 1
+        b.seq_id[i][0] = seq
+        b.logits[i] = 1 if logits else 0
+
+    def _after_output(self, s: _Slot, idx: int) -> None:
+        job = s.job
+        assert job is not None
+        token = self._sample(s, idx)
+        if self._lib.llama_vocab_is_eog(self.vocab, token):
+            self._finish(s, reason="stop")
+            return
+        s.out.append(token)
+        self.tokens_generated += 1
+        if job.stop:
+            s.text_tail = (s.text_tail + self.model.token_to_piece(token))[-64:]
+            if any(x in s.text_tail for x in job.stop):
+                self._finish(s, reason="stop", cut_stop=True)
+                return
+        if len(s.out) >= job.max_tokens or len(s.tokens) + 1 >= self.n_ctx_seq:
+            self._finish(s, reason="length")
+            return
+        s.next_token = token
+
+    def _finish(self, s: _Slot, *, reason: str = "stop", cut_stop: bool = False, error: BaseException | None = None) -> None:
+        job, fut = s.job, s.future
+        s.job = None
+        s.future = None
+        s.todo = []
+        s.next_token = None
+        s.last_used = time.perf_counter()
+        self._free_samplers(s)
+        if fut is None or job is None:
+            return
+        if error is not None:
+            fut.set_exception(error if isinstance(error, BackendError) else BackendError(f"batched decode failed: {error}"))
+            return
+        raw = self.model.detokenize(s.out, special=False)
+        if cut_stop:
+            for x in job.stop:
+                if x in raw:
+                    raw = raw[: raw.index(x)]
+        fut.set_result(
+            Completion(
+                tokens=tuple(s.out),
+                text=raw.decode("utf-8", errors="ignore"),
+                prompt_tokens=len(job.prompt),
+                cached_prompt_tokens=s.reused,
+                finish_reason=reason,
+                token_logprobs=tuple(s.logprobs) if job.logprobs else None,
+                latency_s=time.perf_counter() - s.started,
+            )
+        )
+
+    def _evict(self) -> bool:
+        """Free KV cells: the least recently used pin, else the idle sequences' caches."""
+        pins = sorted((p for p in self.pinned if p.tokens), key=lambda p: p.last_used)
+        if pins:
+            self._lib.llama_memory_seq_rm(self.mem, pins[0].seq, -1, -1)
+            pins[0].tokens = []
+            return True
+        idle = [s for s in self.slots if not s.busy and s.tokens]
+        for s in idle:
+            self._lib.llama_memory_seq_rm(self.mem, s.seq, -1, -1)
+            s.tokens = []
+        return bool(idle)
+
+    def _reset_all(self) -> None:
+        self._lib.llama_memory_clear(self.mem, True)
+        for s in [*self.slots, *self.pinned]:
+            s.tokens = []
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "passes": self.passes,
+            "tokens_evaluated": self.tokens_evaluated,
+            "tokens_generated": self.tokens_generated,
+            "grammar_resamples": self.grammar_resamples,
+        }

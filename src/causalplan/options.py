@@ -1,0 +1,154 @@
+"""Declared options: the base of every planner's and LLM backend's options model.
+
+An options model is a frozen pydantic model whose fields are the options: name, type,
+range (``ge``/``le``/``gt``…, ``Literal`` choices), default and a one-line ``description``.
+:meth:`Options.validated` is the one place option values are checked: every entry point
+(``make_planner``, the CLI flags and ``-o key=value``, experiment-config ``options:``) goes
+through it, and a bad value becomes one :class:`~causalplan.errors.ConfigError` line naming
+the owner, the option, the value and what is allowed::
+
+    planner greedy: option alpha=2.0: must be a number between 0 and 1
+
+This module imports only pydantic: checking a config never loads a model or a planner.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, Literal, Self
+
+import annotated_types
+from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic.fields import FieldInfo
+
+from causalplan.errors import ConfigError
+
+#: ``json_schema_extra`` key that overrides the generated "allowed values" text of a field.
+ALLOWED = "allowed"
+
+
+class Options(BaseModel):
+    """Base of the options models. ``validated(owner, values)`` raises one-line ConfigErrors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, arbitrary_types_allowed=True)
+
+    @classmethod
+    def validated(cls, owner: str, values: Mapping[str, Any]) -> Self:
+        """The options ``values`` set, checked against the declaration (``owner`` names who takes them)."""
+        try:
+            return cls.model_validate(dict(values), context={"owner": owner})
+        except ValidationError as exc:
+            raise option_error(owner, cls, exc, values) from None
+
+    def given(self) -> dict[str, Any]:
+        """The options that were set explicitly (declared ones and, where allowed, extras)."""
+        out = {k: getattr(self, k) for k in type(self).model_fields if k in self.model_fields_set}
+        out.update(self.model_extra or {})
+        return out
+
+
+class OpenOptions(Options):
+    """Options that are not declared (a plugin planner registered with a factory only): anything goes."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+def show(value: Any) -> str:
+    """A value as an error message shows it: ``2.0``, ``'high'``, cut at 60 characters."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def option_error(owner: str, model: type[Options], exc: ValidationError, values: Mapping[str, Any]) -> ConfigError:
+    """The first problem of ``exc`` as one line: owner, option, value, what is allowed."""
+    err = exc.errors()[0]
+    loc = err.get("loc") or ()
+    name = str(loc[0]) if loc else ""
+    value = values.get(name, err.get("input"))
+    fields = model.model_fields
+    if err["type"] == "extra_forbidden":
+        known = ", ".join(fields) if fields else "none"
+        return ConfigError(f"{owner}: unknown option {name}={show(value)}; its options: {known}")
+    if err["type"] == "missing":
+        return ConfigError(f"{owner}: option {name} is required ({allowed(fields[name])})")
+    if name in fields:
+        if err["type"] in ("value_error", "assertion_error"):
+            reason = str(err["msg"]).removeprefix("Value error, ").removeprefix("Assertion failed, ")
+        else:
+            reason = f"must be {allowed(fields[name])}"
+        return ConfigError(f"{owner}: option {name}={show(value)}: {reason}")
+    return ConfigError(f"{owner}: {str(err['msg']).removeprefix('Value error, ')}")
+
+
+# ----- what a field allows, in words ---------------------------------------------------------------
+def allowed(info: FieldInfo) -> str:
+    """What a field allows: ``a number between 0 and 1``, ``one of 'hcm', 'none'``, ``an integer, at least 1 or null``."""
+    extra = info.json_schema_extra
+    if isinstance(extra, dict) and ALLOWED in extra:
+        return str(extra[ALLOWED])
+    return _describe(info.annotation, list(info.metadata))
+
+
+def _describe(annotation: Any, metadata: list[Any]) -> str:
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        base, *more = typing.get_args(annotation)
+        return _describe(base, metadata + [m for x in more for m in (x.metadata if isinstance(x, FieldInfo) else [x])])
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(annotation)
+        parts = [_describe(a, metadata) for a in args if a is not type(None)]
+        if type(None) in args:
+            parts.append("null")
+        return " or ".join(parts)
+    if origin is Literal:
+        choices = ", ".join(repr(c) for c in typing.get_args(annotation))
+        return f"one of {choices}" if len(typing.get_args(annotation)) > 1 else choices
+    if annotation is bool:
+        return "true or false"
+    if annotation is int:
+        return "an integer" + _range(metadata)
+    if annotation is float:
+        return "a number" + _range(metadata)
+    if annotation is str:
+        return "a string"
+    return getattr(annotation, "__name__", str(annotation))
+
+
+def _range(metadata: list[Any]) -> str:
+    bounds: dict[str, Any] = {}
+    for m in metadata:
+        for kind in ("ge", "gt", "le", "lt"):
+            if isinstance(m, getattr(annotated_types, kind.capitalize())):
+                bounds[kind] = getattr(m, kind)
+    low = ("ge", bounds["ge"]) if "ge" in bounds else ("gt", bounds["gt"]) if "gt" in bounds else None
+    high = ("le", bounds["le"]) if "le" in bounds else ("lt", bounds["lt"]) if "lt" in bounds else None
+    if low and high and low[0] == "ge" and high[0] == "le":
+        return f" between {low[1]:g} and {high[1]:g}"
+    signs = {"ge": "≥", "gt": ">", "le": "≤", "lt": "<"}
+    parts = [f"{signs[b[0]]} {b[1]:g}" for b in (low, high) if b is not None]
+    return (" " + " and ".join(parts)) if parts else ""
+
+
+def default_text(info: FieldInfo) -> str:
+    """A field's default as the listings show it (``None`` → ``-``; a required field → ``required``)."""
+    if info.is_required():
+        return "required"
+    return "-" if info.default is None else str(info.default).lower() if isinstance(info.default, bool) else str(info.default)
+
+
+def describe_options(model: type[Options]) -> list[tuple[str, str, str, str]]:
+    """(name, allowed values, default, description) for every declared option, in declaration order."""
+    return [(name, allowed(f), default_text(f), f.description or "") for name, f in model.model_fields.items()]
+
+
+def options_text(model: type[Options], indent: str = "  ") -> list[str]:
+    """The lines ``causalplan planners`` / ``backends`` print for a model's options (aligned columns)."""
+    rows = describe_options(model)
+    if model is OpenOptions or issubclass(model, OpenOptions):
+        return [f"{indent}options: not declared (any keyword the factory takes)"]
+    if not rows:
+        return [f"{indent}options: none"]
+    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    return [f"{indent}{n:<{widths[0]}}  {k:<{widths[1]}}  default {d:<{widths[2]}}  {desc}".rstrip() for n, k, d, desc in rows]

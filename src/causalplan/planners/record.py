@@ -1,0 +1,327 @@
+"""The one typed episode record: from the episode loop to the store, ``run --json``, the report
+and the decision-log renderers.
+
+This module replaces the untyped dicts of earlier versions (``pomdp/trajectory.py``'s
+``to_record``, the store row built in ``experiments/episode.py`` and the report's reads); the
+record lives beside the planners because a step's decision log is the planners' vocabulary.
+
+- :class:`Step` — one executed step; ``info`` is its typed decision log, one of
+  :class:`NoLog` (oracle, random), :class:`GreedyLog`, :class:`POMCPLog`, :class:`LLMLog`
+  (``llm``), :class:`HybridLog` (``llm+hcm``) or :class:`ExtraLog` (a third-party planner's
+  mapping), told apart by ``type``. An LLM call is an :class:`LLMCall`.
+- :class:`EpisodeRecord` — what :func:`~causalplan.planners.run.run_episode` returns and what
+  the store keeps: what was played (object, task, fault, causal model, planner, its settings,
+  seed), the steps, the totals in both reward units, time, tokens, and, for grid episodes,
+  the identity in the experiment and the provenance. Its JSON form is the store row
+  (:meth:`EpisodeRecord.to_row` / :meth:`EpisodeRecord.from_row`), also printed by
+  ``causalplan run --json``.
+
+Beliefs are stored as changes, not copies: a planner with a factored belief (greedy,
+``llm+hcm``) records the prior once per episode (``EpisodeRecord.initial_belief``) and per
+step only the case-2 update (:class:`BeliefUpdate`, ``attribute: before → after``) and the
+attribute filtered after acting (:class:`BeliefChange`). :func:`replay_beliefs` rebuilds B
+before and after every step's update (what earlier versions stored as ``belief_before`` /
+``belief_after``). Stores written before this format are converted by the store migration
+``m003_typed_records``.
+
+Room for what comes next, as typed fields: the causal model's id and attribute digest go in
+:class:`CausalModelRef`; an answer's failure class in :class:`LLMCall`; several samples per
+step as a list beside ``HybridLog.llm``; an episode kind (simulated / ``assist``) on
+:class:`EpisodeRecord`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Annotated, Any, Literal, NamedTuple
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from causalplan.llm.parsing import ParseStatus
+from causalplan.pomdp.reward import StepKind, percent
+
+BetaSource = Literal["fixed", "logprobs", "fallback"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+# ----- decision logs --------------------------------------------------------------------
+class LLMCall(_Model):
+    """One LLM call of a step: the answer, what parsing made of it, its cost, and β from it."""
+
+    raw: str  # the answer text as returned
+    parsed_action: str  # the parsed action, or the invalid-action placeholder
+    named: str | None = None  # the action as the answer named it (``Replace(Socket)``), if any
+    status: ParseStatus
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    cached_prompt_tokens: int | None = None  # prompt tokens served from a KV/prompt cache
+    latency_s: float = 0.0
+    cache_hit: bool = False  # served by the response cache
+    beta: float  # β used for the case-2 update
+    beta_source: BetaSource  # fixed | logprobs | fallback (logprobs asked for, none returned)
+    mean_token_probability: float | None = None
+    response_format: str = "none"  # json_schema | json_object_schema | json_object | none
+    sample_index: int = 0
+    finish_reason: str | None = None  # stop | length | ..., as the backend reported it
+
+
+class BeliefUpdate(_Model):
+    """The hybrid's case-2 update B(att) ← (B(att) + β) / 2: ``attribute: before → after``."""
+
+    attribute: str
+    before: float
+    after: float
+
+
+class BeliefChange(_Model):
+    """How a step changed a factored belief: an update before acting, then the filtered attribute."""
+
+    update: BeliefUpdate | None = None
+    filtered: str | None = None  # the attribute acted on, which leaves B after the step
+
+
+class NoLog(_Model):
+    """Planners that log nothing (``oracle``, ``random``)."""
+
+    type: Literal["none"] = "none"
+
+
+class GreedyLog(BeliefChange):
+    """``greedy``: B of the attribute acted on."""
+
+    type: Literal["greedy"] = "greedy"
+    belief: float
+
+
+class POMCPLog(_Model):
+    """``pomcp`` / ``pomcp+hcm``: the chosen action's value and visits, the particles and tree nodes;
+    ``random`` when the particles ran out and the action is uniform over the untried ones."""
+
+    type: Literal["pomcp"] = "pomcp"
+    value: float | None = None
+    visits: int | None = None
+    particles: int
+    nodes: int | None = None
+    random: bool = False
+
+
+class LLMLog(_Model):
+    """``llm``: the LLM call, and the action executed (the LLM's, as is)."""
+
+    type: Literal["llm"] = "llm"
+    llm: LLMCall
+    final_action: str
+
+
+class HybridLog(BeliefChange):
+    """``llm+hcm`` (paper §3.3): the LLM call, the case (1 not in B, 2 not in the HCM → updated,
+    3 in the HCM → executed) and the action executed."""
+
+    type: Literal["hybrid"] = "hybrid"
+    llm: LLMCall
+    case: int = Field(ge=1, le=3)
+    final_action: str
+
+    @property
+    def updated(self) -> str | None:
+        """The attribute the case-2 update raised, if any."""
+        return self.update.attribute if self.update is not None else None
+
+
+class ExtraLog(_Model):
+    """A planner's own mapping (third-party planners that return a dict as ``Decision.info``)."""
+
+    type: Literal["extra"] = "extra"
+    values: dict[str, Any] = Field(default_factory=dict)
+
+
+DecisionLog = Annotated[NoLog | GreedyLog | POMCPLog | LLMLog | HybridLog | ExtraLog, Field(discriminator="type")]
+
+
+def llm_calls(log: DecisionLog) -> list[LLMCall]:
+    """The LLM calls of one step's log (none for planners without an LLM)."""
+    call = getattr(log, "llm", None)
+    return [call] if isinstance(call, LLMCall) else []
+
+
+# ----- steps and episodes ---------------------------------------------------------------
+class Step(_Model):
+    """One executed step and the planner's decision log."""
+
+    step: int
+    action: str
+    attribute: str | None
+    kind: StepKind
+    observation: bool
+    reward: int
+    basu_reward: int
+    info: DecisionLog = Field(default_factory=NoLog)
+
+
+class CausalModelRef(_Model):
+    """Which causal model (HCM) the episode used: its name and where it came from."""
+
+    name: str
+    source: str = ""
+
+
+#: Totals filled in from the steps when not given (and checked against them when both are).
+_TOTALS = ("n_steps", "reward", "basu_reward", "prompt_tokens", "completion_tokens", "llm_s")
+
+
+def _totals(steps: Sequence[Step]) -> dict[str, Any]:
+    calls = [c for s in steps for c in llm_calls(s.info)]
+    return {
+        "n_steps": len(steps),
+        "reward": sum(s.reward for s in steps),
+        "basu_reward": sum(s.basu_reward for s in steps),
+        "prompt_tokens": sum(c.prompt_tokens for c in calls),
+        "completion_tokens": sum(c.completion_tokens for c in calls),
+        "llm_s": sum(c.latency_s for c in calls),
+    }
+
+
+#: Record fields whose store column has another name.
+_ROW_NAMES = {"n_steps": "steps", "steps": "trajectory"}
+
+
+class EpisodeRecord(_Model):
+    """One played episode, as returned by ``run_episode``, stored, printed and reported.
+
+    ``steps`` may be empty for a record read without its trajectory (``n_steps`` and the
+    totals still hold); otherwise the totals are the sums over the steps.
+    """
+
+    # what was played
+    object: str
+    task: str
+    fault: str | None = None
+    causal_model: CausalModelRef | None = None
+    planner: str
+    planner_settings: dict[str, Any] = Field(default_factory=dict)
+    seed: int | None = None
+    # what happened
+    steps: list[Step] = Field(default_factory=list)
+    initial_belief: dict[str, float] | None = None  # B_0 of a factored-belief planner, else None
+    terminal: bool
+    max_reward: int
+    basu_max_reward: int
+    n_steps: int
+    reward: int
+    basu_reward: int
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    llm_s: float = 0.0
+    elapsed_s: float = 0.0
+    planner_s: float = 0.0
+    # grid episodes: the identity in the experiment, and what produced the record
+    experiment_id: str | None = None
+    config_hash: str | None = None
+    episode_key: str | None = None
+    planner_label: str | None = None
+    run_index: int | None = None
+    provenance: dict[str, Any] | None = None
+    created_at: str | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_totals(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        steps = [s if isinstance(s, Step) else Step.model_validate(s) for s in data.get("steps") or ()]
+        totals = _totals(steps)
+        for name in _TOTALS:
+            given = data.get(name)
+            if given is None or not steps:  # a record read without its trajectory keeps its totals
+                continue
+            ok = abs(float(given) - totals[name]) < 1e-6 if name == "llm_s" else given == totals[name]
+            if not ok:
+                raise ValueError(f"{name} = {given} disagrees with the steps ({totals[name]})")
+        return {**totals, **{k: v for k, v in data.items() if v is not None}, "steps": steps}
+
+    # ----- derived --------------------------------------------------------------------
+    @property
+    def reward_pct(self) -> float:
+        """The paper's reward as % of the maximum: (P + n) - (s - 1) if solved in s steps, else -s."""
+        return percent(self.reward, self.max_reward)
+
+    @property
+    def basu_reward_pct(self) -> float:
+        return percent(self.basu_reward, self.basu_max_reward)
+
+    @property
+    def actions(self) -> list[str]:
+        return [s.action for s in self.steps]
+
+    def beliefs(self) -> list[StepBelief] | None:
+        """B before and after each step's update (None for planners without a factored belief)."""
+        return replay_beliefs(self.initial_belief, self.steps)
+
+    # ----- the JSON / store-row form ----------------------------------------------------
+    def to_row(self) -> dict[str, Any]:
+        """The JSON-ready store row (also ``causalplan run --json``): record fields under their
+        column names (``steps`` is the count, ``trajectory`` the steps) plus both percents."""
+        data = self.model_dump(mode="json")
+        row = {_ROW_NAMES.get(k, k): v for k, v in data.items()}
+        row["reward_pct"] = self.reward_pct
+        row["basu_reward_pct"] = self.basu_reward_pct
+        return row
+
+    @classmethod
+    def from_row(cls, row: Mapping[str, Any]) -> EpisodeRecord:
+        """A stored row (JSON columns decoded) as a record; columns the record does not hold
+        (``id``, the percents) are dropped. A row read without its trajectory gives ``steps == []``."""
+        back = {v: k for k, v in _ROW_NAMES.items()}
+        fields = cls.model_fields
+        data = {back.get(k, k): v for k, v in row.items() if back.get(k, k) in fields}
+        return cls.model_validate(data)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_row(), sort_keys=True)
+
+
+# ----- belief replay --------------------------------------------------------------------
+class StepBelief(NamedTuple):
+    """B when a step was decided, and B after its update (before the filter) — Fig. 8's belief."""
+
+    before: dict[str, float]
+    after: dict[str, float]
+
+
+class BeliefReplay:
+    """Rebuilds a factored belief step by step from the prior and each step's :class:`BeliefChange`."""
+
+    def __init__(self, initial: Mapping[str, float]):
+        self.belief: dict[str, float] = dict(initial)
+
+    def advance(self, step: Step) -> StepBelief:
+        before = dict(self.belief)
+        log = step.info
+        if isinstance(log, BeliefChange):
+            if log.update is not None:
+                self.belief[log.update.attribute] = log.update.after
+            after = dict(self.belief)
+            if log.filtered is not None:
+                self.belief.pop(log.filtered, None)
+        else:
+            after = dict(self.belief)
+        return StepBelief(before, after)
+
+
+def replay_beliefs(initial: Mapping[str, float] | None, steps: Sequence[Step]) -> list[StepBelief] | None:
+    """B before and after the update of every step, replayed from B_0; None without a prior."""
+    if initial is None:
+        return None
+    replay = BeliefReplay(initial)
+    return [replay.advance(s) for s in steps]
+
+
+def iter_beliefs(record: EpisodeRecord) -> Iterator[tuple[Step, StepBelief | None]]:
+    """Each step with its replayed belief (None for planners without a factored belief)."""
+    beliefs = record.beliefs()
+    for i, step in enumerate(record.steps):
+        yield step, (beliefs[i] if beliefs is not None else None)

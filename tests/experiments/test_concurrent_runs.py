@@ -1,0 +1,142 @@
+"""Several runs of one experiment on one store: safe starts, shared work, no episode played twice."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from experiment_helpers import write_config
+
+from causalplan.experiments import Store, load_config, run_experiment
+from causalplan.experiments.store import LeaseOwner
+from causalplan.objects import CATALOGUE
+
+#: One runner: load the config, wait for the common start time, run, log each episode it played.
+RUNNER = """
+import json, os, sys, time
+from causalplan.experiments import load_config, run_experiment
+config, store, log, start, workers = sys.argv[1:6]
+exp = load_config(config)
+while time.time() < float(start):
+    time.sleep(0.001)
+with open(log, "a", encoding="utf-8") as f:
+    def played(spec, record):
+        f.write(f"{os.getpid()} {spec.key}\\n")
+        f.flush()
+    s = run_experiment(exp, store, workers=int(workers), progress=False, on_record=played)
+print(json.dumps({"played": s.played, "by_others": s.by_others, "skipped": s.skipped, "total": s.total}))
+"""
+
+
+def _start(tmp_path: Path, config: Path, store: Path, n: int, *, workers: int = 1, delay: float = 3.0):
+    script = tmp_path / "runner.py"
+    script.write_text(RUNNER, encoding="utf-8")
+    start = time.time() + delay  # after every interpreter has started and loaded the config
+    return [
+        subprocess.Popen(
+            [sys.executable, str(script), str(config), str(store), str(tmp_path / f"log{i}.txt"), str(start), str(workers)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        for i in range(n)
+    ]
+
+
+def _plays(tmp_path: Path, i: int) -> list[str]:
+    path = tmp_path / f"log{i}.txt"
+    return [line.split(" ", 1)[1] for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def _count(store: Path) -> int:
+    con = sqlite3.connect(store, timeout=30)
+    try:
+        return int(con.execute("SELECT count(*) FROM episodes").fetchone()[0])
+    except sqlite3.OperationalError:
+        return 0
+    finally:
+        con.close()
+
+
+def _big_grid(tmp_path: Path, file: str = "big.yaml", **fields: object) -> Path:
+    return write_config(tmp_path / file, **{"objects": list(CATALOGUE), "runs": 10, "seed": 21, **fields})
+
+
+def test_runs_started_together_share_the_grid_and_play_each_episode_once(tmp_path: Path) -> None:
+    config, store = _big_grid(tmp_path), tmp_path / "shared.sqlite"  # a fresh store: all four migrate it
+    procs = _start(tmp_path, config, store, 4)
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+        assert "Traceback" not in err, err
+    summaries = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
+    total = summaries[0]["total"]
+    plays = [_plays(tmp_path, i) for i in range(4)]
+    every = [k for p in plays for k in p]
+    assert len(every) == len(set(every)), "an episode was played twice"
+    assert sum(s["played"] for s in summaries) == len(every) == total == _count(store)
+    assert sum(1 for p in plays if p) >= 2, f"one run played the whole grid: {[len(p) for p in plays]}"
+    assert all(s["played"] + s["by_others"] + s["skipped"] == total for s in summaries)
+    assert Store(store).leases() == []
+
+    # a second experiment on the migrated store: registration races, and the work is shared again
+    other = _big_grid(tmp_path, "other.yaml", name="other", runs=3)
+    for i in range(4):
+        (tmp_path / f"log{i}.txt").unlink(missing_ok=True)
+    procs = _start(tmp_path, other, store, 4)
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0] * 4, [err for _, err in outs]
+    every = [k for i in range(4) for k in _plays(tmp_path, i)]
+    assert len(every) == len(set(every)) == Store(store).count("other") == len(load_config(other).planners) * 3 * 65
+
+
+def test_a_killed_runners_episodes_are_finished_by_the_other(tmp_path: Path) -> None:
+    config, store = _big_grid(tmp_path, runs=20), tmp_path / "shared.sqlite"
+    total = 4 * 20 * 65
+    victim, survivor = _start(tmp_path, config, store, 2, workers=2, delay=2.0)
+    try:
+        deadline = time.monotonic() + 300
+        while len(_plays(tmp_path, 0)) < 200:  # the victim has stored some of its episodes
+            assert victim.poll() is None, victim.communicate()[1]
+            assert time.monotonic() < deadline, "the first runner stored nothing within 5 minutes"
+            time.sleep(0.02)
+        os.kill(victim.pid, signal.SIGKILL)  # it holds leases on the episodes it is playing
+        victim.wait(timeout=30)
+        out, err = survivor.communicate(timeout=600)
+    finally:
+        for p in (victim, survivor):
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=30)
+    assert survivor.returncode == 0, err
+    assert _count(store) < total or len(_plays(tmp_path, 1)) > 0
+    by_victim, by_survivor = set(_plays(tmp_path, 0)), _plays(tmp_path, 1)
+    assert len(by_survivor) == len(set(by_survivor)) and not by_victim & set(by_survivor), "an episode was played twice"
+    assert _count(store) == total  # the survivor took over the dead runner's leases
+    assert Store(store).leases() == []
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["played"] == len(by_survivor) > 0
+    rerun = run_experiment(load_config(config), store, workers=1, progress=False)
+    assert (rerun.played, rerun.skipped) == (0, total)
+
+
+def test_stale_leases_are_claimed_again_and_live_ones_are_not(tmp_path: Path) -> None:
+    exp = load_config(write_config(tmp_path / "c.yaml", runs=1, objects=["wall_lamp"]))
+    st = Store(tmp_path / "s.sqlite")
+    st.register(exp)
+    keys = [f"k{i}" for i in range(6)]
+    me, alive_elsewhere, dead_here = LeaseOwner(), LeaseOwner(host="other-host", pid=1), LeaseOwner(pid=2**22 + 12345)
+    assert st.claim("t", keys[:2], alive_elsewhere, n=2, stale_after_s=60).claimed == keys[:2]
+    assert st.claim("t", keys[2:4], dead_here, n=2, stale_after_s=60).claimed == keys[2:4]
+    got = st.claim("t", keys, me, n=10, stale_after_s=60)
+    assert got.busy == keys[:2] and got.claimed == keys[2:]  # the dead owner's leases, and the free keys
+    # another host's lease is stale once its heartbeat is older than the timeout
+    assert st.claim("t", keys[:2], me, n=2, stale_after_s=0.0).claimed == keys[:2]
+    assert {lease["owner"] for lease in st.leases("t")} == {me.id}
+    assert st.heartbeat(me) == 6
+    st.release("t", me)
+    assert st.leases("t") == []

@@ -1,0 +1,270 @@
+"""A fake OpenAI-compatible chat-completions server for fault injection (stdlib only).
+
+It listens on 127.0.0.1 on a random port, serves ``POST …/chat/completions`` and
+``GET …/models`` in a background thread, and stops itself after ``lifetime_s`` seconds or
+``max_requests`` requests (whichever comes first), so a failing test never leaves it running.
+
+``modes`` is one mode or a list of modes taken in order, one per chat request, the last one
+repeating: ``FakeServer(["server-error", "ok"])`` fails once and then answers. The modes:
+
+=================  ==========================================================================
+ok                 a normal answer (``answer``), ``finish_reason`` stop, usage counts
+ok-logprobs        the same with per-token logprobs (``logprobs.content[].logprob``)
+empty-choices      HTTP 200 with ``"choices": []``
+non-json           HTTP 200, ``Content-Type: application/json``, a body that is not JSON
+html-page          HTTP 200, ``Content-Type: text/html``, a captive-portal style page
+no-message         HTTP 200, a choice without ``message``
+null-content       HTTP 200, ``"content": null``
+empty-content      HTTP 200, ``"content": ""``
+truncated          HTTP 200, the answer cut in the middle, ``finish_reason`` length
+rate-limited       HTTP 429 with ``Retry-After: <retry_after>`` (seconds, or an HTTP date)
+server-error       HTTP 500
+500-then-ok        shorthand for ``["server-error", "ok"]``
+hang               sleeps ``hang_s`` before answering (longer than the client's timeout)
+unauthorized       HTTP 401 whose body echoes the ``Authorization`` header (a leaky server)
+schema-500         like ``llama_cpp.server``: HTTP 500 "Input should be 'text' or 'json_object'"
+                   for ``response_format`` type ``json_schema``, a normal answer otherwise
+=================  ==========================================================================
+
+Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+#: An answer the llm / llm+hcm planners parse on the wall lamp (troubleshooting).
+DEFAULT_ANSWER = json.dumps({"reasoning": "the bulb is the usual suspect", "next_step": {"action": "Replace", "parts": ["Lightbulb"]}})
+
+MODES = (
+    "ok",
+    "ok-logprobs",
+    "empty-choices",
+    "non-json",
+    "html-page",
+    "no-message",
+    "null-content",
+    "empty-content",
+    "truncated",
+    "rate-limited",
+    "server-error",
+    "500-then-ok",
+    "hang",
+    "unauthorized",
+    "schema-500",
+)
+
+_ALIASES = {"500-then-ok": ["server-error", "ok"]}
+
+LLAMA_CPP_SCHEMA_ERROR = (
+    "[{'type': 'literal_error', 'loc': ('body', 'response_format', 'type'), "
+    "'msg': \"Input should be 'text' or 'json_object'\", 'input': 'json_schema', "
+    "'ctx': {'expected': \"'text' or 'json_object'\"}}]"
+)
+
+
+def _expand(modes: str | Sequence[str]) -> list[str]:
+    items = [modes] if isinstance(modes, str) else list(modes)
+    out: list[str] = []
+    for m in items:
+        if m not in MODES:
+            raise ValueError(f"unknown fake-server mode {m!r}; one of {', '.join(MODES)}")
+        out.extend(_ALIASES.get(m, [m]))
+    return out
+
+
+class FakeServer:
+    """See the module docstring. Use as a context manager, or call :meth:`start` / :meth:`stop`."""
+
+    def __init__(
+        self,
+        modes: str | Sequence[str] = "ok",
+        *,
+        answer: str = DEFAULT_ANSWER,
+        retry_after: str = "1",
+        hang_s: float = 3.0,
+        lifetime_s: float = 120.0,
+        max_requests: int = 500,
+    ):
+        self.script = _expand(modes)
+        self.answer = answer
+        self.retry_after = retry_after
+        self.hang_s = hang_s
+        self.lifetime_s = lifetime_s
+        self.max_requests = max_requests
+        self.requests: list[dict[str, Any]] = []
+        self._lock = threading.Lock()
+        self._chat_calls = 0
+        self._httpd: ThreadingHTTPServer | None = None
+        self._stopped = threading.Event()
+
+    # ----- lifecycle -------------------------------------------------------------------
+    @property
+    def port(self) -> int:
+        assert self._httpd is not None, "start the server first"
+        return int(self._httpd.server_address[1])
+
+    @property
+    def url(self) -> str:
+        """The base URL to give the client (``http://127.0.0.1:PORT/v1``)."""
+        return f"http://127.0.0.1:{self.port}/v1"
+
+    def start(self) -> FakeServer:
+        server = self
+
+        class Handler(_Handler):
+            fake = server
+
+        httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        httpd.daemon_threads = True
+        httpd.block_on_close = False
+        self._httpd = httpd
+        threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+        timer = threading.Timer(self.lifetime_s, self.stop)
+        timer.daemon = True
+        timer.start()
+        return self
+
+    def stop(self) -> None:
+        if self._httpd is None or self._stopped.is_set():
+            return
+        self._stopped.set()
+        threading.Thread(target=self._shutdown, daemon=True).start()
+
+    def _shutdown(self) -> None:
+        assert self._httpd is not None
+        self._httpd.shutdown()
+        self._httpd.server_close()
+
+    def __enter__(self) -> FakeServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def chat_calls(self) -> int:
+        return self._chat_calls
+
+    # ----- answers ---------------------------------------------------------------------
+    def next_mode(self) -> str:
+        with self._lock:
+            i = self._chat_calls
+            self._chat_calls += 1
+            if self._chat_calls >= self.max_requests:
+                self.stop()
+        return self.script[min(i, len(self.script) - 1)]
+
+    def completion(self, body: dict[str, Any], text: str | None, *, finish: str = "stop", logprobs: bool = False) -> dict:
+        choice: dict[str, Any] = {"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": finish}
+        if logprobs:
+            tokens = (text or "").split(" ")
+            choice["logprobs"] = {"content": [{"token": t, "logprob": -0.1 * (i % 3), "top_logprobs": []} for i, t in enumerate(tokens)]}
+        return {
+            "id": "chatcmpl-fake",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": str(body.get("model", "fake")),
+            "choices": [choice],
+            "usage": {"prompt_tokens": 42, "completion_tokens": max(1, len((text or "").split())), "total_tokens": 50},
+        }
+
+
+class _Handler(BaseHTTPRequestHandler):
+    fake: FakeServer
+    protocol_version = "HTTP/1.1"
+
+    def log_message(self, format: str, *args: Any) -> None:  # quiet
+        pass
+
+    def _send(self, status: int, payload: Any, *, content_type: str = "application/json", headers: dict[str, str] | None = None):
+        data = payload if isinstance(payload, bytes) else (payload if isinstance(payload, str) else json.dumps(payload)).encode()
+        try:
+            self.send_response(status)
+            self.send_header("Content-Type", content_type)
+            self.send_header("Content-Length", str(len(data)))
+            for k, v in (headers or {}).items():
+                self.send_header(k, v)
+            self.end_headers()
+            self.wfile.write(data)
+        except (BrokenPipeError, ConnectionResetError):  # the client gave up (timeout)
+            pass
+
+    def do_GET(self) -> None:
+        if self.path.rstrip("/").endswith("/models"):
+            self._send(200, {"object": "list", "data": [{"id": "fake", "object": "model"}]})
+        else:
+            self._send(404, {"error": {"message": f"no route {self.path}"}})
+
+    def do_POST(self) -> None:
+        fake = self.fake
+        length = int(self.headers.get("Content-Length") or 0)
+        raw = self.rfile.read(length) if length else b""
+        try:
+            body = json.loads(raw or b"{}")
+        except ValueError:
+            body = {}
+        fake.requests.append({"path": self.path, "headers": {k.lower(): v for k, v in self.headers.items()}, "body": body})
+        if not self.path.rstrip("/").endswith("/chat/completions"):
+            self._send(404, {"error": {"message": f"no route {self.path}"}})
+            return
+        mode = fake.next_mode()
+        answer = fake.answer
+        if mode == "ok":
+            self._send(200, fake.completion(body, answer))
+        elif mode == "ok-logprobs":
+            self._send(200, fake.completion(body, answer, logprobs=True))
+        elif mode == "empty-choices":
+            self._send(200, {**fake.completion(body, answer), "choices": []})
+        elif mode == "non-json":
+            self._send(200, "this is {not json", content_type="application/json")
+        elif mode == "html-page":
+            page = "<!DOCTYPE html><html><head><title>Sign in</title></head><body><h1>Wi-Fi login</h1></body></html>"
+            self._send(200, page, content_type="text/html; charset=utf-8")
+        elif mode == "no-message":
+            out = fake.completion(body, answer)
+            del out["choices"][0]["message"]
+            self._send(200, out)
+        elif mode == "null-content":
+            self._send(200, fake.completion(body, None))
+        elif mode == "empty-content":
+            self._send(200, fake.completion(body, ""))
+        elif mode == "truncated":
+            self._send(200, fake.completion(body, answer[: max(1, len(answer) // 3)], finish="length"))
+        elif mode == "rate-limited":
+            err = {"error": {"message": "Rate limit reached", "type": "requests", "code": "rate_limit_exceeded"}}
+            self._send(429, err, headers={"Retry-After": fake.retry_after})
+        elif mode == "server-error":
+            self._send(500, {"error": {"message": "internal error", "type": "server_error"}})
+        elif mode == "hang":
+            time.sleep(fake.hang_s)
+            self._send(200, fake.completion(body, answer))
+        elif mode == "unauthorized":
+            key = self.headers.get("Authorization", "")
+            err = {"error": {"message": f"Incorrect API key provided: {key}", "type": "invalid_request_error", "code": "invalid_api_key"}}
+            self._send(401, err)
+        elif mode == "schema-500":
+            fmt = body.get("response_format") or {}
+            if isinstance(fmt, dict) and fmt.get("type") == "json_schema":
+                err = {"error": {"message": LLAMA_CPP_SCHEMA_ERROR, "type": "internal_server_error", "param": None, "code": None}}
+                self._send(500, err)
+            else:
+                self._send(200, fake.completion(body, answer, logprobs=bool(body.get("logprobs"))))
+        else:  # pragma: no cover - _expand rejects unknown modes
+            self._send(500, {"error": {"message": f"bad mode {mode}"}})
+
+
+@contextmanager
+def fake_server(modes: str | Sequence[str] = "ok", **kwargs: Any) -> Iterator[FakeServer]:
+    """``with fake_server("null-content") as srv: …srv.url…``"""
+    srv = FakeServer(modes, **kwargs).start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
