@@ -34,6 +34,7 @@ from causalplan import assembly_problem, load_object
 from causalplan.planners.llm import LLMPlanner
 from causalplan.planners.record import llm_calls
 from causalplan.pomdp.problem import Environment
+from causalplan.pomdp.reward import StepKind
 
 
 def n_p_eval(llama) -> int | None:
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                 "served_prefix": info["cached_prompt_tokens"],
                 "served_perf": perf_served,
                 "completion_tokens": info["completion_tokens"],
-                "status": info["status"],
+                "status": info["status"],  # what parsing made of the answer
+                "kind": str(outcome.kind),  # what the environment made of the action: new / repeat / invalid
                 "action": str(decision.action),
                 "observation": outcome.observation,
             }
@@ -118,7 +120,10 @@ def main(argv: list[str] | None = None) -> int:
         "kv_served_share_perf": (
             sum(r["served_perf"] for r in rows) / prompt if all(r["served_perf"] is not None for r in rows) else None
         ),
-        "valid_answers": sum(r["status"] in ("ok", "repeat") for r in rows),
+        # a repeat is a valid action but a wasted step: counted apart from the new ones
+        "new_actions": sum(r["kind"] == StepKind.NEW for r in rows),
+        "repeats": sum(r["kind"] == StepKind.REPEAT for r in rows),
+        "invalid_answers": sum(r["kind"] == StepKind.INVALID for r in rows),
         "load_s": load_s,
     }
     print(
@@ -127,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         f"KV cache served {100 * summary['kv_served_share_prefix']:.1f}% of prompt tokens "
         f"({100 * summary['kv_served_share_after_first']:.1f}% after step 1"
         + (f"; perf counter {100 * summary['kv_served_share_perf']:.1f}%" if summary["kv_served_share_perf"] is not None else "")
-        + f"); {summary['valid_answers']}/{len(rows)} valid answers"
+        + f"); {summary['new_actions']}/{len(rows)} answers were new valid actions, "
+        f"{summary['repeats']} repeats, {summary['invalid_answers']} invalid"
     )
     if args.json:
         with open(args.json, "w") as f:

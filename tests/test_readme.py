@@ -24,3 +24,10 @@ def test_readme_opens_with_setup_and_test_commands() -> None:
     assert "bash scripts/setup.sh" in head and "bash scripts/test.sh" in head
     ci = (README.parent / ".ci" / "run").read_text()
     assert "scripts/test.sh" in ci
+
+
+def test_readme_says_how_to_get_chromium_and_ci_installs_it() -> None:
+    head = README.read_text().split("## Library example")[0]
+    assert "apt-get install chromium" in head
+    ci = (README.parent / ".ci" / "run").read_text()
+    assert "apt-get install" in ci and "chromium" in ci

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from yaml.constructor import ConstructorError
 from yaml.nodes import MappingNode, Node, ScalarNode
 
 from causalplan.errors import CausalplanError
@@ -35,17 +34,17 @@ class StrictLoader(yaml.SafeLoader):
 
     _depth = 0
 
-    def compose_node(self, parent: Node | None, index: Any) -> Node | None:  # type: ignore[override]
+    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
         self._depth += 1
         try:
             if self._depth > MAX_YAML_DEPTH:
                 mark = self.peek_event().start_mark
                 raise InputLimitError(f"nested more than {MAX_YAML_DEPTH} levels deep", mark.line + 1)
-            return super().compose_node(parent, index)  # type: ignore[no-any-return]
+            return super().compose_node(parent, index)
         finally:
             self._depth -= 1
 
-    def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:  # type: ignore[override]
+    def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:
         if isinstance(node, MappingNode):
             first: dict[Any, int] = {}
             for key_node, _ in node.value:
@@ -61,7 +60,7 @@ class StrictLoader(yaml.SafeLoader):
 
 def load_yaml_text(text: str) -> Any:
     """Parse YAML text with :class:`StrictLoader` (raises ``yaml.YAMLError``, or RecursionError)."""
-    return yaml.load(text, Loader=StrictLoader)  # noqa: S506 (a SafeLoader subclass)
+    return yaml.load(text, Loader=StrictLoader)  # a SafeLoader subclass
 
 
 def yaml_error_message(exc: yaml.YAMLError) -> str:

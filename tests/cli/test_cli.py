@@ -158,3 +158,15 @@ def test_broken_object_file_error_names_file_and_entry(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "causalplan", "show", str(path)], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.strip() == f"error: {path}: assembly.connections[0]: unknown part 'C'; the parts are A, B"
+
+
+def test_references_piped_shows_full_names() -> None:
+    """Not a terminal (a pipe, CliRunner): the table keeps its full width, no name is cut short."""
+    r = invoke("references")
+    assert r.exit_code == 0, r.output
+    assert "…" not in r.output
+    for name in ("kerosene_lamp", "troubleshooting", "greedy+hcm", "max (Basu)", "greedy (Basu)", "random (Basu)"):
+        assert name in r.output
+    row = next(line for line in r.output.splitlines() if "wall_lamp" in line and "troubleshooting" in line)
+    assert [c.strip() for c in row.strip("│ ").split("│")] == ["wall_lamp", "troubleshooting", "10", "9.00", "90.0", "5.50",
+                                                              "55.0", "9", "8.00", "4.50"]

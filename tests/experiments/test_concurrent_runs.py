@@ -14,23 +14,23 @@ from pathlib import Path
 from experiment_helpers import write_config
 
 from causalplan.experiments import Store, load_config, run_experiment
-from causalplan.experiments.store import LeaseOwner
 from causalplan.objects import CATALOGUE
 
 #: One runner: load the config, wait for the common start time, run, log each episode it played.
 RUNNER = """
 import json, os, sys, time
 from causalplan.experiments import load_config, run_experiment
-config, store, log, start, workers = sys.argv[1:6]
-exp = load_config(config)
-while time.time() < float(start):
-    time.sleep(0.001)
-with open(log, "a", encoding="utf-8") as f:
-    def played(spec, record):
-        f.write(f"{os.getpid()} {spec.key}\\n")
-        f.flush()
-    s = run_experiment(exp, store, workers=int(workers), progress=False, on_record=played)
-print(json.dumps({"played": s.played, "by_others": s.by_others, "skipped": s.skipped, "total": s.total}))
+if __name__ == "__main__":  # worker processes import this file too
+    config, store, log, start, workers = sys.argv[1:6]
+    exp = load_config(config)
+    while time.time() < float(start):
+        time.sleep(0.001)
+    with open(log, "a", encoding="utf-8") as f:
+        def played(spec, record):
+            f.write(f"{os.getpid()} {spec.key}\\n")
+            f.flush()
+        s = run_experiment(exp, store, workers=int(workers), progress=False, on_record=played)
+    print(json.dumps({"played": s.played, "by_others": getattr(s, "by_others", 0), "skipped": s.skipped, "total": s.total}))
 """
 
 
@@ -106,6 +106,7 @@ def test_a_killed_runners_episodes_are_finished_by_the_other(tmp_path: Path) -> 
             time.sleep(0.02)
         os.kill(victim.pid, signal.SIGKILL)  # it holds leases on the episodes it is playing
         victim.wait(timeout=30)
+        at_kill = _count(store)
         out, err = survivor.communicate(timeout=600)
     finally:
         for p in (victim, survivor):
@@ -113,7 +114,7 @@ def test_a_killed_runners_episodes_are_finished_by_the_other(tmp_path: Path) -> 
                 p.kill()
                 p.wait(timeout=30)
     assert survivor.returncode == 0, err
-    assert _count(store) < total or len(_plays(tmp_path, 1)) > 0
+    assert at_kill < total, "the grid was finished before the kill"
     by_victim, by_survivor = set(_plays(tmp_path, 0)), _plays(tmp_path, 1)
     assert len(by_survivor) == len(set(by_survivor)) and not by_victim & set(by_survivor), "an episode was played twice"
     assert _count(store) == total  # the survivor took over the dead runner's leases
@@ -125,6 +126,8 @@ def test_a_killed_runners_episodes_are_finished_by_the_other(tmp_path: Path) -> 
 
 
 def test_stale_leases_are_claimed_again_and_live_ones_are_not(tmp_path: Path) -> None:
+    from causalplan.experiments.store import LeaseOwner
+
     exp = load_config(write_config(tmp_path / "c.yaml", runs=1, objects=["wall_lamp"]))
     st = Store(tmp_path / "s.sqlite")
     st.register(exp)

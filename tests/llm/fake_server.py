@@ -40,7 +40,9 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 #: An answer the llm / llm+hcm planners parse on the wall lamp (troubleshooting).
-DEFAULT_ANSWER = json.dumps({"reasoning": "the bulb is the usual suspect", "next_step": {"action": "Replace", "parts": ["Lightbulb"]}})
+DEFAULT_ANSWER = json.dumps(
+    {"reasoning": "the bulb is the usual suspect", "next_step": {"action": "Replace", "parts": ["Lightbulb"]}}
+)
 
 MODES = (
     "ok",
@@ -165,7 +167,8 @@ class FakeServer:
         choice: dict[str, Any] = {"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": finish}
         if logprobs:
             tokens = (text or "").split(" ")
-            choice["logprobs"] = {"content": [{"token": t, "logprob": -0.1 * (i % 3), "top_logprobs": []} for i, t in enumerate(tokens)]}
+            content = [{"token": t, "logprob": -0.1 * (i % 3), "top_logprobs": []} for i, t in enumerate(tokens)]
+            choice["logprobs"] = {"content": content}
         return {
             "id": "chatcmpl-fake",
             "object": "chat.completion",
@@ -247,8 +250,8 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(200, fake.completion(body, answer))
         elif mode == "unauthorized":
             key = self.headers.get("Authorization", "")
-            err = {"error": {"message": f"Incorrect API key provided: {key}", "type": "invalid_request_error", "code": "invalid_api_key"}}
-            self._send(401, err)
+            message = f"Incorrect API key provided: {key}"
+            self._send(401, {"error": {"message": message, "type": "invalid_request_error", "code": "invalid_api_key"}})
         elif mode == "schema-500":
             fmt = body.get("response_format") or {}
             if isinstance(fmt, dict) and fmt.get("type") == "json_schema":

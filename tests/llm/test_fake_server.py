@@ -103,7 +103,7 @@ def test_every_mode_through_the_stack():
     for mode in MODES:
         with fake_server(mode, hang_s=2.0) as srv:
             b = stack(srv.url, attempts=2, timeout_s=0.3)
-            req = SCHEMA_REQ.model_copy(update={"settings": GenerationSettings(response_schema={"type": "object"}, logprobs=True)})
+            req = SCHEMA_REQ.model_copy(update={"settings": SCHEMA_REQ.settings.model_copy(update={"logprobs": True})})
             try:
                 r = b.generate(req)
                 outcomes[mode] = ("ok", r.finish_reason, r.response_format, r.token_logprobs is not None)
@@ -137,7 +137,8 @@ def lamp():
 
 
 def _planner(srv, planner="llm", **options):
-    return make_planner(planner, llm=f"openai:{options.pop('model', 'fake')}", base_url=srv.url, cache=False, retries=2, **options)
+    model = options.pop("model", "fake")
+    return make_planner(planner, llm=f"openai:{model}", base_url=srv.url, cache=False, retries=2, **options)
 
 
 def test_max_tokens_is_sent_by_default_and_is_an_option(lamp, monkeypatch):
@@ -167,7 +168,7 @@ def test_an_empty_answer_cut_at_the_limit_says_raise_max_tokens():
     from causalplan.llm.backends import openai_compat
 
     body = {"choices": [{"message": {"content": ""}, "finish_reason": "length"}]}
-    with pytest.raises(BackendError, match="max_completion_tokens=25000 before any text.*raise max_tokens") as info:
+    with pytest.raises(BackendError, match=r"max_completion_tokens=25000 before any text.*raise max_tokens") as info:
         openai_compat._response(body, "none", 0.1, False, "o3-mini", "api.openai.com", {"max_completion_tokens": 25000})
     assert not isinstance(info.value, TransientBackendError)
 
@@ -204,7 +205,7 @@ def test_retry_after_parsing():
 def test_a_wait_that_would_overrun_the_step_budget_stops_at_once():
     sleeps: list[float] = []
     with fake_server("rate-limited", retry_after="30") as srv:
-        with pytest.raises(StepTimeoutError, match="step_timeout_s=5.*would overrun"):
+        with pytest.raises(StepTimeoutError, match=r"step_timeout_s=5.*would overrun"):
             stack(srv.url, sleeps=sleeps, step_timeout_s=5).generate(REQ)
         assert sleeps == [] and srv.chat_calls == 1
 
@@ -228,8 +229,8 @@ def test_a_failing_endpoint_stores_no_episode(tmp_path, mode, monkeypatch):
         config = tmp_path / "exp.yaml"
         config.write_text(
             "name: faulty\nobjects: [wall_lamp]\ntasks: [troubleshooting]\nruns: 1\nfaults: 1\nseed: 1\n"
-            "planners:\n  - name: llm+hcm\n    options: {llm: 'openai:fake', base_url: '%s', retries: 2,"
-            " timeout_s: 0.3, step_timeout_s: 1.0}\n" % srv.url
+            "planners:\n  - name: llm+hcm\n"
+            f"    options: {{llm: 'openai:fake', base_url: '{srv.url}', retries: 2, timeout_s: 0.3, step_timeout_s: 1.0}}\n"
         )
         store = Store(tmp_path / "s.sqlite")
         with pytest.raises(CausalplanError, match=f"127.0.0.1:{srv.port}") as info:
@@ -263,3 +264,21 @@ def test_the_endpoint_is_in_the_backend_identity():
     b = OpenAICompatBackend("m", base_url="HTTP://user:pw@LocalHost:8000/v1/?api_key=zz", api_key=KEY)
     assert b.identity["endpoint"] == "http://localhost:8000/v1"
     assert OpenAICompatBackend("m", api_key=KEY).identity["endpoint"] == "https://api.openai.com:443/v1"
+
+
+@pytest.mark.parametrize("mode", ["html-page", "empty-choices"])
+def test_the_cli_prints_one_line_and_exits_2(mode, monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from causalplan.cli import app
+
+    monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(tmp_path))
+    with fake_server(mode) as srv:
+        args = ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Lightbulb", "--planner", "llm",
+                "--llm", "openai:fake", "--base-url", srv.url, "-o", "retries=2"]
+        result = CliRunner().invoke(app, args)
+        assert srv.chat_calls == 2
+    errors = [line for line in result.output.splitlines() if line.startswith("error: ")]
+    assert result.exit_code == 2 and len(errors) == 1
+    assert f"127.0.0.1:{srv.port}/v1: malformed response: {MALFORMED[mode]}" in errors[0]
+    assert "Traceback" not in result.output

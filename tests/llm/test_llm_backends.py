@@ -131,7 +131,7 @@ def test_retry_backs_off_on_transient_errors():
     b = RetryingBackend(inner, attempts=5, base_delay_s=1.0, sleep=delays.append)
     assert b.generate(REQ).text == "ok"
     assert delays == [1.0, 2.0, 4.0] and b.name == "flaky"
-    with pytest.raises(BackendError, match="gave up after 2 attempts.*: x") as info:
+    with pytest.raises(BackendError, match=r"gave up after 2 attempts.*: x") as info:
         RetryingBackend(Flaky(9, TransientBackendError("x")), attempts=2, sleep=delays.append).generate(REQ)
     assert not isinstance(info.value, TransientBackendError)  # an outer layer must not retry again
 
@@ -144,9 +144,9 @@ def test_no_retry_on_permanent_errors():
 
 
 def test_resolve_specs(tmp_path):
-    with pytest.raises(ConfigError, match="unknown LLM spec 'nonsense'; use one of: smollm2, embedded"):
+    with pytest.raises(ConfigError, match=r"unknown LLM spec 'nonsense'; use one of: smollm2, embedded"):
         resolve_backend("nonsense")
-    with pytest.raises(ConfigError, match="option model_path=.*: no such GGUF file"):
+    with pytest.raises(ConfigError, match=r"option model_path=.*: no such GGUF file"):
         resolve_backend(str(tmp_path / "missing.gguf"))
     b = ScriptedBackend()
     assert resolve_backend(b) is b

@@ -210,3 +210,14 @@ def test_schema_fixes_arity_and_parts():
     assert verbs["Replace"]["minItems"] == verbs["Replace"]["maxItems"] == 1
     assert len(verbs["Inspect_and_correct_if_necessary"]["enum"]) == LAMP.n_pairs
     assert answer_schema(AS)["properties"]["next_step"]["properties"]["action"]["const"] == "Connect"
+
+
+def test_an_answer_cut_at_the_token_limit_is_truncated():
+    cut = answer("Replace", ["Lightbulb"])[:30]
+    parsed = parse_answer(cut, TS, truncated=True)
+    assert parsed.status == ParseStatus.TRUNCATED and isinstance(parsed.action, InvalidAction)
+    assert parsed.action.reason == "truncated" and "token limit" in parsed.action.detail
+    assert parse_answer(cut, TS).status == ParseStatus.UNPARSEABLE  # not cut: an ordinary unparseable answer
+    # a cut answer that still names a valid action is that action
+    whole = answer("Replace", ["Lightbulb"]) + ' and some trailing reasoning that was cut'
+    assert parse_answer(whole, TS, truncated=True).status == ParseStatus.OK

@@ -124,7 +124,7 @@ def planners(problem: Problem, draw: Any) -> dict[str, Any]:
     }
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(spec=object_files(), data=st.data(), seed=st.integers(0, 2**32 - 1))
 def test_every_planner_obeys_the_episode_laws_on_random_objects(tmp_path_factory, spec, data, seed) -> None:
     path: Path = tmp_path_factory.mktemp("objects") / "random_object.yaml"

@@ -90,7 +90,8 @@ def test_uninformative_greedy_is_not_the_hcm_greedy() -> None:
 def test_unknown_option_is_a_config_error() -> None:
     from causalplan.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="^planner random: unknown option alpha=0.9; its options: none$"):
+    with pytest.raises(ConfigError, match=r"^planner random: unknown option alpha=0\.9; its options: none$"):
         make_planner("random", alpha=0.9)
-    with pytest.raises(ConfigError, match="^planner greedy: option tie_break='alphabetical': must be one of 'random', 'first', 'last'$"):
+    message = r"^planner greedy: option tie_break='alphabetical': must be one of 'random', 'first', 'last'$"
+    with pytest.raises(ConfigError, match=message):
         make_planner("greedy", tie_break="alphabetical")

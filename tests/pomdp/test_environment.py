@@ -114,9 +114,20 @@ class Script:
 
 
 LAMP = load_object("wall_lamp")
-R = lambda part: Action(REPLACE, (part,))  # noqa: E731
-I = lambda a, b: Action(INSPECT, LAMP.attribute(a, b).parts)  # noqa: E731
-C = lambda a, b: Action(CONNECT, LAMP.attribute(a, b).parts)  # noqa: E731
+
+
+def R(part: str) -> Action:
+    return Action(REPLACE, (part,))
+
+
+def Ins(a: str, b: str) -> Action:
+    return Action(INSPECT, LAMP.attribute(a, b).parts)
+
+
+def C(a: str, b: str) -> Action:
+    return Action(CONNECT, LAMP.attribute(a, b).parts)
+
+
 BAD = InvalidAction("unknown_part", "Socket")
 
 
@@ -126,7 +137,7 @@ BAD = InvalidAction("unknown_part", "Socket")
         # wall lamp: P = 6, n = 4, P + n = 10; troubleshooting A = 10, assembly A = 6 (k = 3)
         # fail, repeat, invalid, success: paper -1 -1 -1 +10; Basu -1 -10 -1 (-1 + 10)
         ("troubleshooting", "Cord", [R("Lightbulb"), R("Lightbulb"), BAD, R("Cord")], 4, True, 7, -3),
-        ("troubleshooting", "Lightbulb-Cord", [I("Cord", "Lightbulb")], 1, True, 10, 9),
+        ("troubleshooting", "Lightbulb-Cord", [Ins("Cord", "Lightbulb")], 1, True, 10, 9),
         # ten failures: paper -10; Basu -1 (first) + 9 repeats at -10
         ("troubleshooting", "Cord", [R("Backplate")], 10, False, -10, -91),
         ("troubleshooting", "Cord", [BAD], 10, False, -10, -10),

@@ -1,5 +1,7 @@
-"""Command-line interface: ``causalplan objects | show | references | planners | backends | run | elicit | experiment | report``."""
+"""Command-line interface: ``causalplan objects | show | references | planners | backends | run | elicit | experiment |
+report | assist | serve``."""
 
+from causalplan.cli import assist_cmd as _assist_cmd  # noqa: F401
 from causalplan.cli import elicit_cmd as _elicit_cmd  # noqa: F401
 from causalplan.cli import objects_cmd as _objects_cmd  # noqa: F401  (registers commands)
 from causalplan.cli import registry_cmd as _registry_cmd  # noqa: F401

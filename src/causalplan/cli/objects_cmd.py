@@ -14,6 +14,18 @@ from causalplan.pomdp.belief import DEFAULT_ALPHA
 
 console = Console()
 
+#: The width tables get when the output is not a terminal: wide enough that no cell is cut short.
+PIPED_WIDTH = 10_000
+
+
+def print_table(table: Table) -> None:
+    """Print a table: fitted to the terminal, or, when piped, at its full width (rich would
+    otherwise lay it out for 80 columns and cut names short with "…")."""
+    if console.is_terminal:
+        console.print(table)
+    else:
+        Console(width=PIPED_WIDTH).print(table)
+
 
 @app.command("objects")
 def objects_command() -> None:
@@ -23,7 +35,7 @@ def objects_command() -> None:
         obj = load_object(name)
         table.add_row(name, str(obj.n_parts), str(obj.n_pairs), str(len(obj.connections)), str(len(obj.faults)),
                       Text(obj.problem))
-    console.print(table)
+    print_table(table)
 
 
 @app.command("show")
@@ -73,4 +85,4 @@ def references_command(
                 name, str(task), f"{g.max_reward:g}", f"{g.reward:.2f}", f"{g.reward_pct:.1f}", f"{r.reward:.2f}",
                 f"{r.reward_pct:.1f}", f"{g.basu_max_reward:g}", f"{g.basu_reward:.2f}", f"{r.basu_reward:.2f}",
             )
-    console.print(table)
+    print_table(table)

@@ -7,6 +7,7 @@ from typing import Any
 import typer
 import yaml
 
+from causalplan._yaml import load_yaml_text, yaml_error_message
 from causalplan.cli.app import app
 from causalplan.errors import ConfigError
 from causalplan.experiments.episode import provenance
@@ -27,10 +28,11 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
         if not sep or not key.strip():
             raise ConfigError(f"planner option {pair!r} is not of the form key=value")
         try:
-            out[key.strip()] = yaml.safe_load(value)
+            out[key.strip()] = load_yaml_text(value)
         except yaml.YAMLError as exc:
-            problem = getattr(exc, "problem", None) or type(exc).__name__
-            raise ConfigError(f"-o {key.strip()}: {value!r} is not a YAML value ({problem})") from None
+            raise ConfigError(f"-o {key.strip()}: {value[:60]!r}: {yaml_error_message(exc)}") from None
+        except RecursionError:
+            raise ConfigError(f"-o {key.strip()}: the value is nested too deeply") from None
     return out
 
 

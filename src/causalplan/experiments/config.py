@@ -36,12 +36,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from causalplan._yaml import read_yaml_mapping
+from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.errors import CausalplanError, ConfigError
-from causalplan.limits import MAX_EPISODES, has_control_chars
+from causalplan.limits import MAX_EPISODES, has_control_chars, short_list
 from causalplan.objects import CATALOGUE, ObjectModel, Task, load_object
 from causalplan.options import Options
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
@@ -60,11 +59,11 @@ class PlannerSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: str = Field(description="A registered planner name: greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm.")
-    options: dict[str, Any] = Field(default_factory=dict, description="Keyword options of the planner's factory.")
+    options: dict[str, Any] = Field(default_factory=dict, description="The planner's declared options (`causalplan planners`).")
     label: str | None = Field(default=None, description="The name results and figures use (default: `name`).")
     concurrency: Literal["auto", "process", "thread"] = Field(
         default="auto",
-        description="How the local executor runs it: processes (CPU-bound), threads (HTTP LLM calls), or guess.",
+        description="How the local executor runs it: processes (CPU-bound), threads (HTTP LLM calls), or as declared.",
     )
 
     @property
@@ -127,7 +126,7 @@ class ExperimentConfig(BaseModel):
         for pair in self.comparisons or []:
             for label in pair:
                 if label not in labels:
-                    raise ValueError(f"comparisons: {label!r} is not a planner label ({', '.join(labels)})")
+                    raise ValueError(f"comparisons: {label!r} is not a planner label ({short_list(labels)})")
         return self
 
 
@@ -254,7 +253,7 @@ def list_presets() -> dict[str, str]:
     """Preset name -> first line of its description."""
     out = {}
     for path in sorted(_presets_dir().glob("*.yaml")):
-        raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        raw = load_yaml_text(path.read_text(encoding="utf-8")) or {}
         out[path.stem] = str(raw.get("description", "")).strip().splitlines()[0] if raw.get("description") else ""
     return out
 
@@ -327,7 +326,7 @@ def validate_config(
     if isinstance(cfg.faults, dict):
         for name in cfg.faults:
             if name not in models:
-                raise fail(f"faults.{name}", f"not one of the experiment's objects ({', '.join(models)})")
+                raise fail(f"faults.{name}", f"not one of the experiment's objects ({short_list(models)})")
     for name, obj in models.items():
         labels = [f.label for f in obj.faults]
         if cfg.faults == "all":
@@ -343,7 +342,7 @@ def validate_config(
                 except CausalplanError as exc:
                     raise fail(where, str(exc)) from None
                 if attr not in obj.faults:
-                    raise fail(where, f"{attr.label!r} is not a fault of {name} ({', '.join(labels)})")
+                    raise fail(where, f"{attr.label!r} is not a fault of {name} ({short_list(labels)})")
                 if attr.label in chosen:
                     raise fail(where, f"fault {attr.label!r} is listed twice")
                 chosen.append(attr.label)
@@ -364,9 +363,9 @@ def validate_config(
     planners: list[ResolvedPlanner] = []
     for i, spec in enumerate(cfg.planners):
         where = f"planners[{i}] ({spec.display})"
-        known = registered_planners()
-        if spec.name not in known:
-            raise fail(where, f"unknown planner {spec.name!r}; choose one of {', '.join(known)}")
+        registered = registered_planners()
+        if spec.name not in registered:
+            raise fail(where, f"unknown planner {spec.name!r}; choose one of {', '.join(registered)}")
         info = planner_info(spec.name)
         options = dict(spec.options)
         for key in GLOBAL_SETTINGS:

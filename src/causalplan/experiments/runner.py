@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape as rich_escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -110,10 +111,9 @@ def run_experiment(
     plain = _PlainProgress(console, exp.name, len(specs), summary.skipped) if progress and not console.is_terminal else None
     try:
         with bar:
-            task = bar.add_task(exp.name, total=len(specs), completed=summary.skipped, tokens=0)
+            task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0)
             for spec, record in ex.run(source):
-                # one transaction per episode, which also releases its lease
-                st.add_episodes(exp.name, exp.config_hash, [record], lease_owner=source.owner.id)
+                st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
                 source.finished(spec)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
@@ -158,7 +158,7 @@ class LeaseSource:
         self._specs = {s.key: s for s in specs}
         self._todo = [s.key for s in specs]  # not yet examined, in grid order
         self._busy: list[str] = []  # held by another live run when last examined
-        self._mine: set[str] = set()  # claimed, not yet stored
+        self._stored: list[str] = []  # stored since the last claim: their leases go with the next one
         self._left = limit  # episodes this run may still claim (None: no limit)
         self._last_busy_check = 0.0
         self.by_others = 0
@@ -181,7 +181,10 @@ class LeaseSource:
             self._last_busy_check = time.monotonic()
         else:
             return []
-        claim = self.store.claim(self.experiment_id, keys, self.owner, n=n, stale_after_s=self.STALE_AFTER_S)
+        claim = self.store.claim(
+            self.experiment_id, keys, self.owner, n=n, stale_after_s=self.STALE_AFTER_S, release=self._stored
+        )
+        self._stored = []
         examined = set(claim.claimed) | set(claim.stored) | set(claim.busy)
         if from_todo:
             # the examined keys are a prefix of the to-do list; busy ones wait for the end
@@ -190,7 +193,6 @@ class LeaseSource:
         else:
             self._busy = claim.busy + [k for k in self._busy if k not in examined]
         self.by_others += len(claim.stored)
-        self._mine.update(claim.claimed)
         if self._left is not None:
             self._left -= len(claim.claimed)
         return [self._specs[k] for k in claim.claimed]
@@ -199,7 +201,8 @@ class LeaseSource:
         self._stop.wait(self.POLL_S)
 
     def finished(self, spec: EpisodeSpec) -> None:
-        self._mine.discard(spec.key)
+        """``spec`` is stored: its lease is released with the next claim (or at :meth:`close`)."""
+        self._stored.append(spec.key)
 
     def _heartbeat(self) -> None:
         while not self._stop.wait(self.HEARTBEAT_S):
@@ -209,12 +212,10 @@ class LeaseSource:
                 log.warning("lease heartbeat failed: %s: %s", type(exc).__name__, exc)
 
     def close(self) -> None:
-        """Stop the heartbeat and give up the leases of episodes claimed but not stored."""
+        """Stop the heartbeat and give up every lease this run holds (stored or not)."""
         self._stop.set()
         self._beat.join(timeout=5)
-        if self._mine:
-            self.store.release(self.experiment_id, self.owner, sorted(self._mine))
-            self._mine.clear()
+        self.store.release(self.experiment_id, self.owner)
 
 
 class _PlainProgress:
@@ -237,4 +238,5 @@ class _PlainProgress:
             f"{self.name}: {done}/{self.total} episodes, elapsed {time.strftime('%H:%M:%S', time.gmtime(now - self.started))}, "
             f"ETA {eta_text}, {tokens:,} LLM tokens",
             highlight=False,
+            markup=False,  # the experiment's name is user text
         )

@@ -21,6 +21,10 @@ Tables
   on this host, is stale and may be claimed again. So several runs (processes or machines) on
   one store share a grid, and none plays an episode another is playing or has stored.
 
+- ``assist_sessions`` / ``assist_steps``: sessions of the assistant (``causalplan assist`` and
+  ``serve``: a planner playing against a person, no hidden truth) and their answered steps, written
+  as they happen (:mod:`causalplan.assist.store`); the report shows them as episodes of kind ``assist``.
+
 Writes are transactional: a batch of finished episodes is committed together, so a killed
 run loses only the episodes that were still in flight. Concurrent starts are safe: on SQLite
 every write transaction takes the write lock first (``BEGIN IMMEDIATE``, with a busy
@@ -131,6 +135,45 @@ def _leases_v1(md: sa.MetaData) -> sa.Table:
 
 LEASES = _leases_v1(metadata)
 
+
+def _assist_v1(md: sa.MetaData) -> tuple[sa.Table, sa.Table]:
+    """The assistant's tables as migration m005 creates them (frozen; :mod:`causalplan.assist.store`)."""
+    sessions = sa.Table(
+        "assist_sessions",
+        md,
+        sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+        sa.Column("object", sa.String(200), nullable=False),
+        sa.Column("object_source", sa.String(1000), nullable=False),  # catalogue name, or the file it came from
+        sa.Column("object_yaml", sa.Text),  # the object file's text (not for catalogue objects)
+        sa.Column("task", sa.String(40), nullable=False),
+        sa.Column("planner", sa.String(100), nullable=False),
+        sa.Column("planner_options", sa.Text, nullable=False),  # JSON
+        sa.Column("planner_settings", sa.Text, nullable=False),  # JSON
+        sa.Column("causal_model", sa.Text, nullable=False),  # JSON: name, source, attribute labels
+        sa.Column("initial_belief", sa.Text),  # JSON
+        sa.Column("seed", sa.BigInteger, nullable=False),
+        sa.Column("status", sa.String(20), nullable=False),  # ongoing | solved | unsolved
+        sa.Column("steps", sa.Integer, nullable=False),
+        sa.Column("reward", sa.Integer, nullable=False),
+        sa.Column("pending", sa.Text),  # JSON: the suggestion shown and not yet answered
+        sa.Column("revision", sa.Integer, nullable=False),  # +1 on every write (optimistic concurrency)
+        sa.Column("created_at", sa.String(40), nullable=False),
+        sa.Column("updated_at", sa.String(40), nullable=False),
+    )
+    steps = sa.Table(
+        "assist_steps",
+        md,
+        sa.Column("session_id", sa.Integer, sa.ForeignKey("assist_sessions.id", ondelete="CASCADE"), primary_key=True),
+        sa.Column("position", sa.Integer, primary_key=True),
+        sa.Column("answer", sa.String(10), nullable=False),  # y | n | s | d, or auto (a wasted step, not asked)
+        sa.Column("step", sa.Text, nullable=False),  # JSON: the Step record
+        sa.Column("created_at", sa.String(40), nullable=False),
+    )
+    return sessions, steps
+
+
+ASSIST_SESSIONS, ASSIST_STEPS = _assist_v1(metadata)
+
 #: Columns that differ between two runs of the same config (timing and provenance).
 VOLATILE_COLUMNS = ("id", "elapsed_s", "planner_s", "llm_s", "provenance", "created_at")
 JSON_COLUMNS = ("trajectory", "planner_settings", "provenance", "initial_belief", "causal_model")
@@ -221,11 +264,18 @@ def _m004_episode_leases(conn: Connection) -> None:
     _leases_v1(sa.MetaData()).create(conn, checkfirst=True)
 
 
+def _m005_assist_sessions(conn: Connection) -> None:
+    """The assistant's sessions and their steps (``causalplan assist`` / ``serve``)."""
+    for table in _assist_v1(sa.MetaData()):
+        table.create(conn, checkfirst=True)
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
     ("m003_typed_records", _m003_typed_records),
     ("m004_episode_leases", _m004_episode_leases),
+    ("m005_assist_sessions", _m005_assist_sessions),
 ]
 
 
@@ -400,24 +450,20 @@ class Store:
             return int(conn.execute(q).scalar_one())
 
     def add_episodes(
-        self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord],
-        *, lease_owner: str | None = None,
+        self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord]
     ) -> int:
         """Insert finished episodes (store rows or records) in one transaction; episodes already stored are skipped."""
         rows = [self._row(experiment_id, config_hash, r.to_row() if isinstance(r, EpisodeRecord) else r) for r in records]
         if not rows:
             return 0
-        keys = [str(r["episode_key"]) for r in rows]  # with lease_owner: its leases on them go in the same transaction
         try:
             with self._write() as conn:
                 conn.execute(sa.insert(EPISODES), rows)
-                self._release(conn, experiment_id, lease_owner, keys)
             return len(rows)
         except IntegrityError:
             pass  # some were stored already (e.g. a retried task): insert the others one by one
         added = 0
         with self._write() as conn:
-            self._release(conn, experiment_id, lease_owner, keys)
             for row in rows:
                 try:
                     with conn.begin_nested():
@@ -429,16 +475,20 @@ class Store:
 
     # ----- leases ---------------------------------------------------------------------
     def claim(
-        self, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, *, n: int, stale_after_s: float
+        self, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, *, n: int, stale_after_s: float,
+        release: Sequence[str] = (),
     ) -> Claim:
         """Lease up to ``n`` of ``keys`` (taken in order) to ``owner``: those neither stored nor
         leased by a live owner (a lease is stale when its heartbeat is older than
         ``stale_after_s``, or its pid is dead on this host). One transaction, under the write
-        lock; the keys after the ``n``-th claimed one are not examined."""
+        lock; the keys after the ``n``-th claimed one are not examined. ``release``: the owner's
+        leases to drop in the same transaction (episodes it has stored since its last claim: a
+        stored episode is never claimed again, whoever holds its lease)."""
         out = Claim()
         now = time.time()
         window = max(64, 2 * n)
         with self._write() as conn:
+            self._release(conn, experiment_id, owner.id, list(release))
             for start in range(0, len(keys), window):
                 if len(out.claimed) >= n:
                     break
@@ -520,8 +570,9 @@ class Store:
     def episodes(
         self, experiment_id: str | None = None, *, with_trajectory: bool = True, keys: Iterable[str] | None = None
     ) -> list[dict[str, Any]]:
-        """Stored episodes (JSON columns decoded), ordered by episode key; optionally only ``keys``."""
-        cols = [c for c in EPISODES.columns if with_trajectory or c.name != "trajectory"]
+        """Stored episodes (JSON columns decoded), ordered by episode key; optionally only ``keys``.
+        ``with_trajectory=False`` leaves out the steps and the initial belief (the summary columns only)."""
+        cols = [c for c in EPISODES.columns if with_trajectory or c.name not in ("trajectory", "initial_belief")]
         base = sa.select(*cols).order_by(EPISODES.c.experiment_id, EPISODES.c.episode_key)
         if experiment_id is not None:
             base = base.where(EPISODES.c.experiment_id == experiment_id)

@@ -12,6 +12,7 @@ from causalplan.llm.backends.base import (
     LLMResponse,
     Message,
 )
+from causalplan.llm.backends.registry import BackendInfo, SpecForm, backends, register_backend
 from causalplan.llm.backends.scripted import ScriptedBackend
 from causalplan.llm.cache import CachedBackend, ResponseCache, cache_key, default_cache_path, open_cache
 from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
@@ -22,6 +23,7 @@ from causalplan.llm.wrappers import LoggingBackend, RetryingBackend
 __all__ = [
     "BACKEND_SPECS",
     "DEFAULT_SPEC",
+    "BackendInfo",
     "CachedBackend",
     "GenerationSettings",
     "HistoryEntry",
@@ -34,13 +36,16 @@ __all__ = [
     "ResponseCache",
     "RetryingBackend",
     "ScriptedBackend",
+    "SpecForm",
     "TransientBackendError",
     "answer_schema",
+    "backends",
     "build_messages",
     "cache_key",
     "default_cache_path",
     "open_cache",
     "parse_answer",
+    "register_backend",
     "render",
     "resolve_backend",
     "wrap_backend",

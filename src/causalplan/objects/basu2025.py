@@ -28,6 +28,7 @@ from pathlib import Path
 
 from causalplan._yaml import read_text_file
 from causalplan.errors import ConfigError, ObjectFileError, check_choice
+from causalplan.limits import short_list
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import ObjectModel
@@ -68,7 +69,7 @@ def parse_line(line: str, obj: ObjectModel, task: Task, where: str) -> frozenset
             if part is None:
                 raise ObjectFileError(
                     f"{where}: edge {k + 1} {edge!r}: {n!r} is not a part of {obj.name} "
-                    f"({', '.join(obj.parts)})"
+                    f"({short_list(obj.parts)})"
                 )
             parts.append(part)
         attr = obj.attribute(*parts)

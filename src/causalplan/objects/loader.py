@@ -82,7 +82,7 @@ def load_object(name_or_path: str | Path) -> ObjectModel:
     path = _catalogue_file(key) if key in CATALOGUE else Path(key)
     if key in CATALOGUE or path.suffix.lower() in {".yaml", ".yml"} or path.exists():
         if not path.is_file():
-            raise UnknownObjectError(f"{_loc_part(key)}: no such object file")
+            raise UnknownObjectError(f"{repr(key) if has_control_chars(key) else key}: no such object file")
         return _load_cached(str(path.resolve()), path.stat().st_mtime_ns)
     raise UnknownObjectError(
         f"unknown object {key[:MAX_NAME_CHARS]!r}; choose one of {short_list(CATALOGUE)} or give the path of an object file"

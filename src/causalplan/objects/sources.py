@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from causalplan.errors import ConfigError
+from causalplan.limits import short_list
 from causalplan.objects.attribute import Task
 from causalplan.objects.basu2025 import (
     DEFAULT_ON_BAD_MODEL,
@@ -198,7 +199,7 @@ def resolve_causal_models(
         raise ConfigError(f"causal model {spec!r}: no such file (a file path, or FILE:LINE with LINE ≥ 1)")
     raise ConfigError(
         f"{obj.name}: no {task} causal model named {spec!r}; use one of {', '.join(CAUSAL_MODEL_SPECS)}"
-        f" (attached to {obj.name}: {', '.join(attached) or 'none'})"
+        f" (attached to {obj.name}: {short_list(attached) or 'none'})"
     )
 
 

@@ -88,7 +88,7 @@ def _check_entry(value: Any) -> str | list[str]:
     for n in names:
         if len(n) > MAX_NAME_CHARS:
             raise ValueError(f"a name is at most {MAX_NAME_CHARS} characters, this one has {len(n):,}")
-    return value  # type: ignore[no-any-return]
+    return value
 
 
 def _check_pair(value: Any) -> list[str]:

@@ -6,7 +6,7 @@ from causalplan.planners.greedy import GreedyPlanner
 from causalplan.planners.oracle import OraclePlanner
 from causalplan.planners.random_planner import RandomPlanner
 from causalplan.planners.record import EpisodeRecord, Step
-from causalplan.planners.registry import make_planner, planner_names, register_planner
+from causalplan.planners.registry import PlannerInfo, make_planner, planner_info, planner_names, register_planner
 from causalplan.planners.run import run_episode
 
 __all__ = [
@@ -16,12 +16,14 @@ __all__ = [
     "GreedyPlanner",
     "OraclePlanner",
     "Planner",
+    "PlannerInfo",
     "Policy",
     "RandomPlanner",
     "Step",
     "expected_reward",
     "expected_task_reward",
     "make_planner",
+    "planner_info",
     "planner_names",
     "register_planner",
     "run_episode",

@@ -20,9 +20,10 @@ from typing import Any, Literal
 from pydantic import ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from causalplan.errors import ConfigError
-from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS
+from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_MAX_TOKENS
 from causalplan.llm.backends.registry import DEFAULT_SPEC, backend_options, match_spec, spec_forms
 from causalplan.llm.parsing import REASONING_MAX_CHARS
+from causalplan.llm.wrappers import DEFAULT_STEP_TIMEOUT_S
 from causalplan.options import ALLOWED, Options
 from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS, TIE_BREAKERS
 
@@ -98,8 +99,12 @@ class POMCPOptions(AlphaOption):
     mode: Literal["faithful", "corrected"] = Field(
         "faithful", description="faithful: the authors' C++; corrected: observes presence, checks every observation."
     )
-    observation: Literal["auto", "present", "terminal"] = Field("auto", description="The search's observation (auto: the mode's).")
-    check: Literal["auto", "successes", "all"] = Field("auto", description="Observations a transform must agree with (auto: the mode's).")
+    observation: Literal["auto", "present", "terminal"] = Field(
+        "auto", description="The search's observation (auto: the mode's)."
+    )
+    check: Literal["auto", "successes", "all"] = Field(
+        "auto", description="Observations a transform must agree with (auto: the mode's)."
+    )
 
 
 class LLMSpecOption(Options):
@@ -136,9 +141,14 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
         None, description="JSON-schema-constrained answers (none: the backend's default, on for the embedded model)."
     )
     max_tokens: int | None = Field(
-        None, ge=1, description=f"Answer token limit (none: the backend's default, {DEFAULT_MAX_TOKENS})."
+        None,
+        ge=1,
+        description=f"Answer token limit (none: the backend's default, {DEFAULT_MAX_TOKENS:,}; "
+        f"{DEFAULT_REASONING_MAX_TOKENS:,} for reasoning models).",
     )
-    step_timeout_s: float = Field(300.0, gt=0.0, description="Seconds one step may spend on the LLM, across retries.")
+    step_timeout_s: float = Field(
+        DEFAULT_STEP_TIMEOUT_S, gt=0.0, description="Seconds one step may spend on the LLM, across retries."
+    )
     retries: int = Field(5, ge=1, description="Attempts on rate limits, server errors and timeouts.")
     cache: bool | None = Field(None, description="SQLite response cache (none: on, except for scripted backends).")
     cache_path: str | None = Field(None, description="The cache file (none: $CAUSALPLAN_CACHE_DIR/llm_cache.sqlite).")
@@ -162,7 +172,8 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
         extra = dict(self.model_extra or {})
         if not isinstance(self.llm, str):
             if extra:
-                raise ConfigError(f"{owner}: options {', '.join(extra)} are neither planner options nor usable with a backend object")
+                names = ", ".join(extra)
+                raise ConfigError(f"{owner}: options {names} are neither planner options nor usable with a backend object")
             return {}
         backend_options(self.llm, extra, owner)
         return extra

@@ -204,6 +204,7 @@ class EpisodeRecord(_Model):
     planner: str
     planner_settings: dict[str, Any] = Field(default_factory=dict)
     seed: int | None = None
+    kind: Literal["simulated", "assist"] = "simulated"  # assist: played with a person (causalplan assist / serve)
     # what happened
     steps: list[Step] = Field(default_factory=list)
     initial_belief: dict[str, float] | None = None  # B_0 of a factored-belief planner, else None

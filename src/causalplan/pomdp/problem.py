@@ -129,20 +129,22 @@ class Environment:
     def done(self) -> bool:
         return self.terminal or self.steps >= self.problem.step_limit
 
+    def kind_of(self, action: AnyAction) -> StepKind:
+        """NEW, REPEAT (acted on before) or INVALID (not an action of this object and task)."""
+        p = self.problem
+        if isinstance(action, InvalidAction) or action.attribute not in p.attribute_index:
+            return StepKind.INVALID
+        if action.verb != p.action_for(action.attribute).verb:
+            return StepKind.INVALID
+        return StepKind.REPEAT if action.attribute in self.tried else StepKind.NEW
+
     def step(self, action: AnyAction) -> StepOutcome:
         """Apply one action. Invalid or repeated actions are wasted steps (observation failure)."""
         if self.done:
             raise RuntimeError("the episode is over; start a new Environment")
         p = self.problem
         self.steps += 1
-        if isinstance(action, InvalidAction) or action.attribute not in p.attribute_index:
-            kind = StepKind.INVALID
-        elif action.verb != p.action_for(action.attribute).verb:
-            kind = StepKind.INVALID
-        elif action.attribute in self.tried:
-            kind = StepKind.REPEAT
-        else:
-            kind = StepKind.NEW
+        kind = self.kind_of(action)
         observation = False
         if kind == StepKind.NEW:
             attr = action.attribute

@@ -22,6 +22,7 @@ class StepKind(StrEnum):
     NEW = "new"  # an action of this task on an attribute not acted on before
     REPEAT = "repeat"  # an attribute acted on before: a wasted step
     INVALID = "invalid"  # not an action of this object and task: a wasted step
+    SKIP = "skip"  # causalplan assist: the person cannot do it (no reward; the attribute leaves the belief)
 
 
 def paper_step_reward(terminal: bool, bonus: int) -> int:

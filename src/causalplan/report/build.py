@@ -10,7 +10,9 @@ Writes into the output folder:
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -64,6 +66,18 @@ def _log_row(row: dict[str, Any]) -> dict[str, Any]:
     return {**row, "trajectory": json.loads(json.dumps(steps, sort_keys=True))}  # keys in the stored (sorted) order
 
 
+#: The pseudo-experiment under which the report shows the assistant's sessions (episodes of kind ``assist``).
+ASSIST_EXPERIMENT = "assist"
+
+
+def _assist_rows(st: Store) -> list[dict[str, Any]]:
+    """The assistant's sessions as episode rows (finished and ongoing), from the store's assist tables."""
+    from causalplan.assist.session import session_rows
+    from causalplan.assist.store import AssistStore
+
+    return session_rows(AssistStore(st))
+
+
 def _pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
     stored = st.experiments()
     if not stored:
@@ -79,6 +93,20 @@ def _pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
     raise ConfigError(f"the store {st.url} has no experiment {experiment!r} ({', '.join(e.id for e in stored)})")
 
 
+def _check_sqlite_store(path: Path) -> None:
+    """Refuse a file that is not a results store, reading it only (opening it as a store could change it)."""
+    with path.open("rb") as f:
+        if f.read(16) != b"SQLite format 3\x00":
+            raise ConfigError(f"{path}: not a causalplan results store (not an SQLite database file)")
+    try:
+        with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)) as conn:
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.Error as exc:
+        raise ConfigError(f"{path}: not a readable causalplan results store ({one_line(exc)})") from None
+    if not {"experiments", "episodes"} <= tables:
+        raise ConfigError(f"{path}: not a causalplan results store (it has no experiments table)")
+
+
 def build_report(
     store: Store | str | Path,
     out: str | Path,
@@ -90,23 +118,32 @@ def build_report(
     if not isinstance(store, Store) and "://" not in str(store) and not Path(store).is_file():
         raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
     if not isinstance(store, Store) and "://" not in str(store):
-        with Path(store).open("rb") as f:  # check before SQLite opens it (and could write to it)
-            if f.read(16) != b"SQLite format 3\x00":
-                raise ConfigError(f"{store}: not a causalplan results store (not an SQLite database file)")
+        _check_sqlite_store(Path(store))
     st = store if isinstance(store, Store) else Store(store, migrate=False)
     try:
         if "experiments" not in sa.inspect(st.engine).get_table_names():
             raise ConfigError(f"{store}: not a causalplan results store (it has no experiments table)")
         st.migrate()  # a store written by an earlier version is brought up to date (m003_typed_records, ...)
-        exp = _pick_experiment(st, experiment)
-        episodes = st.episodes(exp["id"], with_trajectory=False)
+        # the assistant's sessions (causalplan assist / serve) are the pseudo-experiment "assist": the
+        # default when the store holds no experiment, else chosen with --experiment assist
+        sessions = _assist_rows(st) if experiment in (None, ASSIST_EXPERIMENT) else []
+        if sessions and (experiment == ASSIST_EXPERIMENT or not st.experiments()):
+            exp, episodes = {"id": ASSIST_EXPERIMENT, "config_hash": "-", "planners": []}, sessions
+        else:
+            exp = _pick_experiment(st, experiment)
+            episodes = st.episodes(exp["id"], with_trajectory=False)
     except (SQLAlchemyError, ValueError) as exc:  # not SQLite, or a damaged / foreign database
         reason = getattr(exc, "orig", None) or exc
         raise ConfigError(f"{store}: not a readable causalplan results store ({one_line(reason)[:200]})") from None
     if not episodes:
         raise ConfigError(f"experiment {exp['id']!r} in {st.url} has no stored episodes yet")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".causalplan-write-check").touch()
+        (out / ".causalplan-write-check").unlink()
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write the report there ({exc.strerror or exc})") from None
     stored_planners = [p["label"] for p in exp.get("planners", [])]
     planners = stored_planners + sorted({e["planner_label"] for e in episodes} - set(stored_planners))
     tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in episodes)]
@@ -157,7 +194,8 @@ def build_report(
         note = (f"{len(keys)} of {len(episodes)} episodes (run 0 of each cell"
                 + (", cut at --max-log-episodes" if len(first_runs) > max_log_episodes else "")
                 + "); every episode's log is in the store.")
-    logged = [_log_row(row) for row in st.episodes(exp["id"], keys=keys)] if keys else []
+    rows = [e for e in episodes if e["episode_key"] in set(keys)] if episodes is sessions else st.episodes(exp["id"], keys=keys)
+    logged = [_log_row(row) for row in rows] if keys else []
     order = {p: i for i, p in enumerate(planners)}
     logged.sort(key=lambda e: (e["object"], e["task"], e["fault"] or "", e["run_index"], order.get(e["planner_label"], 99)))
     provenance = dict(episodes[0]["provenance"])

@@ -121,7 +121,7 @@ def _numbers(v: dict[str, Any], before: dict[str, Any] | None = None) -> str:
     chips = []
     for k, x in v.items():
         old = before.get(k) if before is not None else None
-        changed = _is_number(old) and _is_number(x) and abs(float(old) - float(x)) > 1e-12
+        changed = _is_number(old) and _is_number(x) and abs(float(old) - float(x)) > 1e-12  # type: ignore[arg-type]
         val = f"{num(old, '.3g')} → {num(x, '.3g')}" if changed else num(x, ".3g")
         chips.append(f'<span class="chip{" changed" if changed else ""}">{esc(k)} <b>{val}</b></span>')
     return f'<div class="chips">{"".join(chips)}</div>'
@@ -156,7 +156,8 @@ def _render_value(v: Any, depth: int = 0) -> str:
 
 
 def _episode(e: dict[str, Any]) -> str:
-    status = '<span class="ok">solved</span>' if e["terminal"] is True or e["terminal"] == 1 else '<span class="bad">not solved</span>'
+    solved = e["terminal"] is True or e["terminal"] == 1
+    status = '<span class="ok">solved</span>' if solved else '<span class="bad">not solved</span>'
     fault = f" fault {e['fault']}" if e["fault"] else ""
     counts = (e.get("prompt_tokens"), e.get("completion_tokens"))
     tokens = sum(counts) if all(_is_number(t) for t in counts) else " + ".join(map(str, counts))  # type: ignore[arg-type]

@@ -182,7 +182,7 @@ class BatchEngine:
         self._queue: deque[tuple[Job, Future[Completion], float]] = deque()
         self._cv = threading.Condition()
         self._closed = False
-        self._grammar_templates: dict[int, Any] = {}
+        self._grammar_templates: dict[tuple[str, str], Any] = {}
         self._one = llama_cpp.llama_token_data()
         self._one_arr = llama_cpp.llama_token_data_array(
             data=ctypes.pointer(self._one), size=1, selected=-1, sorted=False
@@ -309,9 +309,6 @@ class BatchEngine:
         target.started = t0
         target.last_used = time.perf_counter()
         self._make_samplers(target, job)
-        if reused < MIN_PIN_TOKENS or source is None:
-            # no other sequence shares much of this prompt yet; pin what it shares with a pin?
-            pass
 
     def _pin(self, source: _Slot, n: int) -> None:
         """Keep ``source.tokens[:n]`` in a pinned sequence (reuse a pin it extends, else the LRU one)."""
@@ -330,7 +327,7 @@ class BatchEngine:
 
     # ----- samplers ----------------------------------------------------------------------------
     def _grammar_template(self, grammar: Any) -> Any:
-        key = id(grammar)
+        key = (grammar._grammar, grammar._root)
         if key not in self._grammar_templates:
             g = self._lib.llama_sampler_init_grammar(self.vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
             if not g:

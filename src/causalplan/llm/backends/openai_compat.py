@@ -316,8 +316,8 @@ def _response(
                 "on hidden reasoning); raise max_tokens"
             )
         raise _malformed(where, f"{what} message content (finish_reason {finish})")
-    usage = body.get("usage") if isinstance(body.get("usage"), dict) else {}
-    details = usage.get("prompt_tokens_details") if isinstance(usage.get("prompt_tokens_details"), dict) else {}
+    usage: dict[str, Any] = body["usage"] if isinstance(body.get("usage"), dict) else {}
+    details: dict[str, Any] = usage["prompt_tokens_details"] if isinstance(usage.get("prompt_tokens_details"), dict) else {}
     cached = details.get("cached_tokens")
     logprobs = None
     if want_logprobs:

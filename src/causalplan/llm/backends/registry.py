@@ -300,6 +300,6 @@ def markdown_table() -> str:
     lines = ["| spec | backend | options (default) |", "|---|---|---|"]
     for info in backends().values():
         forms = ", ".join(f"`{f.form}`" for f in info.forms)
-        opts = "; ".join(f"`{n}` ({d}): {desc}" for n, _, d, desc in describe_options(info.options))
+        opts = "; ".join(f"`{n}` ({d}): {desc.rstrip('.')}" for n, _, d, desc in describe_options(info.options))
         lines.append(f"| {forms} | **{info.name}**: {info.description} | {opts} |")
     return "\n".join(lines) + "\n"

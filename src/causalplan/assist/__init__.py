@@ -1,0 +1,30 @@
+"""The assistant: a planner helping a person troubleshoot or assemble a real object, step by step
+(``causalplan assist`` in the terminal, ``causalplan serve`` in the browser; issue 12).
+
+Sessions live in a results store (:mod:`causalplan.assist.store`); the rules of a session — what the
+answers mean, the rewards, undo and skip — are in :mod:`causalplan.assist.session`.
+"""
+
+from causalplan.assist.session import (
+    AssistSession,
+    assist_problem,
+    create_session,
+    parse_key,
+    plain_action,
+    session_record,
+    session_rows,
+)
+from causalplan.assist.store import AssistError, AssistStore, SessionChanged
+
+__all__ = [
+    "AssistError",
+    "AssistSession",
+    "AssistStore",
+    "SessionChanged",
+    "assist_problem",
+    "create_session",
+    "parse_key",
+    "plain_action",
+    "session_record",
+    "session_rows",
+]

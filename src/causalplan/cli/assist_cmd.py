@@ -1,0 +1,214 @@
+"""`causalplan assist` (a planner helping a person, in the terminal) and `causalplan serve` (the same in a browser).
+
+    causalplan assist --object wall_lamp --task troubleshooting --planner greedy
+    causalplan assist --object my_lamp.yaml --task troubleshooting --llm openai:gpt-4o
+    causalplan assist --list
+    causalplan assist --resume 3 --answers n,y
+    causalplan serve --port 8000
+
+The rules of a session (answers, rewards, skip, undo) are in :mod:`causalplan.assist.session`.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import typer
+
+from causalplan.cli.app import app
+from causalplan.errors import ConfigError
+from causalplan.objects import EXPERT, Task
+
+if TYPE_CHECKING:
+    from causalplan.assist.session import AssistSession
+    from causalplan.assist.store import AssistStore
+
+DEFAULT_PLANNER = "llm+hcm"
+
+
+def _store(path: str | None) -> AssistStore:
+    from causalplan.assist.store import AssistStore, default_store_path
+
+    target = path or str(default_store_path())
+    try:
+        return AssistStore(target)
+    except OSError as exc:
+        raise ConfigError(f"--store {target}: cannot create the results store there ({exc.strerror or exc})") from None
+
+
+class Answers:
+    """Where the person's answers come from: ``--answers`` (echoed), else stdin (a terminal or lines)."""
+
+    def __init__(self, scripted: str | None, read: Callable[[str], str] = input):
+        self.scripted = [a.strip() for a in scripted.split(",")] if scripted is not None else None
+        self._read = read
+
+    def ask(self, prompt: str) -> str | None:
+        """One line, or None at the end of the answers (EOF, Ctrl-D)."""
+        if self.scripted is not None:
+            if not self.scripted:
+                typer.echo(prompt)
+                return None
+            answer = self.scripted.pop(0)
+            typer.echo(f"{prompt}{answer}")
+            return answer
+        try:
+            line = self._read(prompt)
+        except EOFError:
+            typer.echo("")
+            return None
+        if not sys.stdin.isatty():
+            typer.echo(line)  # the transcript shows what was read
+        return line
+
+
+def _describe(session: AssistSession) -> str:
+    obj, row = session.obj, session.row
+    problem = f" — {obj.problem}" if session.task is Task.TROUBLESHOOTING else ""
+    return (f"session {row.id} · {obj.display_name} · {row.task}{problem} · planner {row.planner} · "
+            f"causal model {session.hcm.name} · seed {row.seed}")
+
+
+def _history(session: AssistSession) -> list[str]:
+    lines = [f"  {n:>2}. {action:<60} {answer:<6} reward {reward:+d}" for n, action, answer, reward in session.history()]
+    return lines or ["  (no steps yet)"]
+
+
+def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
+    """The terminal loop: suggest, ask, store; returns the exit status (0, or 130 after Ctrl-C)."""
+    from causalplan.assist.session import parse_key, plain_action, question
+    from causalplan.assist.store import AssistError
+
+    resume = f"causalplan assist --resume {session.id}{store_hint}"
+    typer.echo(_describe(session))
+    if session.steps:
+        typer.echo("history:\n" + "\n".join(_history(session)))
+    try:
+        while True:
+            decision = session.suggest()
+            if decision is None:
+                typer.echo(session.summary())
+                prompt = "the session is over: [u]ndo the last answer / [w]hy / [q]uit > "
+            else:
+                typer.echo(f"\nStep {session.n_answered + 1}. {plain_action(decision.action)}")
+                for why in session.reason():
+                    typer.echo(f"   {why}")
+                prompt = f"{question(session.task)} > "
+            while True:
+                line = answers.ask(prompt)
+                if line is None:
+                    typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                    return 0
+                key = parse_key(line)
+                allowed = ("u", "w", "q") if decision is None else ("y", "n", "s", "u", "w", "q") + (
+                    ("d",) if session.task is Task.ASSEMBLY else ())
+                if key not in allowed:
+                    shown = line.strip()[:40] or "an empty line"
+                    typer.echo(f"   {shown!r} is not an answer here; type one of {', '.join(allowed)}"
+                               if line.strip() else f"   (an empty line) type one of {', '.join(allowed)}")
+                    continue
+                if key == "q":
+                    typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                    return 0
+                if key == "w":
+                    lines = session.explain() if decision is not None else ["history:", *_history(session)]
+                    typer.echo("\n".join(f"   {x}" for x in lines))
+                    continue
+                try:
+                    session.answer(key)
+                except AssistError as exc:
+                    typer.echo(f"   {exc}")
+                if key == "u":
+                    typer.echo("   undone: the last answer was taken back")
+                break
+    except KeyboardInterrupt:
+        typer.echo(f"\ninterrupted: session {session.id} is stored ({session.status}); continue with: {resume}")
+        return 130
+
+
+@app.command("assist")
+def assist_command(
+    obj_name: str | None = typer.Option(None, "--object", help="Catalogue name or object file (your own object, in YAML)."),
+    task: Task | None = typer.Option(None, "--task", help="assembly or troubleshooting."),
+    planner_name: str | None = typer.Option(
+        None, "--planner", help=f"Any planner that needs no ground truth (default {DEFAULT_PLANNER}; not oracle)."
+    ),
+    llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
+    causal_model: str = typer.Option(EXPERT, "--causal-model", help="expert, none, crowd#K, aggregate, FILE:LINE…"),
+    seed: int | None = typer.Option(None, "--seed", min=0, help="The session's seed (default: a random one, stored)."),
+    option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
+    store: str | None = typer.Option(None, "--store", help="Results store (default $XDG_DATA_HOME/causalplan/assist.sqlite)."),
+    resume: int | None = typer.Option(None, "--resume", metavar="ID", help="Continue stored session ID."),
+    list_sessions: bool = typer.Option(False, "--list", help="List the stored sessions."),
+    answers: str | None = typer.Option(None, "--answers", help="Answers for scripts, e.g. y,n,s,u (else stdin)."),
+) -> None:
+    """Help a person troubleshoot or assemble a real object: suggest a step, ask whether it worked, store it."""
+    from causalplan.assist.session import AssistSession, create_session, refuse_oracle
+    from causalplan.cli.run_cmd import parse_options
+
+    if list_sessions and (resume is not None or obj_name or task):
+        raise ConfigError("--list lists the stored sessions: give it alone (with --store)")
+    new = obj_name is not None or task is not None or planner_name is not None
+    if resume is not None and new:
+        raise ConfigError("--resume continues a stored session as it was started: give it without --object/--task/--planner")
+    st = _store(store)
+    hint = f" --store {store}" if store else ""
+    if list_sessions:
+        _print_list(st)
+        return
+    if resume is not None:
+        session = AssistSession(st, resume)
+    else:
+        if obj_name is None or task is None:
+            raise ConfigError("give --object and --task to start a session, --resume ID to continue one, or --list")
+        planner = planner_name or DEFAULT_PLANNER
+        refuse_oracle(planner)
+        options = parse_options(option)
+        if llm is not None:
+            options["llm"] = llm
+        session = create_session(st, obj_name, task, planner, options, causal_model, seed)
+        typer.echo(f"new session {session.id} in {st.url.removeprefix('sqlite:///')}")
+    status = play(session, Answers(answers), hint)
+    if status:
+        raise typer.Exit(status)
+
+
+def _print_list(st: AssistStore) -> None:
+    rows = st.sessions()
+    if not rows:
+        typer.echo(f"no sessions in {st.url}")
+        return
+    typer.echo(f"{'id':>4}  {'status':<9} {'object':<16} {'task':<16} {'planner':<10} {'steps':>5} {'reward':>6}  updated")
+    for r in rows:
+        typer.echo(f"{r.id:>4}  {r.status:<9} {r.object[:16]:<16} {r.task:<16} {r.planner[:10]:<10} {r.steps:>5} "
+                   f"{r.reward:>6}  {r.updated_at[:19].replace('T', ' ')}")
+
+
+@app.command("serve")
+def serve_command(
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (default: this machine only)."),
+    port: int = typer.Option(8000, "--port", min=0, max=65535, help="Port (0: any free port)."),
+    store: str | None = typer.Option(None, "--store", help="Results store (default $XDG_DATA_HOME/causalplan/assist.sqlite)."),
+) -> None:
+    """A local web app for the assistant's sessions (the same store as `causalplan assist`)."""
+    try:
+        import uvicorn
+
+        from causalplan.assist.web import create_app
+    except ImportError as exc:
+        raise ConfigError(f"causalplan serve needs the 'serve' extra: pip install 'causalplan[serve]' ({exc})") from None
+    st = _store(store)
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
+    print(f"causalplan serve: sessions in {st.url}; open http://{host}:{port}/", file=sys.stderr)
+    uvicorn.run(create_app(st), host=host, port=port, log_level="warning")
+
+
+__all__ = ["Answers", "assist_command", "play", "serve_command"]

@@ -1,0 +1,144 @@
+"""`causalplan assist` in the terminal: scripted answers, stdin, EOF, bad keys, resume, undo, skip, the report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from causalplan.assist import AssistSession, AssistStore
+from causalplan.assist.store import default_store_path
+from causalplan.cli import app
+from causalplan.cli.assist_cmd import Answers, play
+from causalplan.objects import load_object
+from causalplan.report import build_report
+
+WALL = load_object("wall_lamp")
+BONUS = WALL.n_pairs + WALL.n_parts
+runner = CliRunner()
+NEW = ["assist", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "greedy", "--seed", "1"]
+
+
+def _assist(store: Path, *args: str, input: str | None = None) -> tuple[int, str]:
+    result = runner.invoke(app, [*args, "--store", str(store)], input=input)
+    assert "Traceback" not in result.output
+    return result.exit_code, result.output
+
+
+def test_scripted_answers_solve_a_session(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    code, out = _assist(store, *NEW, "--answers", "n,n,y")
+    assert code == 0, out
+    assert "Step 1. Replace the Lightbulb." in out and "did it work? [y]es / [n]o / [s]kip (cannot do it)" in out
+    assert "It has the highest belief left (0.90)." in out and "Belief: " in out
+    assert f"Solved in 3 steps: the fault was Lightbulb-Cord. Reward {BONUS - 2} / {BONUS}" in out
+    row = AssistStore(store).sessions()[0]
+    assert (row.status, row.steps, row.reward) == ("solved", 3, BONUS - 2)
+
+
+def test_stdin_garbage_and_empty_lines_lose_nothing(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    code, out = _assist(store, *NEW, input="x\n\nmaybe\nn\n???\nq\n")
+    assert code == 0, out
+    assert "'x' is not an answer here; type one of y, n, s, u, w, q" in out
+    assert "(an empty line) type one of" in out and "'maybe' is not an answer" in out
+    assert "session 1 is stored (ongoing); continue with: causalplan assist --resume 1" in out
+    assert [s.answer for s in AssistStore(store).steps(1)] == ["n"]
+
+
+def test_eof_ends_the_session_cleanly_and_stored(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    code, out = _assist(store, *NEW, input="n\nn\n")  # then EOF (Ctrl-D)
+    assert code == 0 and "session 1 is stored (ongoing)" in out
+    row = AssistStore(store).session(1)
+    assert row.steps == 2 and row.pending is not None  # the third suggestion was shown, and kept
+
+
+def test_resume_after_quitting(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    _assist(store, *NEW, "--answers", "n,q")
+    code, out = _assist(store, "assist", "--resume", "1", "--answers", "n,y")
+    assert code == 0, out
+    assert "history:" in out and "Replace the Lightbulb." in out.split("history:")[1]
+    assert "Solved in 3 steps" in out
+    code, out = _assist(store, "assist", "--list")
+    assert code == 0 and "solved" in out and "wall_lamp" in out and "greedy" in out
+
+
+def test_undo_and_skip_from_the_terminal(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    code, out = _assist(store, *NEW, "--answers", "n,u,s,w,y")
+    assert code == 0, out
+    assert "undone: the last answer was taken back" in out
+    assert "Skipped (cannot be done): Lightbulb" in out  # w after the skip
+    steps = AssistStore(store).steps(1)
+    assert [s.answer for s in steps] == ["s", "y"]
+    assert [s.step.reward for s in steps] == [0, BONUS]  # a skip costs nothing; solved in one step
+    assert "Solved in 1 step: the fault was Cord." in out
+
+
+def test_ctrl_c_keeps_every_answer(tmp_path: Path) -> None:
+    st = AssistStore(tmp_path / "a.sqlite")
+    from causalplan.assist import create_session
+
+    session = create_session(st, "wall_lamp", "troubleshooting", "greedy", seed=1)
+    lines = iter(["n"])
+
+    def read(prompt: str) -> str:
+        try:
+            return next(lines)
+        except StopIteration:
+            raise KeyboardInterrupt from None
+
+    assert play(session, Answers(None, read=read), "") == 130
+    assert AssistSession(st, session.id).n_answered == 1
+
+
+def test_bad_invocations_are_one_line_errors(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    for args, message in [
+        (["assist", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "oracle"], "needs the hidden ground truth"),
+        (["assist", "--resume", "9"], "no session 9"),
+        (["assist"], "give --object and --task"),
+        (["assist", "--resume", "1", "--object", "wall_lamp"], "--resume continues a stored session"),
+        (["assist", "--object", "nope", "--task", "troubleshooting", "--planner", "greedy"], "unknown object 'nope'"),
+    ]:
+        code, out = _assist(store, *args)
+        assert code == 2, (args, out)
+        lines = [x for x in out.splitlines() if x.strip()]
+        assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], out
+
+
+def test_own_object_file(tmp_path: Path) -> None:
+    lamp = tmp_path / "my_lamp.yaml"
+    lamp.write_text(Path(__file__).with_name("my_lamp.yaml").read_text(encoding="utf-8"), encoding="utf-8")
+    store = tmp_path / "a.sqlite"
+    code, out = _assist(store, "assist", "--object", str(lamp), "--task", "troubleshooting", "--planner", "greedy",
+                        "--seed", "0", "--answers", "n,q")
+    assert code == 0, out
+    assert "my lamp · troubleshooting — The lamp does not light" in out
+    lamp.unlink()  # the session keeps the file's text: it resumes without it
+    code, out = _assist(store, "assist", "--resume", "1", "--answers", "y")
+    assert code == 0 and "Solved in 2 steps" in out
+
+
+def test_default_store_is_in_the_data_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
+    assert default_store_path() == tmp_path / "data" / "causalplan" / "assist.sqlite"
+    result = runner.invoke(app, [*NEW, "--answers", "y"])
+    assert result.exit_code == 0, result.output
+    assert AssistStore(default_store_path()).session(1).status == "solved"
+
+
+def test_the_report_shows_sessions_like_episodes(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    _assist(store, *NEW, "--answers", "n,n,y")
+    _assist(store, *NEW, "--answers", "n,s,q")
+    result = build_report(store, tmp_path / "report")
+    html = result.html.read_text(encoding="utf-8")
+    assert html.count('<details class="episode"') == 2
+    assert "session 1 (solved)" in html and "session 2 (ongoing)" in html
+    assert ">skip<" in html  # the skipped step's kind
+    cells = (tmp_path / "report" / "cells.csv").read_text(encoding="utf-8")
+    assert "greedy" in cells and "wall_lamp" in cells

@@ -1,0 +1,111 @@
+"""`causalplan serve` in a real headless Chromium (Selenium with Debian's chromium-driver): a wall-lamp
+session clicked through to success; the screenshot of a step is the README's docs/img/serve.png."""
+
+from __future__ import annotations
+
+import shutil
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("starlette")
+uvicorn = pytest.importorskip("uvicorn")
+webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install selenium)")
+from selenium.webdriver.chrome.options import Options  # noqa: E402
+from selenium.webdriver.chrome.service import Service  # noqa: E402
+from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.support import expected_conditions as ec  # noqa: E402
+from selenium.webdriver.support.select import Select  # noqa: E402
+from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+
+from causalplan.assist import AssistStore  # noqa: E402
+from causalplan.assist.web import create_app  # noqa: E402
+
+SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "serve.png"
+
+
+def _which(*names: str) -> str | None:
+    for name in names:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+    """The app on 127.0.0.1, on a free port, in a thread."""
+    store = tmp_path / "assist.sqlite"
+    config = uvicorn.Config(create_app(str(store)), host="127.0.0.1", port=0, log_level="warning", lifespan="off")
+    srv = uvicorn.Server(config)
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not srv.started:
+        assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
+        time.sleep(0.05)
+    port = srv.servers[0].sockets[0].getsockname()[1]
+    yield f"http://127.0.0.1:{port}", store
+    srv.should_exit = True
+    thread.join(10)
+
+
+@pytest.fixture
+def browser(tmp_path: Path) -> Iterator[Any]:
+    chromium = _which("chromium", "chromium-browser", "/usr/bin/chromium")
+    driver_path = _which("chromedriver", "/usr/bin/chromedriver")
+    if chromium is None or driver_path is None:
+        pytest.skip("chromium and chromium-driver are not installed (apt-get install chromium chromium-driver)")
+    options = Options()
+    options.binary_location = chromium
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
+                "--window-size=880,1040", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"):
+        options.add_argument(arg)
+    driver = webdriver.Chrome(service=Service(driver_path), options=options)
+    driver.set_page_load_timeout(60)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any) -> None:
+    url, store = server
+    d = browser
+    wait = WebDriverWait(d, 30)
+    d.get(url + "/")
+    Select(d.find_element(By.ID, "object")).select_by_value("wall_lamp")
+    Select(d.find_element(By.ID, "task")).select_by_value("troubleshooting")
+    Select(d.find_element(By.ID, "planner")).select_by_value("greedy")
+    seed = d.find_element(By.ID, "seed")
+    seed.clear()
+    seed.send_keys("1")
+    d.find_element(By.ID, "start").click()
+
+    def click(key: str) -> None:
+        button = wait.until(ec.element_to_be_clickable((By.ID, f"answer-{key}")))
+        button.click()
+        wait.until(ec.staleness_of(button))
+
+    suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
+    assert suggestion.text == "Replace the Lightbulb."
+    click("n")
+    click("n")
+    suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
+    assert suggestion.text.startswith("Inspect the Lightbulb and the Cord")
+    fills = d.find_elements(By.CSS_SELECTOR, "#belief .fill")
+    widths = [f.size["width"] for f in fills]
+    assert len(widths) == 8 and widths[0] > 5 * widths[-1] > 0  # 0.9 against 0.1: the bars are drawn
+    assert len(d.find_elements(By.CSS_SELECTOR, "#history tbody tr")) == 2
+    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
+    assert d.save_screenshot(str(SCREENSHOT))
+    click("y")
+    result = wait.until(ec.visibility_of_element_located((By.ID, "result")))
+    assert result.text.startswith("Solved in 3 steps: the fault was Lightbulb-Cord.")
+    assert d.find_element(By.ID, "state").get_attribute("data-status") == "solved"
+    assert AssistStore(store).session(1).status == "solved"
+    assert SCREENSHOT.stat().st_size < 200_000
