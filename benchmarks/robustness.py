@@ -11,7 +11,9 @@
    against each: an answer is a record; a fault is exit 2 with a final ``error:`` line, no record,
    no traceback, and the API key never printed;
 6. two concurrent ``causalplan experiment run`` on one store: the grid is finished once, with no
-   episode played twice.
+   episode played twice;
+7. ``kill -9`` of a run (twice), then a resume: every episode stored once, the workers gone, the
+   SQLite file intact.
 
     .venv/bin/python benchmarks/robustness.py [--skip-server] [--skip-concurrent]
 
@@ -232,10 +234,70 @@ def concurrent_runs(tmp: Path) -> bool:
     return _report("two concurrent runs", 1, ["; ".join(failures)] if failures else [], "finished the grid once")
 
 
+def _children(pid: int) -> list[int]:
+    """Pids whose parent is ``pid`` (Linux /proc; empty elsewhere)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def kill_resume(tmp: Path) -> bool:
+    config = tmp / "killed.yaml"
+    config.write_text(yaml.safe_dump({
+        "name": "killed", "objects": ["wall_lamp", "flashlight", "desk_lamp", "kerosene_lamp"],
+        "tasks": ["assembly", "troubleshooting"], "planners": [{"name": "greedy"}, {"name": "random"}],
+        "runs": 30, "seed": 9,
+    }), encoding="utf-8")
+    store = tmp / "killed.sqlite"
+    cmd = [sys.executable, "-m", "causalplan", "experiment", "run", str(config), "--store", str(store),
+           "--workers", "2", "--no-progress"]
+    failures = []
+    kills = 0
+    for delay in (4.0, 6.0):
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp)
+        time.sleep(delay)
+        workers = _children(proc.pid)
+        if proc.poll() is None:
+            proc.kill()
+            kills += 1
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        if left := [w for w in workers if _alive(w)]:
+            failures.append(f"{len(left)} worker(s) outlived the killed run")
+    resumed = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp, timeout=900)
+    if resumed.returncode != 0 or "Traceback" in resumed.stderr:
+        failures.append(f"resume: exit {resumed.returncode}")
+    with sqlite3.connect(store) as conn:
+        stored, distinct = conn.execute(
+            "SELECT count(*), count(DISTINCT episode_key) FROM episodes WHERE experiment_id = 'killed'").fetchone()
+        integrity = conn.execute("PRAGMA integrity_check").fetchone()[0]
+    total = len(expand(load_config(config)))
+    print(f"  {kills} kill -9, then resume: stored {stored} ({distinct} distinct) of {total}; integrity {integrity}")
+    if not stored == distinct == total or integrity != "ok":
+        failures.append(f"stored {stored} ({distinct} distinct) of {total}, integrity {integrity}")
+    return _report("kill -9 and resume", 1, ["; ".join(failures)] if failures else [], "complete, no duplicates, no orphans")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--skip-server", action="store_true", help="Skip the fake-server modes.")
-    parser.add_argument("--skip-concurrent", action="store_true", help="Skip the two concurrent runs.")
+    parser.add_argument("--skip-concurrent", action="store_true", help="Skip the concurrent runs and kill -9 / resume.")
     args = parser.parse_args()
     ok = True
     with tempfile.TemporaryDirectory(prefix="causalplan-robustness-") as folder:
@@ -245,7 +307,7 @@ def main() -> int:
         if not args.skip_server:
             probes.append(server_modes)
         if not args.skip_concurrent:
-            probes.append(concurrent_runs)
+            probes += [concurrent_runs, kill_resume]
         for probe in probes:
             sub = tmp / probe.__name__
             sub.mkdir()

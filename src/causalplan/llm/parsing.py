@@ -40,6 +40,12 @@ ARITY = {CONNECT: 2, INSPECT: 2, REPLACE: 1}
 
 REASONING_MAX_CHARS = 200
 
+#: How much reasoning an answer carries (planner option ``reasoning``): ``full`` (the paper's
+#: prompt), ``short`` (a few words, at most :data:`SHORT_REASONING_MAX_CHARS`) or ``none``
+#: (the action only: about 15 completion tokens under constrained decoding).
+REASONING_MODES = ("full", "short", "none")
+SHORT_REASONING_MAX_CHARS = 40
+
 
 @dataclass(frozen=True)
 class ParsedAnswer:
@@ -62,13 +68,19 @@ class ParsedAnswer:
 
 
 # ----- the schema for constrained decoding ---------------------------------------------
-def answer_schema(problem: Problem, reasoning_max_chars: int | None = REASONING_MAX_CHARS) -> dict[str, Any]:
+def answer_schema(
+    problem: Problem, reasoning_max_chars: int | None = REASONING_MAX_CHARS, reasoning_mode: str = "full"
+) -> dict[str, Any]:
     """JSON schema of an answer for ``problem``: the task's verbs, its part names as an enum,
     and the arity fixed per verb (``Replace`` one part; ``Connect``/``Inspect…`` two
     different parts, as one of the object's pairs in part order).
 
-    ``reasoning_max_chars`` bounds the reasoning string, which bounds the cost of a step.
+    ``reasoning_max_chars`` bounds the reasoning string, which bounds the cost of a step;
+    ``reasoning_mode`` ``short`` bounds it by :data:`SHORT_REASONING_MAX_CHARS` too, ``none``
+    leaves the field out (:data:`REASONING_MODES`).
     """
+    if reasoning_mode not in REASONING_MODES:
+        raise ValueError(f"reasoning must be one of {', '.join(REASONING_MODES)}, got {reasoning_mode!r}")
     obj = problem.object
     options = []
     for verb in problem.verbs:
@@ -88,10 +100,14 @@ def answer_schema(problem: Problem, reasoning_max_chars: int | None = REASONING_
                 "required": ["action", "parts"],
             }
         )
+    next_step = options[0] if len(options) == 1 else {"anyOf": options}
+    if reasoning_mode == "none":
+        return {"type": "object", "properties": {"next_step": next_step}, "required": ["next_step"]}
     reasoning: dict[str, Any] = {"type": "string"}
+    if reasoning_mode == "short":
+        reasoning_max_chars = min(SHORT_REASONING_MAX_CHARS, reasoning_max_chars or SHORT_REASONING_MAX_CHARS)
     if reasoning_max_chars is not None:
         reasoning["maxLength"] = reasoning_max_chars
-    next_step = options[0] if len(options) == 1 else {"anyOf": options}
     return {
         "type": "object",
         "properties": {"reasoning": reasoning, "next_step": next_step},

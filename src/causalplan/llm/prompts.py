@@ -36,6 +36,20 @@ class HistoryEntry:
 
 ANSWER_FORMAT = '{"reasoning": "<your reasoning>", "next_step": {"action": "<action name>", "parts": ["<part>", ...]}}'
 
+#: The answer format and the reasoning rule per reasoning mode (planner option ``reasoning``;
+#: ``full`` is the paper's prompt, unchanged).
+ANSWER_FORMATS = {
+    "full": ANSWER_FORMAT,
+    "short": '{"reasoning": "<a few words>", "next_step": {"action": "<action name>", "parts": ["<part>", ...]}}',
+    "none": '{"next_step": {"action": "<action name>", "parts": ["<part>", ...]}}',
+}
+_REASONING_RULES = {
+    "full": "2. Explain your reasoning.\n3. Provide an action based on your reasoning keeping in mind the action format.",
+    "short": "2. Explain your reasoning in a few words (at most 40 characters).\n"
+    "3. Provide an action based on your reasoning keeping in mind the action format.",
+    "none": "2. Do not explain your reasoning: give the action only.\n3. Provide an action keeping in mind the action format.",
+}
+
 _ASSEMBLY_TASK = """\
 [Task Description]: You are currently helping the user assemble a {obj}. The user will provide the list of parts \
 in the object, the functions of each part and the function of the object as a whole, the history of assembling the \
@@ -104,8 +118,7 @@ _OUTPUT_RULES = """
 
 1. Consider the [Task description] described above and [History] received from user and think step by step on \
 what is the next most likely step in {doing} the object.
-2. Explain your reasoning.
-3. Provide an action based on your reasoning keeping in mind the action format.
+{reasoning_rules}
 4. Only include parts provided by the user in the [Parts] list when suggesting actions.
 5. Answer with a single JSON object and nothing else, in this format:
 {answer}
@@ -117,8 +130,10 @@ STATUS = {
 }
 
 
-def system_prompt(obj: ObjectModel, task: Task | str) -> str:
-    """The static part of the prompt: task description, action options, output rules."""
+def system_prompt(obj: ObjectModel, task: Task | str, reasoning: str = "full") -> str:
+    """The static part of the prompt: task description, action options, output rules.
+
+    ``reasoning`` (``full``, the paper's; ``short``; ``none``) sets the answer format and rule 2."""
     task = Task(task)
     if task is Task.ASSEMBLY:
         head = _ASSEMBLY_TASK.format(obj=obj.display_name, connect=CONNECT)
@@ -126,7 +141,9 @@ def system_prompt(obj: ObjectModel, task: Task | str) -> str:
     else:
         head = _TROUBLESHOOTING_TASK.format(obj=obj.display_name, inspect=INSPECT, replace=REPLACE)
         doing, verbs = "troubleshooting", f'"{INSPECT}" or "{REPLACE}"'
-    return head + _OUTPUT_RULES.format(doing=doing, answer=ANSWER_FORMAT, verbs=verbs)
+    return head + _OUTPUT_RULES.format(
+        doing=doing, answer=ANSWER_FORMATS[reasoning], verbs=verbs, reasoning_rules=_REASONING_RULES[reasoning]
+    )
 
 
 def part_functions_json(obj: ObjectModel) -> str:
@@ -155,10 +172,12 @@ def user_prompt(obj: ObjectModel, task: Task | str, history: Sequence[HistoryEnt
     return "\n".join(lines) + "\n\nHistory:\n" + format_history(history)
 
 
-def build_messages(obj: ObjectModel, task: Task | str, history: Sequence[HistoryEntry]) -> tuple[Message, ...]:
+def build_messages(
+    obj: ObjectModel, task: Task | str, history: Sequence[HistoryEntry], reasoning: str = "full"
+) -> tuple[Message, ...]:
     """The chat messages of one planning step: static system text first, history last."""
     return (
-        Message(role="system", content=system_prompt(obj, task)),
+        Message(role="system", content=system_prompt(obj, task, reasoning)),
         Message(role="user", content=user_prompt(obj, task, history)),
     )
 

@@ -101,6 +101,7 @@ class LLMPlannerBase:
         self.max_tokens = o.max_tokens
         self.step_timeout_s = o.step_timeout_s
         self.reasoning_max_chars = o.reasoning_max_chars
+        self.reasoning: str = o.reasoning
         self.base_url: str | None = backend_opts.get("base_url")
         self.reasoning_effort: str | None = backend_opts.get("reasoning_effort")
         self.cache_path = o.cache_path
@@ -132,6 +133,7 @@ class LLMPlannerBase:
             "cache_path": self.cache_path,
             "max_tokens": self.answer_max_tokens,
             "reasoning_max_chars": self.reasoning_max_chars if self.constrained else None,
+            "reasoning": self.reasoning,
             "base_url": redact_url(self.base_url),
             "backend_identity": backend_identity(self.backend),
             "reasoning_effort": self.reasoning_effort,
@@ -150,7 +152,7 @@ class LLMPolicyBase:
         self.sample_index = int(rng.integers(2**31 - 1))
         self.history: list[HistoryEntry] = []
         self.tried: set[Attribute] = set()
-        self.schema = answer_schema(problem, planner.reasoning_max_chars) if planner.constrained else None
+        self.schema = answer_schema(problem, planner.reasoning_max_chars, planner.reasoning) if planner.constrained else None
         self._warned_beta = False
 
     def ask(self) -> LLMAnswer:
@@ -165,7 +167,7 @@ class LLMPolicyBase:
             seed=(self.sample_index + len(self.history)) % (2**31 - 1),
         )
         request = LLMRequest(
-            messages=build_messages(self.problem.object, self.problem.task, self.history),
+            messages=build_messages(self.problem.object, self.problem.task, self.history, p.reasoning),
             settings=settings,
             sample_index=self.sample_index,
             step=len(self.history),

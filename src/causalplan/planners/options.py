@@ -155,6 +155,10 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
     reasoning_max_chars: int | None = Field(
         REASONING_MAX_CHARS, ge=1, description="Bound on the reasoning string under constrained decoding."
     )
+    reasoning: Literal["full", "short", "none"] = Field(
+        "full",
+        description="The answer's reasoning: full (the paper's), short (a few words, ≤ 40 characters) or none (the action only).",
+    )
 
     @field_validator("cache_path", mode="before")
     @classmethod

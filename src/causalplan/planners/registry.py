@@ -70,7 +70,9 @@ class PlannerInfo:
         """Where the local executor runs it with these options."""
         if self.concurrency != "backend":
             return self.concurrency
-        return concurrency_of(getattr(self.validate(options), "llm", ""))
+        validated = self.validate(options)
+        backend = getattr(validated, "backend_options", None)
+        return concurrency_of(getattr(validated, "llm", ""), backend(self.owner) if callable(backend) else None)
 
     def missing(self, options: dict[str, Any]) -> str | None:
         """What is not installed for it to run (its module, numba, the backend's package), without importing it."""

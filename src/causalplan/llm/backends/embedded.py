@@ -21,6 +21,18 @@ by path.
   second instance is loaded that way only when a request asks for logprobs. llama.cpp
   reports the probabilities of the sampled tokens before the grammar masks the
   vocabulary, so with constrained decoding β from logprobs is the raw model's confidence.
+- ``batch=True``: requests from many threads (the episodes of a grid, which the local executor
+  then runs in threads of one process) are decoded together in one llama.cpp context by
+  :class:`~causalplan.llm.backends._batch.BatchEngine` — ``parallel`` sequences, a unified KV
+  cache where a shared prefix (system prompt, object description) is evaluated once, one
+  grammar sampler per sequence. ``batch=False`` is the sequential path above.
+
+Threads × parallel sequences (:func:`default_threads`, :func:`default_parallel`): the
+sequential path uses half the cores (llama.cpp threads spin on barriers, and the local
+executor runs one such process per core); the batched path is one process doing all the
+decoding, so it uses every core, and decodes ``4 × cores`` sequences at once (at most 16) —
+enough to amortise reading the weights, few enough that one forward pass stays short.
+``$CAUSALPLAN_LLM_THREADS`` and the backend options ``n_threads`` / ``parallel`` override them.
 """
 
 from __future__ import annotations
@@ -104,15 +116,22 @@ def _llama_module() -> Any:
     return llama_cpp
 
 
-def default_threads() -> int:
-    """Half the cores (1 on a 2-core machine), at most 8, or ``$CAUSALPLAN_LLM_THREADS``.
+def default_threads(batch: bool = False) -> int:
+    """llama.cpp threads: ``$CAUSALPLAN_LLM_THREADS``, else half the cores (1 on a 2-core machine)
+    for the sequential path, every core for the batched one; at most 8.
 
     llama.cpp threads spin on barriers; on a small shared machine fewer threads are faster.
     """
     env = os.environ.get("CAUSALPLAN_LLM_THREADS")
     if env and env.isdigit() and int(env) > 0:
         return int(env)
-    return max(1, min((os.cpu_count() or 2) // 2, 8))
+    cores = os.cpu_count() or 2
+    return max(1, min(cores if batch else cores // 2, 8))
+
+
+def default_parallel() -> int:
+    """Sequences the batched path decodes at once: 4 per core, between 4 and 16."""
+    return max(4, min(4 * (os.cpu_count() or 2), 16))
 
 
 def get_llama(path: Path, n_ctx: int, n_threads: int, logits_all: bool) -> Any:
@@ -143,6 +162,51 @@ def _grammar(schema: dict[str, Any]) -> Any:
         return _GRAMMARS[text]
 
 
+_ENGINES: dict[tuple[str, int, int, int, int | None], Any] = {}
+_FORMATTERS: dict[int, Any] = {}
+
+
+def get_engine(path: Path, n_ctx: int, n_threads: int, parallel: int, batch_ctx: int | None) -> Any:
+    """The process-wide :class:`~._batch.BatchEngine` for these options (made on first use)."""
+    key = (str(path), n_ctx, n_threads, parallel, batch_ctx)
+    with _LOCK:
+        if key not in _ENGINES:
+            from ._batch import BatchEngine
+
+            llama = get_llama(path, 256, n_threads, False)  # weights and vocabulary; the engine makes its own context
+            _ENGINES[key] = BatchEngine(llama, slots=parallel, n_threads=n_threads, n_ctx_seq=n_ctx, n_ctx_total=batch_ctx)
+        return _ENGINES[key]
+
+
+def _formatter(llama: Any) -> Any:
+    """The chat formatter ``create_chat_completion`` uses for this model (its GGUF chat template)."""
+    with _LOCK:
+        if id(llama) not in _FORMATTERS:
+            from llama_cpp import llama_chat_format
+
+            template = llama.metadata.get("tokenizer.chat_template")
+            if llama.chat_format != "chat_template.default" or not template:
+                raise BackendError(
+                    f"batch=true needs a GGUF with a chat template (this one uses {llama.chat_format!r}); use batch=false"
+                )
+            model = llama._model
+            _FORMATTERS[id(llama)] = llama_chat_format.Jinja2ChatFormatter(
+                template=template,
+                eos_token=model.token_get_text(llama.token_eos()),
+                bos_token=model.token_get_text(llama.token_bos()),
+                stop_token_ids=[llama.token_eos()],
+            )
+        return _FORMATTERS[id(llama)]
+
+
+def chat_tokens(llama: Any, messages: list[dict[str, str]]) -> tuple[list[int], tuple[bytes, ...]]:
+    """The prompt tokens and stop strings of a chat request, as ``create_chat_completion`` makes them."""
+    result = _formatter(llama)(messages=messages)
+    tokens = llama.tokenize(result.prompt.encode("utf-8"), add_bos=not result.added_special, special=True)
+    stop = result.stop if isinstance(result.stop, list) else [result.stop] if result.stop else []
+    return list(tokens), tuple(x.encode("utf-8") for x in stop)
+
+
 def _common_prefix(a: list[int], b: list[int]) -> int:
     n = 0
     for x, y in zip(a, b, strict=False):
@@ -170,6 +234,9 @@ class EmbeddedBackend:
         n_ctx: int = DEFAULT_N_CTX,
         n_threads: int | None = None,
         default_max_tokens: int = DEFAULT_MAX_TOKENS,
+        batch: bool = False,
+        parallel: int | None = None,
+        batch_ctx: int | None = None,
     ):
         _llama_module()  # fail early, with the extra to install, if llama-cpp-python is missing
         self.path = Path(model_path) if model_path is not None else default_model_path()
@@ -177,8 +244,11 @@ class EmbeddedBackend:
             raise BackendError(f"GGUF model file not found: {self.path}")
         self.model = self.path.name
         self.n_ctx = n_ctx
-        self.n_threads = n_threads or default_threads()
+        self.n_threads = n_threads or default_threads(batch)
         self.default_max_tokens = default_max_tokens
+        self.batch = bool(batch)
+        self.parallel = parallel or default_parallel()
+        self.batch_ctx = batch_ctx
 
     @property
     def model_digest(self) -> str:
@@ -194,7 +264,56 @@ class EmbeddedBackend:
     def llama(self, logits_all: bool = False) -> Any:
         return get_llama(self.path, self.n_ctx, self.n_threads, logits_all)
 
+    def engine(self) -> Any:
+        """The batched engine (``batch=True``)."""
+        return get_engine(self.path, self.n_ctx, self.n_threads, self.parallel, self.batch_ctx)
+
     def generate(self, request: LLMRequest) -> LLMResponse:
+        if self.batch:
+            return self.generate_many([request])[0]
+        return self._generate_sequential(request)
+
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """Answer several requests at once: decoded together when ``batch=True``, else in turn."""
+        if not self.batch:
+            return [self._generate_sequential(r) for r in requests]
+        from ._batch import Job
+
+        engine = self.engine()
+        jobs, formats = [], []
+        for request in requests:
+            s = request.settings
+            tokens, stop = chat_tokens(engine.llama, [m.model_dump() for m in request.messages])
+            max_tokens = s.max_tokens or self.default_max_tokens
+            jobs.append(
+                Job(
+                    prompt=tuple(tokens),
+                    max_tokens=max(1, min(max_tokens, self.n_ctx - len(tokens))),
+                    temperature=0.0 if s.temperature is None else float(s.temperature),
+                    seed=s.seed if s.seed is not None else request.sample_index,
+                    grammar=_grammar(s.response_schema) if s.response_schema is not None else None,
+                    logprobs=s.logprobs,
+                    stop=stop,
+                )
+            )
+            formats.append("json_schema" if s.response_schema is not None else "none")
+        futures = [engine.submit(job) for job in jobs]
+        return [
+            LLMResponse(
+                text=c.text,
+                model=self.model,
+                prompt_tokens=c.prompt_tokens,
+                completion_tokens=len(c.tokens),
+                cached_prompt_tokens=c.cached_prompt_tokens,
+                latency_s=c.latency_s,
+                token_logprobs=c.token_logprobs,
+                finish_reason=c.finish_reason,
+                response_format=fmt,
+            )
+            for c, fmt in zip((f.result() for f in futures), formats, strict=True)
+        ]
+
+    def _generate_sequential(self, request: LLMRequest) -> LLMResponse:
         s = request.settings
         llm = self.llama(logits_all=s.logprobs)
         kwargs: dict[str, Any] = {
