@@ -60,8 +60,10 @@ def _installed(dist: str) -> bool:
     return True
 
 
-def missing(extra: str) -> list[str]:
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+def missing(extra: str, project: dict | None = None) -> list[str]:
+    """The distributions (and their extras' distributions) ``extra`` needs that are not installed."""
+    if project is None:
+        project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
     absent: list[str] = []
     for dist, extras in sorted(requirements(extra, project).items()):
         if not _installed(dist):

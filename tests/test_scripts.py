@@ -38,9 +38,20 @@ def test_requirements_follow_self_references_and_keep_other_packages_extras() ->
     assert set(missing_extras.requirements("pomcp", PROJECT)) == {"causalplan", "numpy", "typer", "numba"}
 
 
-def test_this_python_has_the_dev_extras_and_test_sh_checks_them() -> None:
-    # the tests run through scripts/test.sh, which installs the dev extras when one is missing
-    assert missing_extras.missing("dev") == []
-    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "missing_extras.py"), "no-such-extra"], capture_output=True)
-    assert run.returncode == 0  # an unknown extra asks for the base dependencies only
-    assert "scripts/missing_extras.py dev" in (ROOT / "scripts" / "test.sh").read_text()
+def test_missing_names_what_is_not_installed() -> None:
+    project = {
+        "name": "pytest",  # installed: the project itself is checked too
+        "dependencies": ["hypothesis"],
+        "optional-dependencies": {"dev": ["pytest[nosuchextra]", "no-such-distribution-h6>=1", "numpy"]},
+    }
+    assert missing_extras.missing("dev", project) == ["no-such-distribution-h6"]
+    assert missing_extras.missing("other", project) == []
+    assert "no-such-project-h6" in missing_extras.missing("dev", {**project, "name": "no-such-project-h6"})
+
+
+def test_test_sh_installs_the_dev_extras_when_one_is_missing() -> None:
+    script = (ROOT / "scripts" / "test.sh").read_text()
+    assert "scripts/missing_extras.py dev" in script and "bash scripts/setup.sh dev" in script
+    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "missing_extras.py"), "no-such-extra"],
+                         capture_output=True, text=True)
+    assert run.returncode in (0, 1) and (run.returncode == 0) == (run.stdout == "")

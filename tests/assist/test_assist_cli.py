@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -68,8 +69,9 @@ def test_resume_after_quitting(tmp_path: Path) -> None:
 
 def test_undo_and_skip_from_the_terminal(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
-    code, out = _assist(store, *NEW, "--answers", "n,u,s,w,y")
+    code, out = _assist(store, *NEW, "--answers", "u,n,u,s,w,y")
     assert code == 0, out
+    assert "   nothing to undo" in out and out.count("undone: the last answer was taken back") == 1
     assert "undone: the last answer was taken back" in out
     assert "Skipped (cannot be done): Lightbulb" in out  # w after the skip
     steps = AssistStore(store).steps(1)
@@ -98,7 +100,7 @@ def test_ctrl_c_keeps_every_answer(tmp_path: Path) -> None:
 def test_bad_invocations_are_one_line_errors(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
     for args, message in [
-        (["assist", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "oracle"], "needs the hidden ground truth"),
+        ([*NEW[:5], "--planner", "oracle"], "needs the hidden ground truth"),
         (["assist", "--resume", "9"], "no session 9"),
         (["assist"], "give --object and --task"),
         (["assist", "--resume", "1", "--object", "wall_lamp"], "--resume continues a stored session"),
@@ -142,3 +144,16 @@ def test_the_report_shows_sessions_like_episodes(tmp_path: Path) -> None:
     assert ">skip<" in html  # the skipped step's kind
     cells = (tmp_path / "report" / "cells.csv").read_text(encoding="utf-8")
     assert "greedy" in cells and "wall_lamp" in cells
+
+
+def test_the_readme_lamp_loads_and_is_the_test_lamp(tmp_path: Path) -> None:
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Assistant", 1)[1].split("\n## ", 1)[0]
+    (block,) = re.findall(r"```yaml\n(.*?)```", section, flags=re.S)
+    assert block == Path(__file__).with_name("my_lamp.yaml").read_text(encoding="utf-8")
+    path = tmp_path / "my_lamp.yaml"
+    path.write_text(block, encoding="utf-8")
+    lamp = load_object(path)
+    assert lamp.parts == ("Plug", "Cord", "Switch", "Bulb") and len(lamp.connections) == 3
+    assert "causalplan assist --object" in section and "causalplan serve" in section
+    assert (Path(__file__).resolve().parents[2] / "docs" / "img" / "serve.png").is_file()

@@ -16,17 +16,17 @@ import pytest
 
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
-import httpx  # noqa: E402
-from starlette.testclient import TestClient  # noqa: E402
-from typer.testing import CliRunner  # noqa: E402
+import httpx
+from starlette.testclient import TestClient
+from typer.testing import CliRunner
 
-from causalplan.assist import AssistStore  # noqa: E402
-from causalplan.assist.web import create_app  # noqa: E402
-from causalplan.cli import app as cli  # noqa: E402
-from causalplan.objects import load_object  # noqa: E402
-from causalplan.planners.base import Decision  # noqa: E402
-from causalplan.planners.registry import register_planner  # noqa: E402
-from causalplan.pomdp.problem import Problem, StepOutcome  # noqa: E402
+from causalplan.assist import AssistStore
+from causalplan.assist.web import create_app
+from causalplan.cli import app as cli
+from causalplan.objects import load_object
+from causalplan.planners.base import Decision
+from causalplan.planners.registry import register_planner
+from causalplan.pomdp.problem import Problem, StepOutcome
 
 WALL = load_object("wall_lamp")
 BONUS = WALL.n_pairs + WALL.n_parts
@@ -219,3 +219,16 @@ def test_a_slow_step_does_not_block_other_sessions(store: Path) -> None:
 
     fast_code, slow_done_first, slow_code = asyncio.run(scenario())
     assert fast_code == 200 and slow_done_first == "False" and slow_code == 200
+
+
+def test_serve_binds_to_loopback_by_default(store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import uvicorn
+
+    seen: dict[str, Any] = {}
+    monkeypatch.setattr(uvicorn, "run", lambda app, **kw: seen.update(kw, app=app))
+    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--port", "8123"])
+    assert result.exit_code == 0, result.output
+    assert seen["host"] == "127.0.0.1" and seen["port"] == 8123
+    assert TestClient(seen["app"]).get("/healthz").text == "ok"
+    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--host", "0.0.0.0"])
+    assert result.exit_code == 0 and "warning: serving on 0.0.0.0" in result.output

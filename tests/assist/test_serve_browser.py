@@ -26,6 +26,8 @@ from causalplan.assist import AssistStore  # noqa: E402
 from causalplan.assist.web import create_app  # noqa: E402
 
 SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "serve.png"
+#: The LLM's answers (llm+hcm with the scripted backend: the page shows the case and the LLM's reason).
+ANSWERS = Path(__file__).with_name("wall_lamp_answers.json")
 
 
 def _which(*names: str) -> str | None:
@@ -62,6 +64,7 @@ def browser(tmp_path: Path) -> Iterator[Any]:
         pytest.skip("chromium and chromium-driver are not installed (apt-get install chromium chromium-driver)")
     options = Options()
     options.binary_location = chromium
+    options.page_load_strategy = "none"  # clicks return at once; the test waits for what it needs (robust on a busy machine)
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
                 "--window-size=880,1040", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"):
         options.add_argument(arg)
@@ -78,25 +81,33 @@ def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any)
     d = browser
     wait = WebDriverWait(d, 30)
     d.get(url + "/")
+    wait.until(ec.element_to_be_clickable((By.ID, "start")))
     Select(d.find_element(By.ID, "object")).select_by_value("wall_lamp")
     Select(d.find_element(By.ID, "task")).select_by_value("troubleshooting")
-    Select(d.find_element(By.ID, "planner")).select_by_value("greedy")
+    Select(d.find_element(By.ID, "planner")).select_by_value("llm+hcm")
+    d.find_element(By.ID, "llm").send_keys(f"scripted:{ANSWERS}")
     seed = d.find_element(By.ID, "seed")
     seed.clear()
     seed.send_keys("1")
-    d.find_element(By.ID, "start").click()
+    start = d.find_element(By.ID, "start")
+    start.click()
+    wait.until(ec.staleness_of(start))
 
     def click(key: str) -> None:
         button = wait.until(ec.element_to_be_clickable((By.ID, f"answer-{key}")))
         button.click()
         wait.until(ec.staleness_of(button))
+        wait.until(lambda drv: drv.execute_script("return document.readyState") == "complete")
 
     suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
     assert suggestion.text == "Replace the Lightbulb."
+    assert "the causal model agrees (case 3)" in d.find_element(By.ID, "reason").text
     click("n")
+    assert "(case 2): its belief rose from 0.10 to 0.40" in d.find_element(By.ID, "reason").text
     click("n")
     suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
     assert suggestion.text.startswith("Inspect the Lightbulb and the Cord")
+    assert "a loose contact there cuts the power" in d.find_element(By.ID, "reason").text
     fills = d.find_elements(By.CSS_SELECTOR, "#belief .fill")
     widths = [f.size["width"] for f in fills]
     assert len(widths) == 8 and widths[0] > 5 * widths[-1] > 0  # 0.9 against 0.1: the bars are drawn

@@ -226,3 +226,34 @@ def test_hybrid_explains_and_undo_asks_no_llm(store: AssistStore, tmp_path: Path
     assert resumed.pending is not None and str(resumed.pending.action) == str(second.action)
     assert resumed.belief is not None and session.belief is not None
     assert resumed.belief.as_dict() == session.belief.as_dict()
+
+
+def test_a_wasted_llm_suggestion_is_scored_without_asking(store: AssistStore, tmp_path: Path) -> None:
+    spec = _scripted(tmp_path, [
+        _answer("Replace", ["Lightbulb"], "bulb"),
+        _answer("Replace", ["Lightbulb"], "bulb again"),  # a repeat: a wasted step, as in the simulation
+        {"nonsense": True},  # unparseable: wasted too
+        _answer("Replace", ["Cord"], "cord"),
+    ])
+    session = create_session(store, "wall_lamp", "troubleshooting", "llm", {"llm": spec}, seed=0)
+    _play(session, "n")
+    shown = session.suggest()
+    assert shown is not None and str(shown.action) == "Replace(Cord)"
+    assert [s.answer for s in session.steps] == ["n", "auto", "auto"]
+    assert [s.step.kind for s in session.steps] == [StepKind.NEW, StepKind.REPEAT, StepKind.INVALID]
+    assert session.reward == -3 and session.n_answered == 3
+    session.answer("u")  # takes back the person's answer and the wasted steps after it
+    assert session.steps == [] and session.pending is not None and str(session.pending.action) == "Replace(Lightbulb)"
+
+
+def test_pomcp_helps_too(store: AssistStore) -> None:
+    pytest.importorskip("numba")
+    session = create_session(store, "wall_lamp", "troubleshooting", "pomcp+hcm", {"simulations": 64}, seed=0)
+    first = session.suggest()
+    assert first is not None and "POMCP" in " ".join(session.reason())
+    _play(session, "n")
+    shown = session.suggest()
+    again = AssistSession(store, session.id)  # the search replays from the seed, to the same state
+    assert shown is not None and again.pending is not None and str(again.pending.action) == str(shown.action)
+    _play(again, "y")
+    assert again.status == "solved"

@@ -80,6 +80,7 @@ def test_workers_and_tracker_exit_when_the_runner_is_killed(tmp_path: Path) -> N
         assert not left, f"children of the killed runner still alive 5 s later: {sorted(left)}"
         assert eof.wait(5), "the runner's stdout is still held open"
     finally:
+        err.close()
         for pid in [proc.pid, *children]:
             try:
                 os.kill(pid, signal.SIGKILL)

@@ -136,7 +136,7 @@ PART_KEYS = {p: {_norm(p)} | {_norm(a) for a, q in LAMP.aliases.items() if q == 
 DECOYS = ["Socket", "Switch", "Lamp", "Bulb", "Plug", "Wire", "Shade", "Cor", "Back_plat", "Lightbul"]
 # No backslashes or quotes in the filler: a JSON or Python escape ("\\u0063ord") or two adjacent
 # Python strings ('co' 'rd') could spell a part name that the raw text does not contain.
-filler = st.text(st.characters(blacklist_characters="\\'\"", blacklist_categories=("Cs",)), max_size=40)
+filler = st.text(st.characters(exclude_characters="\\'\"", exclude_categories=("Cs",)), max_size=40)
 # Mostly the task's verbs with one or two names, so that many answers parse as actions.
 verbs = st.sampled_from([*TS.verbs, "replace", "inspect"]) | st.sampled_from([*VERBS, "Unplug", "Fix", ""])
 name = st.sampled_from([*LAMP.parts, "lamp body", "CORD"]) | st.sampled_from(DECOYS)

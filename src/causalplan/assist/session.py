@@ -72,6 +72,7 @@ from causalplan.pomdp.belief import FactoredBelief
 from causalplan.pomdp.problem import Environment, Problem, StepOutcome
 from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward
 from causalplan.pomdp.troubleshooting import TroubleshootingProblem
+from causalplan.redact import redact_json
 
 #: What a person may answer, by key (the words are accepted too).
 KEYS = {"y": "yes", "n": "no", "s": "skip", "d": "done", "u": "undo", "w": "why", "q": "quit"}
@@ -186,7 +187,8 @@ def _causal_model(obj: ObjectModel, task: Task, data: dict[str, Any]) -> CausalM
 
 
 def _settings(planner: Planner) -> dict[str, Any]:
-    value: dict[str, Any] = json.loads(json.dumps(planner.settings(), default=json_value))
+    """The planner's settings as stored with the session (credentials redacted, as the episodes' are)."""
+    value: dict[str, Any] = redact_json(json.loads(json.dumps(planner.settings(), default=json_value)))
     return value
 
 
@@ -467,19 +469,27 @@ class AssistSession:
             self.reload()
 
     # ----- explaining -----------------------------------------------------------------
+    def _llm_suggestion(self, call: LLMCall) -> str:
+        """The LLM's suggestion in plain words, quoted (``"Replace the Backplate"``), or as it named it."""
+        parsed = parse_answer(call.raw, self.problem, set())
+        if isinstance(parsed.action, Action):
+            return f'"{plain_action(parsed.action).rstrip(".")}"'
+        return call.named or call.parsed_action
+
     def _llm_reason(self, call: LLMCall) -> str | None:
         parsed = parse_answer(call.raw, self.problem, set())
         return parsed.reasoning.strip() if parsed.reasoning else None
 
-    def reason(self, decision: Decision | None = None) -> list[str]:
-        """Why the planner suggests ``decision`` (the pending one): short lines, plain words."""
+    def reason(self, decision: Decision | None = None, *, belief: bool = True) -> list[str]:
+        """Why the planner suggests ``decision`` (the pending one): short lines, plain words; the last
+        one the belief of the top attributes (unless ``belief=False``: the web page draws it)."""
         decision = decision or self.pending
         if decision is None:
             return []
         info = decision.info
         lines: list[str] = []
         if isinstance(info, HybridLog):
-            suggested = info.llm.named or info.llm.parsed_action
+            suggested = self._llm_suggestion(info.llm)
             if info.case == 3:
                 lines.append(f"The LLM suggested {suggested}, and the causal model agrees (case 3).")
             elif info.case == 2 and info.update is not None:
@@ -487,10 +497,11 @@ class AssistSession:
                 lines.append(f"The LLM suggested {suggested}, which the causal model does not mark (case 2): its belief "
                              f"rose from {u.before:.2f} to {u.after:.2f}, and the attribute of highest belief is suggested.")
             else:
-                lines.append(f"The LLM's suggestion ({suggested}) is not usable ({info.llm.status}; case 1): the attribute "
-                             "of highest belief is suggested.")
+                what = (f"suggested {suggested}, which was tried already" if info.llm.status == "repeat"
+                        else f"gave no usable action ({str(info.llm.status).replace('_', ' ')})")
+                lines.append(f"The LLM {what} (case 1): the attribute of highest belief is suggested.")
         elif isinstance(info, LLMLog):
-            lines.append(f"The LLM suggested {info.llm.named or info.llm.parsed_action}.")
+            lines.append(f"The LLM suggested {self._llm_suggestion(info.llm)}.")
         elif isinstance(info, GreedyLog):
             lines.append(f"It has the highest belief left ({info.belief:.2f}).")
         elif isinstance(info, POMCPLog):
@@ -506,7 +517,7 @@ class AssistSession:
             why = self._llm_reason(call)
             if why:
                 lines.append(f"The LLM's reason: {why}")
-        top = self.top_belief()
+        top = self.top_belief() if belief else []
         if top:
             lines.append("Belief: " + ", ".join(f"{k} {v:.2f}" for k, v in top))
         return lines

@@ -121,7 +121,7 @@ def _view(session: AssistSession, notice: str | None = None) -> dict[str, Any]:
         "suggestion": plain_action(decision.action) if decision is not None else None,
         "action": str(decision.action) if decision is not None else None,
         "question": question(session.task),
-        "reason": session.reason() if decision is not None else [],
+        "reason": session.reason(belief=False) if decision is not None else [],
         "explain": session.explain() if decision is not None else [],
         "bars": [(label, value, 100.0 * value / peak) for label, value in top],
         "history": session.history(),
@@ -227,7 +227,8 @@ async def answer(request: Request) -> Response:
         key = str(form.get("answer") or "")
         revision_text = str(form.get("revision") or "")
     if key not in (*STEP_ANSWERS, "u"):
-        return _render("error.html", 400, message=f"{key[:20]!r} is not an answer; use one of {', '.join(k for k in KEYS if k not in 'wq')}")
+        allowed = ", ".join(k for k in KEYS if k not in "wq")
+        return _render("error.html", 400, message=f"{key[:20]!r} is not an answer; use one of {allowed}")
     revision = int(revision_text) if revision_text.isdigit() else None
     try:
         await run_in_threadpool(pool.run, session_id, lambda s: s.answer(key, revision=revision))

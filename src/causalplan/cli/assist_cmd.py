@@ -119,10 +119,11 @@ def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
                     continue
                 try:
                     session.answer(key)
-                except AssistError as exc:
+                except AssistError as exc:  # nothing to undo; changed by another process (reloaded)
                     typer.echo(f"   {exc}")
-                if key == "u":
-                    typer.echo("   undone: the last answer was taken back")
+                else:
+                    if key == "u":
+                        typer.echo("   undone: the last answer was taken back")
                 break
     except KeyboardInterrupt:
         typer.echo(f"\ninterrupted: session {session.id} is stored ({session.status}); continue with: {resume}")
@@ -207,8 +208,9 @@ def serve_command(
         loopback = host == "localhost"
     if not loopback:
         print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
-    print(f"causalplan serve: sessions in {st.url}; open http://{host}:{port}/", file=sys.stderr)
-    uvicorn.run(create_app(st), host=host, port=port, log_level="warning")
+    where = f"open http://{host}:{port}/" if port else "on a free port (uvicorn prints which)"
+    print(f"causalplan serve: sessions in {st.url}; {where}", file=sys.stderr)
+    uvicorn.run(create_app(st), host=host, port=port, log_level="warning" if port else "info")
 
 
 __all__ = ["Answers", "assist_command", "play", "serve_command"]

@@ -39,14 +39,26 @@ def run_command(
         False, "--skip-unavailable", help="Drop planners whose module is not installed instead of failing."
     ),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+    limit: int | None = typer.Option(None, "--limit", min=0, help="Stop after this many new episodes (a rerun goes on)."),
+    causal_model: list[str] | None = typer.Option(
+        None, "--causal-model", metavar="SPEC",
+        help="Replace the config's causal_model (repeat for a list): expert, none, crowd, crowd:N, crowd#K, aggregate, "
+        "ensemble, chatgpt, llm:SPEC, FILE, FILE:LINE. Changes the config hash: use another --store or name.",
+    ),
+    data_dir: Path | None = typer.Option(
+        None, "--data-dir", help="Folder of Basu et al.'s causal-model files (default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025)."
+    ),
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.experiments import Store, load_config, run_experiment
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
-    exp = load_config(config, skip_unavailable=skip_unavailable)
-    dropped = len(exp.config.planners) - len(exp.planners)
+    models: list[str] | str | None = None
+    if causal_model:
+        models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
+    exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models)
+    dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
         console.print(f"[yellow]skipping {dropped} unavailable planner(s)[/yellow]")
     target = store or str(default_store(exp.name))
@@ -54,7 +66,7 @@ def run_command(
     try:
         summary = run_experiment(
             exp, st, executor=executor, workers=workers, llm_concurrency=llm_concurrency, progress=not no_progress,
-            console=console,
+            console=console, limit=limit,
         )
     except KeyboardInterrupt:
         print(f"interrupted: {st.count(exp.name)} episodes of {exp.name} are stored; rerun to resume", file=sys.stderr)

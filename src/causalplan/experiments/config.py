@@ -22,15 +22,20 @@ simulations: 16384              # likewise `simulations`
 runs: 10                        # runs per (object, task, fault, planner) cell
 seed: 2025
 faults: all                     # all | N (the first N of each object) | {object: [fault, ...]}
-causal_model: expert            # the HCM given to the planners that use one
+causal_model: expert            # the HCM(s) given to the planners that use one: a spec or a list
 ```
+
+``causal_model``, ``alpha`` and ``beta`` may be lists (``alpha`` and ``beta`` also
+``{start, stop, step}``): each value is a grid axis, paired on the same seeds
+(:mod:`causalplan.experiments.axes`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -41,7 +46,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.limits import MAX_EPISODES, has_control_chars, short_list
-from causalplan.objects import CATALOGUE, ObjectModel, Task, load_object
+from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
+from causalplan.objects import CATALOGUE, CausalModel, ObjectModel, Task, load_object
 from causalplan.options import Options
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
 from causalplan.planners.registry import planner_info
@@ -90,7 +96,14 @@ class ExperimentConfig(BaseModel):
     runs: int = Field(default=10, ge=1, description="Runs per (object, task, fault, planner) cell.")
     seed: int = Field(default=0, ge=0)
     faults: Literal["all"] | int | dict[str, list[str]] = "all"
-    causal_model: str = "expert"
+    causal_model: Any = Field(
+        default="expert",
+        description="The HCM(s): a causal-model spec (expert, none, crowd, crowd:N, crowd#K, aggregate, ensemble, "
+        "chatgpt, llm:SPEC, FILE, FILE:LINE, NAME), a list of them, or {task: spec or list}.",
+    )
+    on_bad_model: Literal["error", "skip"] = Field(
+        default="error", description="A malformed line of a causal-model file read whole: reject the config, or skip the line."
+    )
     comparisons: list[tuple[str, str]] | None = Field(
         default=None, description="(treatment, baseline) planner labels for the headline comparison."
     )
@@ -138,6 +151,10 @@ class ResolvedPlanner:
     label: str
     options: dict[str, Any]
     concurrency: str  # process | thread
+    base_label: str = ""  # the config's label (``label`` adds the swept values)
+    axes: dict[str, Any] = field(default_factory=dict, hash=False)  # swept α / β values of this variant
+    uses_hcm: bool = False
+    evolve: bool = False
 
 
 @dataclass(frozen=True)
@@ -156,10 +173,44 @@ class Experiment:
     objects: list[ResolvedObject]
     planners: list[ResolvedPlanner]
     faults: dict[str, list[str]]  # object name -> fault labels run for troubleshooting
+    #: (object, task) -> the causal models of the axis (an ``llm:SPEC`` entry is its spec until elicited)
+    causal_models: dict[tuple[str, str], list[Any]] = field(default_factory=dict)
+    sweeps: dict[str, list[Any]] = field(default_factory=dict)  # alpha / beta -> the axis values
+    comparisons: list[tuple[str, str]] | None = None  # the config's pairs, expanded over swept variants
+    data_dir: str | None = None
 
     @property
     def name(self) -> str:
         return self.config.name
+
+    @property
+    def legacy_causal_model(self) -> bool:
+        """One spec naming the object's own model (``expert`` or an attached name): hashed as before the axis."""
+        raw = self.config.causal_model
+        if not isinstance(raw, str):
+            return False
+        return all(len(v) == 1 and isinstance(v[0], CausalModel) and v[0].name == raw.strip()
+                   for v in self.causal_models.values())
+
+    @property
+    def multi_model(self) -> bool:
+        """Whether an object and task has several causal models (then episode keys name the model)."""
+        return any(len(v) > 1 for v in self.causal_models.values())
+
+    def models_for(self, obj: str, task: str) -> list[CausalModel]:
+        """The causal models of the axis for ``obj`` and ``task``; an ``llm:SPEC`` is elicited here, once."""
+        models = self.causal_models.get((obj, str(task)))
+        if models is None:
+            return []
+        if any(isinstance(m, str) for m in models):
+            from causalplan.objects.sources import resolve_causal_models
+
+            ref = next(o.ref for o in self.objects if o.name == obj)
+            loaded = load_object(ref)
+            models[:] = [m if isinstance(m, CausalModel) else
+                         resolve_causal_models(loaded, task, m, data_dir=self.data_dir, seed=self.config.seed)[0]
+                         for m in models]
+        return list(models)
 
     def canonical(self) -> dict[str, Any]:
         """What determines the episodes: the hash covers exactly this."""
@@ -176,6 +227,11 @@ class Experiment:
             "seed": c.seed,
             "faults": self.faults,
             "causal_model": c.causal_model,
+            **({} if self.legacy_causal_model else {"causal_models": {
+                f"{o}/{t}": [f"{m.name}@{m.digest()}" if isinstance(m, CausalModel) else m for m in models]
+                for (o, t), models in self.causal_models.items()
+            }}),
+            **({"on_bad_model": c.on_bad_model} if c.on_bad_model != "error" else {}),
         }
 
     @cached_property
@@ -196,9 +252,9 @@ class Experiment:
             "source": self.source,
             "config_hash": self.config_hash,
             **self.canonical(),
-            "comparisons": [list(p) for p in self.config.comparisons] if self.config.comparisons else None,
-            "alpha": self.config.alpha,
-            "beta": self.config.beta,
+            "comparisons": [list(p) for p in self.comparisons] if self.comparisons else None,
+            "alpha": self.sweeps["alpha"] if len(self.sweeps.get("alpha", ())) > 1 else self.config.alpha,
+            "beta": self.sweeps["beta"] if len(self.sweeps.get("beta", ())) > 1 else self.config.beta,
             "simulations": self.config.simulations,
         }
 
@@ -266,11 +322,16 @@ def preset_path(name: str) -> Path:
 
 
 # ----- loading --------------------------------------------------------------------------
-def load_config(config: str | Path, *, skip_unavailable: bool = False) -> Experiment:
+def load_config(
+    config: str | Path, *, skip_unavailable: bool = False, data_dir: str | Path | None = None,
+    causal_model: Any = None,
+) -> Experiment:
     """Load and fully validate a config file, or a preset by name (``quick``, ``paper``).
 
     ``skip_unavailable`` drops (with a warning on the returned experiment) planners whose
-    module does not exist yet, instead of rejecting the config.
+    module does not exist yet, instead of rejecting the config. ``data_dir`` is the folder of
+    Basu et al.'s causal-model files (default ``$CAUSALPLAN_BASU2025_DIR``, else ``../shared/basu2025``);
+    ``causal_model`` replaces the config's ``causal_model:`` (a spec or a list).
     """
     text = str(config)
     path = Path(text)
@@ -279,11 +340,14 @@ def load_config(config: str | Path, *, skip_unavailable: bool = False) -> Experi
     source = str(path)
     raw = read_yaml_mapping(path, ConfigError, "objects, tasks and planners")
     raw.setdefault("name", path.stem)
-    return validate_config(raw, source=source, base_dir=path.parent, skip_unavailable=skip_unavailable)
+    if causal_model is not None:
+        raw["causal_model"] = causal_model
+    return validate_config(raw, source=source, base_dir=path.parent, skip_unavailable=skip_unavailable, data_dir=data_dir)
 
 
 def validate_config(
-    raw: dict[str, Any], *, source: str = "<config>", base_dir: Path | None = None, skip_unavailable: bool = False
+    raw: dict[str, Any], *, source: str = "<config>", base_dir: Path | None = None, skip_unavailable: bool = False,
+    data_dir: str | Path | None = None,
 ) -> Experiment:
     """Validate a config mapping against the catalogue and the planner registry."""
     try:
@@ -298,8 +362,13 @@ def validate_config(
     def fail(field: str, what: str) -> ConfigError:
         return ConfigError(f"{source}: {field}: {what}")
 
+    try:
+        specs_by_task = causal_model_specs(cfg.causal_model, cfg.tasks)
+    except ConfigError as exc:
+        raise fail(*str(exc).split(": ", 1)) from None
     objects: list[ResolvedObject] = []
     models: dict[str, ObjectModel] = {}
+    causal_models: dict[tuple[str, str], list[Any]] = {}
     for i, ref in enumerate(cfg.objects):
         resolved_ref = ref
         if ref not in CATALOGUE:
@@ -318,9 +387,9 @@ def validate_config(
         models[obj.name] = obj
         objects.append(ResolvedObject(ref=resolved_ref, name=obj.name, digest=digest))
         for task in cfg.tasks:
-            if cfg.causal_model not in obj.causal_models.get(task, {}):
-                known = ", ".join(obj.causal_models.get(task, {})) or "none"
-                raise fail("causal_model", f"{obj.name} has no {task} causal model {cfg.causal_model!r} (known: {known})")
+            causal_models[(obj.name, str(task))] = _resolve_models(
+                obj, task, specs_by_task[task], cfg, base_dir, data_dir, isinstance(cfg.causal_model, dict), fail
+            )
 
     faults: dict[str, list[str]] = {}
     if isinstance(cfg.faults, dict):
@@ -355,9 +424,21 @@ def validate_config(
     if n_episodes > MAX_EPISODES:
         raise fail("runs", f"the grid has {n_episodes:,} episodes; at most {MAX_EPISODES:,} (split it into several experiments)")
 
-    settings = {}
+    settings: dict[str, Any] = {}
+    sweeps: dict[str, list[Any]] = {}
     for key, model in _GLOBAL_DECLARATIONS.items():  # α, β, simulations: checked by their declarations
-        settings[key] = getattr(model.validated(source, {key: getattr(cfg, key)}), key)
+        raw_value = getattr(cfg, key)
+        try:
+            values = sweep_values(key, raw_value) if key in SYMBOL else [raw_value]
+        except ConfigError as exc:
+            raise fail(*str(exc).split(": ", 1)) from None
+        checked = []
+        for j, value in enumerate(values):
+            where = f"{source}: {key}[{j}]" if len(values) > 1 else source
+            checked.append(getattr(model.validated(where, {key: value}), key))
+        sweeps[key] = checked
+        if len(checked) == 1:
+            settings[key] = checked[0]
     cfg = cfg.model_copy(update=settings)
 
     planners: list[ResolvedPlanner] = []
@@ -370,7 +451,8 @@ def validate_config(
         options = dict(spec.options)
         for key in GLOBAL_SETTINGS:
             if info.declares(key) and key not in options:
-                options[key] = getattr(cfg, key)
+                options[key] = sweeps[key][0]
+        swept = [k for k in SYMBOL if len(sweeps[k]) > 1 and info.uses_hcm and info.declares(k) and k not in spec.options]
         try:
             info.validate(options)  # the declaration only: no planner is built, no model loaded
             concurrency = spec.concurrency if spec.concurrency != "auto" else info.runs_in(options)
@@ -382,14 +464,91 @@ def validate_config(
                 continue
             raise fail(where, f"planner {spec.name!r} is not available ({missing}); remove it from the config "
                        "or pass --skip-unavailable")
-        planners.append(ResolvedPlanner(spec.name, spec.display, _jsonable(options), concurrency))
+        evolve = bool(options.get("evolve", False))
+        for combo in itertools.product(*(sweeps[k] for k in swept)):
+            axes = dict(zip(swept, combo, strict=True))
+            planners.append(ResolvedPlanner(
+                spec.name, variant_label(spec.display, axes), _jsonable({**options, **axes}), concurrency,
+                base_label=spec.display, axes=axes, uses_hcm=info.uses_hcm, evolve=evolve,
+            ))
     if not planners:
         raise fail("planners", "none of the planners is available")
-    available = {p.label for p in planners}
+    n_episodes = sum(
+        (len(faults[o.name]) if Task(t) is Task.TROUBLESHOOTING else 1) * cfg.runs
+        * sum(len(causal_models[(o.name, str(t))]) if p.uses_hcm else 1 for p in planners)
+        for o in objects for t in cfg.tasks
+    )
+    if n_episodes > MAX_EPISODES:
+        raise fail("causal_model" if len(planners) == len(cfg.planners) else "alpha",
+                   f"the grid has {n_episodes:,} episodes; at most {MAX_EPISODES:,} (split it into several experiments)")
     if cfg.comparisons and skip_unavailable:
-        kept = [c for c in cfg.comparisons if set(c) <= available]
+        kept = [c for c in cfg.comparisons if {p.base_label for p in planners} >= set(c)]
         cfg = cfg.model_copy(update={"comparisons": kept or None})
-    return Experiment(config=cfg, source=source, objects=objects, planners=planners, faults=faults)
+    comparisons = _expand_comparisons(cfg.comparisons, planners) if cfg.comparisons else None
+    return Experiment(config=cfg, source=source, objects=objects, planners=planners, faults=faults,
+                      causal_models=causal_models, sweeps=sweeps, comparisons=comparisons,
+                      data_dir=None if data_dir is None else str(data_dir))
+
+
+def _expand_comparisons(pairs: list[tuple[str, str]], planners: list[ResolvedPlanner]) -> list[tuple[str, str]]:
+    """(treatment, baseline) config labels as pairs of variant labels that agree on their shared swept values."""
+    out = []
+    for t, b in pairs:
+        for x in (p for p in planners if p.base_label == t):
+            for y in (p for p in planners if p.base_label == b):
+                if all(x.axes[k] == y.axes[k] for k in set(x.axes) & set(y.axes)):
+                    out.append((x.label, y.label))
+    return out
+
+
+_KEYWORD_KINDS = ("expert", "none", "crowd", "aggregate", "ensemble", "chatgpt", "llm")
+
+
+def _resolve_models(
+    obj: ObjectModel, task: Task, specs: list[str], cfg: ExperimentConfig, base_dir: Path | None,
+    data_dir: str | Path | None, per_task: bool, fail: Any,
+) -> list[Any]:
+    """The causal models ``specs`` name for ``obj`` and ``task`` (an ``llm:SPEC`` stays its spec, elicited later)."""
+    from causalplan.objects.sources import parse_causal_model_spec, resolve_causal_models
+
+    out: list[Any] = []
+    field_name = f"causal_model.{task}" if per_task else "causal_model"
+    for i, text in enumerate(specs):
+        raw = cfg.causal_model[str(task)] if per_task else cfg.causal_model
+        where = f"{field_name}[{i}]" if isinstance(raw, list) else field_name
+        spec = _relative_to(text, base_dir)
+        try:
+            parsed = parse_causal_model_spec(spec)
+            if parsed.kind == "llm":
+                from causalplan.llm.backends.registry import match_spec
+
+                match_spec(parsed.arg)  # the backend spec is checked now; the model is elicited when the grid expands
+                found: list[Any] = [spec]
+            else:
+                found = list(resolve_causal_models(obj, task, spec, data_dir=data_dir, seed=cfg.seed,
+                                                   on_bad_model=cfg.on_bad_model))
+        except CausalplanError as exc:
+            raise fail(where, f"{text!r} for {obj.name} {task}: {exc}") from None
+        if not found:
+            raise fail(where, f"{text!r} names no causal model for {obj.name} {task}")
+        names = [m.name if isinstance(m, CausalModel) else f"llm:{m[4:].strip()}" for m in out]
+        for m in found:
+            name = m.name if isinstance(m, CausalModel) else f"llm:{m[4:].strip()}"
+            if name in names:
+                raise fail(where, f"{text!r} names {name} for {obj.name} {task}, which an earlier entry names too")
+            names.append(name)
+            out.append(m)
+    return out
+
+
+def _relative_to(spec: str, base_dir: Path | None) -> str:
+    """A FILE or FILE:LINE spec relative to the config's folder, when the file is there (not in the working directory)."""
+    if base_dir is None or spec.lower().split(":")[0].split("#")[0] in _KEYWORD_KINDS:
+        return spec
+    path, _, line = spec.rpartition(":") if ":" in spec and spec.rpartition(":")[2].isdigit() else (spec, "", "")
+    if Path(path).expanduser().is_file() or not (base_dir / path).is_file():
+        return spec
+    return str((base_dir / path).resolve()) + (f":{line}" if line else "")
 
 
 def _jsonable(options: dict[str, Any]) -> dict[str, Any]:

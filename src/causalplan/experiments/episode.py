@@ -16,8 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from causalplan.experiments.grid import EpisodeSpec
-from causalplan.objects import load_object
+from causalplan.objects import CausalModel, load_object
 from causalplan.planners.base import Planner
+from causalplan.planners.evolve import EvolvedModel
 from causalplan.planners.registry import make_planner
 from causalplan.planners.run import run_episode
 from causalplan.pomdp import make_problems
@@ -95,8 +96,9 @@ def provenance() -> dict[str, Any]:
 
 
 @functools.lru_cache(maxsize=256)
-def _problem(object_ref: str, task: str, fault: str | None, causal_model: str) -> Problem:
-    """Problems are immutable (the environment holds an episode's state), so workers reuse them."""
+def _problem(object_ref: str, task: str, fault: str | None, causal_model: str | CausalModel) -> Problem:
+    """Problems are immutable (the environment holds an episode's state), so workers reuse them.
+    ``causal_model`` is the model itself (the grid resolves it), or a name the object knows."""
     obj = load_object(object_ref)
     (problem,) = make_problems(obj, task, [fault] if fault else None, causal_model)
     return problem
@@ -104,8 +106,9 @@ def _problem(object_ref: str, task: str, fault: str | None, causal_model: str) -
 
 def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
     """Play one grid episode (an :class:`EpisodeSpec`) with :func:`~causalplan.planners.run.run_episode`
-    and return its store row (:meth:`EpisodeRecord.to_row <causalplan.planners.record.EpisodeRecord.to_row>`)."""
-    problem = _problem(spec.object_ref, spec.task, spec.fault, spec.causal_model)
+    and return its store row (:meth:`EpisodeRecord.to_row <causalplan.planners.record.EpisodeRecord.to_row>`)
+    with the episode's axis values (column ``axes``)."""
+    problem = _problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
     result = run_episode(problem, _planner(spec), spec.seed)
     record = result.model_copy(update={
         "episode_key": spec.key,
@@ -115,4 +118,9 @@ def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
         "run_index": spec.run_index,
         "provenance": provenance(),
     })
-    return record.to_row()
+    row = record.to_row()
+    axes = dict(spec.axes)
+    if isinstance(spec.hcm, EvolvedModel):
+        axes["evolved_from"] = spec.hcm.episodes  # how many earlier episodes of its chain the model learnt from
+    row["axes"] = axes or None
+    return row

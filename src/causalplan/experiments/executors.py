@@ -4,7 +4,9 @@
   worker processes; LLM planners that call an HTTP endpoint in a bounded pool of threads, so
   several requests are in flight without flooding the endpoint (retries with backoff on
   rate limits live in the LLM backend wrapper). ``workers=1`` runs the CPU-bound ones in
-  this process, which is easiest to debug.
+  this process, which is easiest to debug. Embedded-model planners whose backend batches
+  (``batch: true``) run in threads of this process too, as many as the model decodes at once
+  (``parallel``), so one model serves them all (:func:`batched_slots`).
 - :class:`RayExecutor` — one Ray task per episode (``--executor ray``); the cluster address
   comes from the usual Ray setting (``RAY_ADDRESS``), else ``ray.init()`` starts a local
   instance. Workers on other machines need causalplan installed (or a ``runtime_env``).
@@ -181,9 +183,9 @@ class LocalExecutor:
         self.llm_concurrency = max(1, llm_concurrency)
         self._pools: list[cf.Executor] = []
 
-    def _pool(self, kind: str) -> cf.Executor:
-        if kind == "thread":
-            pool: cf.Executor = cf.ThreadPoolExecutor(self.llm_concurrency, thread_name_prefix="causalplan-llm")
+    def _pool(self, kind: str, size: int | None = None) -> cf.Executor:
+        if kind in ("thread", "batch"):
+            pool: cf.Executor = cf.ThreadPoolExecutor(size or self.llm_concurrency, thread_name_prefix=f"causalplan-llm-{kind}")
         else:
             # spawn, not fork: workers may start native threads (llama.cpp, numba) of their own.
             pool = cf.ProcessPoolExecutor(
@@ -204,8 +206,8 @@ class LocalExecutor:
         chunks: dict[str, _ChunkSize] = {}
         inline = self.workers == 1
         pools: dict[str, cf.Executor] = {}
-        limits = {"process": 2 * self.workers, "thread": self.llm_concurrency}
-        in_flight = {"process": 0, "thread": 0}
+        limits = {"process": 2 * self.workers, "thread": self.llm_concurrency, "batch": 1}
+        in_flight = {"process": 0, "thread": 0, "batch": 0}
         pending: dict[cf.Future[list[dict[str, Any]]], list[EpisodeSpec]] = {}
         turn = 0
 
@@ -226,11 +228,14 @@ class LocalExecutor:
                 label = spec.planner_label
                 if label not in queues:
                     queues[label] = deque()
-                    kind_of[label] = "thread" if spec.concurrency == "thread" else "process"
+                    slots = batched_slots(spec)
+                    kind_of[label] = "batch" if slots else "thread" if spec.concurrency == "thread" else "process"
                     chunks[label] = _ChunkSize()
                     kind = kind_of[label]
+                    if slots:
+                        limits["batch"] = max(limits["batch"], slots)
                     if kind not in pools and not (kind == "process" and inline):
-                        pools[kind] = self._pool(kind)
+                        pools[kind] = self._pool(kind, limits[kind] if kind == "batch" else None)
                 queues[label].append(spec)
 
         def next_label(kind: str) -> str | None:
@@ -246,7 +251,7 @@ class LocalExecutor:
                 refill()
                 for kind, pool in pools.items():
                     while in_flight[kind] < limits[kind] and (label := next_label(kind)) is not None:
-                        size = 1 if kind == "thread" else chunks[label]()
+                        size = 1 if kind != "process" else chunks[label]()
                         batch = [queues[label].popleft() for _ in range(min(size, len(queues[label])))]
                         pending[pool.submit(play_chunk, batch)] = batch
                         in_flight[kind] += 1
@@ -288,6 +293,16 @@ class LocalExecutor:
         for pool in self._pools:
             pool.shutdown(wait=True, cancel_futures=True)
         self._pools.clear()
+
+
+def batched_slots(spec: EpisodeSpec) -> int | None:
+    """Episodes of an embedded LLM planner whose backend batches (option ``batch``) all feed one
+    model in this process, from threads: as many in flight as it decodes at once (``parallel``)."""
+    if spec.concurrency != "thread" or not spec.options.get("batch"):
+        return None
+    from causalplan.llm.backends.embedded import default_parallel
+
+    return int(spec.options.get("parallel") or default_parallel())
 
 
 def _first_failing(batch: Sequence[EpisodeSpec]) -> EpisodeSpec:

@@ -5,12 +5,23 @@ episode is derived from the config seed and the key's cell part ``object/task/fa
 through :class:`numpy.random.SeedSequence` over a SHA-256 of the text, so it does not depend
 on the executor, the worker, or the order episodes run in. Planners of the same cell share
 the seed (common random numbers), which sharpens the paired comparisons of the report.
+
+The axes (:mod:`causalplan.experiments.axes`): planners that use the causal model play once per
+causal model of the axis, and swept α / β values are planner variants (their labels say the
+value); none of them enters the seed, so every axis value plays the same seeds. With several
+causal models per object and task the key names the model: ``object/task/fault/run/MODEL/label``.
+
+Evolving planners (option ``evolve``): the episodes of one object, task, planner variant and
+causal model form a *chain* (``EpisodeSpec.chain``) played in the order ``chain_index``: the
+(run, fault) pairs shuffled once per object and task from the config seed, the same order for
+every chain (so evolving and fixed planners line up by episode index), because a fixed fault
+cycle would teach an evolving model the cycle. Every episode records that index.
 """
 
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -33,8 +44,16 @@ class EpisodeSpec:
     planner_label: str
     options: dict[str, Any] = field(hash=False)
     concurrency: str
-    causal_model: str
+    causal_model: str  # the causal model's id (crowd#37, expert, ...)
     seed: int
+    hcm: Any = field(default=None, hash=False, compare=False)  # the CausalModel itself (None: resolve by id)
+    axes: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)  # stored in the ``axes`` column
+    chain: str | None = None  # evolving planners: the chain the episode belongs to
+    chain_index: int = 0  # the episode's position in its chain (and in the episode order of its object and task)
+
+    def with_model(self, model: Any) -> EpisodeSpec:
+        """The same episode with another causal model object (an evolved one: same id)."""
+        return replace(self, hcm=model)
 
     @property
     def cell(self) -> tuple[str, str, str | None, int]:
@@ -51,34 +70,62 @@ def episode_seed(config_seed: int, cell_key: str) -> int:
     return ((hi << 32) | lo) & (2**63 - 1)
 
 
+def episode_order(config_seed: int, obj: str, task: str, faults: list[str | None], runs: int) -> dict[tuple[str | None, int], int]:
+    """(fault, run) -> the episode's index in the chain order of ``obj`` and ``task`` (see the module docstring)."""
+    pairs = [(f, r) for r in range(runs) for f in faults]
+    if len(faults) == 1:
+        return {p: i for i, p in enumerate(pairs)}  # assembly: the runs in order
+    perm = np.random.default_rng(episode_seed(config_seed, f"{obj}/{task}/order")).permutation(len(pairs))
+    return {pairs[int(j)]: i for i, j in enumerate(perm)}
+
+
 def expand(experiment: Experiment) -> list[EpisodeSpec]:
-    """Every episode of the grid, in order object → task → fault → run → planner."""
+    """Every episode of the grid, in order object → task → fault → run → planner → causal model."""
     cfg = experiment.config
     specs: list[EpisodeSpec] = []
+    multi = experiment.multi_model
     for obj in experiment.objects:
         for task in cfg.tasks:
             faults: list[str | None] = (
                 list(experiment.faults[obj.name]) if Task(task) is Task.TROUBLESHOOTING else [None]
             )
+            models = experiment.models_for(obj.name, str(task))
+            order = episode_order(cfg.seed, obj.name, str(task), faults, cfg.runs)
             for fault in faults:
                 for run in range(cfg.runs):
                     cell = f"{obj.name}/{task}/{fault or '-'}/{run}"
                     seed = episode_seed(cfg.seed, cell)
+                    index = order[(fault, run)]
                     for p in experiment.planners:
-                        specs.append(
-                            EpisodeSpec(
-                                key=f"{cell}/{p.label}",
-                                object_ref=obj.ref,
-                                object=obj.name,
-                                task=str(task),
-                                fault=fault,
-                                run_index=run,
-                                planner=p.name,
-                                planner_label=p.label,
-                                options=p.options,
-                                concurrency=p.concurrency,
-                                causal_model=cfg.causal_model,
-                                seed=seed,
+                        for model in models if p.uses_hcm else models[:1]:
+                            segment = f"{model.name}/" if multi and p.uses_hcm else ""
+                            axes = {
+                                "planner": p.base_label or p.label,
+                                "causal_model": model.name,
+                                "causal_model_digest": model.digest(),
+                                "alpha": p.options.get("alpha"),
+                                "beta": p.options.get("beta"),
+                                "evolve": p.evolve,
+                                "episode_index": index,
+                            }
+                            specs.append(
+                                EpisodeSpec(
+                                    key=f"{cell}/{segment}{p.label}",
+                                    object_ref=obj.ref,
+                                    object=obj.name,
+                                    task=str(task),
+                                    fault=fault,
+                                    run_index=run,
+                                    planner=p.name,
+                                    planner_label=p.label,
+                                    options=p.options,
+                                    concurrency=p.concurrency,
+                                    causal_model=model.name,
+                                    seed=seed,
+                                    hcm=model,
+                                    axes=axes,
+                                    chain=f"{obj.name}/{task}/{model.name}/{p.label}" if p.evolve else None,
+                                    chain_index=index,
+                                )
                             )
-                        )
     return specs

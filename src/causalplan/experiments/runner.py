@@ -92,7 +92,9 @@ def run_experiment(
     if not todo or limit == 0:
         return summary
     ex = make_executor(executor, workers, llm_concurrency) if isinstance(executor, str) else executor
-    source = LeaseSource(st, exp.name, todo, limit=limit)
+    from causalplan.experiments.chains import make_source  # chains of evolving planners play in order
+
+    source = make_source(st, exp.name, specs, todo, limit=limit)
     console = console or Console(stderr=True)
     bar = Progress(
         TextColumn("[bold]{task.description}"),
@@ -114,7 +116,7 @@ def run_experiment(
             task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0)
             for spec, record in ex.run(source):
                 st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
-                source.finished(spec)
+                source.finished(spec, record)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
                 summary.completion_tokens += int(record["completion_tokens"])
@@ -200,8 +202,8 @@ class LeaseSource:
     def wait(self) -> None:
         self._stop.wait(self.POLL_S)
 
-    def finished(self, spec: EpisodeSpec) -> None:
-        """``spec`` is stored: its lease is released with the next claim (or at :meth:`close`)."""
+    def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
+        """``spec`` is stored (its row is ``record``): its lease is released with the next claim (or at :meth:`close`)."""
         self._stored.append(spec.key)
 
     def _heartbeat(self) -> None:
@@ -212,10 +214,15 @@ class LeaseSource:
                 log.warning("lease heartbeat failed: %s: %s", type(exc).__name__, exc)
 
     def close(self) -> None:
-        """Stop the heartbeat and give up every lease this run holds (stored or not)."""
+        """Stop the heartbeat, give up every lease this run holds (stored or not) and drop those
+        a dead run left on stored episodes."""
         self._stop.set()
         self._beat.join(timeout=5)
-        self.store.release(self.experiment_id, self.owner)
+        try:
+            self.store.release(self.experiment_id, self.owner)
+            self.store.prune_leases(self.experiment_id)
+        except Exception as exc:  # do not hide why the run stopped; the leases go stale
+            log.warning("could not release the leases of %s: %s: %s", self.owner.id, type(exc).__name__, exc)
 
 
 class _PlainProgress:

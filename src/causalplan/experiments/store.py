@@ -117,6 +117,7 @@ def _schema_v1(md: sa.MetaData) -> tuple[sa.Table, sa.Table]:
 EXPERIMENTS, EPISODES = _schema_v1(metadata)
 EPISODES.append_column(sa.Column("initial_belief", sa.Text))  # m003: B_0 of a factored-belief planner (JSON)
 EPISODES.append_column(sa.Column("causal_model", sa.Text))  # m003: the causal model's name and source (JSON)
+EPISODES.append_column(sa.Column("axes", sa.Text))  # m006: the episode's grid-axis values (JSON; causalplan.experiments.axes)
 
 def _leases_v1(md: sa.MetaData) -> sa.Table:
     """The lease table as migration m004 creates it (frozen)."""
@@ -176,7 +177,7 @@ ASSIST_SESSIONS, ASSIST_STEPS = _assist_v1(metadata)
 
 #: Columns that differ between two runs of the same config (timing and provenance).
 VOLATILE_COLUMNS = ("id", "elapsed_s", "planner_s", "llm_s", "provenance", "created_at")
-JSON_COLUMNS = ("trajectory", "planner_settings", "provenance", "initial_belief", "causal_model")
+JSON_COLUMNS = ("trajectory", "planner_settings", "provenance", "initial_belief", "causal_model", "axes")
 
 
 # ----- migrations (append only) -----------------------------------------------------------
@@ -270,12 +271,19 @@ def _m005_assist_sessions(conn: Connection) -> None:
         table.create(conn, checkfirst=True)
 
 
+def _m006_episode_axes(conn: Connection) -> None:
+    """Column ``axes``: the values of the grid axes an episode belongs to (JSON: the planner's base label,
+    the causal model's id and digest, α, β, evolving or not, the position in its chain; null before)."""
+    conn.execute(sa.text("ALTER TABLE episodes ADD COLUMN axes TEXT"))
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
     ("m003_typed_records", _m003_typed_records),
     ("m004_episode_leases", _m004_episode_leases),
     ("m005_assist_sessions", _m005_assist_sessions),
+    ("m006_episode_axes", _m006_episode_axes),
 ]
 
 
@@ -536,6 +544,16 @@ class Store:
         """Give up ``owner``'s leases (on ``keys``, or all it holds in the experiment)."""
         with self._write() as conn:
             self._release(conn, experiment_id, owner.id, None if keys is None else list(keys))
+
+    def prune_leases(self, experiment_id: str) -> int:
+        """Drop every lease, whoever holds it, on an episode already stored (they mean nothing: a
+        stored episode is never claimed again); e.g. those a killed run left. Returns how many."""
+        stored = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
+        with self._write() as conn:
+            result = conn.execute(sa.delete(LEASES).where(
+                LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stored)
+            ))
+        return int(result.rowcount or 0)
 
     @staticmethod
     def _release(conn: Connection, experiment_id: str, owner: str | None, keys: list[str] | None) -> None:

@@ -35,6 +35,67 @@ class ParseStatus(StrEnum):
     TRUNCATED = "truncated"  # cut at the token limit (finish_reason "length") before it named a valid action
 
 
+class FailureClass(StrEnum):
+    """What an answer was worth as a policy step: one class per answer, fixed when it is parsed
+    (:func:`failure_class`) and stored with the step's LLM call (``LLMCall.failure``).
+
+    The hybrid (``llm+hcm``) changes one class after parsing: a valid new answer that case 2
+    overrode (the greedy action on B after the update is another action) becomes
+    ``ok-but-overridden``; case 2 re-picking the answer's own action keeps ``ok-new``; case 1
+    answers are never valid new ones (case 1 ⇔ the attribute is not in B ⇔ tried or no action),
+    so they keep their class (``repeat``, ``hallucinated-part``, ...); case 3 answers are ``ok-new``.
+    """
+
+    OK_NEW = "ok-new"  # a valid action not tried before (executed as is)
+    REPEAT = "repeat"  # a valid action already taken
+    HALLUCINATED_PART = "hallucinated-part"  # names a part the object does not have
+    WRONG_ARITY = "wrong-arity"  # the wrong number of parts for the verb
+    WRONG_VERB = "wrong-verb"  # a verb of the other task / that does not act on the attribute
+    UNPARSEABLE = "unparseable"  # text, but no action found in it
+    EMPTY = "empty"  # no text at all, or a refusal (finish_reason content_filter, "I'm sorry, ...")
+    TRUNCATED = "truncated"  # cut at the token limit (finish_reason length) before it named a valid action
+    OK_BUT_OVERRIDDEN = "ok-but-overridden"  # valid and new, but the hybrid's case 2 executed another action
+
+
+#: Classes of a usable answer (a valid action not tried before), overridden or not.
+VALID_NEW_CLASSES = (FailureClass.OK_NEW, FailureClass.OK_BUT_OVERRIDDEN)
+
+_STATUS_CLASS = {
+    ParseStatus.OK: FailureClass.OK_NEW,
+    ParseStatus.REPEAT: FailureClass.REPEAT,
+    ParseStatus.UNPARSEABLE: FailureClass.UNPARSEABLE,
+    ParseStatus.UNKNOWN_PART: FailureClass.HALLUCINATED_PART,
+    ParseStatus.WRONG_ARITY: FailureClass.WRONG_ARITY,
+    ParseStatus.WRONG_VERB: FailureClass.WRONG_VERB,
+    ParseStatus.TRUNCATED: FailureClass.TRUNCATED,
+}
+
+#: The opening of a refusal ("I'm sorry, but I can't help with that").
+_REFUSAL = re.compile(
+    r"^\W*(i'?m sorry|i am sorry|sorry,|i can(?:no|')t (?:help|assist|comply)|i cannot (?:help|assist|comply)|"
+    r"i(?: a|')m (?:not able|unable) to (?:help|assist))",
+    re.IGNORECASE,
+)
+
+
+def failure_class(status: ParseStatus | str, raw: str | None = "", finish_reason: str | None = None) -> FailureClass:
+    """The class of an answer from what parsing made of it (``status``), its text and finish reason.
+
+    A cut answer (``truncated``) stays ``truncated`` even when its text is empty (a reasoning model
+    that spent the limit thinking); an answer with no text, or an unparseable one that opens as a
+    refusal or was stopped by a content filter, is ``empty``; the rest follow the parse status.
+    Stored records without the class derive it the same way (``LLMCall``).
+    """
+    status = ParseStatus(status)
+    if status is ParseStatus.TRUNCATED:
+        return FailureClass.TRUNCATED
+    if status is ParseStatus.UNPARSEABLE:
+        text = (raw or "").strip()
+        if not text or finish_reason == "content_filter" or _REFUSAL.match(text):
+            return FailureClass.EMPTY
+    return _STATUS_CLASS[status]
+
+
 #: The number of parts each verb takes.
 ARITY = {CONNECT: 2, INSPECT: 2, REPLACE: 1}
 

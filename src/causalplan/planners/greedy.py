@@ -14,14 +14,20 @@ from typing import Any
 import numpy as np
 
 from causalplan.planners.base import Decision
+from causalplan.planners.evolve import evolved_prior
 from causalplan.planners.options import GreedyOptions
 from causalplan.planners.record import GreedyLog, Step
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief, prior
 from causalplan.pomdp.problem import Problem, StepOutcome
 
 
-def initial_belief(problem: Problem, prior_kind: str, alpha: float) -> FactoredBelief:
-    """B_0: the HCM prior (α / 1 - α) or the uninformative one (0.5)."""
+def initial_belief(problem: Problem, prior_kind: str, alpha: float, evolve_weight: float | None = None) -> FactoredBelief:
+    """B_0: the HCM prior (α / 1 - α) or the uninformative one (0.5); with ``evolve_weight`` (an
+    evolving planner) and an evolved causal model, its posterior means (:mod:`causalplan.planners.evolve`)."""
+    if evolve_weight is not None and prior_kind == "hcm":
+        evolved = evolved_prior(problem, alpha, evolve_weight)
+        if evolved is not None:
+            return FactoredBelief(evolved)
     return FactoredBelief(prior(problem.attributes, problem.hcm_attributes(), prior_kind, alpha))
 
 
@@ -50,9 +56,13 @@ class GreedyPlanner:
         self.prior: str = o.prior
         self.alpha: float = o.alpha
         self.tie_break: str = o.tie_break
+        self.evolve: bool = o.evolve
+        self.evolve_weight: float = o.evolve_weight
 
     def start(self, problem: Problem, rng: np.random.Generator) -> GreedyPolicy:
-        return GreedyPolicy(problem, initial_belief(problem, self.prior, self.alpha), rng, self.tie_break)
+        weight = self.evolve_weight if self.evolve else None
+        return GreedyPolicy(problem, initial_belief(problem, self.prior, self.alpha, weight), rng, self.tie_break)
 
     def settings(self) -> dict[str, Any]:
-        return {"prior": self.prior, "alpha": self.alpha, "tie_break": self.tie_break}
+        evolve = {"evolve": True, "evolve_weight": self.evolve_weight} if self.evolve else {}
+        return {"prior": self.prior, "alpha": self.alpha, "tie_break": self.tie_break, **evolve}

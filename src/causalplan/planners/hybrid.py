@@ -21,12 +21,16 @@ from the episode's prior (:func:`~causalplan.planners.record.replay_beliefs`).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
+from causalplan.llm.parsing import FailureClass
 from causalplan.planners.base import Decision
+from causalplan.planners.evolve import evolved_hcm
 from causalplan.planners.greedy import initial_belief
 from causalplan.planners.llm import LLMPlannerBase, LLMPolicyBase
+from causalplan.planners.options import HybridOptions
 from causalplan.planners.record import BeliefUpdate, HybridLog, Step
 from causalplan.pomdp.actions import Action
 from causalplan.pomdp.belief import TIE_BREAKERS
@@ -40,8 +44,9 @@ CASE_IN_HCM = 3
 class HybridPolicy(LLMPolicyBase):
     def __init__(self, planner: HybridPlanner, problem: Problem, rng: np.random.Generator):
         super().__init__(planner, problem, rng)
-        self.hcm = problem.hcm_attributes()
-        self.belief = initial_belief(problem, "hcm", planner.alpha)
+        weight = planner.evolve_weight if planner.evolve else None
+        self.hcm = evolved_hcm(problem, planner.alpha, weight) if weight is not None else problem.hcm_attributes()
+        self.belief = initial_belief(problem, "hcm", planner.alpha, weight)
         self.tie_break = TIE_BREAKERS[planner.tie_break]
 
     def decide(self, history: Sequence[Step]) -> Decision:
@@ -61,8 +66,14 @@ class HybridPolicy(LLMPolicyBase):
             case = CASE_IN_HCM
             assert isinstance(answer.parsed.action, Action)
             final = answer.parsed.action
+        # a valid new answer that case 2 replaced by another action (FailureClass docstring)
+        overridden = case == CASE_NOT_IN_HCM and final.attribute != attribute
         info = HybridLog(
-            llm=answer.log(), case=case, update=update, filtered=final.attribute.label, final_action=str(final)
+            llm=answer.log(FailureClass.OK_BUT_OVERRIDDEN if overridden else None),
+            case=case,
+            update=update,
+            filtered=final.attribute.label,
+            final_action=str(final),
         )
         return Decision(final, info)
 
@@ -77,6 +88,11 @@ class HybridPlanner(LLMPlannerBase):
     """``llm+hcm``: see the module docstring; options as :class:`~causalplan.planners.llm.LLMPlannerBase`."""
 
     name = "llm+hcm"
+    options_model = HybridOptions
+
+    def settings(self) -> dict[str, Any]:
+        evolve = {"evolve": True, "evolve_weight": self.evolve_weight} if self.evolve else {}
+        return {**super().settings(), **evolve}
 
     def start(self, problem: Problem, rng: np.random.Generator) -> HybridPolicy:
         return HybridPolicy(self, problem, rng)

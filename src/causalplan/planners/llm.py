@@ -28,7 +28,7 @@ from causalplan.llm.backends.base import (
     backend_identity,
     backend_max_tokens,
 )
-from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
+from causalplan.llm.parsing import FailureClass, ParsedAnswer, answer_schema, failure_class, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 from causalplan.llm.resolve import resolve_backend, spec_of, wrap_backend
 from causalplan.objects.attribute import Attribute
@@ -54,7 +54,13 @@ class LLMAnswer:
     beta_source: str  # fixed | logprobs | fallback
     sample_index: int
 
-    def log(self) -> LLMCall:
+    @property
+    def failure(self) -> FailureClass:
+        """The answer's failure class, from the parse (the hybrid may log ``ok-but-overridden`` instead)."""
+        r = self.response
+        return failure_class(self.parsed.status, r.text, r.finish_reason)
+
+    def log(self, failure: FailureClass | None = None) -> LLMCall:
         r = self.response
         return LLMCall(
             raw=r.text,
@@ -72,6 +78,8 @@ class LLMAnswer:
             response_format=r.response_format,
             sample_index=self.sample_index,
             finish_reason=r.finish_reason,
+            failure=failure or self.failure,
+            reasoning=self.parsed.reasoning,
         )
 
 
@@ -85,6 +93,7 @@ class LLMPlannerBase:
     """
 
     name = "llm"
+    options_model: type[LLMOptions] = LLMOptions  # llm+hcm: HybridOptions (adds evolve)
 
     def __init__(self, llm: str | LLMBackend | None = None, *, name: str | None = None, **options: Any):
         if name is not None:
@@ -92,8 +101,10 @@ class LLMPlannerBase:
         if llm is not None:
             options["llm"] = llm
         owner = f"planner {self.name}"
-        o = LLMOptions.validated(owner, options)
+        o = self.options_model.validated(owner, options)
         backend_opts = o.backend_options(owner)
+        self.evolve: bool = bool(getattr(o, "evolve", False))
+        self.evolve_weight: float = float(getattr(o, "evolve_weight", 2.0))
         self.beta: float | str = o.beta
         self.alpha: float = o.alpha
         self.temperature = o.temperature

@@ -77,8 +77,19 @@ class PriorOption(Options):
     prior: Prior = Field("hcm", description="B₀: the causal-model prior (α / 1 − α) or none (0.5 everywhere).")
 
 
+class EvolveOption(Options):
+    evolve: bool = Field(
+        False,
+        description="Evolving HCM: in a grid, the runs of a cell play in order and each starts from the Beta posterior "
+        "of what the earlier ones observed (causalplan.planners.evolve).",
+    )
+    evolve_weight: float = Field(
+        2.0, gt=0.0, description="Evolving HCM: pseudo-counts of the α prior, Beta(wα, w(1 − α)) (w(1 − α), wα off the HCM)."
+    )
+
+
 # ----- the planners ----------------------------------------------------------------------------
-class GreedyOptions(TieBreakOption, AlphaOption, PriorOption):
+class GreedyOptions(EvolveOption, TieBreakOption, AlphaOption, PriorOption):
     """``greedy``: act on the attribute of highest belief."""
 
 
@@ -105,6 +116,10 @@ class POMCPOptions(AlphaOption):
     check: Literal["auto", "successes", "all"] = Field(
         "auto", description="Observations a transform must agree with (auto: the mode's)."
     )
+
+
+class POMCPHCMOptions(EvolveOption, POMCPOptions):
+    """``pomcp+hcm``: POMCP's options and the evolving HCM."""
 
 
 class LLMSpecOption(Options):
@@ -181,3 +196,9 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
             return {}
         backend_options(self.llm, extra, owner)
         return extra
+
+
+class HybridOptions(EvolveOption, LLMOptions):
+    """``llm+hcm``: the LLM planner's options and the evolving HCM."""
+
+    model_config = ConfigDict(extra="allow")

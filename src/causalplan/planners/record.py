@@ -25,9 +25,9 @@ before and after every step's update (what earlier versions stored as ``belief_b
 ``m003_typed_records``.
 
 Room for what comes next, as typed fields: the causal model's id and attribute digest go in
-:class:`CausalModelRef`; an answer's failure class in :class:`LLMCall`; several samples per
-step as a list beside ``HybridLog.llm``; an episode kind (simulated / ``assist``) on
-:class:`EpisodeRecord`.
+:class:`CausalModelRef`; an episode kind (simulated / ``assist``) on :class:`EpisodeRecord`.
+Each answer's failure class is :attr:`LLMCall.failure` (:class:`~causalplan.llm.parsing.FailureClass`),
+and a step that drew several answers (``samples: k``) lists them all in ``samples`` beside ``llm``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from causalplan.llm.parsing import ParseStatus
+from causalplan.llm.parsing import FailureClass, ParseStatus, failure_class
 from causalplan.pomdp.reward import StepKind, percent
 
 BetaSource = Literal["fixed", "logprobs", "fallback"]
@@ -67,6 +67,17 @@ class LLMCall(_Model):
     response_format: str = "none"  # json_schema | json_object_schema | json_object | none
     sample_index: int = 0
     finish_reason: str | None = None  # stop | length | ..., as the backend reported it
+    # what the answer was worth as a step (llm/parsing.py FailureClass), fixed when it was parsed;
+    # records stored before the field derive it from the status (and the hybrid's case, HybridLog)
+    failure: FailureClass = FailureClass.UNPARSEABLE  # (the default is never used: _derive_failure fills it)
+    reasoning: str | None = None  # the reason text the answer gave, as parsed
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derive_failure(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("failure") is None and "status" in data:
+            data = {**data, "failure": failure_class(data["status"], data.get("raw"), data.get("finish_reason"))}
+        return data
 
 
 class BeliefUpdate(_Model):
@@ -115,6 +126,9 @@ class LLMLog(_Model):
     type: Literal["llm"] = "llm"
     llm: LLMCall
     final_action: str
+    # options samples: k > 1 — every answer of the step (``llm`` is the one selected), the rule
+    samples: list[LLMCall] = Field(default_factory=list)
+    selection: str | None = None
 
 
 class HybridLog(BeliefChange):
@@ -125,6 +139,19 @@ class HybridLog(BeliefChange):
     llm: LLMCall
     case: int = Field(ge=1, le=3)
     final_action: str
+    samples: list[LLMCall] = Field(default_factory=list)  # as LLMLog.samples
+    selection: str | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derive_override(cls, data: Any) -> Any:
+        """A record stored before ``LLMCall.failure``: a valid new answer that case 2 replaced by
+        another action is ``ok-but-overridden`` (FailureClass)."""
+        llm = data.get("llm") if isinstance(data, dict) else None
+        if isinstance(llm, dict) and llm.get("failure") is None and data.get("case") == 2 and llm.get("status") == "ok":
+            if llm.get("parsed_action") != data.get("final_action"):
+                data = {**data, "llm": {**llm, "failure": FailureClass.OK_BUT_OVERRIDDEN}}
+        return data
 
     @property
     def updated(self) -> str | None:
@@ -143,9 +170,19 @@ DecisionLog = Annotated[NoLog | GreedyLog | POMCPLog | LLMLog | HybridLog | Extr
 
 
 def llm_calls(log: DecisionLog) -> list[LLMCall]:
-    """The LLM calls of one step's log (none for planners without an LLM)."""
+    """The LLM calls of one step's log (none for planners without an LLM): every sample when
+    the step drew several (``samples``), else the one call."""
+    samples = getattr(log, "samples", None)
+    if samples:
+        return list(samples)
     call = getattr(log, "llm", None)
     return [call] if isinstance(call, LLMCall) else []
+
+
+def step_failure(step: Step) -> FailureClass | None:
+    """The failure class of the answer a step acted on (None for planners without an LLM)."""
+    call = getattr(step.info, "llm", None)
+    return call.failure if isinstance(call, LLMCall) else None
 
 
 # ----- steps and episodes ---------------------------------------------------------------
@@ -167,6 +204,7 @@ class CausalModelRef(_Model):
 
     name: str
     source: str = ""
+    digest: str = ""  # CausalModel.digest(): names the attribute set (empty in records written before it)
 
 
 #: Totals filled in from the steps when not given (and checked against them when both are).

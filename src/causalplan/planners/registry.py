@@ -25,7 +25,7 @@ from causalplan.errors import ConfigError, UnknownPlannerError
 from causalplan.llm.backends.registry import BackendInfo, concurrency_of, match_spec, register_backend, runtime_backends
 from causalplan.options import OpenOptions, Options, describe_options, options_text
 from causalplan.planners.base import Planner
-from causalplan.planners.options import GreedyOptions, LLMOptions, NoOptions, POMCPOptions
+from causalplan.planners.options import GreedyOptions, HybridOptions, LLMOptions, NoOptions, POMCPHCMOptions, POMCPOptions
 
 log = logging.getLogger("causalplan")
 
@@ -126,12 +126,12 @@ BUILTIN: tuple[PlannerInfo, ...] = (
                 "Knows the hidden truth and acts only on true attributes: the maximum.", oracle=True),
     PlannerInfo("llm", "causalplan.planners.llm:LLMPlanner", LLMOptions,
                 "The paper's LLM planner (§3.2): the LLM's action, executed as is.", concurrency="backend", llm=True),
-    PlannerInfo("llm+hcm", "causalplan.planners.hybrid:HybridPlanner", LLMOptions,
+    PlannerInfo("llm+hcm", "causalplan.planners.hybrid:HybridPlanner", HybridOptions,
                 "The paper's hybrid (§3.3): the LLM's suggestion weighed by the causal model through a factored belief.",
                 concurrency="backend", llm=True, uses_hcm=True, baseline="llm"),
     PlannerInfo("pomcp", "causalplan.planners.pomcp:pomcp_planner", POMCPOptions,
                 "POMCP of Basu et al. (2025) from the uninformative prior (numba).", requires=("numba",)),
-    PlannerInfo("pomcp+hcm", "causalplan.planners.pomcp:pomcp_hcm_planner", POMCPOptions,
+    PlannerInfo("pomcp+hcm", "causalplan.planners.pomcp:pomcp_hcm_planner", POMCPHCMOptions,
                 "POMCP of Basu et al. (2025) from the causal-model prior α / 1 − α (numba).", uses_hcm=True,
                 baseline="pomcp", requires=("numba",)),
 )

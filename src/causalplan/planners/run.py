@@ -49,7 +49,7 @@ def episode_record(
         object=problem.object.name,
         task=str(problem.task),
         fault=problem.fault.label if problem.fault else None,
-        causal_model=CausalModelRef(name=hcm.name, source=str(hcm.source)),
+        causal_model=CausalModelRef(name=hcm.name, source=str(hcm.source), digest=hcm.digest()),
         planner=planner.name,
         planner_settings=json.loads(json.dumps(planner.settings(), default=json_value)),
         seed=seed,

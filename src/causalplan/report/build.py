@@ -26,6 +26,7 @@ from causalplan.experiments.store import Store
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
 from causalplan.report import figures
+from causalplan.report.failures import failure_rows, failure_table, summarize_failures
 from causalplan.report.html import render_page
 from causalplan.report.tables import (
     TASK_ORDER,
@@ -52,6 +53,7 @@ class ReportResult:
     comparisons: list[dict[str, Any]] = field(default_factory=list)
     averages: list[dict[str, Any]] = field(default_factory=list)
     cells: list[dict[str, Any]] = field(default_factory=list)
+    failures: list[dict[str, Any]] = field(default_factory=list)  # report/failures.py failure_rows
 
 
 def _log_row(row: dict[str, Any]) -> dict[str, Any]:
@@ -64,6 +66,23 @@ def _log_row(row: dict[str, Any]) -> dict[str, Any]:
         return row
     steps = [{**s.model_dump(mode="json"), "info": log_mapping(s, b)} for s, b in iter_beliefs(record)]
     return {**row, "trajectory": json.loads(json.dumps(steps, sort_keys=True))}  # keys in the stored (sorted) order
+
+
+def _llm_records(
+    st: Store, experiment_id: str, episodes: list[dict[str, Any]], sessions: list[dict[str, Any]]
+) -> list[EpisodeRecord]:
+    """The episodes of LLM planners with their steps, for the failure table (other episodes are not read)."""
+    llm = [e for e in episodes if isinstance(e.get("planner_settings"), dict) and "llm" in e["planner_settings"]]
+    if not llm:
+        return []
+    rows = llm if episodes is sessions else st.episodes(experiment_id, keys=[e["episode_key"] for e in llm])
+    records = []
+    for row in rows:
+        try:
+            records.append(EpisodeRecord.from_row(row))
+        except ValidationError:
+            continue  # a damaged row: shown as stored in the log, not counted
+    return records
 
 
 #: The pseudo-experiment under which the report shows the assistant's sessions (episodes of kind ``assist``).
@@ -127,6 +146,7 @@ def build_report(
         # the assistant's sessions (causalplan assist / serve) are the pseudo-experiment "assist": the
         # default when the store holds no experiment, else chosen with --experiment assist
         sessions = _assist_rows(st) if experiment in (None, ASSIST_EXPERIMENT) else []
+        exp: dict[str, Any]
         if sessions and (experiment == ASSIST_EXPERIMENT or not st.experiments()):
             exp, episodes = {"id": ASSIST_EXPERIMENT, "config_hash": "-", "planners": []}, sessions
         else:
@@ -185,6 +205,18 @@ def build_report(
         figs.append((f"{task}: reward % per object and planner (cf. Fig. {num_h})", paths[1]))
         result.files += paths
 
+    # issue 11 §1: the failure class of every LLM answer, counted (the steps are read for LLM episodes only)
+    fail = summarize_failures(_llm_records(st, exp["id"], episodes, sessions))
+    fail_rows = failure_rows(fail)
+    if fail_rows:
+        write_csv(out / "failures.csv", fail_rows)
+        paths = figures.failure_bars(fail, out)
+        figs.append(("What the LLM's answers were: failure class per planner, LLM, object and task", paths[1]))
+        result.files += [out / "failures.csv", *paths]
+        md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
+        (out / "report.md").write_text(md, encoding="utf-8")
+    result.failures = fail_rows
+
     keys = [e["episode_key"] for e in episodes]
     if len(keys) <= max_log_episodes:
         note = f"All {len(keys)} episodes. Click one to see each step's decision."
@@ -218,6 +250,7 @@ def build_report(
         logged=logged,
         log_note=note,
         planners=planners,
+        failures=result.failures,
     )
     result.html.write_text(page, encoding="utf-8")
     result.files.append(result.html)

@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from causalplan.report.failures import FAILURE_CLASSES, FAILURE_COLOURS, FailureRow
 from causalplan.report.tables import AverageSummary, CellSummary, object_order
 
 FIGURE_NUMBER = {("average", "assembly"): 4, ("heatmap", "assembly"): 5,
@@ -82,3 +83,22 @@ def heatmap(cells: Sequence[CellSummary], task: str, planners: Sequence[str], ou
     ax.set_title(f"{task.capitalize()}: reward (% of maximum) per object (cf. Fig. {num})", fontsize=10)
     fig.colorbar(im, ax=ax, label="reward %", shrink=0.9)
     return _save(fig, out, f"fig_heatmap_{task}")
+
+
+def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failures") -> list[Path]:
+    """Issue 11 §1: per group (planner × LLM × object × task), the share of each failure class, stacked."""
+    labels = [" · ".join(v.replace("_", " ") for v in r.group.values()) for r in rows]
+    fig, ax = plt.subplots(figsize=(7.5, max(2.2, 0.32 * len(rows) + 1.6)))
+    left = np.zeros(len(rows))
+    for cls in FAILURE_CLASSES:
+        share = np.array([100.0 * r.counts[cls] / r.answers if r.answers else 0.0 for r in rows])
+        ax.barh(labels, share, left=left, color=FAILURE_COLOURS[cls], edgecolor="white", linewidth=0.4, label=str(cls))
+        left += share
+    ax.invert_yaxis()
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("share of answers (%)")
+    ax.set_title("What the LLM's answers were (failure class of the answer each step acted on)", fontsize=10)
+    ax.legend(ncol=3, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18 if len(rows) < 8 else -0.08), frameon=False)
+    ax.tick_params(axis="y", labelsize=7)
+    return _save(fig, out, stem)
+

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from causalplan.report.failures import FAILURE_CLASSES, FAILURE_COLOURS
 from causalplan.report.tables import TASK_ORDER, object_order
 
 CSS = """
@@ -37,7 +38,22 @@ dl.info dt{font-weight:600}dl.info dd{margin:0}
 padding:0 .25rem;white-space:nowrap}.chip.changed{background:#fff3c4}
 body.focus>*:not(#log-section){display:none}body.focus .filters{display:none}
 .filters{position:sticky;top:0;background:#fff;padding:.4rem 0;border-bottom:1px solid #eee}
-"""
+.fc{font-size:.72rem;border-radius:3px;padding:0 .3rem;color:#fff;white-space:nowrap}
+""" + "".join(
+    f"tr.fc-{c}>td:first-child{{border-left:5px solid {FAILURE_COLOURS[c]}}}.fc.fc-{c}{{background:{FAILURE_COLOURS[c]}}}"
+    for c in FAILURE_CLASSES
+)
+
+#: The legend of the decision log's step colours (the failure class of the answer each step acted on).
+FAILURE_LEGEND = '<p class="muted">Step colour = the failure class of the LLM answer the step acted on: ' + " ".join(
+    f'<span class="fc fc-{c}">{c}</span>' for c in FAILURE_CLASSES) + "</p>"
+
+
+def _failure_of(info: Any) -> str | None:
+    """The failure class in a step's log mapping (``llm.failure``), if it is a known one."""
+    llm = info.get("llm") if isinstance(info, dict) else None
+    value = llm.get("failure") if isinstance(llm, dict) else None
+    return value if isinstance(value, str) and value in set(FAILURE_CLASSES) else None
 
 SCRIPT = """
 function cpFilter(){
@@ -171,8 +187,12 @@ def _episode(e: dict[str, Any]) -> str:
         if not isinstance(s, dict):
             s = {"action": s}
         obs = '<span class="ok">success</span>' if s.get("observation") else '<span class="bad">failure</span>'
+        fc = _failure_of(s.get("info"))
+        row_class = f' class="fc-{fc}"' if fc else ""
+        chip = f'<br><span class="fc fc-{fc}">{fc}</span>' if fc else ""
         steps.append(
-            f"<tr><td class=num>{num(s.get('step'))}</td><td>{esc(s.get('action'))}</td><td>{esc(s.get('kind'))}</td>"
+            f"<tr{row_class}><td class=num>{num(s.get('step'))}</td><td>{esc(s.get('action'))}</td>"
+            f"<td>{esc(s.get('kind'))}{chip}</td>"
             f"<td>{obs}</td><td class=num>{num(s.get('reward'))}</td><td>{_render_value(s.get('info') or {})}</td></tr>"
         )
     table = (
@@ -184,6 +204,36 @@ def _episode(e: dict[str, Any]) -> str:
     return (
         f'<details class="episode" data-planner="{esc(e["planner_label"])}" data-object="{esc(e["object"])}" '
         f'data-task="{esc(e["task"])}" data-key="{esc(e["episode_key"])}"><summary>{summary}</summary>{meta}{table}</details>'
+    )
+
+
+def _failures_section(rows: Sequence[dict[str, Any]]) -> str:
+    """Issue 11 §1: the rate of each failure class per planner × LLM × object × task, with Wilson 95 % CIs."""
+    if not rows:
+        return ""
+    group = [k for k in ("planner", "llm", "object", "task") if k in rows[0]]
+    head = "".join(f"<th>{esc(k)}</th>" for k in group) + "<th>answers</th>"
+    head += "".join(f'<th><span class="fc fc-{c}">{esc(c)}</span></th>' for c in FAILURE_CLASSES)
+    head += "<th>steps to 1st valid</th><th>longest repeat run</th><th>tokens / useful step</th>"
+    body = []
+    for r in rows:
+        tds = [f"<td>{esc(r.get(k))}</td>" for k in group] + [f'<td class="num">{num(r.get("answers"))}</td>']
+        for c in FAILURE_CLASSES:
+            rate, lo, hi = r.get(str(c)), r.get(f"{c}_low"), r.get(f"{c}_high")
+            if isinstance(rate, int | float) and isinstance(lo, int | float) and isinstance(hi, int | float):
+                tds.append(f'<td class="num">{num(100 * rate, ".0f")} <span class="muted">[{num(100 * lo, ".0f")}–'
+                           f'{num(100 * hi, ".0f")}]</span></td>')
+            else:
+                tds.append("<td>–</td>")
+        for k in ("steps_to_first_valid", "longest_repeat_run", "tokens_per_useful_step"):
+            v = r.get(k)
+            tds.append(f'<td class="num">{num(v, ".1f")}</td>' if _is_number(v) else "<td>–</td>")
+        body.append("<tr>" + "".join(tds) + "</tr>")
+    return (
+        '<h2 id="failures">What the LLM got wrong</h2><p class="muted">Share (%) of each failure class among the '
+        "answers the steps acted on, with Wilson 95 % intervals; steps to the first valid new answer and the longest "
+        "run of repeats are episode means; tokens per useful step are all LLM tokens over the valid new answers.</p>"
+        f'<table id="failure-table"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
     )
 
 
@@ -205,6 +255,7 @@ def render_page(
     logged: Sequence[dict[str, Any]],
     log_note: str,
     planners: Sequence[str],
+    failures: Sequence[dict[str, Any]] = (),
 ) -> str:
     figs = "".join(
         f'<figure class="plot" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
@@ -230,6 +281,7 @@ def render_page(
         + '<span id="f-count" class="muted"></span></div>'
     )
     no_pair = "<p class='muted'>No treatment/baseline pair in this experiment.</p>"
+    legend = FAILURE_LEGEND if failures else ""
     comps = _table(comparisons, comp_cols) if comparisons else no_pair
     prov = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in provenance.items())
     cfg = esc(json.dumps(experiment, indent=2, sort_keys=True))
@@ -247,7 +299,8 @@ reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built f
 as the paper reports it; p is a two-sided Wilcoxon signed-rank test.</p>
 <h2 id="averages">Average over objects</h2>{_table(averages, avg_cols)}
 <h2 id="cells">Per planner, object and task</h2>{_table(cells, cell_cols)}
-<section id="log-section"><h2 id="log">Decision log</h2><p class="muted">{esc(log_note)}</p>{filters}
+{_failures_section(failures)}
+<section id="log-section"><h2 id="log">Decision log</h2><p class="muted">{esc(log_note)}</p>{legend}{filters}
 <div id="episodes">{"".join(_episode(e) for e in logged)}</div></section>
 <h2 id="provenance">Provenance</h2><table>{prov}</table>
 <details><summary>Experiment config</summary><pre>{cfg}</pre></details>

@@ -1,6 +1,7 @@
 """Small statistics for the report, in numpy only (no scipy).
 
 - :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n.
+- :func:`wilson_ci` — Wilson score 95 % interval of a proportion (failure-class rates).
 - :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference.
 - :func:`wilcoxon_signed_rank` — two-sided Wilcoxon signed-rank test of paired differences
   (zeros dropped, average ranks for ties). Exact (conditional on the ranks, so valid with
@@ -110,6 +111,33 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
     se = float(x.std(ddof=1)) / math.sqrt(n)
     half = t_ppf(0.5 + level / 2.0, n - 1) * se
     return MeanCI(n, m, m - half, m + half, se)
+
+
+def wilson_ci(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion successes / n (NaN bounds for n = 0).
+
+    (p̂ + z²/2n ± z·√(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n), z the normal (0.5 + level/2)-quantile.
+    """
+    if n <= 0:
+        return (math.nan, math.nan)
+    z = _normal_ppf(0.5 + level / 2.0)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _normal_ppf(q: float) -> float:
+    """The standard normal q-quantile (bisection on erf; 1.959964 for q = 0.975)."""
+    lo, hi = -10.0, 10.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if 0.5 * math.erfc(-mid / math.sqrt(2.0)) < q:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def paired_bootstrap_ci(

@@ -145,7 +145,7 @@ class BatchEngine:
         n_ctx_total: int | None = None,
         pins: int | None = None,
         n_batch: int = 512,
-        flash_attn: bool = True,
+        flash_attn: bool = False,
     ):
         import llama_cpp
 

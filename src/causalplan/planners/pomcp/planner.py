@@ -41,7 +41,8 @@ import numpy as np
 
 from causalplan.objects.attribute import Task
 from causalplan.planners.base import Decision
-from causalplan.planners.options import POMCPOptions
+from causalplan.planners.evolve import evolved_prior
+from causalplan.planners.options import POMCPHCMOptions, POMCPOptions
 from causalplan.planners.pomcp import _kernel
 from causalplan.planners.record import POMCPLog, Step
 from causalplan.pomdp.belief import prior as belief_prior
@@ -52,8 +53,13 @@ Prior = Literal["hcm", "none"]
 SEED_BOUND = 2**32  # numba seeds its Mersenne Twister with a 32-bit integer
 
 
-def prior_probabilities(problem: Problem, prior: str, alpha: float) -> np.ndarray:
-    """P(present(att)) for every attribute in ``problem.attributes`` order (:func:`belief.prior`)."""
+def prior_probabilities(problem: Problem, prior: str, alpha: float, evolve_weight: float | None = None) -> np.ndarray:
+    """P(present(att)) for every attribute in ``problem.attributes`` order (:func:`belief.prior`; with
+    ``evolve_weight`` and an evolved causal model, its posterior means: :mod:`causalplan.planners.evolve`)."""
+    if evolve_weight is not None and prior == "hcm":
+        evolved = evolved_prior(problem, alpha, evolve_weight)
+        if evolved is not None:
+            return np.array([evolved[a] for a in problem.attributes])
     return np.array(list(belief_prior(problem.attributes, problem.hcm_attributes(), prior, alpha).values()))
 
 
@@ -91,7 +97,7 @@ class POMCPPolicy:
         self.obs_mode = _kernel.OBS_TERMINAL if self.resolved.observation == "terminal" else _kernel.OBS_PRESENT
         a = problem.n_actions
         sims = planner.simulations
-        self.prior = prior_probabilities(problem, planner.prior, planner.alpha)
+        self.prior = prior_probabilities(problem, planner.prior, planner.alpha, planner.evolve_weight if planner.evolve else None)
         n_start = planner.start_particles or sims
         self.particles = _kernel.sample_prior(self.prior, n_start, self._seed())
         self.n_particles = n_start
@@ -215,7 +221,9 @@ class POMCPPlanner:
     def __init__(self, prior: Prior = "none", name: str = "pomcp", **options: Any) -> None:
         self.prior: Prior = prior
         self.name = name
-        o = POMCPOptions.validated(f"planner {name}", options)
+        o = (POMCPHCMOptions if prior == "hcm" else POMCPOptions).validated(f"planner {name}", options)
+        self.evolve: bool = bool(getattr(o, "evolve", False))
+        self.evolve_weight: float = float(getattr(o, "evolve_weight", 2.0))
         self.alpha: float = o.alpha
         self.simulations: int = o.simulations
         self.exploration: float = o.exploration
@@ -249,6 +257,7 @@ class POMCPPlanner:
             "mode": self.mode,
             "observation": self.observation,
             "check": self.check,
+            **({"evolve": True, "evolve_weight": self.evolve_weight} if self.evolve else {}),
         }
 
 
