@@ -169,13 +169,14 @@ class FakeServer:
             tokens = (text or "").split(" ")
             content = [{"token": t, "logprob": -0.1 * (i % 3), "top_logprobs": []} for i, t in enumerate(tokens)]
             choice["logprobs"] = {"content": content}
+        n = body.get("n") if isinstance(body.get("n"), int) and body.get("n", 1) > 1 else 1  # n choices (issue 11 §2)
         return {
             "id": "chatcmpl-fake",
             "object": "chat.completion",
             "created": int(time.time()),
             "model": str(body.get("model", "fake")),
-            "choices": [choice],
-            "usage": {"prompt_tokens": 42, "completion_tokens": max(1, len((text or "").split())), "total_tokens": 50},
+            "choices": [{**choice, "index": i} for i in range(n)],
+            "usage": {"prompt_tokens": 42, "completion_tokens": n * max(1, len((text or "").split())), "total_tokens": 50},
         }
 
 

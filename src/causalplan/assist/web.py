@@ -152,7 +152,7 @@ async def _index(request: Request, error: str | None = None, form: dict[str, str
         planners=assist_planners(), tasks=[str(t) for t in Task], error=error,
         form=form or {"object": "wall_lamp", "task": "troubleshooting", "planner": "llm+hcm", "llm": "",
                       "causal_model": EXPERT, "seed": ""},
-        store=pool.store.url,
+        store=redact(pool.store.url.removeprefix("sqlite:///")),
     )
 
 

@@ -201,6 +201,32 @@ class CachedBackend:
     def default_max_tokens(self) -> int:
         return backend_max_tokens(self.inner)
 
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """The k samples of one step: each from the cache when it holds it (keys differ by sample
+        index), the others asked for together (:func:`~causalplan.llm.sampling.generate_many`)."""
+        from .sampling import generate_many
+
+        keys = [cache_key(self.name, self.model, r, self.identity) for r in requests]
+        t0 = time.perf_counter()
+        stored = [self.cache.get(k) for k in keys]
+        lookup = time.perf_counter() - t0
+        missing = [i for i, s in enumerate(stored) if s is None]
+        fresh = dict(zip(missing, generate_many(self.inner, [requests[i] for i in missing]), strict=True))
+        out = []
+        for i, (key, request) in enumerate(zip(keys, requests, strict=True)):
+            hit = stored[i]
+            if hit is not None:
+                self.hits += 1
+                response = hit.model_copy(update={"cache_hit": True, "latency_s": lookup / len(requests)})
+            else:
+                self.misses += 1
+                response = fresh[i]
+                if response.text.strip():
+                    self.cache.put(key, self.name, self.model, request, response)
+            self.cache.log_call(key, response)
+            out.append(response)
+        return out
+
     def generate(self, request: LLMRequest) -> LLMResponse:
         key = cache_key(self.name, self.model, request, self.identity)
         t0 = time.perf_counter()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 from causalplan.errors import BackendError, StepTimeoutError, TransientBackendError
 from causalplan.redact import install_log_filter, redact
@@ -22,6 +22,7 @@ from .backends.base import (
 )
 
 log = logging.getLogger("causalplan.llm")
+_T = TypeVar("_T")
 
 #: The longest wait a server's ``Retry-After`` may impose on one retry.
 MAX_RETRY_AFTER_S = 60.0
@@ -88,13 +89,22 @@ class RetryingBackend(_Wrapper):
         return min(self.max_delay_s, self.base_delay_s * 2**k)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
+        return self._retried(lambda: self.inner.generate(request))
+
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """The k samples of one step (:func:`~causalplan.llm.sampling.generate_many`), retried together."""
+        from .sampling import generate_many
+
+        return self._retried(lambda: generate_many(self.inner, requests))
+
+    def _retried(self, call: Callable[[], _T]) -> _T:
         start = time.monotonic()
         budget = self.step_timeout_s
         who = f"{self.name}/{self.model}" if self.model else self.name
         with step_deadline(budget):
             for k in range(self.attempts):
                 try:
-                    return self.inner.generate(request)
+                    return call()
                 except TransientBackendError as exc:
                     elapsed = time.monotonic() - start
                     last = redact(exc)
@@ -123,8 +133,19 @@ class RetryingBackend(_Wrapper):
 class LoggingBackend(_Wrapper):
     """Logs each call (tokens, latency, cache hit) at DEBUG on the ``causalplan.llm`` logger."""
 
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """The k samples of one step (:func:`~causalplan.llm.sampling.generate_many`), each logged."""
+        from .sampling import generate_many
+
+        responses = generate_many(self.inner, requests)
+        for request, response in zip(requests, responses, strict=True):
+            self._log(request, response)
+        return responses
+
     def generate(self, request: LLMRequest) -> LLMResponse:
-        response = self.inner.generate(request)
+        return self._log(request, self.inner.generate(request))
+
+    def _log(self, request: LLMRequest, response: LLMResponse) -> LLMResponse:
         log.debug(
             "%s/%s sample=%d prompt=%d (cached %s) completion=%d %.2fs%s",
             self.name,

@@ -31,6 +31,7 @@ from causalplan.llm.backends.base import (
 from causalplan.llm.parsing import FailureClass, ParsedAnswer, answer_schema, failure_class, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 from causalplan.llm.resolve import resolve_backend, spec_of, wrap_backend
+from causalplan.llm.sampling import generate_many
 from causalplan.objects.attribute import Attribute
 from causalplan.planners.base import Decision
 from causalplan.planners.options import DEFAULT_BETA, LOGPROBS, LLMOptions
@@ -41,6 +42,9 @@ from causalplan.pomdp.reward import StepKind
 from causalplan.redact import redact_url
 
 log = logging.getLogger("causalplan.llm")
+
+#: The default of each issue-11 option (settings() lists an option only when it differs).
+_OFF: dict[str, Any] = {"samples": 1, "selection": "first", "mask": "none", "policy": "sample", "tau": 1.0}
 
 
 
@@ -113,6 +117,11 @@ class LLMPlannerBase:
         self.step_timeout_s = o.step_timeout_s
         self.reasoning_max_chars = o.reasoning_max_chars
         self.reasoning: str = o.reasoning
+        self.samples: int = o.samples
+        self.selection: str = o.selection
+        self.mask: str = o.mask
+        self.policy: str = o.policy
+        self.tau: float = o.tau
         self.base_url: str | None = backend_opts.get("base_url")
         self.reasoning_effort: str | None = backend_opts.get("reasoning_effort")
         self.cache_path = o.cache_path
@@ -148,6 +157,9 @@ class LLMPlannerBase:
             "base_url": redact_url(self.base_url),
             "backend_identity": backend_identity(self.backend),
             "reasoning_effort": self.reasoning_effort,
+            # issue 11 §2–3, only when set (the paper's behaviour keeps the settings it had)
+            **{k: v for k, v in (("samples", self.samples), ("selection", self.selection), ("mask", self.mask),
+                                 ("policy", self.policy), ("tau", self.tau)) if v != _OFF[k]},
         }
 
 
@@ -167,25 +179,45 @@ class LLMPolicyBase:
         self._warned_beta = False
 
     def ask(self) -> LLMAnswer:
+        """One answer (``samples: 1``, the paper's step)."""
+        request = self._request(0)
+        return self._answer(self.planner.backend.generate(request), request.sample_index)
+
+    def ask_all(self) -> list[LLMAnswer]:
+        """The step's k answers (option ``samples``), asked for together (:func:`~causalplan.llm.sampling.generate_many`:
+        one ``n = k`` request, batched sequences on the embedded model, else k calls). Sample i has the
+        sample index ``episode index + i`` (its own cache entry; sample 0 is the ``samples: 1`` request)."""
+        k = self.planner.samples
+        if k == 1:
+            return [self.ask()]
+        requests = [self._request(i) for i in range(k)]
+        responses = generate_many(self.planner.backend, requests)
+        return [self._answer(r, q.sample_index) for r, q in zip(responses, requests, strict=True)]
+
+    def _request(self, i: int) -> LLMRequest:
         p = self.planner
-        want_logprobs = p.beta == LOGPROBS
+        # β from logprobs, or a selection rule that reads the mean token probability of k > 1 answers
+        want_logprobs = p.beta == LOGPROBS or (p.samples > 1 and p.selection in ("vote", "logprob"))
+        sample_index = (self.sample_index + i) % (2**31 - 1)
         settings = GenerationSettings(
             temperature=p.temperature,
             max_tokens=p.answer_max_tokens,
             logprobs=want_logprobs,
             response_schema=self.schema,
             reasoning_effort=p.reasoning_effort,
-            seed=(self.sample_index + len(self.history)) % (2**31 - 1),
+            seed=(sample_index + len(self.history)) % (2**31 - 1),
         )
-        request = LLMRequest(
+        return LLMRequest(
             messages=build_messages(self.problem.object, self.problem.task, self.history, p.reasoning),
             settings=settings,
-            sample_index=self.sample_index,
+            sample_index=sample_index,
             step=len(self.history),
         )
-        response = p.backend.generate(request)
+
+    def _answer(self, response: LLMResponse, sample_index: int) -> LLMAnswer:
+        p = self.planner
         parsed = parse_answer(response.text, self.problem, self.tried, truncated=response.finish_reason == "length")
-        if not want_logprobs:
+        if p.beta != LOGPROBS:
             beta, source = float(p.beta), "fixed"
         elif response.mean_token_probability is not None:
             beta, source = response.mean_token_probability, LOGPROBS
@@ -194,7 +226,7 @@ class LLMPolicyBase:
                 log.warning("beta='logprobs' but the backend returned no logprobs; using beta=%s", DEFAULT_BETA)
                 self._warned_beta = True
             beta, source = DEFAULT_BETA, "fallback"
-        return LLMAnswer(response, parsed, beta, source, self.sample_index)
+        return LLMAnswer(response, parsed, beta, source, sample_index)
 
     def record(self, action_text: str, action: Action | None, outcome: StepOutcome) -> None:
         self.history.append(HistoryEntry(action_text, outcome.observation))

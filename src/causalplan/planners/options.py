@@ -35,6 +35,8 @@ LOGPROBS = "logprobs"
 DEFAULT_SIMULATIONS = 16384
 
 Prior = Literal["hcm", "none"]
+#: How one of a step's k answers is chosen (planner option ``selection``, issue 11 §2).
+Selection = Literal["first", "vote", "hcm", "logprob", "product"]
 TieBreak = Literal["random", "first", "last"]
 assert set(PRIORS) == set(Prior.__args__) and set(TIE_BREAKERS) == set(TieBreak.__args__)  # type: ignore[attr-defined]
 
@@ -174,6 +176,28 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
         "full",
         description="The answer's reasoning: full (the paper's), short (a few words, ≤ 40 characters) or none (the action only).",
     )
+    # issue 11 §2–3: inference-time scaling and the LLM's whole action distribution (off by default)
+    samples: int = Field(1, ge=1, le=64, description="k: answers drawn per step (one request where the backend allows it).")
+    selection: Selection = Field(
+        "first",
+        description="Which of the k answers acts: first, vote (most named valid new action), hcm (highest belief B), "
+        "logprob (highest mean token probability); product (llm+hcm, policy score: argmax B·p_LLM^tau).",
+    )
+    mask: Literal["none", "tried"] = Field(
+        "none", description="tried: the answer may name untried actions only (grammar on the embedded model, listed in the prompt)."
+    )
+    policy: Literal["sample", "score"] = Field(
+        "sample", description="score: p_LLM over every untried action (its text's log-likelihood as the answer) instead of sampling."
+    )
+    tau: float = Field(1.0, ge=0.0, description="τ of selection product: act on argmax B(att(a)) · p_LLM(a)^τ.")
+
+    @model_validator(mode="after")
+    def _selection_needs(self) -> LLMOptions:
+        if self.selection == "product" and self.policy != "score":
+            raise ValueError("selection product needs policy score (p_LLM over every action)")
+        if self.policy == "score" and self.samples > 1:
+            raise ValueError("policy score scores every action once; samples must be 1")
+        return self
 
     @field_validator("cache_path", mode="before")
     @classmethod

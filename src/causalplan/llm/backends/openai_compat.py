@@ -209,11 +209,44 @@ class OpenAICompatBackend:
         return min(self.timeout_s, left)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
+        body, mode, latency, kwargs = self._create(request)
+        return _response(body, mode, latency, request.settings.logprobs, self.model, self.where, kwargs)
+
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """The k samples of one step (planner option ``samples``) in one request with ``n = k``, when
+        they differ only in sample index and seed (the first request's seed is sent). The prompt's
+        tokens are counted once (on the first sample) and the completion tokens split evenly over
+        the choices. A server that returns fewer choices (some ignore ``n``) is asked for the rest
+        one at a time."""
+        from causalplan.llm.sampling import same_prompt
+
+        if len(requests) < 2 or not same_prompt(requests):
+            return [self.generate(r) for r in requests]
+        first = requests[0]
+        body, mode, latency, kwargs = self._create(first, n=len(requests))
+        choices = body.get("choices")
+        choices = [c for c in choices if isinstance(c, dict)][: len(requests)] if isinstance(choices, list) else []
+        usage: dict[str, Any] = body["usage"] if isinstance(body.get("usage"), dict) else {}
+        share = _int(usage.get("completion_tokens")) // max(1, len(choices))
+        out = []
+        for i, choice in enumerate(choices):
+            part = {**usage, "completion_tokens": share, "prompt_tokens": _int(usage.get("prompt_tokens")) if i == 0 else 0}
+            if i:
+                part.pop("prompt_tokens_details", None)
+            one = {**body, "choices": [choice], "usage": part}
+            out.append(_response(one, mode, latency / len(choices), first.settings.logprobs, self.model, self.where, kwargs))
+        out += [self.generate(r) for r in requests[len(out) :]]
+        return out
+
+    def _create(self, request: LLMRequest, n: int = 1) -> tuple[dict[str, Any], str, float, dict[str, Any]]:
+        """One chat-completion exchange: the decoded body, the response format used, the latency, what was sent."""
         openai = _openai()
         where = self.where
         while True:
             mode = MODES[self._mode_index] if request.settings.response_schema is not None else "none"
             kwargs = self._kwargs(request, mode)
+            if n > 1:
+                kwargs["n"] = n
             t0 = time.perf_counter()
             try:
                 raw = self.client.chat.completions.with_raw_response.create(**kwargs, timeout=self._timeout())
@@ -244,8 +277,7 @@ class OpenAICompatBackend:
             except openai.APIError as exc:  # anything else the SDK raises about the exchange
                 raise TransientBackendError(f"{where}: {type(exc).__name__}: {_short(exc)}") from None
             latency = time.perf_counter() - t0
-            body = _decode(raw, where)
-            return _response(body, mode, latency, request.settings.logprobs, self.model, where, kwargs)
+            return _decode(raw, where), mode, latency, kwargs
 
 
 def _headers(exc: Any) -> Mapping[str, str] | None:
