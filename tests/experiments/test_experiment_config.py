@@ -57,7 +57,7 @@ def test_hash_follows_what_changes_episodes(tmp_path: Path) -> None:
         ({"faults": {"sink": ["Taps"]}}, "faults.sink: not one of the experiment's objects"),
         ({"runs": 0}, "runs: Input should be greater than or equal to 1"),
         ({"alpha": 1.5}, "option alpha=1.5: must be a number between 0 and 1"),
-        ({"causal_model": "crowd7"}, "causal_model: wall_lamp has no assembly causal model 'crowd7'"),
+        ({"causal_model": "crowd7"}, "causal_model: 'crowd7' for wall_lamp assembly: wall_lamp: no assembly causal model named"),
         ({"simulation": 10}, "simulation: Extra inputs are not permitted"),
         ({"comparisons": [["greedy+hcm", "nobody"]]}, "comparisons: 'nobody' is not a planner label"),
     ],
@@ -124,4 +124,4 @@ def test_cli_lists_presets() -> None:
     proc = subprocess.run([sys.executable, "-m", "causalplan", "experiment", "list-presets"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("paper ") and "\nquick " in proc.stdout
+    assert "\npaper " in "\n" + proc.stdout and "\nquick " in proc.stdout

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import threading
@@ -32,6 +33,19 @@ def _children(pid: int) -> set[int]:
         if int(fields[1]) == pid and fields[0] != "Z":
             out.add(int(entry.name))
     return out
+
+
+def _stored(store: Path) -> int:
+    if not store.exists():
+        return 0
+    try:
+        con = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=5)
+        try:
+            return int(con.execute("SELECT count(*) FROM episodes").fetchone()[0])
+        finally:
+            con.close()
+    except sqlite3.OperationalError:  # not created yet
+        return 0
 
 
 def _alive(pid: int) -> bool:
@@ -65,7 +79,7 @@ def test_workers_and_tracker_exit_when_the_runner_is_killed(tmp_path: Path) -> N
     try:
         deadline = time.monotonic() + 120
         # two workers and the resource tracker, and the workers busy (episodes in the store)
-        while len(children := _children(proc.pid)) < 3 or not store.exists() or store.stat().st_size < 8192:
+        while len(children := _children(proc.pid)) < 3 or _stored(store) < 20:
             assert proc.poll() is None, f"the run ended before it could be killed: {(tmp_path / 'stderr.txt').read_text()}"
             assert time.monotonic() < deadline, f"workers did not start within 2 minutes ({children})"
             time.sleep(0.05)

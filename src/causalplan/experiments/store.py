@@ -607,7 +607,7 @@ class Store:
         for row in rows:
             for name in JSON_COLUMNS:
                 if name in row:
-                    row[name] = json.loads(row[name])
+                    row[name] = None if row[name] is None else json.loads(row[name])  # NULL: a column added later (axes)
         return rows
 
     def records(

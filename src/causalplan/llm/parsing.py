@@ -130,7 +130,10 @@ class ParsedAnswer:
 
 # ----- the schema for constrained decoding ---------------------------------------------
 def answer_schema(
-    problem: Problem, reasoning_max_chars: int | None = REASONING_MAX_CHARS, reasoning_mode: str = "full"
+    problem: Problem,
+    reasoning_max_chars: int | None = REASONING_MAX_CHARS,
+    reasoning_mode: str = "full",
+    untried: Collection[Attribute] | None = None,
 ) -> dict[str, Any]:
     """JSON schema of an answer for ``problem``: the task's verbs, its part names as an enum,
     and the arity fixed per verb (``Replace`` one part; ``Connect``/``Inspect…`` two
@@ -139,7 +142,12 @@ def answer_schema(
     ``reasoning_max_chars`` bounds the reasoning string, which bounds the cost of a step;
     ``reasoning_mode`` ``short`` bounds it by :data:`SHORT_REASONING_MAX_CHARS` too, ``none``
     leaves the field out (:data:`REASONING_MODES`).
+
+    ``untried`` (planner option ``mask: tried``): the enums list only the actions on these
+    attributes, so a constrained answer cannot name an action already taken.
     """
+    if untried is not None:
+        return _masked_schema(problem, reasoning_max_chars, reasoning_mode, untried)
     if reasoning_mode not in REASONING_MODES:
         raise ValueError(f"reasoning must be one of {', '.join(REASONING_MODES)}, got {reasoning_mode!r}")
     obj = problem.object
@@ -174,6 +182,26 @@ def answer_schema(
         "properties": {"reasoning": reasoning, "next_step": next_step},
         "required": ["reasoning", "next_step"],
     }
+
+
+def _masked_schema(
+    problem: Problem, reasoning_max_chars: int | None, reasoning_mode: str, untried: Collection[Attribute]
+) -> dict[str, Any]:
+    """:func:`answer_schema` with the parts enums cut to the untried actions (verbs with none left out)."""
+    full = answer_schema(problem, reasoning_max_chars, reasoning_mode)
+    by_verb: dict[str, list[list[str]]] = {}
+    for att in problem.attributes:
+        if att in untried:
+            by_verb.setdefault(problem.action_for(att).verb, []).append(list(att.parts))
+    options = []
+    for verb in problem.verbs:
+        if verb in by_verb:
+            parts = {"enum": by_verb[verb]}
+            options.append({"type": "object", "properties": {"action": {"const": verb}, "parts": parts},
+                            "required": ["action", "parts"]})
+    if options:
+        full["properties"]["next_step"] = options[0] if len(options) == 1 else {"anyOf": options}
+    return full
 
 
 # ----- finding the JSON ------------------------------------------------------------------

@@ -162,23 +162,35 @@ def format_history(history: Sequence[HistoryEntry]) -> str:
     )
 
 
-def user_prompt(obj: ObjectModel, task: Task | str, history: Sequence[HistoryEntry]) -> str:
-    """Parts, Part functions, Problem (troubleshooting), Status and, last, History."""
+def user_prompt(
+    obj: ObjectModel, task: Task | str, history: Sequence[HistoryEntry], untried: Sequence[str] | None = None
+) -> str:
+    """Parts, Part functions, Problem (troubleshooting), Status and, last, History — then, with
+    ``untried`` (planner option ``mask: tried``, remote backends), the actions not tried yet (after the
+    history, so the prompts of an episode still share everything before it)."""
     task = Task(task)
     lines = [f"Parts: {', '.join(obj.parts)}", f"Part functions: {part_functions_json(obj)}"]
     if task is Task.TROUBLESHOOTING:
         lines.append(f"Problem: {obj.problem}")
     lines.append(f"Status: {STATUS[task]}")
-    return "\n".join(lines) + "\n\nHistory:\n" + format_history(history)
+    text = "\n".join(lines) + "\n\nHistory:\n" + format_history(history)
+    if untried is not None:
+        text += "\n\nActions not tried yet (suggest one of these): " + "; ".join(untried)
+    return text
 
 
 def build_messages(
-    obj: ObjectModel, task: Task | str, history: Sequence[HistoryEntry], reasoning: str = "full"
+    obj: ObjectModel,
+    task: Task | str,
+    history: Sequence[HistoryEntry],
+    reasoning: str = "full",
+    untried: Sequence[str] | None = None,
 ) -> tuple[Message, ...]:
-    """The chat messages of one planning step: static system text first, history last."""
+    """The chat messages of one planning step: static system text first, history last (``untried``:
+    :func:`user_prompt`)."""
     return (
         Message(role="system", content=system_prompt(obj, task, reasoning)),
-        Message(role="user", content=user_prompt(obj, task, history)),
+        Message(role="user", content=user_prompt(obj, task, history, untried)),
     )
 
 

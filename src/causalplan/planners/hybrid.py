@@ -29,7 +29,7 @@ from causalplan.llm.parsing import FailureClass
 from causalplan.planners.base import Decision
 from causalplan.planners.evolve import evolved_hcm
 from causalplan.planners.greedy import initial_belief
-from causalplan.planners.llm import LLMPlannerBase, LLMPolicyBase
+from causalplan.planners.llm import LLMPlannerBase, LLMPolicyBase, distribution, select_answer
 from causalplan.planners.options import HybridOptions
 from causalplan.planners.record import BeliefUpdate, HybridLog, Step
 from causalplan.pomdp.actions import Action
@@ -50,7 +50,15 @@ class HybridPolicy(LLMPolicyBase):
         self.tie_break = TIE_BREAKERS[planner.tie_break]
 
     def decide(self, history: Sequence[Step]) -> Decision:
-        answer = self.ask()
+        p = self.planner
+        if p.scorer is not None:
+            return self._decide_scored()
+        answers = self.ask_all()
+        # selection (issue 11 §2) picks the answer the cases apply to; hcm has already made the
+        # case-2 update of every answer (the chosen one's is logged as ``update``, the rest as more_updates)
+        chosen = select_answer(answers, p.selection, belief=self.belief if p.selection == "hcm" else None, hcm=self.hcm)
+        answer = answers[chosen.index if chosen.index is not None else 0]
+        more = list(chosen.updates)
         attribute = answer.parsed.attribute
         update = None
         if attribute is None or attribute not in self.belief:
@@ -58,9 +66,13 @@ class HybridPolicy(LLMPolicyBase):
             final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
         elif attribute not in self.hcm:
             case = CASE_NOT_IN_HCM
-            before = self.belief[attribute]
-            after = self.belief.average_with(attribute, answer.beta)
-            update = BeliefUpdate(attribute=attribute.label, before=before, after=after)
+            mine = [i for i, u in enumerate(more) if u.attribute == attribute.label]
+            if mine:  # updated by the selection already
+                update = more.pop(mine[-1])
+            else:
+                before = self.belief[attribute]
+                after = self.belief.average_with(attribute, answer.beta)
+                update = BeliefUpdate(attribute=attribute.label, before=before, after=after)
             final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
         else:
             case = CASE_IN_HCM
@@ -74,6 +86,40 @@ class HybridPolicy(LLMPolicyBase):
             update=update,
             filtered=final.attribute.label,
             final_action=str(final),
+            more_updates=more,
+            samples=[a.log() for a in answers] if len(answers) > 1 else [],
+            selection=p.selection if len(answers) > 1 or p.selection != "first" else None,
+        )
+        return Decision(final, info)
+
+    def _decide_scored(self) -> Decision:
+        """Option ``policy: score``. ``selection: product``: act on argmax B(att(a)) · p_LLM(a)^τ over the
+        untried actions (ties: the first), no belief update; logged as case 3 when that is p_LLM's own
+        argmax, else case 2 with the answer ``ok-but-overridden``. Other selections: p_LLM's argmax is the
+        LLM's suggestion and the paper's cases apply to it (it is always valid and new: case 2 or 3)."""
+        p = self.planner
+        scored, actions, probs = self.score()
+        suggested = scored.parsed.attribute
+        assert isinstance(scored.parsed.action, Action) and suggested is not None
+        update = None
+        final: Action
+        if p.selection == "product":
+            value = [self.belief[a.attribute] * q**p.tau for a, q in zip(actions, probs, strict=True)]
+            final = actions[max(range(len(actions)), key=lambda i: (value[i], -i))]
+            case = CASE_IN_HCM if final.attribute == suggested else CASE_NOT_IN_HCM
+        elif suggested not in self.hcm:
+            case = CASE_NOT_IN_HCM
+            before = self.belief[suggested]
+            after = self.belief.average_with(suggested, scored.beta)
+            update = BeliefUpdate(attribute=suggested.label, before=before, after=after)
+            final = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
+        else:
+            case, final = CASE_IN_HCM, scored.parsed.action
+        overridden = final.attribute != suggested
+        info = HybridLog(
+            llm=scored.log(FailureClass.OK_BUT_OVERRIDDEN if overridden else None), case=case, update=update,
+            filtered=final.attribute.label, final_action=str(final), distribution=distribution(actions, probs),
+            selection=p.selection if p.selection == "product" else "argmax p_LLM",
         )
         return Decision(final, info)
 

@@ -14,12 +14,13 @@ The machinery shared with ``llm+hcm`` (options, backend stack, asking the LLM) i
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from causalplan.errors import ConfigError
 from causalplan.llm.backends.base import (
     GenerationSettings,
     LLMBackend,
@@ -28,15 +29,17 @@ from causalplan.llm.backends.base import (
     backend_identity,
     backend_max_tokens,
 )
-from causalplan.llm.parsing import FailureClass, ParsedAnswer, answer_schema, failure_class, parse_answer
+from causalplan.llm.parsing import FailureClass, ParsedAnswer, ParseStatus, answer_schema, failure_class, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 from causalplan.llm.resolve import resolve_backend, spec_of, wrap_backend
-from causalplan.llm.sampling import generate_many
+from causalplan.llm.sampling import candidate_text, generate_many, softmax
 from causalplan.objects.attribute import Attribute
 from causalplan.planners.base import Decision
+from causalplan.planners.greedy import initial_belief
 from causalplan.planners.options import DEFAULT_BETA, LOGPROBS, LLMOptions
-from causalplan.planners.record import LLMCall, LLMLog, Step
-from causalplan.pomdp.actions import Action
+from causalplan.planners.record import BeliefUpdate, LLMCall, LLMLog, Step
+from causalplan.pomdp.actions import Action, AnyAction
+from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.reward import StepKind
 from causalplan.redact import redact_url
@@ -87,6 +90,69 @@ class LLMAnswer:
         )
 
 
+@dataclass(frozen=True)
+class Selected:
+    """The answer a selection rule picked among a step's k (``index``; None: no valid new answer, and
+    ``hcm`` falls back to greedy on B), and the case-2 style belief updates the rule made."""
+
+    index: int | None
+    updates: tuple[BeliefUpdate, ...] = ()
+
+
+def _mtp(answer: LLMAnswer) -> float:
+    value = answer.response.mean_token_probability
+    return -1.0 if value is None else value
+
+
+def select_answer(
+    answers: Sequence[LLMAnswer],
+    rule: str,
+    *,
+    belief: FactoredBelief | None = None,
+    hcm: Collection[Attribute] = (),
+) -> Selected:
+    """Option ``selection`` over a step's answers (issue 11 §2). Valid = a valid action not tried before.
+
+    - ``first``: the first answer (the ``samples: 1`` behaviour).
+    - ``vote``: the action most valid answers name (ties: the higher mean token probability of
+      its answers, then the first named); the first answer when none is valid.
+    - ``logprob``: the answer with the highest mean token probability (ties: the first).
+    - ``hcm``: every valid answer whose attribute is not in the HCM updates ``belief`` as case 2
+      does, B(att) ← (B(att) + β) / 2 (once per answer that names it; the belief is changed in
+      place); then the valid answer whose attribute has the highest B (ties: more answers, then
+      the first); ``index`` None when none is valid (the caller acts greedily on B).
+    """
+    if rule == "first" or (len(answers) == 1 and rule != "hcm"):
+        return Selected(0)
+    valid = [i for i, a in enumerate(answers) if a.parsed.status == ParseStatus.OK]
+    if rule == "logprob":
+        return Selected(max(range(len(answers)), key=lambda i: (_mtp(answers[i]), -i)))
+    names: dict[str, list[int]] = {}
+    for i in valid:
+        names.setdefault(str(answers[i].parsed.action), []).append(i)
+    if rule == "vote":
+        if not valid:
+            return Selected(0)
+        best = max(names.values(), key=lambda ix: (len(ix), sum(_mtp(answers[i]) for i in ix) / len(ix), -ix[0]))
+        return Selected(best[0])
+    if rule == "hcm":
+        if belief is None:
+            raise ValueError("selection hcm needs a belief")
+        updates = []
+        for i in valid:
+            att = answers[i].parsed.attribute
+            if att is not None and att in belief and att not in hcm:
+                before = belief[att]
+                updates.append(BeliefUpdate(attribute=att.label, before=before, after=belief.average_with(att, answers[i].beta)))
+        live = [i for i in valid if answers[i].parsed.attribute in belief]
+        if not live:
+            return Selected(None, tuple(updates))
+        count = {i: len(names[str(answers[i].parsed.action)]) for i in live}
+        best_i = max(live, key=lambda i: (belief[answers[i].parsed.attribute], count[i], -i))  # type: ignore[index]
+        return Selected(best_i, tuple(updates))
+    raise ValueError(f"unknown selection {rule!r}")
+
+
 class LLMPlannerBase:
     """Options shared by ``llm`` and ``llm+hcm``: :class:`~causalplan.planners.options.LLMOptions`
     (``llm``, ``beta``, ``alpha``, ``temperature``, ``constrained``, ``max_tokens``, ``step_timeout_s``,
@@ -132,6 +198,15 @@ class LLMPlannerBase:
         self.backend: LLMBackend = wrap_backend(
             raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s
         )
+        # policy score (issue 11 §3) asks the backend itself (scores are neither cached nor retried)
+        self.scorer: Any = getattr(raw, "score_candidates", None) if o.policy == "score" else None
+        if o.policy == "score" and not callable(self.scorer):
+            raise ConfigError(
+                f"{owner}: option policy=score: the {getattr(raw, 'name', type(raw).__name__)} backend cannot score "
+                "candidate actions (it returns no prompt logprobs); use the embedded model (llm: smollm2) or policy=sample"
+            )
+        if o.selection == "product" and self.options_model is LLMOptions:
+            raise ConfigError(f"{owner}: option selection=product: llm+hcm only (llm acts on argmax p_LLM with policy=score)")
 
     @property
     def answer_max_tokens(self) -> int:
@@ -194,21 +269,50 @@ class LLMPolicyBase:
         responses = generate_many(self.planner.backend, requests)
         return [self._answer(r, q.sample_index) for r, q in zip(responses, requests, strict=True)]
 
+    def score(self) -> tuple[LLMAnswer, list[Action], list[float]]:
+        """Option ``policy: score``: p_LLM over every untried action — the softmax over the candidates
+        of each action's answer-text log-likelihood given the prompt (``reasoning: none`` format,
+        :func:`~causalplan.llm.sampling.candidate_text`) — and the answer of its argmax (ties: the first)."""
+        p = self.planner
+        actions = [self.problem.action_for(a) for a in self.problem.attributes if a not in self.tried]
+        texts = [candidate_text(a.verb, a.attribute.parts) for a in actions]
+        messages = build_messages(self.problem.object, self.problem.task, self.history, "none")
+        scores = p.scorer(messages, texts)
+        probs = softmax(scores.logliks)
+        best = max(range(len(actions)), key=lambda i: (probs[i], -i))
+        response = LLMResponse(
+            text=texts[best], model=str(getattr(p.backend, "model", "")), prompt_tokens=scores.prompt_tokens,
+            completion_tokens=max(0, scores.evaluated_tokens - (scores.prompt_tokens - scores.cached_prompt_tokens)),
+            cached_prompt_tokens=scores.cached_prompt_tokens, latency_s=scores.latency_s, finish_reason="scored",
+            response_format="score",
+        )
+        parsed = parse_answer(response.text, self.problem, self.tried)
+        beta = probs[best] if p.beta == LOGPROBS else float(p.beta)
+        answer = LLMAnswer(response, parsed, beta, LOGPROBS if p.beta == LOGPROBS else "fixed", self.sample_index)
+        return answer, actions, probs
+
     def _request(self, i: int) -> LLMRequest:
         p = self.planner
         # β from logprobs, or a selection rule that reads the mean token probability of k > 1 answers
         want_logprobs = p.beta == LOGPROBS or (p.samples > 1 and p.selection in ("vote", "logprob"))
         sample_index = (self.sample_index + i) % (2**31 - 1)
+        schema, listed = self.schema, None
+        if p.mask == "tried":  # only untried actions: in the answer schema, and listed in a remote prompt
+            untried = [a for a in self.problem.attributes if a not in self.tried]
+            if self.schema is not None:
+                schema = answer_schema(self.problem, p.reasoning_max_chars, p.reasoning, untried=set(untried))
+            if getattr(p.backend, "name", "") != "embedded":
+                listed = [str(self.problem.action_for(a)) for a in untried]
         settings = GenerationSettings(
             temperature=p.temperature,
             max_tokens=p.answer_max_tokens,
             logprobs=want_logprobs,
-            response_schema=self.schema,
+            response_schema=schema,
             reasoning_effort=p.reasoning_effort,
             seed=(sample_index + len(self.history)) % (2**31 - 1),
         )
         return LLMRequest(
-            messages=build_messages(self.problem.object, self.problem.task, self.history, p.reasoning),
+            messages=build_messages(self.problem.object, self.problem.task, self.history, p.reasoning, listed),
             settings=settings,
             sample_index=sample_index,
             step=len(self.history),
@@ -235,15 +339,46 @@ class LLMPolicyBase:
 
 
 class LLMPolicy(LLMPolicyBase):
+    def __init__(self, planner: LLMPlannerBase, problem: Problem, rng: np.random.Generator):
+        super().__init__(planner, problem, rng)
+        # selection hcm: B, the HCM prior updated by the answers (never stored: llm has no belief of its own)
+        self.belief = initial_belief(problem, "hcm", planner.alpha) if planner.selection == "hcm" else None
+        self.hcm = problem.hcm_attributes() if self.belief is not None else frozenset()
+        self.tie_break = TIE_BREAKERS[planner.tie_break]
+
     def decide(self, history: Sequence[Step]) -> Decision:
-        answer = self.ask()
-        action = answer.parsed.action
-        return Decision(action, LLMLog(llm=answer.log(), final_action=str(action)))
+        p = self.planner
+        if p.scorer is not None:  # policy score: act on argmax p_LLM
+            scored, actions, probs = self.score()
+            info = LLMLog(llm=scored.log(), final_action=str(scored.parsed.action),
+                          distribution=distribution(actions, probs), selection="argmax p_LLM")
+            return Decision(scored.parsed.action, info)
+        answers = self.ask_all()
+        chosen = select_answer(answers, p.selection, belief=self.belief, hcm=self.hcm)
+        answer = answers[chosen.index if chosen.index is not None else 0]
+        action: AnyAction = answer.parsed.action
+        if chosen.index is None and self.belief is not None:  # hcm, no valid new answer: greedy on B
+            action = self.problem.action_for(self.belief.greedy(self.rng, self.tie_break))
+        several = len(answers) > 1
+        info = LLMLog(
+            llm=answer.log(),
+            final_action=str(action),
+            samples=[a.log() for a in answers] if several else [],
+            selection=p.selection if several or p.selection != "first" else None,
+        )
+        return Decision(action, info)
 
     def observe(self, decision: Decision, outcome: StepOutcome) -> None:
         action = decision.action if isinstance(decision.action, Action) else None
         text = str(action) if action is not None else _invalid_text(decision)
+        if self.belief is not None and action is not None and outcome.kind == StepKind.NEW:
+            self.belief.filter(action.attribute)
         self.record(text, action, outcome)
+
+
+def distribution(actions: Sequence[Action], probs: Sequence[float]) -> dict[str, float]:
+    """p_LLM as logged: action text → probability (6 decimals)."""
+    return {str(a): round(q, 6) for a, q in zip(actions, probs, strict=True)}
 
 
 def _invalid_text(decision: Decision) -> str:

@@ -184,10 +184,12 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
         "logprob (highest mean token probability); product (llm+hcm, policy score: argmax B·p_LLM^tau).",
     )
     mask: Literal["none", "tried"] = Field(
-        "none", description="tried: the answer may name untried actions only (grammar on the embedded model, listed in the prompt)."
+        "none",
+        description="tried: the answer may name untried actions only (the answer schema lists them; the prompt too, remotely).",
     )
     policy: Literal["sample", "score"] = Field(
-        "sample", description="score: p_LLM over every untried action (its text's log-likelihood as the answer) instead of sampling."
+        "sample",
+        description="score: p_LLM over every untried action (its text's log-likelihood as the answer) instead of sampling.",
     )
     tau: float = Field(1.0, ge=0.0, description="τ of selection product: act on argmax B(att(a)) · p_LLM(a)^τ.")
 

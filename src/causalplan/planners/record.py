@@ -93,6 +93,8 @@ class BeliefChange(_Model):
 
     update: BeliefUpdate | None = None
     filtered: str | None = None  # the attribute acted on, which leaves B after the step
+    # selection hcm over k answers (issue 11 §2): the other answers' updates, applied before ``update``
+    more_updates: list[BeliefUpdate] = Field(default_factory=list)
 
 
 class NoLog(_Model):
@@ -129,6 +131,7 @@ class LLMLog(_Model):
     # options samples: k > 1 — every answer of the step (``llm`` is the one selected), the rule
     samples: list[LLMCall] = Field(default_factory=list)
     selection: str | None = None
+    distribution: dict[str, float] = Field(default_factory=dict)  # policy score: p_LLM of every untried action
 
 
 class HybridLog(BeliefChange):
@@ -141,6 +144,7 @@ class HybridLog(BeliefChange):
     final_action: str
     samples: list[LLMCall] = Field(default_factory=list)  # as LLMLog.samples
     selection: str | None = None
+    distribution: dict[str, float] = Field(default_factory=dict)  # as LLMLog.distribution
 
     @model_validator(mode="before")
     @classmethod
@@ -341,6 +345,8 @@ class BeliefReplay:
         before = dict(self.belief)
         log = step.info
         if isinstance(log, BeliefChange):
+            for more in log.more_updates:
+                self.belief[more.attribute] = more.after
             if log.update is not None:
                 self.belief[log.update.attribute] = log.update.after
             after = dict(self.belief)

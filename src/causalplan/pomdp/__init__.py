@@ -4,7 +4,7 @@ from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, AnyActio
 from causalplan.pomdp.assembly import AssemblyProblem, assembly_problem
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
 from causalplan.pomdp.problem import Environment, Problem, StepOutcome, make_problems
-from causalplan.pomdp.reward import basu_reward, paper_reward, percent
+from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward, percent
 from causalplan.pomdp.troubleshooting import TroubleshootingProblem, troubleshooting_problem
 
 __all__ = [
@@ -19,12 +19,13 @@ __all__ = [
     "FactoredBelief",
     "InvalidAction",
     "Problem",
+    "StepKind",
     "StepOutcome",
     "TroubleshootingProblem",
     "assembly_problem",
-    "basu_reward",
+    "basu_step_reward",
     "make_problems",
-    "paper_reward",
+    "paper_step_reward",
     "percent",
     "troubleshooting_problem",
 ]

@@ -12,7 +12,6 @@ Max = P - k (assembly), P + n - 1 (troubleshooting).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from enum import StrEnum
 
 
@@ -34,16 +33,6 @@ def basu_step_reward(kind: StepKind | str, terminal: bool, n_actions: int) -> in
     """-1 per step (-10 for a repeat); the terminal step adds +A."""
     r = -10 if kind == StepKind.REPEAT else -1
     return r + n_actions if terminal else r
-
-
-def paper_reward(steps: Iterable[tuple[str, bool]], bonus: int) -> int:
-    """Total paper reward of a trajectory given as (kind, terminal) pairs."""
-    return sum(paper_step_reward(t, bonus) for _, t in steps)
-
-
-def basu_reward(steps: Iterable[tuple[str, bool]], n_actions: int) -> int:
-    """Total Basu et al. (2025) reward of a trajectory given as (kind, terminal) pairs."""
-    return sum(basu_step_reward(k, t, n_actions) for k, t in steps)
 
 
 def percent(reward: float, maximum: float) -> float:

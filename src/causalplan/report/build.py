@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,8 @@ from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
 from causalplan.report import figures
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
-from causalplan.report.html import render_page
+from causalplan.report.html import axes_html, render_page
+from causalplan.report.scaling import scaling_points, scaling_rows
 from causalplan.report.tables import (
     TASK_ORDER,
     average_rows,
@@ -216,6 +218,21 @@ def build_report(
         md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
         (out / "report.md").write_text(md, encoding="utf-8")
     result.failures = fail_rows
+    # issue 11 §2: reward and tokens per step against k (samples) per selection rule, when k varies
+    scale = scaling_points(episodes)
+    if scale:
+        write_csv(out / "scaling.csv", scaling_rows(scale))
+        result.files.append(out / "scaling.csv")
+        for task in tasks:
+            if any(p.task == task for p in scale):
+                paths = figures.scaling_chart(scale, task, out)
+                figs.append((f"{task}: reward and LLM tokens per step against k, per selection rule and object", paths[1]))
+                result.files += paths
+
+    # issue 10: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store has)
+    axes_page, axes_md = _axes_report(episodes, tasks, out, result)
+    if axes_md:
+        (out / "report.md").write_text((out / "report.md").read_text(encoding="utf-8") + axes_md, encoding="utf-8")
 
     keys = [e["episode_key"] for e in episodes]
     if len(keys) <= max_log_episodes:
@@ -251,7 +268,76 @@ def build_report(
         log_note=note,
         planners=planners,
         failures=result.failures,
+        axes_section=axes_page,
     )
     result.html.write_text(page, encoding="utf-8")
     result.files.append(result.html)
     return result
+
+
+def _axes_report(episodes: list[dict[str, Any]], tasks: list[str], out: Path, result: ReportResult) -> tuple[str, str]:
+    """Figures and tables of the grid axes the store has (issue 10), as an HTML section and Markdown:
+    per causal model (the crowd's distribution beside the expert's), reward vs α, α × β for llm+hcm,
+    reward vs episode for evolving models. Nothing for an axis the store lacks."""
+    from causalplan.report.tables import axis_points, chain_points, has_axis, model_summaries, model_table_rows
+
+    figs: list[tuple[str, Path]] = []
+    md = ""
+    models: list[dict[str, Any]] = []
+    best_rows: list[dict[str, Any]] = []
+    notes: list[str] = []
+    if has_axis(episodes, "causal_model"):
+        summaries = model_summaries(episodes)
+        models = model_table_rows(summaries)
+        write_csv(out / "causal_models.csv", models)
+        result.files.append(out / "causal_models.csv")
+        keys = ("expert", "crowd_participants", "crowd_mean", "crowd_se", "aggregate", "ensemble", "chatgpt", "llm", "none")
+        md += "\n## Per causal model\n\n" + markdown_table(
+            ["task", "object", "planner", "expert %", "participants", "crowd mean %", "± SE", "aggregate %", "ensemble %",
+             "ChatGPT %", "LLM-made %", "none %"],
+            [[r["task"], r["object"], r["planner"], *("–" if r[k] is None else r[k] for k in keys)] for r in models],
+        )
+        for task in tasks:
+            if any(s.task == task and s.participants for s in summaries):
+                paths = figures.participants_boxplot(summaries, task, out)
+                figs.append((f"{task}: reward % of each crowd participant's causal model (box) and the expert's (◆)", paths[1]))
+                result.files += paths
+    if has_axis(episodes, "alpha"):
+        points = axis_points(episodes, "alpha")
+        for task in tasks:
+            paths = figures.alpha_lines(points, task, out)
+            figs.append((f"{task}: reward % vs α per planner (95 % CI band; other axes pooled)", paths[1]))
+            result.files += paths
+    if has_axis(episodes, "beta"):
+        grid = axis_points(episodes, "alpha_beta")
+        hybrid = sorted({str((e.get("axes") or {}).get("planner")) for e in episodes if e["planner"] == "llm+hcm"})
+        for planner in hybrid:
+            for task in tasks:
+                if not any(p.task == task and p.planner == planner and p.beta is not None for p in grid):
+                    continue
+                paths, best = figures.alpha_beta_heatmap(grid, task, planner, out)
+                figs.append((f"{task}: {planner} reward % over α × β (best cell in the title)", paths[1]))
+                result.files += paths
+                if best is not None:
+                    best_rows.append({"task": task, "planner": planner, "alpha": best.alpha, "beta": best.beta,
+                                      "episodes": best.reward.n, "reward_pct": round(best.reward.mean, 3),
+                                      "ci_low": None if math.isnan(best.reward.low) else round(best.reward.low, 3),
+                                      "ci_high": None if math.isnan(best.reward.high) else round(best.reward.high, 3)})
+        if best_rows:
+            write_csv(out / "alpha_beta_best.csv", best_rows)
+            result.files.append(out / "alpha_beta_best.csv")
+            md += "\n## Best α × β cell\n\n" + markdown_table(
+                ["task", "planner", "α", "β", "episodes", "reward %", "95 % CI"],
+                [[r["task"], r["planner"], r["alpha"], r["beta"], r["episodes"], r["reward_pct"],
+                  "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]"] for r in best_rows],
+            )
+    if has_axis(episodes, "evolve"):
+        chain = chain_points(episodes)
+        for task in tasks:
+            paths = figures.evolve_lines(chain, task, out)
+            figs.append((f"{task}: reward % vs episode index, evolving vs fixed causal models", paths[1]))
+            result.files += paths
+        notes.append("Evolving planners play each chain (object, task, planner, starting model) in order; the episode "
+                     "index is the same (run, fault) order for every planner, so evolving and fixed lines are paired.")
+    return axes_html(figs, models, best_rows, notes), md
+

@@ -16,7 +16,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from causalplan.report.failures import FAILURE_CLASSES, FAILURE_COLOURS, FailureRow
-from causalplan.report.tables import AverageSummary, CellSummary, object_order
+from causalplan.report.scaling import ScalingPoint
+from causalplan.report.tables import AverageSummary, AxisPoint, CellSummary, ChainPoint, ModelSummary, object_order
 
 FIGURE_NUMBER = {("average", "assembly"): 4, ("heatmap", "assembly"): 5,
                  ("average", "troubleshooting"): 6, ("heatmap", "troubleshooting"): 7}
@@ -102,3 +103,144 @@ def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failure
     ax.tick_params(axis="y", labelsize=7)
     return _save(fig, out, stem)
 
+
+
+def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[Path]:
+    """Issue 11 §2: per object (rows), reward % (mean ± 95 % CI) and LLM tokens per step against k,
+    one line per planner × selection rule (k on a log₂ axis: 1, 2, 4, 8)."""
+    rows = [p for p in points if p.task == task]
+    objs = object_order(sorted({p.object for p in rows}))
+    series = sorted({(p.planner, p.selection) for p in rows})
+    fig, axes = plt.subplots(len(objs), 2, figsize=(9.0, 2.4 * len(objs) + 0.8), squeeze=False)
+    colors = plt.get_cmap("tab10")
+    for i, obj in enumerate(objs):
+        ax_r, ax_t = axes[i]
+        for j, (planner, rule) in enumerate(series):
+            pts = sorted((p for p in rows if p.object == obj and (p.planner, p.selection) == (planner, rule)), key=lambda p: p.k)
+            if not pts:
+                continue
+            ks = [p.k for p in pts]
+            mean = np.array([p.reward.mean for p in pts])
+            low = np.array([0.0 if math.isnan(p.reward.low) else p.reward.mean - p.reward.low for p in pts])
+            high = np.array([0.0 if math.isnan(p.reward.high) else p.reward.high - p.reward.mean for p in pts])
+            style = "-" if planner == "llm+hcm" else "--"
+            ax_r.errorbar(ks, mean, yerr=[low, high], fmt="o" + style, color=colors(j % 10), capsize=3, markersize=3,
+                          linewidth=1, label=f"{planner} {rule}")
+            ax_t.plot(ks, [p.tokens_per_step for p in pts], "o" + style, color=colors(j % 10), markersize=3, linewidth=1)
+        for ax in (ax_r, ax_t):
+            ax.set_xscale("log", base=2)
+            ax.set_xticks([1, 2, 4, 8], ["1", "2", "4", "8"])
+            ax.grid(alpha=0.3)
+        ax_r.set_ylabel(f"{obj.replace('_', ' ')}\nreward %", fontsize=8)
+        ax_t.set_ylabel("LLM tokens / step", fontsize=8)
+    axes[-1][0].set_xlabel("k (answers per step)")
+    axes[-1][1].set_xlabel("k (answers per step)")
+    axes[0][0].set_title(f"{task.capitalize()}: reward vs k per selection rule", fontsize=10)
+    axes[0][1].set_title("cost: LLM tokens per step", fontsize=10)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, ncol=4, fontsize=7, loc="lower center", bbox_to_anchor=(0.5, -0.02), frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, out, f"fig_scaling_{task}")
+
+
+# ----- grid axes (issue 10) ------------------------------------------------------------------------
+def participants_boxplot(summaries: Sequence[ModelSummary], task: str, out: Path) -> list[Path]:
+    """Per object and planner: the distribution of the crowd participants' mean reward (box), the expert's (◆)."""
+    rows = [s for s in summaries if s.task == task and s.participants]
+    labels = [f"{s.object.replace('_', ' ')}\n{s.planner}" for s in rows]
+    fig, ax = plt.subplots(figsize=(max(4.5, 0.9 * len(rows) + 1.5), 4.2))
+    if rows:
+        ax.boxplot([list(s.participants.values()) for s in rows], positions=range(len(rows)), widths=0.55,
+                   showmeans=True, meanprops={"marker": "o", "markerfacecolor": "white", "markeredgecolor": "black"})
+        for i, s in enumerate(rows):
+            if "expert" in s.others:
+                ax.plot([i + 0.38], [s.others["expert"].mean], marker="D", color="tab:red", linestyle="none",
+                        label="expert model" if i == 0 else None)
+        ax.set_xticks(range(len(rows)), labels, fontsize=7)
+        ax.legend(fontsize=8, loc="lower right")
+    ax.set_ylabel("reward (% of maximum), per participant")
+    ax.set_title(f"{task.capitalize()}: one box per object and planner over the crowd's causal models", fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    return _save(fig, out, f"fig_participants_{task}")
+
+
+def alpha_lines(points: Sequence[AxisPoint], task: str, out: Path) -> list[Path]:
+    """Reward vs α, one line per planner, with its 95 % interval as a band."""
+    rows = [p for p in points if p.task == task]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for k, planner in enumerate(sorted({p.planner for p in rows})):
+        line = sorted((p for p in rows if p.planner == planner), key=lambda p: float(p.alpha))
+        if len(line) < 2:
+            continue
+        x = np.array([float(p.alpha) for p in line])
+        m = np.array([p.reward.mean for p in line])
+        low = np.array([p.reward.mean if math.isnan(p.reward.low) else p.reward.low for p in line])
+        high = np.array([p.reward.mean if math.isnan(p.reward.high) else p.reward.high for p in line])
+        color = plt.get_cmap("tab10")(k % 10)
+        ax.plot(x, m, marker="o", color=color, label=planner)
+        ax.fill_between(x, low, high, color=color, alpha=0.18, linewidth=0)
+    ax.set_xlabel("α (prior belief in the causal model's attributes)")
+    ax.set_ylabel("reward (% of maximum)")
+    ax.set_title(f"{task.capitalize()}: reward vs α (95 % CI bands)", fontsize=10)
+    ax.set_ylim(top=110)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(alpha=0.3)
+    return _save(fig, out, f"fig_alpha_{task}")
+
+
+def _beta_order(values: Sequence[Any]) -> list[Any]:
+    numbers = sorted(v for v in set(values) if isinstance(v, int | float))
+    return numbers + sorted({str(v) for v in values if not isinstance(v, int | float)})
+
+
+def alpha_beta_heatmap(points: Sequence[AxisPoint], task: str, planner: str, out: Path) -> tuple[list[Path], AxisPoint | None]:
+    """Mean reward over α × β for ``planner``; the title names the best cell and its 95 % interval."""
+    rows = [p for p in points if p.task == task and p.planner == planner and p.beta is not None]
+    alphas = sorted({float(p.alpha) for p in rows})
+    betas = _beta_order([p.beta for p in rows])
+    grid = np.full((len(alphas), len(betas)), np.nan)
+    for p in rows:
+        grid[alphas.index(float(p.alpha)), betas.index(p.beta if isinstance(p.beta, int | float) else str(p.beta))] = p.reward.mean
+    best = max(rows, key=lambda p: p.reward.mean, default=None)
+    fig, ax = plt.subplots(figsize=(max(4.5, 0.8 * len(betas) + 2.5), max(3.0, 0.5 * len(alphas) + 1.6)))
+    im = ax.imshow(np.ma.masked_invalid(grid), cmap="RdYlGn", vmin=min(0.0, float(np.nanmin(grid))) if rows else 0.0,
+                   vmax=100.0, aspect="auto", origin="lower")
+    ax.set_xticks(range(len(betas)), [f"{b:g}" if isinstance(b, float) else str(b) for b in betas])
+    ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
+    for i in range(len(alphas)):
+        for j in range(len(betas)):
+            v = grid[i, j]
+            ax.text(j, i, "–" if math.isnan(v) else f"{v:.0f}", ha="center", va="center", fontsize=8)
+    ax.set_xlabel("β")
+    ax.set_ylabel("α")
+    title = f"{task.capitalize()}: {planner} reward % over α × β"
+    if best is not None:
+        ci = "" if math.isnan(best.reward.low) else f" [{best.reward.low:.1f}, {best.reward.high:.1f}]"
+        title += f"\nbest α={best.alpha:g} β={best.beta}: {best.reward.mean:.1f}{ci}"
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax, label="reward %", shrink=0.9)
+    return _save(fig, out, f"fig_alpha_beta_{task}"), best
+
+
+def evolve_lines(points: Sequence[ChainPoint], task: str, out: Path) -> list[Path]:
+    """Reward vs episode index: evolving planners (solid) and fixed ones (dashed), by starting causal model."""
+    rows = [p for p in points if p.task == task]
+    fig, ax = plt.subplots(figsize=(6.0, 3.9))
+    lines = sorted({(p.line, p.evolve) for p in rows}, key=lambda x: (not x[1], x[0]))
+    for k, (line, evolve) in enumerate(lines):
+        pts = sorted((p for p in rows if p.line == line and p.evolve == evolve), key=lambda p: p.index)
+        x = np.array([p.index + 1 for p in pts])
+        m = np.array([p.reward.mean for p in pts])
+        color = plt.get_cmap("tab10")(k % 10)
+        ax.plot(x, m, linestyle="-" if evolve else "--", marker="." if len(pts) < 40 else None, color=color,
+                label=f"{line} ({'evolving' if evolve else 'fixed'})")
+        low = np.array([p.reward.mean if math.isnan(p.reward.low) else p.reward.low for p in pts])
+        high = np.array([p.reward.mean if math.isnan(p.reward.high) else p.reward.high for p in pts])
+        ax.fill_between(x, low, high, color=color, alpha=0.12, linewidth=0)
+    ax.set_xlabel("episode of the chain (1 = first)")
+    ax.set_ylabel("reward (% of maximum)")
+    ax.set_title(f"{task.capitalize()}: reward vs episode, evolving vs fixed causal models", fontsize=10)
+    ax.set_ylim(top=110)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(alpha=0.3)
+    return _save(fig, out, f"fig_evolve_{task}")

@@ -256,6 +256,7 @@ def render_page(
     log_note: str,
     planners: Sequence[str],
     failures: Sequence[dict[str, Any]] = (),
+    axes_section: str = "",
 ) -> str:
     figs = "".join(
         f'<figure class="plot" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
@@ -293,6 +294,7 @@ def render_page(
 <p>{num(n_episodes)} stored episodes · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
 reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built from the results store only.</p>
 <h2 id="figures">Figures</h2>{figs}
+{axes_section}
 <h2 id="headline">Headline comparison (paired over matching object, task, fault and run)</h2>{comps}
 <p class="muted">Δ is the mean paired difference in percentage points with a percentile-bootstrap 95 % interval
 (10,000 resamples, fixed seed); the improvement is that of the mean over objects, relative to the baseline,
@@ -308,3 +310,32 @@ as the paper reports it; p is a two-sided Wilcoxon signed-rank test.</p>
 </body></html>
 """
     return re.sub(r"[ \t]+\n", "\n", page)
+
+
+#: The columns of the causal-model table (report of a grid with a causal-model axis).
+MODEL_COLUMNS = [("task", "task"), ("object", "object"), ("planner", "planner"), ("expert", "expert %"),
+                 ("crowd_participants", "participants"), ("crowd_mean", "crowd mean %"), ("crowd_se", "± SE"),
+                 ("aggregate", "aggregate %"), ("ensemble", "ensemble %"), ("chatgpt", "ChatGPT %"),
+                 ("llm", "LLM-made %"), ("none", "none %")]
+AXIS_COLUMNS = [("task", "task"), ("planner", "planner"), ("alpha", "α"), ("beta", "β"), ("episodes", "episodes"),
+                ("reward_pct", "reward %"), ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high")]
+
+
+def axes_html(figures: Sequence[tuple[str, Path]], models: Sequence[dict[str, Any]], best: Sequence[dict[str, Any]],
+              notes: Sequence[str]) -> str:
+    """The report's section on the grid axes (causal models, α × β, evolving models); empty without axes."""
+    if not figures and not models and not best:
+        return ""
+    figs = "".join(
+        f'<figure class="plot axis" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
+        for cap, p in figures
+    )
+    parts = ['<section id="axes-section"><h2 id="axes">Grid axes: causal models, α and β, evolving models</h2>', figs]
+    if models:
+        parts.append('<h3 id="causal-models">Reward % per causal model (crowd: mean over participants ± SE)</h3>')
+        parts.append(_table(models, MODEL_COLUMNS))
+    if best:
+        parts.append('<h3 id="best-cells">Best α × β cell per task</h3>' + _table(best, AXIS_COLUMNS))
+    parts += [f'<p class="muted">{esc(n)}</p>' for n in notes]
+    return "".join(parts) + "</section>"
+

@@ -278,3 +278,133 @@ def comparisons_markdown(rows: Sequence[dict[str, Any]]) -> str:
         ["comparison", "task", "pairs", "treatment %", "baseline %", "Δ (pp)", "95 % CI of Δ (bootstrap)",
          "improvement", "wins/ties/losses", "p (Wilcoxon)"], body
     )
+
+
+# ----- grid axes (issue 10): causal models, α × β, evolving models ----------------------------
+#: Causal-model kinds as the report's tables name them, in column order.
+MODEL_KINDS = ("expert", "crowd", "aggregate", "ensemble", "chatgpt", "llm", "none", "file", "other")
+
+
+def model_kind(name: str | None) -> str:
+    """``crowd#37`` → crowd, ``llm:smollm2`` → llm, ``file:x.txt:3`` → file, ``expert`` → expert…"""
+    text = str(name or "")
+    for kind in ("crowd", "aggregate", "ensemble", "chatgpt"):
+        if text == kind or text.startswith(f"{kind}#"):
+            return kind
+    if text.startswith("llm:"):
+        return "llm"
+    if text.startswith("file:"):
+        return "file"
+    return text if text in ("expert", "none") else "other"
+
+
+def _axes(e: dict[str, Any]) -> dict[str, Any]:
+    from causalplan.experiments.axes import axes_of
+
+    return axes_of(e)
+
+
+def has_axis(episodes: Sequence[dict[str, Any]], axis: str) -> bool:
+    """Whether the episodes take more than one value of ``axis`` for some planner (``evolve``: any evolving one)."""
+    if axis == "evolve":
+        return any(_axes(e).get("evolve") for e in episodes)
+    seen: dict[tuple[Any, ...], set[str]] = defaultdict(set)
+    for e in episodes:
+        a = _axes(e)
+        seen[(a.get("planner"), e["object"], e["task"])].add(str(a.get(axis)))
+    return any(len(v) > 1 for v in seen.values())
+
+
+@dataclass(frozen=True)
+class ModelSummary:
+    """One planner's reward on one object and task, per causal model: the crowd's participants and the others."""
+
+    task: str
+    object: str
+    planner: str
+    participants: dict[str, float]  # crowd#K -> the participant's mean reward %
+    others: dict[str, MeanCI]  # expert, aggregate, ... -> mean reward %
+
+    @property
+    def crowd(self) -> MeanCI:
+        return mean_ci(list(self.participants.values()))
+
+
+def model_summaries(episodes: Sequence[dict[str, Any]]) -> list[ModelSummary]:
+    """Per task, object and planner label with several causal models: each model's mean reward %."""
+    groups: dict[tuple[str, str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for e in episodes:
+        groups[(e["task"], e["object"], e["planner_label"])][str(_axes(e).get("causal_model"))].append(e["reward_pct"])
+    out = []
+    for (task, obj, planner), by_model in groups.items():
+        if len(by_model) < 2:
+            continue
+        participants = {m: float(np.mean(v)) for m, v in by_model.items() if model_kind(m) == "crowd"}
+        others = {m: mean_ci(v) for m, v in by_model.items() if model_kind(m) != "crowd"}
+        out.append(ModelSummary(task, obj, planner, participants, others))
+    objs = {o: i for i, o in enumerate(object_order([s.object for s in out]))}
+    return sorted(out, key=lambda s: (TASK_ORDER.index(s.task) if s.task in TASK_ORDER else 9, objs[s.object], s.planner))
+
+
+def model_table_rows(summaries: Sequence[ModelSummary]) -> list[dict[str, Any]]:
+    """Expert vs crowd mean ± SE vs aggregate vs ensemble vs ChatGPT vs LLM-made (and none), per planner, object and task."""
+    rows = []
+    for s in summaries:
+        crowd = s.crowd
+        row: dict[str, Any] = {"task": s.task, "object": s.object, "planner": s.planner}
+        row["expert"] = round(s.others["expert"].mean, 3) if "expert" in s.others else None
+        row["crowd_participants"] = crowd.n
+        row["crowd_mean"] = None if crowd.n == 0 else round(crowd.mean, 3)
+        row["crowd_se"] = None if crowd.n < 2 else round(crowd.se, 3)
+        for kind in ("aggregate", "ensemble", "chatgpt", "llm", "none"):
+            values = [ci.mean for m, ci in s.others.items() if model_kind(m) == kind]
+            row[kind] = round(float(np.mean(values)), 3) if values else None
+        rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
+class AxisPoint:
+    task: str
+    planner: str  # the config's label (without the swept values)
+    alpha: Any
+    beta: Any
+    reward: MeanCI
+
+
+def axis_points(episodes: Sequence[dict[str, Any]], axis: str) -> list[AxisPoint]:
+    """Mean reward % per task, planner and value of ``axis`` (alpha, or alpha × beta), pooled over the rest."""
+    groups: dict[tuple[Any, ...], list[float]] = defaultdict(list)
+    for e in episodes:
+        a = _axes(e)
+        if a.get("alpha") is None:
+            continue
+        beta = a.get("beta") if axis == "alpha_beta" else None
+        groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].append(e["reward_pct"])
+    return [AxisPoint(t, p, al, b, mean_ci(v)) for (t, p, al, b), v in groups.items()]
+
+
+def best_cell(points: Sequence[AxisPoint]) -> AxisPoint | None:
+    return max(points, key=lambda p: p.reward.mean, default=None)
+
+
+@dataclass(frozen=True)
+class ChainPoint:
+    task: str
+    line: str  # planner label · starting model kind
+    evolve: bool
+    index: int
+    reward: MeanCI
+
+
+def chain_points(episodes: Sequence[dict[str, Any]]) -> list[ChainPoint]:
+    """Mean reward % at each episode index, per task, planner label and starting model kind (evolving and fixed)."""
+    groups: dict[tuple[Any, ...], list[float]] = defaultdict(list)
+    for e in episodes:
+        a = _axes(e)
+        index = a.get("episode_index")
+        if index is None:
+            continue
+        line = f"{e['planner_label']} · {model_kind(a.get('causal_model'))}"
+        groups[(e["task"], line, bool(a.get("evolve")), int(index))].append(e["reward_pct"])
+    return [ChainPoint(t, line, ev, i, mean_ci(v)) for (t, line, ev, i), v in sorted(groups.items(), key=str)]

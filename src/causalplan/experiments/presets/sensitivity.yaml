@@ -1,7 +1,7 @@
 name: sensitivity
 description: |
-  How sensitive the HCM planners are to alpha and beta (the paper's open question, §5): alpha in
-  {0.5, 0.6, 0.7, 0.8, 0.9, 0.99} for greedy, pomcp+hcm and llm+hcm, times beta in {0.1, 0.3, 0.5, 0.7, 0.9, logprobs}
+  alpha x beta sensitivity of the HCM planners on the four lamps (the paper's open question, §5).
+  alpha in {0.5, 0.6, 0.7, 0.8, 0.9, 0.99} for greedy, pomcp+hcm and llm+hcm, times beta in {0.1, 0.3, 0.5, 0.7, 0.9, logprobs}
   for llm+hcm (embedded SmolLM2; llm is its baseline), on the four lamps, both tasks, every fault, 1 run, expert model.
 objects: [wall_lamp, desk_lamp, flashlight, kerosene_lamp]
 tasks: [assembly, troubleshooting]

@@ -1,0 +1,116 @@
+"""Issue 11 §3: ``mask: tried`` and ``policy: score`` (p_LLM over every untried action; ``selection: product``)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from causalplan import load_object, make_planner, run_episode, troubleshooting_problem
+from causalplan.errors import ConfigError
+from causalplan.llm import ScriptedBackend
+from causalplan.llm.sampling import CandidateScores
+
+
+def answer(action: str, *parts: str) -> str:
+    return json.dumps({"reasoning": "r", "next_step": {"action": action, "parts": list(parts)}})
+
+
+@pytest.fixture(scope="module")
+def lamp():
+    return troubleshooting_problem(load_object("wall_lamp"), "Lightbulb")
+
+
+class FakeScorer:
+    """A backend that scores candidates: log-likelihood ``prefs[action text]`` (default −10)."""
+
+    name = "fake-scorer"
+    model = "fake"
+
+    def __init__(self, prefs: dict[str, float]):
+        self.prefs = prefs
+        self.calls: list[list[str]] = []
+
+    def generate(self, request):  # pragma: no cover - policy score never samples
+        raise AssertionError("policy score must not sample")
+
+    def score_candidates(self, messages, texts):
+        self.calls.append(list(texts))
+        names = []
+        for t in texts:
+            step = json.loads(t)["next_step"]
+            names.append(f"{step['action']}({', '.join(step['parts'])})")
+        return CandidateScores(tuple(self.prefs.get(n, -10.0) for n in names), prompt_tokens=100, evaluated_tokens=150)
+
+
+def test_mask_tried_lists_only_untried_actions(lamp):
+    backend = ScriptedBackend([answer("Replace", "Cord"), answer("Replace", "Cord"), answer("Replace", "Lightbulb")])
+    result = run_episode(lamp, make_planner("llm", llm=backend, mask="tried", constrained=True), seed=0)
+    assert [s.info.llm.failure for s in result.steps] == ["ok-new", "repeat", "ok-new"]  # the parse still rejects a tried one
+    second = backend.requests[1]
+    listed = second.messages[1].content.rsplit("Actions not tried yet (suggest one of these): ", 1)[1]
+    assert "Replace(Cord)" not in listed.split("; ") and "Replace(Lightbulb)" in listed.split("; ")
+    assert len(listed.split("; ")) == len(lamp.attributes) - 1
+    schema = json.dumps(second.settings.response_schema)
+    assert '["Cord"]' not in schema and '["Lightbulb"]' in schema
+    assert '["Cord"]' in json.dumps(backend.requests[0].settings.response_schema)
+
+
+def test_the_default_prompt_lists_nothing(lamp):
+    backend = ScriptedBackend([answer("Replace", "Lightbulb")])
+    run_episode(lamp, make_planner("llm", llm=backend), seed=0)
+    assert "Actions not tried yet" not in backend.requests[0].messages[1].content
+
+
+def test_policy_score_acts_on_argmax_p(lamp):
+    scorer = FakeScorer({"Replace(Cord)": -1.0, "Replace(Lightbulb)": -2.0})
+    result = run_episode(lamp, make_planner("llm", llm=scorer, policy="score", cache=False), seed=0)
+    assert [s.action for s in result.steps] == ["Replace(Cord)", "Replace(Lightbulb)"] and result.terminal
+    dist = result.steps[0].info.distribution
+    assert len(dist) == len(lamp.attributes) and sum(dist.values()) == pytest.approx(1.0, abs=1e-4)
+    assert dist["Replace(Cord)"] == pytest.approx(math.e / (math.e + 1 + 8 * math.exp(-8)), abs=1e-5)
+    assert len(scorer.calls[1]) == len(lamp.attributes) - 1  # tried actions are not candidates
+    assert result.steps[0].info.llm.failure == "ok-new" and result.prompt_tokens == 200
+
+
+def test_product_weighs_p_by_the_belief(lamp):
+    # p_LLM favours Lamp_body-Lightbulb (not in the HCM: B = 0.1); Cord is in it (B = 0.9)
+    prefs = {"Inspect_and_correct_if_necessary(Lamp_body, Lightbulb)": 0.0, "Replace(Cord)": -1.0, "Replace(Lightbulb)": -1.5}
+    scorer = FakeScorer(prefs)
+    planner = make_planner("llm+hcm", llm=scorer, policy="score", selection="product", alpha=0.9, cache=False)
+    step = run_episode(lamp, planner, seed=0).steps[0]
+    # B·p: 0.1·1 vs 0.9·e^-1 = 0.33 vs 0.9·e^-1.5 = 0.2 → Replace(Cord), overriding p's argmax
+    assert step.action == "Replace(Cord)" and step.info.case == 2 and step.info.llm.failure == "ok-but-overridden"
+    assert step.info.update is None and step.info.selection == "product"
+    # τ = 0: p^0 = 1, greedy on B (first of the 0.9 attributes in attribute order)
+    flat = make_planner("llm+hcm", llm=FakeScorer(prefs), policy="score", selection="product", tau=0, alpha=0.9,
+                        cache=False, tie_break="first")
+    assert run_episode(lamp, flat, seed=0).steps[0].action == "Inspect_and_correct_if_necessary(Lightbulb, Cord)"
+
+
+def test_policy_score_needs_a_scoring_backend():
+    with pytest.raises(ConfigError, match="policy=score"):
+        make_planner("llm", llm=ScriptedBackend([]), policy="score")
+    with pytest.raises(ConfigError, match="selection=product"):
+        make_planner("llm", llm=FakeScorer({}), policy="score", selection="product", cache=False)
+
+
+@pytest.mark.slow
+def test_embedded_scores_are_the_same_with_and_without_the_kv_cache():
+    pytest.importorskip("llama_cpp")
+    from causalplan.llm.backends.embedded import EmbeddedBackend, default_model_path
+    from causalplan.llm.prompts import build_messages
+    from causalplan.llm.sampling import candidate_text
+
+    if not default_model_path().is_file():
+        pytest.skip("no SmolLM2 model file")
+    problem = troubleshooting_problem(load_object("wall_lamp"), "Lightbulb")
+    backend = EmbeddedBackend(n_ctx=2048)
+    texts = [candidate_text(problem.action_for(a).verb, a.parts) for a in problem.attributes]
+    messages = build_messages(problem.object, problem.task, [], "none")
+    first = backend.score_candidates(messages, texts)
+    again = backend.score_candidates(messages, texts)  # the prompt comes from the KV cache now
+    assert len(first.logliks) == len(texts) and all(math.isfinite(x) and x < 0 for x in first.logliks)
+    assert again.cached_prompt_tokens > 0 and again.evaluated_tokens < first.evaluated_tokens
+    assert again.logliks == pytest.approx(first.logliks, abs=1e-3)
