@@ -54,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--free", action="store_true", help="free answers (no JSON-schema constraint)")
     ap.add_argument("--model", default="smollm2", help="smollm2 or a path to a .gguf file")
     ap.add_argument("--json", default=None, help="also write the rows and summary to this file")
+    ap.add_argument("--score-steps", type=int, default=3,
+                    help="then steps of policy score on bicycle troubleshooting (66 + 12 candidates); 0: none")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -135,10 +137,44 @@ def main(argv: list[str] | None = None) -> int:
         + f"); {summary['new_actions']}/{len(rows)} answers were new valid actions, "
         f"{summary['repeats']} repeats, {summary['invalid_answers']} invalid"
     )
+    if args.score_steps:
+        summary["score"] = score_cost(args.model, args.score_steps, args.seed, args.threads)
+        s = summary["score"]
+        print(f"policy score (bicycle troubleshooting, {s['candidates']} candidates): {s['mean_s_per_step']:.2f} s/step, "
+              f"{s['evaluated_tokens_per_step']:.0f} tokens decoded per step — sampling above: "
+              f"{summary['mean_s_per_step']:.2f} s/step")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "summary": summary, "args": vars(args)}, f, indent=2)
     return 0
+
+
+def score_cost(model: str, steps: int, seed: int, threads: int | None) -> dict:
+    """Issue 11 §3: the cost of ``policy: score`` — the log-likelihood of every untried action's answer
+    text (bicycle troubleshooting: 66 inspections + 12 replacements) — per step, beside sampling."""
+    import numpy as np
+
+    from causalplan import troubleshooting_problem
+
+    obj = load_object("bicycle")
+    problem = troubleshooting_problem(obj, obj.faults[-1])
+    planner = LLMPlanner(llm=model, cache=False, policy="score", n_threads=threads)
+    env = Environment(problem)
+    policy = planner.start(problem, np.random.default_rng(seed))
+    seconds, evaluated, candidates = [], [], len(problem.attributes)
+    for k in range(1, steps + 1):
+        if env.done:
+            break
+        t = time.perf_counter()
+        decision = policy.decide([])
+        seconds.append(time.perf_counter() - t)
+        call = llm_calls(decision.info)[0]
+        evaluated.append(call.completion_tokens + call.prompt_tokens - (call.cached_prompt_tokens or 0))
+        print(f"score step {k}: {seconds[-1]:.2f} s, {len(decision.info.distribution)} candidates, "  # type: ignore[union-attr]
+              f"{evaluated[-1]} tokens decoded, {decision.action}")
+        policy.observe(decision, env.step(decision.action))
+    return {"steps": len(seconds), "candidates": candidates, "mean_s_per_step": statistics.fmean(seconds),
+            "evaluated_tokens_per_step": statistics.fmean(evaluated)}
 
 
 if __name__ == "__main__":

@@ -87,7 +87,8 @@ def test_bad_sweeps_name_the_field(tmp_path: Path, fields: dict, needle: str) ->
 
 def test_sweeps_multiply_only_the_hcm_planners_that_declare_them(tmp_path: Path) -> None:
     exp = _load(tmp_path, alpha=[0.6, 0.9], beta=[0.5, 0.7],
-                planners=[{"name": "greedy"}, {"name": "greedy", "label": "fixed", "options": {"alpha": 0.8}}, {"name": "random"}])
+                planners=[{"name": "greedy"}, {"name": "greedy", "label": "fixed", "options": {"alpha": 0.8}},
+                          {"name": "random"}])
     assert [p.label for p in exp.planners] == ["greedy α=0.6", "greedy α=0.9", "fixed", "random"]
     assert [p.options.get("alpha") for p in exp.planners] == [0.6, 0.9, 0.8, None]
     specs = expand(exp)
@@ -103,10 +104,10 @@ def test_sweeps_multiply_only_the_hcm_planners_that_declare_them(tmp_path: Path)
         ("crowd7", "causal_model: 'crowd7' for wall_lamp assembly: wall_lamp: no assembly causal model named 'crowd7'"),
         (["expert", "crowd#500"], "causal_model[1]: 'crowd#500' for wall_lamp assembly:"),
         (["expert", "crowd:0"], "causal_model[1]: 'crowd:0' for wall_lamp assembly: causal model 'crowd:0': N of crowd:N"),
-        ("no_such_file.txt", "causal_model: 'no_such_file.txt' for wall_lamp assembly: causal model 'no_such_file.txt': no such file"),
-        ("aggregate", "causal_model: 'aggregate' for wall_lamp assembly: no aggregate causal model is published for wall_lamp assembly"),
+        ("no_such_file.txt", "causal_model: 'no_such_file.txt' for wall_lamp assembly: causal model 'no_such_file.txt': no such"),
+        ("aggregate", "causal_model: 'aggregate' for wall_lamp assembly: no aggregate causal model is published for wall_lamp"),
         (["expert", "expert"], "causal_model[1]: 'expert' is listed twice"),
-        (["crowd", "crowd#3"], "causal_model[1]: 'crowd#3' names crowd#3 for wall_lamp assembly, which an earlier entry names too"),
+        (["crowd", "crowd#3"], "causal_model[1]: 'crowd#3' names crowd#3 for wall_lamp assembly, which an earlier entry names"),
         ({"assembly": "expert"}, "causal_model: no entry for the task troubleshooting"),
         ({"assembly": "expert", "cooking": "none"}, "causal_model.cooking: not a task"),
         ([3], "causal_model[0]: must be a causal-model spec"),
@@ -264,3 +265,39 @@ def test_an_evolving_grid_plays_each_chain_in_order_and_resumes(tmp_path: Path) 
     assert all(again[r["episode_key"]] == r["trajectory"] for r in rows)
     fixed_axes = [r["axes"] for r in Store(store).episodes("t") if not r["axes"]["evolve"]]
     assert sorted(a["episode_index"] for a in fixed_axes) == list(range(12))
+
+
+# ----- the command line -----------------------------------------------------------------------
+def test_cli_causal_model_limit_and_data_dir(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from causalplan.cli import app
+
+    runner = CliRunner()
+    path = write_config(tmp_path / "c.yaml", planners=GREEDY, objects=["wall_lamp"], tasks=["assembly"], runs=1)
+    store = str(tmp_path / "r.sqlite")
+    out = runner.invoke(app, ["experiment", "run", str(path), "--store", store, "--no-progress", "--limit", "2",
+                              "--causal-model", "expert", "--causal-model", "none"])
+    assert out.exit_code == 0, out.output
+    assert "2 episodes played, 0 already stored, 3 in the grid" in out.output
+    assert {r["episode_key"] for r in Store(store).episodes("t")} <= {
+        "wall_lamp/assembly/-/0/expert/greedy", "wall_lamp/assembly/-/0/none/greedy", "wall_lamp/assembly/-/0/random"}
+    out = runner.invoke(app, ["experiment", "run", str(path), "--store", str(tmp_path / "s.sqlite"), "--no-progress",
+                              "--causal-model", "crowd", "--data-dir", str(tmp_path / "nowhere")])
+    assert out.exit_code == 2 and "causal_model: 'crowd' for wall_lamp assembly:" in out.output
+
+
+def test_an_llm_made_model_is_an_axis_value(tmp_path: Path) -> None:
+    import json
+
+    script = tmp_path / "answers.json"
+    script.write_text(json.dumps(['{"reasoning": "b", "connections": [["Backplate", "Lamp_body"], ["Lamp_body", "Lightbulb"]]}']))
+    exp = _load(tmp_path, causal_model=["expert", f"llm:scripted:{script}"], objects=["wall_lamp"], tasks=["assembly"], runs=1)
+    assert exp.causal_models[("wall_lamp", "assembly")][1] == f"llm:scripted:{script}"  # elicited when the grid expands
+    made = exp.models_for("wall_lamp", "assembly")[1]
+    assert made.name == f"llm:scripted:{script}" and {a.label for a in made.attributes} == {"Backplate-Lamp_body",
+                                                                                          "Lamp_body-Lightbulb"}
+    keys = {s.key for s in expand(exp)}
+    assert f"wall_lamp/assembly/-/0/llm:scripted:{script}/greedy" in keys
+    with pytest.raises(ConfigError, match=r"causal_model\[1\]: 'llm:nonsense:x' for wall_lamp assembly"):
+        _load(tmp_path, causal_model=["expert", "llm:nonsense:x"], objects=["wall_lamp"], tasks=["assembly"])

@@ -34,7 +34,7 @@ if __name__ == "__main__":  # worker processes import this file too
 """
 
 
-def _start(tmp_path: Path, config: Path, store: Path, n: int, *, workers: int = 1, delay: float = 3.0):
+def _start(tmp_path: Path, config: Path, store: Path, n: int, *, workers: int = 1, delay: float = 6.0):
     script = tmp_path / "runner.py"
     script.write_text(RUNNER, encoding="utf-8")
     start = time.time() + delay  # after every interpreter has started and loaded the config

@@ -48,6 +48,17 @@ def _stored(store: Path) -> int:
         return 0
 
 
+def _ready_worker(pid: int) -> bool:
+    """A worker process past its initializer (it runs the parent watchdog thread: two threads or more)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+    threads = int(next(line.split()[1] for line in status.splitlines() if line.startswith("Threads:")))
+    return b"resource_tracker" in cmdline or threads >= 2
+
+
 def _alive(pid: int) -> bool:
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
@@ -78,8 +89,8 @@ def test_workers_and_tracker_exit_when_the_runner_is_killed(tmp_path: Path) -> N
     children: set[int] = set()
     try:
         deadline = time.monotonic() + 120
-        # two workers and the resource tracker, and the workers busy (episodes in the store)
-        while len(children := _children(proc.pid)) < 3 or _stored(store) < 20:
+        # two workers past their initializer, the resource tracker, and episodes in the store
+        while len(children := _children(proc.pid)) < 3 or not all(map(_ready_worker, children)) or _stored(store) < 20:
             assert proc.poll() is None, f"the run ended before it could be killed: {(tmp_path / 'stderr.txt').read_text()}"
             assert time.monotonic() < deadline, f"workers did not start within 2 minutes ({children})"
             time.sleep(0.05)

@@ -46,7 +46,8 @@ def run_command(
         "ensemble, chatgpt, llm:SPEC, FILE, FILE:LINE. Changes the config hash: use another --store or name.",
     ),
     data_dir: Path | None = typer.Option(
-        None, "--data-dir", help="Folder of Basu et al.'s causal-model files (default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025)."
+        None, "--data-dir",
+        help="Folder of Basu et al.'s causal-model files (default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).",
     ),
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""

@@ -45,8 +45,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.errors import CausalplanError, ConfigError
-from causalplan.limits import MAX_EPISODES, has_control_chars, short_list
 from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
+from causalplan.limits import MAX_EPISODES, has_control_chars, short_list
 from causalplan.objects import CATALOGUE, CausalModel, ObjectModel, Task, load_object
 from causalplan.options import Options
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions

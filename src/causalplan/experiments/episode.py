@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from causalplan.experiments.grid import EpisodeSpec
-from causalplan.objects import CausalModel, load_object
+from causalplan.objects import CausalModel, ObjectModel, load_object
 from causalplan.planners.base import Planner
 from causalplan.planners.evolve import EvolvedModel
 from causalplan.planners.registry import make_planner
@@ -95,11 +95,17 @@ def provenance() -> dict[str, Any]:
     }
 
 
+@functools.lru_cache(maxsize=64)
+def _object(object_ref: str) -> ObjectModel:
+    """Objects are immutable: loaded once per worker (a grid of many causal models misses the problem cache)."""
+    return load_object(object_ref)
+
+
 @functools.lru_cache(maxsize=256)
 def _problem(object_ref: str, task: str, fault: str | None, causal_model: str | CausalModel) -> Problem:
     """Problems are immutable (the environment holds an episode's state), so workers reuse them.
     ``causal_model`` is the model itself (the grid resolves it), or a name the object knows."""
-    obj = load_object(object_ref)
+    obj = _object(object_ref)
     (problem,) = make_problems(obj, task, [fault] if fault else None, causal_model)
     return problem
 

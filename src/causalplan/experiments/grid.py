@@ -70,7 +70,9 @@ def episode_seed(config_seed: int, cell_key: str) -> int:
     return ((hi << 32) | lo) & (2**63 - 1)
 
 
-def episode_order(config_seed: int, obj: str, task: str, faults: list[str | None], runs: int) -> dict[tuple[str | None, int], int]:
+def episode_order(
+    config_seed: int, obj: str, task: str, faults: list[str | None], runs: int
+) -> dict[tuple[str | None, int], int]:
     """(fault, run) -> the episode's index in the chain order of ``obj`` and ``task`` (see the module docstring)."""
     pairs = [(f, r) for r in range(runs) for f in faults]
     if len(faults) == 1:

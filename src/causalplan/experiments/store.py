@@ -580,7 +580,8 @@ class Store:
         for name in JSON_COLUMNS:
             value = record.get(name)
             if name in ("planner_settings", "provenance"):
-                value = redact_json(value)  # no credentials in the store (base_url with user:pass@...)
+                row[name] = _redacted_json(value)  # no credentials in the store (base_url with user:pass@...)
+                continue
             row[name] = json.dumps(value, sort_keys=True)
         row.update(experiment_id=experiment_id, config_hash=config_hash, created_at=_now())
         return row
@@ -624,6 +625,21 @@ class Store:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_REDACTED: dict[str, str] = {}
+
+
+def _redacted_json(value: Any) -> str:
+    """``json.dumps(redact_json(value))``, remembered by the value's JSON text: every episode of a planner
+    stores the same settings and provenance, and redacting them each time cost a millisecond an episode."""
+    text = json.dumps(value, sort_keys=True)
+    done = _REDACTED.get(text)
+    if done is None:
+        if len(_REDACTED) > 512:
+            _REDACTED.clear()
+        done = _REDACTED[text] = json.dumps(redact_json(value), sort_keys=True)
+    return done
 
 
 def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> bool:

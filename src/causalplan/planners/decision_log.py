@@ -45,6 +45,10 @@ def format_step(step: Step, belief: StepBelief | None = None) -> str:
         cost.append(f"{llm.completion_tokens} completion tokens")
         cost.append("cache hit" if llm.cache_hit else f"{float(llm.latency_s or 0):.2f} s")
         lines.append(f"next step suggested by LLM: {llm.parsed_action} [{llm.status}; {', '.join(cost)}]")
+        samples = getattr(info, "samples", None)
+        if samples:  # samples: k > 1 (issue 11 §2); absent from the paper's single-answer log
+            named = "; ".join(f"{c.parsed_action} [{c.failure}]" for c in samples)
+            lines.append(f"{len(samples)} answers, selection {getattr(info, 'selection', None)}: {named}")
     hybrid = info if isinstance(info, HybridLog) else None
     after = belief.after if belief is not None else {}
     if hybrid is not None:
@@ -87,4 +91,14 @@ def log_mapping(step: Step, belief: StepBelief | None = None) -> dict[str, Any]:
         data = {"llm": data["llm"], "case": info.case, "updated": info.updated, "final_action": info.final_action}
         if belief is not None:
             data = {"belief_before": belief.before, "belief_after": belief.after, **data}
+    if isinstance(info, LLMLog | HybridLog):  # issue 11: k answers, the rule, p_LLM — only when there are any
+        for key in ("samples", "selection", "distribution"):
+            data.pop(key, None)
+        if info.selection is not None:
+            data["selection"] = info.selection
+        if info.samples:
+            data["samples"] = [f"{c.parsed_action} [{c.failure}]" for c in info.samples]
+        if info.distribution:
+            top = sorted(info.distribution.items(), key=lambda kv: -kv[1])[:5]
+            data["p_LLM (top 5)"] = dict(top)
     return data

@@ -86,7 +86,9 @@ class EvidenceCounts:
 
     def model(self, start: CausalModel) -> EvolvedModel:
         """``start`` carrying this evidence (name, task, attributes and source are the starting model's)."""
-        base = start if not isinstance(start, EvolvedModel) else CausalModel(start.name, start.task, start.attributes, start.source)
+        base = start
+        if isinstance(start, EvolvedModel):
+            base = CausalModel(start.name, start.task, start.attributes, start.source)
         return EvolvedModel(base.name, base.task, base.attributes, base.source, evidence=self.evidence(), episodes=self.episodes)
 
 

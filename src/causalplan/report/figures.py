@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -193,14 +194,17 @@ def _beta_order(values: Sequence[Any]) -> list[Any]:
     return numbers + sorted({str(v) for v in values if not isinstance(v, int | float)})
 
 
-def alpha_beta_heatmap(points: Sequence[AxisPoint], task: str, planner: str, out: Path) -> tuple[list[Path], AxisPoint | None]:
+def alpha_beta_heatmap(
+    points: Sequence[AxisPoint], task: str, planner: str, out: Path
+) -> tuple[list[Path], AxisPoint | None]:
     """Mean reward over α × β for ``planner``; the title names the best cell and its 95 % interval."""
     rows = [p for p in points if p.task == task and p.planner == planner and p.beta is not None]
     alphas = sorted({float(p.alpha) for p in rows})
     betas = _beta_order([p.beta for p in rows])
     grid = np.full((len(alphas), len(betas)), np.nan)
     for p in rows:
-        grid[alphas.index(float(p.alpha)), betas.index(p.beta if isinstance(p.beta, int | float) else str(p.beta))] = p.reward.mean
+        column = betas.index(p.beta if isinstance(p.beta, int | float) else str(p.beta))
+        grid[alphas.index(float(p.alpha)), column] = p.reward.mean
     best = max(rows, key=lambda p: p.reward.mean, default=None)
     fig, ax = plt.subplots(figsize=(max(4.5, 0.8 * len(betas) + 2.5), max(3.0, 0.5 * len(alphas) + 1.6)))
     im = ax.imshow(np.ma.masked_invalid(grid), cmap="RdYlGn", vmin=min(0.0, float(np.nanmin(grid))) if rows else 0.0,

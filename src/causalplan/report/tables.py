@@ -134,11 +134,20 @@ def compare(
     episodes: Sequence[dict[str, Any]], treatment: str, baseline: str, seed: int = 0
 ) -> list[Comparison]:
     """Paired comparison over matching episodes (same object, task, fault and run)."""
-    by_cell: dict[tuple[Any, ...], dict[str, float]] = defaultdict(dict)
+    # with a causal-model axis a cell holds one episode per model: pair equal models, or every model of one
+    # side with the other side's single episode (a planner without the HCM plays once per cell)
+    by_cell: dict[tuple[Any, ...], dict[str, dict[str, float]]] = defaultdict(lambda: defaultdict(dict))
     for e in episodes:
         if e["planner_label"] in (treatment, baseline):
-            by_cell[(e["object"], e["task"], e["fault"], e["run_index"])][e["planner_label"]] = e["reward_pct"]
-    paired = [(k, v[treatment], v[baseline]) for k, v in sorted(by_cell.items(), key=str) if len(v) == 2]
+            model = str((e.get("axes") or {}).get("causal_model") or (e.get("causal_model") or {}).get("name", ""))
+            by_cell[(e["object"], e["task"], e["fault"], e["run_index"])][e["planner_label"]][model] = e["reward_pct"]
+    paired = []
+    for k, v in sorted(by_cell.items(), key=str):
+        t, b = v.get(treatment, {}), v.get(baseline, {})
+        if len(t) == 1 or len(b) == 1:
+            paired += [(k, a, c) for a in t.values() for c in b.values()] if min(len(t), len(b)) == 1 else []
+        else:
+            paired += [(k, t[m], b[m]) for m in sorted(set(t) & set(b))]
     tasks = [t for t in TASK_ORDER if any(k[1] == t for k, _, _ in paired)]
     out = []
     for task in [*tasks, "all"] if len(tasks) > 1 else tasks:

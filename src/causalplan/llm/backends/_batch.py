@@ -146,6 +146,7 @@ class BatchEngine:
         pins: int | None = None,
         n_batch: int = 512,
         flash_attn: bool = False,
+        unified: bool = True,
     ):
         import llama_cpp
 
@@ -167,13 +168,18 @@ class BatchEngine:
         params.n_seq_max = self.slots_n + self.pins_n
         params.n_threads = self.n_threads
         params.n_threads_batch = self.n_threads
-        params.kv_unified = True
+        params.kv_unified = unified
+        self.unified = unified
         params.embeddings = False
         params.no_perf = False
-        params.flash_attn_type = llama_cpp.LLAMA_FLASH_ATTN_TYPE_ENABLED if flash_attn else llama_cpp.LLAMA_FLASH_ATTN_TYPE_DISABLED
+        params.flash_attn_type = (
+            llama_cpp.LLAMA_FLASH_ATTN_TYPE_ENABLED if flash_attn else llama_cpp.LLAMA_FLASH_ATTN_TYPE_DISABLED
+        )
         ctx = llama_cpp.llama_init_from_model(self.model.model, params)
         if ctx is None:
-            raise BackendError(f"cannot create a batched llama.cpp context ({self.n_ctx_total} cells, {params.n_seq_max} sequences)")
+            raise BackendError(
+                f"cannot create a batched llama.cpp context ({self.n_ctx_total} cells, {params.n_seq_max} sequences)"
+            )
         self.ctx = ctx
         self.mem = llama_cpp.llama_get_memory(ctx)
         self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, 1)
@@ -205,7 +211,9 @@ class BatchEngine:
             return fut
         if len(job.prompt) >= self.n_ctx_seq:
             fut.set_exception(
-                BackendError(f"Requested tokens ({len(job.prompt)}) exceed context window of {self.n_ctx_seq}; pass a larger n_ctx")
+                BackendError(
+                    f"Requested tokens ({len(job.prompt)}) exceed context window of {self.n_ctx_seq}; pass a larger n_ctx"
+                )
             )
             return fut
         with self._cv:
@@ -249,10 +257,14 @@ class BatchEngine:
                     pending = list(self._queue)
                     self._queue.clear()
                     break
-                admit = []
+                admit: list[tuple[Job, Future[Completion], float]] = []
+                waiting: list[tuple[Job, Future[Completion], float]] = []
                 free = [s for s in self.slots if not s.busy]
                 while self._queue and len(admit) < len(free):
-                    admit.append(self._queue.popleft())
+                    item = self._queue.popleft()
+                    ahead = [a[0].prompt for a in admit]
+                    (waiting if self._should_wait(item[0].prompt, ahead) else admit).append(item)
+                self._queue.extendleft(reversed(waiting))
             try:
                 for job, fut, t0 in admit:
                     if fut.set_running_or_notify_cancel():
@@ -270,6 +282,14 @@ class BatchEngine:
         for _, fut, _ in pending:
             fut.set_exception(BackendError("the batched llama.cpp engine was closed"))
 
+    def _should_wait(self, prompt: Sequence[int], ahead: Sequence[Sequence[int]] = ()) -> bool:
+        """Whether a prompt should wait for a sequence still reading a prompt that shares more
+        with it, or for a prompt admitted ahead of it (then it copies that prefix instead of
+        evaluating it a second time)."""
+        have = max((_lcp(s.tokens, prompt) for s in [*self.slots, *self.pinned] if s.tokens), default=0)
+        planned = [s.tokens + s.todo for s in self.slots if s.busy and s.todo]
+        return any(_lcp(p, prompt) >= have + MIN_PIN_TOKENS for p in [*planned, *ahead])
+
     def _admit(self, job: Job, fut: Future[Completion], t0: float) -> None:
         prompt = list(job.prompt)
         free = [s for s in self.slots if not s.busy]
@@ -285,8 +305,7 @@ class BatchEngine:
                 best, source = n, s
         seq = target.seq
         if source is not None:
-            self._lib.llama_memory_seq_rm(self.mem, seq, -1, -1)
-            self._lib.llama_memory_seq_cp(self.mem, source.seq, seq, 0, best)
+            self._copy(source, target, best)
             target.tokens = prompt[:best]
             if not source.pinned and best >= MIN_PIN_TOKENS:
                 self._pin(source, best)
@@ -320,10 +339,19 @@ class BatchEngine:
         extends = [p for p in self.pinned if p.tokens and _lcp(p.tokens, prefix) == len(p.tokens)]
         empty = [p for p in self.pinned if not p.tokens]
         pin = (extends or empty or sorted(self.pinned, key=lambda p: p.last_used))[0]
-        self._lib.llama_memory_seq_rm(self.mem, pin.seq, -1, -1)
-        self._lib.llama_memory_seq_cp(self.mem, source.seq, pin.seq, 0, n)
+        self._copy(source, pin, n)
         pin.tokens = list(prefix)
         pin.last_used = time.perf_counter()
+
+    def _copy(self, source: _Slot, target: _Slot, n: int) -> None:
+        """Make ``target``'s cache the first ``n`` tokens of ``source``'s."""
+        lib = self._lib
+        lib.llama_memory_seq_rm(self.mem, target.seq, -1, -1)
+        if self.unified:  # the cells are shared: only tagged with the target's id too
+            lib.llama_memory_seq_cp(self.mem, source.seq, target.seq, 0, n)
+        else:  # one stream per sequence: llama.cpp copies whole streams, then trim
+            lib.llama_memory_seq_cp(self.mem, source.seq, target.seq, -1, -1)
+            lib.llama_memory_seq_rm(self.mem, target.seq, n, -1)
 
     # ----- samplers ----------------------------------------------------------------------------
     def _grammar_template(self, grammar: Any) -> Any:
@@ -377,7 +405,7 @@ class BatchEngine:
             grammar = lib.llama_sampler_chain_get(slot.chain_grammar, 0)
             if logits is None:
                 logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
-            self._one.id = token
+            self._one.id = token  # type: ignore[assignment]
             self._one.logit = float(logits[token])
             self._one.p = 0.0
             self._one_arr.size = 1
@@ -433,7 +461,8 @@ class BatchEngine:
             ret = lib.llama_decode(self.ctx, b)
         if ret != 0:
             raise BackendError(
-                f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); pass a larger batch_ctx or fewer parallel"
+                f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); "
+                "pass a larger batch_ctx or fewer parallel"
             )
         self.passes += 1
         self.tokens_evaluated += n

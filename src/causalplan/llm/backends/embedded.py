@@ -179,6 +179,15 @@ def get_engine(path: Path, n_ctx: int, n_threads: int, parallel: int, batch_ctx:
         return _ENGINES[key]
 
 
+def close_engines() -> None:
+    """Close every batched engine of this process (the next batched request makes a fresh one)."""
+    with _LOCK:
+        engines = list(_ENGINES.values())
+        _ENGINES.clear()
+    for engine in engines:
+        engine.close()
+
+
 def _formatter(llama: Any) -> Any:
     """The chat formatter ``create_chat_completion`` uses for this model (its GGUF chat template)."""
     with _LOCK:

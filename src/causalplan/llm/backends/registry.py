@@ -109,9 +109,11 @@ class EmbeddedOptions(Options):
         False,
         description="Decode concurrent requests together in one context (the local executor then runs the episodes in threads).",
     )
-    parallel: int | None = Field(None, ge=1, le=64, description="Sequences decoded at once with batch (none: 4 per core, 4 to 16).")
+    parallel: int | None = Field(
+        None, ge=1, le=64, description="Sequences decoded at once with batch (none: 4 per core, 4 to 16)."
+    )
     batch_ctx: int | None = Field(
-        None, ge=512, description="KV cells shared by the batched sequences (none: n_ctx + (parallel - 1) × max(1024, n_ctx / 4))."
+        None, ge=512, description="KV cells the batched sequences share (none: n_ctx + (parallel − 1) × max(1024, n_ctx / 4))."
     )
 
     @field_validator("model_path")
