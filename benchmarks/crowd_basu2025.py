@@ -12,10 +12,10 @@ an empty model (flashlight assembly line 84), as the authors count it.
 The participants' files are read from the authors' data folder (``--data-dir``, else
 ``$CAUSALPLAN_BASU2025_DIR``, else ../shared/basu2025). The defaults (16,384 simulations,
 2 runs per fault, 4 per participant, every participant: about 6,400 episodes) finish within
-30 minutes on 2 cores: with ``--participants 5`` it took 88 s of wall time (175 s of episode
-time) on 2 cores shared with other work (load average 12), which extrapolates to about 25
-minutes for all 100 participants under that load, less on idle cores. ``--participants N``
-samples N of them (seeded) for a quick look.
+30 minutes on 2 cores: ``--participants 20`` (168 participant jobs, 1,344 episodes) took 184 s
+of wall time on 2 cores shared with other work (load average 6), which extrapolates to about
+15 minutes for all 100 participants (about 25 minutes at load average 12, from a
+``--participants 5`` run of 88 s). ``--participants N`` samples N of them (seeded) for a quick look.
 
     .venv/bin/python benchmarks/crowd_basu2025.py                          # the default run
     .venv/bin/python benchmarks/crowd_basu2025.py --participants 10 --simulations 4096 --objects wall_lamp

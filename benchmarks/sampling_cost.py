@@ -8,8 +8,8 @@ step and the ratio to k = 1. The k answers of a step are decoded together as bat
 of one llama.cpp context that share the prompt's KV cells (``batch: true``, the engine of
 ``llm/backends/_batch.py``, ``parallel`` = the largest k); ``--sequential`` measures the
 fallback instead (k calls one after the other, ``batch: false``). Each k plays the same seed,
-so the prompts match; the first step of each k includes reading the prompt into an empty
-context. Timings on a shared 2-core machine are noisy: run it alone for figures worth quoting.
+so the prompts match; one untimed warm-up step (another seed) loads the model and makes the engine
+first. Timings on a shared 2-core machine are noisy: run it alone for figures worth quoting.
 """
 
 from __future__ import annotations
@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{'sequential fallback' if args.sequential else 'batched sequences'}; load average {load:.2f}")
     print(f"{'k':>3} {'s/step':>8} {'× k=1':>6} {'compl/step':>10} {'prompt/step':>11}")
     rows = []
+    t0 = time.perf_counter()
+    play(1, 1, args.object, args.seed + 1, not args.sequential, max(ks))  # warm-up: load the model, make the engine
+    print(f"warm-up (model load, engine, one step): {time.perf_counter() - t0:.1f} s")
     for k in ks:
         row = play(k, args.steps, args.object, args.seed, not args.sequential, max(ks))
         rows.append(row)

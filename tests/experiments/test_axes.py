@@ -294,10 +294,19 @@ def test_an_llm_made_model_is_an_axis_value(tmp_path: Path) -> None:
     script.write_text(json.dumps(['{"reasoning": "b", "connections": [["Backplate", "Lamp_body"], ["Lamp_body", "Lightbulb"]]}']))
     exp = _load(tmp_path, causal_model=["expert", f"llm:scripted:{script}"], objects=["wall_lamp"], tasks=["assembly"], runs=1)
     assert exp.causal_models[("wall_lamp", "assembly")][1] == f"llm:scripted:{script}"  # elicited when the grid expands
+    before = exp.canonical()
     made = exp.models_for("wall_lamp", "assembly")[1]
     assert made.name == f"llm:scripted:{script}" and {a.label for a in made.attributes} == {"Backplate-Lamp_body",
                                                                                           "Lamp_body-Lightbulb"}
     keys = {s.key for s in expand(exp)}
     assert f"wall_lamp/assembly/-/0/llm:scripted:{script}/greedy" in keys
+    assert exp.canonical() == before  # the hash does not depend on whether the model was elicited yet
     with pytest.raises(ConfigError, match=r"causal_model\[1\]: 'llm:nonsense:x' for wall_lamp assembly"):
         _load(tmp_path, causal_model=["expert", "llm:nonsense:x"], objects=["wall_lamp"], tasks=["assembly"])
+
+
+@needs_data
+def test_the_episode_limit_counts_every_axis_value(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"causal_model: the grid has 1,050,198 episodes; at most 1,000,000"):
+        _load(tmp_path, causal_model="crowd", objects=["wall_lamp"], tasks=["troubleshooting"], runs=3466,
+              planners=[{"name": "greedy"}, {"name": "random"}])  # 3 faults × 3,466 runs × (100 models + random once)

@@ -137,3 +137,14 @@ def test_openai_compatible_servers_get_one_request_with_n(lamp, monkeypatch):
         samples = record.steps[0].info.samples
         assert len(samples) == 4 and len({c.sample_index for c in samples}) == 4
         assert [c.prompt_tokens for c in samples] == [42, 0, 0, 0]  # the prompt counted once
+
+
+def test_the_logs_show_every_sample(lamp):
+    from causalplan.planners.decision_log import format_step, log_mapping
+
+    answers = [answer("Replace", "Cord"), answer("Replace", "Socket")]
+    record, _ = first_step(lamp, "llm", [*answers, answer("Replace", "Lightbulb"), "x"], samples=2, selection="first")
+    mapping = log_mapping(record.steps[0])
+    assert mapping["selection"] == "first"
+    assert mapping["samples"] == ["Replace(Cord) [ok-new]", "Invalid[unknown_part]('Socket') [hallucinated-part]"]
+    assert "2 answers, selection first: Replace(Cord) [ok-new]; " in format_step(record.steps[0])

@@ -228,7 +228,9 @@ class Experiment:
             "faults": self.faults,
             "causal_model": c.causal_model,
             **({} if self.legacy_causal_model else {"causal_models": {
-                f"{o}/{t}": [f"{m.name}@{m.digest()}" if isinstance(m, CausalModel) else m for m in models]
+                # an llm:SPEC model by its spec: it is elicited when the grid expands, after the hash is taken
+                f"{o}/{t}": [f"{m.name}@{m.digest()}" if isinstance(m, CausalModel) and not m.name.startswith("llm:")
+                             else (m.name if isinstance(m, CausalModel) else m) for m in models]
                 for (o, t), models in self.causal_models.items()
             }}),
             **({"on_bad_model": c.on_bad_model} if c.on_bad_model != "error" else {}),

@@ -13,6 +13,12 @@ Final_a is executed; B is filtered (att of Final_a leaves it); the next prompt's
 shows Final_a and its observation. β is fixed (0.7) or the mean token probability of the
 answer (``beta="logprobs"``).
 
+Issue 11 options (off by default): ``samples: k`` answers, of which ``selection`` picks the one the
+cases apply to (``hcm`` has already made every answer's case-2 update: the chosen one's is the
+log's ``update``, the others ``more_updates``); ``policy: score`` takes p_LLM's argmax as the
+suggestion, or with ``selection: product`` acts on argmax B · p_LLM^τ (:meth:`HybridPolicy._decide_scored`).
+Each answer's failure class is logged; a valid new answer that case 2 replaced is ``ok-but-overridden``.
+
 Decision log: :class:`~causalplan.planners.record.HybridLog` — the LLM call, the case, the
 case-2 update (``attribute: before → after``) and the filtered attribute; B itself is replayed
 from the episode's prior (:func:`~causalplan.planners.record.replay_beliefs`).

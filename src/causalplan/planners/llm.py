@@ -8,7 +8,11 @@ number of parts, the wrong verb or an answer that cannot be parsed is a wasted s
 Decision log: :class:`~causalplan.planners.record.LLMLog` (the call as an
 :class:`~causalplan.planners.record.LLMCall`, and the action executed).
 
-The machinery shared with ``llm+hcm`` (options, backend stack, asking the LLM) is here too.
+The machinery shared with ``llm+hcm`` (options, backend stack, asking the LLM) is here too, with the
+issue-11 options: ``samples: k`` answers per step (:meth:`LLMPolicyBase.ask_all`, one request where the
+backend allows it) chosen by ``selection`` (:func:`select_answer`: first, vote, hcm, logprob), ``mask:
+tried`` (only untried actions in the schema / prompt) and ``policy: score`` (:meth:`LLMPolicyBase.score`:
+p_LLM over every untried action; ``llm`` acts on its argmax).
 """
 
 from __future__ import annotations
