@@ -26,6 +26,9 @@ MAX_ENTRIES = MAX_PARTS * (MAX_PARTS - 1) // 2 + MAX_PARTS
 MAX_CAUSAL_MODELS = 256
 #: Episodes in one experiment grid (counted from the config before it is expanded).
 MAX_EPISODES = 1_000_000
+#: POMCP simulations (and root particles) per step: 2^20, 64 times the paper's 16,384; the particles
+#: take simulations × A bytes (2 GiB at 64 parts), and a larger value ends in a MemoryError.
+MAX_SIMULATIONS = 1 << 20
 #: Names an error message lists before "… and N more".
 MAX_LISTED = 10
 

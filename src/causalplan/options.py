@@ -125,10 +125,15 @@ def _range(metadata: list[Any]) -> str:
     low = ("ge", bounds["ge"]) if "ge" in bounds else ("gt", bounds["gt"]) if "gt" in bounds else None
     high = ("le", bounds["le"]) if "le" in bounds else ("lt", bounds["lt"]) if "lt" in bounds else None
     if low and high and low[0] == "ge" and high[0] == "le":
-        return f" between {low[1]:g} and {high[1]:g}"
+        return f" between {_bound(low[1])} and {_bound(high[1])}"
     signs = {"ge": "≥", "gt": ">", "le": "≤", "lt": "<"}
-    parts = [f"{signs[b[0]]} {b[1]:g}" for b in (low, high) if b is not None]
+    parts = [f"{signs[b[0]]} {_bound(b[1])}" for b in (low, high) if b is not None]
     return (" " + " and ".join(parts)) if parts else ""
+
+
+def _bound(value: Any) -> str:
+    """A range bound as people write it: ``1``, ``0.5``, ``1,048,576`` (not ``1.04858e+06``)."""
+    return f"{value:,}" if isinstance(value, int) else f"{value:g}"
 
 
 def default_text(info: FieldInfo) -> str:

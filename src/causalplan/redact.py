@@ -33,6 +33,8 @@ _SECRET_NAMES = (
     r"|sig|signature"
 )
 _QUERY_SECRET = re.compile(rf"(?i)^(?:{_SECRET_NAMES})$")
+#: In free text ``key`` and ``sig`` are ordinary words; they count as secret names only in a query string.
+_TEXT_SECRET_NAMES = "|".join(n for n in _SECRET_NAMES.split("|") if n not in ("key", "sig"))
 
 _PATTERNS: list[tuple[re.Pattern[str], str]] = [
     # user:pass@ (or a lone token@) in any URL
@@ -46,8 +48,10 @@ _PATTERNS: list[tuple[re.Pattern[str], str]] = [
     (re.compile(r"\b(Basic)\s+(?=[A-Za-z0-9+/=]*(?:[a-z][A-Z]|[0-9=+/]))[A-Za-z0-9+/]{8,}={0,2}"), rf"\1 {MASK}"),
     # OpenAI-style keys anywhere
     (re.compile(r"\bsk-[A-Za-z0-9_\-]{6,}"), f"sk-{MASK}"),
-    # key=value secrets in query strings and text (api_key=..., ?token=...)
-    (re.compile(rf"(?i)(?<![A-Za-z0-9_])((?:{_SECRET_NAMES})\s*=\s*)[^\s&'\"<>,;)]+"), rf"\1{MASK}"),
+    # key=value secrets in query strings and text (api_key=..., ?token=...); the bare words
+    # ``key`` and ``sig`` only in a query string (``-o key=value`` in a message is no secret)
+    (re.compile(rf"(?i)(?<![A-Za-z0-9_])((?:{_TEXT_SECRET_NAMES})\s*=\s*)[^\s&'\"<>,;)]+"), rf"\1{MASK}"),
+    (re.compile(r"(?i)([?&](?:key|sig)=)[^\s&'\"<>,;)#]+"), rf"\1{MASK}"),
     # JSON-ish "api_key": "..."
     (re.compile(rf"(?i)(['\"](?:{_SECRET_NAMES})['\"]\s*:\s*['\"])[^'\"]+"), rf"\1{MASK}"),
 ]

@@ -66,3 +66,35 @@ def test_an_oversized_config_file_is_refused_before_parsing(tmp_path: Path) -> N
                                     "description": "x" * 2_000_000}), encoding="utf-8")
     with pytest.raises(ConfigError, match=r"big\.yaml: the file is larger than 1 MiB"):
         load_config(path)
+
+
+@pytest.mark.parametrize(
+    ("content", "fragment"),
+    [(None, "not UTF-8 text"), (b'{"next_step": ', b"neither JSON nor JSON lines".decode())],
+    ids=["not-utf8", "not-json"],
+)
+def test_a_bad_scripted_answers_file_fails_validation_before_any_episode(
+    tmp_path: Path, content: bytes | None, fragment: str
+) -> None:
+    """Issue 9 §13: the file a scripted backend names is read when the config is checked, not at the first
+    episode (where 'rerun to resume' would fail again)."""
+    from causalplan.experiments import run_experiment
+
+    answers = FIXTURES / "not_utf8_answers.json"
+    if content is not None:
+        answers = tmp_path / "answers.json"
+        answers.write_bytes(content)
+    config = tmp_path / "c.yaml"
+    config.write_text(yaml.safe_dump({
+        "name": "probe", "objects": ["wall_lamp"], "tasks": ["troubleshooting"], "runs": 1,
+        "planners": [{"name": "llm", "options": {"llm": f"scripted:{answers}"}}],
+    }), encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_config(config)
+    message = str(info.value)
+    assert message.startswith(f"{config}: planners[0] (llm).options: ") and fragment in message, message
+    assert "\n" not in message
+    store = tmp_path / "s.sqlite"
+    with pytest.raises(ConfigError):
+        run_experiment(config, store, workers=1, progress=False)
+    assert not store.exists()

@@ -26,6 +26,8 @@ PASSWORD = "hunter2pwQ"
         ("GET https://host/v1?api_key=SECRETVAL&model=x", "SECRETVAL"),
         ("x-api-key: 12345678abc", "12345678abc"),
         ("key sk-abcdefgh1234 in prose", "abcdefgh1234"),
+        ("GET https://maps.example/api?key=QUERYKEY123&q=1", "QUERYKEY123"),
+        ("GET https://cdn.example/f?x=1&sig=QUERYSIG123", "QUERYSIG123"),
     ],
 )
 def test_redact_removes_secrets(text, secret):
@@ -36,6 +38,18 @@ def test_redact_removes_secrets(text, secret):
 def test_redact_keeps_ordinary_text():
     text = "prompt tokens 800, max_tokens=160, basic troubleshooting, Basic Troubleshooting, episode_key=abc"
     assert redact(text) == text
+    # the bare words key and sig are secrets only in a query string: CLI messages about `-o key=value` stay readable
+    text = "planner option 'prior' is not of the form key=value; sort key=planner, sig=3"
+    assert redact(text) == text
+
+
+def test_cli_option_message_is_not_masked():
+    from typer.testing import CliRunner
+
+    from causalplan.cli import app
+
+    r = CliRunner().invoke(app, ["run", "--object", "wall_lamp", "--task", "assembly", "-o", "prior"])
+    assert r.exit_code == 2 and "not of the form key=value" in r.output, r.output
 
 
 def test_redact_url_and_endpoint():

@@ -158,7 +158,12 @@ def test_same_seed_same_trajectory_with_random_ties(lamp):
         backend = ScriptedBackend(["?"] * 10)
         return [s.action for s in run_episode(troubleshooting_problem(lamp, "Cord"), HybridPlanner(llm=backend), seed=seed).steps]
 
+    # pinned: the three HCM attributes tie at α; seed 3 tries them in this order
+    assert [str(a) for a in play(3)] == [
+        "Inspect_and_correct_if_necessary(Lightbulb, Cord)", "Replace(Lightbulb)", "Replace(Cord)",
+    ]
     assert play(3) == play(3)
+    assert len({tuple(play(seed)) for seed in range(10)}) > 1  # the ties really are broken by the seed
 
 
 def test_settings_and_validation():

@@ -35,6 +35,7 @@ from rich.progress import (
 )
 
 from causalplan.experiments.config import Experiment, load_config
+from causalplan.experiments.elicitations import stored_grid_models
 from causalplan.experiments.executors import Executor, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
 from causalplan.experiments.store import LeaseOwner, Store
@@ -84,6 +85,7 @@ def run_experiment(
     exp = experiment if isinstance(experiment, Experiment) else load_config(experiment)
     st = store if isinstance(store, Store) else Store(store)
     st.register(exp)
+    stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
     specs = expand(exp)
     finished = st.finished_keys(exp.name)
     todo = [s for s in specs if s.key not in finished]

@@ -25,6 +25,12 @@ Tables
   ``serve``: a planner playing against a person, no hidden truth) and their answered steps, written
   as they happen (:mod:`causalplan.assist.store`); the report shows them as episodes of kind ``assist``.
 
+- ``elicitations``: the causal models an LLM wrote for an ``llm:SPEC`` value of a grid's causal-model
+  axis, one row per (experiment, object, task, spec, seed) — the model in the authors' line format
+  and its attribute digest, the prompts, the raw answers, what parsing made of them, and edge
+  metrics against the expert model (:mod:`causalplan.experiments.elicitations`). Written once, when
+  the grid first expands; a resumed or concurrent run plans with the stored model.
+
 Writes are transactional: a batch of finished episodes is committed together, so a killed
 run loses only the episodes that were still in flight. Concurrent starts are safe: on SQLite
 every write transaction takes the write lock first (``BEGIN IMMEDIATE``, with a busy
@@ -175,6 +181,35 @@ def _assist_v1(md: sa.MetaData) -> tuple[sa.Table, sa.Table]:
 
 ASSIST_SESSIONS, ASSIST_STEPS = _assist_v1(metadata)
 
+
+def _elicitations_v1(md: sa.MetaData) -> sa.Table:
+    """The elicited causal models as migration m007 creates them (frozen; :mod:`causalplan.experiments.elicitations`)."""
+    return sa.Table(
+        "elicitations",
+        md,
+        sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+        sa.Column("experiment_id", sa.String(200), sa.ForeignKey("experiments.id"), nullable=False),
+        sa.Column("object", sa.String(200), nullable=False),
+        sa.Column("task", sa.String(40), nullable=False),
+        sa.Column("spec", sa.String(1000), nullable=False),  # the LLM spec of llm:SPEC (smollm2, scripted:FILE, ...)
+        sa.Column("seed", sa.BigInteger, nullable=False),
+        sa.Column("model", sa.String(1000), nullable=False),  # the causal model's id, llm:SPEC
+        sa.Column("line", sa.Text, nullable=False),  # the model in the authors' line format (blank: empty)
+        sa.Column("digest", sa.String(64), nullable=False),  # CausalModel.digest() of its attribute set
+        sa.Column("prompts", sa.Text, nullable=False),  # JSON: the chat messages
+        sa.Column("raw", sa.Text, nullable=False),  # JSON: the raw answer of each sample
+        sa.Column("parsed", sa.Text, nullable=False),  # JSON: per sample status, ranked labels, hallucinated, invalid
+        sa.Column("metrics", sa.Text, nullable=False),  # JSON: edge precision/recall/F1/Jaccard vs the reference
+        sa.Column("settings", sa.Text, nullable=False),  # JSON: generation settings, reference model
+        sa.Column("created_at", sa.String(40), nullable=False),
+        sa.UniqueConstraint("experiment_id", "object", "task", "spec", "seed", name="uq_elicitation"),
+    )
+
+
+ELICITATIONS = _elicitations_v1(metadata)
+#: The JSON columns of ``elicitations``.
+ELICITATION_JSON_COLUMNS = ("prompts", "raw", "parsed", "metrics", "settings")
+
 #: Columns that differ between two runs of the same config (timing and provenance).
 VOLATILE_COLUMNS = ("id", "elapsed_s", "planner_s", "llm_s", "provenance", "created_at")
 JSON_COLUMNS = ("trajectory", "planner_settings", "provenance", "initial_belief", "causal_model", "axes")
@@ -277,6 +312,13 @@ def _m006_episode_axes(conn: Connection) -> None:
     conn.execute(sa.text("ALTER TABLE episodes ADD COLUMN axes TEXT"))
 
 
+def _m007_elicitations(conn: Connection) -> None:
+    """Table ``elicitations``: the causal models an LLM wrote for a grid's ``llm:SPEC`` values, with prompts and answers."""
+    md = sa.MetaData()
+    _schema_v1(md)  # the table its foreign key names
+    _elicitations_v1(md).create(conn, checkfirst=True)
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
@@ -284,6 +326,7 @@ MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m004_episode_leases", _m004_episode_leases),
     ("m005_assist_sessions", _m005_assist_sessions),
     ("m006_episode_axes", _m006_episode_axes),
+    ("m007_elicitations", _m007_elicitations),
 ]
 
 
@@ -616,6 +659,59 @@ class Store:
     ) -> list[EpisodeRecord]:
         """Stored episodes as typed records (without the trajectory, ``steps`` is empty; the totals hold)."""
         return [EpisodeRecord.from_row(r) for r in self.episodes(experiment_id, with_trajectory=with_trajectory, keys=keys)]
+
+    # ----- elicitations ---------------------------------------------------------------
+    @staticmethod
+    def _elicitation_where(experiment_id: str, obj: str, task: str, spec: str, seed: int) -> Any:
+        t = ELICITATIONS.c
+        return sa.and_(t.experiment_id == experiment_id, t.object == obj, t.task == str(task), t.spec == spec,
+                       t.seed == int(seed))
+
+    @staticmethod
+    def _elicitation_row(row: Any) -> dict[str, Any]:
+        out = dict(row)
+        for name in ELICITATION_JSON_COLUMNS:
+            out[name] = json.loads(out[name])
+        return out
+
+    def elicitation(self, experiment_id: str, obj: str, task: str, spec: str, seed: int) -> dict[str, Any] | None:
+        """The stored elicitation of ``llm:SPEC`` for ``obj`` and ``task`` at ``seed`` (JSON columns decoded), or None."""
+        q = sa.select(ELICITATIONS).where(self._elicitation_where(experiment_id, obj, task, spec, seed))
+        with self.engine.connect() as conn:
+            row = conn.execute(q).mappings().first()
+        return None if row is None else self._elicitation_row(row)
+
+    def add_elicitation(self, row: dict[str, Any]) -> dict[str, Any]:
+        """Store an elicitation (the table's columns; JSON ones as values) unless one is stored for the same
+        experiment, object, task, spec and seed; return the stored one — this, or the one another run wrote
+        first (under the write lock, so two runs starting at once plan with the same model)."""
+        values: dict[str, Any] = {c.name: row.get(c.name) for c in ELICITATIONS.columns if c.name not in ("id", "created_at")}
+        for name in ELICITATION_JSON_COLUMNS:
+            values[name] = json.dumps(values[name], sort_keys=True, ensure_ascii=False)
+        values["created_at"] = _now()
+        where = self._elicitation_where(values["experiment_id"], values["object"], values["task"], values["spec"],
+                                        values["seed"])
+        try:
+            with self._write() as conn:
+                if conn.execute(sa.select(ELICITATIONS.c.id).where(where)).first() is None:
+                    conn.execute(sa.insert(ELICITATIONS).values(**values))
+        except IntegrityError:  # a database without a write lock at BEGIN: the other run's row stays
+            pass
+        stored = self.elicitation(values["experiment_id"], values["object"], values["task"], values["spec"], values["seed"])
+        if stored is None:  # pragma: no cover - the row was just written
+            raise ConfigError(f"cannot store the elicitation of llm:{values['spec']} in {self.url}")
+        return stored
+
+    def elicitations(self, experiment_id: str | None = None) -> list[dict[str, Any]]:
+        """Stored elicitations (JSON columns decoded), by experiment, object, task, spec and seed."""
+        t = ELICITATIONS.c
+        q = sa.select(ELICITATIONS).order_by(t.experiment_id, t.object, t.task, t.spec, t.seed)
+        if experiment_id is not None:
+            q = q.where(t.experiment_id == experiment_id)
+        with self.engine.connect() as conn:
+            if not sa.inspect(conn).has_table("elicitations"):  # a store not migrated yet
+                return []
+            return [self._elicitation_row(r) for r in conn.execute(q).mappings()]
 
     def close(self) -> None:
         self.engine.dispose()

@@ -447,9 +447,14 @@ def elicit_with_spec(
 
 
 def elicited_model(obj: ObjectModel, task: Task | str, spec: str, seed: int = 0) -> CausalModel:
-    """The HCM of the causal-model value ``llm:SPEC``: one cached sample from ``spec`` at ``seed``, named ``llm:SPEC``."""
-    e = elicit_with_spec(obj, task, spec, samples=1, seed=seed)
-    m = e.models[0]
+    """The HCM of the causal-model value ``llm:SPEC``: one cached sample from ``spec`` at ``seed``, named ``llm:SPEC``.
+    (A grid keeps it in its results store: :mod:`causalplan.experiments.elicitations`.)"""
+    return grid_model(elicit_with_spec(obj, task, spec, samples=1, seed=seed), spec)
+
+
+def grid_model(elicitation: Elicitation, spec: str) -> CausalModel:
+    """The model ``llm:SPEC`` plans with: the elicitation's (the aggregate with K > 1 samples), named ``llm:SPEC``."""
+    m = elicitation.model
     return CausalModel(name=f"llm:{spec}", task=m.task, attributes=m.attributes, source=m.source)
 
 

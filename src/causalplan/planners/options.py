@@ -20,6 +20,7 @@ from typing import Any, Literal
 from pydantic import ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from causalplan.errors import ConfigError
+from causalplan.limits import MAX_SIMULATIONS
 from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_MAX_TOKENS
 from causalplan.llm.backends.registry import DEFAULT_SPEC, backend_options, match_spec, spec_forms
 from causalplan.llm.parsing import REASONING_MAX_CHARS
@@ -102,13 +103,17 @@ class NoOptions(Options):
 class POMCPOptions(AlphaOption):
     """``pomcp`` / ``pomcp+hcm`` (the prior is the planner's: none / the causal model)."""
 
-    simulations: int = Field(DEFAULT_SIMULATIONS, ge=1, description="Simulations per real step.")
+    simulations: int = Field(DEFAULT_SIMULATIONS, ge=1, le=MAX_SIMULATIONS, description="Simulations per real step.")
     exploration: float = Field(1.0, ge=0.0, description="UCB1 exploration constant c.")
-    transforms: int | None = Field(None, ge=0, description="Particle reinvigoration moves per step (none: simulations / 16).")
+    transforms: int | None = Field(
+        None, ge=0, le=MAX_SIMULATIONS, description="Particle reinvigoration moves per step (none: simulations / 16)."
+    )
     transform_attempts: int = Field(1000, ge=1, description="Tries per reinvigoration move.")
     horizon: int = Field(1000, ge=1, description="Search depth limit.")
     expand_count: int = Field(1, ge=1, description="Visits before a node is expanded.")
-    start_particles: int | None = Field(None, ge=1, description="Root particles at the start (none: simulations).")
+    start_particles: int | None = Field(
+        None, ge=1, le=MAX_SIMULATIONS, description="Root particles at the start (none: simulations)."
+    )
     mode: Literal["faithful", "corrected"] = Field(
         "faithful", description="faithful: the authors' C++; corrected: observes presence, checks every observation."
     )

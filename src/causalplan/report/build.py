@@ -27,6 +27,7 @@ from causalplan.experiments.store import Store
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
 from causalplan.report import figures
+from causalplan.report.elicitations import llm_f1, llm_models_report
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
 from causalplan.report.html import axes_html, render_page
 from causalplan.report.scaling import scaling_points, scaling_rows
@@ -56,6 +57,7 @@ class ReportResult:
     averages: list[dict[str, Any]] = field(default_factory=list)
     cells: list[dict[str, Any]] = field(default_factory=list)
     failures: list[dict[str, Any]] = field(default_factory=list)  # report/failures.py failure_rows
+    llm_models: list[dict[str, Any]] = field(default_factory=list)  # report/elicitations.py quality_rows
 
 
 def _log_row(row: dict[str, Any]) -> dict[str, Any]:
@@ -230,9 +232,14 @@ def build_report(
                 result.files += paths
 
     # issue 10: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store has)
-    axes_page, axes_md = _axes_report(episodes, tasks, out, result)
+    # issue 10 §3: LLM-made causal models — edge F1 etc. against the expert model beside the reward each gives
+    llm_page, llm_md, result.llm_models, llm_files = llm_models_report(st, exp["id"], episodes, planners, out)
+    axes_page, axes_md = _axes_report(episodes, tasks, out, result, llm_f1(result.llm_models))
     if axes_md:
         (out / "report.md").write_text((out / "report.md").read_text(encoding="utf-8") + axes_md, encoding="utf-8")
+    axes_page, result.files = axes_page + llm_page, result.files + llm_files
+    if llm_md:
+        (out / "report.md").write_text((out / "report.md").read_text(encoding="utf-8") + llm_md, encoding="utf-8")
 
     keys = [e["episode_key"] for e in episodes]
     if len(keys) <= max_log_episodes:
@@ -275,7 +282,10 @@ def build_report(
     return result
 
 
-def _axes_report(episodes: list[dict[str, Any]], tasks: list[str], out: Path, result: ReportResult) -> tuple[str, str]:
+def _axes_report(
+    episodes: list[dict[str, Any]], tasks: list[str], out: Path, result: ReportResult,
+    f1: dict[tuple[str, str], float] | None = None,
+) -> tuple[str, str]:
     """Figures and tables of the grid axes the store has (issue 10), as an HTML section and Markdown:
     per causal model (the crowd's distribution beside the expert's), reward vs α, α × β for llm+hcm,
     reward vs episode for evolving models. Nothing for an axis the store lacks."""
@@ -288,13 +298,14 @@ def _axes_report(episodes: list[dict[str, Any]], tasks: list[str], out: Path, re
     notes: list[str] = []
     if has_axis(episodes, "causal_model"):
         summaries = model_summaries(episodes)
-        models = model_table_rows(summaries)
+        models = model_table_rows(summaries, f1)
         write_csv(out / "causal_models.csv", models)
         result.files.append(out / "causal_models.csv")
-        keys = ("expert", "crowd_participants", "crowd_mean", "crowd_se", "aggregate", "ensemble", "chatgpt", "llm", "none")
+        keys = ("expert", "crowd_participants", "crowd_mean", "crowd_se", "aggregate", "ensemble", "chatgpt", "llm", "none",
+                *(("llm_f1",) if f1 else ()))
         md += "\n## Per causal model\n\n" + markdown_table(
             ["task", "object", "planner", "expert %", "participants", "crowd mean %", "± SE", "aggregate %", "ensemble %",
-             "ChatGPT %", "LLM-made %", "none %"],
+             "ChatGPT %", "LLM-made %", "none %", *(["LLM-made F1"] if f1 else [])],
             [[r["task"], r["object"], r["planner"], *("–" if r[k] is None else r[k] for k in keys)] for r in models],
         )
         for task in tasks:

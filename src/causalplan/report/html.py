@@ -333,7 +333,9 @@ def axes_html(figures: Sequence[tuple[str, Path]], models: Sequence[dict[str, An
     parts = ['<section id="axes-section"><h2 id="axes">Grid axes: causal models, α and β, evolving models</h2>', figs]
     if models:
         parts.append('<h3 id="causal-models">Reward % per causal model (crowd: mean over participants ± SE)</h3>')
-        parts.append(_table(models, MODEL_COLUMNS))
+        with_f1 = any("llm_f1" in r for r in models)  # LLM-made models stored (F1 as 0.00-1.00, not .1f)
+        parts.append(_table([{**r, "llm_f1": None if r.get("llm_f1") is None else f"{r['llm_f1']:.2f}"} for r in models]
+                            if with_f1 else models, MODEL_COLUMNS + [("llm_f1", "LLM-made F1")] * with_f1))
     if best:
         parts.append('<h3 id="best-cells">Best α × β cell per task</h3>' + _table(best, AXIS_COLUMNS))
     parts += [f'<p class="muted">{esc(n)}</p>' for n in notes]

@@ -159,8 +159,8 @@ def compare(
         test = wilcoxon_signed_rank(diffs)
         # the paper's "improvement over the baseline": of the means over objects
         per_obj: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
-        for k, a, b in rows:
-            per_obj[(k[0], k[1])].append((a, b))
+        for k, x, y in rows:
+            per_obj[(k[0], k[1])].append((x, y))
         t_mean = float(np.mean([np.mean([a for a, _ in v]) for v in per_obj.values()]))
         b_mean = float(np.mean([np.mean([b for _, b in v]) for v in per_obj.values()]))
         rel = 100.0 * (t_mean - b_mean) / abs(b_mean) if abs(b_mean) > 1e-12 else math.nan
@@ -355,8 +355,11 @@ def model_summaries(episodes: Sequence[dict[str, Any]]) -> list[ModelSummary]:
     return sorted(out, key=lambda s: (TASK_ORDER.index(s.task) if s.task in TASK_ORDER else 9, objs[s.object], s.planner))
 
 
-def model_table_rows(summaries: Sequence[ModelSummary]) -> list[dict[str, Any]]:
-    """Expert vs crowd mean ± SE vs aggregate vs ensemble vs ChatGPT vs LLM-made (and none), per planner, object and task."""
+def model_table_rows(
+    summaries: Sequence[ModelSummary], llm_f1: dict[tuple[str, str], float] | None = None
+) -> list[dict[str, Any]]:
+    """Expert vs crowd mean ± SE vs aggregate vs ensemble vs ChatGPT vs LLM-made (and none), per planner, object and task;
+    with ``llm_f1`` ((task, object) -> the LLM-made models' mean edge F1 vs the expert's) also column ``llm_f1``."""
     rows = []
     for s in summaries:
         crowd = s.crowd
@@ -368,6 +371,8 @@ def model_table_rows(summaries: Sequence[ModelSummary]) -> list[dict[str, Any]]:
         for kind in ("aggregate", "ensemble", "chatgpt", "llm", "none"):
             values = [ci.mean for m, ci in s.others.items() if model_kind(m) == kind]
             row[kind] = round(float(np.mean(values)), 3) if values else None
+        if llm_f1:
+            row["llm_f1"] = llm_f1.get((s.task, s.object)) if row["llm"] is not None else None
         rows.append(row)
     return rows
 

@@ -33,9 +33,15 @@ How it works (llama.cpp's low-level API through llama-cpp-python's ctypes bindin
   join and leave between forward passes). ctypes releases the GIL during ``llama_decode``, so
   the episodes' own Python work overlaps it.
 
-Outputs at temperature 0 equal the sequential path's up to floating-point rounding (a batch
-of several sequences sums in another order than one sequence alone), which can flip a near
-tie; ``tests/llm/test_batch_engine.py`` measures the agreement.
+**Determinism.** Measured with this build: llama.cpp's CPU kernels give a token the same logits
+whatever else is in its batch, however its prompt was split into batches and wherever its cells
+lie in the cache — except in a batch of a single token, which other kernels compute (logits off
+by up to ~0.6). The engine never decodes a batch of one (it pads it with a token of a scratch
+sequence), so a sequence's answer does not depend on what else was decoded or on the cache's
+state: with a fixed seed a rerun reproduces itself exactly. The sequential path decodes every
+generated token alone, so at temperature 0 a near tie can go the other way there;
+``tests/llm/test_batch_engine.py`` measures the agreement. Flash attention is off: its f16
+accumulation moves log-probabilities by up to ~0.1.
 """
 
 from __future__ import annotations
@@ -165,7 +171,8 @@ class BatchEngine:
         params.n_ctx = self.n_ctx_total
         params.n_batch = self.n_batch
         params.n_ubatch = self.n_batch
-        params.n_seq_max = self.slots_n + self.pins_n
+        params.n_seq_max = self.slots_n + self.pins_n + 1  # + the scratch sequence (see _step)
+        self.scratch_seq = self.slots_n + self.pins_n
         params.n_threads = self.n_threads
         params.n_threads_batch = self.n_threads
         params.kv_unified = unified
@@ -455,6 +462,12 @@ class BatchEngine:
             del s.todo[:take]
         if n == 0:
             return
+        if n == 1:
+            # llama.cpp computes a one-token batch with other kernels (numerically different logits,
+            # by up to ~0.6 here) than a batch of two or more, whatever the split: pad it with a token
+            # of a scratch sequence, so a sequence's logits never depend on what else was decoded.
+            self._put(1, b.token[0], 0, self.scratch_seq, False)
+            n = 2
         b.n_tokens = n
         ret = lib.llama_decode(self.ctx, b)
         if ret == 1 and self._evict():
@@ -464,6 +477,9 @@ class BatchEngine:
                 f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); "
                 "pass a larger batch_ctx or fewer parallel"
             )
+        if n == 2 and b.seq_id[1][0] == self.scratch_seq:
+            lib.llama_memory_seq_rm(self.mem, self.scratch_seq, -1, -1)
+            n = 1
         self.passes += 1
         self.tokens_evaluated += n
         for s, idx in outputs:

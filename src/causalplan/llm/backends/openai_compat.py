@@ -151,7 +151,10 @@ class OpenAICompatBackend:
                     raise BackendError("openai backend: no API key; set OPENAI_API_KEY (or pass base_url for a local server)")
                 key = "not-needed"
             register_secret(key)
-            client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=self.timeout_s, max_retries=0)
+            try:
+                client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=self.timeout_s, max_retries=0)
+X
+                raise BackendError(f"openai backend: base URL {self.where} is not a valid URL ({redact(exc)})") from None
         self.client = client
 
     @property

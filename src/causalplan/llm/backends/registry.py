@@ -25,10 +25,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 
-from causalplan.errors import ConfigError
+from causalplan.errors import BackendError, ConfigError
 from causalplan.options import Options, describe_options, options_text, show
 
 from .base import LLMBackend
@@ -135,6 +136,20 @@ class OpenAIOptions(Options):
             raise ValueError("name a model, e.g. openai:gpt-4o")
         return v
 
+    @field_validator("base_url")
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        if v is None:
+            return None
+        try:
+            parts = urlsplit(v.strip())
+            parts.port  # noqa: B018 - raises on a port that is not a number
+        except ValueError as exc:
+            raise ValueError(f"not a URL ({exc})") from None
+        if parts.scheme.lower() not in ("http", "https") or not parts.hostname:
+            raise ValueError("must be an http:// or https:// URL, e.g. http://127.0.0.1:8000/v1")
+        return v.strip()
+
 
 class ScriptedOptions(Options):
     file: str = Field(min_length=1, description="The answers (set by scripted:FILE): a JSON list, JSON lines or stored records.")
@@ -144,7 +159,14 @@ class ScriptedOptions(Options):
     def _exists(cls, v: str) -> str:
         if not v.strip():
             raise ValueError("name the answers file, e.g. scripted:answers.json")
-        return str(_existing_file(v, "file"))
+        path = str(_existing_file(v, "file"))
+        from .scripted import ScriptedBackend  # light (json only): a config is checked before its first episode
+
+        try:
+            ScriptedBackend.from_file(path)
+        except BackendError as exc:
+            raise ValueError(str(exc)) from None
+        return path
 
 
 def _embedded(
@@ -200,7 +222,8 @@ BUILTIN: tuple[BackendInfo, ...] = (
     ),
     BackendInfo(
         name="scripted",
-        description="Answers from a file: a JSON list, JSON lines, or replayed from stored episode records.",
+        description="Answers per episode from a file: answer i for each episode's step i (a JSON list or JSON lines), "
+        "or a stored run replayed by episode (sample index).",
         forms=(SpecForm("scripted:FILE", r"scripted:(?P<file>.*)"),),
         options=ScriptedOptions,
         factory=_scripted,
