@@ -39,9 +39,12 @@ CASES: list[tuple[str, list[str], str]] = [
     ("runs-zero", [*RUN, "--runs", "0"], "Invalid value for '--runs'"),
     ("runs-negative", [*RUN, "--runs", "-5"], "Invalid value for '--runs'"),
     ("simulations-zero", [*RUN, "--planner", "pomcp", "--simulations", "0"], "simulations"),
+    ("simulations-huge", [*RUN, "--planner", "pomcp", "--simulations", "999999999999999"],  # was a MemoryError
+     "simulations=999999999999999: must be an integer between 1 and 1,048,576"),
+    ("start-particles-huge", [*RUN, "--planner", "pomcp", "-o", "start_particles=99999999999"], "start_particles="),
     ("temperature-text", [*RUN, "--temperature", "warm"], "Invalid value for '--temperature'"),
     ("option-star", [*RUN, "-o", "prior=[*a]"], "prior"),
-    ("option-no-equals", [*RUN, "-o", "novalue"], "novalue"),
+    ("option-no-equals", [*RUN, "-o", "novalue"], "'novalue' is not of the form key=value"),  # not key=*** (redact)
     ("option-no-key", [*RUN, "-o", "=3"], "=3"),
     ("option-unknown", [*RUN, "-o", "colour=red"], "colour"),
     ("option-alpha-2", [*RUN, "-o", "alpha=2"], "alpha=2"),
@@ -77,6 +80,10 @@ CASES: list[tuple[str, list[str], str]] = [
     ("scripted-missing", [*LLM, "--llm", "scripted:{tmp}/none.json"], "none.json"),
     ("llm-unknown-spec", [*LLM, "--llm", "telepathy:x"], "telepathy"),
     ("llm-missing-gguf", [*LLM, "--llm", "{tmp}/none.gguf"], "none.gguf"),
+    ("base-url-bad-port", [*LLM, "--llm", "openai:x", "--base-url", "http://u:pw@h:abc/v1"],  # was a traceback
+     "option base_url='http://***@h:abc/v1': not a URL"),
+    ("base-url-bad-ipv6", [*LLM, "--llm", "openai:x", "--base-url", "http://[::1"], "not a URL"),
+    ("base-url-no-scheme", [*LLM, "--llm", "openai:x", "--base-url", "localhost:8000"], "must be an http:// or https:// URL"),
     # show / objects / references
     ("show-missing-argument", ["show"], "Missing argument 'OBJECT'"),
     ("show-unknown", ["show", "lava_lamp"], "unknown object 'lava_lamp'"),
@@ -167,6 +174,17 @@ def test_bad_command_line_is_one_line_with_exit_status_2(
     if args[0] == "report":  # a report of a bad store writes nothing
         made = {"text.sqlite", "empty.sqlite", "foreign.sqlite", "real.sqlite", "real.sqlite-wal", "real.sqlite-shm"}
         assert {p.name for p in tmp_path.iterdir()} - before <= made
+
+
+@pytest.mark.parametrize("url", ["http://u:pw@h:abc/v1", "http://[::1"])
+def test_a_bad_openai_base_url_from_the_environment_is_one_line(url: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OPENAI_BASE_URL", url)
+    result = CliRunner().invoke(app, [*LLM, "--llm", "openai:x"])
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: openai backend: base URL ") and "not a valid URL" in lines[0], lines
+    assert "pw@" not in result.stderr
 
 
 @pytest.mark.parametrize(

@@ -35,10 +35,10 @@ How it works (llama.cpp's low-level API through llama-cpp-python's ctypes bindin
 
 **Determinism.** Measured with this build: llama.cpp's CPU kernels give a token the same logits
 whatever else is in its batch, however its prompt was split into batches and wherever its cells
-lie in the cache — except in a batch of a single token, which other kernels compute (logits off
-by up to ~0.6). The engine never decodes a batch of one (it pads it with a token of a scratch
-sequence), so a sequence's answer does not depend on what else was decoded or on the cache's
-state: with a fixed seed a rerun reproduces itself exactly. The sequential path decodes every
+lie in the cache — except in a batch of a single token or with a single output, which other
+kernels compute (logits off by up to ~0.6). The engine never decodes such a batch (it adds a
+token of a scratch sequence, with its logits), so a sequence's answer does not depend on what
+else was decoded or on the cache's state: with a fixed seed a rerun reproduces itself exactly. The sequential path decodes every
 generated token alone, so at temperature 0 a near tie can go the other way there;
 ``tests/llm/test_batch_engine.py`` measures the agreement. Flash attention is off: its f16
 accumulation moves log-probabilities by up to ~0.1.
@@ -439,7 +439,7 @@ class BatchEngine:
         b = self.batch
         n = 0
         outputs: list[tuple[_Slot, int]] = []
-        budget = self.n_batch
+        budget = self.n_batch - 1  # room for the scratch token
         running = [s for s in self.slots if s.busy]
         for s in running:  # one generated token each
             if s.next_token is not None and n < budget:
@@ -462,12 +462,15 @@ class BatchEngine:
             del s.todo[:take]
         if n == 0:
             return
-        if n == 1:
-            # llama.cpp computes a one-token batch with other kernels (numerically different logits,
-            # by up to ~0.6 here) than a batch of two or more, whatever the split: pad it with a token
-            # of a scratch sequence, so a sequence's logits never depend on what else was decoded.
-            self._put(1, b.token[0], 0, self.scratch_seq, False)
-            n = 2
+        scratch = n == 1 or len(outputs) == 1
+        if scratch:
+            # llama.cpp computes a one-row matrix product with other kernels (numerically different
+            # logits, by up to ~0.6 here) than one of two or more rows, whatever the split: a batch of
+            # one token, or with one output (the last layer and the logits are computed for the output
+            # rows only), gets a token of a scratch sequence, with its logits, so a sequence's logits
+            # never depend on what else was decoded.
+            self._put(n, b.token[0], 0, self.scratch_seq, True)
+            n += 1
         b.n_tokens = n
         ret = lib.llama_decode(self.ctx, b)
         if ret == 1 and self._evict():
@@ -477,9 +480,9 @@ class BatchEngine:
                 f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); "
                 "pass a larger batch_ctx or fewer parallel"
             )
-        if n == 2 and b.seq_id[1][0] == self.scratch_seq:
+        if scratch:
             lib.llama_memory_seq_rm(self.mem, self.scratch_seq, -1, -1)
-            n = 1
+            n -= 1
         self.passes += 1
         self.tokens_evaluated += n
         for s, idx in outputs:

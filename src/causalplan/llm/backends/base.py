@@ -28,6 +28,9 @@ DEFAULT_MAX_TOKENS = 160
 #: returns an empty answer cut at the limit (an error, see the OpenAI-compatible backend).
 DEFAULT_REASONING_MAX_TOKENS = 25_000
 
+#: Seconds one HTTP request to an OpenAI-compatible endpoint may take (backend option ``timeout_s``).
+DEFAULT_REQUEST_TIMEOUT_S = 120.0
+
 
 class Message(BaseModel):
     """One chat message."""

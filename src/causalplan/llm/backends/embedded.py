@@ -326,52 +326,20 @@ class EmbeddedBackend:
     def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> Any:
         """Planner option ``policy: score`` (issue 11 §3): the log-likelihood of each text as the
         assistant's answer to ``messages`` — Σ_t log p(token_t | prompt, earlier tokens) — as a
-        :class:`~causalplan.llm.sampling.CandidateScores`.
-
-        One llama.cpp context with all logits kept: the prompt (what the previous call shares with it
-        is reused from the KV cache) and the candidates' common token prefix are decoded once, then
-        each candidate's own tail on top of them (the KV cells after the shared part are dropped
-        between candidates), so the cost is the prompt's new tokens plus the candidates' tails.
+        :class:`~causalplan.llm.sampling.CandidateScores`, all candidates in one batched pass that
+        shares the prompt's KV cells (:mod:`._score`; the prompt's prefix held from the previous call is reused).
         """
-        import numpy as np
-
         from causalplan.llm.sampling import CandidateScores
 
-        llm = self.llama(logits_all=True)
-        prompt, _ = chat_tokens(llm, [m.model_dump() for m in messages])
-        cands = [list(llm.tokenize(t.encode("utf-8"), add_bos=False, special=False)) for t in texts]
+        from ._score import score
+
+        llama = get_llama(self.path, 256, self.n_threads, False)  # weights and vocabulary; scoring has its own context
+        prompt, _ = chat_tokens(llama, [m.model_dump() for m in messages])
+        cands = [list(llama.tokenize(t.encode("utf-8"), add_bos=False, special=False)) for t in texts]
         if not cands or any(not c for c in cands):
             raise BackendError(f"{self.model}: nothing to score")
-        common = min(len(c) for c in cands)
-        for c in cands[1:]:
-            common = min(common, _common_prefix(cands[0], c))
-        common = min(common, min(len(c) for c in cands) - 1)  # every candidate keeps a tail of its own
-        base = prompt + cands[0][:common]
-        if len(base) + max(len(c) for c in cands) - common > self.n_ctx:
-            raise BackendError(f"{self.model}: the prompt and candidates exceed n_ctx={self.n_ctx}; pass a larger n_ctx")
-
-        def logprob(row: int, token: int) -> float:
-            x = np.asarray(llm.scores[row], dtype=np.float64)
-            top = float(x.max())
-            return float(x[token] - top - np.log(np.exp(x - top).sum()))
-
-        with _LOCK:
-            t0 = time.perf_counter()
-            held = list(llm._input_ids[: llm.n_tokens])
-            reused = min(_common_prefix(held, base), len(base) - 1)
-            llm.n_tokens = reused
-            llm.eval(base[reused:])
-            evaluated = len(base) - reused
-            p = len(prompt)
-            shared = sum(logprob(p - 1 + j, cands[0][j]) for j in range(common))
-            logliks = []
-            for c in cands:
-                llm.n_tokens = len(base)
-                llm.eval(c[common:])
-                evaluated += len(c) - common
-                logliks.append(shared + sum(logprob(p - 1 + j, c[j]) for j in range(common, len(c))))
-            latency = time.perf_counter() - t0
-        return CandidateScores(tuple(logliks), len(prompt), min(reused, len(prompt)), evaluated, latency)
+        logliks, reused, decoded, latency = score(llama, prompt, cands, self.n_threads)
+        return CandidateScores(tuple(logliks), len(prompt), reused, decoded, latency)
 
     def _generate_sequential(self, request: LLMRequest) -> LLMResponse:
         s = request.settings

@@ -43,7 +43,14 @@ from typing import Any
 from causalplan.errors import BackendError, TransientBackendError
 from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_url, register_secret
 
-from .base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_MAX_TOKENS, LLMRequest, LLMResponse, remaining_s
+from .base import (
+    DEFAULT_MAX_TOKENS,
+    DEFAULT_REASONING_MAX_TOKENS,
+    DEFAULT_REQUEST_TIMEOUT_S,
+    LLMRequest,
+    LLMResponse,
+    remaining_s,
+)
 
 #: Response-format modes, most specific first.
 MODES = ("json_schema", "json_object_schema", "json_object", "none")
@@ -129,7 +136,7 @@ class OpenAICompatBackend:
         *,
         base_url: str | None = None,
         api_key: str | None = None,
-        timeout_s: float = 120.0,
+        timeout_s: float = DEFAULT_REQUEST_TIMEOUT_S,
         reasoning_effort: str | None = None,
         top_logprobs: int = 1,
         client: Any = None,
@@ -153,7 +160,7 @@ class OpenAICompatBackend:
             register_secret(key)
             try:
                 client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=self.timeout_s, max_retries=0)
-X
+            except Exception as exc:  # e.g. $OPENAI_BASE_URL with a bad port or host (httpx's InvalidURL)
                 raise BackendError(f"openai backend: base URL {self.where} is not a valid URL ({redact(exc)})") from None
         self.client = client
 

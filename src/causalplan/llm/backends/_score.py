@@ -1,0 +1,168 @@
+"""Scoring candidate answers in one batched pass (planner option ``policy: score``, issue 11 §3).
+
+The log-likelihood of each candidate text as the answer to a prompt, Σ_t log p(c_t | prompt, c_<t),
+for every candidate at once, with llama.cpp's low-level API (as :mod:`._batch` uses it):
+
+- one context of its own with a unified KV cache and one sequence per candidate (+ sequence 0);
+- sequence 0 holds the prompt but its last token; what it shares with the previous call's prompt
+  stays in the cache (an episode's next prompt extends its last one: only the new history is read);
+- each candidate's sequence is a copy of sequence 0 (``llama_memory_seq_cp``: in a unified cache
+  the prompt's cells are only tagged, not copied or evaluated again), and the batch carries, per
+  candidate, the prompt's last token and the candidate's tokens, with logits on every position that
+  predicts a candidate token; the candidates go through the model together, ``n_batch`` tokens per
+  forward pass, so the weights are read once per pass for all of them;
+- afterwards the candidates' sequences are dropped; sequence 0 stays for the next call.
+
+Every forward pass has many outputs, so the kernels are those of a batch (llama.cpp computes a
+single-output batch with other kernels, whose logits differ by up to ~0.6: see :mod:`._batch`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from causalplan.errors import BackendError
+
+#: llama.cpp's limit on sequences per context; larger candidate sets are scored in groups.
+MAX_SEQUENCES = 250
+
+
+def _lcp(a: Sequence[int], b: Sequence[int]) -> int:
+    n = 0
+    for x, y in zip(a, b, strict=False):
+        if x != y:
+            break
+        n += 1
+    return n
+
+
+class ScoreContext:
+    """A llama.cpp context for scoring; not thread-safe by itself (the backend holds a lock)."""
+
+    def __init__(self, llama: Any, *, n_threads: int, n_ctx: int, n_seq: int, n_batch: int = 512):
+        import llama_cpp
+
+        self.lib = llama_cpp
+        self.llama = llama
+        self.n_vocab = int(llama_cpp.llama_vocab_n_tokens(llama._model.vocab))
+        self.n_ctx, self.n_seq, self.n_batch = int(n_ctx), int(n_seq), int(n_batch)
+        params = llama_cpp.llama_context_default_params()
+        params.n_ctx = self.n_ctx
+        params.n_batch = self.n_batch
+        params.n_ubatch = self.n_batch
+        params.n_seq_max = self.n_seq
+        params.n_threads = n_threads
+        params.n_threads_batch = n_threads
+        params.kv_unified = True
+        params.embeddings = False
+        ctx = llama_cpp.llama_init_from_model(llama._model.model, params)
+        if ctx is None:
+            raise BackendError(f"cannot create a scoring llama.cpp context ({self.n_ctx} cells, {self.n_seq} sequences)")
+        self.ctx = ctx
+        self.mem = llama_cpp.llama_get_memory(ctx)
+        self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, 1)
+        self.held: list[int] = []  # the tokens sequence 0 holds
+        self.lock = threading.Lock()
+
+    def close(self) -> None:
+        self.lib.llama_batch_free(self.batch)
+        self.lib.llama_free(self.ctx)
+
+    def fits(self, prompt: Sequence[int], cands: Sequence[Sequence[int]]) -> bool:
+        return len(prompt) + sum(len(c) + 1 for c in cands) + 8 <= self.n_ctx and len(cands) + 1 <= self.n_seq
+
+    def score(self, prompt: Sequence[int], cands: Sequence[Sequence[int]]) -> tuple[list[float], int, int]:
+        """Log-likelihoods of ``cands`` after ``prompt``; also the prompt tokens reused and the tokens decoded."""
+        lib = self.lib
+        head = list(prompt[:-1])
+        keep = _lcp(self.held, head)
+        lib.llama_memory_seq_rm(self.mem, 0, keep, -1)
+        for s in range(1, self.n_seq):
+            lib.llama_memory_seq_rm(self.mem, s, -1, -1)
+        self.held = head[:keep]
+        decoded = 0
+        pending: list[tuple[int, int, int, bool]] = [(t, keep + i, 0, False) for i, t in enumerate(head[keep:])]
+        decoded += self._run(pending, None)
+        self.held = head
+        for c, _ in enumerate(cands):
+            lib.llama_memory_seq_cp(self.mem, 0, c + 1, -1, -1)
+        # per candidate: the prompt's last token, then its own tokens; an output wherever a candidate token is predicted
+        pending, owners = [], []
+        last = prompt[-1]
+        for c, toks in enumerate(cands):
+            seq_tokens = [last, *toks]
+            for j, t in enumerate(seq_tokens):
+                out = j < len(toks)
+                pending.append((t, len(head) + j, c + 1, out))
+                if out:
+                    owners.append((c, toks[j]))
+        logliks = [0.0] * len(cands)
+        decoded += self._run(pending, (owners, logliks))
+        for s in range(1, len(cands) + 1):
+            lib.llama_memory_seq_rm(self.mem, s, -1, -1)
+        return logliks, keep, decoded
+
+    def _run(self, items: list[tuple[int, int, int, bool]], sink: tuple[list[tuple[int, int]], list[float]] | None) -> int:
+        """Decode ``items`` (token, position, sequence, output) ``n_batch`` at a time; add each output's
+        log-probability of its target token to ``sink``'s candidate."""
+        lib, b = self.lib, self.batch
+        k = 0  # outputs consumed
+        for start in range(0, len(items), self.n_batch):
+            chunk = items[start : start + self.n_batch]
+            outs = []
+            for i, (tok, pos, seq, out) in enumerate(chunk):
+                b.token[i] = tok
+                b.pos[i] = pos
+                b.n_seq_id[i] = 1
+                b.seq_id[i][0] = seq
+                b.logits[i] = 1 if out else 0
+                if out:
+                    outs.append(i)
+            b.n_tokens = len(chunk)
+            ret = lib.llama_decode(self.ctx, b)
+            if ret != 0:
+                raise BackendError(f"llama_decode returned {ret} while scoring ({self.n_ctx} KV cells)")
+            if sink is None:
+                continue
+            owners, logliks = sink
+            for i in outs:
+                row = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, i), shape=(self.n_vocab,)).astype(np.float64)
+                top = float(row.max())
+                c, target = owners[k]
+                logliks[c] += float(row[target]) - top - math.log(float(np.exp(row - top).sum()))
+                k += 1
+        return len(items)
+
+
+_CONTEXTS: dict[tuple[int, int], ScoreContext] = {}
+_LOCK = threading.Lock()
+
+
+def score(llama: Any, prompt: Sequence[int], cands: Sequence[Sequence[int]], n_threads: int) -> tuple[list[float], int, int, float]:
+    """Log-likelihoods (groups of :data:`MAX_SEQUENCES` candidates), prompt tokens reused, tokens decoded, seconds."""
+    t0 = time.perf_counter()
+    logliks: list[float] = []
+    reused = decoded = 0
+    for g in range(0, len(cands), MAX_SEQUENCES):
+        group = cands[g : g + MAX_SEQUENCES]
+        key = (id(llama), n_threads)
+        with _LOCK:
+            ctx = _CONTEXTS.get(key)
+            if ctx is None or not ctx.fits(prompt, group):
+                if ctx is not None:
+                    ctx.close()
+                need = len(prompt) + sum(len(c) + 1 for c in group) + 8
+                n_ctx = max(4096, 1 << math.ceil(math.log2(need)))
+                ctx = _CONTEXTS[key] = ScoreContext(llama, n_threads=n_threads, n_ctx=n_ctx, n_seq=MAX_SEQUENCES + 1)
+        with ctx.lock:
+            values, kept, n = ctx.score(prompt, group)
+        logliks += values
+        reused = reused or kept
+        decoded += n
+    return logliks, reused, decoded, time.perf_counter() - t0
