@@ -143,3 +143,24 @@ def test_stale_leases_are_claimed_again_and_live_ones_are_not(tmp_path: Path) ->
     assert st.heartbeat(me) == 6
     st.release("t", me)
     assert st.leases("t") == []
+
+
+def test_runs_share_the_slow_episodes_of_a_mixed_grid(tmp_path: Path) -> None:
+    # fast planners (about 1 ms an episode) beside a slow one: a run must not claim the slow episodes
+    # with the fast ones' big batches (it would then play them all while the other waits)
+    config = write_config(
+        tmp_path / "mixed.yaml", objects=["wall_lamp", "desk_lamp", "flashlight"], tasks=["assembly"], runs=4, seed=3,
+        planners=[{"name": "greedy"}, {"name": "random"}, {"name": "pomcp", "options": {"simulations": 60_000}}],
+    )
+    store = tmp_path / "mixed.sqlite"
+    Store(store).close()  # migrated before (racing migrations are the first test's subject)
+    procs = _start(tmp_path, config, store, 2)
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+    plays = [_plays(tmp_path, i) for i in range(2)]
+    every = [k for p in plays for k in p]
+    total = 3 * 4 * 3
+    assert len(every) == len(set(every)) == total == _count(store)
+    slow = [[k for k in p if k.endswith("/pomcp")] for p in plays]
+    assert all(len(s) >= 3 for s in slow), f"slow episodes played per run: {[len(s) for s in slow]} of 12"

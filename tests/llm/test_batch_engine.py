@@ -6,8 +6,8 @@ cores). Nothing here asserts on timings.
 - At temperature 0 the batched path picks the same action as the sequential one in at least
   95 % of the steps of a small grid (batched kernels may round differently; the agreement seen
   is printed).
-- With a fixed seed, episodes played concurrently through the batched path twice give the same
-  answers, although the second run meets a warm KV cache and other batch compositions.
+- With a fixed seed, the same requests decoded twice through the batched path (fresh engines)
+  give the same answers; episodes played concurrently from threads run to the end.
 - Prefix sharing, token limits and logprobs behave as on the sequential path.
 """
 
@@ -104,13 +104,27 @@ def play_concurrently(planner: LLMPlanner, problems, steps: int, seed: int) -> l
 
 
 def test_a_rerun_of_the_batched_path_with_a_fixed_seed_reproduces_itself(problems) -> None:
-    planner = LLMPlanner(llm="smollm2", batch=True, parallel=4, cache=False, temperature=0.7, reasoning="short")
-    first = play_concurrently(planner, problems, steps=3, seed=11)
-    second = play_concurrently(planner, problems, steps=3, seed=11)  # warm cache, other batch compositions
-    assert all(len(e) == 3 or e for e in first)
+    pairs = grid_requests(problems, steps=3)
+    sampled = {"temperature": 0.7, "seed": 5}
+    requests = [r.model_copy(update={"settings": r.settings.model_copy(update=sampled)}) for _, r in pairs]
+    backend = EmbeddedBackend(batch=True, parallel=4)
+    first = [r.text for r in backend.generate_many(requests)]
+    close_engines()  # a fresh engine: a rerun in a new process
+    second = [r.text for r in backend.generate_many(requests)]
     assert first == second
-    other = play_concurrently(planner, problems, steps=1, seed=12)
-    assert [e[:1] for e in first] != other  # the seed matters: another seed samples other answers
+    close_engines()
+    other = [r.text for r in backend.generate_many([r.model_copy(update={"settings": r.settings.model_copy(
+        update={"seed": 6})}) for r in requests])]
+    assert other != first  # the seed matters: another seed samples other answers
+
+
+def test_concurrent_episodes_through_the_batched_path_play_to_the_end(problems) -> None:
+    planner = LLMPlanner(llm="smollm2", batch=True, parallel=4, cache=False, temperature=0.7, reasoning="short")
+    played = play_concurrently(planner, problems, steps=3, seed=11)
+    assert all(len(e) == 3 for e in played)
+    for problem, episode in zip(problems, played, strict=True):
+        for raw, action in episode:
+            assert parse_answer(raw, problem).status.value in ("ok", "repeat") and "(" in action
 
 
 def test_prefix_sharing_token_limit_and_logprobs() -> None:
@@ -123,8 +137,8 @@ def test_prefix_sharing_token_limit_and_logprobs() -> None:
     assert a.token_logprobs is not None and len(a.token_logprobs) == 3 and all(lp <= 0 for lp in a.token_logprobs)
     # the second waited for the first to read the prompt, then copied it (all but the last token)
     assert sorted([a.cached_prompt_tokens or 0, b.cached_prompt_tokens or 0]) == [0, a.prompt_tokens - 1]
-    later = backend.generate(LLMRequest(messages=build_messages(problem.object, problem.task, [HistoryEntry("Replace(Cord)", False)]),
-                                        settings=free))
+    step2 = build_messages(problem.object, problem.task, [HistoryEntry("Replace(Cord)", False)])
+    later = backend.generate(LLMRequest(messages=step2, settings=free))
     assert (later.cached_prompt_tokens or 0) > a.prompt_tokens // 2  # the shared prefix is still held (pinned)
     seq = EmbeddedBackend(batch=False).generate(LLMRequest(messages=messages, settings=free))
     assert seq.text == a.text

@@ -100,7 +100,7 @@ def test_policy_score_needs_a_scoring_backend():
 def test_embedded_scores_are_the_same_with_and_without_the_kv_cache():
     pytest.importorskip("llama_cpp")
     from causalplan.llm.backends.embedded import EmbeddedBackend, default_model_path
-    from causalplan.llm.prompts import build_messages
+    from causalplan.llm.prompts import HistoryEntry, build_messages
     from causalplan.llm.sampling import candidate_text
 
     if not default_model_path().is_file():
@@ -110,9 +110,11 @@ def test_embedded_scores_are_the_same_with_and_without_the_kv_cache():
     texts = [candidate_text(problem.action_for(a).verb, a.parts) for a in problem.attributes]
     messages = build_messages(problem.object, problem.task, [], "none")
     first = backend.score_candidates(messages, texts)
-    again = backend.score_candidates(messages, texts)  # the prompt comes from the KV cache now
+    other = build_messages(problem.object, problem.task, [HistoryEntry("Replace(Cord)", False)], "none")
+    backend.score_candidates(other, texts)  # one more history step
+    again = backend.score_candidates(messages, texts)  # the shared prefix comes from the KV cache
     assert len(first.logliks) == len(texts) and all(math.isfinite(x) and x < 0 for x in first.logliks)
-    assert again.cached_prompt_tokens > 0 and again.evaluated_tokens < first.evaluated_tokens
-    # equal up to llama.cpp's numerics (a token decoded alone vs in a batch takes another kernel); a stale
-    # or misplaced KV cache would be off by nats
-    assert again.logliks == pytest.approx(first.logliks, abs=0.5)
+    assert again.cached_prompt_tokens > 500 and again.evaluated_tokens < first.evaluated_tokens
+    # equal up to llama.cpp's numerics (the prompt read in other batches and cells; ~0.3 measured, llm/backends/_batch.py
+    # notes up to ~0.6); a stale or misplaced KV cache is off by nats
+    assert again.logliks == pytest.approx(first.logliks, abs=0.6)

@@ -14,7 +14,7 @@ episodes of each chain back, in order, to rebuild its evidence.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -91,8 +91,8 @@ class ChainLeaseSource(LeaseSource):
         chains_done = all(c.done for c in self.chains.values())
         return (self._left == 0) or (super().exhausted and chains_done)
 
-    def take(self, n: int) -> list[EpisodeSpec]:
-        out = super().take(n) if self._todo or self._busy else []
+    def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
+        out = super().take(n, quota) if self._todo or self._busy else []
         n_left = n - len(out)
         if self._left == 0 or n_left <= 0:
             return out

@@ -44,6 +44,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from causalplan._yaml import load_yaml_text, read_yaml_mapping
+from causalplan.digest import file_digest
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
 from causalplan.limits import MAX_EPISODES, has_control_chars, short_list
@@ -155,6 +156,9 @@ class ResolvedPlanner:
     axes: dict[str, Any] = field(default_factory=dict, hash=False)  # swept α / β values of this variant
     uses_hcm: bool = False
     evolve: bool = False
+    #: the options whose file paths were resolved, as hashed: a declared input file by its name (its
+    #: content is hashed apart, under "files"), ``cache_path`` as the config wrote it
+    hashed: dict[str, Any] = field(default_factory=dict, hash=False)
 
 
 @dataclass(frozen=True)
@@ -219,7 +223,7 @@ class Experiment:
             "objects": [{"name": o.name, "sha256": o.digest} for o in self.objects],
             "tasks": [str(t) for t in c.tasks],
             "planners": [
-                {"name": p.name, "label": p.label, "options": redact_json(p.options),  # no credentials stored or hashed
+                {"name": p.name, "label": p.label, "options": redact_json({**p.options, **p.hashed}),  # no credentials
                  **({"files": files} if (files := self.option_files.get(p.label)) else {})}
                 for p in self.planners
             ],
@@ -261,45 +265,69 @@ class Experiment:
         }
 
 
-#: Option values that name a file after a prefix (``scripted:FILE``, ``gguf:PATH``).
-_FILE_PREFIXES = ("scripted:", "gguf:")
-_WHOLE_FILE_LIMIT = 16 * 2**20
-
-
-def file_digest(path: Path) -> str:
-    """SHA-256 of a file's content; for files over 16 MiB (models) of its size and first and last MiB."""
-    h = hashlib.sha256()
-    size = path.stat().st_size
-    with path.open("rb") as f:
-        if size <= _WHOLE_FILE_LIMIT:
-            h.update(f.read())
-        else:
-            h.update(f"size={size};".encode())
-            h.update(f.read(2**20))
-            f.seek(size - 2**20)
-            h.update(f.read(2**20))
-    return h.hexdigest()[:16]
-
-
 def option_file_digests(options: dict[str, Any]) -> dict[str, str]:
-    """{option: file digest} for every option whose value names an existing file (``scripted:FILE``,
-    ``gguf:PATH``, ``PATH.gguf``, any path), so the config hash follows the file's content."""
+    """{option: content digest} for the input files the options name — those the LLM backend's
+    declaration calls files (``scripted:FILE``, ``gguf:PATH``, ``PATH.gguf``, ``model_path``) —
+    so the config hash follows the files' content (not their path)."""
     out: dict[str, str] = {}
-    for key, value in sorted(options.items()):
-        if not isinstance(value, str) or not value.strip():
-            continue
-        text = value.strip()
-        for prefix in _FILE_PREFIXES:
-            if text.lower().startswith(prefix):
-                text = text[len(prefix):]
-                break
+    for key, text in sorted(_declared_files(options).items()):
         try:
             path = Path(text).expanduser()
             if path.is_file():
-                out[key] = file_digest(path)
+                out[key] = file_digest(path)[:16]
         except (OSError, ValueError) as exc:
             raise ConfigError(f"option {key}: cannot read {text}: {exc}") from None
     return out
+
+
+def _declared_files(options: dict[str, Any]) -> dict[str, str]:
+    """{option: path} for the input files the LLM backend of ``options`` declares (the spec's and the options')."""
+    from causalplan.llm.backends.registry import match_spec, spec_files
+
+    spec = options.get("llm")
+    if not isinstance(spec, str):
+        return {}
+    try:
+        info = match_spec(spec)[0]
+        found = spec_files(spec)
+    except ConfigError:
+        return {}
+    out = {"llm" if len(found) == 1 else f"llm.{k}": v for k, v in found.items()}
+    out.update({k: v for k, v in options.items() if k in info.files and isinstance(v, str) and v.strip()})
+    return out
+
+
+def _resolve_option_files(
+    info: Any, options: dict[str, Any], base_dir: Path | None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The options with relative file paths resolved against the config's folder (like objects;
+    else the working directory), and what the hash takes for them instead of the absolute path."""
+    from causalplan.llm.backends.registry import match_spec, with_spec_files
+
+    def resolve(text: str, output: bool = False) -> str:
+        path = Path(text.strip()).expanduser()
+        if path.is_absolute():
+            return str(path)
+        if base_dir is not None and ((base_dir / path).exists() or (output and not path.exists())):
+            return str((base_dir / path).resolve())
+        return str(path.resolve()) if path.exists() else text  # a missing input file: the error names it as written
+
+    out, hashed = dict(options), {}
+    spec = options.get("llm")
+    if info.declares("llm") and isinstance(spec, str):
+        try:
+            backend = match_spec(spec)[0]
+        except ConfigError:
+            backend = None  # reported by the planner's validation
+        if backend is not None:
+            out["llm"] = with_spec_files(spec, resolve)
+            hashed["llm"] = with_spec_files(spec, lambda t: Path(t.strip()).name)
+            for key in backend.files:
+                if isinstance(options.get(key), str) and options[key].strip():
+                    out[key], hashed[key] = resolve(options[key]), Path(options[key].strip()).name
+    if info.declares("cache_path") and isinstance(options.get("cache_path"), str) and options["cache_path"].strip():
+        out["cache_path"], hashed["cache_path"] = resolve(options["cache_path"], output=True), options["cache_path"]
+    return out, {k: v for k, v in hashed.items() if out[k] != v}
 
 
 # ----- presets ------------------------------------------------------------------------
@@ -385,7 +413,7 @@ def validate_config(
         if obj.name in models:
             raise fail(f"objects[{i}]", f"two objects are named {obj.name!r}")
         file = Path(obj.source) if obj.source else None
-        digest = hashlib.sha256(file.read_bytes()).hexdigest()[:16] if file and file.is_file() else ""
+        digest = file_digest(file)[:16] if file and file.is_file() else ""
         models[obj.name] = obj
         objects.append(ResolvedObject(ref=resolved_ref, name=obj.name, digest=digest))
         for task in cfg.tasks:
@@ -450,7 +478,7 @@ def validate_config(
         if spec.name not in registered:
             raise fail(where, f"unknown planner {spec.name!r}; choose one of {', '.join(registered)}")
         info = planner_info(spec.name)
-        options = dict(spec.options)
+        options, hashed = _resolve_option_files(info, dict(spec.options), base_dir)
         for key in GLOBAL_SETTINGS:
             if info.declares(key) and key not in options:
                 options[key] = sweeps[key][0]
@@ -471,7 +499,7 @@ def validate_config(
             axes = dict(zip(swept, combo, strict=True))
             planners.append(ResolvedPlanner(
                 spec.name, variant_label(spec.display, axes), _jsonable({**options, **axes}), concurrency,
-                base_label=spec.display, axes=axes, uses_hcm=info.uses_hcm, evolve=evolve,
+                base_label=spec.display, axes=axes, uses_hcm=info.uses_hcm, evolve=evolve, hashed=hashed,
             ))
     if not planners:
         raise fail("planners", "none of the planners is available")

@@ -33,7 +33,7 @@ import os
 import sys
 import threading
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 from causalplan.errors import CausalplanError, ConfigError
@@ -60,8 +60,9 @@ class EpisodeError(CausalplanError):
 class SpecSource(Protocol):
     """Episodes handed out as an executor asks for them."""
 
-    def take(self, n: int) -> list[EpisodeSpec]:
-        """Up to ``n`` episodes to play now; [] if none is available now (more may come later)."""
+    def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
+        """Up to ``n`` episodes to play now, at most ``quota(label)`` of each planner label (a source
+        that no other run shares may ignore it); [] if none is available now (more may come later)."""
         ...
 
     @property
@@ -80,7 +81,8 @@ class ListSource:
     def __init__(self, specs: Sequence[EpisodeSpec]):
         self._specs = deque(specs)
 
-    def take(self, n: int) -> list[EpisodeSpec]:
+    def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
+        # no other run takes from a list: its order is kept, the quota is not needed
         return [self._specs.popleft() for _ in range(min(n, len(self._specs)))]
 
     @property
@@ -214,17 +216,23 @@ class LocalExecutor:
         def queued() -> int:
             return sum(len(q) for q in queues.values())
 
+        def target(label: str) -> int:
+            # a full chunk for every slot of the label's kind: fast labels claim in big batches, slow ones
+            # (and labels not seen yet) one per slot, so runs sharing a store share the slow episodes too
+            kind = kind_of.get(label, "process")
+            return limits[kind] * (chunks[label]() if kind == "process" and label in chunks else 1)
+
+        def quota(label: str) -> int:
+            return max(0, target(label) - len(queues.get(label, ())))
+
         def refill() -> None:
             if source.exhausted:
                 return
-            target = sum(
-                limits[kind] * max([chunks[label]() for label in queues if kind_of[label] == kind] or [1])
-                for kind in (set(kind_of.values()) or {"process"})
-            )
-            have = queued()
-            if 2 * have > target:
+            if queues and all(2 * len(q) > target(label) for label, q in queues.items()):
                 return
-            for spec in source.take(target - have):
+            n = sum(quota(label) for label in queues) + 2 * max(limits.values())  # + room for labels not seen yet
+            n -= sum(max(0, len(q) - target(label)) for label, q in queues.items())  # a source ignoring the quota
+            for spec in source.take(n, quota) if n > 0 else ():
                 label = spec.planner_label
                 if label not in queues:
                     queues[label] = deque()

@@ -15,10 +15,12 @@ episode of the grid is stored, waiting for the episodes other runs are still pla
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -144,8 +146,9 @@ def run_experiment(
 class LeaseSource:
     """The runner's episodes for an executor: each claimed on the store before it is handed out.
 
-    ``take(n)`` claims up to ``n`` episodes in grid order in one transaction (the executor asks
-    for as many as fill its free slots, so fast planners claim in large batches). Episodes
+    ``take(n, quota)`` claims up to ``n`` episodes in grid order in one transaction, at most
+    ``quota(label)`` of each planner label (the executor asks for as many as fill its free slots
+    with a chunk each, so fast planners claim in large batches and slow ones a few). Episodes
     another live run holds are set aside and looked at again, at most every ``POLL_S``, once
     nothing else is left: they are stored by that run (counted in ``by_others``), or its lease
     goes stale and this run claims them.
@@ -160,7 +163,10 @@ class LeaseSource:
         self.experiment_id = experiment_id
         self.owner = LeaseOwner()
         self._specs = {s.key: s for s in specs}
-        self._todo = [s.key for s in specs]  # not yet examined, in grid order
+        self._order = {s.key: i for i, s in enumerate(specs)}
+        self._todo: dict[str, deque[str]] = {}  # planner label -> keys not yet examined, in grid order
+        for s in specs:
+            self._todo.setdefault(s.planner_label, deque()).append(s.key)
         self._busy: list[str] = []  # held by another live run when last examined
         self._stored: list[str] = []  # stored since the last claim: their leases go with the next one
         self._left = limit  # episodes this run may still claim (None: no limit)
@@ -174,25 +180,50 @@ class LeaseSource:
     def exhausted(self) -> bool:
         return self._left == 0 or (not self._todo and not self._busy)
 
-    def take(self, n: int) -> list[EpisodeSpec]:
+    def _pick(self, keys: Iterable[str], n: int, quota: Callable[[str], int] | None) -> list[str]:
+        """The first ``n`` of ``keys`` (grid order) within each label's quota."""
+        left: dict[str, int] = {}
+        out = []
+        for key in keys:
+            label = self._specs[key].planner_label
+            if label not in left:
+                left[label] = n if quota is None else quota(label)
+            if left[label] > 0:
+                left[label] -= 1
+                out.append(key)
+                if len(out) == n:
+                    break
+        return out
+
+    def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
         if self.exhausted or n <= 0:
             return []
         n = n if self._left is None else min(n, self._left)
         if self._todo:
-            keys, from_todo = self._todo, True
+            # each label's first keys within its quota, merged in grid order
+            heads = [k for label, q in self._todo.items()
+                     for k in itertools.islice(q, n if quota is None else min(n, max(0, quota(label))))]
+            keys, from_todo = sorted(heads, key=self._order.__getitem__)[:n], True
         elif time.monotonic() - self._last_busy_check >= self.POLL_S:
-            keys, from_todo = self._busy, False
+            keys, from_todo = self._pick(self._busy, n, quota), False
             self._last_busy_check = time.monotonic()
         else:
             return []
+        if not keys:
+            return []
         claim = self.store.claim(
-            self.experiment_id, keys, self.owner, n=n, stale_after_s=self.STALE_AFTER_S, release=self._stored
+            self.experiment_id, keys, self.owner, n=len(keys), stale_after_s=self.STALE_AFTER_S, release=self._stored
         )
         self._stored = []
         examined = set(claim.claimed) | set(claim.stored) | set(claim.busy)
         if from_todo:
-            # the examined keys are a prefix of the to-do list; busy ones wait for the end
-            self._todo = self._todo[len(examined):] if examined else self._todo
+            # the examined keys are a prefix of their labels' to-do lists; busy ones wait for the end
+            for label in {self._specs[k].planner_label for k in examined}:
+                q = self._todo[label]
+                while q and q[0] in examined:
+                    q.popleft()
+                if not q:
+                    del self._todo[label]
             self._busy.extend(claim.busy)
         else:
             self._busy = claim.busy + [k for k in self._busy if k not in examined]

@@ -41,6 +41,8 @@ from causalplan.report.tables import (
     comparison_rows,
     comparisons_markdown,
     default_comparisons,
+    is_llm_hcm_row,
+    is_llm_row,
     markdown_table,
     md_cell,
     summarize,
@@ -76,7 +78,7 @@ def _llm_records(
     st: Store, experiment_id: str, episodes: list[dict[str, Any]], sessions: list[dict[str, Any]]
 ) -> list[EpisodeRecord]:
     """The episodes of LLM planners with their steps, for the failure table (other episodes are not read)."""
-    llm = [e for e in episodes if isinstance(e.get("planner_settings"), dict) and "llm" in e["planner_settings"]]
+    llm = [e for e in episodes if is_llm_row(e)]
     if not llm:
         return []
     rows = llm if episodes is sessions else st.episodes(experiment_id, keys=[e["episode_key"] for e in llm])
@@ -321,7 +323,7 @@ def _axes_report(
             result.files += paths
     if has_axis(episodes, "beta"):
         grid = axis_points(episodes, "alpha_beta")
-        hybrid = sorted({str((e.get("axes") or {}).get("planner")) for e in episodes if e["planner"] == "llm+hcm"})
+        hybrid = sorted({str((e.get("axes") or {}).get("planner")) for e in episodes if is_llm_hcm_row(e)})
         for planner in hybrid:
             for task in tasks:
                 if not any(p.task == task and p.planner == planner and p.beta is not None for p in grid):

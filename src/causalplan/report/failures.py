@@ -205,6 +205,7 @@ def store_failures(store: str, *, experiment: str | None = None, by: str = "cell
     from causalplan.errors import ConfigError, one_line
     from causalplan.experiments.store import Store
     from causalplan.report.build import _check_sqlite_store, _pick_experiment
+    from causalplan.report.tables import is_llm_row
 
     if by not in _GROUP_FIELDS:
         raise ConfigError(f"--by {by}: must be one of model, object, task")
@@ -219,7 +220,7 @@ def store_failures(store: str, *, experiment: str | None = None, by: str = "cell
         st.migrate()
         exp = _pick_experiment(st, experiment)
         rows = st.episodes(exp["id"], with_trajectory=False)
-        keys = [r["episode_key"] for r in rows if isinstance(r.get("planner_settings"), dict) and "llm" in r["planner_settings"]]
+        keys = [r["episode_key"] for r in rows if is_llm_row(r)]
         records = st.records(exp["id"], keys=keys) if keys else []
     except (SQLAlchemyError, ValueError) as exc:
         reason = getattr(exc, "orig", None) or exc

@@ -130,6 +130,32 @@ def default_comparisons(planners: Sequence[dict[str, Any]]) -> list[tuple[str, s
     return pairs
 
 
+def is_llm_row(row: dict[str, Any]) -> bool:
+    """Whether an episode row is of an LLM planner, as its planner declares (``PlannerInfo.llm``); for a
+    planner no longer registered (a store written with a plugin planner), whether its stored settings name an LLM."""
+    from causalplan.errors import UnknownPlannerError
+    from causalplan.planners.registry import planner_info
+
+    try:
+        return planner_info(str(row.get("planner"))).llm
+    except UnknownPlannerError:
+        settings = row.get("planner_settings")
+        return isinstance(settings, dict) and "llm" in settings
+
+
+def is_llm_hcm_row(row: dict[str, Any]) -> bool:
+    """Whether an episode row is of an LLM planner with a declared baseline (``llm+hcm`` → ``llm``: the one
+    with an HCM and β); for a planner no longer registered, an LLM row with a swept β."""
+    from causalplan.errors import UnknownPlannerError
+    from causalplan.planners.registry import planner_info
+
+    try:
+        info = planner_info(str(row.get("planner")))
+    except UnknownPlannerError:
+        return is_llm_row(row) and (row.get("axes") or {}).get("beta") is not None
+    return info.llm and info.baseline is not None
+
+
 def compare(
     episodes: Sequence[dict[str, Any]], treatment: str, baseline: str, seed: int = 0
 ) -> list[Comparison]:

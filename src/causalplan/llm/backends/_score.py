@@ -144,7 +144,9 @@ _CONTEXTS: dict[tuple[int, int], ScoreContext] = {}
 _LOCK = threading.Lock()
 
 
-def score(llama: Any, prompt: Sequence[int], cands: Sequence[Sequence[int]], n_threads: int) -> tuple[list[float], int, int, float]:
+def score(
+    llama: Any, prompt: Sequence[int], cands: Sequence[Sequence[int]], n_threads: int
+) -> tuple[list[float], int, int, float]:
     """Log-likelihoods (groups of :data:`MAX_SEQUENCES` candidates), prompt tokens reused, tokens decoded, seconds."""
     t0 = time.perf_counter()
     logliks: list[float] = []

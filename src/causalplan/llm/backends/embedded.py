@@ -14,8 +14,8 @@ by path.
   replays the last token to refresh the logits).
 - Constrained decoding: ``settings.response_schema`` is compiled once to a llama.cpp grammar
   (``LlamaGrammar.from_json_schema``) and passed to the sampler.
-- The response cache keys a model by :func:`model_digest` (size, mtime and SHA-256 of the
-  file's first and last MiB; memoised per path, size and mtime), not by its name: another
+- The response cache keys a model by :func:`model_digest` (SHA-256 of the file's size and
+  first and last MiB; memoised per path, size and mtime), not by its name: another
   file under the same name never gets this one's cached answers (``identity``).
 - Logprobs need the model loaded with ``logits_all=True`` (n_ctx × vocabulary floats), so a
   second instance is loaded that way only when a request asks for logprobs. llama.cpp
@@ -27,17 +27,16 @@ by path.
   cache where a shared prefix (system prompt, object description) is evaluated once, one
   grammar sampler per sequence. ``batch=False`` is the sequential path above.
 
-Threads × parallel sequences (:func:`default_threads`, :func:`default_parallel`): the
-sequential path uses half the cores (llama.cpp threads spin on barriers, and the local
-executor runs one such process per core); the batched path is one process doing all the
-decoding, so it uses every core, and decodes ``4 × cores`` sequences at once (at most 16) —
-enough to amortise reading the weights, few enough that one forward pass stays short.
-``$CAUSALPLAN_LLM_THREADS`` and the backend options ``n_threads`` / ``parallel`` override them.
+Threads × parallel sequences (:func:`default_threads`, :func:`default_parallel`): both paths
+use half the cores for llama.cpp (its threads spin on barriers, which is ruinous on busy cores —
+and a grid's POMCP workers keep the cores busy), and the batched path decodes ``4 × cores``
+sequences at once (4 to 16), enough to share one pass over the weights among many answers, few
+enough that one forward pass stays short. ``$CAUSALPLAN_LLM_THREADS`` and the backend options
+``n_threads`` / ``parallel`` override them.
 """
 
 from __future__ import annotations
 
-import hashlib
 import importlib.resources
 import json
 import os
@@ -47,6 +46,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from causalplan.digest import file_digest
 from causalplan.errors import BackendError
 
 from .base import DEFAULT_MAX_TOKENS, LLMRequest, LLMResponse, Message
@@ -60,10 +60,6 @@ _INSTALL_HINT = "install the 'embedded' extra: pip install 'causalplan[embedded]
 _LOCK = threading.RLock()
 _INSTANCES: dict[tuple[str, int, int, bool], Any] = {}
 _GRAMMARS: dict[str, Any] = {}
-_DIGESTS: dict[tuple[str, int, int], str] = {}
-
-#: How much of each end of a model file :func:`model_digest` hashes.
-DIGEST_CHUNK = 1 << 20
 
 
 def default_model_path() -> Path:
@@ -82,31 +78,11 @@ def default_model_path() -> Path:
 
 
 def model_digest(path: str | os.PathLike[str]) -> str:
-    """``sha256:…`` of a model file's size, mtime and first and last MiB (read once per path,
-    size and mtime). Enough to tell two files apart without reading gigabytes; a touched file
-    gets a new digest (its cached answers are not reused, which is safe)."""
-    p = Path(path).resolve()
+    """``sha256:`` + :func:`causalplan.digest.file_digest` of a model file (its size and first and last MiB)."""
     try:
-        st = p.stat()
+        return f"sha256:{file_digest(path)}"
     except OSError as exc:
-        raise BackendError(f"cannot read the model file {p}: {exc.strerror or exc}") from None
-    key = (str(p), st.st_size, st.st_mtime_ns)
-    with _LOCK:
-        if key in _DIGESTS:
-            return _DIGESTS[key]
-    h = hashlib.sha256(f"{st.st_size}:{st.st_mtime_ns}:".encode())
-    try:
-        with p.open("rb") as f:
-            h.update(f.read(DIGEST_CHUNK))
-            if st.st_size > DIGEST_CHUNK:
-                f.seek(max(DIGEST_CHUNK, st.st_size - DIGEST_CHUNK))
-                h.update(f.read(DIGEST_CHUNK))
-    except OSError as exc:
-        raise BackendError(f"cannot read the model file {p}: {exc.strerror or exc}") from None
-    digest = f"sha256:{h.hexdigest()}"
-    with _LOCK:
-        _DIGESTS[key] = digest
-    return digest
+        raise BackendError(f"cannot read the model file {Path(path).resolve()}: {exc.strerror or exc}") from None
 
 
 def _llama_module() -> Any:
@@ -117,17 +93,18 @@ def _llama_module() -> Any:
     return llama_cpp
 
 
-def default_threads(batch: bool = False) -> int:
-    """llama.cpp threads: ``$CAUSALPLAN_LLM_THREADS``, else half the cores (1 on a 2-core machine)
-    for the sequential path, every core for the batched one; at most 8.
+def default_threads() -> int:
+    """llama.cpp threads: ``$CAUSALPLAN_LLM_THREADS``, else half the cores (1 on a 2-core machine), at most 8.
 
-    llama.cpp threads spin on barriers; on a small shared machine fewer threads are faster.
+    llama.cpp threads spin on barriers: when the cores are busy with other work (the POMCP worker
+    processes of the same grid, other programs) a thread that waits for a descheduled one burns its
+    time slice, and a forward pass with 2 threads on 2 loaded cores was measured here 4–5× slower
+    than with 1. On an otherwise idle machine ``n_threads`` = the cores may be faster.
     """
     env = os.environ.get("CAUSALPLAN_LLM_THREADS")
     if env and env.isdigit() and int(env) > 0:
         return int(env)
-    cores = os.cpu_count() or 2
-    return max(1, min(cores if batch else cores // 2, 8))
+    return max(1, min((os.cpu_count() or 2) // 2, 8))
 
 
 def default_parallel() -> int:
@@ -254,7 +231,7 @@ class EmbeddedBackend:
             raise BackendError(f"GGUF model file not found: {self.path}")
         self.model = self.path.name
         self.n_ctx = n_ctx
-        self.n_threads = n_threads or default_threads(batch)
+        self.n_threads = n_threads or default_threads()
         self.default_max_tokens = default_max_tokens
         self.batch = bool(batch)
         self.parallel = parallel or default_parallel()

@@ -66,6 +66,8 @@ class BackendInfo:
     keywords and returning an :class:`~causalplan.llm.backends.base.LLMBackend`.
     ``concurrency``: how the local executor runs a planner using it (``thread`` for HTTP), or a
     callable of the validated options that says it (the embedded backend: ``thread`` with ``batch``).
+    ``files``: the options that name an input file (a config resolves them against its folder and
+    its hash covers their content).
     """
 
     name: str
@@ -75,6 +77,7 @@ class BackendInfo:
     factory: str | Callable[..., LLMBackend]
     concurrency: Literal["process", "thread"] | Callable[[Options], Literal["process", "thread"]] = "process"
     requires: tuple[str, ...] = ()  # importable modules it needs (checked without importing them)
+    files: tuple[str, ...] = ()  # options that name an input file (model_path, file)
 
     def build(self, options: Options) -> LLMBackend:
         factory = self.factory
@@ -104,7 +107,7 @@ class EmbeddedOptions(Options):
     )
     n_ctx: int = Field(4096, ge=256, description="Context size in tokens.")
     n_threads: int | None = Field(
-        None, ge=1, description="llama.cpp threads (none: $CAUSALPLAN_LLM_THREADS, else half the cores; every core with batch)."
+        None, ge=1, description="llama.cpp threads (none: $CAUSALPLAN_LLM_THREADS, else half the cores)."
     )
     batch: bool = Field(
         False,
@@ -209,6 +212,7 @@ BUILTIN: tuple[BackendInfo, ...] = (
         factory=_embedded,
         concurrency=_embedded_runs_in,
         requires=("llama_cpp",),
+        files=("model_path",),
     ),
     BackendInfo(
         name="openai",
@@ -227,6 +231,7 @@ BUILTIN: tuple[BackendInfo, ...] = (
         forms=(SpecForm("scripted:FILE", r"scripted:(?P<file>.*)"),),
         options=ScriptedOptions,
         factory=_scripted,
+        files=("file",),
     ),
 )
 
@@ -279,18 +284,41 @@ def spec_forms() -> list[str]:
 BACKEND_SPECS = tuple(f.form for b in BUILTIN for f in b.forms)
 
 
-def match_spec(spec: str) -> tuple[BackendInfo, dict[str, str]]:
-    """The backend a spec names and the options the spec sets; ConfigError if none matches."""
+def _best_form(spec: str) -> tuple[BackendInfo, SpecForm, dict[str, str]]:
     text = spec.strip()
-    best: tuple[int, BackendInfo, dict[str, str]] | None = None
+    best: tuple[int, BackendInfo, SpecForm, dict[str, str]] | None = None
     for info in backends().values():
         for form in info.forms:
             found = form.match(text)
             if found is not None and (best is None or form.literal_length > best[0]):
-                best = (form.literal_length, info, found)
+                best = (form.literal_length, info, form, found)
     if best is None:
         raise ConfigError(f"unknown LLM spec {spec!r}; use one of: {', '.join(spec_forms())}")
-    return best[1], best[2]
+    return best[1], best[2], best[3]
+
+
+def match_spec(spec: str) -> tuple[BackendInfo, dict[str, str]]:
+    """The backend a spec names and the options the spec sets; ConfigError if none matches."""
+    info, _, found = _best_form(spec)
+    return info, found
+
+
+def spec_files(spec: str) -> dict[str, str]:
+    """{option: path} for the options the spec sets that its backend declares as files (``scripted:FILE``)."""
+    info, found = match_spec(spec)
+    return {k: v for k, v in found.items() if k in info.files}
+
+
+def with_spec_files(spec: str, change: Callable[[str], str]) -> str:
+    """``spec`` with each file it names (:func:`spec_files`) replaced by ``change(path)``."""
+    info, form, _ = _best_form(spec)
+    text = spec.strip()
+    m = re.fullmatch(form.regex, text, flags=re.IGNORECASE | re.DOTALL)
+    assert m is not None
+    spans = sorted((m.span(k), v) for k, v in m.groupdict().items() if v is not None and k in info.files)
+    for (start, end), value in reversed(spans):
+        text = text[:start] + change(value) + text[end:]
+    return text
 
 
 def backend_options(spec: str, options: Mapping[str, Any], owner: str = "") -> tuple[BackendInfo, Options]:
