@@ -216,23 +216,25 @@ class LocalExecutor:
         def queued() -> int:
             return sum(len(q) for q in queues.values())
 
-        def target(label: str) -> int:
-            # a full chunk for every slot of the label's kind: fast labels claim in big batches, slow ones
-            # (and labels not seen yet) one per slot, so runs sharing a store share the slow episodes too
-            kind = kind_of.get(label, "process")
-            return limits[kind] * (chunks[label]() if kind == "process" and label in chunks else 1)
+        def chunk_of(label: str) -> int:  # episodes of the label a future runs
+            return chunks[label]() if kind_of.get(label, "process") == "process" and label in chunks else 1
 
         def quota(label: str) -> int:
-            return max(0, target(label) - len(queues.get(label, ())))
+            # a full chunk for every slot of the label's kind, less those queued: fast labels claim in big
+            # batches, slow ones (and labels not seen yet) one per slot, so runs sharing a store share them too
+            return max(0, limits[kind_of.get(label, "process")] * chunk_of(label) - len(queues.get(label, ())))
 
         def refill() -> None:
             if source.exhausted:
                 return
-            if queues and all(2 * len(q) > target(label) for label, q in queues.items()):
+            total = sum(  # in all, a full chunk of the kind's fastest label for every slot
+                limits[kind] * max([chunk_of(label) for label in queues if kind_of[label] == kind] or [1])
+                for kind in (set(kind_of.values()) or {"process"})
+            )
+            have = queued()
+            if 2 * have > total:
                 return
-            n = sum(quota(label) for label in queues) + 2 * max(limits.values())  # + room for labels not seen yet
-            n -= sum(max(0, len(q) - target(label)) for label, q in queues.items())  # a source ignoring the quota
-            for spec in source.take(n, quota) if n > 0 else ():
+            for spec in source.take(total - have, quota):
                 label = spec.planner_label
                 if label not in queues:
                     queues[label] = deque()

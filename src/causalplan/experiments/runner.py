@@ -15,12 +15,10 @@ episode of the grid is stored, waiting for the episodes other runs are still pla
 
 from __future__ import annotations
 
-import itertools
 import logging
 import threading
 import time
-from collections import deque
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -163,10 +161,7 @@ class LeaseSource:
         self.experiment_id = experiment_id
         self.owner = LeaseOwner()
         self._specs = {s.key: s for s in specs}
-        self._order = {s.key: i for i, s in enumerate(specs)}
-        self._todo: dict[str, deque[str]] = {}  # planner label -> keys not yet examined, in grid order
-        for s in specs:
-            self._todo.setdefault(s.planner_label, deque()).append(s.key)
+        self._todo = [s.key for s in specs]  # not yet examined, in grid order
         self._busy: list[str] = []  # held by another live run when last examined
         self._stored: list[str] = []  # stored since the last claim: their leases go with the next one
         self._left = limit  # episodes this run may still claim (None: no limit)
@@ -180,50 +175,26 @@ class LeaseSource:
     def exhausted(self) -> bool:
         return self._left == 0 or (not self._todo and not self._busy)
 
-    def _pick(self, keys: Iterable[str], n: int, quota: Callable[[str], int] | None) -> list[str]:
-        """The first ``n`` of ``keys`` (grid order) within each label's quota."""
-        left: dict[str, int] = {}
-        out = []
-        for key in keys:
-            label = self._specs[key].planner_label
-            if label not in left:
-                left[label] = n if quota is None else quota(label)
-            if left[label] > 0:
-                left[label] -= 1
-                out.append(key)
-                if len(out) == n:
-                    break
-        return out
-
     def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
         if self.exhausted or n <= 0:
             return []
         n = n if self._left is None else min(n, self._left)
         if self._todo:
-            # each label's first keys within its quota, merged in grid order
-            heads = [k for label, q in self._todo.items()
-                     for k in itertools.islice(q, n if quota is None else min(n, max(0, quota(label))))]
-            keys, from_todo = sorted(heads, key=self._order.__getitem__)[:n], True
+            keys, from_todo = self._todo, True
         elif time.monotonic() - self._last_busy_check >= self.POLL_S:
-            keys, from_todo = self._pick(self._busy, n, quota), False
+            keys, from_todo = self._busy, False
             self._last_busy_check = time.monotonic()
         else:
             return []
-        if not keys:
-            return []
         claim = self.store.claim(
-            self.experiment_id, keys, self.owner, n=len(keys), stale_after_s=self.STALE_AFTER_S, release=self._stored
+            self.experiment_id, keys, self.owner, n=n, stale_after_s=self.STALE_AFTER_S, release=self._stored,
+            quota=None if quota is None else (lambda key: self._specs[key].planner_label, quota),
         )
         self._stored = []
         examined = set(claim.claimed) | set(claim.stored) | set(claim.busy)
         if from_todo:
-            # the examined keys are a prefix of their labels' to-do lists; busy ones wait for the end
-            for label in {self._specs[k].planner_label for k in examined}:
-                q = self._todo[label]
-                while q and q[0] in examined:
-                    q.popleft()
-                if not q:
-                    del self._todo[label]
+            # busy ones wait for the end; keys of a label at its quota stay (in order) for the next claims
+            self._todo = [k for k in self._todo if k not in examined] if examined else self._todo
             self._busy.extend(claim.busy)
         else:
             self._busy = claim.busy + [k for k in self._busy if k not in examined]

@@ -527,15 +527,17 @@ class Store:
     # ----- leases ---------------------------------------------------------------------
     def claim(
         self, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, *, n: int, stale_after_s: float,
-        release: Sequence[str] = (),
+        release: Sequence[str] = (), quota: tuple[Callable[[str], str], Callable[[str], int]] | None = None,
     ) -> Claim:
         """Lease up to ``n`` of ``keys`` (taken in order) to ``owner``: those neither stored nor
         leased by a live owner (a lease is stale when its heartbeat is older than
         ``stale_after_s``, or its pid is dead on this host). One transaction, under the write
         lock; the keys after the ``n``-th claimed one are not examined. ``release``: the owner's
         leases to drop in the same transaction (episodes it has stored since its last claim: a
-        stored episode is never claimed again, whoever holds its lease)."""
+        stored episode is never claimed again, whoever holds its lease). ``quota``: (group of a key, most
+        keys of a group to claim); a key of a full group is passed over, not examined."""
         out = Claim()
+        left: dict[str, int] = {}
         now = time.time()
         window = max(64, 2 * n)
         with self._write() as conn:
@@ -557,6 +559,9 @@ class Store:
                 for key in part:
                     if len(out.claimed) >= n:
                         break
+                    group = quota[0](key) if quota is not None else ""
+                    if quota is not None and left.setdefault(group, quota[1](group)) <= 0:
+                        continue
                     if key in stored:
                         out.stored.append(key)
                         continue
@@ -566,6 +571,8 @@ class Store:
                         continue
                     if lease is not None:
                         stale.append(key)
+                    if quota is not None:
+                        left[group] -= 1
                     fresh.append({"experiment_id": experiment_id, "episode_key": key, "owner": owner.id,
                                   "pid": owner.pid, "host": owner.host, "claimed_at": now, "heartbeat_at": now})
                     out.claimed.append(key)
