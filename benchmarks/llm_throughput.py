@@ -19,9 +19,10 @@ one llama.cpp context, ``parallel`` sequences, a fresh engine for each N). ``seq
 path (``batch=false``), the episodes one after another — what one worker process of the local
 executor does; more concurrent episodes do not make it faster (they would wait for the model's lock).
 
-``--grid`` also times ``causalplan experiment run quick`` on a fresh store and a fresh
-``$CAUSALPLAN_CACHE_DIR`` (the preset uses the batched path), and ``--grid-sequential`` the same
-grid with ``batch: false``, printing the wall time and the mean reward of each planner.
+``--grid`` also times ``causalplan experiment run`` of the ``quick`` preset with ``batch: true`` on the
+LLM planners, on a fresh store and a fresh ``$CAUSALPLAN_CACHE_DIR``, and ``--grid-sequential`` the
+same grid with ``batch: false`` (the preset as shipped), printing the wall time and the mean reward of
+each planner.
 """
 
 from __future__ import annotations
@@ -149,15 +150,13 @@ def grid(batch: bool) -> dict[str, Any]:
     from causalplan.experiments.store import Store
 
     with tempfile.TemporaryDirectory(prefix="causalplan-quick-") as tmp:
-        config = "quick"
-        if not batch:
-            preset = yaml.safe_load((ROOT / "src/causalplan/experiments/presets/quick.yaml").read_text())
-            for p in preset["planners"]:
-                if p["name"].startswith("llm"):
-                    p.setdefault("options", {})["batch"] = False
-            preset["name"] = "quick-sequential"
-            config = str(Path(tmp) / "quick_sequential.yaml")
-            Path(config).write_text(yaml.safe_dump(preset))
+        preset = yaml.safe_load((ROOT / "src/causalplan/experiments/presets/quick.yaml").read_text())
+        for p in preset["planners"]:
+            if p["name"].startswith("llm"):
+                p.setdefault("options", {})["batch"] = batch
+        preset["name"] = "quick-batched" if batch else "quick-sequential"
+        config = str(Path(tmp) / f"{preset['name']}.yaml")
+        Path(config).write_text(yaml.safe_dump(preset))
         env = dict(os.environ, CAUSALPLAN_CACHE_DIR=str(Path(tmp) / "cache"))
         store = Path(tmp) / "quick.sqlite"
         before = os.getloadavg()[0]
@@ -192,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="llama.cpp threads (default: the backend's)")
     ap.add_argument("--parallel", type=int, default=None, help="batched sequences (default: the backend's)")
     ap.add_argument("--model", default="smollm2")
-    ap.add_argument("--grid", action="store_true", help="also time the quick grid (batched)")
+    ap.add_argument("--grid", action="store_true", help="also time the quick grid with batch: true")
     ap.add_argument("--grid-sequential", action="store_true", help="also time the quick grid with batch: false")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)

@@ -181,7 +181,7 @@ def test_readme_tables_equal_the_generated_ones(marker: str, table: Any) -> None
 def test_checking_options_imports_no_heavy_dependency_and_builds_nothing() -> None:
     code = (
         "import sys; from causalplan.experiments import load_config; import causalplan.planners.options; "
-        "exp = load_config('quick'); assert [p.concurrency for p in exp.planners] == ['process'] * 2 + ['thread'] * 2; "
+        "exp = load_config('quick'); assert [p.concurrency for p in exp.planners] == ['process'] * 4; "
         "heavy = {'numba', 'llama_cpp', 'openai'} & set(sys.modules); assert not heavy, heavy; "
         "import causalplan.llm.cache as c; assert not getattr(c, '_OPEN', None)"
     )

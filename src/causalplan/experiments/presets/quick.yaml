@@ -2,16 +2,15 @@ name: quick
 description: |
   The paper's grid cut down to finish within 10 minutes on a 2-core laptop with the embedded model:
   wall lamp and flashlight, both tasks, the first 2 fault locations, 1 run, POMCP at 1,024 simulations per step.
-  The LLM planners' episodes share one embedded model, decoded in batches (batch: true; see README, LLM throughput).
 objects: [wall_lamp, flashlight]
 tasks: [assembly, troubleshooting]
 planners:
   - name: pomcp
   - name: pomcp+hcm
   - name: llm
-    options: {llm: smollm2, batch: true}
+    options: {llm: smollm2}
   - name: llm+hcm
-    options: {llm: smollm2, batch: true}
+    options: {llm: smollm2}
 alpha: 0.9
 beta: 0.7
 simulations: 1024
