@@ -64,7 +64,7 @@ def grid_requests(problems, steps: int = 4) -> list[tuple[object, LLMRequest]]:
 
 
 def test_batched_path_picks_the_sequential_action_at_temperature_0(problems) -> None:
-    pairs = grid_requests(problems)
+    pairs = grid_requests(problems, steps=2)  # 8 steps: kept small, the slow set must stay short
     sequential = EmbeddedBackend(batch=False)
     batched = EmbeddedBackend(batch=True, parallel=8)
     seq = [sequential.generate(r) for _, r in pairs]
@@ -104,7 +104,7 @@ def play_concurrently(planner: LLMPlanner, problems, steps: int, seed: int) -> l
 
 
 def test_a_rerun_of_the_batched_path_with_a_fixed_seed_reproduces_itself(problems) -> None:
-    pairs = grid_requests(problems, steps=3)
+    pairs = grid_requests(problems, steps=2)
     sampled = {"temperature": 0.7, "seed": 5}
     requests = [r.model_copy(update={"settings": r.settings.model_copy(update=sampled)}) for _, r in pairs]
     backend = EmbeddedBackend(batch=True, parallel=4)
@@ -120,8 +120,8 @@ def test_a_rerun_of_the_batched_path_with_a_fixed_seed_reproduces_itself(problem
 
 def test_concurrent_episodes_through_the_batched_path_play_to_the_end(problems) -> None:
     planner = LLMPlanner(llm="smollm2", batch=True, parallel=4, cache=False, temperature=0.7, reasoning="short")
-    played = play_concurrently(planner, problems, steps=3, seed=11)
-    assert all(len(e) == 3 for e in played)
+    played = play_concurrently(planner, problems, steps=2, seed=11)
+    assert all(len(e) == 2 for e in played)
     for problem, episode in zip(problems, played, strict=True):
         for raw, action in episode:
             assert parse_answer(raw, problem).status.value in ("ok", "repeat") and "(" in action

@@ -47,7 +47,8 @@ def test_expert_none_and_attached_names_need_no_data(wall, monkeypatch, tmp_path
 
 
 def test_unknown_spec_names_the_forms_and_the_attached_models(wall) -> None:
-    with pytest.raises(ConfigError, match=r"wall_lamp: no assembly causal model named 'novice'; use one of .*crowd#K.*attached to wall_lamp: expert"):
+    expected = r"wall_lamp: no assembly causal model named 'novice'; use one of .*crowd#K.*attached to wall_lamp: expert"
+    with pytest.raises(ConfigError, match=expected):
         resolve_causal_models(wall, A, "novice")
     with pytest.raises(ConfigError, match=r"'models/none\.txt': no such file"):
         resolve_causal_models(wall, A, "models/none.txt")

@@ -43,6 +43,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import sqlite3
 import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -755,7 +756,16 @@ def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> b
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur = dbapi_conn.cursor()
     cur.execute("PRAGMA busy_timeout=30000")  # first: switching to WAL needs a lock another starter may hold
-    cur.execute("PRAGMA journal_mode=WAL")
+    # SQLite may answer SQLITE_BUSY to the journal-mode switch without calling the busy handler when
+    # another process is switching the same fresh file at the same moment: retry it for a while.
+    for attempt in range(100):
+        try:
+            cur.execute("PRAGMA journal_mode=WAL")
+            break
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or attempt == 99:
+                raise
+            time.sleep(0.05 + 0.01 * attempt)
     cur.execute("PRAGMA synchronous=NORMAL")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.close()
