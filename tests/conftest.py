@@ -21,3 +21,17 @@ def basu2025_dir() -> Path:
     if not BASU2025.is_dir():
         pytest.skip(f"the authors' data is not beside the project ({BASU2025})")
     return BASU2025
+
+
+@pytest.fixture(autouse=True)
+def _registries_restored(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Planners and backends a test registers do not outlive it (they would show up in later
+    tests, e.g. in the generated README tables)."""
+    from causalplan.llm.backends import registry as backends
+    from causalplan.planners import registry as planners
+
+    for module, names in ((backends, ("_REGISTRY", "_RUNTIME", "_entry_points_loaded")),
+                          (planners, ("_REGISTRY", "_RUNTIME", "PLANNERS", "_entry_points_loaded"))):
+        for name in names:
+            value = getattr(module, name)
+            monkeypatch.setattr(module, name, dict(value) if isinstance(value, dict) else value)
