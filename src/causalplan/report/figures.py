@@ -100,7 +100,7 @@ def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failure
     ax.set_xlim(0, 100)
     ax.set_xlabel("share of answers (%)")
     ax.set_title("What the LLM's answers were (failure class of the answer each step acted on)", fontsize=10)
-    ax.legend(ncol=3, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18 if len(rows) < 8 else -0.08), frameon=False)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # beside the bars, clear of the axis label
     ax.tick_params(axis="y", labelsize=7)
     return _save(fig, out, stem)
 
