@@ -14,7 +14,6 @@ nothing but :mod:`causalplan.planners.options`.
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import importlib.util
 import logging
 from collections.abc import Callable
@@ -26,6 +25,7 @@ from causalplan.llm.backends.registry import BackendInfo, concurrency_of, match_
 from causalplan.options import OpenOptions, Options, describe_options, options_text
 from causalplan.planners.base import Planner
 from causalplan.planners.options import GreedyOptions, HybridOptions, LLMOptions, NoOptions, POMCPHCMOptions, POMCPOptions
+from causalplan.plugins import load_plugins
 
 log = logging.getLogger("causalplan")
 
@@ -166,14 +166,7 @@ def _load_entry_points() -> None:
     if _entry_points_loaded:
         return
     _entry_points_loaded = True
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in _REGISTRY:
-            continue
-        try:
-            loaded = ep.load()
-        except Exception as exc:  # a broken plugin must not break the rest
-            log.warning("planner plugin %s (%s) cannot be loaded: %s", ep.name, ep.value, exc)
-            continue
+    for ep, loaded in load_plugins(ENTRY_POINT_GROUP, _REGISTRY, "planner"):
         info = loaded if isinstance(loaded, PlannerInfo) else PlannerInfo(ep.name, ep.value)
         _REGISTRY.setdefault(ep.name, replace(info, name=ep.name))
         PLANNERS.setdefault(ep.name, str(info.factory))

@@ -18,7 +18,6 @@ Nothing here imports llama-cpp-python or the openai SDK: a backend is built only
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import logging
 import re
 from collections.abc import Callable, Mapping
@@ -31,6 +30,7 @@ from pydantic import Field, field_validator
 
 from causalplan.errors import BackendError, ConfigError
 from causalplan.options import Options, describe_options, options_text, show
+from causalplan.plugins import load_plugins
 
 from .base import DEFAULT_REQUEST_TIMEOUT_S, LLMBackend
 
@@ -256,14 +256,7 @@ def _load_entry_points() -> None:
     if _entry_points_loaded:
         return
     _entry_points_loaded = True
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in _REGISTRY:
-            continue
-        try:
-            info = ep.load()
-        except Exception as exc:  # a broken plugin must not break the rest
-            log.warning("LLM backend plugin %s (%s) cannot be loaded: %s", ep.name, ep.value, exc)
-            continue
+    for ep, info in load_plugins(ENTRY_POINT_GROUP, _REGISTRY, "LLM backend"):
         if not isinstance(info, BackendInfo):
             log.warning("LLM backend plugin %s (%s) is not a BackendInfo; ignored", ep.name, ep.value)
             continue
