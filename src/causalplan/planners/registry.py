@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import logging
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -26,8 +25,6 @@ from causalplan.options import OpenOptions, Options, describe_options, options_t
 from causalplan.planners.base import Planner
 from causalplan.planners.options import GreedyOptions, HybridOptions, LLMOptions, NoOptions, POMCPHCMOptions, POMCPOptions
 from causalplan.plugins import load_plugins
-
-log = logging.getLogger("causalplan")
 
 ENTRY_POINT_GROUP = "causalplan.planners"
 
