@@ -118,3 +118,30 @@ def test_embedded_scores_are_the_same_with_and_without_the_kv_cache():
     # equal up to llama.cpp's numerics (the prompt read in other batches and cells; ~0.3 measured, llm/backends/_batch.py
     # notes up to ~0.6); a stale or misplaced KV cache is off by nats
     assert again.logliks == pytest.approx(first.logliks, abs=0.6)
+
+
+@pytest.mark.slow
+def test_embedded_trie_scores_match_one_candidate_at_a_time():
+    """Candidates sharing prefixes are scored as a trie (one batch entry per shared token, carrying every
+    sharing candidate's sequence id): each score must match scoring that candidate alone (a single path)."""
+    pytest.importorskip("llama_cpp")
+    from causalplan.llm.backends import _score
+    from causalplan.llm.backends.embedded import EmbeddedBackend, chat_tokens, default_model_path, get_llama
+    from causalplan.llm.prompts import build_messages
+    from causalplan.llm.sampling import candidate_text
+
+    if not default_model_path().is_file():
+        pytest.skip("no SmolLM2 model file")
+    problem = troubleshooting_problem(load_object("wall_lamp"), "Lightbulb")
+    backend = EmbeddedBackend(n_ctx=2048)
+    llama = get_llama(backend.path, 256, backend.n_threads, False)
+    prompt, _ = chat_tokens(llama, [m.model_dump() for m in build_messages(problem.object, problem.task, [], "none")])
+    texts = [candidate_text(problem.action_for(a).verb, a.parts) for a in problem.attributes]
+    cands = [list(llama.tokenize(t.encode(), add_bos=False, special=False)) for t in texts]
+    together, _, _, _ = _score.score(llama, prompt, cands, backend.n_threads)
+    _, _, decoded, _ = _score.score(llama, prompt, cands, backend.n_threads)  # the prompt cached: only the trie
+    alone = [_score.score(llama, prompt, [c], backend.n_threads)[0][0] for c in cands]
+    assert decoded < sum(len(c) + 1 for c in cands) / 2  # the shared prefixes are evaluated once
+    # equal up to llama.cpp's batch numerics (≤ 0.35 seen here, ~0.6 documented); a candidate that saw
+    # another's tokens, or a token scored at the wrong node, is off by nats
+    assert together == pytest.approx(alone, abs=0.7)

@@ -8,13 +8,17 @@ generating, plus chunks of the prompts still being read, so the cost of reading 
 How it works (llama.cpp's low-level API through llama-cpp-python's ctypes bindings):
 
 - **One context, ``slots`` sequences** (``llama_batch_init`` / ``llama_decode`` with a
-  sequence id per token), with a *unified* KV cache (``kv_unified``): all sequences share one
-  pool of ``n_ctx_total`` cells, and a cell holding a token of a shared prefix belongs to every
-  sequence that shares it, so a prefix is stored and evaluated once.
+  sequence id per token), each in a KV *stream* of its own (``kv_unified`` off, the default):
+  a token attends only to its own sequence's cells. In a *unified* cache (``unified=True``) all
+  sequences share one pool of cells and llama.cpp's attention runs over every used cell, masking
+  the other sequences' — with 8 sequences of ~900 prompt tokens that made decoding 2–3× slower
+  here (``benchmarks/llm_kernels.py`` measures the kernels; the issue-13 replay of 28 requests
+  took 87.6 s unified against 60.5 s in streams, 1 thread).
 - **Prefix reuse.** A request goes to the free sequence whose tokens share the longest prefix
   with its prompt (an episode's next prompt extends its last one: only the new history entry is
   read). If another sequence — or a *pinned prefix* — shares more, that prefix is copied
-  (``llama_memory_seq_cp``, which in a unified cache only tags the cells) instead of evaluated.
+  (``llama_memory_seq_cp``: a copy of the stream, trimmed; in a unified cache it only tags the
+  cells) instead of evaluated.
   When two requests share a prefix, the engine pins it in a spare sequence id (the system
   prompt and the object description of an object × task, in practice), so later episodes of
   that object start from it even after the sequences that read it moved on.
@@ -33,15 +37,17 @@ How it works (llama.cpp's low-level API through llama-cpp-python's ctypes bindin
   join and leave between forward passes). ctypes releases the GIL during ``llama_decode``, so
   the episodes' own Python work overlaps it.
 
-**Determinism.** Measured with this build: llama.cpp's CPU kernels give a token the same logits
-whatever else is in its batch, however its prompt was split into batches and wherever its cells
-lie in the cache — except in a batch of a single token or with a single output, which other
-kernels compute (logits off by up to ~0.6). The engine never decodes such a batch (it adds a
-token of a scratch sequence, with its logits), so a sequence's answer does not depend on what
-else was decoded or on the cache's state: with a fixed seed a rerun reproduces itself exactly. The sequential path decodes every
-generated token alone, so at temperature 0 a near tie can go the other way there;
-``tests/llm/test_batch_engine.py`` measures the agreement. Flash attention is off: its f16
-accumulation moves log-probabilities by up to ~0.1.
+**Determinism.** With a fixed seed, the same requests submitted in the same order to a fresh
+engine give the same answers (a test). A sequence's logits do depend, within llama.cpp's
+rounding, on what else shares its forward passes: the batch is split into micro-batches per
+stream, a matrix product of one row runs other kernels than one of several (logits off by up to
+~0.6), and where a sequence's cells lie changes the order of the attention sums. So episodes
+played concurrently from threads — whose requests meet in passes as the threads' timing decides —
+do not reproduce bit for bit, and the batched path is an option, not the default of any preset.
+A batch of a single token or with a single output gets a token of a scratch sequence, so the
+kernels are those of a batch on every pass. At temperature 0 the batched path picks the
+sequential path's action in nearly every step (``tests/llm/test_batch_engine.py`` prints the
+agreement). Flash attention is off: its f16 accumulation moves log-probabilities by up to ~0.1.
 """
 
 from __future__ import annotations
@@ -152,7 +158,7 @@ class BatchEngine:
         pins: int | None = None,
         n_batch: int = 512,
         flash_attn: bool = False,
-        unified: bool = True,
+        unified: bool = False,
     ):
         import llama_cpp
 
@@ -162,16 +168,21 @@ class BatchEngine:
         self.vocab = self.model.vocab
         self.n_vocab = int(llama_cpp.llama_vocab_n_tokens(self.vocab))
         self.slots_n = max(1, int(slots))
-        self.pins_n = max(1, int(pins if pins is not None else min(8, max(2, self.slots_n // 2))))
+        default_pins = min(8, max(2, self.slots_n // 2)) if unified else 2
+        self.pins_n = max(1, int(pins if pins is not None else default_pins))
         self.n_ctx_seq = int(n_ctx_seq)
-        self.n_ctx_total = int(n_ctx_total or (self.n_ctx_seq + (self.slots_n - 1) * max(1024, self.n_ctx_seq // 4)))
+        n_seq_max = self.slots_n + self.pins_n + 1  # + the scratch sequence (see _step)
+        if unified:  # one pool: a request's own cells beside the shared prefixes
+            self.n_ctx_total = int(n_ctx_total or (self.n_ctx_seq + (self.slots_n - 1) * max(1024, self.n_ctx_seq // 4)))
+        else:  # one stream per sequence, each big enough for a whole request
+            self.n_ctx_total = int(n_ctx_total or self.n_ctx_seq * n_seq_max)
         self.n_batch = int(n_batch)
         self.n_threads = int(n_threads)
         params = llama_cpp.llama_context_default_params()
         params.n_ctx = self.n_ctx_total
         params.n_batch = self.n_batch
         params.n_ubatch = self.n_batch
-        params.n_seq_max = self.slots_n + self.pins_n + 1  # + the scratch sequence (see _step)
+        params.n_seq_max = n_seq_max
         self.scratch_seq = self.slots_n + self.pins_n
         params.n_threads = self.n_threads
         params.n_threads_batch = self.n_threads
@@ -188,6 +199,8 @@ class BatchEngine:
                 f"cannot create a batched llama.cpp context ({self.n_ctx_total} cells, {params.n_seq_max} sequences)"
             )
         self.ctx = ctx
+        if not unified:  # llama.cpp gives each stream n_ctx / n_seq_max cells
+            self.n_ctx_seq = min(self.n_ctx_seq, int(llama_cpp.llama_n_ctx_seq(ctx)))
         self.mem = llama_cpp.llama_get_memory(ctx)
         self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, 1)
         self.slots = [_Slot(seq=i) for i in range(self.slots_n)]

@@ -7,10 +7,13 @@ for every candidate at once, with llama.cpp's low-level API (as :mod:`._batch` u
 - sequence 0 holds the prompt but its last token; what it shares with the previous call's prompt
   stays in the cache (an episode's next prompt extends its last one: only the new history is read);
 - each candidate's sequence is a copy of sequence 0 (``llama_memory_seq_cp``: in a unified cache
-  the prompt's cells are only tagged, not copied or evaluated again), and the batch carries, per
-  candidate, the prompt's last token and the candidate's tokens, with logits on every position that
-  predicts a candidate token; the candidates go through the model together, ``n_batch`` tokens per
-  forward pass, so the weights are read once per pass for all of them;
+  the prompt's cells are only tagged, not copied or evaluated again);
+- the candidates go in as a **trie**: the prompt's last token and every token of a prefix several
+  candidates share (``{"next_step": {"action": "Connect", "parts": ["Frame", ``) are one batch entry
+  carrying all their sequence ids, evaluated once, with logits wherever a next candidate token is
+  predicted; for the bicycle's 78 candidates that is ~4× fewer tokens than one row per candidate
+  token, and a shorter cache for every token to attend to. The entries go through the model
+  ``n_batch`` per forward pass, so the weights are read once per pass for all of them;
 - afterwards the candidates' sequences are dropped; sequence 0 stays for the next call.
 
 Every forward pass has many outputs, so the kernels are those of a batch (llama.cpp computes a
@@ -66,7 +69,7 @@ class ScoreContext:
             raise BackendError(f"cannot create a scoring llama.cpp context ({self.n_ctx} cells, {self.n_seq} sequences)")
         self.ctx = ctx
         self.mem = llama_cpp.llama_get_memory(ctx)
-        self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, 1)
+        self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, self.n_seq)  # a trie node carries many sequence ids
         self.held: list[int] = []  # the tokens sequence 0 holds
         self.lock = threading.Lock()
 
@@ -87,40 +90,52 @@ class ScoreContext:
             lib.llama_memory_seq_rm(self.mem, s, -1, -1)
         self.held = head[:keep]
         decoded = 0
-        pending: list[tuple[int, int, int, bool]] = [(t, keep + i, 0, False) for i, t in enumerate(head[keep:])]
-        decoded += self._run(pending, None)
+        self._run([(t, keep + i, [0], False) for i, t in enumerate(head[keep:])], {})
+        decoded += len(head) - keep
         self.held = head
         for c, _ in enumerate(cands):
             lib.llama_memory_seq_cp(self.mem, 0, c + 1, -1, -1)
-        # per candidate: the prompt's last token, then its own tokens; an output wherever a candidate token is predicted
-        pending, owners = [], []
-        last = prompt[-1]
+        # the candidates as a trie: a token shared by several candidates' prefixes is one batch entry
+        # carrying all their sequence ids, so it is evaluated once and every candidate below it sees it
+        nodes: list[tuple[int, int, list[int]]] = [(prompt[-1], len(head), list(range(1, len(cands) + 1)))]
+        child: dict[tuple[int, int], int] = {}  # (node, token) -> node
+        paths: list[list[int]] = []  # per candidate: the node whose logits predict each of its tokens
         for c, toks in enumerate(cands):
-            seq_tokens = [last, *toks]
-            for j, t in enumerate(seq_tokens):
-                out = j < len(toks)
-                pending.append((t, len(head) + j, c + 1, out))
-                if out:
-                    owners.append((c, toks[j]))
-        logliks = [0.0] * len(cands)
-        decoded += self._run(pending, (owners, logliks))
+            at, path = 0, []
+            for t in toks:
+                path.append(at)
+                nxt = child.get((at, t))
+                if nxt is None:
+                    nxt = child[(at, t)] = len(nodes)
+                    nodes.append((t, nodes[at][1] + 1, []))
+                nodes[nxt][2].append(c + 1)
+                at = nxt
+            paths.append(path)
+        want: dict[int, list[int]] = {}  # node -> the tokens its logits predict (its children's)
+        for parent, tok in child:
+            want.setdefault(parent, []).append(tok)
+        items = [(tok, pos, seqs, i in want) for i, (tok, pos, seqs) in enumerate(nodes)]  # parents come first
+        rows = self._run(items, want)
+        logliks = [sum(rows[n][t] for n, t in zip(path, toks, strict=True)) for path, toks in zip(paths, cands, strict=True)]
+        decoded += len(items)
         for s in range(1, len(cands) + 1):
             lib.llama_memory_seq_rm(self.mem, s, -1, -1)
         return logliks, keep, decoded
 
-    def _run(self, items: list[tuple[int, int, int, bool]], sink: tuple[list[tuple[int, int]], list[float]] | None) -> int:
-        """Decode ``items`` (token, position, sequence, output) ``n_batch`` at a time; add each output's
-        log-probability of its target token to ``sink``'s candidate."""
+    def _run(self, items: list[tuple[int, int, list[int], bool]], want: dict[int, list[int]]) -> dict[int, dict[int, float]]:
+        """Decode ``items`` (token, position, sequence ids, output) ``n_batch`` at a time; for each
+        output item, the log-probabilities of the tokens ``want`` lists for it."""
         lib, b = self.lib, self.batch
-        k = 0  # outputs consumed
+        rows: dict[int, dict[int, float]] = {}
         for start in range(0, len(items), self.n_batch):
             chunk = items[start : start + self.n_batch]
             outs = []
-            for i, (tok, pos, seq, out) in enumerate(chunk):
+            for i, (tok, pos, seqs, out) in enumerate(chunk):
                 b.token[i] = tok
                 b.pos[i] = pos
-                b.n_seq_id[i] = 1
-                b.seq_id[i][0] = seq
+                b.n_seq_id[i] = len(seqs)
+                for j, seq in enumerate(seqs):
+                    b.seq_id[i][j] = seq
                 b.logits[i] = 1 if out else 0
                 if out:
                     outs.append(i)
@@ -128,16 +143,12 @@ class ScoreContext:
             ret = lib.llama_decode(self.ctx, b)
             if ret != 0:
                 raise BackendError(f"llama_decode returned {ret} while scoring ({self.n_ctx} KV cells)")
-            if sink is None:
-                continue
-            owners, logliks = sink
             for i in outs:
                 row = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, i), shape=(self.n_vocab,)).astype(np.float64)
                 top = float(row.max())
-                c, target = owners[k]
-                logliks[c] += float(row[target]) - top - math.log(float(np.exp(row - top).sum()))
-                k += 1
-        return len(items)
+                lse = top + math.log(float(np.exp(row - top).sum()))
+                rows[start + i] = {t: float(row[t]) - lse for t in want[start + i]}
+        return rows
 
 
 _CONTEXTS: dict[tuple[int, int], ScoreContext] = {}
