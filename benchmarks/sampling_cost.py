@@ -67,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'k':>3} {'s/step':>8} {'× k=1':>6} {'compl/step':>10} {'prompt/step':>11}")
     rows = []
     t0 = time.perf_counter()
-    play(1, 1, args.object, args.seed + 1, not args.sequential, max(ks))  # warm-up: load the model, make the engine
+    for k in sorted({1, max(ks)}):  # warm-up: load the model, make the engines (streams for k = 1, unified for a group)
+        play(k, 1, args.object, args.seed + 1, not args.sequential, max(ks))
     print(f"warm-up (model load, engine, one step): {time.perf_counter() - t0:.1f} s")
     for k in ks:
         row = play(k, args.steps, args.object, args.seed, not args.sequential, max(ks))

@@ -142,3 +142,19 @@ def test_prefix_sharing_token_limit_and_logprobs() -> None:
     assert (later.cached_prompt_tokens or 0) > a.prompt_tokens // 2  # the shared prefix is still held (pinned)
     seq = EmbeddedBackend(batch=False).generate(LLMRequest(messages=messages, settings=free))
     assert seq.text == a.text
+
+
+def test_sample_groups_use_a_unified_cache_and_single_requests_streams() -> None:
+    from causalplan.llm.backends import embedded
+
+    problem = troubleshooting_problem(load_object("wall_lamp"), "Lightbulb")
+    request = LLMRequest(messages=build_messages(problem.object, problem.task, []),
+                         settings=GenerationSettings(temperature=0.0, max_tokens=2))
+    backend = EmbeddedBackend(batch=True, parallel=4)
+    backend.generate(request)
+    assert [e.unified for e in embedded._ENGINES.values()] == [False]
+    a, b = backend.generate_many([request, request])  # the k samples of a step share the prompt's cells
+    assert sorted(e.unified for e in embedded._ENGINES.values()) == [False, True] and a.text == b.text
+    close_engines()
+    EmbeddedBackend(batch=True, parallel=4, batch_kv="streams").generate_many([request, request])
+    assert [e.unified for e in embedded._ENGINES.values()] == [False]

@@ -140,19 +140,21 @@ def _grammar(schema: dict[str, Any]) -> Any:
         return _GRAMMARS[text]
 
 
-_ENGINES: dict[tuple[str, int, int, int, int | None], Any] = {}
+_ENGINES: dict[tuple[str, int, int, int, int | None, bool], Any] = {}
 _FORMATTERS: dict[int, Any] = {}
 
 
-def get_engine(path: Path, n_ctx: int, n_threads: int, parallel: int, batch_ctx: int | None) -> Any:
+def get_engine(path: Path, n_ctx: int, n_threads: int, parallel: int, batch_ctx: int | None, unified: bool = False) -> Any:
     """The process-wide :class:`~._batch.BatchEngine` for these options (made on first use)."""
-    key = (str(path), n_ctx, n_threads, parallel, batch_ctx)
+    key = (str(path), n_ctx, n_threads, parallel, batch_ctx, unified)
     with _LOCK:
         if key not in _ENGINES:
             from ._batch import BatchEngine
 
             llama = get_llama(path, 256, n_threads, False)  # weights and vocabulary; the engine makes its own context
-            _ENGINES[key] = BatchEngine(llama, slots=parallel, n_threads=n_threads, n_ctx_seq=n_ctx, n_ctx_total=batch_ctx)
+            _ENGINES[key] = BatchEngine(
+                llama, slots=parallel, n_threads=n_threads, n_ctx_seq=n_ctx, n_ctx_total=batch_ctx, unified=unified
+            )
         return _ENGINES[key]
 
 
@@ -224,6 +226,7 @@ class EmbeddedBackend:
         batch: bool = False,
         parallel: int | None = None,
         batch_ctx: int | None = None,
+        batch_kv: str = "auto",
     ):
         _llama_module()  # fail early, with the extra to install, if llama-cpp-python is missing
         self.path = Path(model_path) if model_path is not None else default_model_path()
@@ -236,6 +239,7 @@ class EmbeddedBackend:
         self.batch = bool(batch)
         self.parallel = parallel or default_parallel()
         self.batch_ctx = batch_ctx
+        self.batch_kv = batch_kv
 
     @property
     def model_digest(self) -> str:
@@ -251,9 +255,12 @@ class EmbeddedBackend:
     def llama(self, logits_all: bool = False) -> Any:
         return get_llama(self.path, self.n_ctx, self.n_threads, logits_all)
 
-    def engine(self) -> Any:
-        """The batched engine (``batch=True``)."""
-        return get_engine(self.path, self.n_ctx, self.n_threads, self.parallel, self.batch_ctx)
+    def engine(self, group: int = 1) -> Any:
+        """The batched engine (``batch=True``) for a call of ``group`` requests: with ``batch_kv: auto``
+        a group (the k samples of a step, sharing one prompt) goes to a unified-cache engine, single
+        requests to one with a stream per sequence (see :mod:`._batch`)."""
+        unified = self.batch_kv == "unified" or (self.batch_kv == "auto" and group > 1)
+        return get_engine(self.path, self.n_ctx, self.n_threads, self.parallel, self.batch_ctx, unified)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
         if self.batch:
@@ -266,7 +273,7 @@ class EmbeddedBackend:
             return [self._generate_sequential(r) for r in requests]
         from ._batch import Job
 
-        engine = self.engine()
+        engine = self.engine(len(requests))
         jobs, formats = [], []
         for request in requests:
             s = request.settings

@@ -117,7 +117,16 @@ class EmbeddedOptions(Options):
         None, ge=1, le=64, description="Sequences decoded at once with batch (none: 4 per core, 4 to 16)."
     )
     batch_ctx: int | None = Field(
-        None, ge=512, description="KV cells the batched sequences share (none: n_ctx + (parallel − 1) × max(1024, n_ctx / 4))."
+        None,
+        ge=512,
+        description="KV cells of the batched context (none: n_ctx per sequence in streams; "
+        "n_ctx + (parallel − 1) × max(1024, n_ctx / 4) unified).",
+    )
+    batch_kv: Literal["auto", "streams", "unified"] = Field(
+        "auto",
+        description="KV layout with batch: a stream per sequence (distinct prompts, e.g. concurrent episodes) or one "
+        "unified pool (the k samples of a step: their attention over the shared prompt is one matrix product); "
+        "auto: unified for a group of samples, streams for single requests.",
     )
 
     @field_validator("model_path")
@@ -173,11 +182,19 @@ class ScriptedOptions(Options):
 
 
 def _embedded(
-    model_path: str | None, n_ctx: int, n_threads: int | None, batch: bool, parallel: int | None, batch_ctx: int | None
+    model_path: str | None,
+    n_ctx: int,
+    n_threads: int | None,
+    batch: bool,
+    parallel: int | None,
+    batch_ctx: int | None,
+    batch_kv: Literal["auto", "streams", "unified"],
 ) -> LLMBackend:
     from .embedded import EmbeddedBackend
 
-    return EmbeddedBackend(model_path, n_ctx=n_ctx, n_threads=n_threads, batch=batch, parallel=parallel, batch_ctx=batch_ctx)
+    return EmbeddedBackend(
+        model_path, n_ctx=n_ctx, n_threads=n_threads, batch=batch, parallel=parallel, batch_ctx=batch_ctx, batch_kv=batch_kv
+    )
 
 
 def _embedded_runs_in(options: Options) -> Literal["process", "thread"]:
