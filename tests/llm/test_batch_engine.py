@@ -127,10 +127,11 @@ def test_concurrent_episodes_through_the_batched_path_play_to_the_end(problems) 
             assert parse_answer(raw, problem).status.value in ("ok", "repeat") and "(" in action
 
 
-def test_prefix_sharing_token_limit_and_logprobs() -> None:
+@pytest.mark.parametrize("layout", ["streams", "unified"])
+def test_prefix_sharing_token_limit_and_logprobs(layout: str) -> None:
     problem = troubleshooting_problem(load_object("wall_lamp"), "Lightbulb")
     messages = build_messages(problem.object, problem.task, [])
-    backend = EmbeddedBackend(batch=True, parallel=4)
+    backend = EmbeddedBackend(batch=True, parallel=4, batch_kv=layout)
     free = GenerationSettings(temperature=0.0, max_tokens=3, logprobs=True)
     a, b = backend.generate_many([LLMRequest(messages=messages, settings=free)] * 2)
     assert a.text == b.text and a.completion_tokens == 3 and a.finish_reason == "length"

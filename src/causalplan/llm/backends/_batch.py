@@ -44,8 +44,9 @@ stream, a matrix product of one row runs other kernels than one of several (logi
 ~0.6), and where a sequence's cells lie changes the order of the attention sums. So episodes
 played concurrently from threads — whose requests meet in passes as the threads' timing decides —
 do not reproduce bit for bit, and the batched path is an option, not the default of any preset.
-A batch of a single token or with a single output gets a token of a scratch sequence, so the
-kernels are those of a batch on every pass. At temperature 0 the batched path picks the
+(An earlier version padded every single-output pass with a token of a scratch sequence, to keep
+a batch's kernels: it doubled the cost of decoding one sequence — a k = 1 step took 2.9–3.4 s
+against 1.6–1.7 s sequential — for a property the layout breaks anyway.) At temperature 0 the batched path picks the
 sequential path's action in nearly every step (``tests/llm/test_batch_engine.py`` prints the
 agreement). Flash attention is off: its f16 accumulation moves log-probabilities by up to ~0.1.
 """
@@ -171,7 +172,7 @@ class BatchEngine:
         default_pins = min(8, max(2, self.slots_n // 2)) if unified else 2
         self.pins_n = max(1, int(pins if pins is not None else default_pins))
         self.n_ctx_seq = int(n_ctx_seq)
-        n_seq_max = self.slots_n + self.pins_n + 1  # + the scratch sequence (see _step)
+        n_seq_max = self.slots_n + self.pins_n
         if unified:  # one pool: a request's own cells beside the shared prefixes
             self.n_ctx_total = int(n_ctx_total or (self.n_ctx_seq + (self.slots_n - 1) * max(1024, self.n_ctx_seq // 4)))
         else:  # one stream per sequence, each big enough for a whole request
@@ -183,7 +184,6 @@ class BatchEngine:
         params.n_batch = self.n_batch
         params.n_ubatch = self.n_batch
         params.n_seq_max = n_seq_max
-        self.scratch_seq = self.slots_n + self.pins_n
         params.n_threads = self.n_threads
         params.n_threads_batch = self.n_threads
         params.kv_unified = unified
@@ -452,7 +452,7 @@ class BatchEngine:
         b = self.batch
         n = 0
         outputs: list[tuple[_Slot, int]] = []
-        budget = self.n_batch - 1  # room for the scratch token
+        budget = self.n_batch
         running = [s for s in self.slots if s.busy]
         for s in running:  # one generated token each
             if s.next_token is not None and n < budget:
@@ -475,15 +475,6 @@ class BatchEngine:
             del s.todo[:take]
         if n == 0:
             return
-        scratch = n == 1 or len(outputs) == 1
-        if scratch:
-            # llama.cpp computes a one-row matrix product with other kernels (numerically different
-            # logits, by up to ~0.6 here) than one of two or more rows, whatever the split: a batch of
-            # one token, or with one output (the last layer and the logits are computed for the output
-            # rows only), gets a token of a scratch sequence, with its logits, so a sequence's logits
-            # never depend on what else was decoded.
-            self._put(n, b.token[0], 0, self.scratch_seq, True)
-            n += 1
         b.n_tokens = n
         ret = lib.llama_decode(self.ctx, b)
         if ret == 1 and self._evict():
@@ -493,9 +484,6 @@ class BatchEngine:
                 f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); "
                 "pass a larger batch_ctx or fewer parallel"
             )
-        if scratch:
-            lib.llama_memory_seq_rm(self.mem, self.scratch_seq, -1, -1)
-            n -= 1
         self.passes += 1
         self.tokens_evaluated += n
         for s, idx in outputs:
