@@ -188,7 +188,7 @@ def _embedded(
     batch: bool,
     parallel: int | None,
     batch_ctx: int | None,
-    batch_kv: Literal["auto", "streams", "unified"],
+    batch_kv: str,
 ) -> LLMBackend:
     from .embedded import EmbeddedBackend
 
