@@ -32,6 +32,7 @@ from typing import Any
 
 from causalplan import load_object, troubleshooting_problem
 from causalplan.llm.backends import embedded
+from causalplan.llm.backends._llama import new_context
 from causalplan.llm.prompts import build_messages
 
 
@@ -49,14 +50,8 @@ class Context:
         import llama_cpp as lc
 
         self.lc = lc
-        params = lc.llama_context_default_params()
-        params.n_ctx = n_ctx_seq * seqs
-        params.n_batch = params.n_ubatch = 512
-        params.n_seq_max = seqs
-        params.n_threads = params.n_threads_batch = threads
-        params.kv_unified = False  # one stream per sequence, as the batched engine uses
-        params.flash_attn_type = lc.LLAMA_FLASH_ATTN_TYPE_DISABLED
-        self.ctx = lc.llama_init_from_model(llama._model.model, params)
+        # one stream per sequence, as the batched engine uses for concurrent episodes
+        self.ctx = new_context(llama, n_ctx=n_ctx_seq * seqs, n_batch=512, n_seq_max=seqs, n_threads=threads, unified=False)
         self.mem = lc.llama_get_memory(self.ctx)
         self.batch = lc.llama_batch_init(512, 0, 1)
 

@@ -69,6 +69,8 @@ import numpy as np
 
 from causalplan.errors import BackendError
 
+from ._llama import common_prefix, new_context
+
 log = logging.getLogger("causalplan.llm")
 
 #: A shared prefix shorter than this is not worth pinning in a sequence of its own.
@@ -128,17 +130,6 @@ class _Slot:
         return self.job is not None
 
 
-def _lcp(a: Sequence[int], b: Sequence[int]) -> int:
-    n = min(len(a), len(b))
-    i = 0
-    # compare in blocks first (prompts share hundreds of tokens)
-    while i + 64 <= n and list(a[i : i + 64]) == list(b[i : i + 64]):
-        i += 64
-    while i < n and a[i] == b[i]:
-        i += 1
-    return i
-
-
 class BatchEngine:
     """Decodes many requests together in one llama.cpp context (see the module docstring).
 
@@ -179,25 +170,11 @@ class BatchEngine:
             self.n_ctx_total = int(n_ctx_total or self.n_ctx_seq * n_seq_max)
         self.n_batch = int(n_batch)
         self.n_threads = int(n_threads)
-        params = llama_cpp.llama_context_default_params()
-        params.n_ctx = self.n_ctx_total
-        params.n_batch = self.n_batch
-        params.n_ubatch = self.n_batch
-        params.n_seq_max = n_seq_max
-        params.n_threads = self.n_threads
-        params.n_threads_batch = self.n_threads
-        params.kv_unified = unified
         self.unified = unified
-        params.embeddings = False
-        params.no_perf = False
-        params.flash_attn_type = (
-            llama_cpp.LLAMA_FLASH_ATTN_TYPE_ENABLED if flash_attn else llama_cpp.LLAMA_FLASH_ATTN_TYPE_DISABLED
+        ctx = new_context(
+            llama, n_ctx=self.n_ctx_total, n_batch=self.n_batch, n_seq_max=n_seq_max, n_threads=self.n_threads,
+            unified=unified, flash_attn=flash_attn, what="batched llama.cpp",
         )
-        ctx = llama_cpp.llama_init_from_model(self.model.model, params)
-        if ctx is None:
-            raise BackendError(
-                f"cannot create a batched llama.cpp context ({self.n_ctx_total} cells, {params.n_seq_max} sequences)"
-            )
         self.ctx = ctx
         if not unified:  # llama.cpp gives each stream n_ctx / n_seq_max cells
             self.n_ctx_seq = min(self.n_ctx_seq, int(llama_cpp.llama_n_ctx_seq(ctx)))
@@ -306,21 +283,21 @@ class BatchEngine:
         """Whether a prompt should wait for a sequence still reading a prompt that shares more
         with it, or for a prompt admitted ahead of it (then it copies that prefix instead of
         evaluating it a second time)."""
-        have = max((_lcp(s.tokens, prompt) for s in [*self.slots, *self.pinned] if s.tokens), default=0)
+        have = max((common_prefix(s.tokens, prompt) for s in [*self.slots, *self.pinned] if s.tokens), default=0)
         planned = [s.tokens + s.todo for s in self.slots if s.busy and s.todo]
-        return any(_lcp(p, prompt) >= have + MIN_PIN_TOKENS for p in [*planned, *ahead])
+        return any(common_prefix(p, prompt) >= have + MIN_PIN_TOKENS for p in [*planned, *ahead])
 
     def _admit(self, job: Job, fut: Future[Completion], t0: float) -> None:
         prompt = list(job.prompt)
         free = [s for s in self.slots if not s.busy]
         # the free sequence sharing the most with the prompt (least recently used on ties)
-        target = max(free, key=lambda s: (_lcp(s.tokens, prompt), -s.last_used))
-        own = _lcp(target.tokens, prompt)
+        target = max(free, key=lambda s: (common_prefix(s.tokens, prompt), -s.last_used))
+        own = common_prefix(target.tokens, prompt)
         best, source = own, None
         for s in [*self.pinned, *self.slots]:
             if s is target or not s.tokens:
                 continue
-            n = _lcp(s.tokens, prompt)
+            n = common_prefix(s.tokens, prompt)
             if n > best:
                 best, source = n, s
         seq = target.seq
@@ -353,10 +330,10 @@ class BatchEngine:
         """Keep ``source.tokens[:n]`` in a pinned sequence (reuse a pin it extends, else the LRU one)."""
         prefix = source.tokens[:n]
         for p in self.pinned:
-            if p.tokens and _lcp(p.tokens, prefix) >= n:
+            if p.tokens and common_prefix(p.tokens, prefix) >= n:
                 p.last_used = time.perf_counter()
                 return  # already pinned (or a longer one)
-        extends = [p for p in self.pinned if p.tokens and _lcp(p.tokens, prefix) == len(p.tokens)]
+        extends = [p for p in self.pinned if p.tokens and common_prefix(p.tokens, prefix) == len(p.tokens)]
         empty = [p for p in self.pinned if not p.tokens]
         pin = (extends or empty or sorted(self.pinned, key=lambda p: p.last_used))[0]
         self._copy(source, pin, n)

@@ -32,21 +32,14 @@ import numpy as np
 
 from causalplan.errors import BackendError
 
+from ._llama import common_prefix, new_context
+
 #: llama.cpp's limit on sequences per context; larger candidate sets are scored in groups.
 MAX_SEQUENCES = 250
 
 
-def _lcp(a: Sequence[int], b: Sequence[int]) -> int:
-    n = 0
-    for x, y in zip(a, b, strict=False):
-        if x != y:
-            break
-        n += 1
-    return n
-
-
 class ScoreContext:
-    """A llama.cpp context for scoring; not thread-safe by itself (the backend holds a lock)."""
+    """A llama.cpp context for scoring; not thread-safe by itself (:func:`score` holds the module lock)."""
 
     def __init__(self, llama: Any, *, n_threads: int, n_ctx: int, n_seq: int, n_batch: int = 512):
         import llama_cpp
@@ -55,39 +48,29 @@ class ScoreContext:
         self.llama = llama
         self.n_vocab = int(llama_cpp.llama_vocab_n_tokens(llama._model.vocab))
         self.n_ctx, self.n_seq, self.n_batch = int(n_ctx), int(n_seq), int(n_batch)
-        params = llama_cpp.llama_context_default_params()
-        params.n_ctx = self.n_ctx
-        params.n_batch = self.n_batch
-        params.n_ubatch = self.n_batch
-        params.n_seq_max = self.n_seq
-        params.n_threads = n_threads
-        params.n_threads_batch = n_threads
-        params.kv_unified = True
-        params.embeddings = False
-        ctx = llama_cpp.llama_init_from_model(llama._model.model, params)
-        if ctx is None:
-            raise BackendError(f"cannot create a scoring llama.cpp context ({self.n_ctx} cells, {self.n_seq} sequences)")
+        ctx = new_context(
+            llama, n_ctx=self.n_ctx, n_batch=self.n_batch, n_seq_max=self.n_seq, n_threads=n_threads, unified=True,
+            flash_attn=None, what="scoring llama.cpp",
+        )
         self.ctx = ctx
         self.mem = llama_cpp.llama_get_memory(ctx)
         self.batch = llama_cpp.llama_batch_init(self.n_batch, 0, self.n_seq)  # a trie node carries many sequence ids
         self.held: list[int] = []  # the tokens sequence 0 holds
-        self.lock = threading.Lock()
 
     def close(self) -> None:
         self.lib.llama_batch_free(self.batch)
         self.lib.llama_free(self.ctx)
 
     def fits(self, prompt: Sequence[int], cands: Sequence[Sequence[int]]) -> bool:
-        return len(prompt) + sum(len(c) + 1 for c in cands) + 8 <= self.n_ctx and len(cands) + 1 <= self.n_seq
+        return _cells(prompt, cands) <= self.n_ctx and len(cands) + 1 <= self.n_seq
 
     def score(self, prompt: Sequence[int], cands: Sequence[Sequence[int]]) -> tuple[list[float], int, int]:
         """Log-likelihoods of ``cands`` after ``prompt``; also the prompt tokens reused and the tokens decoded."""
         lib = self.lib
         head = list(prompt[:-1])
-        keep = _lcp(self.held, head)
+        keep = common_prefix(self.held, head)
         lib.llama_memory_seq_rm(self.mem, 0, keep, -1)
-        for s in range(1, self.n_seq):
-            lib.llama_memory_seq_rm(self.mem, s, -1, -1)
+        lib.llama_memory_seq_keep(self.mem, 0)  # drops what an interrupted call left in the candidates' sequences
         self.held = head[:keep]
         decoded = 0
         self._run([(t, keep + i, [0], False) for i, t in enumerate(head[keep:])], {})
@@ -118,8 +101,7 @@ class ScoreContext:
         rows = self._run(items, want)
         logliks = [sum(rows[n][t] for n, t in zip(path, toks, strict=True)) for path, toks in zip(paths, cands, strict=True)]
         decoded += len(items)
-        for s in range(1, len(cands) + 1):
-            lib.llama_memory_seq_rm(self.mem, s, -1, -1)
+        lib.llama_memory_seq_keep(self.mem, 0)  # the candidates' sequences go; the prompt stays for the next call
         return logliks, keep, decoded
 
     def _run(self, items: list[tuple[int, int, list[int], bool]], want: dict[int, list[int]]) -> dict[int, dict[int, float]]:
@@ -151,6 +133,11 @@ class ScoreContext:
         return rows
 
 
+def _cells(prompt: Sequence[int], cands: Sequence[Sequence[int]]) -> int:
+    """KV cells a call may need: the prompt and every candidate's own row of tokens (the trie needs at most that)."""
+    return len(prompt) + sum(len(c) + 1 for c in cands) + 8
+
+
 _CONTEXTS: dict[tuple[int, int], ScoreContext] = {}
 _LOCK = threading.Lock()
 
@@ -170,10 +157,9 @@ def score(
             if ctx is None or not ctx.fits(prompt, group):
                 if ctx is not None:
                     ctx.close()
-                need = len(prompt) + sum(len(c) + 1 for c in group) + 8
-                n_ctx = max(4096, 1 << math.ceil(math.log2(need)))
+                n_ctx = max(4096, 1 << math.ceil(math.log2(_cells(prompt, group))))
                 ctx = _CONTEXTS[key] = ScoreContext(llama, n_threads=n_threads, n_ctx=n_ctx, n_seq=MAX_SEQUENCES + 1)
-        with ctx.lock:
+            # scored under the same lock: another thread's call may close this context to make a larger one
             values, kept, n = ctx.score(prompt, group)
         logliks += values
         reused = reused or kept
