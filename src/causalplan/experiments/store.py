@@ -546,7 +546,9 @@ class Store:
             for start in range(0, len(keys), window):
                 if len(out.claimed) >= n:
                     break
-                part = list(keys[start : start + window])
+                part = [k for k in keys[start : start + window] if quota is None or left.get(quota[0](k), 1) > 0]
+                if not part:  # every key of this window is of a full group: nothing to look up
+                    continue
                 stored = {r[0] for r in conn.execute(
                     sa.select(EPISODES.c.episode_key).where(
                         EPISODES.c.experiment_id == experiment_id, EPISODES.c.episode_key.in_(part)
@@ -561,8 +563,11 @@ class Store:
                     if len(out.claimed) >= n:
                         break
                     group = quota[0](key) if quota is not None else ""
-                    if quota is not None and left.setdefault(group, quota[1](group)) <= 0:
-                        continue
+                    if quota is not None:
+                        if group not in left:
+                            left[group] = quota[1](group)
+                        if left[group] <= 0:
+                            continue
                     if key in stored:
                         out.stored.append(key)
                         continue

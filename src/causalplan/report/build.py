@@ -26,6 +26,7 @@ from causalplan.errors import ConfigError, one_line
 from causalplan.experiments.store import Store
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
+from causalplan.planners.registry import planners as registered_planners
 from causalplan.report import figures
 from causalplan.report.elicitations import llm_f1, llm_models_report
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
@@ -78,7 +79,8 @@ def _llm_records(
     st: Store, experiment_id: str, episodes: list[dict[str, Any]], sessions: list[dict[str, Any]]
 ) -> list[EpisodeRecord]:
     """The episodes of LLM planners with their steps, for the failure table (other episodes are not read)."""
-    llm = [e for e in episodes if is_llm_row(e)]
+    known = registered_planners()
+    llm = [e for e in episodes if is_llm_row(e, known)]
     if not llm:
         return []
     rows = llm if episodes is sessions else st.episodes(experiment_id, keys=[e["episode_key"] for e in llm])
@@ -237,11 +239,10 @@ def build_report(
     # issue 10 §3: LLM-made causal models — edge F1 etc. against the expert model beside the reward each gives
     llm_page, llm_md, result.llm_models, llm_files = llm_models_report(st, exp["id"], episodes, planners, out)
     axes_page, axes_md = _axes_report(episodes, tasks, out, result, llm_f1(result.llm_models))
-    if axes_md:
-        (out / "report.md").write_text((out / "report.md").read_text(encoding="utf-8") + axes_md, encoding="utf-8")
+    if axes_md or llm_md:
+        report_md = out / "report.md"
+        report_md.write_text(report_md.read_text(encoding="utf-8") + axes_md + llm_md, encoding="utf-8")
     axes_page, result.files = axes_page + llm_page, result.files + llm_files
-    if llm_md:
-        (out / "report.md").write_text((out / "report.md").read_text(encoding="utf-8") + llm_md, encoding="utf-8")
 
     keys = [e["episode_key"] for e in episodes]
     if len(keys) <= max_log_episodes:
@@ -323,7 +324,8 @@ def _axes_report(
             result.files += paths
     if has_axis(episodes, "beta"):
         grid = axis_points(episodes, "alpha_beta")
-        hybrid = sorted({str((e.get("axes") or {}).get("planner")) for e in episodes if is_llm_hcm_row(e)})
+        known = registered_planners()
+        hybrid = sorted({str((e.get("axes") or {}).get("planner")) for e in episodes if is_llm_hcm_row(e, known)})
         for planner in hybrid:
             for task in tasks:
                 if not any(p.task == task and p.planner == planner and p.beta is not None for p in grid):

@@ -204,6 +204,7 @@ def store_failures(store: str, *, experiment: str | None = None, by: str = "cell
 
     from causalplan.errors import ConfigError, one_line
     from causalplan.experiments.store import Store
+    from causalplan.planners.registry import planners
     from causalplan.report.build import _check_sqlite_store, _pick_experiment
     from causalplan.report.tables import is_llm_row
 
@@ -220,7 +221,8 @@ def store_failures(store: str, *, experiment: str | None = None, by: str = "cell
         st.migrate()
         exp = _pick_experiment(st, experiment)
         rows = st.episodes(exp["id"], with_trajectory=False)
-        keys = [r["episode_key"] for r in rows if is_llm_row(r)]
+        known = planners()
+        keys = [r["episode_key"] for r in rows if is_llm_row(r, known)]
         records = st.records(exp["id"], keys=keys) if keys else []
     except (SQLAlchemyError, ValueError) as exc:
         reason = getattr(exc, "orig", None) or exc

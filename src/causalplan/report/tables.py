@@ -12,7 +12,7 @@ import csv
 import html
 import math
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,30 +130,32 @@ def default_comparisons(planners: Sequence[dict[str, Any]]) -> list[tuple[str, s
     return pairs
 
 
-def is_llm_row(row: dict[str, Any]) -> bool:
+def is_llm_row(row: dict[str, Any], known: Mapping[str, Any] | None = None) -> bool:
     """Whether an episode row is of an LLM planner, as its planner declares (``PlannerInfo.llm``); for a
-    planner no longer registered (a store written with a plugin planner), whether its stored settings name an LLM."""
-    from causalplan.errors import UnknownPlannerError
-    from causalplan.planners.registry import planner_info
-
-    try:
-        return planner_info(str(row.get("planner"))).llm
-    except UnknownPlannerError:
+    planner no longer registered (a store written with a plugin planner), whether its stored settings name an LLM.
+    ``known``: the planner registry (:func:`~causalplan.planners.registry.planners`), looked up once by a caller
+    that tests many rows."""
+    info = _declared(row, known)
+    if info is None:
         settings = row.get("planner_settings")
         return isinstance(settings, dict) and "llm" in settings
+    return bool(info.llm)
 
 
-def is_llm_hcm_row(row: dict[str, Any]) -> bool:
+def is_llm_hcm_row(row: dict[str, Any], known: Mapping[str, Any] | None = None) -> bool:
     """Whether an episode row is of an LLM planner with a declared baseline (``llm+hcm`` → ``llm``: the one
     with an HCM and β); for a planner no longer registered, an LLM row with a swept β."""
-    from causalplan.errors import UnknownPlannerError
-    from causalplan.planners.registry import planner_info
+    info = _declared(row, known)
+    if info is None:
+        return is_llm_row(row, known) and (row.get("axes") or {}).get("beta") is not None
+    return bool(info.llm and info.baseline is not None)
 
-    try:
-        info = planner_info(str(row.get("planner")))
-    except UnknownPlannerError:
-        return is_llm_row(row) and (row.get("axes") or {}).get("beta") is not None
-    return info.llm and info.baseline is not None
+
+def _declared(row: dict[str, Any], known: Mapping[str, Any] | None) -> Any:
+    """The row's planner's declaration (``PlannerInfo``), None for a planner no longer registered."""
+    from causalplan.planners.registry import planners
+
+    return (known if known is not None else planners()).get(str(row.get("planner")))
 
 
 def compare(
