@@ -15,6 +15,7 @@ import pytest
 pytest.importorskip("starlette")
 uvicorn = pytest.importorskip("uvicorn")
 webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install selenium)")
+from selenium.common.exceptions import StaleElementReferenceException, WebDriverException  # noqa: E402
 from selenium.webdriver.chrome.options import Options  # noqa: E402
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
@@ -28,6 +29,36 @@ from causalplan.assist.web import create_app  # noqa: E402
 SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "serve.png"
 #: The LLM's answers (llm+hcm with the scripted backend: the page shows the case and the LLM's reason).
 ANSWERS = Path(__file__).with_name("wall_lamp_answers.json")
+
+
+def _gone(element: Any) -> Any:
+    """A wait condition: `element`'s document has been replaced (the form's POST was answered).
+
+    Selenium's ``staleness_of`` only counts ``StaleElementReferenceException``; while Chromium swaps
+    documents, chromedriver can instead answer "unknown error: unhandled inspector error: Node with given
+    id does not belong to the document" (CI, stop 15), which means the same thing and is counted here.
+    Any other error still fails the test."""
+
+    def predicate(_driver: Any) -> bool:
+        try:
+            element.is_enabled()
+        except StaleElementReferenceException:
+            return True
+        except WebDriverException as e:
+            if "does not belong to the document" in str(e.msg or ""):
+                return True
+            raise
+        return False
+
+    return predicate
+
+
+def _loaded(driver: Any) -> bool:
+    """A wait condition: the current document has finished loading (a script run during the swap may fail)."""
+    try:
+        return bool(driver.execute_script("return document.readyState") == "complete")
+    except WebDriverException:
+        return False
 
 
 def _which(*names: str) -> str | None:
@@ -91,13 +122,13 @@ def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any)
     seed.send_keys("1")
     start = d.find_element(By.ID, "start")
     start.click()
-    wait.until(ec.staleness_of(start))
+    wait.until(_gone(start))
 
     def click(key: str) -> None:
         button = wait.until(ec.element_to_be_clickable((By.ID, f"answer-{key}")))
         button.click()
-        wait.until(ec.staleness_of(button))
-        wait.until(lambda drv: drv.execute_script("return document.readyState") == "complete")
+        wait.until(_gone(button))
+        wait.until(_loaded)
 
     suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
     assert suggestion.text == "Replace the Lightbulb."
@@ -120,3 +151,25 @@ def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any)
     assert d.find_element(By.ID, "state").get_attribute("data-status") == "solved"
     assert AssistStore(store).session(1).status == "solved"
     assert SCREENSHOT.stat().st_size < 200_000
+
+
+class _Element:
+    """An element whose ``is_enabled`` answers as chromedriver does at some moment of a navigation."""
+
+    def __init__(self, error: Exception | None) -> None:
+        self.error = error
+
+    def is_enabled(self) -> bool:
+        if self.error is not None:
+            raise self.error
+        return True
+
+
+def test_the_wait_for_a_new_page_counts_chromedrivers_inspector_error_as_gone() -> None:
+    inspector = WebDriverException('unknown error: unhandled inspector error: {"code":-32000,"message":"Node with '
+                                   'given id does not belong to the document"}')
+    assert _gone(_Element(inspector))(None) is True  # what failed CI at stop 15 with staleness_of
+    assert _gone(_Element(StaleElementReferenceException("stale")))(None) is True
+    assert _gone(_Element(None))(None) is False
+    with pytest.raises(WebDriverException, match="chrome not reachable"):
+        _gone(_Element(WebDriverException("chrome not reachable")))(None)
