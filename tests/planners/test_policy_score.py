@@ -145,3 +145,68 @@ def test_embedded_trie_scores_match_one_candidate_at_a_time():
     # equal up to llama.cpp's batch numerics (≤ 0.35 seen here, ~0.6 documented); a candidate that saw
     # another's tokens, or a token scored at the wrong node, is off by nats
     assert together == pytest.approx(alone, abs=0.7)
+
+
+def test_embedded_scoring_refuses_a_prompt_past_n_ctx():
+    """A prompt and candidate longer than the backend's ``n_ctx`` is an error naming n_ctx, as on the
+    sequential path; before, scoring made itself a larger context and scored past the model's window."""
+    pytest.importorskip("llama_cpp")
+    from causalplan.errors import BackendError
+    from causalplan.llm.backends.embedded import EmbeddedBackend, default_model_path
+    from causalplan.llm.prompts import build_messages
+
+    if not default_model_path().is_file():
+        pytest.skip("no SmolLM2 model file")
+    problem = troubleshooting_problem(load_object("wall_lamp"), "Lightbulb")
+    messages = build_messages(problem.object, problem.task, [], "none")
+    with pytest.raises(BackendError, match=r"more than n_ctx \(256\); pass a larger n_ctx"):
+        EmbeddedBackend(n_ctx=256).score_candidates(messages, ['{"next_step": {"action": "Replace"}}'])
+
+
+def test_scoring_contexts_are_never_used_or_closed_by_two_threads_at_once(monkeypatch):
+    """With ``batch: true`` episodes are threads that share one scoring context per model; a call that
+    needs a larger context closes the old one. A fake context records what overlaps: nothing may."""
+    import threading
+    import time
+
+    from causalplan.llm.backends import _score
+
+    active, seen, closed_in_use = [0], [0], []
+    guard = threading.Lock()
+
+    class Context:
+        def __init__(self, llama, *, n_threads, n_ctx, n_seq, n_batch=512):
+            self.n_ctx, self.n_seq, self.busy = n_ctx, n_seq, False
+
+        def fits(self, prompt, cands):
+            return _score._cells(prompt, cands) <= self.n_ctx
+
+        def close(self):
+            if self.busy:
+                closed_in_use.append(self)
+
+        def score(self, prompt, cands):
+            with guard:
+                active[0] += 1
+                seen[0] = max(seen[0], active[0])
+            self.busy = True
+            time.sleep(0.01)
+            self.busy = False
+            with guard:
+                active[0] -= 1
+            return [-1.0] * len(cands), 0, len(prompt)
+
+    monkeypatch.setattr(_score, "ScoreContext", Context)
+    monkeypatch.setattr(_score, "_CONTEXTS", {})
+    llama = object()
+
+    def worker(i: int) -> None:
+        for j in range(10):  # growing prompts: some calls rebuild the shared context
+            assert _score.score(llama, [1] * (1000 + 700 * ((i + j) % 5)), [[2, 3]] * 3, 1)[0] == [-1.0] * 3
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen[0] == 1 and not closed_in_use

@@ -334,6 +334,12 @@ class EmbeddedBackend:
         cands = [list(llama.tokenize(t.encode("utf-8"), add_bos=False, special=False)) for t in texts]
         if not cands or any(not c for c in cands):
             raise BackendError(f"{self.model}: nothing to score")
+        need = len(prompt) + max(len(c) for c in cands)  # the last position a candidate's tokens reach
+        if need > self.n_ctx:  # as the sequential path refuses a prompt past n_ctx (not a silently larger context)
+            raise BackendError(
+                f"{self.model}: scoring needs {need} positions (a {len(prompt)}-token prompt and a "
+                f"{need - len(prompt)}-token candidate), more than n_ctx ({self.n_ctx}); pass a larger n_ctx"
+            )
         logliks, reused, decoded, latency = score(llama, prompt, cands, self.n_threads)
         return CandidateScores(tuple(logliks), len(prompt), reused, decoded, latency)
 
