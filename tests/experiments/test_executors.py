@@ -53,9 +53,19 @@ def test_an_episode_error_stops_the_run_and_keeps_what_finished(tmp_path: Path) 
 
 
 @pytest.mark.slow
-def test_ray_executor_matches_local(tmp_path: Path) -> None:
+def test_ray_executor_matches_local(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Also with a planner registered at run time (``register_planner``): Ray's worker processes get the
+    driver's registrations with each task (before, they raised UnknownPlannerError)."""
     ray = pytest.importorskip("ray", reason="the Ray executor test needs ray (pip install 'causalplan[ray]')")
-    config = _grid(tmp_path, runs=1)
+    from causalplan.planners import registry
+    from causalplan.planners.options import NoOptions
+
+    for table in ("_REGISTRY", "_RUNTIME", "PLANNERS"):  # the registration does not outlive the test
+        monkeypatch.setattr(registry, table, dict(getattr(registry, table)))
+    registry.register_planner("runtime-random", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions)
+    planners = [*REFERENCE_PLANNERS, {"name": "greedy", "label": "greedy (threads)", "concurrency": "thread"},
+                {"name": "runtime-random"}]
+    config = write_config(tmp_path / "grid.yaml", objects=["wall_lamp", "desk_lamp"], planners=planners, runs=1)
     run_experiment(load_config(config), tmp_path / "local.sqlite", workers=2, progress=False)
     ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
     try:
@@ -65,6 +75,7 @@ def test_ray_executor_matches_local(tmp_path: Path) -> None:
     assert summary.played == summary.total
     a, b = snapshot(tmp_path / "ray.sqlite"), snapshot(tmp_path / "local.sqlite")
     assert a == b, first_difference(a, b)
+    assert any(r["planner_label"] == "runtime-random" for r in a)
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -9,7 +9,9 @@
   (``parallel``), so one model serves them all (:func:`batched_slots`).
 - :class:`RayExecutor` — one Ray task per episode (``--executor ray``); the cluster address
   comes from the usual Ray setting (``RAY_ADDRESS``), else ``ray.init()`` starts a local
-  instance. Workers on other machines need causalplan installed (or a ``runtime_env``).
+  instance. Workers on other machines need causalplan installed (or a ``runtime_env``). Planners
+  and backends registered at run time (``register_planner``, ``register_backend``) go with every
+  task, as they go to the local executor's worker processes.
 
 Both yield ``(spec, record)`` pairs as episodes finish and keep only a bounded number of
 episodes in flight, so stopping early wastes little work. They take the episodes from a list,
@@ -325,6 +327,14 @@ def _first_failing(batch: Sequence[EpisodeSpec]) -> EpisodeSpec:
     return batch[0]
 
 
+def _play_registered(spec: EpisodeSpec, registrations: Registrations | None) -> dict[str, Any]:
+    """A Ray task: repeat the driver's run-time registrations in this worker (Ray workers are
+    separate processes that rebuild the registry from entry points only), then play ``spec``."""
+    if registrations is not None:
+        install_registrations(registrations)
+    return play_spec(spec)
+
+
 class RayExecutor:
     """One Ray task per episode, at most ``2 × cluster CPUs`` in flight."""
 
@@ -346,8 +356,11 @@ class RayExecutor:
             self._started = True
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.in_flight = max(1, 2 * (workers or cpus))
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(play_spec)
-        self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(play_spec)
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(_play_registered)
+        self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(_play_registered)
+        # this process's run-time planner/backend registrations go with every task (one object in Ray's store)
+        registrations = runtime_registrations()
+        self._registrations = ray.put(registrations) if any(registrations) else None
 
     def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
         ray = self.ray
@@ -358,7 +371,7 @@ class RayExecutor:
                 if len(pending) < self.in_flight and not source.exhausted:
                     for spec in source.take(self.in_flight - len(pending)):
                         fn = self._remote_io if spec.concurrency == "thread" else self._remote
-                        pending[fn.remote(spec)] = spec
+                        pending[fn.remote(spec, self._registrations)] = spec
                 if not pending:
                     source.wait()
                     continue
