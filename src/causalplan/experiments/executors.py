@@ -360,7 +360,7 @@ class RayExecutor:
         self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(_play_registered)
         # this process's run-time planner/backend registrations go with every task (one object in Ray's store)
         registrations = runtime_registrations()
-        self._registrations = ray.put(registrations) if any(registrations) else None
+        self._registrations: Any = ray.put(registrations) if any(registrations) else None
 
     def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
         ray = self.ray
