@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from causalplan.errors import ConfigError
+
 #: Bytes of one YAML input file (an object file or an experiment config).
 MAX_YAML_BYTES = 1024 * 1024
 #: Nesting depth of a YAML document (mappings and lists inside each other).
@@ -29,6 +31,8 @@ MAX_EPISODES = 1_000_000
 #: POMCP simulations (and root particles) per step: 2^20, 64 times the paper's 16,384; the particles
 #: take simulations × A bytes (2 GiB at 64 parts), and a larger value ends in a MemoryError.
 MAX_SIMULATIONS = 1 << 20
+#: The largest seed or row id: SQLite's (and PostgreSQL's BIGINT) largest integer, 2^63 − 1.
+MAX_INT = (1 << 63) - 1
 #: Names an error message lists before "… and N more".
 MAX_LISTED = 10
 
@@ -44,3 +48,12 @@ def short_list(names: Iterable[object], limit: int = MAX_LISTED) -> str:
 def has_control_chars(text: str) -> bool:
     """True when ``text`` holds a newline, tab or another control character."""
     return any(ord(c) < 32 or 0x7F <= ord(c) < 0xA0 or c in "\u2028\u2029" for c in text)
+
+
+def whole_number(text: str, what: str) -> int:
+    """``text`` as a whole number 0 … :data:`MAX_INT` (ASCII digits only: ``str.isdigit`` also takes
+    ``²``, which ``int`` refuses), else a one-line :class:`~causalplan.errors.ConfigError` naming ``what``."""
+    t = text.strip()
+    if not (t.isascii() and t.isdigit()) or int(t) > MAX_INT:
+        raise ConfigError(f"{what} {t[:24]!r} is not a whole number from 0 to {MAX_INT:,}")
+    return int(t)

@@ -99,17 +99,59 @@ def test_ctrl_c_keeps_every_answer(tmp_path: Path) -> None:
 
 def test_bad_invocations_are_one_line_errors(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
+    code, out = _assist(store, "assist", "--list")
+    assert code == 2 and "no such file" in out and not store.exists()  # --list and --resume create no store
+    code, out = _assist(store, "assist", "--resume", "1")
+    assert code == 2 and "no such file" in out and not store.exists()
+    assert _assist(store, *NEW, "--answers", "q")[0] == 0
+    before = [(s.answer, s.step) for s in AssistStore(store).steps(1)]
     for args, message in [
         ([*NEW[:5], "--planner", "oracle"], "needs the hidden ground truth"),
         (["assist", "--resume", "9"], "no session 9"),
         (["assist"], "give --object and --task"),
         (["assist", "--resume", "1", "--object", "wall_lamp"], "--resume continues a stored session"),
+        (["assist", "--resume", "1", "--seed", "7", "--llm", "scripted:x.json", "-o", "alpha=0.1"],
+         "give it without --llm, --seed, --option"),
+        (["assist", "--resume", "1", "--causal-model", "none"], "give it without --causal-model"),
+        (["assist", "--list", "--seed", "3"], "--list lists the stored sessions: give it alone"),
+        (["assist", "--list", "--answers", "y"], "--list lists the stored sessions: give it alone"),
         (["assist", "--object", "nope", "--task", "troubleshooting", "--planner", "greedy"], "unknown object 'nope'"),
     ]:
         code, out = _assist(store, *args)
         assert code == 2, (args, out)
         lines = [x for x in out.splitlines() if x.strip()]
         assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], out
+    for args in ([*NEW[:-1], str(2**63)], ["assist", "--resume", str(2**63)], ["assist", "--resume", "0"]):
+        code, out = _assist(store, *args)  # typer's range check: a usage line, exit 2, no OverflowError
+        assert code == 2 and "Invalid value" in out, (args, out)
+    result = runner.invoke(app, [*NEW, "--store", ""])
+    assert result.exit_code == 2 and "--store ''" in result.output
+    assert [(s.answer, s.step) for s in AssistStore(store).steps(1)] == before  # nothing stored was touched
+
+
+def test_a_session_changed_by_the_browser_meanwhile_carries_on(tmp_path: Path) -> None:
+    """The suggestion is stored as pending under the session's revision; if a browser tab wrote first, the
+    terminal reloads and shows the session as it is now (it exited with an error before)."""
+    from causalplan.assist.store import SessionChanged
+
+    store = tmp_path / "a.sqlite"
+    assert _assist(store, *NEW, "--answers", "n")[0] == 0
+    session = AssistSession(AssistStore(store), 1)
+    real, calls = session.suggest, []
+
+    def suggest():  # type: ignore[no-untyped-def]
+        calls.append(1)
+        if len(calls) == 1:
+            other = AssistSession(AssistStore(store), 1)
+            other.answer("n")  # the browser answers the pending suggestion first
+            session.reload()
+            raise SessionChanged("session 1 was changed elsewhere meanwhile; it is shown as it is now")
+        return real()
+
+    session.suggest = suggest  # type: ignore[method-assign]
+    assert play(session, Answers("y"), "") == 0
+    assert [s.answer for s in AssistStore(store).steps(1)] == ["n", "n", "y"]
+    assert AssistStore(store).session(1).status == "solved"
 
 
 def test_own_object_file(tmp_path: Path) -> None:
@@ -157,3 +199,16 @@ def test_the_readme_lamp_loads_and_is_the_test_lamp(tmp_path: Path) -> None:
     assert lamp.parts == ("Plug", "Cord", "Switch", "Bulb") and len(lamp.connections) == 3
     assert "causalplan assist --object" in section and "causalplan serve" in section
     assert (Path(__file__).resolve().parents[2] / "docs" / "img" / "serve.png").is_file()
+
+
+def test_a_read_only_store_is_a_one_line_error_and_keeps_its_steps(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    assert _assist(store, *NEW, "--answers", "n")[0] == 0
+    read_only = f"sqlite:///file:{store}?mode=ro&uri=true"  # as a read-only file or mount opens (root ignores modes)
+    result = runner.invoke(app, ["assist", "--resume", "1", "--store", read_only, "--answers", "n"])
+    lines = [x for x in result.output.splitlines() if x.startswith("error: ")]
+    assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    assert len(lines) == 1 and "cannot be written" in lines[0] and "attempt to write a readonly database" in lines[0]
+    assert [s.answer for s in AssistStore(store).steps(1)] == ["n"]
+    result = runner.invoke(app, ["assist", "--list", "--store", read_only])
+    assert result.exit_code == 0 and "ongoing" in result.output  # reading still works

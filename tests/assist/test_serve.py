@@ -40,7 +40,7 @@ def store(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def client(store: Path) -> TestClient:
-    return TestClient(create_app(str(store)))
+    return TestClient(create_app(str(store)), base_url="http://127.0.0.1")
 
 
 def _text(page: str, ident: str) -> str:
@@ -205,7 +205,7 @@ def test_a_slow_step_does_not_block_other_sessions(store: Path) -> None:
 
     async def scenario() -> tuple[int, str, int]:
         transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://testserver") as client:
+        async with httpx.AsyncClient(transport=transport, base_url="http://localhost:8000") as client:
             form = {"object": "wall_lamp", "task": "troubleshooting", "seed": "0"}
             slow_created = await client.post("/sessions", data={**form, "planner": "waiting"})
             fast_created = await client.post("/sessions", data={**form, "planner": "greedy"})
@@ -222,13 +222,38 @@ def test_a_slow_step_does_not_block_other_sessions(store: Path) -> None:
 
 
 def test_serve_binds_to_loopback_by_default(store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+
     import uvicorn
 
     seen: dict[str, Any] = {}
-    monkeypatch.setattr(uvicorn, "run", lambda app, **kw: seen.update(kw, app=app))
-    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--port", "8123"])
+
+    def run(self: uvicorn.Server, sockets: list[socket.socket]) -> None:
+        seen.update(app=self.config.app, address=sockets[0].getsockname())
+        for sock in sockets:
+            sock.close()
+
+    monkeypatch.setattr(uvicorn.Server, "run", run)
+    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--port", "0"])
     assert result.exit_code == 0, result.output
-    assert seen["host"] == "127.0.0.1" and seen["port"] == 8123
-    assert TestClient(seen["app"]).get("/healthz").text == "ok"
-    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--host", "0.0.0.0"])
+    host, port = seen["address"]
+    assert host == "127.0.0.1" and port > 0 and f"open http://127.0.0.1:{port}/" in result.output
+    assert TestClient(seen["app"], base_url="http://127.0.0.1").get("/healthz").text == "ok"
+    assert TestClient(seen["app"], base_url="http://evil.example").get("/healthz").status_code == 400
+    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--host", "0.0.0.0", "--port", "0"])
     assert result.exit_code == 0 and "warning: serving on 0.0.0.0" in result.output
+    assert TestClient(seen["app"], base_url="http://192.0.2.7:8000").get("/healthz").text == "ok"  # every interface
+
+
+def test_serve_on_a_port_in_use_is_a_one_line_error(store: Path) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--port", str(port)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"--host 127.0.0.1 --port {port}: cannot listen there (Address already in use)" in result.output
+    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--files", str(store.parent / "nope")])
+    assert result.exit_code == 2 and "--files" in result.output and "not a folder" in result.output

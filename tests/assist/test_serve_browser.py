@@ -73,7 +73,8 @@ def _which(*names: str) -> str | None:
 def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     """The app on 127.0.0.1, on a free port, in a thread."""
     store = tmp_path / "assist.sqlite"
-    config = uvicorn.Config(create_app(str(store)), host="127.0.0.1", port=0, log_level="warning", lifespan="off")
+    app = create_app(str(store), files=[ANSWERS.parent])  # the form names the scripted answers file
+    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="off")
     srv = uvicorn.Server(config)
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()

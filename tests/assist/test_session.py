@@ -257,3 +257,26 @@ def test_pomcp_helps_too(store: AssistStore) -> None:
     assert shown is not None and again.pending is not None and str(again.pending.action) == str(shown.action)
     _play(again, "y")
     assert again.status == "solved"
+
+
+def test_a_session_is_read_as_of_one_moment(store: AssistStore, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The row and its steps come from one read transaction: a step another process commits between the
+    two reads is not paired with the older row (a browser page gave a false 404 "cannot be replayed")."""
+    session = create_session(store, "wall_lamp", Task.TROUBLESHOOTING, "greedy", seed=1)
+    _play(session, "n")
+    other = AssistSession(AssistStore(store.url), session.id)  # another process's view
+    real = AssistStore._steps
+
+    def steps_after_a_write(self, conn, session_id):  # type: ignore[no-untyped-def]
+        if not getattr(other, "_wrote", False):
+            other._wrote = True  # type: ignore[attr-defined]
+            other.answer("n")  # committed between reading the row and reading the steps
+        return real(self, conn, session_id)
+
+    monkeypatch.setattr(AssistStore, "_steps", steps_after_a_write)
+    row, steps = store.load(session.id)
+    assert row.steps == len(steps) == 1  # the snapshot before the other write
+    monkeypatch.undo()
+    row, steps = store.load(session.id)
+    assert row.steps == len(steps) == 2
+    assert AssistSession(store, session.id).n_answered == 2

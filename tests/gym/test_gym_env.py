@@ -280,6 +280,12 @@ def test_bad_arguments_and_calls_are_clear_errors():
     env = cgym.TroubleshootingEnv()
     with pytest.raises(gymnasium.error.ResetNeeded):
         env.step(0)
+    with pytest.raises(ConfigError, match=r"fault 3 is not the label of a fault location; use one of Lightbulb"):
+        env.reset(seed=0, options={"fault": 3})  # an AttributeError before
+    with pytest.raises(ConfigError, match=r"reset option 'faults' is unknown; the options are fault"):
+        env.reset(seed=0, options={"faults": "Cord"})  # silently ignored before
+    with pytest.raises(ConfigError, match="not the label"):
+        cgym.CausalplanEnv(Task.TROUBLESHOOTING, "wall_lamp", fault=["Cord"])  # type: ignore[arg-type]
     env.reset(seed=0)
     with pytest.raises(gymnasium.error.InvalidAction):
         env.step(env.action_space.n)

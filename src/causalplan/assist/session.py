@@ -275,8 +275,7 @@ class AssistSession:
     # ----- state ----------------------------------------------------------------------
     def reload(self) -> None:
         """Read the session from the store and rebuild the policy by replaying its steps."""
-        row = self.store.session(self.id)
-        stored = self.store.steps(self.id)
+        row, stored = self.store.load(self.id)
         self.row = row
         self.obj = _session_object(row)
         self.task = Task(row.task)

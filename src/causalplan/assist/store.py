@@ -23,6 +23,7 @@ import sqlalchemy as sa
 
 from causalplan.errors import CausalplanError
 from causalplan.experiments.store import ASSIST_SESSIONS, ASSIST_STEPS, Store
+from causalplan.limits import MAX_INT
 from causalplan.planners.record import Step
 
 
@@ -94,12 +95,25 @@ class AssistStore:
     # ----- reading ----------------------------------------------------------------------
     def session(self, session_id: int) -> SessionRow:
         with self.store.engine.connect() as conn:
+            return self._session(conn, session_id)
+
+    def load(self, session_id: int) -> tuple[SessionRow, list[StoredStep]]:
+        """The session and its steps as of one moment: read in one transaction, so a write another
+        process commits between the two reads cannot pair a revision's row with other steps."""
+        with self.store.engine.connect() as conn:
+            return self._session(conn, session_id), self._steps(conn, session_id)
+
+    def _session(self, conn: Any, session_id: int) -> SessionRow:
+        row = None
+        if 0 <= session_id <= MAX_INT:  # a larger id is no row (and an OverflowError in sqlite3)
             row = conn.execute(sa.select(ASSIST_SESSIONS).where(ASSIST_SESSIONS.c.id == session_id)).mappings().first()
         if row is None:
             raise AssistError(f"no session {session_id} in {self.url}; `causalplan assist --list` shows them")
         return SessionRow.from_db(row)
 
     def revision(self, session_id: int) -> int | None:
+        if not 0 <= session_id <= MAX_INT:
+            return None
         with self.store.engine.connect() as conn:
             rev = conn.execute(sa.select(ASSIST_SESSIONS.c.revision).where(ASSIST_SESSIONS.c.id == session_id)).scalar()
         return int(rev) if rev is not None else None
@@ -110,9 +124,12 @@ class AssistStore:
         return [SessionRow.from_db(r) for r in rows]
 
     def steps(self, session_id: int) -> list[StoredStep]:
-        q = sa.select(ASSIST_STEPS).where(ASSIST_STEPS.c.session_id == session_id).order_by(ASSIST_STEPS.c.position)
         with self.store.engine.connect() as conn:
-            rows = conn.execute(q).mappings().all()
+            return self._steps(conn, session_id)
+
+    def _steps(self, conn: Any, session_id: int) -> list[StoredStep]:
+        q = sa.select(ASSIST_STEPS).where(ASSIST_STEPS.c.session_id == session_id).order_by(ASSIST_STEPS.c.position)
+        rows = conn.execute(q).mappings().all()
         return [StoredStep(r["position"], r["answer"], Step.model_validate_json(r["step"])) for r in rows]
 
     # ----- writing (each one transaction, checked against the revision) ----------------

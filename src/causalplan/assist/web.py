@@ -17,24 +17,36 @@ Sessions are the store's (:mod:`causalplan.assist.store`), so one started with `
 assist`` continues here and the other way round: each request reloads a session another process
 wrote meanwhile (its revision changed), and an answer given on an outdated page is refused (the
 page is shown as it is now). Planner steps — possibly slow LLM calls — run in a thread pool, one
-lock per session, so other sessions are served meanwhile. Cross-site POSTs (another ``Origin``)
-are refused.
+lock per session, so other sessions are served meanwhile.
+
+What a page on another site could do is refused: a POST from another ``Origin`` (403), and a
+request naming another host than those served (400: a DNS-rebinding page names its own host;
+the loopback names, and the ``--host`` given). The form reads **no file of the server** unless
+``serve --files DIR`` allows a folder: an LLM spec naming a file (``scripted:FILE``,
+``gguf:PATH``, ``PATH.gguf``) or a causal model that is a file (``FILE``, ``FILE:LINE``,
+``llm:SPEC`` with a file) is refused with the same message whether or not the file exists, so
+the form can neither read nor probe the server's files. Uploaded object files are read from
+the request, never from the server's disk.
 """
 
 from __future__ import annotations
 
+import re
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 from urllib.parse import urlsplit
 
 import jinja2
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
+from starlette.datastructures import Headers, UploadFile
+from starlette.middleware import Middleware
 from starlette.requests import Request
 from starlette.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
 from starlette.routing import Route
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from causalplan.assist.session import (
     KEYS,
@@ -47,10 +59,13 @@ from causalplan.assist.session import (
     question,
 )
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged
-from causalplan.errors import CausalplanError, one_line
-from causalplan.limits import MAX_YAML_BYTES
+from causalplan.errors import CausalplanError, ConfigError, one_line
+from causalplan.experiments.store import ReadOnlyStoreError
+from causalplan.limits import MAX_YAML_BYTES, whole_number
+from causalplan.llm.backends.registry import spec_files
 from causalplan.objects import EXPERT, Task, load_object
 from causalplan.objects.loader import CATALOGUE
+from causalplan.objects.sources import looks_like_path, parse_causal_model_spec
 from causalplan.redact import redact
 
 T = TypeVar("T")
@@ -62,6 +77,78 @@ _ENV = jinja2.Environment(
 )
 #: How many attributes the belief chart shows.
 BARS = 8
+#: The host names a request may give when the app is served on a loopback address.
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
+#: Bytes of a request body: an object file and the form's few fields.
+MAX_BODY_BYTES = MAX_YAML_BYTES + 64 * 1024
+#: Content types of the page's forms.
+FORM_TYPES = ("multipart/form-data", "application/x-www-form-urlencoded")
+
+
+def served_hosts(host: str) -> tuple[str, ...]:
+    """The Host header names :func:`create_app` accepts when bound to ``host``: the loopback names and
+    ``host`` itself; any name when bound to every interface (``0.0.0.0``, ``::``)."""
+    if host in ("0.0.0.0", "::", ""):
+        return ("*",)
+    return tuple(dict.fromkeys((*LOOPBACK_HOSTS, f"[{host}]" if ":" in host else host.lower())))
+
+
+def _host_name(header: str) -> str:
+    """The host of a Host header, without its port (``[::1]:8000`` → ``[::1]``)."""
+    h = header.strip().lower()
+    if h.startswith("["):
+        return h[: h.find("]") + 1] if "]" in h else ""
+    return h.rpartition(":")[0] if h.count(":") == 1 else h
+
+
+class _Guard:
+    """Refuses, before any route runs, a request naming a host not served (DNS rebinding) and a body
+    declared larger than :data:`MAX_BODY_BYTES` (before it is read, not after it was spooled)."""
+
+    def __init__(self, app: ASGIApp, hosts: Sequence[str]):
+        self.app = app
+        self.hosts = {h.lower() for h in hosts}
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            headers = Headers(scope=scope)
+            host = _host_name(headers.get("host", ""))
+            if "*" not in self.hosts and host not in self.hosts:
+                served = ", ".join(sorted(self.hosts))
+                await PlainTextResponse(f"host {host[:80]!r} is not served here (serving {served})",
+                                        status_code=400)(scope, receive, send)
+                return
+            length = headers.get("content-length", "")
+            if length.isascii() and length.isdigit() and int(length) > MAX_BODY_BYTES:
+                await PlainTextResponse(f"request larger than {MAX_BODY_BYTES:,} bytes",
+                                        status_code=413)(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def check_form_files(llm: str, causal_model: str, folders: Sequence[Path]) -> None:
+    """Refuse a file the form's LLM spec or causal model would read outside ``folders`` (none: every
+    file). The message is the same whether the file exists or not (the form cannot probe the disk)."""
+    named: list[tuple[str, str]] = []
+    if llm:
+        named += [("llm", path) for path in spec_files(llm).values()]
+    if causal_model:
+        parsed = parse_causal_model_spec(causal_model)
+        if parsed.kind == "file":
+            named.append(("causal_model", parsed.arg))
+        elif parsed.kind == "llm":
+            named += [("causal_model", path) for path in spec_files(parsed.arg).values()]
+        elif parsed.kind == "name" and looks_like_path(parsed.arg):
+            named.append(("causal_model", re.sub(r":\d+$", "", parsed.arg)))  # FILE:LINE of no file: refused alike
+    roots = [f.expanduser().resolve() for f in folders]
+    for field, path in named:
+        where = Path(path).expanduser().resolve()
+        if not any(where.is_relative_to(root) for root in roots):
+            allowed = f"the files in {', '.join(map(str, roots))}" if roots else "no file of the server"
+            raise ConfigError(
+                f"{field}: {path[:80]!r}: this web app reads {allowed} "
+                "(`causalplan serve --files DIR` allows a folder; object files can be uploaded)"
+            )
 
 
 class SessionPool:
@@ -79,6 +166,8 @@ class SessionPool:
 
     def run(self, session_id: int, fn: Callable[[AssistSession], T]) -> T:
         """``fn(session)`` under the session's lock, the session brought up to date with the store first."""
+        if session_id not in self._sessions and self.store.revision(session_id) is None:
+            self.store.session(session_id)  # AssistError "no session": no lock kept for an unknown id
         with self._lock(session_id):
             session = self._sessions.get(session_id)
             if session is None:
@@ -95,6 +184,21 @@ class SessionPool:
 
 def _render(template: str, code: int = 200, **context: Any) -> HTMLResponse:
     return HTMLResponse(_ENV.get_template(template).render(**context), status_code=code)
+
+
+def _failed(exc: CausalplanError, back: str | None = None) -> HTMLResponse:
+    """A step that could not be made: the store refused the write (503), or the planner or its LLM
+    backend failed (502: the message names it) — the session is as it was."""
+    code = 503 if isinstance(exc, ReadOnlyStoreError) else 502
+    return _render("error.html", code, message=redact(one_line(exc)), **({"back": back} if back else {}))
+
+
+def _is_form(request: Request) -> bool:
+    return request.headers.get("content-type", "").split(";")[0].strip().lower() in FORM_TYPES
+
+
+def _not_a_form() -> HTMLResponse:
+    return _render("error.html", 415, message=f"send the page's form ({' or '.join(FORM_TYPES)})")
 
 
 def _catalogue() -> list[tuple[str, str]]:
@@ -159,7 +263,10 @@ async def _index(request: Request, error: str | None = None, form: dict[str, str
 async def create(request: Request) -> Response:
     if not _same_origin(request):
         return PlainTextResponse("cross-site request refused", status_code=403)
+    if not _is_form(request):
+        return _not_a_form()
     pool: SessionPool = request.app.state.pool
+    folders: list[Path] = request.app.state.files
     async with request.form(max_files=1, max_fields=20, max_part_size=MAX_YAML_BYTES + 1) as form:
         fields = {k: str(form.get(k) or "").strip() for k in ("object", "task", "planner", "llm", "causal_model", "seed")}
         upload = form.get("object_file")
@@ -178,14 +285,11 @@ async def create(request: Request) -> Response:
     def make() -> AssistSession:
         if fields["task"] not in [str(t) for t in Task]:
             raise AssistError(f"unknown task {fields['task']!r}; choose assembly or troubleshooting")
-        seed = None
-        if fields["seed"]:
-            if not fields["seed"].isdigit():
-                raise AssistError(f"seed {fields['seed']!r} is not a whole number ≥ 0")
-            seed = int(fields["seed"])
+        seed = whole_number(fields["seed"], "seed") if fields["seed"] else None
         options = {"llm": fields["llm"]} if fields["llm"] else {}
         planner = fields["planner"] or "llm+hcm"
         causal_model = fields["causal_model"] or EXPERT
+        check_form_files(fields["llm"], causal_model, folders)
         if text is not None:
             obj = object_from_text(text, filename)
             return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
@@ -213,14 +317,16 @@ async def show(request: Request) -> Response:
         return RedirectResponse(f"/sessions/{session_id}?notice=changed", status_code=303)
     except AssistError as exc:
         return _render("error.html", 404, message=one_line(exc))
-    except CausalplanError as exc:  # a failing LLM backend, say
-        return _render("error.html", 500, message=redact(one_line(exc)))
+    except CausalplanError as exc:  # a failing LLM backend, a read-only store
+        return _failed(exc)
     return _render("session.html", **view)
 
 
 async def answer(request: Request) -> Response:
     if not _same_origin(request):
         return PlainTextResponse("cross-site request refused", status_code=403)
+    if not _is_form(request):
+        return _not_a_form()
     pool: SessionPool = request.app.state.pool
     session_id = int(request.path_params["id"])
     async with request.form(max_files=0, max_fields=5) as form:
@@ -229,7 +335,10 @@ async def answer(request: Request) -> Response:
     if key not in (*STEP_ANSWERS, "u"):
         allowed = ", ".join(k for k in KEYS if k not in "wq")
         return _render("error.html", 400, message=f"{key[:20]!r} is not an answer; use one of {allowed}")
-    revision = int(revision_text) if revision_text.isdigit() else None
+    try:  # the page's revision: an answer is for the suggestion that page showed, so it is required
+        revision = whole_number(revision_text, "the form's revision")
+    except ConfigError as exc:
+        return _render("error.html", 400, message=f"{one_line(exc)}; reload the session's page")
     try:
         await run_in_threadpool(pool.run, session_id, lambda s: s.answer(key, revision=revision))
     except SessionChanged:
@@ -239,7 +348,7 @@ async def answer(request: Request) -> Response:
             return _render("error.html", 404, message=one_line(exc))
         return _render("error.html", 409, message=one_line(exc), back=f"/sessions/{session_id}")
     except CausalplanError as exc:
-        return _render("error.html", 500, message=redact(one_line(exc)), back=f"/sessions/{session_id}")
+        return _failed(exc, back=f"/sessions/{session_id}")
     return RedirectResponse(f"/sessions/{session_id}", status_code=303)
 
 
@@ -247,10 +356,14 @@ async def healthz(request: Request) -> Response:
     return PlainTextResponse("ok")
 
 
-def create_app(store: AssistStore | str) -> Starlette:
-    """The web app serving the sessions of ``store`` (an :class:`AssistStore`, a path or a URL)."""
+def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOSTS,
+               files: Sequence[str | Path] = ()) -> Starlette:
+    """The web app serving the sessions of ``store`` (an :class:`AssistStore`, a path or a URL).
+
+    ``hosts``: the Host header names served (:func:`served_hosts`; ``"*"``: any). ``files``: folders
+    whose files the form may name (LLM specs, causal models); none by default."""
     st = store if isinstance(store, AssistStore) else AssistStore(store)
-    app = Starlette(routes=[
+    app = Starlette(middleware=[Middleware(_Guard, hosts=tuple(hosts))], routes=[
         Route("/", index, methods=["GET"]),
         Route("/sessions", create, methods=["POST"]),
         Route("/sessions/{id:int}", show, methods=["GET"]),
@@ -258,4 +371,5 @@ def create_app(store: AssistStore | str) -> Starlette:
         Route("/healthz", healthz, methods=["GET"]),
     ])
     app.state.pool = SessionPool(st)
+    app.state.files = [Path(f) for f in files]
     return app

@@ -12,6 +12,7 @@ The rules of a session (answers, rewards, skip, undo) are in :mod:`causalplan.as
 from __future__ import annotations
 
 import ipaddress
+import socket
 import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -20,6 +21,7 @@ import typer
 
 from causalplan.cli.app import app
 from causalplan.errors import ConfigError
+from causalplan.limits import MAX_INT
 from causalplan.objects import EXPERT, Task
 
 if TYPE_CHECKING:
@@ -27,6 +29,13 @@ if TYPE_CHECKING:
     from causalplan.assist.store import AssistStore
 
 DEFAULT_PLANNER = "llm+hcm"
+
+
+def _missing_file(store: str) -> bool:
+    """True for a store given as a file path (not a URL) that does not exist."""
+    from pathlib import Path
+
+    return "://" not in store and not Path(store).expanduser().exists()
 
 
 def _store(path: str | None) -> AssistStore:
@@ -80,7 +89,7 @@ def _history(session: AssistSession) -> list[str]:
 def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
     """The terminal loop: suggest, ask, store; returns the exit status (0, or 130 after Ctrl-C)."""
     from causalplan.assist.session import parse_key, plain_action, question
-    from causalplan.assist.store import AssistError
+    from causalplan.assist.store import AssistError, SessionChanged
 
     resume = f"causalplan assist --resume {session.id}{store_hint}"
     typer.echo(_describe(session))
@@ -88,7 +97,11 @@ def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
         typer.echo("history:\n" + "\n".join(_history(session)))
     try:
         while True:
-            decision = session.suggest()
+            try:
+                decision = session.suggest()
+            except SessionChanged:  # another process (a browser tab) wrote first: suggest() reloaded it
+                typer.echo(f"   session {session.id} was changed elsewhere; it is shown as it is now")
+                continue
             if decision is None:
                 typer.echo(session.summary())
                 prompt = "the session is over: [u]ndo the last answer / [w]hy / [q]uit > "
@@ -138,11 +151,15 @@ def assist_command(
         None, "--planner", help=f"Any planner that needs no ground truth (default {DEFAULT_PLANNER}; not oracle)."
     ),
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
-    causal_model: str = typer.Option(EXPERT, "--causal-model", help="expert, none, crowd#K, aggregate, FILE:LINE…"),
-    seed: int | None = typer.Option(None, "--seed", min=0, help="The session's seed (default: a random one, stored)."),
+    causal_model: str | None = typer.Option(
+        None, "--causal-model", help=f"expert, none, crowd#K, aggregate, FILE:LINE… (default {EXPERT})."
+    ),
+    seed: int | None = typer.Option(
+        None, "--seed", min=0, max=MAX_INT, help="The session's seed (default: a random one, stored)."
+    ),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
     store: str | None = typer.Option(None, "--store", help="Results store (default $XDG_DATA_HOME/causalplan/assist.sqlite)."),
-    resume: int | None = typer.Option(None, "--resume", metavar="ID", help="Continue stored session ID."),
+    resume: int | None = typer.Option(None, "--resume", metavar="ID", min=1, max=MAX_INT, help="Continue stored session ID."),
     list_sessions: bool = typer.Option(False, "--list", help="List the stored sessions."),
     answers: str | None = typer.Option(None, "--answers", help="Answers for scripts, e.g. y,n,s,u (else stdin)."),
 ) -> None:
@@ -150,11 +167,17 @@ def assist_command(
     from causalplan.assist.session import AssistSession, create_session, refuse_oracle
     from causalplan.cli.run_cmd import parse_options
 
-    if list_sessions and (resume is not None or obj_name or task):
+    starts = {"--object": obj_name, "--task": task, "--planner": planner_name, "--llm": llm,
+              "--causal-model": causal_model, "--seed": seed, "--option": option or None}
+    given = [flag for flag, value in starts.items() if value is not None]
+    if list_sessions and (given or resume is not None or answers is not None):
         raise ConfigError("--list lists the stored sessions: give it alone (with --store)")
-    new = obj_name is not None or task is not None or planner_name is not None
-    if resume is not None and new:
-        raise ConfigError("--resume continues a stored session as it was started: give it without --object/--task/--planner")
+    if resume is not None and given:
+        raise ConfigError(f"--resume continues a stored session as it was started: give it without {', '.join(given)}")
+    if store is not None and not store.strip():
+        raise ConfigError("--store '': give the results store's file (or leave --store out for the default)")
+    if (list_sessions or resume is not None) and store is not None and _missing_file(store):
+        raise ConfigError(f"--store {store}: no such file (a new session creates it)")
     st = _store(store)
     hint = f" --store {store}" if store else ""
     if list_sessions:
@@ -170,7 +193,7 @@ def assist_command(
         options = parse_options(option)
         if llm is not None:
             options["llm"] = llm
-        session = create_session(st, obj_name, task, planner, options, causal_model, seed)
+        session = create_session(st, obj_name, task, planner, options, causal_model or EXPERT, seed)
         typer.echo(f"new session {session.id} in {st.url.removeprefix('sqlite:///')}")
     status = play(session, Answers(answers), hint)
     if status:
@@ -193,24 +216,58 @@ def serve_command(
     host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (default: this machine only)."),
     port: int = typer.Option(8000, "--port", min=0, max=65535, help="Port (0: any free port)."),
     store: str | None = typer.Option(None, "--store", help="Results store (default $XDG_DATA_HOME/causalplan/assist.sqlite)."),
+    files: list[str] = typer.Option(
+        [], "--files", metavar="DIR",
+        help="A folder whose files the form may name (scripted:FILE, a GGUF, a causal-model file); repeatable. "
+             "Default: none (objects are uploaded).",
+    ),
 ) -> None:
     """A local web app for the assistant's sessions (the same store as `causalplan assist`)."""
     try:
         import uvicorn
 
-        from causalplan.assist.web import create_app
+        from causalplan.assist.web import create_app, served_hosts
     except ImportError as exc:
         raise ConfigError(f"causalplan serve needs the 'serve' extra: pip install 'causalplan[serve]' ({exc})") from None
+    from pathlib import Path
+
+    folders = [Path(f).expanduser() for f in files]
+    for folder in folders:
+        if not folder.is_dir():
+            raise ConfigError(f"--files {folder}: not a folder")
+    if store is not None and not store.strip():
+        raise ConfigError("--store '': give the results store's file (or leave --store out for the default)")
     st = _store(store)
     try:
         loopback = ipaddress.ip_address(host).is_loopback
     except ValueError:
         loopback = host == "localhost"
+    sock = _listen(host, port)
+    bound = sock.getsockname()[1]
     if not loopback:
         print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
-    where = f"open http://{host}:{port}/" if port else "on a free port (uvicorn prints which)"
-    print(f"causalplan serve: sessions in {st.url}; {where}", file=sys.stderr)
-    uvicorn.run(create_app(st), host=host, port=port, log_level="warning" if port else "info")
+    shown = f"[{host}]" if ":" in host else host
+    print(f"causalplan serve: sessions in {st.url}; open http://{shown}:{bound}/", file=sys.stderr)
+    app = create_app(st, hosts=served_hosts(host), files=folders)
+    uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """A listening socket on ``host``:``port``, or a one-line ConfigError (port in use, unknown host)."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+        family, kind, proto, _, address = infos[0]
+        sock = socket.socket(family, kind, proto)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind(address)
+            sock.listen(128)
+        except OSError:
+            sock.close()
+            raise
+    except OSError as exc:
+        raise ConfigError(f"--host {host} --port {port}: cannot listen there ({exc.strerror or exc})") from None
+    return sock
 
 
 __all__ = ["Answers", "assist_command", "play", "serve_command"]

@@ -55,12 +55,12 @@ from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
-from sqlalchemy.exc import IntegrityError, SQLAlchemyError
+from sqlalchemy.exc import IntegrityError, OperationalError, SQLAlchemyError
 
 from causalplan.errors import ConfigError
 from causalplan.experiments.config import Experiment
 from causalplan.planners.record import EpisodeRecord
-from causalplan.redact import redact_json
+from causalplan.redact import redact, redact_json
 
 # ----- the schema, as the migrations leave it -------------------------------------------
 metadata = sa.MetaData()
@@ -385,6 +385,10 @@ class StoredExperiment:
     created_at: str
 
 
+class ReadOnlyStoreError(ConfigError):
+    """The store opened but a write to it was refused (nothing was changed)."""
+
+
 class Store:
     """Open (creating and migrating as needed) the results store at a path or URL."""
 
@@ -410,13 +414,22 @@ class Store:
     @contextmanager
     def _write(self) -> Iterator[Connection]:
         """A write transaction that holds the database's write lock from its start (see the module
-        docstring), so what it reads stays true until it commits."""
-        with self.engine.connect() as conn:
-            conn.execution_options(causalplan_write=True)
-            with conn.begin():
-                if self.engine.dialect.name == "postgresql":
-                    conn.execute(sa.text("SELECT pg_advisory_xact_lock(7270231)"))
-                yield conn
+        docstring), so what it reads stays true until it commits. A store that can be read but not
+        written (file mode, immutable file, read-only mount) fails with :class:`ReadOnlyStoreError`."""
+        try:
+            with self.engine.connect() as conn:
+                conn.execution_options(causalplan_write=True)
+                with conn.begin():
+                    if self.engine.dialect.name == "postgresql":
+                        conn.execute(sa.text("SELECT pg_advisory_xact_lock(7270231)"))
+                    yield conn
+        except OperationalError as exc:
+            if "readonly" in str(exc.orig).lower() or "read-only" in str(exc.orig).lower():
+                raise ReadOnlyStoreError(
+                    f"the results store {redact(self.url)} cannot be written ({exc.orig}); "
+                    "check its file's and folder's permissions, or give another --store"
+                ) from None
+            raise
 
     def migrate(self, upto: str | None = None) -> list[str]:
         """Apply the migrations not yet applied (each in its own transaction); return their names.

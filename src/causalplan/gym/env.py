@@ -42,6 +42,7 @@ import numpy as np
 from gymnasium import spaces
 
 from causalplan.errors import ConfigError, check_choice
+from causalplan.limits import short_list
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model
 from causalplan.pomdp.actions import Action, AnyAction, InvalidAction
@@ -56,6 +57,10 @@ REWARDS = ("paper", "basu")
 LAST_NONE, LAST_FAILURE, LAST_SUCCESS = 0, 1, 2
 
 Observation = dict[str, Any]
+
+
+#: The keys ``reset(options=...)`` takes.
+RESET_OPTIONS = ("fault",)
 
 
 class CausalplanEnv(gymnasium.Env[Observation, np.int64]):
@@ -77,9 +82,7 @@ class CausalplanEnv(gymnasium.Env[Observation, np.int64]):
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.task = Task(task)
         self.object = object if isinstance(object, ObjectModel) else load_object(object)
-        if fault is not None and self.task is Task.ASSEMBLY:
-            raise ConfigError("assembly has no fault; give fault only for troubleshooting")
-        self.fault = fault
+        self.fault = self._checked_fault(fault)
         self.reward_kind = reward
         self.causal_model = (
             causal_model if isinstance(causal_model, CausalModel) else resolve_causal_model(self.object, self.task, causal_model)
@@ -98,6 +101,17 @@ class CausalplanEnv(gymnasium.Env[Observation, np.int64]):
         self._outcome: StepOutcome | None = None
 
     # ----- the episode's problem --------------------------------------------------
+    def _checked_fault(self, fault: object) -> str | None:
+        """``fault`` if it names a fault location (a label; checked as the problem is built), else a one-line ConfigError."""
+        if fault is None:
+            return None
+        if self.task is Task.ASSEMBLY:
+            raise ConfigError("assembly has no fault; give fault only for troubleshooting")
+        if not isinstance(fault, str):
+            labels = short_list(f.label for f in self.object.faults)
+            raise ConfigError(f"fault {fault!r} is not the label of a fault location; use one of {labels}")
+        return fault
+
     def _problem(self, fault: str | None) -> Problem:
         if self.task is Task.ASSEMBLY:
             return assembly_problem(self.object, self.causal_model)
@@ -113,11 +127,12 @@ class CausalplanEnv(gymnasium.Env[Observation, np.int64]):
     # ----- Gymnasium API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
-        fault = (options or {}).get("fault", self.fault)
+        unknown = sorted(map(str, set(options or {}) - set(RESET_OPTIONS)))
+        if unknown:
+            raise ConfigError(f"reset option {unknown[0]!r} is unknown; the options are {', '.join(RESET_OPTIONS)}")
+        fault = self._checked_fault((options or {}).get("fault", self.fault))
         if self.task is Task.TROUBLESHOOTING and fault is None:
             fault = self.object.faults[int(self.np_random.integers(len(self.object.faults)))].label
-        elif fault is not None and self.task is Task.ASSEMBLY:
-            raise ConfigError("assembly has no fault; give fault only for troubleshooting")
         self._env = Environment(self._problem(fault))
         self._last, self._last_action, self._outcome = LAST_NONE, None, None
         return self._observation(), self._info()

@@ -107,7 +107,8 @@ def parse_causal_model_spec(spec: str) -> CausalModelSpec:
     return CausalModelSpec(text, "name", arg=text)
 
 
-def _looks_like_path(text: str) -> bool:
+def looks_like_path(text: str) -> bool:
+    """True when a causal-model name reads as a file path (a slash, or a file extension, maybe with :LINE)."""
     return "/" in text or "\\" in text or bool(re.search(r"\.\w{1,4}(:\d+)?$", text))
 
 
@@ -195,7 +196,7 @@ def resolve_causal_models(
     attached = obj.causal_models.get(task, {})
     if parsed.arg in attached:
         return [attached[parsed.arg]]
-    if _looks_like_path(parsed.arg):
+    if looks_like_path(parsed.arg):
         raise ConfigError(f"causal model {spec!r}: no such file (a file path, or FILE:LINE with LINE ≥ 1)")
     raise ConfigError(
         f"{obj.name}: no {task} causal model named {spec!r}; use one of {', '.join(CAUSAL_MODEL_SPECS)}"
