@@ -6,8 +6,6 @@ store keeps what it held."""
 from __future__ import annotations
 
 import json
-import os
-import stat
 from pathlib import Path
 
 import pytest
@@ -121,23 +119,9 @@ def test_other_content_types_and_huge_bodies(client: TestClient, store: Path) ->
     assert AssistStore(store).sessions() == []
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes read-only files")
-def test_a_read_only_store_is_a_503_and_keeps_its_sessions_readable(store: Path, tmp_path: Path) -> None:
-    TestClient(create_app(str(store)), base_url="http://127.0.0.1")  # creates the store
-    _start(TestClient(create_app(str(store)), base_url="http://127.0.0.1"))
-    store.chmod(stat.S_IRUSR)
-    try:
-        client = TestClient(create_app(str(store)), base_url="http://127.0.0.1")
-        assert client.get("/").status_code == 200
-        page = client.post("/sessions/1/answer", data={"answer": "n", "revision": "1"})
-        assert page.status_code == 503 and "cannot be written" in page.text
-    finally:
-        store.chmod(stat.S_IRUSR | stat.S_IWUSR)
-    assert AssistStore(store).steps(1) == []
-
-
-def test_a_read_only_store_as_root_too(store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Root ignores file modes: an immutable store is simulated by SQLite's own read-only open."""
+def test_a_read_only_store_is_a_503_and_keeps_its_sessions(store: Path) -> None:
+    """A store that opens but cannot be written (file mode, immutable file, read-only mount; opened here
+    with SQLite's mode=ro, which holds for root too, who ignores file modes)."""
     _start(TestClient(create_app(str(store)), base_url="http://127.0.0.1"))
     url = f"sqlite:///file:{store}?mode=ro&uri=true"
     client = TestClient(create_app(url), base_url="http://127.0.0.1")
