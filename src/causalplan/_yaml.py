@@ -8,6 +8,7 @@ must be UTF-8 and at most :data:`~causalplan.limits.MAX_YAML_BYTES` long.
 
 from __future__ import annotations
 
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode
 
 from causalplan.errors import CausalplanError
-from causalplan.limits import MAX_YAML_BYTES, MAX_YAML_DEPTH
+from causalplan.limits import MAX_YAML_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 
@@ -30,7 +31,10 @@ class InputLimitError(yaml.YAMLError):
 
 
 class StrictLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that rejects duplicate mapping keys and very deep nesting."""
+    """``yaml.SafeLoader`` that rejects duplicate mapping keys, very deep nesting, aliases that expand
+    to more than :data:`~causalplan.limits.MAX_YAML_NODES` nodes (a "billion laughs" document is a few
+    hundred bytes: its aliases share one object, but printing or walking it expands them), and
+    integers longer than Python converts (4,300 digits)."""
 
     _depth = 0
 
@@ -58,9 +62,41 @@ class StrictLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+    def construct_yaml_int(self, node: ScalarNode) -> int:
+        try:
+            return int(super().construct_yaml_int(node))
+        except ValueError:  # Python's limit on int-from-text conversion
+            line = node.start_mark.line + 1
+            raise InputLimitError(f"integer of {len(str(node.value)):,} characters is too long", line) from None
+
+
+StrictLoader.add_constructor("tag:yaml.org,2002:int", StrictLoader.construct_yaml_int)
+
+
+def _expanded_nodes(node: Node, memo: dict[int, int]) -> int:
+    """How many nodes ``node`` is with every alias expanded (an alias is the very node it names)."""
+    key = id(node)
+    if key not in memo:
+        memo[key] = 1  # a node that contains itself (a recursive alias) counts once
+        if isinstance(node, MappingNode):
+            memo[key] = 1 + sum(_expanded_nodes(k, memo) + _expanded_nodes(v, memo) for k, v in node.value)
+        elif isinstance(node.value, list):
+            memo[key] = 1 + sum(_expanded_nodes(child, memo) for child in node.value)
+    return memo[key]
+
+
 def load_yaml_text(text: str) -> Any:
     """Parse YAML text with :class:`StrictLoader` (raises ``yaml.YAMLError``, or RecursionError)."""
-    return yaml.load(text, Loader=StrictLoader)  # a SafeLoader subclass
+    loader = StrictLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_nodes(node, {}) > MAX_YAML_NODES:
+            raise InputLimitError(f"more than {MAX_YAML_NODES:,} values once its aliases (*name) are expanded", None)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
 
 
 def yaml_error_message(exc: yaml.YAMLError) -> str:
@@ -75,14 +111,20 @@ def yaml_error_message(exc: yaml.YAMLError) -> str:
 
 
 def read_text_file(path: Path, error: type[CausalplanError], *, max_bytes: int | None = None, encoding: str = "utf-8") -> str:
-    """The text of ``path``; unreadable, too large or non-UTF-8 content raises ``error`` naming the file."""
+    """The text of ``path``; unreadable, too large or non-UTF-8 content raises ``error`` naming the file.
+
+    Only a regular file is read (a FIFO would block, ``/dev/zero`` never ends: their size is 0), and
+    never more than ``max_bytes`` + 1 bytes of it, whatever its size said."""
     source = str(path)
     try:
-        if max_bytes is not None and path.stat().st_size > max_bytes:
+        if not stat.S_ISREG(path.stat().st_mode):
+            raise error(f"{source}: not a regular file (a directory, device or pipe); give a file")
+        with path.open("rb") as f:
+            data = f.read() if max_bytes is None else f.read(max_bytes + 1)
+        if max_bytes is not None and len(data) > max_bytes:
             raise error(f"{source}: the file is larger than {max_bytes / 2**20:g} MiB (the limit for an input file)")
-        data = path.read_bytes()
-    except OSError as exc:
-        raise error(f"{source}: cannot read the file ({exc.strerror or exc})") from None
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop in older Pythons
+        raise error(f"{source}: cannot read the file ({getattr(exc, 'strerror', None) or exc})") from None
     try:
         return data.decode(encoding)
     except UnicodeDecodeError as exc:

@@ -14,6 +14,8 @@ from causalplan.errors import ConfigError
 MAX_YAML_BYTES = 1024 * 1024
 #: Nesting depth of a YAML document (mappings and lists inside each other).
 MAX_YAML_DEPTH = 64
+#: Values (scalars, lists, mappings) of one YAML document once its aliases are expanded.
+MAX_YAML_NODES = 1_000_000
 #: Parts of one object (P = n(n-1)/2 pairs: 2,016 at 64 parts).
 MAX_PARTS = 64
 #: Aliases of one part.

@@ -9,7 +9,7 @@ the owner, the option, the value and what is allowed::
 
     planner greedy: option alpha=2.0: must be a number between 0 and 1
 
-This module imports only pydantic: checking a config never loads a model or a planner.
+This module imports only pydantic (and the limits): checking a config never loads a model or a planner.
 """
 
 from __future__ import annotations
@@ -24,19 +24,29 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from pydantic.fields import FieldInfo
 
 from causalplan.errors import ConfigError
+from causalplan.limits import MAX_INT
 
 #: ``json_schema_extra`` key that overrides the generated "allowed values" text of a field.
 ALLOWED = "allowed"
 
 
 class Options(BaseModel):
-    """Base of the options models. ``validated(owner, values)`` raises one-line ConfigErrors."""
+    """Base of the options models. ``validated(owner, values)`` raises one-line ConfigErrors.
+
+    Beyond pydantic's checks, a value must have its option's kind (:func:`kind_error`): ``true`` is not
+    the number 1, ``1`` or ``"yes"`` not true, ``"0.5"`` not a number; and an integer is at most
+    :data:`~causalplan.limits.MAX_INT` (2^63 − 1: what SQLite stores and numba's int64 holds)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, arbitrary_types_allowed=True)
 
     @classmethod
     def validated(cls, owner: str, values: Mapping[str, Any]) -> Self:
         """The options ``values`` set, checked against the declaration (``owner`` names who takes them)."""
+        for name, value in values.items():
+            info = cls.model_fields.get(name)
+            problem = kind_error(info.annotation, value) if info is not None else None
+            if problem is not None and info is not None:
+                raise ConfigError(f"{owner}: option {name}={show(value)}: must be {allowed(info)}{problem}")
         try:
             return cls.model_validate(dict(values), context={"owner": owner})
         except ValidationError as exc:
@@ -47,6 +57,36 @@ class Options(BaseModel):
         out = {k: getattr(self, k) for k in type(self).model_fields if k in self.model_fields_set}
         out.update(self.model_extra or {})
         return out
+
+
+def _kinds(annotation: Any) -> set[Any]:
+    """The plain types an annotation accepts (``int | None`` → {int, None}; a Literal → its values' types)."""
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _kinds(typing.get_args(annotation)[0])
+    if origin in (typing.Union, types.UnionType):
+        return set().union(*(_kinds(a) for a in typing.get_args(annotation)))
+    if origin is Literal:
+        return {type(v) for v in typing.get_args(annotation)}
+    return {annotation}
+
+
+def kind_error(annotation: Any, value: Any) -> str | None:
+    """Why ``value`` is not of the kind the option declares (None: it is, or pydantic decides), as the
+    end of "must be …": pydantic's lax mode would turn ``true`` into 1, ``1`` into true, ``"2"`` into 2."""
+    kinds = _kinds(annotation)
+    if value is None or Any in kinds or str in kinds:
+        return None
+    numeric = kinds & {int, float}
+    if isinstance(value, bool):
+        return None if bool in kinds else " (true / false is not a number)" if numeric else None
+    if bool in kinds and not numeric and not isinstance(value, bool):
+        return " (not 1, 0 or a word)"
+    if numeric and isinstance(value, str | bytes):
+        return " (a number, not text)"
+    if int in kinds and float not in kinds and isinstance(value, int) and not -MAX_INT - 1 <= value <= MAX_INT:
+        return f" (at most {MAX_INT:,})"
+    return None
 
 
 class OpenOptions(Options):

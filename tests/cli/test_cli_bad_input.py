@@ -123,6 +123,35 @@ CASES: list[tuple[str, list[str], str]] = [
     ("report-unknown-experiment", ["report", "{store}", "--experiment", "nope", "--out", "{tmp}/r"], "no experiment 'nope'"),
     ("report-out-in-proc", ["report", "{store}", "--out", "/proc/nope/report"], "--out /proc/nope/report: cannot write"),
     ("report-out-is-a-file", ["report", "{store}", "--out", "{tmp}/text.sqlite"], "cannot write the report there"),
+    # hostile files and numbers (a probe of this session: each was a traceback, a hang or gigabytes)
+    ("config-dev-zero", ["experiment", "run", "/dev/zero", "--store", "{tmp}/s.sqlite"], "not a regular file"),
+    ("config-fifo", ["experiment", "run", "{tmp}/fifo.yaml", "--store", "{tmp}/s.sqlite"], "not a regular file"),
+    ("config-alias-bomb", ["experiment", "run", "{tmp}/lol.yaml", "--store", "{tmp}/s.sqlite"],
+     "more than 1,000,000 values once its aliases (*name) are expanded"),
+    ("object-alias-bomb", ["show", "{tmp}/lol.yaml"], "once its aliases (*name) are expanded"),
+    ("config-huge-int", ["experiment", "run", "{tmp}/bigint.yaml", "--store", "{tmp}/s.sqlite"],
+     "line 5: integer of 5,001 characters is too long"),
+    ("config-range-huge-int", ["experiment", "run", "{tmp}/range.yaml", "--store", "{tmp}/s.sqlite"],
+     "alpha.stop: must be a finite number"),
+    ("config-runs-true", ["experiment", "run", "{tmp}/runs_true.yaml", "--store", "{tmp}/s.sqlite"],
+     "runs: Input should be a valid integer"),
+    ("config-label-newline", ["experiment", "run", "{tmp}/label.yaml", "--store", "{tmp}/s.sqlite"],
+     "a label cannot contain newlines"),
+    ("option-huge-int", [*RUN, "-o", "alpha=1" + "0" * 5000], "integer of 5,001 characters is too long"),
+    ("option-true-for-a-number", [*RUN, "-o", "alpha=true"], "alpha=True: must be a number between 0 and 1 (true / false"),
+    ("option-text-for-a-number", [*RUN, "-o", 'alpha="0.5"'], "(a number, not text)"),
+    ("option-1-for-a-flag", [*RUN, "-o", "evolve=1"], "evolve=1: must be true or false"),
+    ("pomcp-horizon-past-int64", [*RUN, "--planner", "pomcp", "-o", "simulations=1", "-o", "horizon=9223372036854775808"],
+     "at most 9,223,372,036,854,775,807"),  # a numba TypingError before
+    ("crowd-k-huge", [*RUN, "--causal-model", "crowd#" + "9" * 5000], "K of crowd#K must be a whole number"),
+    ("object-name-too-long", ["show", "q" * 300], "File name too long"),
+    ("object-file-name-too-long", ["run", "--object", "q" * 300 + ".yaml", "--task", "assembly"], "File name too long"),
+    ("report-name-too-long", ["report", "/tmp/" + "q" * 300 + ".sqlite"], "File name too long"),
+    ("store-symlink-loop", ["experiment", "run", "{tmp}/ok.yaml", "--store", "{tmp}/loop1.sqlite"], "Symlink loop"),
+    ("experiment-foreign-store", ["experiment", "run", "{tmp}/ok.yaml", "--store", "{tmp}/foreign.sqlite"],
+     "is not a causalplan results store (it holds the tables t and no migrations table)"),
+    ("report-look-alike-store", ["report", "{tmp}/lookalike.sqlite"],
+     "not a causalplan results store (it has no migrations table)"),
     # the group
     ("command-unknown", ["fly"], "No such command 'fly'"),
     ("top-flag-unknown", ["--nope"], "No such option: --nope"),
@@ -141,9 +170,35 @@ def _store(folder: Path) -> Path:
     return store
 
 
+OK_CONFIG = "name: t\nobjects: [wall_lamp]\ntasks: [assembly]\nplanners: [{name: greedy}]\n"
+
+
+def _hostile_files(tmp: Path) -> None:
+    import os
+
+    levels = "abcdefghi"
+    bomb = ['&a ["x","x","x","x","x","x","x","x","x"]'] + [f"&{c} [" + ",".join([f"*{levels[i]}"] * 9) + "]"
+                                                            for i, c in enumerate(levels[1:])]
+    (tmp / "lol.yaml").write_text(OK_CONFIG + f"alpha: [[{', '.join(bomb)}]]\n", encoding="utf-8")  # 444 bytes, 9^9 values
+    (tmp / "bigint.yaml").write_text(OK_CONFIG + "runs: 1" + "0" * 5000 + "\n", encoding="utf-8")
+    (tmp / "range.yaml").write_text(OK_CONFIG + "alpha: {start: 0, stop: 1" + "0" * 400 + ", step: 1}\n", encoding="utf-8")
+    (tmp / "runs_true.yaml").write_text(OK_CONFIG + "runs: true\n", encoding="utf-8")
+    (tmp / "label.yaml").write_text(OK_CONFIG.replace("{name: greedy}", '{name: greedy, label: "a\\nb"}'), encoding="utf-8")
+    (tmp / "ok.yaml").write_text(OK_CONFIG + "runs: 1\n", encoding="utf-8")
+    if not (tmp / "fifo.yaml").exists():
+        os.mkfifo(tmp / "fifo.yaml")
+        (tmp / "loop1.sqlite").symlink_to(tmp / "loop2.sqlite")
+        (tmp / "loop2.sqlite").symlink_to(tmp / "loop1.sqlite")
+    if not (tmp / "lookalike.sqlite").exists():
+        with sqlite3.connect(tmp / "lookalike.sqlite") as conn:
+            conn.execute("CREATE TABLE experiments (x)")
+            conn.execute("CREATE TABLE episodes (y)")
+
+
 def _vector(args: list[str], tmp: Path) -> list[str]:
     if any("{store}" in a for a in args):
         args = [a.replace("{store}", str(_store(tmp))) for a in args]
+    _hostile_files(tmp)
     (tmp / "text.sqlite").write_text("not a database\n", encoding="utf-8")
     (tmp / "empty.sqlite").write_bytes(b"")
     if not (tmp / "foreign.sqlite").exists():
@@ -172,8 +227,54 @@ def test_bad_command_line_is_one_line_with_exit_status_2(
     assert lines[0].startswith("error: ") and fragment in lines[0], lines[0]
     assert "Traceback" not in result.output
     if args[0] == "report":  # a report of a bad store writes nothing
-        made = {"text.sqlite", "empty.sqlite", "foreign.sqlite", "real.sqlite", "real.sqlite-wal", "real.sqlite-shm"}
+        made = {"text.sqlite", "empty.sqlite", "foreign.sqlite", "real.sqlite", "real.sqlite-wal", "real.sqlite-shm",
+                *HOSTILE_FILES}
         assert {p.name for p in tmp_path.iterdir()} - before <= made
+
+
+HOSTILE_FILES = {"lol.yaml", "bigint.yaml", "range.yaml", "runs_true.yaml", "label.yaml", "ok.yaml", "fifo.yaml",
+                 "loop1.sqlite", "loop2.sqlite", "lookalike.sqlite"}
+
+
+def test_another_programs_database_is_left_as_it_was(tmp_path: Path) -> None:
+    """Neither adopted as a store (tables added, switched to WAL) nor changed by a failing report."""
+    db = tmp_path / "shop.sqlite"
+    with sqlite3.connect(db) as conn:
+        conn.execute("CREATE TABLE customers (name)")
+        conn.execute("INSERT INTO customers VALUES ('ada')")
+    before = db.read_bytes()
+    (tmp_path / "ok.yaml").write_text(OK_CONFIG + "runs: 1\n", encoding="utf-8")
+    result = CliRunner().invoke(app, ["experiment", "run", str(tmp_path / "ok.yaml"), "--store", str(db)])
+    assert result.exit_code == 2 and "not a causalplan results store (it holds the tables customers" in result.stderr
+    for args in (["report", str(db)], ["failures", str(db)], ["assist", "--list", "--store", str(db)]):
+        assert CliRunner().invoke(app, args).exit_code == 2, args
+    assert db.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["ok.yaml", "shop.sqlite"]
+
+
+@pytest.mark.parametrize("change", [
+    "UPDATE episodes SET trajectory = '{bad'",
+    "UPDATE episodes SET reward_pct = 'abc'",
+    "UPDATE experiments SET config = '[]'",
+    """UPDATE experiments SET config = '{"planners": "x"}'""",
+])
+def test_a_hand_damaged_row_is_one_line_for_report_and_failures(change: str, tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    with sqlite3.connect(store) as conn:
+        conn.execute(change)
+    for args in (["report", str(store), "--out", str(tmp_path / "r")], ["failures", str(store)]):
+        result = CliRunner().invoke(app, args)
+        if result.exit_code == 0 and args[0] == "failures":  # it reads only the LLM episodes' rows (none here)
+            continue
+        lines = result.stderr.strip().splitlines()
+        assert result.exit_code == 2 and len(lines) == 1 and "a stored row cannot be read" in lines[0], result.output
+
+
+def test_every_command_has_a_help_page() -> None:
+    """Help texts are plain: `show`'s docstring names ``[/bold]``, which rich read as markup (a MarkupError)."""
+    for command in (["objects"], ["show"], ["references"], ["planners"], ["backends"], ["run"], ["elicit"], ["failures"],
+                    ["report"], ["assist"], ["serve"], ["experiment"], ["experiment", "run"], []):
+        result = CliRunner().invoke(app, [*command, "--help"])
+        assert result.exit_code == 0 and "Usage:" in result.output, (command, result.output)
 
 
 @pytest.mark.parametrize("url", ["http://u:pw@h:abc/v1", "http://[::1"])

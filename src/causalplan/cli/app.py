@@ -43,7 +43,20 @@ class CausalplanGroup(TyperGroup):
             fail("aborted", 1)
         except CausalplanError as exc:
             fail(exc)
+        except OSError as exc:  # a path the system refuses (name too long, permission, disk full): one line
+            if exc.filename is None and exc.errno is None:
+                raise
+            fail(_os_error(exc))
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _os_error(exc: OSError) -> str:
+    """``PATH: what the system said`` (a long path shortened), for an OSError no command turned into its own message."""
+    name = str(exc.filename) if exc.filename is not None else ""
+    if len(name) > 120:
+        name = f"{name[:60]}…{name[-40:]}"
+    what = exc.strerror or str(exc)
+    return f"{name}: {what}" if name else what
 
 
 class CausalplanApp(typer.Typer):
@@ -62,5 +75,6 @@ app = CausalplanApp(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain: a docstring naming ``[/bold]`` is not markup
     cls=CausalplanGroup,
 )

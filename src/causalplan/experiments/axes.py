@@ -26,6 +26,7 @@ from typing import Any
 
 from causalplan.errors import ConfigError
 from causalplan.objects import Task
+from causalplan.options import show
 
 #: How labels name the swept options.
 SYMBOL = {"alpha": "α", "beta": "β"}
@@ -36,9 +37,13 @@ MAX_SWEEP = 1000
 def _number(field: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{field}.{key}: must be a number, got {value!r}")
-    if not math.isfinite(float(value)):
-        raise ConfigError(f"{field}.{key}: must be a finite number, got {value!r}")
-    return float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer past the floats
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(f"{field}.{key}: must be a finite number, got {show(value)}")
+    return number
 
 
 def tidy(x: float) -> float:

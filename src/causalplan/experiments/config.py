@@ -47,7 +47,7 @@ from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.digest import file_digest
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
-from causalplan.limits import MAX_EPISODES, has_control_chars, short_list
+from causalplan.limits import MAX_EPISODES, MAX_INT, MAX_NAME_CHARS, has_control_chars, short_list
 from causalplan.objects import CATALOGUE, CausalModel, ObjectModel, Task, load_object
 from causalplan.options import Options
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
@@ -67,11 +67,20 @@ class PlannerSpec(BaseModel):
 
     name: str = Field(description="A registered planner name: greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm.")
     options: dict[str, Any] = Field(default_factory=dict, description="The planner's declared options (`causalplan planners`).")
-    label: str | None = Field(default=None, description="The name results and figures use (default: `name`).")
+    label: str | None = Field(
+        default=None, min_length=1, max_length=MAX_NAME_CHARS, description="The name results and figures use (default: `name`)."
+    )
     concurrency: Literal["auto", "process", "thread"] = Field(
         default="auto",
         description="How the local executor runs it: processes (CPU-bound), threads (HTTP LLM calls), or as declared.",
     )
+
+    @field_validator("label")
+    @classmethod
+    def _label_is_one_line(cls, v: str | None) -> str | None:
+        if v is not None and has_control_chars(v):  # it is part of episode keys, CSV cells and figure legends
+            raise ValueError("a label cannot contain newlines or other control characters")
+        return v
 
     @property
     def display(self) -> str:
@@ -94,8 +103,8 @@ class ExperimentConfig(BaseModel):
     simulations: Any = Field(
         default=POMCPOptions.model_fields["simulations"].default, description="Given to planners that take `simulations`."
     )
-    runs: int = Field(default=10, ge=1, description="Runs per (object, task, fault, planner) cell.")
-    seed: int = Field(default=0, ge=0)
+    runs: int = Field(default=10, ge=1, strict=True, description="Runs per (object, task, fault, planner) cell.")
+    seed: int = Field(default=0, ge=0, le=MAX_INT, strict=True)
     faults: Literal["all"] | int | dict[str, list[str]] = "all"
     causal_model: Any = Field(
         default="expert",

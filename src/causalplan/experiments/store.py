@@ -59,6 +59,7 @@ from sqlalchemy.exc import IntegrityError, OperationalError, SQLAlchemyError
 
 from causalplan.errors import ConfigError
 from causalplan.experiments.config import Experiment
+from causalplan.limits import short_list
 from causalplan.planners.record import EpisodeRecord
 from causalplan.redact import redact, redact_json
 
@@ -340,7 +341,10 @@ def store_url(store: str | Path) -> str:
     text = str(store)
     if "://" in text:
         return text
-    path = Path(text).expanduser().resolve()
+    try:
+        path = Path(text).expanduser().resolve()
+    except RuntimeError as exc:  # a symlink loop (Python 3.11 raises RuntimeError, later versions OSError)
+        raise ConfigError(f"--store {text}: {exc}") from None
     path.parent.mkdir(parents=True, exist_ok=True)
     return f"sqlite:///{path}"
 
@@ -439,6 +443,12 @@ class Store:
         done: list[str] = []
         try:
             with self._write() as conn:
+                tables = set(sa.inspect(conn).get_table_names())
+                if tables and MIGRATIONS_TABLE.name not in tables:  # another program's database: not adopted
+                    raise ConfigError(
+                        f"{redact(self.url)} is not a causalplan results store (it holds the tables "
+                        f"{short_list(sorted(tables))} and no migrations table); give a new file or a results store"
+                    )
                 MIGRATIONS_TABLE.create(conn, checkfirst=True)
             for name, fn in MIGRATIONS:
                 with self._write() as conn:
@@ -774,9 +784,11 @@ def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> b
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur = dbapi_conn.cursor()
     cur.execute("PRAGMA busy_timeout=30000")  # first: switching to WAL needs a lock another starter may hold
+    tables = {r[0] for r in cur.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    # another program's database is left as it is (Store.migrate refuses it); a new file or a store goes to WAL.
     # SQLite may answer SQLITE_BUSY to the journal-mode switch without calling the busy handler when
     # another process is switching the same fresh file at the same moment: retry it for a while.
-    for attempt in range(100):
+    for attempt in range(100 if not tables or MIGRATIONS_TABLE.name in tables else 0):
         try:
             cur.execute("PRAGMA journal_mode=WAL")
             break

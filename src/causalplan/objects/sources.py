@@ -78,8 +78,8 @@ class CausalModelSpec:
 
 
 def _positive(text: str, what: str, spec: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise ConfigError(f"causal model {spec!r}: {what} must be a whole number ≥ 1, got {text!r}")
+    if not (text.isascii() and text.isdigit()) or len(text) > 18 or int(text) < 1:  # 18 digits: any line or count there is
+        raise ConfigError(f"causal model {spec[:80]!r}: {what} must be a whole number ≥ 1, got {text[:24]!r}")
     return int(text)
 
 

@@ -13,7 +13,9 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import sqlite3
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -122,16 +124,38 @@ def _pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
 
 def _check_sqlite_store(path: Path) -> None:
     """Refuse a file that is not a results store, reading it only (opening it as a store could change it)."""
-    with path.open("rb") as f:
-        if f.read(16) != b"SQLite format 3\x00":
-            raise ConfigError(f"{path}: not a causalplan results store (not an SQLite database file)")
+    try:
+        with path.open("rb") as f:
+            header = f.read(16)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the results store ({exc.strerror or exc})") from None
+    if header != b"SQLite format 3\x00":
+        raise ConfigError(f"{path}: not a causalplan results store (not an SQLite database file)")
     try:
         with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)) as conn:
             tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     except sqlite3.Error as exc:
+        if "readonly" in str(exc) and not os.access(path.parent, os.W_OK):
+            raise ConfigError(f"{path}: its folder is read-only, and SQLite needs to write its -shm file beside a "
+                              "WAL database to read it; copy the store to a writable folder") from None
         raise ConfigError(f"{path}: not a readable causalplan results store ({one_line(exc)})") from None
     if not {"experiments", "episodes"} <= tables:
         raise ConfigError(f"{path}: not a causalplan results store (it has no experiments table)")
+    if "migrations" not in tables:  # a look-alike written by another program: never migrated (written to) here
+        raise ConfigError(f"{path}: not a causalplan results store (it has no migrations table)")
+
+
+@contextlib.contextmanager
+def damaged_rows(store: object) -> Iterator[None]:
+    """A value the store holds but cannot be read back (hand-edited JSON, a number that is text, a
+    config of another shape) becomes one line naming the store, not a traceback."""
+    try:
+        yield
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ConfigError(
+            f"{store}: a stored row cannot be read ({type(exc).__name__}: {one_line(exc)[:160]}); "
+            "the store was changed by hand or by another program"
+        ) from None
 
 
 def build_report(
@@ -142,6 +166,17 @@ def build_report(
     max_log_episodes: int = 400,
 ) -> ReportResult:
     """Tables, figures and the HTML page of one experiment of ``store``."""
+    with damaged_rows(store):
+        return _build_report(store, out, experiment=experiment, max_log_episodes=max_log_episodes)
+
+
+def _build_report(
+    store: Store | str | Path,
+    out: str | Path,
+    *,
+    experiment: str | None = None,
+    max_log_episodes: int = 400,
+) -> ReportResult:
     if not isinstance(store, Store) and "://" not in str(store) and not Path(store).is_file():
         raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
     if not isinstance(store, Store) and "://" not in str(store):

@@ -197,6 +197,13 @@ def failures_text(rows: Sequence[FailureRow]) -> str:
 
 def store_failures(store: str, *, experiment: str | None = None, by: str = "cell") -> list[FailureRow]:
     """The failure table of one experiment of a results store (``causalplan failures STORE``)."""
+    from causalplan.report.build import damaged_rows
+
+    with damaged_rows(store):
+        return _store_failures(store, experiment=experiment, by=by)
+
+
+def _store_failures(store: str, *, experiment: str | None, by: str) -> list[FailureRow]:
     from pathlib import Path
 
     import sqlalchemy as sa
