@@ -24,6 +24,12 @@ hang               sleeps ``hang_s`` before answering (longer than the client's 
 unauthorized       HTTP 401 whose body echoes the ``Authorization`` header (a leaky server)
 schema-500         like ``llama_cpp.server``: HTTP 500 "Input should be 'text' or 'json_object'"
                    for ``response_format`` type ``json_schema``, a normal answer otherwise
+trickle            a normal answer sent one byte every ``trickle_s`` (no single read times out)
+trickle-headers    the status line and headers sent that way, then the answer
+logprob-positive   an answer whose token log-probabilities include 2.0 (a "probability" of 7.4)
+logprob-nan        the same with NaN
+usage-nonsense     usage counts of 10^30, −50 and "lots"
+echo-key           an answer whose text holds the request's ``Authorization`` header
 =================  ==========================================================================
 
 Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body).
@@ -60,6 +66,12 @@ MODES = (
     "hang",
     "unauthorized",
     "schema-500",
+    "trickle",
+    "trickle-headers",
+    "logprob-positive",
+    "logprob-nan",
+    "usage-nonsense",
+    "echo-key",
 )
 
 _ALIASES = {"500-then-ok": ["server-error", "ok"]}
@@ -91,6 +103,7 @@ class FakeServer:
         answer: str = DEFAULT_ANSWER,
         retry_after: str = "1",
         hang_s: float = 3.0,
+        trickle_s: float = 0.05,
         lifetime_s: float = 120.0,
         max_requests: int = 500,
     ):
@@ -98,6 +111,7 @@ class FakeServer:
         self.answer = answer
         self.retry_after = retry_after
         self.hang_s = hang_s
+        self.trickle_s = trickle_s
         self.lifetime_s = lifetime_s
         self.max_requests = max_requests
         self.requests: list[dict[str, Any]] = []
@@ -200,6 +214,25 @@ class _Handler(BaseHTTPRequestHandler):
         except (BrokenPipeError, ConnectionResetError):  # the client gave up (timeout)
             pass
 
+    def _trickle(self, payload: dict[str, Any], *, headers_too: bool) -> None:
+        """A 200 whose bytes come one every ``trickle_s``: the headers too, or only the body."""
+        data = json.dumps(payload).encode()
+        head = (f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {len(data)}\r\n\r\n").encode()
+        try:
+            if headers_too:
+                for i in range(len(head)):
+                    self.wfile.write(head[i : i + 1])
+                    self.wfile.flush()
+                    time.sleep(self.fake.trickle_s)
+            else:
+                self.wfile.write(head)
+            for i in range(len(data)):
+                self.wfile.write(data[i : i + 1])
+                self.wfile.flush()
+                time.sleep(self.fake.trickle_s)
+        except (BrokenPipeError, ConnectionResetError):  # the client gave up
+            pass
+
     def do_GET(self) -> None:
         if self.path.rstrip("/").endswith("/models"):
             self._send(200, {"object": "list", "data": [{"id": "fake", "object": "model"}]})
@@ -260,6 +293,20 @@ class _Handler(BaseHTTPRequestHandler):
                 self._send(500, err)
             else:
                 self._send(200, fake.completion(body, answer, logprobs=bool(body.get("logprobs"))))
+        elif mode in ("trickle", "trickle-headers"):
+            self._trickle(fake.completion(body, answer), headers_too=mode == "trickle-headers")
+        elif mode in ("logprob-positive", "logprob-nan"):
+            out = fake.completion(body, answer, logprobs=True)
+            out["choices"][0]["logprobs"]["content"][1]["logprob"] = 2.0 if mode == "logprob-positive" else float("nan")
+            self._send(200, json.dumps(out))  # json.dumps writes NaN, as a sloppy server would
+        elif mode == "usage-nonsense":
+            out = fake.completion(body, answer)
+            out["usage"] = {"prompt_tokens": 10**30, "completion_tokens": -50, "total_tokens": "lots"}
+            self._send(200, out)
+        elif mode == "echo-key":
+            text = json.dumps({"reasoning": f"you sent {self.headers.get('Authorization', '')}",
+                               "next_step": {"action": "Replace", "parts": ["Lightbulb"]}})
+            self._send(200, fake.completion(body, text))
         else:  # pragma: no cover - _expand rejects unknown modes
             self._send(500, {"error": {"message": f"bad mode {mode}"}})
 

@@ -282,3 +282,45 @@ def test_the_cli_prints_one_line_and_exits_2(mode, monkeypatch, tmp_path):
     assert result.exit_code == 2 and len(errors) == 1
     assert f"127.0.0.1:{srv.port}/v1: malformed response: {MALFORMED[mode]}" in errors[0]
     assert "Traceback" not in result.output
+
+
+# ----- a 200 that looks right but is not: trickled, impossible numbers, an echoed key --------------
+@pytest.mark.parametrize("mode", ["trickle", "trickle-headers"])
+def test_a_trickling_server_is_bounded_by_the_step_budget(mode):
+    """httpx's timeout is per read: one byte every 50 ms never trips a 1 s timeout, and the answer took
+    ~20 s and was accepted. The whole exchange is bounded now, and a step past its budget is no answer."""
+    t0 = time.monotonic()
+    with fake_server(mode, trickle_s=0.05) as srv:
+        with pytest.raises(StepTimeoutError, match="step_timeout_s=2"):
+            stack(srv.url, attempts=5, timeout_s=1.0, step_timeout_s=2.0).generate(REQ)
+    assert time.monotonic() - t0 < 15  # bounded (a generous margin; the old code took ~20 s per attempt)
+
+
+@pytest.mark.parametrize("mode", ["logprob-positive", "logprob-nan"])
+def test_an_impossible_log_probability_is_a_malformed_answer(mode):
+    """A log-probability of 2.0 made β = e² = 7.4 and a belief above 1; NaN made them NaN."""
+    settings = GenerationSettings(logprobs=True)
+    with fake_server(mode) as srv:
+        with pytest.raises(BackendError, match=r"a token log-probability of .*finite and ≤ 0"):
+            stack(srv.url, attempts=2).generate(LLMRequest(messages=REQ.messages, settings=settings))
+        assert srv.chat_calls == 2  # retried, then one error
+    with fake_server([mode, "ok-logprobs"]) as srv:
+        answer = stack(srv.url, attempts=2).generate(LLMRequest(messages=REQ.messages, settings=settings))
+    assert answer.token_logprobs and all(x <= 0 for x in answer.token_logprobs)
+
+
+def test_nonsense_token_counts_count_zero():
+    """10^30 prompt tokens overflowed SQLite's INTEGER when stored (a traceback); −50 was stored as is."""
+    with fake_server("usage-nonsense") as srv:
+        answer = stack(srv.url).generate(REQ)
+    assert (answer.prompt_tokens, answer.completion_tokens) == (0, 0) and answer.text == DEFAULT_ANSWER
+
+
+def test_an_api_key_the_server_echoes_in_its_answer_is_masked(tmp_path):
+    """The text is what gets parsed, cached, stored and reported: the key must not be in it."""
+    cache = ResponseCache(tmp_path / "cache.sqlite")
+    with fake_server("echo-key") as srv:
+        backend = CachedBackend(stack(srv.url), cache)
+        answer = backend.generate(REQ)
+    assert KEY not in answer.text and "Bearer ***" in answer.text
+    assert KEY.encode() not in (tmp_path / "cache.sqlite").read_bytes()

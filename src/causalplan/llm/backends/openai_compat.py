@@ -21,7 +21,16 @@
   ``max_tokens``). Every message names the endpoint with its credentials removed
   (:mod:`causalplan.redact`); the API key is never printed, even if the server echoes it.
 - Each attempt's timeout is ``timeout_s``, capped by what is left of the step's budget
-  (:func:`~.base.remaining_s`, set by ``RetryingBackend(step_timeout_s=...)``).
+  (:func:`~.base.remaining_s`, set by ``RetryingBackend(step_timeout_s=...)``), and it bounds
+  the **whole** exchange: httpx's timeout is per socket read, so a server trickling its headers
+  or body a byte at a time would never time out. The exchange runs in a daemon thread that the
+  attempt stops waiting for at its deadline (a transient fault; the thread ends with the
+  connection).
+- What a 200 answer carries is checked, not trusted: token log-probabilities must be finite and
+  ≤ 0 (a probability; else the answer is malformed and retried: β and the belief must stay in
+  [0, 1]); token counts that are not whole numbers 0 … 10^9 count 0 (bookkeeping only); a
+  registered secret the server echoes in the text (an API key) is masked before the answer is
+  cached, stored or shown.
 - Constrained answers: ``response_format={"type": "json_schema", ...}`` first; a server
   that rejects it (llama-cpp-python's server answers HTTP 500 "Input should be 'text' or
   'json_object'") is retried with llama.cpp's ``{"type": "json_object", "schema": ...}``,
@@ -32,6 +41,7 @@
 from __future__ import annotations
 
 import email.utils
+import functools
 import json
 import math
 import os
@@ -63,6 +73,12 @@ _REASONING_MODEL = re.compile(r"^(o\d|gpt-5)", re.IGNORECASE)
 
 #: Shortest per-attempt timeout worth starting when the step budget is nearly spent.
 _MIN_ATTEMPT_S = 0.05
+#: How much longer than an attempt's timeout its exchange is waited for (httpx reports a silent server itself).
+_GRACE_S = 0.5
+#: Largest token log-probability accepted (0, with room for float rounding in servers).
+_MAX_LOGPROB = 1e-6
+#: Largest token count taken from a server's ``usage`` (more is nonsense: counted as 0).
+_MAX_TOKENS_COUNT = 10**9
 
 
 def is_reasoning_model(model: str) -> bool:
@@ -258,8 +274,9 @@ class OpenAICompatBackend:
             if n > 1:
                 kwargs["n"] = n
             t0 = time.perf_counter()
+            timeout = self._timeout()
             try:
-                raw = self.client.chat.completions.with_raw_response.create(**kwargs, timeout=self._timeout())
+                raw, text = _within(timeout, where, functools.partial(_exchange, self.client, kwargs, timeout))
             except openai.AuthenticationError as exc:
                 raise BackendError(f"{where}: the API key was refused ({_short(exc)}); check OPENAI_API_KEY") from None
             except openai.PermissionDeniedError as exc:
@@ -287,7 +304,39 @@ class OpenAICompatBackend:
             except openai.APIError as exc:  # anything else the SDK raises about the exchange
                 raise TransientBackendError(f"{where}: {type(exc).__name__}: {_short(exc)}") from None
             latency = time.perf_counter() - t0
-            return _decode(raw, where), mode, latency, kwargs
+            return _decode(raw, text, where), mode, latency, kwargs
+
+
+def _exchange(client: Any, kwargs: dict[str, Any], timeout: float) -> tuple[Any, str | BaseException]:
+    """Send the request and read the whole body (the body's own read error is returned, for :func:`_decode`)."""
+    raw = client.chat.completions.with_raw_response.create(**kwargs, timeout=timeout)
+    try:
+        return raw, str(raw.text)
+    except Exception as exc:  # a body that cannot be read or decoded
+        return raw, exc
+
+
+def _within(seconds: float, where: str, fn: Any) -> Any:
+    """``fn()`` in a daemon thread, waited for at most ``seconds`` (its exception re-raised here); past
+    that, a :class:`TransientBackendError` (the thread is left to end with its connection)."""
+    import threading
+
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # handed to the caller
+            box["error"] = exc
+
+    thread = threading.Thread(target=run, name="causalplan-http", daemon=True)
+    thread.start()
+    thread.join(seconds + _GRACE_S)  # httpx's own timeout fires first for a server that is silent
+    if thread.is_alive():
+        raise TransientBackendError(f"{where}: no complete answer within {seconds:.1f} s (timeout_s / step_timeout_s)")
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
 
 
 def _headers(exc: Any) -> Mapping[str, str] | None:
@@ -306,14 +355,13 @@ def _malformed(where: str, what: str) -> TransientBackendError:
     return TransientBackendError(f"{where}: malformed response: {what}")
 
 
-def _decode(raw: Any, where: str) -> dict[str, Any]:
-    """The JSON body of an HTTP 200, or a transient 'malformed response' error saying what it was."""
+def _decode(raw: Any, text: str | BaseException, where: str) -> dict[str, Any]:
+    """The JSON body of an HTTP 200 (``text``, or the error reading it), or a transient 'malformed
+    response' error saying what it was."""
     headers = getattr(raw, "headers", None) or {}
     content_type = str(headers.get("content-type", "")).split(";")[0].strip().lower()
-    try:
-        text = raw.text
-    except Exception as exc:  # a body that cannot be read or decoded
-        raise _malformed(where, f"unreadable body ({type(exc).__name__})") from None
+    if isinstance(text, BaseException):
+        raise _malformed(where, f"unreadable body ({type(text).__name__})")
     if not str(text).strip():
         raise _malformed(where, "an empty body")
     if content_type and "json" not in content_type:
@@ -367,10 +415,14 @@ def _response(
         tokens = _get(lp, "content") or []
         if isinstance(tokens, list):
             logprobs = tuple(
-                float(t["logprob"]) for t in tokens if isinstance(t, dict) and isinstance(t.get("logprob"), int | float)
+                float(t["logprob"]) for t in tokens
+                if isinstance(t, dict) and isinstance(t.get("logprob"), int | float) and not isinstance(t["logprob"], bool)
             )
+            bad = next((x for x in logprobs if not (math.isfinite(x) and x <= _MAX_LOGPROB)), None)
+            if bad is not None:
+                raise _malformed(where, f"a token log-probability of {bad!r} (a log-probability is finite and ≤ 0)")
     return LLMResponse(
-        text=content,
+        text=redact(content),  # an API key the server echoed is masked (the same text otherwise)
         model=str(body.get("model") or model),
         prompt_tokens=_int(usage.get("prompt_tokens")),
         completion_tokens=_int(usage.get("completion_tokens")),
@@ -383,7 +435,7 @@ def _response(
 
 
 def _int(value: Any) -> int:
-    try:
-        return int(value or 0)
-    except (TypeError, ValueError):
+    """A token count the server reports: a whole number 0 … 10^9, else 0 (it is bookkeeping, not a result)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         return 0
+    return int(value) if 0 <= value <= _MAX_TOKENS_COUNT and value == int(value) else 0
