@@ -35,6 +35,8 @@ MAX_EPISODES = 1_000_000
 MAX_SIMULATIONS = 1 << 20
 #: The largest seed or row id: SQLite's (and PostgreSQL's BIGINT) largest integer, 2^63 − 1.
 MAX_INT = (1 << 63) - 1
+#: Characters of one LLM answer kept (a server that ignores max_tokens; 25,000 reasoning tokens are ~100k).
+MAX_ANSWER_CHARS = 200_000
 #: Names an error message lists before "… and N more".
 MAX_LISTED = 10
 

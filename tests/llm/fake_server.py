@@ -30,6 +30,7 @@ logprob-positive   an answer whose token log-probabilities include 2.0 (a "proba
 logprob-nan        the same with NaN
 usage-nonsense     usage counts of 10^30, −50 and "lots"
 echo-key           an answer whose text holds the request's ``Authorization`` header
+huge-answer        a 2 MB answer (a server that ignores ``max_tokens``)
 =================  ==========================================================================
 
 Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body).
@@ -72,6 +73,7 @@ MODES = (
     "logprob-nan",
     "usage-nonsense",
     "echo-key",
+    "huge-answer",
 )
 
 _ALIASES = {"500-then-ok": ["server-error", "ok"]}
@@ -307,6 +309,8 @@ class _Handler(BaseHTTPRequestHandler):
             text = json.dumps({"reasoning": f"you sent {self.headers.get('Authorization', '')}",
                                "next_step": {"action": "Replace", "parts": ["Lightbulb"]}})
             self._send(200, fake.completion(body, text))
+        elif mode == "huge-answer":
+            self._send(200, fake.completion(body, answer + " " * 2_000_000))
         else:  # pragma: no cover - _expand rejects unknown modes
             self._send(500, {"error": {"message": f"bad mode {mode}"}})
 

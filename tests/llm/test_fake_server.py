@@ -324,3 +324,12 @@ def test_an_api_key_the_server_echoes_in_its_answer_is_masked(tmp_path):
         answer = backend.generate(REQ)
     assert KEY not in answer.text and "Bearer ***" in answer.text
     assert KEY.encode() not in (tmp_path / "cache.sqlite").read_bytes()
+
+
+def test_an_answer_past_the_limit_is_cut_there():
+    """A server that ignores max_tokens sent 2 MB; each episode stored ~20 MB of trajectory."""
+    from causalplan.limits import MAX_ANSWER_CHARS
+
+    with fake_server("huge-answer") as srv:
+        answer = stack(srv.url).generate(REQ)
+    assert len(answer.text) == MAX_ANSWER_CHARS and answer.finish_reason == "length"

@@ -30,7 +30,8 @@
   ≤ 0 (a probability; else the answer is malformed and retried: β and the belief must stay in
   [0, 1]); token counts that are not whole numbers 0 … 10^9 count 0 (bookkeeping only); a
   registered secret the server echoes in the text (an API key) is masked before the answer is
-  cached, stored or shown.
+  cached, stored or shown; an answer longer than :data:`~causalplan.limits.MAX_ANSWER_CHARS`
+  (a server ignoring ``max_tokens``) is cut there and counts as cut at the limit (``length``).
 - Constrained answers: ``response_format={"type": "json_schema", ...}`` first; a server
   that rejects it (llama-cpp-python's server answers HTTP 500 "Input should be 'text' or
   'json_object'") is retried with llama.cpp's ``{"type": "json_object", "schema": ...}``,
@@ -51,6 +52,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from causalplan.errors import BackendError, TransientBackendError
+from causalplan.limits import MAX_ANSWER_CHARS
 from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_url, register_secret
 
 from .base import (
@@ -406,6 +408,8 @@ def _response(
                 "on hidden reasoning); raise max_tokens"
             )
         raise _malformed(where, f"{what} message content (finish_reason {finish})")
+    if len(content) > MAX_ANSWER_CHARS:  # a server that ignores max_tokens: cut, as an answer at the limit is
+        content, finish = content[:MAX_ANSWER_CHARS], "length"
     usage: dict[str, Any] = body["usage"] if isinstance(body.get("usage"), dict) else {}
     details: dict[str, Any] = usage["prompt_tokens_details"] if isinstance(usage.get("prompt_tokens_details"), dict) else {}
     cached = details.get("cached_tokens")
