@@ -28,6 +28,16 @@ from causalplan.limits import MAX_INT
 
 #: ``json_schema_extra`` key that overrides the generated "allowed values" text of a field.
 ALLOWED = "allowed"
+#: ``json_schema_extra`` key marking an option that says how the work is done, not what it computes
+#: (retries, time budgets, the response cache): an experiment's config hash leaves it out, so a run
+#: stopped by its budget resumes on the same store with a larger one.
+OPERATIONAL = "operational"
+
+
+def operational_fields(model: type[BaseModel]) -> set[str]:
+    """The options of ``model`` declared :data:`OPERATIONAL`."""
+    return {name for name, f in model.model_fields.items()
+            if isinstance(f.json_schema_extra, dict) and f.json_schema_extra.get(OPERATIONAL)}
 
 
 class Options(BaseModel):

@@ -168,6 +168,8 @@ class ResolvedPlanner:
     #: the options whose file paths were resolved, as hashed: a declared input file by its name (its
     #: content is hashed apart, under "files"), ``cache_path`` as the config wrote it
     hashed: dict[str, Any] = field(default_factory=dict, hash=False)
+    #: the options set that are declared operational (retries, budgets, the cache): not in the config hash
+    operational: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -175,6 +177,11 @@ class ResolvedObject:
     ref: str  # catalogue name or absolute file path, as load_object takes it
     name: str
     digest: str  # sha256 of the object file
+
+
+def _hash(canonical: dict[str, Any]) -> str:
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass
@@ -225,14 +232,21 @@ class Experiment:
                          for m in models]
         return list(models)
 
-    def canonical(self) -> dict[str, Any]:
-        """What determines the episodes: the hash covers exactly this."""
+    def canonical(self, *, operational: bool = False) -> dict[str, Any]:
+        """What determines the episodes: the hash covers exactly this. ``operational``: with the options
+        declared operational (retries, budgets, the cache) too, as the store keeps the config, and as
+        hashes were taken before they were left out (:attr:`legacy_config_hash`)."""
         c = self.config
+
+        def options(p: ResolvedPlanner) -> dict[str, Any]:
+            values = {**p.options, **p.hashed}
+            return redact_json(values if operational else {k: v for k, v in values.items() if k not in p.operational})
+
         return {
             "objects": [{"name": o.name, "sha256": o.digest} for o in self.objects],
             "tasks": [str(t) for t in c.tasks],
             "planners": [
-                {"name": p.name, "label": p.label, "options": redact_json({**p.options, **p.hashed}),  # no credentials
+                {"name": p.name, "label": p.label, "options": options(p),  # no credentials
                  **({"files": files} if (files := self.option_files.get(p.label)) else {})}
                 for p in self.planners
             ],
@@ -256,8 +270,12 @@ class Experiment:
 
     @cached_property
     def config_hash(self) -> str:
-        text = json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"), default=str)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return _hash(self.canonical())
+
+    @cached_property
+    def legacy_config_hash(self) -> str:
+        """The hash as taken before operational options were left out: a store written then still resumes."""
+        return _hash(self.canonical(operational=True))
 
     def to_json(self) -> dict[str, Any]:
         """The config as stored with the experiment (reports read labels and comparisons from it)."""
@@ -266,7 +284,7 @@ class Experiment:
             "description": self.config.description,
             "source": self.source,
             "config_hash": self.config_hash,
-            **self.canonical(),
+            **self.canonical(operational=True),
             "comparisons": [list(p) for p in self.comparisons] if self.comparisons else None,
             "alpha": self.sweeps["alpha"] if len(self.sweeps.get("alpha", ())) > 1 else self.config.alpha,
             "beta": self.sweeps["beta"] if len(self.sweeps.get("beta", ())) > 1 else self.config.beta,
@@ -509,6 +527,7 @@ def validate_config(
             planners.append(ResolvedPlanner(
                 spec.name, variant_label(spec.display, axes), _jsonable({**options, **axes}), concurrency,
                 base_label=spec.display, axes=axes, uses_hcm=info.uses_hcm, evolve=evolve, hashed=hashed,
+                operational=frozenset(info.operational(options)),
             ))
     if not planners:
         raise fail("planners", "none of the planners is available")

@@ -501,14 +501,17 @@ class Store:
                     )
                 )
                 return StoredExperiment(experiment.name, experiment.config_hash, experiment.to_json(), created)
-        if stored is not None:
-            if stored.config_hash != experiment.config_hash:
+            if stored.config_hash not in (experiment.config_hash, experiment.legacy_config_hash):
                 raise ConfigError(
                     f"{experiment.source}: the store {self.url} already holds experiment {experiment.name!r} "
                     f"with config hash {stored.config_hash} (from {stored.config.get('source')}), but this "
                     f"config hashes to {experiment.config_hash}; its episodes would not match. Use another "
                     "--store, or give the changed config a new `name`."
                 )
+            if stored.config_hash != experiment.config_hash:  # hashed with its operational options (before they were not)
+                conn.execute(sa.update(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)
+                             .values(config_hash=experiment.config_hash))
+                stored = StoredExperiment(stored.id, experiment.config_hash, stored.config, stored.created_at)
         return stored
 
     # ----- episodes -------------------------------------------------------------------

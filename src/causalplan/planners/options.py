@@ -25,7 +25,7 @@ from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_M
 from causalplan.llm.backends.registry import DEFAULT_SPEC, backend_options, match_spec, spec_forms
 from causalplan.llm.parsing import REASONING_MAX_CHARS
 from causalplan.llm.wrappers import DEFAULT_STEP_TIMEOUT_S
-from causalplan.options import ALLOWED, Options
+from causalplan.options import ALLOWED, OPERATIONAL, Options
 from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS, TIE_BREAKERS
 
 #: β when it is not taken from logprobs (paper §4.2, o3-mini/o4-mini).
@@ -169,11 +169,20 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
         f"{DEFAULT_REASONING_MAX_TOKENS:,} for reasoning models).",
     )
     step_timeout_s: float = Field(
-        DEFAULT_STEP_TIMEOUT_S, gt=0.0, description="Seconds one step may spend on the LLM, across retries."
+        DEFAULT_STEP_TIMEOUT_S, gt=0.0, description="Seconds one step may spend on the LLM, across retries.",
+        json_schema_extra={OPERATIONAL: True},
     )
-    retries: int = Field(5, ge=1, description="Attempts on rate limits, server errors and timeouts.")
-    cache: bool | None = Field(None, description="SQLite response cache (none: on, except for scripted backends).")
-    cache_path: str | None = Field(None, description="The cache file (none: $CAUSALPLAN_CACHE_DIR/llm_cache.sqlite).")
+    retries: int = Field(
+        5, ge=1, description="Attempts on rate limits, server errors and timeouts.", json_schema_extra={OPERATIONAL: True}
+    )
+    cache: bool | None = Field(
+        None, description="SQLite response cache (none: on, except for scripted backends).",
+        json_schema_extra={OPERATIONAL: True},
+    )
+    cache_path: str | None = Field(
+        None, description="The cache file (none: $CAUSALPLAN_CACHE_DIR/llm_cache.sqlite).",
+        json_schema_extra={OPERATIONAL: True},
+    )
     reasoning_max_chars: int | None = Field(
         REASONING_MAX_CHARS, ge=1, description="Bound on the reasoning string under constrained decoding."
     )

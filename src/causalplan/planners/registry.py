@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 from causalplan.errors import ConfigError, UnknownPlannerError
 from causalplan.llm.backends.registry import BackendInfo, concurrency_of, match_spec, register_backend, runtime_backends
-from causalplan.options import OpenOptions, Options, describe_options, options_text
+from causalplan.options import OpenOptions, Options, describe_options, operational_fields, options_text
 from causalplan.planners.base import Planner
 from causalplan.planners.options import GreedyOptions, HybridOptions, LLMOptions, NoOptions, POMCPHCMOptions, POMCPOptions
 from causalplan.plugins import load_plugins
@@ -94,6 +94,15 @@ class PlannerInfo:
 
     def declares(self, option: str) -> bool:
         return option in self.options.model_fields
+
+    def operational(self, options: dict[str, Any]) -> set[str]:
+        """Which of these options are declared operational (:data:`~causalplan.options.OPERATIONAL`), its
+        LLM backend's included: how the work is done (retries, budgets, the cache), not what it computes."""
+        names = operational_fields(self.options)
+        llm = getattr(self.validate(options), "llm", None) if self.llm else None
+        if isinstance(llm, str):
+            names |= operational_fields(match_spec(llm)[0].options)
+        return names & set(options)
 
     def build(self, options: dict[str, Any]) -> Planner:
         validated = self.validate(options)

@@ -29,7 +29,7 @@ from urllib.parse import urlsplit
 from pydantic import Field, field_validator
 
 from causalplan.errors import BackendError, ConfigError
-from causalplan.options import Options, describe_options, options_text, show
+from causalplan.options import OPERATIONAL, Options, describe_options, options_text, show
 from causalplan.plugins import load_plugins
 
 from .base import DEFAULT_REQUEST_TIMEOUT_S, LLMBackend
@@ -138,7 +138,9 @@ class EmbeddedOptions(Options):
 class OpenAIOptions(Options):
     model: str = Field(min_length=1, description="The model id (set by openai:MODEL), e.g. gpt-4o or o3-mini.")
     base_url: str | None = Field(None, description="OpenAI-compatible endpoint (none: $OPENAI_BASE_URL, else api.openai.com).")
-    timeout_s: float = Field(DEFAULT_REQUEST_TIMEOUT_S, gt=0, description="Seconds one HTTP request may take.")
+    timeout_s: float = Field(
+        DEFAULT_REQUEST_TIMEOUT_S, gt=0, description="Seconds one HTTP request may take.", json_schema_extra={OPERATIONAL: True}
+    )
     reasoning_effort: str | None = Field(None, min_length=1, description="Reasoning models (o-series): low, medium or high.")
 
     @field_validator("model")
