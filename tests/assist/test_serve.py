@@ -33,16 +33,6 @@ BONUS = WALL.n_pairs + WALL.n_parts
 HERE = Path(__file__).parent
 
 
-@pytest.fixture
-def store(tmp_path: Path) -> Path:
-    return tmp_path / "assist.sqlite"
-
-
-@pytest.fixture
-def client(store: Path) -> TestClient:
-    return TestClient(create_app(str(store)), base_url="http://127.0.0.1")
-
-
 def _text(page: str, ident: str) -> str:
     m = re.search(rf'id="{ident}"[^>]*>(.*?)</', page, re.S)
     assert m, f"no #{ident} in the page"

@@ -23,16 +23,6 @@ ANSWERS = HERE / "wall_lamp_answers.json"
 HUGE = "9" * 30
 
 
-@pytest.fixture
-def store(tmp_path: Path) -> Path:
-    return tmp_path / "assist.sqlite"
-
-
-@pytest.fixture
-def client(store: Path) -> TestClient:
-    return TestClient(create_app(str(store)), base_url="http://127.0.0.1")
-
-
 def _start(client: TestClient, **fields: str):  # type: ignore[no-untyped-def]
     data = {"object": "wall_lamp", "task": "troubleshooting", "planner": "greedy", "seed": "1", **fields}
     return client.post("/sessions", data=data, follow_redirects=False)
