@@ -310,3 +310,16 @@ def test_a_report_never_writes_into_a_file_that_is_not_a_store(tmp_path: Path) -
     result = CliRunner().invoke(app, ["report", str(path)])
     assert result.exit_code == 2
     assert path.read_bytes() == b"x" and not list(tmp_path.glob("notes.sqlite-*"))
+
+
+def test_a_read_only_store_with_work_left_is_one_line(tmp_path: Path) -> None:
+    """The claim is the first write: it was a 91-line OperationalError traceback plus a lease warning."""
+    (tmp_path / "ok.yaml").write_text(OK_CONFIG + "runs: 3\n", encoding="utf-8")
+    store = tmp_path / "s.sqlite"
+    assert CliRunner().invoke(app, ["experiment", "run", str(tmp_path / "ok.yaml"), "--store", str(store),
+                                    "--limit", "1", "--no-progress"]).exit_code == 0
+    read_only = f"sqlite:///file:{store}?mode=ro&uri=true"  # as a read-only file opens (root ignores file modes)
+    result = CliRunner().invoke(app, ["experiment", "run", str(tmp_path / "ok.yaml"), "--store", read_only, "--no-progress"])
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1 and "cannot be written" in lines[0], result.stderr
+    assert "Traceback" not in result.output

@@ -3,11 +3,20 @@
     causalplan experiment run quick                      # a preset, store results/quick.sqlite
     causalplan experiment run my.yaml --store postgresql://.../db --executor ray
     causalplan report results/quick.sqlite --out report/
+
+Ctrl-C (SIGINT) or SIGTERM stops a run: the stored episodes stay, the workers end, the leases are
+released, one line says how many episodes are stored, and the exit status is 130 (143 for SIGTERM).
+Further signals change nothing (that takes seconds at most), unless threads of HTTP or batched LLM
+episodes are still finishing their episode as the process exits: then one ends it at once.
 """
 
 from __future__ import annotations
 
+import atexit
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -64,14 +73,24 @@ def run_command(
         console.print(f"[yellow]skipping {dropped} unavailable planner(s)[/yellow]")
     target = store or str(default_store(exp.name))
     st = _open_store(Store, target)
+    stop = _Stop()
+    stop.install()
     try:
         summary = run_experiment(
             exp, st, executor=executor, workers=workers, llm_concurrency=llm_concurrency, progress=not no_progress,
             console=console, limit=limit,
         )
-    except KeyboardInterrupt:
-        print(f"interrupted: {st.count(exp.name)} episodes of {exp.name} are stored; rerun to resume", file=sys.stderr)
-        raise typer.Exit(130) from None
+    except BaseException as exc:
+        # a signal wins over what it caused on the way (a worker that died of the group's SIGTERM, say)
+        if not isinstance(exc, KeyboardInterrupt) and stop.signum is None:
+            stop.uninstall()
+            raise
+        signum = stop.signum or signal.SIGINT
+        what = "terminated" if signum == signal.SIGTERM else "interrupted"
+        print(f"{what}: {st.count(exp.name)} episodes of {exp.name} are stored; rerun to resume", file=sys.stderr)
+        stop.stopped(128 + signum)
+        raise typer.Exit(128 + signum) from None
+    stop.uninstall()
     others = f", {summary.by_others} played by another run" if summary.by_others else ""
     print(
         f"{summary.experiment} ({summary.config_hash}): {summary.played} episodes played, {summary.skipped} "
@@ -79,6 +98,59 @@ def run_command(
     )
     print(f"results: {summary.store}")
     print(f"next: causalplan report {target}")
+
+
+class _Stop:
+    """SIGINT and SIGTERM during a run: the first raises KeyboardInterrupt (the runner stops, releasing
+    everything); later ones do nothing while that is under way, nor after it (:meth:`stopped`), except
+    end the process at once if threads still running an LLM episode hold its exit."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.exit_code: int | None = None
+        self.previous: dict[int, Any] = {}
+
+    def install(self) -> None:
+        for signum in self.SIGNALS:
+            handler = signal.getsignal(signum)
+            if handler in (signal.SIG_IGN, None):  # ignored by whoever started us (nohup, a background job): stays so
+                continue
+            try:
+                signal.signal(signum, self)
+            except ValueError:  # not the main thread: the signals keep their handlers
+                return
+            self.previous[signum] = handler
+
+    def uninstall(self) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+        self.previous.clear()
+
+    def stopped(self, exit_code: int) -> None:
+        """The run is stopped, its store safe, and the process about to exit with ``exit_code``."""
+        others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon and t.is_alive()]
+        if others:  # threads of LLM episodes (they cannot be stopped): the exit waits for them, a signal ends it
+            self.exit_code = exit_code
+            atexit.register(self.ignore)  # the threads are done: nothing left to interrupt
+        else:
+            self.ignore()
+
+    def ignore(self) -> None:
+        """Ignore the signals from now on: ignored, they stay so to the end of the interpreter's exit (handled
+        or left to their default action, one would end the process by the signal instead of its exit status)."""
+        for signum in self.previous:
+            signal.signal(signum, signal.SIG_IGN)
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+            raise KeyboardInterrupt
+        if self.exit_code is not None:
+            sys.stderr.flush()
+            sys.stdout.flush()
+            os._exit(self.exit_code)
 
 
 def _open_store(store_class: Any, target: str) -> Any:

@@ -24,6 +24,16 @@ they ask the kernel for SIGKILL when their parent exits (``PR_SET_PDEATHSIG``), 
 platform a watchdog thread waits on the parent's sentinel and polls its pid. Once the workers
 are gone the multiprocessing resource tracker sees its pipe close and exits too, so nothing
 keeps the runner's stdout open.
+
+Interrupts are the parent's business. A terminal's Ctrl-C goes to the whole process group, but
+worker processes ignore SIGINT (they start with it blocked, so even one still importing does not
+print a traceback, and their initializer ignores it), and the parent decides: its
+KeyboardInterrupt stops the run. :meth:`LocalExecutor.close` never waits on a worker for long:
+idle ones get ``GRACE_S`` to exit, busy ones (the run stopped early: their results are not
+wanted) are terminated at once, then killed after ``KILL_AFTER_S``, so a run ends promptly and
+nothing is left for the interpreter's exit to wait on. :func:`deferred_signals` holds SIGINT
+and SIGTERM back while a step must not be cut short (starting a worker process, the runner's
+cleanup).
 """
 
 from __future__ import annotations
@@ -32,10 +42,13 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import signal
 import sys
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, Protocol, runtime_checkable
 
 from causalplan.errors import CausalplanError, ConfigError
@@ -120,19 +133,92 @@ def play_chunk(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     return [play_spec(s) for s in specs]
 
 
+#: The signals :func:`deferred_signals` holds back.
+DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _set_handler(signum: int, handler: Any) -> None:
+    """``signal.signal``, sure to set the handler: it first runs the Python handlers of signals that are
+    pending, and one of them may raise (KeyboardInterrupt) before the handler is set; then it is set
+    all the same and the first such error raised."""
+    error: BaseException | None = None
+    while True:
+        try:
+            signal.signal(signum, handler)
+            break
+        except ValueError:  # not the main thread, or not a signal of this platform
+            break
+        except BaseException as exc:
+            error = error or exc
+    if error is not None:
+        raise error
+
+
+@contextmanager
+def deferred_signals(redeliver: bool = True) -> Iterator[None]:
+    """Hold back SIGINT and SIGTERM during the block, so that it is not cut short (by a KeyboardInterrupt,
+    say): one that arrives is noted, and after the block its handler runs (``redeliver``; not if the block
+    raised: a signal then only adds to an error already on its way) or it is dropped.
+
+    Only the Python-level handlers are swapped: in the main thread, for signals handled from Python
+    (SIGINT's KeyboardInterrupt, a CLI's own handler). Elsewhere, and for a signal left to its default
+    action or ignored, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[tuple[int, Any]] = []
+
+    def note(signum: int, frame: Any) -> None:
+        caught.append((signum, frame))
+
+    previous: dict[int, Callable[[int, Any], Any]] = {}
+    try:
+        for signum in DEFERRED_SIGNALS:
+            handler = signal.getsignal(signum)
+            if callable(handler):
+                previous[signum] = handler
+                _set_handler(signum, note)
+        yield
+    finally:
+        for held, handler in previous.items():
+            _set_handler(held, handler)
+    if redeliver:
+        for arrived, frame in caught:
+            if arrived in previous:
+                previous[arrived](arrived, frame)
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread during the block: processes started in it inherit the blocked signal,
+    so a Ctrl-C cannot interrupt them before their initializer ignores it (:func:`_worker_init`).
+    A SIGINT that arrives meanwhile is delivered when the block ends (or to another thread)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 _PR_SET_PDEATHSIG = 1
 _WATCHDOG_POLL_S = 1.0
 
 
 def _worker_init(parent_pid: int, registrations: Registrations | None = None) -> None:
-    """Initializer of the worker processes: die with the parent (see the module docstring), and
+    """Initializer of the worker processes: ignore SIGINT (a terminal's Ctrl-C reaches the whole process
+    group: the parent decides what it means), die with the parent (see the module docstring), and
     repeat the parent's run-time planner/backend registrations (a spawned worker rebuilds the registry)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):  # started with SIGINT blocked (_sigint_blocked): a pending one is dropped
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if registrations is not None:
         install_registrations(registrations)
     if sys.platform.startswith("linux"):
         try:
             import ctypes
-            import signal
 
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
@@ -182,10 +268,28 @@ class _ChunkSize:
 
 
 class LocalExecutor:
+    #: Seconds :meth:`close` gives idle worker processes to exit on their own before terminating them.
+    GRACE_S = 3.0
+    #: Seconds it gives a terminated worker process before killing it (and a killed one to be reaped).
+    KILL_AFTER_S = 1.0
+
     def __init__(self, workers: int | None = None, llm_concurrency: int = 4):
         self.workers = max(1, workers or default_workers())
         self.llm_concurrency = max(1, llm_concurrency)
         self._pools: list[cf.Executor] = []
+        self._futures: dict[cf.Future[list[dict[str, Any]]], cf.Executor] = {}  # submitted, not yet collected
+
+    def _submit(self, pool: cf.Executor, batch: list[EpisodeSpec]) -> cf.Future[list[dict[str, Any]]]:
+        if isinstance(pool, cf.ProcessPoolExecutor):
+            # a submit may start a worker process: not cut short by a KeyboardInterrupt half-way, and the
+            # process starts with SIGINT blocked (its initializer then ignores it)
+            with deferred_signals(), _sigint_blocked():
+                fut = pool.submit(play_chunk, batch)
+                self._futures[fut] = pool  # before a held-back interrupt is raised: close() sees it running
+        else:
+            fut = pool.submit(play_chunk, batch)
+            self._futures[fut] = pool
+        return fut
 
     def _pool(self, kind: str, size: int | None = None) -> cf.Executor:
         if kind in ("thread", "batch"):
@@ -265,7 +369,7 @@ class LocalExecutor:
                     while in_flight[kind] < limits[kind] and (label := next_label(kind)) is not None:
                         size = 1 if kind != "process" else chunks[label]()
                         batch = [queues[label].popleft() for _ in range(min(size, len(queues[label])))]
-                        pending[pool.submit(play_chunk, batch)] = batch
+                        pending[self._submit(pool, batch)] = batch
                         in_flight[kind] += 1
                 inline_left = inline and any(q and kind_of[label] == "process" for label, q in queues.items())
                 if pending:
@@ -275,6 +379,7 @@ class LocalExecutor:
                     done, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
                     for fut in done:
                         batch = pending.pop(fut)
+                        self._futures.pop(fut, None)
                         in_flight[kind_of[batch[0].planner_label]] -= 1
                         try:
                             records = fut.result()
@@ -302,9 +407,56 @@ class LocalExecutor:
                 fut.cancel()
 
     def close(self) -> None:
-        for pool in self._pools:
-            pool.shutdown(wait=True, cancel_futures=True)
-        self._pools.clear()
+        """Shut the pools down, never waiting long on a worker process (see the module docstring): after a
+        finished run they are idle and exit at once; after a run stopped early (an error, an interrupt) the
+        episodes still running are not wanted, and their workers are terminated. Episodes running in
+        threads (HTTP or batched LLM planners) cannot be stopped: a busy thread pool is not waited on
+        (queued episodes are cancelled; the running ones end on their own)."""
+        pools, self._pools = self._pools, []
+        busy = {pool for fut, pool in self._futures.items() if not fut.done()}
+        self._futures.clear()
+        for pool in pools:
+            if isinstance(pool, cf.ProcessPoolExecutor):
+                _stop_process_pool(pool, 0.0 if pool in busy else self.GRACE_S, self.KILL_AFTER_S)
+            else:
+                pool.shutdown(wait=pool not in busy, cancel_futures=True)
+
+
+def _stop_process_pool(pool: cf.ProcessPoolExecutor, grace_s: float, kill_after_s: float) -> None:
+    """Shut ``pool`` down within about ``grace_s + 4 × kill_after_s``: its workers get ``grace_s`` to exit
+    on their own (an idle one does as soon as it reads the shutdown sentinel), then are terminated
+    (SIGTERM) and, ``kill_after_s`` later, killed; then the pool's manager thread, with no worker left to
+    wait on, is joined (the interpreter's exit joins it too, without a timeout: it must not be left waiting)."""
+    # CPython's ProcessPoolExecutor internals (the same from 3.9 to 3.13), noted before shutdown() drops
+    # them: the workers (pid → Process; the manager thread forgets them as they exit), the manager
+    # thread, and the queue the workers send their results on
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
+    results = getattr(pool, "_result_queue", None)
+    pool.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + grace_s
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for stop in ("terminate", "kill"):
+        alive = [p for p in processes if p.is_alive()]
+        if not alive:
+            break
+        for p in alive:
+            try:
+                getattr(p, stop)()
+            except (OSError, ValueError):  # already reaped, or closed
+                pass
+        deadline = time.monotonic() + kill_after_s
+        for p in alive:
+            p.join(max(0.0, deadline - time.monotonic()))
+    if isinstance(manager, threading.Thread) and manager.is_alive():
+        manager.join(kill_after_s)  # no worker left: it sees them gone and ends...
+        writer = getattr(results, "_writer", None)
+        if manager.is_alive() and writer is not None and not any(p.is_alive() for p in processes):
+            # ...unless a worker was killed half-way through sending a result: the manager then waits for
+            # the rest of the message, until the pipe's last writer (this process's end) is closed
+            writer.close()
+            manager.join(kill_after_s)
 
 
 def batched_slots(spec: EpisodeSpec) -> int | None:

@@ -11,6 +11,14 @@ and none plays an episode another has claimed. A background thread refreshes thi
 heartbeat; the leases of a run that died (its pid is gone on this host, or its heartbeat is
 older than :attr:`LeaseSource.STALE_AFTER_S`) are claimed again. A run returns when every
 episode of the grid is stored, waiting for the episodes other runs are still playing.
+
+An interrupt (KeyboardInterrupt: Ctrl-C, or a signal a caller turns into one, as the CLI does
+with SIGTERM) stops the run where it is: the stored episodes stay, the executor ends its
+workers (within seconds: it does not wait for the episodes in flight) and every lease of this run
+is released, then the interrupt goes on to the caller. That cleanup is not cut short by a second
+Ctrl-C: in the main thread SIGINT and SIGTERM are held back while it runs
+(:func:`~causalplan.experiments.executors.deferred_signals`; one that arrives during the cleanup
+after the first is dropped, one during the cleanup of a run that ended normally is raised after it).
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,9 +44,9 @@ from rich.progress import (
 
 from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
-from causalplan.experiments.executors import Executor, make_executor
+from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
-from causalplan.experiments.store import LeaseOwner, Store
+from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store
 
 log = logging.getLogger("causalplan.experiments")
 
@@ -113,10 +121,27 @@ def run_experiment(
         speed_estimate_period=900,  # LLM episodes take minutes: estimate the rate over a long window
     )
     plain = _PlainProgress(console, exp.name, len(specs), summary.skipped) if progress and not console.is_terminal else None
+    results: Iterator[tuple[EpisodeSpec, dict[str, Any]]] | None = None
+
+    def cleanup() -> None:
+        # each step whatever the one before did: the workers end, the leases go
+        try:
+            close = getattr(results, "close", None)  # the executor's generator: it cancels what is queued
+            if close is not None:
+                close()
+        finally:
+            try:
+                ex.close()
+            finally:
+                source.close()
+                summary.by_others = source.by_others
+                summary.wall_s = time.perf_counter() - started
+
     try:
         with bar:
             task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0)
-            for spec, record in ex.run(source):
+            results = ex.run(source)
+            for spec, record in results:
                 st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
                 source.finished(spec, record)
                 summary.played += 1
@@ -133,11 +158,12 @@ def run_experiment(
                 bar.update(task, advance=1 + others, tokens=f"{summary.tokens:,}")
                 if plain is not None:
                     plain.update(summary.played + summary.by_others, summary.tokens)
-    finally:
-        ex.close()
-        source.close()
-        summary.by_others = source.by_others
-        summary.wall_s = time.perf_counter() - started
+    except BaseException:
+        with deferred_signals(redeliver=False):  # already stopping: a second Ctrl-C changes nothing
+            cleanup()
+        raise
+    with deferred_signals():
+        cleanup()
     return summary
 
 
@@ -225,6 +251,8 @@ class LeaseSource:
         try:
             self.store.release(self.experiment_id, self.owner)
             self.store.prune_leases(self.experiment_id)
+        except ReadOnlyStoreError:  # a store that cannot be written holds no lease of this run: nothing to say
+            pass
         except Exception as exc:  # do not hide why the run stopped; the leases go stale
             log.warning("could not release the leases of %s: %s: %s", self.owner.id, type(exc).__name__, exc)
 
