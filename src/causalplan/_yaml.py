@@ -8,6 +8,9 @@ must be UTF-8 and at most :data:`~causalplan.limits.MAX_YAML_BYTES` long.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import secrets
 import stat
 from pathlib import Path
 from typing import Any
@@ -149,3 +152,59 @@ def read_yaml_mapping(path: Path, error: type[CausalplanError], expected: str) -
     if not isinstance(raw, dict):
         raise error(f"{source}: the file must be a YAML mapping with {expected}")
     return raw
+
+
+def exists_message(path: Path) -> str:
+    """The one line for an output file that exists and may not be overwritten."""
+    return f"{path}: the file exists and is not overwritten; give another --out, or --force to replace it"
+
+
+def write_text_atomic(
+    path: str | Path, text: str, *, overwrite: bool = True, error: type[CausalplanError]
+) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file beside it and a rename, so that a
+    crash leaves the old file or the new one, never half a file.
+
+    ``overwrite`` False: an existing ``path`` is refused (``error`` naming it, :func:`exists_message`),
+    also one that appears while the text is written (the new file is hard-linked into place, which
+    fails if the name is taken). A replaced file keeps its permissions; a new one gets the umask's.
+    Only a regular file is replaced (a folder, device or pipe is refused). Failures raise ``error``.
+    """
+    path = Path(path)
+    try:
+        st: os.stat_result | None = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise error(f"{path}: cannot write the file ({exc.strerror or exc})") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise error(f"{path}: not a regular file (a folder, device or pipe); give a file")
+    if st is not None and not overwrite:
+        raise error(exists_message(path))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        if st is not None:
+            os.chmod(tmp, stat.S_IMODE(st.st_mode))
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise error(exists_message(path)) from None
+            except OSError:  # no hard links on this file system: check, then rename
+                if path.exists():
+                    raise error(exists_message(path)) from None
+                os.replace(tmp, path)
+    except OSError as exc:
+        raise error(f"{path}: cannot write the file ({exc.strerror or exc})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)  # left after a hard link or a failure
+    return path

@@ -8,7 +8,16 @@ from typing import Any
 import typer
 
 from causalplan.cli.app import app
-from causalplan.llm.elicit import EdgeMetrics, Elicitation, elicit_with_spec, write_elicitation
+from causalplan.limits import MAX_INT
+from causalplan.llm.backends.registry import spec_files
+from causalplan.llm.elicit import (
+    EdgeMetrics,
+    Elicitation,
+    check_outputs,
+    elicit_with_spec,
+    elicitation_paths,
+    write_elicitation,
+)
 from causalplan.objects import ObjectModel, Task, load_object
 from causalplan.objects.basu2025 import format_line
 
@@ -44,26 +53,34 @@ def elicit_command(
     llm: str = typer.Option("smollm2", "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
     samples: int = typer.Option(1, "--samples", min=1, help="Samples K; with K > 1 also the aggregate model."),
     out: Path | None = typer.Option(None, "--out", help="Write the models here (authors' line format, one per sample)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the samples (the same seed replays the response cache)."),
+    seed: int = typer.Option(
+        0, "--seed", min=0, max=MAX_INT, help="Seed of the samples (the same seed replays the response cache)."
+    ),
     temperature: float | None = typer.Option(0.7, "--temperature", help="Sampling temperature."),
     constrained: bool | None = typer.Option(
         None, "--constrained/--free", help="Schema-constrained answers (default: the backend's default)."
     ),
     base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible endpoint (with --llm openai:MODEL)."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Bypass the LLM response cache."),
+    force: bool = typer.Option(False, "--force", help="Replace --out files that exist (refused without it)."),
 ) -> None:
     """Ask an LLM for the causal model of an object; print edge precision, recall, F1 and Jaccard against the expert's.
 
     --out FILE gets one line per sample (an empty model is a blank line), FILE's
     ``<stem>.aggregate<suffix>`` the aggregate (edges named by at least half of the samples; K > 1),
-    and ``<stem>.elicit.json`` the prompt, raw answers and metrics.
+    and ``<stem>.elicit.json`` the prompt, raw answers and metrics. A file that exists is
+    refused before the LLM is asked (--force replaces it; never the object or answers file read);
+    each is written atomically.
     """
     obj = load_object(obj_name)
+    if out is not None:
+        inputs: list[str | Path] = [Path(obj_name), *spec_files(llm).values()]
+        check_outputs(elicitation_paths(out, samples), overwrite=force, inputs=inputs)
     options: dict[str, Any] = {"temperature": temperature, "constrained": constrained}
     if base_url:
         options["base_url"] = base_url
     e = elicit_with_spec(obj, task, llm, samples, seed, cache=False if no_cache else None, **options)
     print_elicitation(e, obj)
     if out is not None:
-        for path in write_elicitation(out, e, obj):
+        for path in write_elicitation(out, e, obj, overwrite=force):
             typer.echo(f"wrote {path}")

@@ -13,6 +13,29 @@ The schema changes only through the named, append-only :data:`MIGRATIONS`.
 
 Default location: ``$CAUSALPLAN_CACHE_DIR/llm_cache.sqlite``, else
 ``~/.cache/causalplan/llm_cache.sqlite``.
+
+**A cache that cannot be used** never becomes a traceback, and nothing stored in it is deleted:
+
+- *Damaged* — not an SQLite database, a malformed (e.g. truncated) one, or a database that is
+  not a causalplan response cache (other tables, or ours with other columns): nothing is
+  written into it (not even the WAL journal mode) and
+  - a file the user named (``cache_path``) is left as it is: a one-line
+    :class:`~causalplan.errors.ConfigError` names it and says what to do (delete or move it,
+    another ``cache_path``, or ``cache=false`` / ``--no-cache``);
+  - the *default* file (on without being asked for, for the embedded model) is **set aside**:
+    renamed, with its ``-wal``/``-shm``/``-journal`` companions, to
+    ``llm_cache.sqlite.damaged-<YYYYmmddTHHMMSS>``, a one-line ``warning:`` on stderr says so, and
+    an empty cache is started in its place. Damage found later, in the middle of a run, is
+    handled the same way (set aside and carry on for the default file, a one-line
+    :class:`~causalplan.errors.BackendError` for a named one). A file another process set aside or
+    replaced meanwhile is never renamed twice (its inode is compared first).
+- *Unusable* — its folder cannot be created (``$CAUSALPLAN_CACHE_DIR`` is a file…), the path is a
+  folder or another non-regular file, or the file or its folder is read-only, or SQLite cannot
+  open or write it: always a one-line :class:`~causalplan.errors.ConfigError` (at open) or
+  :class:`~causalplan.errors.BackendError` (during a run), for the default file as for a named
+  one. There is no silent fallback to running uncached: a cache turned on is what makes a rerun
+  free and identical (and a paid API run cheap), so losing it is for the user to choose
+  (``cache=false`` / ``--no-cache``).
 """
 
 from __future__ import annotations
@@ -21,11 +44,18 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import sqlite3
+import stat
+import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+from causalplan.errors import BackendError, ConfigError
+from causalplan.limits import short_list
 
 from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_identity, backend_max_tokens, backend_model, backend_name
 
@@ -66,10 +96,55 @@ MIGRATIONS: list[tuple[str, str]] = [
 ]
 
 
+#: The environment variable naming the default cache's folder.
+CACHE_DIR_ENV = "CAUSALPLAN_CACHE_DIR"
+
+#: Columns the cache reads and writes, per table (a table without them is not ours).
+_COLUMNS: dict[str, frozenset[str]] = {
+    "_migrations": frozenset({"name", "applied_at"}),
+    "responses": frozenset({"key", "backend", "model", "sample_index", "request", "response", "prompt_tokens",
+                            "completion_tokens", "latency_s", "created_at"}),
+    "calls": frozenset({"id", "key", "cache_hit", "prompt_tokens", "completion_tokens", "cached_prompt_tokens",
+                        "latency_s", "at"}),
+}
+#: SQLite's result codes for a file that is not (or no longer) a sound database.
+_DAMAGE_CODES = ("SQLITE_NOTADB", "SQLITE_CORRUPT")
+#: Files SQLite keeps beside a database (set aside with it).
+_COMPANIONS = ("-wal", "-shm", "-journal")
+
+_T = TypeVar("_T")
+
+
 def default_cache_path() -> Path:
-    root = os.environ.get("CAUSALPLAN_CACHE_DIR")
-    base = Path(root) if root else Path.home() / ".cache" / "causalplan"
+    root = os.environ.get(CACHE_DIR_ENV)
+    base = Path(root).expanduser() if root else Path.home() / ".cache" / "causalplan"
     return base / "llm_cache.sqlite"
+
+
+class _Damaged(Exception):
+    """The file is not a sound causalplan response cache (internal: set aside, or a ConfigError)."""
+
+    def __init__(self, reason: str, file_id: tuple[int, int] | None):
+        super().__init__(reason)
+        self.file_id = file_id
+
+
+def _is_damage(exc: sqlite3.Error) -> bool:
+    return str(getattr(exc, "sqlite_errorname", "") or "").startswith(_DAMAGE_CODES)
+
+
+def _file_id(path: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _migration_table(sql: str) -> str:
+    m = re.search(r"CREATE\s+TABLE\s+(\w+)", sql, re.IGNORECASE)
+    assert m is not None, sql
+    return m.group(1)
 
 
 def cache_key(backend: str, model: str, request: LLMRequest, identity: dict[str, Any] | None = None) -> str:
@@ -91,72 +166,249 @@ def cache_key(backend: str, model: str, request: LLMRequest, identity: dict[str,
 
 
 class ResponseCache:
-    """The SQLite store. Safe to share between threads of one process."""
+    """The SQLite store. Safe to share between threads of one process.
 
-    def __init__(self, path: str | os.PathLike[str] | None = None):
-        self.path = Path(path) if path is not None else default_cache_path()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+    ``set_aside``: whether a damaged file is renamed and replaced by an empty cache (the default
+    file: ``path`` None) or refused with a :class:`~causalplan.errors.ConfigError` (a file the user
+    named). See the module docstring.
+    """
+
+    def __init__(self, path: str | os.PathLike[str] | None = None, *, set_aside: bool | None = None):
+        self.path = Path(path).expanduser() if path is not None else default_cache_path()
+        self.set_aside = path is None if set_aside is None else set_aside
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(str(self.path), check_same_thread=False, timeout=30)
-        with contextlib.suppress(sqlite3.OperationalError):  # WAL: parallel experiment processes share the file
-            self._db.execute("PRAGMA journal_mode=WAL")
-        self._migrate()
+        self._opened_id: tuple[int, int] | None = None  # (device, inode) of the file the connection has open
+        self._db = self._connect()
 
-    def _migrate(self) -> None:
-        with self._lock, self._db:
-            self._db.execute("CREATE TABLE IF NOT EXISTS _migrations (name TEXT PRIMARY KEY, applied_at REAL)")
-            done = {r[0] for r in self._db.execute("SELECT name FROM _migrations")}
-            for name, sql in MIGRATIONS:
-                if name not in done:
-                    self._db.execute(sql)
-                    self._db.execute("INSERT INTO _migrations VALUES (?, ?)", (name, time.time()))
+    # ----- opening -----------------------------------------------------------------------------
+    def _where(self) -> str:
+        return f"LLM response cache {self.path}"
+
+    def _advice(self) -> str:
+        other = f"set {CACHE_DIR_ENV} to another folder" if self.set_aside else "give another cache_path"
+        return f"{other}, or run without the cache (option cache=false, --no-cache)"
+
+    def _connect(self) -> sqlite3.Connection:
+        """A connection to a sound cache file (a damaged default file set aside first)."""
+        for _ in range(3):  # another process may set the file aside or replace it meanwhile
+            try:
+                db, self._opened_id = self._open()
+                return db
+            except _Damaged as exc:
+                if not self.set_aside:
+                    raise ConfigError(
+                        f"{self._where()}: the file is damaged or not a causalplan response cache ({exc}); "
+                        f"delete or move it, {self._advice()}"
+                    ) from None
+                self._put_aside(str(exc), exc.file_id)
+        raise ConfigError(f"{self._where()}: the file keeps being replaced by a damaged one; {self._advice()}")
+
+    def _open(self) -> tuple[sqlite3.Connection, tuple[int, int] | None]:
+        folder = self.path.parent
+        if folder.exists() and not folder.is_dir():
+            raise ConfigError(f"{self._where()}: its folder {folder} is a file, not a folder; {self._advice()}")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(
+                f"{self._where()}: cannot create its folder {folder} ({exc.strerror or exc}); {self._advice()}"
+            ) from None
+        try:
+            mode: int | None = os.stat(self.path).st_mode
+        except FileNotFoundError:
+            mode = None
+        except OSError as exc:
+            raise ConfigError(f"{self._where()}: cannot open the file ({exc.strerror or exc}); {self._advice()}") from None
+        if mode is not None and not stat.S_ISREG(mode):
+            raise ConfigError(
+                f"{self._where()}: not a regular file (a folder, device or pipe); {self._advice()}"
+            )
+        if not os.access(folder, os.W_OK | os.X_OK) or (mode is not None and not os.access(self.path, os.W_OK)):
+            which = "the file" if mode is not None and not os.access(self.path, os.W_OK) else f"its folder {folder}"
+            raise ConfigError(f"{self._where()}: {which} is read-only, so the cache cannot be written; {self._advice()}")
+        db: sqlite3.Connection | None = None
+        file_id: tuple[int, int] | None = None
+        try:
+            db = sqlite3.connect(str(self.path), check_same_thread=False, timeout=30)
+            file_id = _file_id(self.path)
+            missing = self._missing_migrations(db, file_id)  # reads only: a foreign file is not written to
+            with contextlib.suppress(sqlite3.OperationalError):  # WAL: parallel experiment processes share the file
+                db.execute("PRAGMA journal_mode=WAL")
+            if missing:
+                self._migrate(db, file_id)
+            return db, file_id
+        except _Damaged:
+            if db is not None:
+                db.close()
+            raise
+        except sqlite3.Error as exc:
+            if db is not None:
+                with contextlib.suppress(sqlite3.Error):
+                    db.close()
+            if _is_damage(exc):
+                raise _Damaged(str(exc), file_id) from None
+            raise ConfigError(f"{self._where()}: cannot open or write the file ({exc}); {self._advice()}") from None
+
+    def _missing_migrations(self, db: sqlite3.Connection, file_id: tuple[int, int] | None) -> list[tuple[str, str]]:
+        """The migrations not yet applied; raises :class:`_Damaged` for a database that is not a response cache."""
+        tables = [r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        ours = [t for t in tables if not t.startswith("sqlite_")]
+        if not ours:
+            return list(MIGRATIONS)
+        if "_migrations" not in ours:
+            raise _Damaged(f"it holds other tables: {short_list(sorted(ours))}", file_id)
+        for table in ours:
+            if table in _COLUMNS:
+                columns = {r[1] for r in db.execute(f"PRAGMA table_info({table})")}
+                if not _COLUMNS[table] <= columns:
+                    raise _Damaged(f"its table {table} has other columns: {short_list(sorted(columns))}", file_id)
+        done = {r[0] for r in db.execute("SELECT name FROM _migrations")}
+        missing = [(name, sql) for name, sql in MIGRATIONS if name not in done]
+        for _, sql in missing:
+            if _migration_table(sql) in ours:
+                raise _Damaged(f"its table {_migration_table(sql)} was not made by causalplan", file_id)
+        return missing
+
+    def _migrate(self, db: sqlite3.Connection, file_id: tuple[int, int] | None) -> None:
+        """Apply the missing migrations in one write transaction (checked again under the write lock:
+        another process may be migrating the same new file)."""
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            missing = self._missing_migrations(db, file_id)
+            if missing:
+                db.execute("CREATE TABLE IF NOT EXISTS _migrations (name TEXT PRIMARY KEY, applied_at REAL)")
+            for name, sql in missing:
+                db.execute(sql)
+                db.execute("INSERT INTO _migrations VALUES (?, ?)", (name, time.time()))
+            db.commit()
+        except BaseException:
+            with contextlib.suppress(sqlite3.Error):
+                db.rollback()
+            raise
+
+    def _put_aside(self, reason: str, file_id: tuple[int, int] | None) -> None:
+        """Rename the damaged default file (and its companions) to ``<name>.damaged-<timestamp>``, with a warning.
+
+        Nothing is renamed when the file at the path is no longer the one found damaged (another
+        process set it aside or replaced it): the caller opens the path again."""
+        if file_id is None or _file_id(self.path) != file_id:
+            return
+        stamp = time.strftime("%Y%m%dT%H%M%S")
+        target = self.path.with_name(f"{self.path.name}.damaged-{stamp}")
+        n = 1
+        while any(Path(f"{target}{s}").exists() for s in ("", *_COMPANIONS)):
+            n += 1
+            target = self.path.with_name(f"{self.path.name}.damaged-{stamp}-{n}")
+        try:
+            os.rename(self.path, target)
+            for suffix in _COMPANIONS:
+                companion = Path(f"{self.path}{suffix}")
+                if companion.exists():
+                    os.rename(companion, f"{target}{suffix}")
+        except OSError as exc:
+            raise ConfigError(
+                f"{self._where()}: the file is damaged ({reason}) and cannot be set aside ({exc.strerror or exc}); "
+                f"delete or move it, {self._advice()}"
+            ) from None
+        print(
+            f"warning: {self._where()} is damaged ({reason}); set aside as {target.name}, starting an empty cache",
+            file=sys.stderr,
+        )
+
+    # ----- use ---------------------------------------------------------------------------------
+    def _run(self, what: str, fn: Callable[[sqlite3.Connection], _T]) -> _T:
+        """``fn(connection)`` under the lock; a damaged default file found now is set aside and the
+        operation done on the new cache, any other SQLite failure is one :class:`BackendError` line."""
+        with self._lock:
+            try:
+                return fn(self._db)
+            except sqlite3.Error as exc:
+                if not (_is_damage(exc) and self.set_aside):
+                    raise self._failure(what, exc) from None
+                with contextlib.suppress(sqlite3.Error):
+                    self._db.close()
+                self._put_aside(str(exc), self._opened_id)
+                self._db = self._connect()
+            try:
+                return fn(self._db)
+            except sqlite3.Error as exc:
+                raise self._failure(what, exc) from None
+
+    def _failure(self, what: str, exc: sqlite3.Error) -> BackendError:
+        if _is_damage(exc):
+            return BackendError(
+                f"{self._where()}: the file is damaged ({exc}) while {what}; delete or move it, {self._advice()}"
+            )
+        return BackendError(f"{self._where()}: {what} failed ({exc}); {self._advice()}")
 
     def get(self, key: str) -> LLMResponse | None:
-        with self._lock:
-            row = self._db.execute("SELECT response FROM responses WHERE key = ?", (key,)).fetchone()
-        return LLMResponse.model_validate_json(row[0]) if row else None
+        row = self._run(
+            "reading an answer", lambda db: db.execute("SELECT response FROM responses WHERE key = ?", (key,)).fetchone()
+        )
+        if not row:
+            return None
+        try:
+            return LLMResponse.model_validate_json(row[0])
+        except ValueError as exc:
+            first = _first_line(exc)
+            raise BackendError(
+                f"{self._where()}: the stored answer {key[:12]}… cannot be read ({first}); "
+                f"delete or move the file, {self._advice()}"
+            ) from None
 
     def put(self, key: str, backend: str, model: str, request: LLMRequest, response: LLMResponse) -> None:
-        with self._lock, self._db:
-            self._db.execute(
-                "INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    key,
-                    backend,
-                    model,
-                    request.sample_index,
-                    request.model_dump_json(),
-                    response.model_dump_json(),
-                    response.prompt_tokens,
-                    response.completion_tokens,
-                    response.latency_s,
-                    time.time(),
-                ),
-            )
+        values = (
+            key,
+            backend,
+            model,
+            request.sample_index,
+            request.model_dump_json(),
+            response.model_dump_json(),
+            response.prompt_tokens,
+            response.completion_tokens,
+            response.latency_s,
+            time.time(),
+        )
+
+        def put(db: sqlite3.Connection) -> None:
+            with db:
+                db.execute("INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", values)
+
+        self._run("storing an answer", put)
 
     def log_call(self, key: str, response: LLMResponse) -> None:
-        with self._lock, self._db:
-            self._db.execute(
-                "INSERT INTO calls (key, cache_hit, prompt_tokens, completion_tokens, cached_prompt_tokens,"
-                " latency_s, at) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (
-                    key,
-                    int(response.cache_hit),
-                    response.prompt_tokens,
-                    response.completion_tokens,
-                    response.cached_prompt_tokens,
-                    response.latency_s,
-                    time.time(),
-                ),
-            )
+        values = (
+            key,
+            int(response.cache_hit),
+            response.prompt_tokens,
+            response.completion_tokens,
+            response.cached_prompt_tokens,
+            response.latency_s,
+            time.time(),
+        )
+
+        def log(db: sqlite3.Connection) -> None:
+            with db:
+                db.execute(
+                    "INSERT INTO calls (key, cache_hit, prompt_tokens, completion_tokens, cached_prompt_tokens,"
+                    " latency_s, at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    values,
+                )
+
+        self._run("logging a call", log)
 
     def __len__(self) -> int:
-        with self._lock:
-            return int(self._db.execute("SELECT COUNT(*) FROM responses").fetchone()[0])
+        return int(self._run("counting the answers", lambda db: db.execute("SELECT COUNT(*) FROM responses").fetchone()[0]))
 
     def close(self) -> None:
-        with self._lock:
+        with self._lock, contextlib.suppress(sqlite3.Error):
             self._db.close()
+
+
+def _first_line(exc: Exception) -> str:
+    """The first line of an exception's message (a pydantic error lists every field)."""
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
 
 
 _OPEN: dict[Path, ResponseCache] = {}
@@ -165,10 +417,10 @@ _OPEN_LOCK = threading.Lock()
 
 def open_cache(path: str | os.PathLike[str] | None = None) -> ResponseCache:
     """One :class:`ResponseCache` per file per process."""
-    p = (Path(path) if path is not None else default_cache_path()).resolve()
+    p = (Path(path).expanduser() if path is not None else default_cache_path()).resolve()
     with _OPEN_LOCK:
         if p not in _OPEN:
-            _OPEN[p] = ResponseCache(p)
+            _OPEN[p] = ResponseCache(p, set_aside=path is None)
         return _OPEN[p]
 
 

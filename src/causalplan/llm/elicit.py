@@ -27,9 +27,12 @@ Metrics against the reference (the expert model), over attribute sets M (elicite
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
 import re
+import stat
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -37,6 +40,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+from causalplan._yaml import exists_message, write_text_atomic
 from causalplan.errors import ConfigError
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.basu2025 import format_line, write_causal_models
@@ -348,6 +352,15 @@ class Elicitation:
         }
 
 
+def check_settings(owner: str = "elicit", **settings: Any) -> None:
+    """Check generation settings (``temperature``, ``max_tokens``, ``constrained``) against the LLM
+    planners' declaration of them (:class:`~causalplan.planners.options.LLMOptions`, the one place
+    they are declared): a bad value is one :class:`ConfigError` line, as for ``causalplan run``."""
+    from causalplan.planners.options import LLMOptions  # pydantic and the backend registry only
+
+    LLMOptions.validated(owner, settings)
+
+
 def _sample_seed(seed: int, k: int) -> int:
     return int.from_bytes(hashlib.sha256(f"elicit:{seed}:{k}".encode()).digest()[:4], "big") % (2**31 - 1)
 
@@ -374,6 +387,7 @@ def elicit_causal_model(
     task = Task(task)
     if samples < 1:
         raise ConfigError(f"samples must be ≥ 1, got {samples}")
+    check_settings(temperature=temperature, max_tokens=max_tokens, constrained=constrained)
     name = llm or str(getattr(backend, "model", "") or getattr(backend, "name", "llm"))
     use_schema = bool(getattr(backend, "default_constrained", False)) if constrained is None else constrained
     schema = elicitation_schema(obj, task) if use_schema else None
@@ -439,6 +453,8 @@ def elicit_with_spec(
 
     names = ("base_url", "reasoning_effort", "timeout_s", "n_ctx", "n_threads")
     backend_opts = {k: options.pop(k) for k in names if k in options}
+    # checked before the backend is resolved: a bad value loads no model
+    check_settings(**{k: v for k, v in options.items() if k in ("temperature", "max_tokens", "constrained")})
     raw = _llm.resolve_backend(spec, **backend_opts)
     use_cache = (getattr(raw, "name", "") != "scripted") if cache is None else cache
     backend = _llm.wrap_backend(raw, cache=use_cache, cache_path=cache_path)
@@ -458,20 +474,59 @@ def grid_model(elicitation: Elicitation, spec: str) -> CausalModel:
     return CausalModel(name=f"llm:{spec}", task=m.task, attributes=m.attributes, source=m.source)
 
 
-def write_elicitation(path: str | Path, elicitation: Elicitation, obj: ObjectModel) -> list[Path]:
-    """Write the samples to ``path`` (one line each, the authors' format; an empty model is a blank line),
-    the aggregate (K > 1) to ``<stem>.aggregate<suffix>``, and the record to ``<stem>.elicit.json``."""
+def elicitation_paths(path: str | Path, samples: int) -> list[Path]:
+    """The files :func:`write_elicitation` writes for ``samples`` samples: ``path``, the aggregate
+    ``<stem>.aggregate<suffix>`` (K > 1) and the record ``<stem>.elicit.json``."""
     path = Path(path)
-    written = [write_causal_models(path, list(elicitation.models), obj)]
-    if elicitation.aggregate is not None:
-        written.append(write_causal_models(aggregate_path(path), [elicitation.aggregate], obj))
-    record = path.with_name(f"{path.stem}.elicit.json")
+    return [path, *([aggregate_path(path)] if samples > 1 else []), record_path(path)]
+
+
+def check_outputs(paths: Sequence[Path], *, overwrite: bool = False, inputs: Sequence[str | Path] = ()) -> None:
+    """Refuse, before anything is asked or written, an output that is not a regular file, that exists
+    (unless ``overwrite``), or that is one of the command's ``inputs`` (the object file, the scripted
+    answers…: never, even with ``overwrite``). One :class:`ConfigError` line naming the file."""
+    for p in paths:
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise ConfigError(f"{p}: cannot write the file ({exc.strerror or exc})") from None
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{p}: not a regular file (a folder, device or pipe); give another --out")
+        for source in inputs:
+            with contextlib.suppress(OSError):
+                if os.path.samefile(p, source):
+                    raise ConfigError(f"{p}: it is an input of this command ({source}); give another --out")
+        if not overwrite:
+            raise ConfigError(exists_message(p))
+
+
+def write_elicitation(
+    path: str | Path, elicitation: Elicitation, obj: ObjectModel, *, overwrite: bool = False
+) -> list[Path]:
+    """Write the samples to ``path`` (one line each, the authors' format; an empty model is a blank line),
+    the aggregate (K > 1) to ``<stem>.aggregate<suffix>``, and the record to ``<stem>.elicit.json``.
+
+    An existing file is refused (:class:`ConfigError`, nothing written) unless ``overwrite``; each
+    file is written atomically (a temporary file renamed into place: never half a file)."""
+    path = Path(path)
+    check_outputs([path, *([aggregate_path(path)] if elicitation.aggregate is not None else []), record_path(path)],
+                  overwrite=overwrite)
     try:
-        record.write_text(json.dumps(elicitation.record(obj), indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{record}: cannot write the file ({exc.strerror})") from None
-    written.append(record)
+        record_text = json.dumps(elicitation.record(obj), indent=1, ensure_ascii=False, allow_nan=False) + "\n"
+    except ValueError as exc:  # NaN or infinity in a setting: not JSON
+        raise ConfigError(f"{record_path(path)}: the record is not valid JSON ({exc}); check the settings") from None
+    written = [write_causal_models(path, list(elicitation.models), obj, overwrite=overwrite)]
+    if elicitation.aggregate is not None:
+        written.append(write_causal_models(aggregate_path(path), [elicitation.aggregate], obj, overwrite=overwrite))
+    written.append(write_text_atomic(record_path(path), record_text, overwrite=overwrite, error=ConfigError))
     return written
+
+
+def record_path(path: str | Path) -> Path:
+    path = Path(path)
+    return path.with_name(f"{path.stem}.elicit.json")
 
 
 def aggregate_path(path: str | Path) -> Path:

@@ -24,14 +24,15 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
-from causalplan._yaml import read_text_file
+from causalplan._yaml import read_text_file, write_text_atomic
 from causalplan.errors import ConfigError, ObjectFileError, check_choice
 from causalplan.limits import short_list
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import ObjectModel
+from causalplan.options import show
 
 log = logging.getLogger("causalplan.objects")
 
@@ -62,19 +63,19 @@ def parse_line(line: str, obj: ObjectModel, task: Task, where: str) -> frozenset
     for k, edge in enumerate(e for e in line.strip().split("|") if e.strip()):
         names = [n.strip() for n in edge.split(",")]
         if len(names) != 2 or not all(names):
-            raise ObjectFileError(f"{where}: edge {k + 1} {edge!r} is not of the form a,b")
+            raise ObjectFileError(f"{where}: edge {k + 1} {show(edge)} is not of the form a,b")
         parts = []
         for n in names:
             part = obj.find_part(n)
             if part is None:
                 raise ObjectFileError(
-                    f"{where}: edge {k + 1} {edge!r}: {n!r} is not a part of {obj.name} "
+                    f"{where}: edge {k + 1} {show(edge)}: {show(n)} is not a part of {obj.name} "
                     f"({short_list(obj.parts)})"
                 )
             parts.append(part)
         attr = obj.attribute(*parts)
         if task is Task.ASSEMBLY and not attr.is_pair:
-            raise ObjectFileError(f"{where}: edge {k + 1} {edge!r} marks a part; assembly models link pairs")
+            raise ObjectFileError(f"{where}: edge {k + 1} {show(edge)} marks a part; assembly models link pairs")
         attrs.add(attr)
     return frozenset(attrs)
 
@@ -138,15 +139,13 @@ def read_causal_model(
     return _model(lines[line - 1], line, path, name or path.stem, obj, task)
 
 
-def write_causal_models(path: str | Path, models: list[CausalModel], obj: ObjectModel) -> Path:
-    """Write models in the line format, one per line (an empty model is a blank line)."""
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("".join(format_line(m, obj) + "\n" for m in models), encoding="utf-8")
-    except OSError as exc:
-        raise ObjectFileError(f"{path}: cannot write the file ({exc.strerror})") from None
-    return path
+def write_causal_models(
+    path: str | Path, models: list[CausalModel], obj: ObjectModel, *, overwrite: bool = True
+) -> Path:
+    """Write models in the line format, one per line (an empty model is a blank line), atomically
+    (:func:`write_text_atomic`; ``overwrite`` False refuses an existing file)."""
+    text = "".join(format_line(m, obj) + "\n" for m in models)
+    return write_text_atomic(path, text, overwrite=overwrite, error=ObjectFileError)
 
 
 # ----- the data folder and its manifest -------------------------------------------------------
@@ -199,7 +198,7 @@ def _kind(text: str) -> tuple[str, str]:
         if kind in low:
             variant = re.search(r"variant\s*(\w+)", low)
             return kind, variant.group(1) if variant else ""
-    raise ValueError(f"unknown kind {text!r}; the kinds are {', '.join(KINDS)}")
+    raise ValueError(f"unknown kind {show(text)}; the kinds are {', '.join(KINDS)}")
 
 
 def _expand(pattern: str, previous: list[str]) -> tuple[list[str], list[str]]:
@@ -210,7 +209,7 @@ def _expand(pattern: str, previous: list[str]) -> tuple[list[str], list[str]]:
     inner = m.group(1).strip()
     alternatives = previous if inner in ("…", "...") else [a.strip() for a in inner.split(",")]
     if not alternatives:
-        raise ValueError(f"{pattern!r}: '{{…}}' with no earlier alternatives to repeat")
+        raise ValueError(f"{show(pattern)}: '{{…}}' with no earlier alternatives to repeat")
     return [pattern[: m.start()] + a + pattern[m.end() :] for a in alternatives], alternatives
 
 
@@ -225,13 +224,19 @@ def parse_manifest(text: str, where: str = "README.md") -> tuple[Basu2025File, .
         pattern, objects, task, kind_text, count = cells
         try:
             paths, previous = _expand(pattern, previous)
+            for p in paths:
+                parts = PurePosixPath(p.replace("\\", "/")).parts
+                if not p or p.startswith(("/", "\\")) or re.match(r"[A-Za-z]:", p) or ".." in parts:
+                    raise ValueError(f"file {show(p)}: give a path inside the data folder (relative, without '..')")
+            if task not in {t.value for t in Task}:
+                raise ValueError(f"task {show(task)}: use {' or '.join(t.value for t in Task)}")
             names = _GROUPS.get(objects.lower(), (objects,))
             if len(names) != len(paths):
-                raise ValueError(f"{len(paths)} files for {len(names)} objects ({objects!r})")
+                raise ValueError(f"{len(paths)} files for {len(names)} objects ({show(objects)})")
             kind, variant = _kind(kind_text)
             m = re.match(r"\s*(\d+)", count)
             if not m:
-                raise ValueError(f"model count {count!r} is not a number")
+                raise ValueError(f"model count {show(count)} is not a number")
             rows.extend(Basu2025File(p, o, Task(task), kind, int(m.group(1)), variant) for p, o in zip(paths, names, strict=True))
         except ValueError as exc:
             raise ConfigError(f"{where}:{n}: cannot read the manifest row: {exc}") from None
@@ -240,10 +245,16 @@ def parse_manifest(text: str, where: str = "README.md") -> tuple[Basu2025File, .
     return tuple(rows)
 
 
+#: Bytes of the manifest README.md (the authors' is under 3 KB).
+MAX_MANIFEST_BYTES = 1024 * 1024
+
+
 @lru_cache(maxsize=8)
 def _manifest(folder: Path) -> tuple[Basu2025File, ...]:
     readme = folder / "README.md"
-    return parse_manifest(readme.read_text(encoding="utf-8"), str(readme))
+    # a regular file of at most MAX_MANIFEST_BYTES, UTF-8 (a BOM is allowed, as in the data files)
+    text = read_text_file(readme, ConfigError, max_bytes=MAX_MANIFEST_BYTES, encoding="utf-8-sig")
+    return parse_manifest(text, str(readme))
 
 
 def basu2025_files(folder: str | Path | None = None) -> tuple[Basu2025File, ...]:

@@ -30,6 +30,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from causalplan._yaml import read_text_file
 from causalplan.errors import BackendError
 
 from .base import LLMRequest, LLMResponse
@@ -114,26 +115,28 @@ class ScriptedBackend:
     def from_file(cls, path: str | Path) -> ScriptedBackend:
         """A per-episode script, or a replay by episode for several stored records (module docstring)."""
         path = Path(path)
+        # a regular file only (a FIFO would block, /dev/zero never ends), UTF-8
+        text = read_text_file(path, BackendError)
         try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise BackendError(f"cannot read scripted answers from {path}: {exc}") from None
-        except UnicodeDecodeError as exc:
-            raise BackendError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-        try:
-            value: Any = json.loads(text)
-        except ValueError:
             try:
-                value = [json.loads(line) for line in text.splitlines() if line.strip()]
+                value: Any = json.loads(text)
+            except ValueError:
+                try:
+                    value = [json.loads(line) for line in text.splitlines() if line.strip()]
+                except ValueError as exc:
+                    raise BackendError(f"{path}: neither JSON nor JSON lines: {exc}") from None
+            records = _records(value)
+            try:
+                if len(records) > 1:
+                    return cls(model=path.name, episodes=_by_episode(records, path))
+                return cls(model=path.name, script=_answers(value))
             except ValueError as exc:
-                raise BackendError(f"{path}: neither JSON nor JSON lines: {exc}") from None
-        records = _records(value)
-        try:
-            if len(records) > 1:
-                return cls(model=path.name, episodes=_by_episode(records, path))
-            return cls(model=path.name, script=_answers(value))
-        except ValueError as exc:
-            raise BackendError(f"{path}: {exc}") from None
+                raise BackendError(f"{path}: {exc}") from None
+        except RecursionError:  # the decoder and the walk over the value recurse per level
+            raise BackendError(
+                f"{path}: JSON nested too deeply (lists or objects inside each other, hundreds of levels); "
+                "give a list of answers, JSON lines or stored episode records"
+            ) from None
 
 
 def _records(value: Any) -> list[dict[str, Any]]:
