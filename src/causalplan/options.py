@@ -88,6 +88,8 @@ def kind_error(annotation: Any, value: Any) -> str | None:
     if value is None or Any in kinds or str in kinds:
         return None
     numeric = kinds & {int, float}
+    if type(value).__name__ == "bool_":  # numpy's bool: a yes/no like bool
+        value = bool(value)
     if isinstance(value, bool):
         return None if bool in kinds else " (true / false is not a number)" if numeric else None
     if bool in kinds and not numeric and not isinstance(value, bool):

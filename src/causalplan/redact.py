@@ -71,14 +71,21 @@ def register_secret(value: str | None) -> None:
             _KNOWN.add(value)
 
 
-def redact(text: object) -> str:
-    """``text`` with every secret replaced by ``***`` (see the module docstring)."""
-    s = str(text)
+def redact_known(text: str) -> str:
+    """``text`` with only the registered secrets (:func:`register_secret`: API keys) replaced by
+    ``***`` — for text that is data, such as an LLM's answer, which the patterns of :func:`redact`
+    would alter ("Remove the bearer bracket")."""
     with _KNOWN_LOCK:
         known = sorted(_KNOWN, key=len, reverse=True)
     for value in known:
-        if value in s:
-            s = s.replace(value, MASK)
+        if value in text:
+            text = text.replace(value, MASK)
+    return text
+
+
+def redact(text: object) -> str:
+    """``text`` with every secret replaced by ``***`` (see the module docstring)."""
+    s = redact_known(str(text))
     for pattern, repl in _PATTERNS:
         s = pattern.sub(repl, s)
     return s

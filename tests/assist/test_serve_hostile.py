@@ -33,6 +33,10 @@ def _start(client: TestClient, **fields: str):  # type: ignore[no-untyped-def]
     ("causal_model", "/etc/passwd"),
     ("causal_model", "../../../../etc/hostname"),
     ("causal_model", "/no/such/file.txt:1"),  # refused alike: the form cannot tell which files exist
+    ("causal_model", "pyproject.toml"),  # in the server's working folder (the tests run from the checkout)
+    ("causal_model", "Makefile:3"),  # no slash, no extension, no such file: refused alike
+    ("causal_model", "~nosuchuser/x.txt"),  # a RuntimeError in expanduser: was a 500
+    ("llm", "scripted:~nosuchuser/x.json"),
     ("causal_model", "llm:scripted:/etc/passwd"),
     ("llm", "scripted:/etc/passwd"),
     ("llm", "gguf:/etc/passwd"),
@@ -58,6 +62,7 @@ def test_files_in_an_allowed_folder_are_read(store: Path) -> None:
 def test_check_form_files_leaves_names_alone() -> None:
     for causal_model in ("expert", "none", "crowd#3", "crowd", "aggregate", "llm:smollm2"):
         check_form_files("", causal_model, [])
+    check_form_files("", "mine.v2", [], attached={"mine.v2"})  # a model the object file attaches
     check_form_files("openai:gpt-4o", "expert", [])
     with pytest.raises(ConfigError, match="reads no file"):
         check_form_files("", "my_models/lamp.txt:2", [])
@@ -128,3 +133,16 @@ def test_a_failing_backend_is_a_502_naming_it(store: Path, tmp_path: Path) -> No
     assert created.status_code == 303, created.text
     page = client.get(created.headers["location"])
     assert page.status_code == 502 and "scripted" in page.text.lower()
+
+
+def test_a_chunked_body_past_the_limit_is_refused_as_it_arrives(client: TestClient, store: Path) -> None:
+    """No Content-Length to check first: the bytes are counted as they come (Starlette spooled them all)."""
+    from causalplan.assist.web import MAX_BODY_BYTES
+
+    def chunks():  # type: ignore[no-untyped-def]
+        for _ in range(MAX_BODY_BYTES // 65536 + 2):
+            yield b"x" * 65536
+
+    page = client.post("/sessions", content=chunks(), headers={"content-type": "multipart/form-data; boundary=x"})
+    assert page.status_code == 413
+    assert AssistStore(store).sessions() == []

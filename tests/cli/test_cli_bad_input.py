@@ -266,7 +266,7 @@ def test_a_hand_damaged_row_is_one_line_for_report_and_failures(change: str, tmp
         if result.exit_code == 0 and args[0] == "failures":  # it reads only the LLM episodes' rows (none here)
             continue
         lines = result.stderr.strip().splitlines()
-        assert result.exit_code == 2 and len(lines) == 1 and "a stored row cannot be read" in lines[0], result.output
+        assert result.exit_code == 2 and len(lines) == 1 and "a stored value cannot be read" in lines[0], result.output
 
 
 def test_every_command_has_a_help_page() -> None:

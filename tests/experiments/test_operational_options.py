@@ -56,5 +56,6 @@ def test_a_store_hashed_with_the_operational_options_still_resumes(tmp_path: Pat
     with pytest.raises(ConfigError, match="config hash"):  # the legacy hash names retries=2: 3 is another config
         Store(store).register(load_config(_config(tmp_path, retries=3)))
     Store(store).register(load_config(_config(tmp_path, retries=2)))  # accepted, and the stored hash brought up to date
-    assert Store(store).experiments()[1].config_hash == exp.config_hash
+    upgraded = Store(store).experiments()[1]
+    assert upgraded.config_hash == upgraded.config["config_hash"] == exp.config_hash
     Store(store).register(load_config(_config(tmp_path, retries=3)))  # now a larger budget resumes too

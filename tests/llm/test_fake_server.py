@@ -301,7 +301,7 @@ def test_an_impossible_log_probability_is_a_malformed_answer(mode):
     """A log-probability of 2.0 made β = e² = 7.4 and a belief above 1; NaN made them NaN."""
     settings = GenerationSettings(logprobs=True)
     with fake_server(mode) as srv:
-        with pytest.raises(BackendError, match=r"a token log-probability of .*finite and ≤ 0"):
+        with pytest.raises(BackendError, match=r"a token log-probability of .*a number ≤ 0"):
             stack(srv.url, attempts=2).generate(LLMRequest(messages=REQ.messages, settings=settings))
         assert srv.chat_calls == 2  # retried, then one error
     with fake_server([mode, "ok-logprobs"]) as srv:
@@ -324,6 +324,13 @@ def test_an_api_key_the_server_echoes_in_its_answer_is_masked(tmp_path):
         answer = backend.generate(REQ)
     assert KEY not in answer.text and "Bearer ***" in answer.text
     assert KEY.encode() not in (tmp_path / "cache.sqlite").read_bytes()
+
+
+def test_an_answer_is_masked_only_where_it_holds_a_registered_secret():
+    """The patterns of redact() would rewrite ordinary answers ("bearer bracket", "key": "Lightbulb")."""
+    text = '{"reasoning": "Remove the bearer bracket; auth = Battery", "key": "Lightbulb"}'
+    with fake_server("ok", answer=text) as srv:
+        assert stack(srv.url).generate(REQ).text == text
 
 
 def test_an_answer_past_the_limit_is_cut_there():

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import re
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 from urllib.parse import urlsplit
@@ -65,7 +65,7 @@ from causalplan.limits import MAX_YAML_BYTES, whole_number
 from causalplan.llm.backends.registry import spec_files
 from causalplan.objects import EXPERT, Task, load_object
 from causalplan.objects.loader import CATALOGUE
-from causalplan.objects.sources import looks_like_path, parse_causal_model_spec
+from causalplan.objects.sources import parse_causal_model_spec
 from causalplan.redact import redact
 
 T = TypeVar("T")
@@ -119,31 +119,53 @@ class _Guard:
                                         status_code=400)(scope, receive, send)
                 return
             length = headers.get("content-length", "")
+            too_large = PlainTextResponse(f"request larger than {MAX_BODY_BYTES:,} bytes", status_code=413)
             if length.isascii() and length.isdigit() and int(length) > MAX_BODY_BYTES:
-                await PlainTextResponse(f"request larger than {MAX_BODY_BYTES:,} bytes",
-                                        status_code=413)(scope, receive, send)
+                await too_large(scope, receive, send)
                 return
+            seen = 0
+
+            async def counted() -> Any:  # a chunked body has no Content-Length: count what arrives
+                nonlocal seen
+                message = await receive()
+                seen += len(message.get("body", b"")) if message.get("type") == "http.request" else 0
+                if seen > MAX_BODY_BYTES:
+                    raise _TooLarge
+                return message
+
+            try:
+                await self.app(scope, counted, send)
+            except _TooLarge:
+                await too_large(scope, receive, send)
+            return
         await self.app(scope, receive, send)
 
 
-def check_form_files(llm: str, causal_model: str, folders: Sequence[Path]) -> None:
+class _TooLarge(Exception):
+    """A request body past :data:`MAX_BODY_BYTES` (raised while it is read, answered 413)."""
+
+
+def check_form_files(llm: str, causal_model: str, folders: Sequence[Path], attached: Collection[str] = ()) -> None:
     """Refuse a file the form's LLM spec or causal model would read outside ``folders`` (none: every
-    file). The message is the same whether the file exists or not (the form cannot probe the disk)."""
+    file). A causal model is a built-in kind (expert, none, crowd…, llm:SPEC), a model ``attached`` to
+    the object, or else a file: refused with the same message whether it exists or not (the form can
+    neither read nor probe the server's disk, not even its working folder)."""
     named: list[tuple[str, str]] = []
     if llm:
         named += [("llm", path) for path in spec_files(llm).values()]
     if causal_model:
         parsed = parse_causal_model_spec(causal_model)
-        if parsed.kind == "file":
-            named.append(("causal_model", parsed.arg))
-        elif parsed.kind == "llm":
+        if parsed.kind == "llm":
             named += [("causal_model", path) for path in spec_files(parsed.arg).values()]
-        elif parsed.kind == "name" and looks_like_path(parsed.arg):
-            named.append(("causal_model", re.sub(r":\d+$", "", parsed.arg)))  # FILE:LINE of no file: refused alike
+        elif parsed.kind in ("file", "name") and causal_model.strip() not in attached:
+            named.append(("causal_model", parsed.arg if parsed.kind == "file" else re.sub(r":\d+$", "", parsed.arg)))
     roots = [f.expanduser().resolve() for f in folders]
     for field, path in named:
-        where = Path(path).expanduser().resolve()
-        if not any(where.is_relative_to(root) for root in roots):
+        try:
+            where: Path | None = Path(path).expanduser().resolve()
+        except (RuntimeError, OSError):  # ~nosuchuser, a symlink loop, a name too long: no file of an allowed folder
+            where = None
+        if where is None or not any(where.is_relative_to(root) for root in roots):
             allowed = f"the files in {', '.join(map(str, roots))}" if roots else "no file of the server"
             raise ConfigError(
                 f"{field}: {path[:80]!r}: this web app reads {allowed} "
@@ -289,13 +311,13 @@ async def create(request: Request) -> Response:
         options = {"llm": fields["llm"]} if fields["llm"] else {}
         planner = fields["planner"] or "llm+hcm"
         causal_model = fields["causal_model"] or EXPERT
-        check_form_files(fields["llm"], causal_model, folders)
+        if text is None and fields["object"] not in CATALOGUE:
+            raise AssistError(f"unknown object {fields['object'][:64]!r}: choose one of the catalogue or upload an object file")
+        obj = object_from_text(text, filename) if text is not None else load_object(fields["object"])
+        check_form_files(fields["llm"], causal_model, folders, attached=obj.causal_models.get(Task(fields["task"]), {}))
         if text is not None:
-            obj = object_from_text(text, filename)
             return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
                                   object_text=text, object_source=filename)
-        if fields["object"] not in CATALOGUE:
-            raise AssistError(f"unknown object {fields['object'][:64]!r}: choose one of the catalogue or upload an object file")
         return create_session(pool.store, fields["object"], fields["task"], planner, options, causal_model, seed)
 
     try:

@@ -509,9 +509,10 @@ class Store:
                     "--store, or give the changed config a new `name`."
                 )
             if stored.config_hash != experiment.config_hash:  # hashed with its operational options (before they were not)
+                config = {**stored.config, "config_hash": experiment.config_hash}
                 conn.execute(sa.update(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)
-                             .values(config_hash=experiment.config_hash))
-                stored = StoredExperiment(stored.id, experiment.config_hash, stored.config, stored.created_at)
+                             .values(config_hash=experiment.config_hash, config=json.dumps(config, sort_keys=True)))
+                stored = StoredExperiment(stored.id, experiment.config_hash, config, stored.created_at)
         return stored
 
     # ----- episodes -------------------------------------------------------------------

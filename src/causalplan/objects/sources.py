@@ -100,11 +100,19 @@ def parse_causal_model_spec(spec: str) -> CausalModelSpec:
         if not rest:
             raise ConfigError(f"causal model {text!r}: name the LLM, e.g. llm:smollm2 or llm:openai:gpt-4o")
         return CausalModelSpec(text, "llm", arg=rest)
-    if Path(text).expanduser().is_file():
+    if _is_file(text):
         return CausalModelSpec(text, "file", arg=text)
-    if (m := _FILE_LINE.fullmatch(text)) and Path(m.group(1)).expanduser().is_file():
+    if (m := _FILE_LINE.fullmatch(text)) and _is_file(m.group(1)):
         return CausalModelSpec(text, "file", arg=m.group(1), line=_positive(m.group(2), "LINE of FILE:LINE", text))
     return CausalModelSpec(text, "name", arg=text)
+
+
+def _is_file(text: str) -> bool:
+    """Whether ``text`` names a file (``~user`` expanded); an unknown user or a name too long is none."""
+    try:
+        return Path(text).expanduser().is_file()
+    except (RuntimeError, OSError):
+        return False
 
 
 def looks_like_path(text: str) -> bool:

@@ -65,7 +65,7 @@ class BetaOption(Options):
             raise ValueError("must be a number between 0 and 1 or 'logprobs'")
         try:
             x = float(v)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise ValueError("must be a number between 0 and 1 or 'logprobs'") from None
         if not 0.0 <= x <= 1.0:  # also rejects nan
             raise ValueError("must be a number between 0 and 1 or 'logprobs'")

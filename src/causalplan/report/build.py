@@ -152,9 +152,15 @@ def damaged_rows(store: object) -> Iterator[None]:
     try:
         yield
     except (ValueError, TypeError, KeyError) as exc:
+        if os.environ.get("CAUSALPLAN_DEBUG"):
+            raise
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        at = f" at {Path(tb.tb_frame.f_code.co_filename).name}:{tb.tb_lineno}" if tb is not None else ""
         raise ConfigError(
-            f"{store}: a stored row cannot be read ({type(exc).__name__}: {one_line(exc)[:160]}); "
-            "the store was changed by hand or by another program"
+            f"{store}: a stored value cannot be read ({type(exc).__name__}: {one_line(exc)[:160]}{at}); the store "
+            "was changed by hand or by another program, or this is a bug (CAUSALPLAN_DEBUG=1 shows the traceback)"
         ) from None
 
 

@@ -26,8 +26,8 @@
   or body a byte at a time would never time out. The exchange runs in a daemon thread that the
   attempt stops waiting for at its deadline (a transient fault; the thread ends with the
   connection).
-- What a 200 answer carries is checked, not trusted: token log-probabilities must be finite and
-  ≤ 0 (a probability; else the answer is malformed and retried: β and the belief must stay in
+- What a 200 answer carries is checked, not trusted: token log-probabilities must be numbers
+  ≤ 0 (−inf is probability 0; else the answer is malformed and retried: β and the belief must stay in
   [0, 1]); token counts that are not whole numbers 0 … 10^9 count 0 (bookkeeping only); a
   registered secret the server echoes in the text (an API key) is masked before the answer is
   cached, stored or shown; an answer longer than :data:`~causalplan.limits.MAX_ANSWER_CHARS`
@@ -53,7 +53,7 @@ from typing import Any
 
 from causalplan.errors import BackendError, TransientBackendError
 from causalplan.limits import MAX_ANSWER_CHARS
-from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_url, register_secret
+from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_known, redact_url, register_secret
 
 from .base import (
     DEFAULT_MAX_TOKENS,
@@ -422,11 +422,11 @@ def _response(
                 float(t["logprob"]) for t in tokens
                 if isinstance(t, dict) and isinstance(t.get("logprob"), int | float) and not isinstance(t["logprob"], bool)
             )
-            bad = next((x for x in logprobs if not (math.isfinite(x) and x <= _MAX_LOGPROB)), None)
+            bad = next((x for x in logprobs if math.isnan(x) or x > _MAX_LOGPROB), None)  # −inf: probability 0
             if bad is not None:
-                raise _malformed(where, f"a token log-probability of {bad!r} (a log-probability is finite and ≤ 0)")
+                raise _malformed(where, f"a token log-probability of {bad!r} (a log-probability is a number ≤ 0)")
     return LLMResponse(
-        text=redact(content),  # an API key the server echoed is masked (the same text otherwise)
+        text=redact_known(content),  # an API key the server echoed is masked (the same text otherwise)
         model=str(body.get("model") or model),
         prompt_tokens=_int(usage.get("prompt_tokens")),
         completion_tokens=_int(usage.get("completion_tokens")),
