@@ -166,7 +166,13 @@ def oversized(tmp: Path) -> bool:
 
 
 #: Fake-server modes whose answers are usable (a record); every other mode is a fault.
-ANSWERING = {"ok", "ok-logprobs", "500-then-ok"}
+ANSWERING = {
+    "ok", "ok-logprobs", "500-then-ok",
+    # answers with something wrong that is mended, not refused: nonsense token counts count 0, an echoed
+    # key is masked (checked below: never printed), a huge answer is cut; `run` here asks for no
+    # log-probabilities, so impossible ones are not read (with beta: logprobs they make the answer malformed)
+    "usage-nonsense", "echo-key", "huge-answer", "logprob-positive", "logprob-nan",
+}
 EITHER = {"truncated", "schema-500"}  # a usable answer or a clean error, depending on the planner's handling
 
 

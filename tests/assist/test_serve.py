@@ -233,6 +233,11 @@ def test_serve_binds_to_loopback_by_default(store: Path, monkeypatch: pytest.Mon
     result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--host", "0.0.0.0", "--port", "0"])
     assert result.exit_code == 0 and "warning: serving on 0.0.0.0" in result.output
     assert TestClient(seen["app"], base_url="http://192.0.2.7:8000").get("/healthz").text == "ok"  # every interface
+    result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--host", "0.0.0.0", "--port", "0",
+                                      "--allow-host", "lab-pc.local"])
+    assert result.exit_code == 0, result.output
+    assert TestClient(seen["app"], base_url="http://lab-pc.local:8000").get("/healthz").text == "ok"
+    assert TestClient(seen["app"], base_url="http://evil.example:8000").get("/healthz").status_code == 400
 
 
 def test_serve_on_a_port_in_use_is_a_one_line_error(store: Path) -> None:

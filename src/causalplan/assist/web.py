@@ -85,12 +85,14 @@ MAX_BODY_BYTES = MAX_YAML_BYTES + 64 * 1024
 FORM_TYPES = ("multipart/form-data", "application/x-www-form-urlencoded")
 
 
-def served_hosts(host: str) -> tuple[str, ...]:
-    """The Host header names :func:`create_app` accepts when bound to ``host``: the loopback names and
-    ``host`` itself; any name when bound to every interface (``0.0.0.0``, ``::``)."""
+def served_hosts(host: str, allowed: Sequence[str] = ()) -> tuple[str, ...]:
+    """The Host header names :func:`create_app` accepts when bound to ``host``: the loopback names,
+    ``host`` itself and the ``allowed`` names (``serve --allow-host``); bound to every interface
+    (``0.0.0.0``, ``::``) without ``allowed`` names, any name."""
+    names = [f"[{h}]" if ":" in h and not h.startswith("[") else h.lower() for h in allowed]
     if host in ("0.0.0.0", "::", ""):
-        return ("*",)
-    return tuple(dict.fromkeys((*LOOPBACK_HOSTS, f"[{host}]" if ":" in host else host.lower())))
+        return tuple(dict.fromkeys((*LOOPBACK_HOSTS, *names))) if names else ("*",)
+    return tuple(dict.fromkeys((*LOOPBACK_HOSTS, f"[{host}]" if ":" in host else host.lower(), *names)))
 
 
 def _host_name(header: str) -> str:

@@ -221,6 +221,11 @@ def serve_command(
         help="A folder whose files the form may name (scripted:FILE, a GGUF, a causal-model file); repeatable. "
              "Default: none (objects are uploaded).",
     ),
+    allow_host: list[str] = typer.Option(
+        [], "--allow-host", metavar="NAME",
+        help="A host name browsers may use for this server (besides the loopback names and --host); repeatable. "
+             "With --host 0.0.0.0 and none given, any name (a DNS-rebinding page too).",
+    ),
 ) -> None:
     """A local web app for the assistant's sessions (the same store as `causalplan assist`)."""
     try:
@@ -248,7 +253,7 @@ def serve_command(
         print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
     shown = f"[{host}]" if ":" in host else host
     print(f"causalplan serve: sessions in {st.url}; open http://{shown}:{bound}/", file=sys.stderr)
-    app = create_app(st, hosts=served_hosts(host), files=folders)
+    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders)
     uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
 
 
