@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 
 from causalplan.cli import app
 from causalplan.errors import ConfigError
+from cli_helpers import one_error
 
 OBJECT_FILE = Path(__file__).resolve().parents[1] / "assist" / "my_lamp.yaml"
 ANSWERS = [json.dumps({"reasoning": "x", "connections": [["Cord", "Lightbulb"]]})]
@@ -34,16 +35,6 @@ def _answers(tmp: Path) -> Path:
 
 def _elicit(tmp: Path, *extra: str, obj: str = "wall_lamp") -> list[str]:
     return ["elicit", "--object", obj, "--task", "assembly", "--llm", f"scripted:{_answers(tmp)}", *extra]
-
-
-def _one_error(result, *fragments: str) -> str:
-    assert result.exit_code == 2, (result.stdout, result.stderr)
-    assert "Traceback" not in result.output and "Traceback" not in result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
 
 
 def _store(path: Path) -> Path:
@@ -70,7 +61,7 @@ def test_an_existing_output_is_refused_and_kept(which: str, samples: str, tmp_pa
     _store(existing)
     before = _snapshot(folder)
     result = CliRunner().invoke(app, _elicit(tmp_path, "--samples", samples, "--out", str(out)))
-    _one_error(result, str(existing), "exists", "--force")
+    one_error(result, str(existing), "exists", "--force")
     assert _snapshot(folder) == before  # nothing written beside it either
     assert not result.stdout.strip()  # refused before the LLM was asked
 
@@ -100,7 +91,7 @@ def test_the_object_file_is_never_an_output(force: list[str], tmp_path: Path) ->
     obj.write_bytes(OBJECT_FILE.read_bytes())
     before = obj.read_bytes()
     result = CliRunner().invoke(app, _elicit(tmp_path, "--out", str(obj), *force, obj=str(obj)))
-    _one_error(result, str(obj))
+    one_error(result, str(obj))
     assert obj.read_bytes() == before
 
 
@@ -109,13 +100,13 @@ def test_the_scripted_answers_file_is_never_an_output(force: list[str], tmp_path
     answers = _answers(tmp_path)
     before = answers.read_bytes()
     result = CliRunner().invoke(app, _elicit(tmp_path, "--out", str(answers), *force))
-    _one_error(result, str(answers))
+    one_error(result, str(answers))
     assert answers.read_bytes() == before
 
 
 def test_a_folder_as_out_is_one_line(tmp_path: Path) -> None:
     (tmp_path / "d").mkdir()
-    _one_error(CliRunner().invoke(app, _elicit(tmp_path, "--out", str(tmp_path / "d"), "--force")), "not a regular file")
+    one_error(CliRunner().invoke(app, _elicit(tmp_path, "--out", str(tmp_path / "d"), "--force")), "not a regular file")
 
 
 def test_an_interrupted_write_leaves_the_old_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -156,7 +147,7 @@ def test_a_file_created_meanwhile_is_not_replaced(tmp_path: Path, monkeypatch: p
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-3"])
 def test_a_bad_temperature_is_one_line(value: str, tmp_path: Path) -> None:
     out = tmp_path / "m.txt"
-    _one_error(CliRunner().invoke(app, _elicit(tmp_path, "--temperature", value, "--out", str(out))),
+    one_error(CliRunner().invoke(app, _elicit(tmp_path, "--temperature", value, "--out", str(out))),
                "temperature=", "must be a number ≥ 0 or null")
     assert not out.exists() and not (tmp_path / "m.elicit.json").exists()
 
@@ -166,13 +157,13 @@ def test_the_temperature_message_is_runs(tmp_path: Path) -> None:
     run = CliRunner().invoke(app, ["run", "--object", "wall_lamp", "--task", "assembly", "--planner", "llm",
                                    "--llm", f"scripted:{_answers(tmp_path)}", "--temperature", "nan"])
     elicit = CliRunner().invoke(app, _elicit(tmp_path, "--temperature", "nan"))
-    assert _one_error(run).partition("temperature=")[2] == _one_error(elicit).partition("temperature=")[2]
+    assert one_error(run).partition("temperature=")[2] == one_error(elicit).partition("temperature=")[2]
 
 
 @pytest.mark.parametrize("value", ["-5", "-1", str(2**63)])
 def test_a_bad_seed_is_one_line(value: str, tmp_path: Path) -> None:
     out = tmp_path / "m.txt"
-    _one_error(CliRunner().invoke(app, _elicit(tmp_path, "--seed", value, "--out", str(out))), "--seed")
+    one_error(CliRunner().invoke(app, _elicit(tmp_path, "--seed", value, "--out", str(out))), "--seed")
     assert not out.exists()
 
 
@@ -218,7 +209,7 @@ def test_a_bad_manifest_is_one_line_naming_it(
 ) -> None:
     folder = _data_dir(tmp_path, readme)
     monkeypatch.setenv("CAUSALPLAN_BASU2025_DIR", str(folder))
-    line = _one_error(CliRunner().invoke(app, CROWD), str(folder / "README.md"), fragment)
+    line = one_error(CliRunner().invoke(app, CROWD), str(folder / "README.md"), fragment)
     assert "root:" not in line  # a file outside the folder is not read
 
 
@@ -239,7 +230,7 @@ def test_a_bad_data_file_is_one_short_line(
     folder = _data_dir(tmp_path)
     (folder / "assembly" / "w.txt").write_bytes(content)
     monkeypatch.setenv("CAUSALPLAN_BASU2025_DIR", str(folder))
-    line = _one_error(CliRunner().invoke(app, [*CROWD[:-1], "crowd"]), "w.txt", fragment)
+    line = one_error(CliRunner().invoke(app, [*CROWD[:-1], "crowd"]), "w.txt", fragment)
     assert len(line) < 400
 
 
@@ -249,4 +240,4 @@ def test_a_fifo_as_data_file_is_one_line(tmp_path: Path, monkeypatch: pytest.Mon
     (folder / "assembly" / "w.txt").unlink()
     os.mkfifo(folder / "assembly" / "w.txt")
     monkeypatch.setenv("CAUSALPLAN_BASU2025_DIR", str(folder))
-    _one_error(CliRunner().invoke(app, CROWD), "w.txt", "not a regular file")
+    one_error(CliRunner().invoke(app, CROWD), "w.txt", "not a regular file")

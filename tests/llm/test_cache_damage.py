@@ -22,6 +22,7 @@ from causalplan.cli import app
 from causalplan.errors import BackendError, ConfigError
 from causalplan.llm.backends.base import GenerationSettings, LLMRequest, LLMResponse, Message
 from causalplan.llm.cache import ResponseCache
+from cli_helpers import one_error
 
 ANSWER = json.dumps({"reasoning": "x", "next_step": {"action": "Replace", "parts": ["Cord"]}})
 
@@ -87,16 +88,6 @@ def _run_args(tmp: Path, *extra: str, command: str = "run") -> list[str]:
             "--llm", f"scripted:{answers}", "-o", "cache=true", *extra]
 
 
-def _one_error(result, *fragments: str) -> str:
-    assert result.exit_code == 2, (result.stdout, result.stderr)
-    assert "Traceback" not in result.output and "Traceback" not in result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
-
-
 def _snapshot(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
 
@@ -114,19 +105,19 @@ def test_a_damaged_named_cache_is_one_line_and_left_as_it_is(
     DAMAGE[damage](path)
     before = _snapshot(folder)
     result = CliRunner().invoke(app, _run_args(tmp_path, "-o", f"cache_path={path}", command=command))
-    _one_error(result, str(path), "delete or move it", "cache_path", "cache=false")
+    one_error(result, str(path), "delete or move it", "cache_path", "cache=false")
     assert _snapshot(folder) == before  # not renamed, not written to (not even the WAL journal mode)
 
 
 def test_a_folder_as_cache_path_is_one_line(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, _run_args(tmp_path, "-o", f"cache_path={tmp_path}"))
-    _one_error(result, str(tmp_path), "not a regular file")
+    one_error(result, str(tmp_path), "not a regular file")
 
 
 def test_a_cache_path_under_a_file_is_one_line(tmp_path: Path) -> None:
     (tmp_path / "plain").write_text("keep me")
     result = CliRunner().invoke(app, _run_args(tmp_path, "-o", f"cache_path={tmp_path / 'plain' / 'c.sqlite'}"))
-    _one_error(result, "is a file, not a folder")
+    one_error(result, "is a file, not a folder")
     assert (tmp_path / "plain").read_text() == "keep me"
 
 
@@ -166,7 +157,7 @@ def test_a_cache_dir_that_is_a_file_is_one_line(tmp_path: Path, monkeypatch: pyt
     plain = tmp_path / "cachefile"
     plain.write_text("keep me")
     monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(plain))
-    _one_error(CliRunner().invoke(app, _run_args(tmp_path)), str(plain), "is a file, not a folder", "CAUSALPLAN_CACHE_DIR")
+    one_error(CliRunner().invoke(app, _run_args(tmp_path)), str(plain), "is a file, not a folder", "CAUSALPLAN_CACHE_DIR")
     assert plain.read_text() == "keep me"
 
 
@@ -178,7 +169,7 @@ def test_a_read_only_cache_dir_is_one_line(tmp_path: Path, monkeypatch: pytest.M
     folder.chmod(0o555)
     monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(folder))
     try:
-        _one_error(CliRunner().invoke(app, _run_args(tmp_path)), str(folder), "read-only", "cache=false")
+        one_error(CliRunner().invoke(app, _run_args(tmp_path)), str(folder), "read-only", "cache=false")
     finally:
         folder.chmod(0o755)
 
@@ -197,14 +188,14 @@ def test_a_read_only_cache_is_one_line_even_as_root(
     real = os.access
     monkeypatch.setattr(cache_module.os, "access", lambda p, mode: False if Path(p) == target else real(p, mode))
     monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(folder))
-    _one_error(CliRunner().invoke(app, _run_args(tmp_path)), str(path), "read-only", "cache=false")
+    one_error(CliRunner().invoke(app, _run_args(tmp_path)), str(path), "read-only", "cache=false")
     assert _snapshot(folder) == before
 
 
 @pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs /proc")
 def test_a_cache_that_cannot_be_created_is_one_line(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, _run_args(tmp_path, "-o", "cache_path=/proc/causalplan-cache.sqlite"))
-    _one_error(result, "/proc/causalplan-cache.sqlite")
+    one_error(result, "/proc/causalplan-cache.sqlite")
 
 
 # ----- damage found during a run ------------------------------------------------------------------------
@@ -265,7 +256,7 @@ def test_deeply_nested_scripted_answers_are_one_line(depth: int, tmp_path: Path)
     before = deep.read_bytes()
     args = ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Cord", "--planner", "llm",
             "--llm", f"scripted:{deep}"]
-    _one_error(CliRunner().invoke(app, args), str(deep), "nested too deeply")
+    one_error(CliRunner().invoke(app, args), str(deep), "nested too deeply")
     assert deep.read_bytes() == before
 
 
