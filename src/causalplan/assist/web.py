@@ -317,10 +317,8 @@ async def create(request: Request) -> Response:
             raise AssistError(f"unknown object {fields['object'][:64]!r}: choose one of the catalogue or upload an object file")
         obj = object_from_text(text, filename) if text is not None else load_object(fields["object"])
         check_form_files(fields["llm"], causal_model, folders, attached=obj.causal_models.get(Task(fields["task"]), {}))
-        if text is not None:
-            return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
-                                  object_text=text, object_source=filename)
-        return create_session(pool.store, fields["object"], fields["task"], planner, options, causal_model, seed)
+        return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
+                              object_text=text, object_source=filename if text is not None else None)
 
     try:
         session = await run_in_threadpool(make)
