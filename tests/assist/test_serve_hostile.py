@@ -146,3 +146,15 @@ def test_a_chunked_body_past_the_limit_is_refused_as_it_arrives(client: TestClie
     page = client.post("/sessions", content=chunks(), headers={"content-type": "multipart/form-data; boundary=x"})
     assert page.status_code == 413
     assert AssistStore(store).sessions() == []
+
+
+def test_a_symlink_in_an_allowed_folder_does_not_lead_out_of_it(store: Path, tmp_path: Path) -> None:
+    allowed = tmp_path / "allowed"
+    allowed.mkdir()
+    (allowed / "answers.json").symlink_to("/etc/passwd")
+    app = TestClient(create_app(str(store), files=[allowed]), base_url="http://127.0.0.1")
+    page = _start(app, planner="llm+hcm", llm=f"scripted:{allowed / 'answers.json'}")
+    assert page.status_code == 400 and f"reads the files in {allowed}" in page.text and "root:" not in page.text
+    page = _start(app, causal_model=f"{allowed / 'answers.json'}:1")
+    assert page.status_code == 400 and "root:" not in page.text
+    assert AssistStore(store).sessions() == []
