@@ -41,6 +41,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from sqlalchemy.exc import OperationalError
 
 from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
@@ -142,8 +143,9 @@ def run_experiment(
             task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0)
             results = ex.run(source)
             for spec, record in results:
-                st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
-                source.finished(spec, record)
+                with deferred_signals():  # a Ctrl-C / SIGTERM waits for the episode's transaction to end
+                    st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
+                    source.finished(spec, record)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
                 summary.completion_tokens += int(record["completion_tokens"])
@@ -249,7 +251,11 @@ class LeaseSource:
         self._stop.set()
         self._beat.join(timeout=5)
         try:
-            self.store.release(self.experiment_id, self.owner)
+            try:
+                self.store.release(self.experiment_id, self.owner)
+            except OperationalError:  # "database is locked": a connection an interrupt left mid-transaction
+                self.store.engine.dispose()  # closes the pooled connections (rolling back), then once more
+                self.store.release(self.experiment_id, self.owner)
             self.store.prune_leases(self.experiment_id)
         except ReadOnlyStoreError:  # a store that cannot be written holds no lease of this run: nothing to say
             pass
