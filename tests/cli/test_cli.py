@@ -46,12 +46,12 @@ def test_run_json_one_record_per_episode() -> None:
     records = [json.loads(line) for line in r.output.splitlines()]
     assert len(records) == 6  # 3 faults x 2 runs
     assert {rec["seed"] for rec in records} == {5, 6}
-    keys = {"object", "task", "planner", "fault", "seed", "steps", "trajectory", "reward", "reward_pct", "basu_reward"}
-    assert keys <= set(records[0])
+    keys = {"object", "task", "planner", "fault", "seed", "n_steps", "steps", "reward", "reward_pct", "basu_reward"}
+    assert keys <= set(records[0]) and "trajectory" not in records[0]  # the Python names, as the library's record
     assert sum(rec["reward"] for rec in records) / sum(rec["max_reward"] for rec in records) == pytest.approx(0.9)
     # the same typed record as the store: it reads back, and says what produced it
     record = EpisodeRecord.from_row(records[0])
-    assert record.steps[0].info.type == "greedy" and record.n_steps == records[0]["steps"] == len(records[0]["trajectory"])
+    assert record.steps[0].info.type == "greedy" and record.n_steps == records[0]["n_steps"] == len(records[0]["steps"])
     assert records[0]["planner_settings"] == {"alpha": 0.9, "prior": "hcm", "tie_break": "random"}
     assert records[0]["causal_model"]["name"] == "expert" and records[0]["provenance"]["causalplan"]
     assert records[0]["initial_belief"]["Cord"] == pytest.approx(0.9)
@@ -112,14 +112,14 @@ def test_run_with_a_crowd_model_from_a_basu2025_file(basu2025_dir: Path) -> None
         return json.loads(r.output)
 
     crowd, expert = run("--causal-model", f"{path}:3"), run()
-    actions = {name: [s["action"] for s in r["trajectory"]] for name, r in (("crowd", crowd), ("expert", expert))}
+    actions = {name: [s["action"] for s in r["steps"]] for name, r in (("crowd", crowd), ("expert", expert))}
     assert expert["causal_model"]["name"] == "expert"
     assert actions["expert"] == ["Replace(Cord)"] and expert["reward"] == 10
     assert crowd["causal_model"]["name"].endswith(":3")
-    assert actions["crowd"][0] == "Replace(Lightbulb)" and crowd["trajectory"][0]["info"]["belief"] == pytest.approx(0.9)
+    assert actions["crowd"][0] == "Replace(Lightbulb)" and crowd["steps"][0]["info"]["belief"] == pytest.approx(0.9)
     # the cord is outside this model (belief 1 - α), so it comes only after the lightbulb
-    assert crowd["steps"] > 1 and actions["crowd"][-1] == "Replace(Cord)"
-    assert crowd["reward"] == 10 - (crowd["steps"] - 1) < expert["reward"]
+    assert crowd["n_steps"] > 1 and actions["crowd"][-1] == "Replace(Cord)"
+    assert crowd["reward"] == 10 - (crowd["n_steps"] - 1) < expert["reward"]
 
 
 def test_run_accepts_a_user_object_file(tmp_path: Path) -> None:

@@ -74,7 +74,7 @@ def test_batched_path_picks_the_sequential_action_at_temperature_0(problems) -> 
         pa, pb = parse_answer(a.text, problem), parse_answer(b.text, problem)
         same += str(pa.action) == str(pb.action)
         assert b.finish_reason in ("stop", "length") and b.prompt_tokens == a.prompt_tokens
-        assert pb.status.value in ("ok", "repeat"), b.text  # the grammar holds on every sequence
+        assert pb.failure.value in ("ok-new", "repeat"), b.text  # the grammar holds on every sequence
     texts = sum(a.text == b.text for a, b in zip(seq, bat, strict=True))
     print(f"\nbatched vs sequential at temperature 0: same action in {same}/{len(pairs)} steps "
           f"({100 * same / len(pairs):.0f} %), same text in {texts}/{len(pairs)}")
@@ -124,7 +124,7 @@ def test_concurrent_episodes_through_the_batched_path_play_to_the_end(problems) 
     assert all(len(e) == 2 for e in played)
     for problem, episode in zip(problems, played, strict=True):
         for raw, action in episode:
-            assert parse_answer(raw, problem).status.value in ("ok", "repeat") and "(" in action
+            assert parse_answer(raw, problem).failure.value in ("ok-new", "repeat") and "(" in action
 
 
 @pytest.mark.parametrize("layout", ["streams", "unified"])

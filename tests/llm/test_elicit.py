@@ -18,6 +18,7 @@ from causalplan.llm.elicit import (
     elicit_causal_model,
     elicitation_messages,
     elicitation_schema,
+    elicited_model,
     parse_elicited,
     write_elicitation,
 )
@@ -177,7 +178,7 @@ def test_written_file_reads_back_and_the_aggregate_is_beside_it(wall, tmp_path: 
 def test_llm_spec_as_a_causal_model_value(wall, tmp_path: Path) -> None:
     script = tmp_path / "answers.json"
     script.write_text(json.dumps(ANSWERS[1:2]))
-    (m,) = resolve_causal_models(wall, A, f"llm:scripted:{script}", seed=1)
+    (m,) = resolve_causal_models(wall, A, f"llm:scripted:{script}", seed=1, elicit=elicited_model)
     assert m.name == f"llm:scripted:{script}"
     assert labels(sorted(m.attributes)) == ["Backplate-Lamp_body", "Lamp_body-Lightbulb"]
 

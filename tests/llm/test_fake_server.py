@@ -20,7 +20,7 @@ from causalplan.errors import BackendError, CausalplanError, StepTimeoutError, T
 from causalplan.llm import CachedBackend, GenerationSettings, LLMRequest, Message, ResponseCache, RetryingBackend
 from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_MAX_TOKENS
 from causalplan.llm.backends.openai_compat import OpenAICompatBackend, retry_after_s
-from causalplan.llm.parsing import ParseStatus
+from causalplan.llm.parsing import FailureClass
 from causalplan.llm.wrappers import MAX_RETRY_AFTER_S
 
 REQ = LLMRequest(messages=(Message(role="user", content="which part?"),))
@@ -160,7 +160,7 @@ def test_an_answer_cut_at_the_limit_is_truncated(lamp):
     with fake_server("truncated") as srv:
         result = run_episode(lamp, _planner(srv, max_tokens=12), seed=2)
     calls = [s.info.llm for s in result.steps]
-    assert calls and all(c.status == ParseStatus.TRUNCATED and c.finish_reason == "length" for c in calls)
+    assert calls and all(c.failure == FailureClass.TRUNCATED and c.finish_reason == "length" for c in calls)
     assert not result.terminal
 
 

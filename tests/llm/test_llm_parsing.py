@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from causalplan import assembly_problem, load_object, troubleshooting_problem
-from causalplan.llm.parsing import ParseStatus, answer_schema, parse_answer
+from causalplan.llm.parsing import FailureClass, answer_schema, find_part_loosely, parse_answer
 from causalplan.pomdp.actions import VERBS, Action, InvalidAction
 
 LAMP = load_object("wall_lamp")
@@ -45,28 +45,28 @@ def answer(action, parts, reasoning="because"):
 )
 def test_lenient_forms(text, expected):
     parsed = parse_answer(text, TS)
-    assert parsed.status == ParseStatus.OK, parsed
+    assert parsed.failure == FailureClass.OK_NEW, parsed
     assert str(parsed.action) == expected
 
 
 @pytest.mark.parametrize(
     ("text", "status"),
     [
-        ("", ParseStatus.UNPARSEABLE),
-        ("I am not sure what to do.", ParseStatus.UNPARSEABLE),
-        ('{"reasoning": "hmm"}', ParseStatus.UNPARSEABLE),
-        ("First Replace(Cord), then Replace(Lightbulb).", ParseStatus.UNPARSEABLE),  # two actions: no guessing
-        (answer("Replace", ["Socket"]), ParseStatus.UNKNOWN_PART),
-        (answer("Replace", ["Cord", "Lightbulb"]), ParseStatus.WRONG_ARITY),
-        (answer("Inspect_and_correct_if_necessary", ["Cord"]), ParseStatus.WRONG_ARITY),
-        (answer("Inspect_and_correct_if_necessary", ["Cord", "cord"]), ParseStatus.WRONG_ARITY),
-        (answer("Connect", ["Cord", "Lightbulb"]), ParseStatus.WRONG_VERB),
-        (answer("Unplug", ["Cord"]), ParseStatus.WRONG_VERB),
+        ("", FailureClass.EMPTY),  # no text: empty, fixed when it is parsed
+        ("I am not sure what to do.", FailureClass.UNPARSEABLE),
+        ('{"reasoning": "hmm"}', FailureClass.UNPARSEABLE),
+        ("First Replace(Cord), then Replace(Lightbulb).", FailureClass.UNPARSEABLE),  # two actions: no guessing
+        (answer("Replace", ["Socket"]), FailureClass.HALLUCINATED_PART),
+        (answer("Replace", ["Cord", "Lightbulb"]), FailureClass.WRONG_ARITY),
+        (answer("Inspect_and_correct_if_necessary", ["Cord"]), FailureClass.WRONG_ARITY),
+        (answer("Inspect_and_correct_if_necessary", ["Cord", "cord"]), FailureClass.WRONG_ARITY),
+        (answer("Connect", ["Cord", "Lightbulb"]), FailureClass.WRONG_VERB),
+        (answer("Unplug", ["Cord"]), FailureClass.WRONG_VERB),
     ],
 )
 def test_typed_invalid_results(text, status):
     parsed = parse_answer(text, TS)
-    assert parsed.status == status
+    assert parsed.failure == status
     assert isinstance(parsed.action, InvalidAction) and parsed.action.reason == status
     assert parsed.attribute is None
 
@@ -77,48 +77,48 @@ def test_named_is_kept_for_the_history():
 
 def test_repeat_is_an_action_with_status_repeat():
     parsed = parse_answer(answer("Replace", ["Cord"]), TS, tried={LAMP.attribute("Cord")})
-    assert parsed.status == ParseStatus.REPEAT and parsed.action == Action("Replace", ("Cord",))
+    assert parsed.failure == FailureClass.REPEAT and parsed.action == Action("Replace", ("Cord",))
 
 
 def test_assembly_verbs():
     assert str(parse_answer(answer("Connect", ["cord", "lightbulb"]), AS).action) == "Connect(Lightbulb, Cord)"
-    assert parse_answer(answer("Replace", ["Cord"]), AS).status == ParseStatus.WRONG_VERB
+    assert parse_answer(answer("Replace", ["Cord"]), AS).failure == FailureClass.WRONG_VERB
 
 
 @pytest.mark.parametrize(
     ("text", "status", "action"),
     [
-        ("\x00\x01\x02", ParseStatus.UNPARSEABLE, None),
-        ("🙂" * 100, ParseStatus.UNPARSEABLE, None),
-        ("[[[[" * 5000, ParseStatus.UNPARSEABLE, None),  # deeper than the JSON decoder's recursion limit
-        ("{" * 5000, ParseStatus.UNPARSEABLE, None),
-        ("{{}}", ParseStatus.UNPARSEABLE, None),
-        ('"]}"', ParseStatus.UNPARSEABLE, None),
-        ("null", ParseStatus.UNPARSEABLE, None),
-        ("42", ParseStatus.UNPARSEABLE, None),
-        ('["Replace", "Cord"]', ParseStatus.UNPARSEABLE, None),  # a list is not an answer
-        ('{"next_step": null}', ParseStatus.UNPARSEABLE, None),
-        ('{"next_step": 5}', ParseStatus.UNPARSEABLE, None),
-        ('{"next_step": {"action": ""}}', ParseStatus.UNPARSEABLE, None),
-        ('{"next_step": {"action": "Replace"}}', ParseStatus.UNPARSEABLE, None),
-        ('{"next_step": {"action": "Replace", "parts": [1]}}', ParseStatus.UNPARSEABLE, None),
-        ('{"next_step": {"action": "Replace", "parts": []}}', ParseStatus.WRONG_ARITY, None),
-        ('{"next_step": {"action": "Replace", "parts": "cord and lightbulb"}}', ParseStatus.WRONG_ARITY, None),
-        ('{"next_step": "Replace(Socket)"}', ParseStatus.UNKNOWN_PART, None),
-        ("Replace()", ParseStatus.UNPARSEABLE, None),
-        ("Replace(Cord", ParseStatus.UNPARSEABLE, None),
-        ("Replace(Lamp_bod)", ParseStatus.UNKNOWN_PART, None),  # no fuzzy matching
-        ("Connect(Cord, Lightbulb)", ParseStatus.WRONG_VERB, None),
-        ("x" * 60_000 + "Replace(Cord)", ParseStatus.UNPARSEABLE, None),  # prose is searched for calls only so far
-        ('"Replace(Cord)"', ParseStatus.OK, "Replace(Cord)"),  # a JSON string: read as prose
-        ("Replace(Cord) Replace(Cord)", ParseStatus.OK, "Replace(Cord)"),  # the same call twice is one action
-        ("replace(lamp body)", ParseStatus.OK, "Replace(Lamp_body)"),
-        ('{"next_step": {"action": "Replace", "parts": ["Cord"]}', ParseStatus.OK, "Replace(Cord)"),  # unclosed outer
+        ("\x00\x01\x02", FailureClass.UNPARSEABLE, None),
+        ("🙂" * 100, FailureClass.UNPARSEABLE, None),
+        ("[[[[" * 5000, FailureClass.UNPARSEABLE, None),  # deeper than the JSON decoder's recursion limit
+        ("{" * 5000, FailureClass.UNPARSEABLE, None),
+        ("{{}}", FailureClass.UNPARSEABLE, None),
+        ('"]}"', FailureClass.UNPARSEABLE, None),
+        ("null", FailureClass.UNPARSEABLE, None),
+        ("42", FailureClass.UNPARSEABLE, None),
+        ('["Replace", "Cord"]', FailureClass.UNPARSEABLE, None),  # a list is not an answer
+        ('{"next_step": null}', FailureClass.UNPARSEABLE, None),
+        ('{"next_step": 5}', FailureClass.UNPARSEABLE, None),
+        ('{"next_step": {"action": ""}}', FailureClass.UNPARSEABLE, None),
+        ('{"next_step": {"action": "Replace"}}', FailureClass.UNPARSEABLE, None),
+        ('{"next_step": {"action": "Replace", "parts": [1]}}', FailureClass.UNPARSEABLE, None),
+        ('{"next_step": {"action": "Replace", "parts": []}}', FailureClass.WRONG_ARITY, None),
+        ('{"next_step": {"action": "Replace", "parts": "cord and lightbulb"}}', FailureClass.WRONG_ARITY, None),
+        ('{"next_step": "Replace(Socket)"}', FailureClass.HALLUCINATED_PART, None),
+        ("Replace()", FailureClass.UNPARSEABLE, None),
+        ("Replace(Cord", FailureClass.UNPARSEABLE, None),
+        ("Replace(Lamp_bod)", FailureClass.HALLUCINATED_PART, None),  # no fuzzy matching
+        ("Connect(Cord, Lightbulb)", FailureClass.WRONG_VERB, None),
+        ("x" * 60_000 + "Replace(Cord)", FailureClass.UNPARSEABLE, None),  # prose is searched for calls only so far
+        ('"Replace(Cord)"', FailureClass.OK_NEW, "Replace(Cord)"),  # a JSON string: read as prose
+        ("Replace(Cord) Replace(Cord)", FailureClass.OK_NEW, "Replace(Cord)"),  # the same call twice is one action
+        ("replace(lamp body)", FailureClass.OK_NEW, "Replace(Lamp_body)"),
+        ('{"next_step": {"action": "Replace", "parts": ["Cord"]}', FailureClass.OK_NEW, "Replace(Cord)"),  # unclosed outer
     ],
 )
 def test_garbage_is_classified(text, status, action):
     parsed = parse_answer(text, TS)
-    assert parsed.status == status, parsed
+    assert parsed.failure == status, parsed
     if action is None:
         assert isinstance(parsed.action, InvalidAction) and parsed.action.reason == status
     else:
@@ -165,13 +165,13 @@ def test_an_action_is_only_read_from_names_in_the_text(text, tried):
     """OK or REPEAT only if the text names every part of the action (by name or alias); so a text
     naming no part of the object is never read as an action — the parser does not guess."""
     parsed = parse_answer(text, TS, tried=tried)
-    if parsed.status in (ParseStatus.OK, ParseStatus.REPEAT):
+    if parsed.failure in (FailureClass.OK_NEW, FailureClass.REPEAT):
         assert isinstance(parsed.action, Action) and parsed.action in TS.actions
         flat = _norm(text)
         assert all(any(k in flat for k in PART_KEYS[p]) for p in parsed.action.parts), (text, parsed)
-        assert (parsed.status == ParseStatus.REPEAT) == (parsed.action.attribute in tried)
+        assert (parsed.failure == FailureClass.REPEAT) == (parsed.action.attribute in tried)
     else:
-        assert isinstance(parsed.action, InvalidAction) and parsed.action.reason == parsed.status
+        assert isinstance(parsed.action, InvalidAction) and parsed.action.reason == parsed.failure
 
 
 json_values = st.recursive(
@@ -191,7 +191,7 @@ json_values = st.recursive(
 def test_never_raises_on_garbage_json(value):
     text = json.dumps(value)
     parsed = parse_answer(text, TS)
-    if parsed.status == ParseStatus.OK:  # whatever parsed must be an action of the task
+    if parsed.failure == FailureClass.OK_NEW:  # whatever parsed must be an action of the task
         assert parsed.action in TS.actions
 
 
@@ -214,10 +214,30 @@ def test_schema_fixes_arity_and_parts():
 
 def test_an_answer_cut_at_the_token_limit_is_truncated():
     cut = answer("Replace", ["Lightbulb"])[:30]
-    parsed = parse_answer(cut, TS, truncated=True)
-    assert parsed.status == ParseStatus.TRUNCATED and isinstance(parsed.action, InvalidAction)
+    parsed = parse_answer(cut, TS, finish_reason="length")
+    assert parsed.failure == FailureClass.TRUNCATED and isinstance(parsed.action, InvalidAction)
     assert parsed.action.reason == "truncated" and "token limit" in parsed.action.detail
-    assert parse_answer(cut, TS).status == ParseStatus.UNPARSEABLE  # not cut: an ordinary unparseable answer
+    assert parse_answer(cut, TS).failure == FailureClass.UNPARSEABLE  # not cut: an ordinary unparseable answer
     # a cut answer that still names a valid action is that action
     whole = answer("Replace", ["Lightbulb"]) + ' and some trailing reasoning that was cut'
-    assert parse_answer(whole, TS, truncated=True).status == ParseStatus.OK
+    assert parse_answer(whole, TS, finish_reason="length").failure == FailureClass.OK_NEW
+
+
+def test_part_names_match_loosely_but_only_one_part(tmp_path):
+    """Case, spaces, "_" and "-" are ignored (``Lamp body`` is ``Lamp_body``), for aliases too, and a name
+    several parts would match is no part: what the removed ``re.sub`` spelling of the name gave, and more."""
+    for name in ("Lamp body", "lamp-body", "LAMP  BODY", " lamp_body ", "Lamp - body", "lampbody", "LampBody"):
+        assert find_part_loosely(LAMP, name) == "Lamp_body", name
+        assert str(parse_answer(answer("Replace", [name]), TS).action) == "Replace(Lamp_body)", name
+    assert find_part_loosely(LAMP, "Lamp_bod") is None  # no fuzzy matching beyond that
+    from causalplan.objects.loader import _catalogue_file
+
+    yaml_text = _catalogue_file("wall_lamp").read_text(encoding="utf-8").replace("aliases: [cord]", "aliases: [power_cord]")
+    yaml_text = yaml_text.replace("aliases: [backplate]", "aliases: [back_plate, cordpower]")
+    path = tmp_path / "lamp.yaml"
+    path.write_text(yaml_text.replace("name: wall_lamp", "name: alias_lamp"), encoding="utf-8")
+    obj = load_object(str(path))
+    assert find_part_loosely(obj, "power cord") == "Cord" and find_part_loosely(obj, "Back-Plate") == "Backplate"
+    assert find_part_loosely(obj, "power_cord") == "Cord" and find_part_loosely(obj, "cord power") == "Backplate"
+    problem = troubleshooting_problem(obj, "Cord")
+    assert str(parse_answer(answer("Replace", ["Power Cord"]), problem).action) == "Replace(Cord)"

@@ -12,7 +12,7 @@ from causalplan.errors import ConfigError
 from causalplan.experiments.executors import batched_slots
 from causalplan.llm.backends.registry import concurrency_of
 from causalplan.llm.backends.scripted import ScriptedBackend
-from causalplan.llm.parsing import REASONING_MAX_CHARS, SHORT_REASONING_MAX_CHARS, ParseStatus, answer_schema, parse_answer
+from causalplan.llm.parsing import REASONING_MAX_CHARS, SHORT_REASONING_MAX_CHARS, FailureClass, answer_schema, parse_answer
 from causalplan.llm.prompts import ANSWER_FORMAT, build_messages, system_prompt
 from causalplan.planners.llm import LLMPlanner
 from causalplan.planners.registry import planner_info
@@ -53,7 +53,7 @@ def test_prompt_per_reasoning_mode(problem) -> None:
 def test_an_answer_without_reasoning_parses(problem) -> None:
     text = json.dumps({"next_step": {"action": "Replace", "parts": ["Lightbulb"]}})
     parsed = parse_answer(text, problem)
-    assert parsed.status == ParseStatus.OK and parsed.reasoning is None and str(parsed.action) == "Replace(Lightbulb)"
+    assert parsed.failure == FailureClass.OK_NEW and parsed.reasoning is None and str(parsed.action) == "Replace(Lightbulb)"
 
 
 def test_planner_sends_the_mode_it_was_given(problem) -> None:

@@ -107,7 +107,7 @@ def test_case_1_on_invalid_or_repeated_answers(lamp):
     # greedy "first" over the 0.9 attributes: Lightbulb-Cord, Lightbulb, then Cord
     assert [s.info.case for s in result.steps] == [1, 1]
     assert [s.action for s in result.steps] == ["Inspect_and_correct_if_necessary(Lightbulb, Cord)", "Replace(Lightbulb)"]
-    assert [s.info.llm.status for s in result.steps] == ["unparseable", "unknown_part"]
+    assert [s.info.llm.failure for s in result.steps] == ["unparseable", "hallucinated-part"]
     assert all(s.kind == "new" for s in result.steps)  # the hybrid never wastes a step
 
 
@@ -115,7 +115,7 @@ def test_repeat_suggestion_is_case_1(lamp):
     backend = ScriptedBackend([answer("Replace", "Cord"), answer("Replace", "Cord"), answer("Replace", "Cord")])
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), HybridPlanner(llm=backend, tie_break="last"), seed=0)
     assert [s.info.case for s in result.steps] == [3, 1]
-    assert result.steps[1].info.llm.status == "repeat"
+    assert result.steps[1].info.llm.failure == "repeat"
 
 
 def test_beta_from_logprobs(lamp):

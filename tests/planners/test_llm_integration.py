@@ -28,7 +28,7 @@ from causalplan import load_object, make_planner, run_episode, troubleshooting_p
 from causalplan.errors import BackendError
 from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS
 from causalplan.llm.backends.embedded import default_model_path
-from causalplan.llm.parsing import ParseStatus
+from causalplan.llm.parsing import FailureClass
 from causalplan.planners.decision_log import format_step
 
 pytestmark = pytest.mark.slow
@@ -187,7 +187,7 @@ def test_server_llm_planner(llama_server, lamp_problem, hcm_labels, capsys):
     planner = make_planner("llm", llm="openai:smollm2", base_url=llama_server, constrained=True, cache=False, **FAST)
     result = run_episode(lamp_problem, planner, seed=4)
     check_log(result)
-    assert all(s.info.llm.status in ("ok", "repeat") for s in result.steps)
+    assert all(s.info.llm.failure in ("ok-new", "repeat") for s in result.steps)
     with capsys.disabled():
         print("\n[server llm]", summary(result, hcm_labels))
 
@@ -207,10 +207,10 @@ def test_server_free_answers_get_the_default_max_tokens(llama_server, lamp_probl
     assert all(i.finish_reason in ("stop", "length") for i in infos)
     # an answer cut at the limit that names no valid action is classified as truncated
     for i in infos:
-        if i.finish_reason == "length" and i.status not in ("ok", "repeat"):
-            assert i.status == ParseStatus.TRUNCATED
+        if i.finish_reason == "length" and i.failure not in ("ok-new", "repeat"):
+            assert i.failure == FailureClass.TRUNCATED
     with capsys.disabled():
-        statuses = [str(i.status) for i in infos]
+        statuses = [str(i.failure) for i in infos]
         tokens = [i.completion_tokens for i in infos]
         print(
             f"\n[server llm, free answers, default max_tokens] {result.n_steps} steps in {wall:.1f} s; "

@@ -33,7 +33,7 @@ def test_actions_are_executed_as_is(lamp):
     )
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), make_planner("llm", llm=backend), seed=0)
     assert [s.kind for s in result.steps] == ["invalid", "invalid", "new", "repeat", "new"]
-    assert [s.info.llm.status for s in result.steps] == ["unparseable", "unknown_part", "ok", "repeat", "ok"]
+    assert [s.info.llm.failure for s in result.steps] == ["unparseable", "hallucinated-part", "ok-new", "repeat", "ok-new"]
     assert result.terminal and result.n_steps == 5
     assert result.reward == (6 + 4) - 4
     assert result.basu_reward == -1 - 1 - 1 - 10 + (-1 + 10)

@@ -187,3 +187,63 @@ def test_checking_options_imports_no_heavy_dependency_and_builds_nothing() -> No
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def wrong_kind(info: FieldInfo) -> Any:
+    """A value of the wrong kind that pydantic's lax mode would take (the kind check must refuse it)."""
+    kinds = {a for a in typing.get_args(info.annotation) if a is not type(None)} or {info.annotation}
+    if kinds & {int, float}:
+        return True  # lax pydantic: 1 / 1.0
+    if bool in kinds:
+        return 1  # lax pydantic: true
+    return None
+
+
+KIND_CASES = [
+    pytest.param(name, option, wrong_kind(field), id=f"{name}.{option}")
+    for name, info in planner_registry.planners().items()
+    for option, field in info.options.model_fields.items()
+    if wrong_kind(field) is not None
+]
+
+
+def test_the_kind_check_refuses_what_pydantic_would_coerce() -> None:
+    """``make_planner('greedy', alpha=True)`` is not α = 1.0 (the kind check in causalplan/options.py)."""
+    with pytest.raises(ConfigError, match=r"^planner greedy: option alpha=True: must be a number between 0 and 1 "
+                                          r"\(true / false is not a number\)$"):
+        make_planner("greedy", alpha=True)
+    with pytest.raises(ConfigError, match=r"option evolve=1: must be true or false \(not 1, 0 or a word\)"):
+        make_planner("greedy", evolve=1)
+    with pytest.raises(ConfigError, match=r"option simulations='64': must be an integer .*\(a number, not text\)"):
+        make_planner("pomcp", simulations="64")
+    assert len(KIND_CASES) >= 20
+
+
+@pytest.mark.parametrize(("planner", "option", "value"), KIND_CASES)
+def test_every_option_refuses_a_value_of_the_wrong_kind(planner: str, option: str, value: Any) -> None:
+    with pytest.raises(ConfigError, match=rf"^planner {re.escape(planner)}: option {option}={value!r}: must be "):
+        make_planner(planner, **{option: value})
+
+
+NUMBER_CASES = [
+    pytest.param(name, option, value, id=f"{name}.{option}={value}")
+    for name, info in planner_registry.planners().items()
+    for option, field in info.options.model_fields.items()
+    if float in typing.get_args(field.annotation) or field.annotation is float
+    for value in (float("inf"), float("nan"))
+]
+
+
+def test_infinity_is_not_a_number_an_option_takes() -> None:
+    """``exploration`` and ``evolve_weight`` have no upper bound: only ``allow_inf_nan=False`` refuses ∞."""
+    with pytest.raises(ConfigError, match=r"^planner pomcp: option exploration=inf: must be a number ≥ 0$"):
+        make_planner("pomcp", exploration=float("inf"))
+    with pytest.raises(ConfigError, match=r"^planner greedy: option evolve_weight=inf: must be a number > 0$"):
+        make_planner("greedy", evolve_weight=float("inf"))
+    assert {"exploration", "evolve_weight", "tau", "step_timeout_s"} <= {p.values[1] for p in NUMBER_CASES}
+
+
+@pytest.mark.parametrize(("planner", "option", "value"), NUMBER_CASES)
+def test_every_number_option_refuses_infinity_and_nan(planner: str, option: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=rf"^planner {re.escape(planner)}: option {option}={value!r}: must be "):
+        make_planner(planner, **{option: value})

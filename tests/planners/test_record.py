@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from causalplan import load_object, make_planner, run_episode, troubleshooting_problem
 from causalplan.planners.base import Decision
 from causalplan.planners.record import (
+    ROW_ALIASES,
     BeliefUpdate,
     EpisodeRecord,
     ExtraLog,
@@ -62,10 +63,26 @@ def test_totals_that_disagree_with_the_steps_are_refused() -> None:
                       basu_max_reward=3, n_steps=1, reward=4, basu_reward=3)
 
 
+def test_the_json_uses_the_python_names_and_the_store_row_its_documented_aliases() -> None:
+    lamp = load_object("wall_lamp")
+    result = run_episode(troubleshooting_problem(lamp, "Cord"), make_planner("greedy", prior="none"), seed=3)
+    data = json.loads(result.to_json())  # what `causalplan run --json` prints
+    assert set(data) == set(EpisodeRecord.model_fields) | {"reward_pct", "basu_reward_pct"}  # every field by its name
+    assert data["n_steps"] == result.n_steps == len(data["steps"]) > 1
+    assert [s["action"] for s in data["steps"]] == result.actions
+    # the store's two columns of another name (since its first schema): documented, and only in the row
+    assert ROW_ALIASES == {"n_steps": "steps", "steps": "trajectory"}
+    row = json.loads(json.dumps(result.to_row()))
+    assert row["steps"] == result.n_steps == len(row["trajectory"]) and "n_steps" not in row
+    assert {k: v for k, v in row.items() if k not in ("steps", "trajectory")} == {
+        k: v for k, v in data.items() if k not in ("steps", "n_steps")}
+    assert EpisodeRecord.from_row(data) == EpisodeRecord.from_row(row) == result
+
+
 def test_a_row_without_its_trajectory_keeps_the_stored_totals() -> None:
     lamp = load_object("wall_lamp")
     result = run_episode(troubleshooting_problem(lamp, "Cord"), make_planner("greedy", prior="none"), seed=3)
-    row = json.loads(result.to_json())
+    row = json.loads(json.dumps(result.to_row()))
     assert row["steps"] == result.n_steps == len(row["trajectory"]) and row["reward_pct"] == result.reward_pct
     assert EpisodeRecord.from_row(row) == result
     summary = EpisodeRecord.from_row({k: v for k, v in row.items() if k not in ("trajectory", "initial_belief")})

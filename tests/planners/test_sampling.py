@@ -146,5 +146,5 @@ def test_the_logs_show_every_sample(lamp):
     record, _ = first_step(lamp, "llm", [*answers, answer("Replace", "Lightbulb"), "x"], samples=2, selection="first")
     mapping = log_mapping(record.steps[0])
     assert mapping["selection"] == "first"
-    assert mapping["samples"] == ["Replace(Cord) [ok-new]", "Invalid[unknown_part]('Socket') [hallucinated-part]"]
+    assert mapping["samples"] == ["Replace(Cord) [ok-new]", "Invalid[hallucinated-part]('Socket') [hallucinated-part]"]
     assert "2 answers, selection first: Replace(Cord) [ok-new]; " in format_step(record.steps[0])

@@ -52,7 +52,7 @@ def test_assembly_episode_with_repeat_and_invalid_in_both_units() -> None:
             c("Backplate", "Cord"),  # failure
             c("Cord", "Backplate"),  # repeat: wasted
             c("Lamp_body", "Lightbulb"),  # success
-            InvalidAction("unknown_part", "Socket"),  # wasted
+            InvalidAction("hallucinated-part", "Socket"),  # wasted
             c("Cord", "Lightbulb"),  # last true connection: terminal
         ],
     )
@@ -128,7 +128,7 @@ def C(a: str, b: str) -> Action:
     return Action(CONNECT, LAMP.attribute(a, b).parts)
 
 
-BAD = InvalidAction("unknown_part", "Socket")
+BAD = InvalidAction("hallucinated-part", "Socket")
 
 
 @pytest.mark.parametrize(

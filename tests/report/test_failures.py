@@ -13,7 +13,7 @@ from causalplan import load_object, make_planner, run_episode, troubleshooting_p
 from causalplan.cli import app
 from causalplan.experiments import load_config, run_experiment
 from causalplan.llm import LLMResponse, ScriptedBackend
-from causalplan.llm.parsing import FailureClass, ParseStatus, failure_class
+from causalplan.llm.parsing import FailureClass, failure_class
 from causalplan.planners.record import EpisodeRecord, HybridLog, LLMCall
 from causalplan.report import build_report
 from causalplan.report.failures import episode_failures, failures_text, summarize_failures
@@ -79,9 +79,9 @@ def test_old_records_derive_the_class_from_the_status():
 
 
 def test_failure_class_mapping():
-    assert failure_class(ParseStatus.TRUNCATED, "") == FailureClass.TRUNCATED  # a cut empty answer: overthinking
-    assert failure_class(ParseStatus.UNPARSEABLE, "whatever", "content_filter") == FailureClass.EMPTY
-    assert failure_class(ParseStatus.OK, "{}", "length") == FailureClass.OK_NEW  # cut, but it named a valid action
+    assert failure_class(FailureClass.TRUNCATED, "") == FailureClass.TRUNCATED  # a cut empty answer: overthinking
+    assert failure_class(FailureClass.UNPARSEABLE, "whatever", "content_filter") == FailureClass.EMPTY
+    assert failure_class(FailureClass.OK_NEW, "{}", "length") == FailureClass.OK_NEW  # cut, but it named a valid action
 
 
 def test_summary_counts_and_wilson_interval(problem):

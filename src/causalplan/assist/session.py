@@ -47,6 +47,7 @@ from pydantic import TypeAdapter
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged, SessionRow, StoredStep
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.llm.backends.base import LLMRequest, LLMResponse
+from causalplan.llm.elicit import elicited_model
 from causalplan.llm.parsing import parse_answer
 from causalplan.objects import CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.loader import CATALOGUE, load_object_file
@@ -65,7 +66,7 @@ from causalplan.planners.record import (
     llm_calls,
 )
 from causalplan.planners.registry import make_planner, planner_info, planners
-from causalplan.planners.run import initial_belief, json_value
+from causalplan.planners.run import json_value, policy_belief
 from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, AnyAction, InvalidAction
 from causalplan.pomdp.assembly import AssemblyProblem
 from causalplan.pomdp.belief import FactoredBelief
@@ -221,14 +222,14 @@ def create_session(
     if object_text is None and obj.name not in CATALOGUE:
         raise ConfigError(f"object {obj.name!r} is not from the catalogue: give its file's text")
     seed = secrets.randbelow(2**31) if seed is None else int(seed)
-    hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
+    hcm = resolve_causal_model(obj, task, causal_model, seed=seed, elicit=elicited_model)
     built = make_planner(planner, **options)
     problem = assist_problem(obj, task, hcm)
     policy = built.start(problem, np.random.default_rng(seed))
     session_id = store.create(
         object=obj.name, object_source=source if object_text is not None else obj.name, object_yaml=object_text,
         task=str(task), planner=planner, planner_options=json.loads(json.dumps(options, default=json_value)),
-        planner_settings=_settings(built), causal_model=_causal_model_json(hcm), initial_belief=initial_belief(policy),
+        planner_settings=_settings(built), causal_model=_causal_model_json(hcm), initial_belief=policy_belief(policy),
         seed=seed,
     )
     return AssistSession(store, session_id, planner=built)
@@ -496,8 +497,8 @@ class AssistSession:
                 lines.append(f"The LLM suggested {suggested}, which the causal model does not mark (case 2): its belief "
                              f"rose from {u.before:.2f} to {u.after:.2f}, and the attribute of highest belief is suggested.")
             else:
-                what = (f"suggested {suggested}, which was tried already" if info.llm.status == "repeat"
-                        else f"gave no usable action ({str(info.llm.status).replace('_', ' ')})")
+                what = (f"suggested {suggested}, which was tried already" if info.llm.failure == "repeat"
+                        else f"gave no usable action ({str(info.llm.failure).replace('-', ' ')})")
                 lines.append(f"The LLM {what} (case 1): the attribute of highest belief is suggested.")
         elif isinstance(info, LLMLog):
             lines.append(f"The LLM suggested {self._llm_suggestion(info.llm)}.")
@@ -532,7 +533,7 @@ class AssistSession:
             lines += [f"  {k:<40} {v:.3f}" for k, v in sorted(belief.as_dict().items(), key=lambda kv: -kv[1])]
         if decision is not None:
             for call in llm_calls(decision.info):
-                lines.append(f"The LLM's answer, as it came ({call.status}, {call.prompt_tokens} prompt + "
+                lines.append(f"The LLM's answer, as it came ({call.failure}, {call.prompt_tokens} prompt + "
                              f"{call.completion_tokens} completion tokens{', cached' if call.cache_hit else ''}):")
                 lines.append("  " + (call.raw.strip() or "(empty)"))
             lines.append(f"Action: {decision.action}")

@@ -9,6 +9,7 @@ import typer
 
 from causalplan.cli.app import app
 from causalplan.limits import MAX_INT
+from causalplan.llm.backends.base import DEFAULT_TEMPERATURE
 from causalplan.llm.backends.registry import spec_files
 from causalplan.llm.elicit import (
     EdgeMetrics,
@@ -56,7 +57,7 @@ def elicit_command(
     seed: int = typer.Option(
         0, "--seed", min=0, max=MAX_INT, help="Seed of the samples (the same seed replays the response cache)."
     ),
-    temperature: float | None = typer.Option(0.7, "--temperature", help="Sampling temperature."),
+    temperature: float | None = typer.Option(DEFAULT_TEMPERATURE, "--temperature", help="Sampling temperature."),
     constrained: bool | None = typer.Option(
         None, "--constrained/--free", help="Schema-constrained answers (default: the backend's default)."
     ),

@@ -11,6 +11,8 @@ from causalplan._yaml import load_yaml_text, yaml_error_message
 from causalplan.cli.app import app
 from causalplan.errors import ConfigError
 from causalplan.experiments.episode import provenance
+from causalplan.llm.backends.base import DEFAULT_TEMPERATURE
+from causalplan.llm.elicit import elicited_model
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
@@ -43,7 +45,7 @@ def resolve_causal_model(obj: ObjectModel, task: Task, spec: str, seed: int | No
     A spec naming several models (``crowd``, ``crowd:N`` with N > 1, a whole FILE) is refused with a
     message: ``run`` plays one model; the experiment grid plays each of many.
     """
-    return resolve_one_causal_model(obj, task, spec, seed=seed)
+    return resolve_one_causal_model(obj, task, spec, seed=seed, elicit=elicited_model)
 
 
 class Trace:
@@ -94,7 +96,9 @@ def run_command(
     prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
     beta: str | None = typer.Option(None, "--beta", help="β: a number, or 'logprobs'."),
-    temperature: float | None = typer.Option(None, "--temperature", help="LLM sampling temperature (default 0.7)."),
+    temperature: float | None = typer.Option(
+        None, "--temperature", help=f"LLM sampling temperature (default {DEFAULT_TEMPERATURE})."
+    ),
     base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible endpoint (with --llm openai:MODEL)."),
     reasoning_effort: str | None = typer.Option(None, "--reasoning-effort", help="o-series models: low, medium, high."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Bypass the LLM response cache."),

@@ -19,7 +19,7 @@ import numpy as np
 from causalplan.gym.env import LAST_SUCCESS, CausalplanEnv, Observation
 from causalplan.planners.base import Decision, Planner, Policy
 from causalplan.planners.record import EpisodeRecord, Step
-from causalplan.planners.run import episode_record, initial_belief
+from causalplan.planners.run import episode_record, policy_belief
 from causalplan.pomdp.actions import Action, AnyAction
 from causalplan.pomdp.problem import StepOutcome
 from causalplan.pomdp.reward import StepKind
@@ -54,7 +54,7 @@ class PlannerAgent:
         t0 = time.perf_counter()
         self._policy = self.planner.start(_causalplan_env(self.env).problem, rng)
         self.planner_s = time.perf_counter() - t0
-        self.prior = initial_belief(self._policy)
+        self.prior = policy_belief(self._policy)
         self._decision = None
         self.steps = []
 

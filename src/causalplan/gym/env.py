@@ -43,6 +43,7 @@ from gymnasium import spaces
 
 from causalplan.errors import ConfigError, check_choice
 from causalplan.limits import short_list
+from causalplan.llm.elicit import elicited_model
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model
 from causalplan.pomdp.actions import Action, AnyAction, InvalidAction
@@ -85,7 +86,8 @@ class CausalplanEnv(gymnasium.Env[Observation, np.int64]):
         self.fault = self._checked_fault(fault)
         self.reward_kind = reward
         self.causal_model = (
-            causal_model if isinstance(causal_model, CausalModel) else resolve_causal_model(self.object, self.task, causal_model)
+            causal_model if isinstance(causal_model, CausalModel)
+            else resolve_causal_model(self.object, self.task, causal_model, elicit=elicited_model)
         )
         self.render_mode = render_mode
         # a problem of this object and task: the attributes, A and the step limit do not depend on the fault

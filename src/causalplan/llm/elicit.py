@@ -47,12 +47,10 @@ from causalplan.objects.basu2025 import format_line, write_causal_models
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import EXPERT, ObjectModel
 
-from .backends.base import GenerationSettings, LLMBackend, LLMRequest, Message
-from .parsing import _json_candidates
+from .backends.base import DEFAULT_TEMPERATURE, GenerationSettings, LLMBackend, LLMRequest, Message
+from .generation import check_generation_settings
+from .parsing import REASONING_MAX_CHARS, find_part_loosely, json_candidates
 from .prompts import part_functions_json
-
-REASONING_MAX_CHARS = 200
-DEFAULT_TEMPERATURE = 0.7
 
 # ----- the prompt ----------------------------------------------------------------------------
 _ASSEMBLY = """\
@@ -147,17 +145,8 @@ class ParsedModel:
         return frozenset(self.attributes)
 
 
-def _norm(s: str) -> str:
-    return re.sub(r"[\s_\-]+", "", s).lower()
-
-
 def _find_part(obj: ObjectModel, name: str) -> str | None:
-    name = name.strip().strip("'\"`[]() ").strip()
-    found = obj.find_part(name) or obj.find_part(re.sub(r"[\s\-]+", "_", name))
-    if found is None:
-        matches = [p for p in obj.parts if _norm(p) == _norm(name)]
-        found = matches[0] if len(matches) == 1 else None
-    return found
+    return find_part_loosely(obj, name.strip().strip("'\"`[]() ").strip())
 
 
 _CALL = re.compile(r"^\s*[A-Za-z_]{2,40}\s*\((.*)\)\s*$")
@@ -238,7 +227,7 @@ def parse_elicited(text: str, obj: ObjectModel, task: Task | str) -> ParsedModel
     task = Task(task)
     try:
         text = str(text)
-        for value in _json_candidates(text[:50_000]):
+        for value in json_candidates(text[:50_000]):
             found = _find_list(value)
             if found is not None:
                 return _entries(obj, task, found[0], found[1])
@@ -353,12 +342,10 @@ class Elicitation:
 
 
 def check_settings(owner: str = "elicit", **settings: Any) -> None:
-    """Check generation settings (``temperature``, ``max_tokens``, ``constrained``) against the LLM
-    planners' declaration of them (:class:`~causalplan.planners.options.LLMOptions`, the one place
-    they are declared): a bad value is one :class:`ConfigError` line, as for ``causalplan run``."""
-    from causalplan.planners.options import LLMOptions  # pydantic and the backend registry only
-
-    LLMOptions.validated(owner, settings)
+    """Check generation settings (``temperature``, ``max_tokens``, ``constrained``) against their one
+    declaration (:class:`~causalplan.llm.generation.GenerationOptions`, which the LLM planners' options
+    include): a bad value is one :class:`ConfigError` line, as for ``causalplan run``."""
+    check_generation_settings(owner, **settings)
 
 
 def _sample_seed(seed: int, k: int) -> int:
@@ -463,7 +450,8 @@ def elicit_with_spec(
 
 
 def elicited_model(obj: ObjectModel, task: Task | str, spec: str, seed: int = 0) -> CausalModel:
-    """The HCM of the causal-model value ``llm:SPEC``: one cached sample from ``spec`` at ``seed``, named ``llm:SPEC``.
+    """The HCM of the causal-model value ``llm:SPEC``: one cached sample from ``spec`` at ``seed``, named ``llm:SPEC``
+    — the ``elicit`` a caller above the LLM layer hands to :func:`causalplan.objects.sources.resolve_causal_models`.
     (A grid keeps it in its results store: :mod:`causalplan.experiments.elicitations`.)"""
     return grid_model(elicit_with_spec(obj, task, spec, samples=1, seed=seed), spec)
 

@@ -19,35 +19,27 @@ from enum import StrEnum
 from typing import Any
 
 from causalplan.objects.attribute import Attribute
+from causalplan.objects.object_model import ObjectModel
 from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, VERBS, AnyAction, InvalidAction
 from causalplan.pomdp.problem import Problem
 
 
-class ParseStatus(StrEnum):
-    """What parsing made of one answer (stored as its value in decision logs)."""
-
-    OK = "ok"  # a valid action not tried before
-    REPEAT = "repeat"  # a valid action already tried (the environment scores the repeat)
-    UNPARSEABLE = "unparseable"  # no action found in the text
-    UNKNOWN_PART = "unknown_part"  # names a part the object does not have
-    WRONG_ARITY = "wrong_arity"  # the wrong number of parts for the verb
-    WRONG_VERB = "wrong_verb"  # a verb of the other task, or one that does not act on the attribute
-    TRUNCATED = "truncated"  # cut at the token limit (finish_reason "length") before it named a valid action
-
-
 class FailureClass(StrEnum):
-    """What an answer was worth as a policy step: one class per answer, fixed when it is parsed
-    (:func:`failure_class`) and stored with the step's LLM call (``LLMCall.failure``).
+    """What an answer is worth as a policy step: the one class of an answer, fixed when it is parsed
+    (:func:`parse_answer` sets :attr:`ParsedAnswer.failure`) and stored with the step's LLM call
+    (``LLMCall.failure``); an :class:`~causalplan.pomdp.actions.InvalidAction`'s ``reason`` is its value.
 
     The hybrid (``llm+hcm``) changes one class after parsing: a valid new answer that case 2
     overrode (the greedy action on B after the update is another action) becomes
     ``ok-but-overridden``; case 2 re-picking the answer's own action keeps ``ok-new``; case 1
     answers are never valid new ones (case 1 ⇔ the attribute is not in B ⇔ tried or no action),
     so they keep their class (``repeat``, ``hallucinated-part``, ...); case 3 answers are ``ok-new``.
+    Records stored before this enum was the only one carry the parser's older words in ``status``
+    (``ok``, ``unknown_part``, ``wrong_arity``…); :mod:`causalplan.planners.record` reads them.
     """
 
     OK_NEW = "ok-new"  # a valid action not tried before (executed as is)
-    REPEAT = "repeat"  # a valid action already taken
+    REPEAT = "repeat"  # a valid action already taken (still an action: the environment scores the repeat)
     HALLUCINATED_PART = "hallucinated-part"  # names a part the object does not have
     WRONG_ARITY = "wrong-arity"  # the wrong number of parts for the verb
     WRONG_VERB = "wrong-verb"  # a verb of the other task / that does not act on the attribute
@@ -59,16 +51,8 @@ class FailureClass(StrEnum):
 
 #: Classes of a usable answer (a valid action not tried before), overridden or not.
 VALID_NEW_CLASSES = (FailureClass.OK_NEW, FailureClass.OK_BUT_OVERRIDDEN)
-
-_STATUS_CLASS = {
-    ParseStatus.OK: FailureClass.OK_NEW,
-    ParseStatus.REPEAT: FailureClass.REPEAT,
-    ParseStatus.UNPARSEABLE: FailureClass.UNPARSEABLE,
-    ParseStatus.UNKNOWN_PART: FailureClass.HALLUCINATED_PART,
-    ParseStatus.WRONG_ARITY: FailureClass.WRONG_ARITY,
-    ParseStatus.WRONG_VERB: FailureClass.WRONG_VERB,
-    ParseStatus.TRUNCATED: FailureClass.TRUNCATED,
-}
+#: Classes of an answer that names an action of the task (the parse gives an Action, not an InvalidAction).
+ACTION_CLASSES = (FailureClass.OK_NEW, FailureClass.REPEAT)
 
 #: The opening of a refusal ("I'm sorry, but I can't help with that").
 _REFUSAL = re.compile(
@@ -78,22 +62,19 @@ _REFUSAL = re.compile(
 )
 
 
-def failure_class(status: ParseStatus | str, raw: str | None = "", finish_reason: str | None = None) -> FailureClass:
-    """The class of an answer from what parsing made of it (``status``), its text and finish reason.
+def failure_class(found: FailureClass | str, raw: str | None = "", finish_reason: str | None = None) -> FailureClass:
+    """The class of an answer from what the parser found in it (``found``), its text and finish reason.
 
     A cut answer (``truncated``) stays ``truncated`` even when its text is empty (a reasoning model
     that spent the limit thinking); an answer with no text, or an unparseable one that opens as a
-    refusal or was stopped by a content filter, is ``empty``; the rest follow the parse status.
-    Stored records without the class derive it the same way (``LLMCall``).
+    refusal or was stopped by a content filter, is ``empty``; the rest are what the parser found.
     """
-    status = ParseStatus(status)
-    if status is ParseStatus.TRUNCATED:
-        return FailureClass.TRUNCATED
-    if status is ParseStatus.UNPARSEABLE:
+    found = FailureClass(found)
+    if found is FailureClass.UNPARSEABLE:
         text = (raw or "").strip()
         if not text or finish_reason == "content_filter" or _REFUSAL.match(text):
             return FailureClass.EMPTY
-    return _STATUS_CLASS[status]
+    return found
 
 
 #: The number of parts each verb takes.
@@ -112,14 +93,14 @@ SHORT_REASONING_MAX_CHARS = 40
 class ParsedAnswer:
     """The outcome of parsing one answer.
 
-    ``action`` is an :class:`Action` (``status`` ``ok``, or ``repeat`` when it was already
+    ``action`` is an :class:`Action` (``failure`` ``ok-new``, or ``repeat`` when it was already
     tried — still an action, the environment scores the repeat) or an :class:`InvalidAction`
-    whose ``reason`` is the status. ``named`` is the action as the answer named it
+    whose ``reason`` is the class. ``named`` is the action as the answer named it
     (``Replace(Socket)``), for the prompt history; None if it named none.
     """
 
     action: AnyAction
-    status: ParseStatus
+    failure: FailureClass
     reasoning: str | None = None
     named: str | None = None
 
@@ -209,7 +190,7 @@ _FENCE = re.compile(r"```(?:json|JSON)?\s*(.*?)```", re.DOTALL)
 _CALL = re.compile(r"([A-Za-z][A-Za-z_]{2,60})\s*\(([^()]{1,200})\)")
 
 
-def _json_candidates(text: str) -> Iterator[Any]:
+def json_candidates(text: str) -> Iterator[Any]:
     """Values decoded from the text, the whole text first, then code fences, then each ``{...}``."""
     stripped = text.strip()
     for chunk in [stripped, *_FENCE.findall(text)]:
@@ -260,17 +241,20 @@ def _resolve_verb(name: str) -> str | None:
     return _VERB_NAMES.get(_norm(name))
 
 
-def _resolve_part(problem: Problem, name: str) -> str | None:
-    obj = problem.object
-    name = name.strip().strip("'\"` ").strip()
+def find_part_loosely(obj: ObjectModel, name: str) -> str | None:
+    """The part ``name`` names: a part name or alias in any case, else the one part with a name or
+    alias equal to it once spaces, underscores and hyphens are dropped (``Lamp body``, ``lamp-body``
+    → ``Lamp_body``); None when none or several do. Used for the planning answers and elicited models."""
     found = obj.find_part(name)
     if found is None:
-        found = obj.find_part(re.sub(r"[\s\-]+", "_", name))
-    if found is None:
         key = _norm(name)
-        matches = [p for p in obj.parts if _norm(p) == key]
-        found = matches[0] if len(matches) == 1 else None
+        matches = {part for alias, part in obj.aliases.items() if _norm(alias) == key}
+        found = matches.pop() if len(matches) == 1 else None
     return found
+
+
+def _resolve_part(problem: Problem, name: str) -> str | None:
+    return find_part_loosely(problem.object, name.strip().strip("'\"` ").strip())
 
 
 def _split_parts(value: Any) -> list[str] | None:
@@ -282,8 +266,8 @@ def _split_parts(value: Any) -> list[str] | None:
 
 
 # ----- the parser ----------------------------------------------------------------------
-def _invalid(status: ParseStatus, detail: str, reasoning: str | None = None, named: str | None = None) -> ParsedAnswer:
-    return ParsedAnswer(InvalidAction(status, detail[:200]), status, reasoning, named)
+def _invalid(failure: FailureClass, detail: str, reasoning: str | None = None, named: str | None = None) -> ParsedAnswer:
+    return ParsedAnswer(InvalidAction(failure, detail[:200]), failure, reasoning, named)
 
 
 def _from_call(text: str) -> tuple[str, list[str]] | None:
@@ -305,68 +289,75 @@ def build_action(
     named = f"{verb_name}({', '.join(p.strip() for p in part_names)})"[:200]
     verb = _resolve_verb(verb_name)
     if verb is None or verb not in problem.verbs:
-        return _invalid(ParseStatus.WRONG_VERB, f"{verb_name!r} is not one of {', '.join(problem.verbs)}", reasoning, named)
+        return _invalid(FailureClass.WRONG_VERB, f"{verb_name!r} is not one of {', '.join(problem.verbs)}", reasoning, named)
     parts = []
     for name in part_names:
         part = _resolve_part(problem, name)
         if part is None:
-            return _invalid(ParseStatus.UNKNOWN_PART, f"{name.strip()!r}", reasoning, named)
+            return _invalid(FailureClass.HALLUCINATED_PART, f"{name.strip()!r}", reasoning, named)
         parts.append(part)
     if len(parts) != ARITY[verb] or len(set(parts)) != len(parts):
         want = "one part" if ARITY[verb] == 1 else "two different parts"
-        return _invalid(ParseStatus.WRONG_ARITY, f"{verb} takes {want}, got {len(parts)}: {', '.join(parts)}", reasoning, named)
+        return _invalid(FailureClass.WRONG_ARITY, f"{verb} takes {want}, got {len(parts)}: {', '.join(parts)}", reasoning, named)
     attribute = problem.object.attribute(*parts)
     action = problem.action_for(attribute)
     if action.verb != verb:  # cannot happen for the two built-in tasks; kept for user tasks
-        return _invalid(ParseStatus.WRONG_VERB, f"{verb} does not act on {attribute.label}", reasoning, named)
-    status = ParseStatus.REPEAT if attribute in tried else ParseStatus.OK
-    return ParsedAnswer(action, status, reasoning, str(action))
+        return _invalid(FailureClass.WRONG_VERB, f"{verb} does not act on {attribute.label}", reasoning, named)
+    found = FailureClass.REPEAT if attribute in tried else FailureClass.OK_NEW
+    return ParsedAnswer(action, found, reasoning, str(action))
 
 
 def _parse_step(problem: Problem, step: Any, tried: Collection[Attribute], reasoning: str | None) -> ParsedAnswer:
     if isinstance(step, str):
         call = _from_call(step)
         if call is None:
-            return _invalid(ParseStatus.UNPARSEABLE, f"next_step {step!r} is not an action", reasoning)
+            return _invalid(FailureClass.UNPARSEABLE, f"next_step {step!r} is not an action", reasoning)
         return build_action(problem, call[0], call[1], tried, reasoning)
     if not isinstance(step, dict):
-        return _invalid(ParseStatus.UNPARSEABLE, f"next_step is a {type(step).__name__}", reasoning)
+        return _invalid(FailureClass.UNPARSEABLE, f"next_step is a {type(step).__name__}", reasoning)
     fields = {str(k).strip().lower(): v for k, v in step.items()}
     verb = fields.get("action")
     if not isinstance(verb, str) or not verb.strip():
-        return _invalid(ParseStatus.UNPARSEABLE, "next_step has no action", reasoning)
+        return _invalid(FailureClass.UNPARSEABLE, "next_step has no action", reasoning)
     parts = _split_parts(fields.get("parts", fields.get("part")))
     if parts is None:
         call = _from_call(verb)  # {"action": "Replace(Cord)"}
         if call is None:
-            return _invalid(ParseStatus.UNPARSEABLE, "next_step has no list of parts", reasoning)
+            return _invalid(FailureClass.UNPARSEABLE, "next_step has no list of parts", reasoning)
         return build_action(problem, call[0], call[1], tried, reasoning)
     return build_action(problem, verb, parts, tried, reasoning)
 
 
-def parse_answer(text: str, problem: Problem, tried: Collection[Attribute] = (), *, truncated: bool = False) -> ParsedAnswer:
-    """The action an answer names, or a typed invalid result. Never raises.
+def parse_answer(
+    text: str, problem: Problem, tried: Collection[Attribute] = (), *, finish_reason: str | None = None
+) -> ParsedAnswer:
+    """The action an answer names, or a typed invalid result, with the answer's class. Never raises.
 
-    ``tried`` are the attributes already acted on: an action on one of them parses with
-    status ``repeat``. ``truncated``: the answer was cut at the token limit (finish_reason
-    ``length``); if it names no valid action its status is ``truncated`` (the detail keeps
-    what parsing found), so a limit set too low is told apart from a wrong answer.
+    ``tried`` are the attributes already acted on: an action on one of them parses as
+    ``repeat``. ``finish_reason`` is the backend's: ``length`` (cut at the token limit) makes an
+    answer that names no valid action ``truncated`` (the detail keeps what parsing found), so a
+    limit set too low is told apart from a wrong answer; an answer with no text, a refusal or
+    ``content_filter`` is ``empty`` (:func:`failure_class`).
     """
     try:
         parsed = _parse(str(text), problem, tried)
     except Exception as exc:  # the contract: garbage in, typed result out
-        parsed = _invalid(ParseStatus.UNPARSEABLE, f"{type(exc).__name__}: {exc}")
-    if truncated and parsed.status not in (ParseStatus.OK, ParseStatus.REPEAT):
+        parsed = _invalid(FailureClass.UNPARSEABLE, f"{type(exc).__name__}: {exc}")
+    if finish_reason == "length" and parsed.failure not in ACTION_CLASSES:
         detail = getattr(parsed.action, "detail", "")
-        return _invalid(ParseStatus.TRUNCATED, f"cut at the token limit: {detail}", parsed.reasoning, parsed.named)
+        return _invalid(FailureClass.TRUNCATED, f"cut at the token limit: {detail}", parsed.reasoning, parsed.named)
+    failure = failure_class(parsed.failure, str(text), finish_reason)
+    if failure is not parsed.failure:  # empty: the action says so too
+        detail = getattr(parsed.action, "detail", "")
+        return _invalid(failure, detail, parsed.reasoning, parsed.named)
     return parsed
 
 
 def _parse(text: str, problem: Problem, tried: Collection[Attribute]) -> ParsedAnswer:
     if not text.strip():
-        return _invalid(ParseStatus.UNPARSEABLE, "empty answer")
+        return _invalid(FailureClass.UNPARSEABLE, "empty answer")
     saw_json = False
-    for value in _json_candidates(text[:50_000]):
+    for value in json_candidates(text[:50_000]):
         saw_json = True
         found = _find_step(value)
         if found is not None:
@@ -379,4 +370,4 @@ def _parse(text: str, problem: Problem, tried: Collection[Attribute]) -> ParsedA
     why = "no JSON object with a next_step" if saw_json or "{" in text else "no JSON answer"
     if len(calls) > 1:
         why += f"; the text names {len(calls)} different actions"
-    return _invalid(ParseStatus.UNPARSEABLE, why)
+    return _invalid(FailureClass.UNPARSEABLE, why)

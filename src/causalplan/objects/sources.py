@@ -9,7 +9,7 @@
 ``aggregate``      the published aggregate of the participants (troubleshooting, the four lamps)
 ``ensemble``       the published classifier-ensemble model (troubleshooting, the four lamps)
 ``chatgpt``        the published ChatGPT-made model (the four lamps)
-``llm:SPEC``       a model elicited from the LLM backend SPEC (:mod:`causalplan.llm.elicit`)
+``llm:SPEC``       a model elicited from the LLM backend SPEC (the caller passes ``elicit``)
 ``FILE``           every line of a file in the authors' line format; ``FILE:LINE`` one line
 ``NAME``           a model attached to the object by name (e.g. ``sink_2``)
 =================  ===========================================================================
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +52,10 @@ PUBLISHED_KINDS = ("crowd", "aggregate", "ensemble", "chatgpt")
 CAUSAL_MODEL_SPECS = (
     "expert", "none", "crowd", "crowd:N", "crowd#K", "aggregate", "ensemble", "chatgpt", "llm:SPEC", "FILE", "FILE:LINE", "NAME",
 )
+
+#: Elicits the model of ``llm:SPEC``: (object, task, SPEC, seed) → the model, named ``llm:SPEC``. The LLM
+#: layer provides it (:func:`causalplan.llm.elicit.elicited_model`); objects never imports it.
+Elicitor = Callable[[ObjectModel, Task, str, int], CausalModel]
 
 _CROWD_N = re.compile(r"crowd:(\S+)")
 _CROWD_K = re.compile(r"crowd#(\S+)")
@@ -157,12 +162,14 @@ def resolve_causal_models(
     data_dir: str | Path | None = None,
     seed: int | None = None,
     on_bad_model: str = DEFAULT_ON_BAD_MODEL,
+    elicit: Elicitor | None = None,
 ) -> list[CausalModel]:
     """The causal models a spec names for ``obj`` and ``task`` (see the module docstring), each named by its id.
 
     ``data_dir`` is the folder of the authors' files; ``seed`` draws ``crowd:N`` (and seeds an
     ``llm:SPEC`` elicitation); ``on_bad_model`` (``error`` | ``skip``) rules malformed lines of
-    the files read whole (``crowd``, ``crowd:N``, ``FILE``). Every failure is a one-line
+    the files read whole (``crowd``, ``crowd:N``, ``FILE``); ``elicit`` makes the model of an
+    ``llm:SPEC`` (:data:`Elicitor`; without it such a spec is refused). Every failure is a one-line
     :class:`~causalplan.errors.CausalplanError` saying what to give instead.
     """
     task = Task(task)
@@ -192,9 +199,12 @@ def resolve_causal_models(
         models = read_causal_models(path, obj, task, on_bad_model=on_bad_model)
         return _renamed(models, [kind] if len(models) == 1 else [f"{kind}#{m.name.rpartition(':')[2]}" for m in models])
     if kind == "llm":
-        from causalplan.llm.elicit import elicited_model  # objects stays import-free of llm at load time
-
-        return [elicited_model(obj, task, parsed.arg, seed=0 if seed is None else seed)]
+        if elicit is None:
+            raise ConfigError(
+                f"causal model {spec!r}: an llm: model is elicited by an LLM, which this caller does not provide "
+                "(from Python: elicit=causalplan.llm.elicit.elicited_model)"
+            )
+        return [elicit(obj, task, parsed.arg, 0 if seed is None else seed)]
     if kind == "file":
         path = Path(parsed.arg).expanduser()
         base = f"file:{path.name}"
@@ -220,9 +230,11 @@ def resolve_causal_model(
     data_dir: str | Path | None = None,
     seed: int | None = None,
     on_bad_model: str = DEFAULT_ON_BAD_MODEL,
+    elicit: Elicitor | None = None,
 ) -> CausalModel:
     """The one model a spec names; a spec naming several (``crowd``, ``crowd:N``, a whole FILE) is an error."""
-    models = resolve_causal_models(obj, task, spec, data_dir=data_dir, seed=seed, on_bad_model=on_bad_model)
+    models = resolve_causal_models(obj, task, spec, data_dir=data_dir, seed=seed, on_bad_model=on_bad_model,
+                                   elicit=elicit)
     if len(models) != 1:
         raise ConfigError(
             f"causal model {spec!r} names {len(models)} models ({models[0].name} … {models[-1].name}); "

@@ -25,7 +25,8 @@ from causalplan.objects.attribute import Task
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import EXPERT, ObjectModel
 from causalplan.pomdp.belief import DEFAULT_ALPHA
-from causalplan.pomdp.problem import Problem, make_problems
+from causalplan.pomdp.problem import Problem
+from causalplan.pomdp.problems import make_problems
 
 
 def expected_max_position(j: int, n: int) -> float:

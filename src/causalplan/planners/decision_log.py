@@ -44,7 +44,7 @@ def format_step(step: Step, belief: StepBelief | None = None) -> str:
             cost.append(f"{llm.cached_prompt_tokens} from KV cache")
         cost.append(f"{llm.completion_tokens} completion tokens")
         cost.append("cache hit" if llm.cache_hit else f"{float(llm.latency_s or 0):.2f} s")
-        lines.append(f"next step suggested by LLM: {llm.parsed_action} [{llm.status}; {', '.join(cost)}]")
+        lines.append(f"next step suggested by LLM: {llm.parsed_action} [{llm.failure}; {', '.join(cost)}]")
         samples = getattr(info, "samples", None)
         if samples:  # samples: k > 1 (issue 11 §2); absent from the paper's single-answer log
             named = "; ".join(f"{c.parsed_action} [{c.failure}]" for c in samples)

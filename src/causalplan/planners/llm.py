@@ -33,7 +33,7 @@ from causalplan.llm.backends.base import (
     backend_identity,
     backend_max_tokens,
 )
-from causalplan.llm.parsing import FailureClass, ParsedAnswer, ParseStatus, answer_schema, failure_class, parse_answer
+from causalplan.llm.parsing import FailureClass, ParsedAnswer, answer_schema, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 from causalplan.llm.resolve import resolve_backend, spec_of, wrap_backend
 from causalplan.llm.sampling import candidate_text, generate_many, softmax
@@ -67,9 +67,8 @@ class LLMAnswer:
 
     @property
     def failure(self) -> FailureClass:
-        """The answer's failure class, from the parse (the hybrid may log ``ok-but-overridden`` instead)."""
-        r = self.response
-        return failure_class(self.parsed.status, r.text, r.finish_reason)
+        """The answer's class, fixed by the parse (the hybrid may log ``ok-but-overridden`` instead)."""
+        return self.parsed.failure
 
     def log(self, failure: FailureClass | None = None) -> LLMCall:
         r = self.response
@@ -77,7 +76,6 @@ class LLMAnswer:
             raw=r.text,
             parsed_action=str(self.parsed.action),
             named=self.parsed.named,
-            status=self.parsed.status,
             prompt_tokens=r.prompt_tokens,
             completion_tokens=r.completion_tokens,
             cached_prompt_tokens=r.cached_prompt_tokens,
@@ -128,7 +126,7 @@ def select_answer(
     """
     if rule == "first" or (len(answers) == 1 and rule != "hcm"):
         return Selected(0)
-    valid = [i for i, a in enumerate(answers) if a.parsed.status == ParseStatus.OK]
+    valid = [i for i, a in enumerate(answers) if a.parsed.failure is FailureClass.OK_NEW]
     if rule == "logprob":
         return Selected(max(range(len(answers)), key=lambda i: (_mtp(answers[i]), -i)))
     names: dict[str, list[int]] = {}
@@ -290,7 +288,7 @@ class LLMPolicyBase:
             cached_prompt_tokens=scores.cached_prompt_tokens, latency_s=scores.latency_s, finish_reason="scored",
             response_format="score",
         )
-        parsed = parse_answer(response.text, self.problem, self.tried)
+        parsed = parse_answer(response.text, self.problem, self.tried, finish_reason=response.finish_reason)
         beta = probs[best] if p.beta == LOGPROBS else float(p.beta)
         answer = LLMAnswer(response, parsed, beta, LOGPROBS if p.beta == LOGPROBS else "fixed", self.sample_index)
         return answer, actions, probs
@@ -324,7 +322,7 @@ class LLMPolicyBase:
 
     def _answer(self, response: LLMResponse, sample_index: int) -> LLMAnswer:
         p = self.planner
-        parsed = parse_answer(response.text, self.problem, self.tried, truncated=response.finish_reason == "length")
+        parsed = parse_answer(response.text, self.problem, self.tried, finish_reason=response.finish_reason)
         if p.beta != LOGPROBS:
             beta, source = float(p.beta), "fixed"
         elif response.mean_token_probability is not None:
@@ -391,6 +389,8 @@ def _invalid_text(decision: Decision) -> str:
     if named:
         return named
     reason = getattr(decision.action, "reason", "invalid")
+    if reason == FailureClass.EMPTY:  # the prompt's word for it since before the class existed (same prompts, same cache keys)
+        reason = FailureClass.UNPARSEABLE
     return f"(no valid action: {reason})"
 
 

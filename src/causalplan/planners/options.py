@@ -21,12 +21,12 @@ from pydantic import ConfigDict, Field, ValidationInfo, field_validator, model_v
 
 from causalplan.errors import ConfigError
 from causalplan.limits import MAX_SIMULATIONS
-from causalplan.llm.backends.base import DEFAULT_MAX_TOKENS, DEFAULT_REASONING_MAX_TOKENS
 from causalplan.llm.backends.registry import DEFAULT_SPEC, backend_options, match_spec, spec_forms
+from causalplan.llm.generation import GenerationOptions
 from causalplan.llm.parsing import REASONING_MAX_CHARS
 from causalplan.llm.wrappers import DEFAULT_STEP_TIMEOUT_S
 from causalplan.options import ALLOWED, OPERATIONAL, Options
-from causalplan.pomdp.belief import DEFAULT_ALPHA, PRIORS, TIE_BREAKERS
+from causalplan.pomdp.belief import DEFAULT_ALPHA, Prior, TieBreak
 
 #: β when it is not taken from logprobs (paper §4.2, o3-mini/o4-mini).
 DEFAULT_BETA = 0.7
@@ -35,11 +35,8 @@ LOGPROBS = "logprobs"
 #: POMCP simulations per real step (Basu et al. 2025).
 DEFAULT_SIMULATIONS = 16384
 
-Prior = Literal["hcm", "none"]
 #: How one of a step's k answers is chosen (planner option ``selection``, issue 11 §2).
 Selection = Literal["first", "vote", "hcm", "logprob", "product"]
-TieBreak = Literal["random", "first", "last"]
-assert set(PRIORS) == set(Prior.__args__) and set(TIE_BREAKERS) == set(TieBreak.__args__)  # type: ignore[attr-defined]
 
 
 # ----- options shared by several planners -----------------------------------------------------
@@ -150,24 +147,16 @@ class LLMSpecOption(Options):
         return v
 
 
-class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
+class LLMOptions(GenerationOptions, TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
     """``llm`` and ``llm+hcm``. The LLM backend's own options (``base_url``, ``n_ctx``…; see
     :mod:`causalplan.llm.backends.registry`) are accepted beside these and checked by the backend
     the ``llm`` spec names. ``alpha`` and ``tie_break`` are used by ``llm+hcm`` only (``llm``
-    accepts them, so one config can set them for both)."""
+    accepts them, so one config can set them for both). ``temperature``, ``constrained`` and
+    ``max_tokens`` are declared in :class:`~causalplan.llm.generation.GenerationOptions` (listed
+    after ``tie_break``: the leftmost base comes last)."""
 
     model_config = ConfigDict(extra="allow")
 
-    temperature: float | None = Field(0.7, ge=0.0, description="Sampling temperature (none: not sent, the backend's default).")
-    constrained: bool | None = Field(
-        None, description="JSON-schema-constrained answers (none: the backend's default, on for the embedded model)."
-    )
-    max_tokens: int | None = Field(
-        None,
-        ge=1,
-        description=f"Answer token limit (none: the backend's default, {DEFAULT_MAX_TOKENS:,}; "
-        f"{DEFAULT_REASONING_MAX_TOKENS:,} for reasoning models).",
-    )
     step_timeout_s: float = Field(
         DEFAULT_STEP_TIMEOUT_S, gt=0.0, description="Seconds one step may spend on the LLM, across retries.",
         json_schema_extra={OPERATIONAL: True},

@@ -12,9 +12,11 @@ record lives beside the planners because a step's decision log is the planners' 
 - :class:`EpisodeRecord` — what :func:`~causalplan.planners.run.run_episode` returns and what
   the store keeps: what was played (object, task, fault, causal model, planner, its settings,
   seed), the steps, the totals in both reward units, time, tokens, and, for grid episodes,
-  the identity in the experiment and the provenance. Its JSON form is the store row
-  (:meth:`EpisodeRecord.to_row` / :meth:`EpisodeRecord.from_row`), also printed by
-  ``causalplan run --json``.
+  the identity in the experiment and the provenance. Its JSON form (:meth:`EpisodeRecord.to_json`,
+  printed by ``causalplan run --json``) uses the Python names — ``n_steps`` the count, ``steps`` the
+  list — plus both percents. The store row (:meth:`EpisodeRecord.to_row`) names two columns otherwise
+  (:data:`ROW_ALIASES`: column ``steps`` is ``n_steps``, column ``trajectory`` is ``steps``);
+  :meth:`EpisodeRecord.from_row` reads either form.
 
 Beliefs are stored as changes, not copies: a planner with a factored belief (greedy,
 ``llm+hcm``) records the prior once per episode (``EpisodeRecord.initial_belief``) and per
@@ -38,7 +40,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from causalplan.llm.parsing import FailureClass, ParseStatus, failure_class
+from causalplan.llm.parsing import FailureClass, failure_class
 from causalplan.pomdp.reward import StepKind, percent
 
 BetaSource = Literal["fixed", "logprobs", "fallback"]
@@ -55,7 +57,6 @@ class LLMCall(_Model):
     raw: str  # the answer text as returned
     parsed_action: str  # the parsed action, or the invalid-action placeholder
     named: str | None = None  # the action as the answer named it (``Replace(Socket)``), if any
-    status: ParseStatus
     prompt_tokens: int = 0
     completion_tokens: int = 0
     cached_prompt_tokens: int | None = None  # prompt tokens served from a KV/prompt cache
@@ -68,16 +69,31 @@ class LLMCall(_Model):
     sample_index: int = 0
     finish_reason: str | None = None  # stop | length | ..., as the backend reported it
     # what the answer was worth as a step (llm/parsing.py FailureClass), fixed when it was parsed;
-    # records stored before the field derive it from the status (and the hybrid's case, HybridLog)
-    failure: FailureClass = FailureClass.UNPARSEABLE  # (the default is never used: _derive_failure fills it)
+    # records stored before the field derive it from their ``status`` (and the hybrid's case, HybridLog)
+    failure: FailureClass
     reasoning: str | None = None  # the reason text the answer gave, as parsed
 
     @model_validator(mode="before")
     @classmethod
     def _derive_failure(cls, data: Any) -> Any:
-        if isinstance(data, dict) and data.get("failure") is None and "status" in data:
-            data = {**data, "failure": failure_class(data["status"], data.get("raw"), data.get("finish_reason"))}
+        """A call stored before :class:`FailureClass` was the one class names its parse by the parser's
+        older word (``status``: ``ok``, ``unknown_part``…): read it as the class, then drop it."""
+        if isinstance(data, dict) and "status" in data:
+            data = dict(data)
+            status = data.pop("status")
+            if data.get("failure") is None:
+                found = _STORED_STATUS.get(str(status), status)
+                data["failure"] = failure_class(found, data.get("raw"), data.get("finish_reason"))
         return data
+
+
+#: The parser's words for an answer in records stored before FailureClass was the one class
+#: (``LLMCall.status``), as classes; ``unparseable`` may become ``empty`` (failure_class).
+_STORED_STATUS = {
+    "ok": FailureClass.OK_NEW, "repeat": FailureClass.REPEAT, "unparseable": FailureClass.UNPARSEABLE,
+    "unknown_part": FailureClass.HALLUCINATED_PART, "wrong_arity": FailureClass.WRONG_ARITY,
+    "wrong_verb": FailureClass.WRONG_VERB, "truncated": FailureClass.TRUNCATED,
+}
 
 
 class BeliefUpdate(_Model):
@@ -227,8 +243,9 @@ def _totals(steps: Sequence[Step]) -> dict[str, Any]:
     }
 
 
-#: Record fields whose store column has another name.
-_ROW_NAMES = {"n_steps": "steps", "steps": "trajectory"}
+#: Record fields whose store column has another name (the store's schema since its first version):
+#: the documented aliases of the store row, and only there (the JSON form uses the field names).
+ROW_ALIASES = {"n_steps": "steps", "steps": "trajectory"}
 
 
 class EpisodeRecord(_Model):
@@ -305,26 +322,33 @@ class EpisodeRecord(_Model):
         return replay_beliefs(self.initial_belief, self.steps)
 
     # ----- the JSON / store-row form ----------------------------------------------------
-    def to_row(self) -> dict[str, Any]:
-        """The JSON-ready store row (also ``causalplan run --json``): record fields under their
-        column names (``steps`` is the count, ``trajectory`` the steps) plus both percents."""
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form: every field under its Python name (``n_steps`` the count, ``steps`` the
+        list of steps) plus ``reward_pct`` and ``basu_reward_pct``."""
         data = self.model_dump(mode="json")
-        row = {_ROW_NAMES.get(k, k): v for k, v in data.items()}
-        row["reward_pct"] = self.reward_pct
-        row["basu_reward_pct"] = self.basu_reward_pct
-        return row
+        data["reward_pct"] = self.reward_pct
+        data["basu_reward_pct"] = self.basu_reward_pct
+        return data
+
+    def to_json(self) -> str:
+        """:meth:`to_dict` as one line of JSON (``causalplan run --json``)."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    def to_row(self) -> dict[str, Any]:
+        """The JSON-ready store row: :meth:`to_dict` with the two store columns of :data:`ROW_ALIASES`
+        (``steps`` is the count, ``trajectory`` the steps)."""
+        return {ROW_ALIASES.get(k, k): v for k, v in self.to_dict().items()}
 
     @classmethod
     def from_row(cls, row: Mapping[str, Any]) -> EpisodeRecord:
-        """A stored row (JSON columns decoded) as a record; columns the record does not hold
-        (``id``, the percents) are dropped. A row read without its trajectory gives ``steps == []``."""
-        back = {v: k for k, v in _ROW_NAMES.items()}
+        """A stored row (JSON columns decoded) or the JSON form (:meth:`to_dict`) as a record; keys
+        the record does not hold (``id``, the percents) are dropped. The store row is told by its
+        columns (``trajectory``, or ``steps`` a count). A row read without its trajectory gives ``steps == []``."""
+        stored = "trajectory" in row or ("n_steps" not in row and not isinstance(row.get("steps", []), list))
+        back = {v: k for k, v in ROW_ALIASES.items()} if stored else {}
         fields = cls.model_fields
         data = {back.get(k, k): v for k, v in row.items() if back.get(k, k) in fields}
         return cls.model_validate(data)
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_row(), sort_keys=True)
 
 
 # ----- belief replay --------------------------------------------------------------------

@@ -17,8 +17,10 @@ from causalplan.pomdp.problem import Environment, Problem
 StepCallback = Callable[[Step], None]
 
 
-def initial_belief(policy: Policy) -> dict[str, float] | None:
-    """B_0 of a policy with a factored belief (its ``belief`` attribute), else None."""
+def policy_belief(policy: Policy) -> dict[str, float] | None:
+    """The belief a policy with a factored belief holds (its ``belief`` attribute) as labels → probabilities,
+    else None; read when the policy starts, it is the record's B_0 (B_0 itself is made by
+    :func:`causalplan.planners.greedy.initial_belief`)."""
     belief = getattr(policy, "belief", None)
     return belief.as_dict() if isinstance(belief, FactoredBelief) else None
 
@@ -85,7 +87,7 @@ def run_episode(
     t0 = time.perf_counter()
     policy = planner.start(problem, rng)
     planning += time.perf_counter() - t0
-    prior = initial_belief(policy)
+    prior = policy_belief(policy)
     if on_start is not None:
         on_start(prior)
     steps: list[Step] = []

@@ -3,7 +3,8 @@
 from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, AnyAction, InvalidAction
 from causalplan.pomdp.assembly import AssemblyProblem, assembly_problem
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
-from causalplan.pomdp.problem import Environment, Problem, StepOutcome, make_problems
+from causalplan.pomdp.problem import Environment, Problem, StepOutcome
+from causalplan.pomdp.problems import make_problems
 from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward, percent
 from causalplan.pomdp.troubleshooting import TroubleshootingProblem, troubleshooting_problem
 

@@ -34,8 +34,8 @@ class Action:
 class InvalidAction:
     """An answer that names no action of the task: it costs a step and observes failure.
 
-    ``reason`` is one of ``unparseable``, ``unknown_part``, ``wrong_arity``, ``wrong_verb``,
-    ``truncated`` (:class:`~causalplan.llm.parsing.ParseStatus`).
+    ``reason`` is the answer's class: ``unparseable``, ``empty``, ``hallucinated-part``, ``wrong-arity``,
+    ``wrong-verb`` or ``truncated`` (:class:`~causalplan.llm.parsing.FailureClass`).
     (A *repeat* is a valid action on an attribute already acted on; the environment
     recognises it.)
     """

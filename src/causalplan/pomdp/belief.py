@@ -12,6 +12,7 @@ B(h, HCM) = ∏_{att ∈ F} P(att ∈ TS | h, HCM), one independent probability 
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Iterable, Sequence
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -23,8 +24,10 @@ TIE_TOLERANCE = 1e-12
 #: α, the prior belief in an attribute the HCM marks (paper §4.2: 0.9).
 DEFAULT_ALPHA = 0.9
 
-#: The priors: ``hcm`` (α on the HCM's attributes, 1 − α elsewhere) or ``none`` (0.5 everywhere).
-PRIORS = ("hcm", "none")
+#: The priors: ``hcm`` (α on the HCM's attributes, 1 − α elsewhere) or ``none`` (0.5 everywhere) —
+#: the one declaration of their names (the planners' ``prior`` option takes this type).
+Prior = Literal["hcm", "none"]
+PRIORS: tuple[str, ...] = get_args(Prior)
 
 
 def prior(attributes: Iterable[Attribute], hcm: Collection[Attribute], kind: str, alpha: float) -> dict[Attribute, float]:
@@ -53,11 +56,12 @@ def tie_break_last(candidates: Sequence[Attribute], rng: np.random.Generator) ->
     return candidates[-1]
 
 
-TIE_BREAKERS: dict[str, TieBreaker] = {
-    "random": tie_break_random,
-    "first": tie_break_first,
-    "last": tie_break_last,
-}
+#: The tie-break rules by name — the one declaration of the names (the planners' ``tie_break`` option
+#: takes this type): ``random`` (seeded), ``first`` / ``last`` in attribute order.
+TieBreak = Literal["random", "first", "last"]
+TIE_BREAKERS: dict[str, TieBreaker] = dict(
+    zip(get_args(TieBreak), (tie_break_random, tie_break_first, tie_break_last), strict=True)
+)
 
 
 class FactoredBelief:

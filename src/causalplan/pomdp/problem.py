@@ -3,7 +3,8 @@
 Both tasks act on attributes: one action per attribute, success iff the attribute is in
 the hidden truth (the true connections, or the one fault), terminal once every true
 attribute has been acted on. The task modules (:mod:`.assembly`, :mod:`.troubleshooting`)
-define the actions, truth and step limit.
+define the actions, truth and step limit; :mod:`.problems` builds the problems of an experiment cell.
+This module imports none of them: they build on it.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from functools import cached_property
 
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
-from causalplan.objects.object_model import EXPERT, ObjectModel
+from causalplan.objects.object_model import ObjectModel
 from causalplan.pomdp.actions import Action, AnyAction, InvalidAction
 from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward
 
@@ -164,21 +165,3 @@ class Environment:
             basu_reward=basu_step_reward(kind, terminal, p.n_actions),
         )
 
-
-def make_problems(
-    obj: ObjectModel,
-    task: Task | str,
-    faults: list[str] | None = None,
-    causal_model: CausalModel | str = EXPERT,
-) -> list[Problem]:
-    """The problems an experiment cell runs: assembly, the one problem; troubleshooting, one
-    problem per fault (all, or those named)."""
-    # the task modules build on Problem, so they are imported here, not at the top
-    from causalplan.pomdp.assembly import assembly_problem
-    from causalplan.pomdp.troubleshooting import troubleshooting_problem
-
-    task = Task(task)
-    if task is Task.ASSEMBLY:
-        return [assembly_problem(obj, causal_model)]
-    chosen = faults if faults else [f.label for f in obj.faults]
-    return [troubleshooting_problem(obj, f, causal_model) for f in chosen]

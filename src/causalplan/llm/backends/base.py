@@ -28,6 +28,9 @@ DEFAULT_MAX_TOKENS = 160
 #: returns an empty answer cut at the limit (an error, see the OpenAI-compatible backend).
 DEFAULT_REASONING_MAX_TOKENS = 25_000
 
+#: The sampling temperature sent when none is given (planner option and elicitation ``temperature``).
+DEFAULT_TEMPERATURE = 0.7
+
 #: Seconds one HTTP request to an OpenAI-compatible endpoint may take (backend option ``timeout_s``).
 DEFAULT_REQUEST_TIMEOUT_S = 120.0
 
@@ -51,7 +54,7 @@ class GenerationSettings(BaseModel):
 
     model_config = ConfigDict(frozen=True)
 
-    temperature: float | None = 0.7
+    temperature: float | None = DEFAULT_TEMPERATURE
     max_tokens: int | None = None
     logprobs: bool = False
     response_schema: dict[str, Any] | None = None

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -45,11 +45,11 @@ from causalplan.planners.evolve import evolved_prior
 from causalplan.planners.options import POMCPHCMOptions, POMCPOptions
 from causalplan.planners.pomcp import _kernel
 from causalplan.planners.record import POMCPLog, Step
+from causalplan.pomdp.belief import Prior
 from causalplan.pomdp.belief import prior as belief_prior
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.reward import StepKind
 
-Prior = Literal["hcm", "none"]
 SEED_BOUND = 2**32  # numba seeds its Mersenne Twister with a 32-bit integer
 
 

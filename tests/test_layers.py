@@ -1,0 +1,203 @@
+"""Imports go one way: every module's imports — at the top, inside functions, under TYPE_CHECKING, and the
+``"module:attr"`` entry points it loads lazily — point to its own package or a lower layer, never a higher one.
+
+The layers, lowest first (docs/decisions.md, "Layers"):
+
+0. the helpers that import no package of causalplan: ``errors``, ``limits``, ``_yaml``, ``digest``,
+   ``redact``, ``options`` (the base of declared options), ``plugins`` (entry-point loading);
+1. ``objects`` (data and loading); 2. ``pomdp`` (the two tasks, belief, reward);
+3. ``llm`` (prompts, parsing, backends, cache: it uses only the core types);
+4. ``planners`` (greedy, POMCP, the LLM planners; they use llm);
+5. ``experiments`` and ``gym`` (the grid and store; the Gymnasium adapter) — beside each other, neither
+   imports the other;
+6. ``report`` (reads the store); 7. ``assist`` (the assistant, an application over the store and the planners);
+8. ``cli``; 9. ``__main__`` and the package's own ``__init__`` (the public facade), on top.
+
+No two files import each other, directly or in a circle (inside a package too).
+
+Bare ``import causalplan`` (for ``__version__`` and ``__file__``) is no layer's import: the package is loaded
+before any of its modules. A service a lower layer needs from a higher one is passed in (e.g. the
+``elicit`` of :func:`causalplan.objects.sources.resolve_causal_models`).
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+PACKAGE = SRC / "causalplan"
+
+LAYERS: list[set[str]] = [
+    {"errors", "limits", "_yaml", "digest", "redact", "options", "plugins"},
+    {"objects"},
+    {"pomdp"},
+    {"llm"},
+    {"planners"},
+    {"experiments", "gym"},
+    {"report"},
+    {"assist"},
+    {"cli"},
+    {"__main__", ""},
+]
+RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
+
+#: Upward imports in files another engineer is changing right now (issue 19: the report stops reading
+#: the assistant's modules); each is checked by its own xfail test below, so it is seen when fixed.
+KNOWN = {
+    ("causalplan.report.build", "causalplan.assist.session"): "issue 19 (h19b): the report's modules are being restructured",
+    ("causalplan.report.build", "causalplan.assist.store"): "issue 19 (h19b): the report's modules are being restructured",
+}
+
+_ENTRY_POINT = re.compile(r"^(causalplan(?:\.\w+)+):\w+$")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = list(path.relative_to(SRC).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def unit(module: str) -> str:
+    """The package (or top-level module) of ``causalplan`` a module belongs to; "" for the package's own ``__init__``."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def imports(module: str, path: Path) -> list[tuple[str, int]]:
+    """(imported module, line) for every import of ``module``'s file, wherever it stands."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    found: list[tuple[str, int]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in MODULES]
+            found += [(t, node.lineno) for t in subs] or [(target, node.lineno)]
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and (m := _ENTRY_POINT.match(node.value)):
+            found.append((m.group(1), node.lineno))
+    return [(t, line) for t, line in found if t == "causalplan" or t.startswith("causalplan.")]
+
+
+def upward_imports() -> list[tuple[str, str, int]]:
+    out = []
+    for module, path in MODULES.items():
+        here = unit(module)
+        for target, line in imports(module, path):
+            if target == "causalplan":  # the package itself: loaded first anyway (__version__, __file__)
+                continue
+            there = unit(target)
+            if there == here:
+                continue
+            if here not in RANK or there not in RANK:
+                out.append((module, f"{target} (a package this test does not place: add it to LAYERS)", line))
+            elif RANK[there] >= RANK[here] and not (RANK[there] == RANK[here] == 0):
+                out.append((module, target, line))
+    return out
+
+
+def test_every_package_has_a_layer() -> None:
+    units = {unit(m) for m in MODULES}
+    assert units <= set(RANK), f"place {sorted(units - set(RANK))} in LAYERS (and in docs/decisions.md)"
+
+
+def test_no_module_imports_a_higher_layer() -> None:
+    bad = [(m, t, line) for m, t, line in upward_imports() if (m, t) not in KNOWN]
+    assert not bad, "upward or sideways imports (module → target, line):\n" + "\n".join(
+        f"  {m} → {t} (line {line})" for m, t, line in bad
+    )
+
+
+@pytest.mark.parametrize(("module", "target"), sorted(KNOWN), ids=[f"{m}->{t}" for m, t in sorted(KNOWN)])
+@pytest.mark.xfail(reason="an upward import another issue is removing (KNOWN)", strict=False)
+def test_known_upward_imports_are_gone(module: str, target: str) -> None:
+    assert (module, target) not in {(m, t) for m, t, _ in upward_imports()}, KNOWN[(module, target)]
+
+
+def test_the_walk_sees_imports_inside_functions_and_entry_points(tmp_path: Path) -> None:
+    """The checker itself: an import inside a function, a relative one and a lazy entry point all count."""
+    code = (
+        "def f():\n    from causalplan.planners.options import LLMOptions\n"
+        "from ..planners import registry\n"
+        "FACTORY = 'causalplan.experiments.runner:run_experiment'\n"
+    )
+    path = tmp_path / "probe.py"
+    path.write_text(code, encoding="utf-8")
+    found = {t for t, _ in imports("causalplan.llm.probe", path)}
+    assert {"causalplan.planners.options", "causalplan.planners.registry", "causalplan.experiments.runner"} <= found
+
+
+# ----- no circle between files ------------------------------------------------------------------
+#: Import circles in files others are changing right now; each is checked by its own xfail test below.
+KNOWN_CYCLES = {
+    frozenset({"causalplan.report.build", "causalplan.report.elicitations", "causalplan.report.failures",
+               "causalplan.report.figures", "causalplan.report.html"}):
+        "issue 18/19 (h19b): the report's modules without private cross-imports or a circle",
+    frozenset({"causalplan.experiments.chains", "causalplan.experiments.runner"}):
+        "chains imports runner's LeaseSource, runner imports chains in a function; the leases are being "
+        "reworked (issue 17, h17a): LeaseSource belongs in a module of its own",
+}
+
+
+def import_cycles() -> list[frozenset[str]]:
+    """The sets of modules that import each other in a circle (strongly connected, more than one module)."""
+    graph = {m: sorted({t for t, _ in imports(m, p) if t in MODULES and t != m}) for m, p in MODULES.items()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[frozenset[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan's algorithm
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(frozenset(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_no_import_circle_between_files() -> None:
+    """Inside a package too: e.g. pomdp/problem.py imports none of the task modules that build on it."""
+    bad = [sorted(c) for c in import_cycles() if not any(c <= known for known in KNOWN_CYCLES)]
+    assert not bad, "modules importing each other in a circle:\n" + "\n".join(f"  {' ↔ '.join(c)}" for c in bad)
+
+
+@pytest.mark.parametrize("cycle", sorted(KNOWN_CYCLES, key=sorted), ids=[min(c) for c in sorted(KNOWN_CYCLES, key=sorted)])
+@pytest.mark.xfail(reason="an import circle another issue is removing (KNOWN_CYCLES)", strict=False)
+def test_known_import_circles_are_gone(cycle: frozenset[str]) -> None:
+    assert not any(c <= cycle for c in import_cycles()), KNOWN_CYCLES[cycle]
