@@ -4,7 +4,8 @@ holds as JSON — to compare two versions of the code episode by episode (issue 
 The grid: wall lamp, flashlight and desk lamp, both tasks, every fault, 3 runs; greedy (HCM and no prior),
 random, oracle, pomcp and pomcp+hcm (256 simulations), llm and llm+hcm on ten scripted answers (valid,
 repeated, unparseable, a part the object does not have, the wrong arity), and llm+hcm with
-``selection: hcm`` over 3 samples. Timing, provenance and LLM latency are left out (they differ run to run).
+``selection: hcm`` over 3 samples. Timing, provenance and LLM latency are left out (they differ run to run), and the package's
+and the temporary folder's paths are written as ``<package>`` and ``<tmp>``.
 
     PYTHONPATH=src python benchmarks/grid_snapshot.py run --out /tmp/after.json
     PYTHONPATH=/path/to/old/src python benchmarks/grid_snapshot.py run --out /tmp/before.json
@@ -80,7 +81,10 @@ def _scrub(value: Any) -> Any:
 
 
 def run(out: Path, workers: int) -> None:
+    import causalplan
     from causalplan.experiments import VOLATILE_COLUMNS, Store, load_config, run_experiment
+
+    package = str(Path(causalplan.__file__).resolve().parent)  # catalogue objects' sources: the same files
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -93,7 +97,7 @@ def run(out: Path, workers: int) -> None:
         finally:
             st.close()
         text = json.dumps([{k: _scrub(v) for k, v in r.items() if k not in VOLATILE_COLUMNS} for r in rows],
-                          sort_keys=True, indent=0).replace(str(folder), "<tmp>")
+                          sort_keys=True, indent=0).replace(str(folder), "<tmp>").replace(package, "<package>")
     out.write_text(text, encoding="utf-8")
     print(f"{summary.played} episodes played, config hash {exp.config_hash}; wrote {out}")
 

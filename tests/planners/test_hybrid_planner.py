@@ -83,7 +83,7 @@ def test_record_round_trips_through_json_and_replays_the_same_belief(lamp):
     again = EpisodeRecord.from_row(row)
     assert again == result
     assert again.beliefs() == result.beliefs()
-    step = row["trajectory"][0]["info"]
+    step = row["steps"][0]["info"]
     assert step["type"] == "hybrid" and step["update"]["attribute"] == "Lamp_body-Lightbulb"
     assert "belief_before" not in step and "belief_after" not in step  # the change, not two copies
     assert set(step["llm"]) == set(LLMCall.model_fields)
