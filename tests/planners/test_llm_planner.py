@@ -52,7 +52,8 @@ def test_an_empty_answer_is_classed_empty_and_the_prompt_keeps_its_words(lamp):
     backend = ScriptedBackend(["I'm sorry, but I can't help with that.", answer("Replace", "Lightbulb")])
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), make_planner("llm", llm=backend), seed=0)
     assert result.steps[0].info.llm.failure == "empty" and result.steps[0].action.startswith("Invalid[empty]")
-    assert backend.requests[-1].messages[1].content.endswith("STEP 1:\nACTION: (no valid action: unparseable)\nOBSERVATION: Failure")
+    history = backend.requests[-1].messages[1].content
+    assert history.endswith("STEP 1:\nACTION: (no valid action: unparseable)\nOBSERVATION: Failure")
 
 
 def test_runs_to_the_step_limit(lamp):
