@@ -23,6 +23,7 @@ before any of its modules. A service a lower layer needs from a higher one is pa
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -95,6 +96,7 @@ def imports(module: str, path: Path) -> list[tuple[str, int]]:
     return [(t, line) for t, line in found if t == "causalplan" or t.startswith("causalplan.")]
 
 
+@functools.cache
 def upward_imports() -> list[tuple[str, str, int]]:
     out = []
     for module, path in MODULES.items():
@@ -155,6 +157,7 @@ KNOWN_CYCLES = {
 }
 
 
+@functools.cache
 def import_cycles() -> list[frozenset[str]]:
     """The sets of modules that import each other in a circle (strongly connected, more than one module)."""
     graph = {m: sorted({t for t, _ in imports(m, p) if t in MODULES and t != m}) for m, p in MODULES.items()}

@@ -60,7 +60,7 @@ def test_killed_run_resumes_to_the_uninterrupted_store(tmp_path: Path) -> None:
     assert 150 <= stored < total, f"the run was not interrupted mid-grid ({stored} of {total})"
 
     resumed = subprocess.run(_cli(str(config), "--store", str(killed), "--no-progress"), capture_output=True,
-                             text=True, timeout=300)
+                             text=True, timeout=120)
     assert resumed.returncode == 0, resumed.stderr
     assert f"{total - stored} episodes played, {stored} already stored, {total} in the grid" in resumed.stdout
 
