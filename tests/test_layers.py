@@ -204,3 +204,43 @@ def test_no_import_circle_between_files() -> None:
 @pytest.mark.xfail(reason="an import circle another issue is removing (KNOWN_CYCLES)", strict=False)
 def test_known_import_circles_are_gone(cycle: frozenset[str]) -> None:
     assert not any(c <= cycle for c in import_cycles()), KNOWN_CYCLES[cycle]
+
+
+# ----- no module reads another's private names ----------------------------------------------------
+#: Private names read across modules in files others are changing right now (checked by the xfail test below).
+KNOWN_PRIVATE = {
+    ("causalplan.report.failures", "causalplan.report.build._check_sqlite_store"): "issue 18 item 5 (h19b)",
+    ("causalplan.report.failures", "causalplan.report.build._pick_experiment"): "issue 18 item 5 (h19b)",
+}
+
+
+@functools.cache
+def private_imports() -> list[tuple[str, str, int]]:
+    """(module, imported private name, line): ``from M import _name`` where ``_name`` is not a module."""
+    out = []
+    for module, path in MODULES.items():
+        package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            base = package[: len(package) - (node.level - 1)] if node.level else []
+            target = ".".join(base + ([node.module] if node.module else []))
+            for a in node.names:
+                private = a.name.startswith("_") and not a.name.startswith("__")
+                if private and f"{target}.{a.name}" not in MODULES:
+                    out.append((module, f"{target}.{a.name}", node.lineno))
+    return out
+
+
+def test_no_module_imports_another_modules_private_names() -> None:
+    """e.g. llm/elicit.py reads parsing's public ``json_candidates``, not a private helper."""
+    bad = [(m, t, line) for m, t, line in private_imports() if (m, t) not in KNOWN_PRIVATE]
+    assert not bad, "private names imported from another module:\n" + "\n".join(
+        f"  {m} → {t} (line {line})" for m, t, line in bad
+    )
+
+
+@pytest.mark.parametrize(("module", "name"), sorted(KNOWN_PRIVATE), ids=[n for _, n in sorted(KNOWN_PRIVATE)])
+@pytest.mark.xfail(reason="a private import another issue is removing (KNOWN_PRIVATE)", strict=False)
+def test_known_private_imports_are_gone(module: str, name: str) -> None:
+    assert (module, name) not in {(m, t) for m, t, _ in private_imports()}, KNOWN_PRIVATE[(module, name)]
