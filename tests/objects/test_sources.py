@@ -315,3 +315,19 @@ def test_an_unreadable_file_is_one_line_naming_it(wall, tmp_path: Path) -> None:
     path.write_bytes(b"cord,lightbulb\nc\xf6rd,lightbulb\n")
     with pytest.raises(ObjectFileError, match=r"latin1.txt: not UTF-8 text"):
         resolve_causal_models(wall, A, f"{path}:1")
+
+
+def test_an_llm_model_is_made_by_the_elicitor_the_caller_passes(wall) -> None:
+    """objects never imports llm: ``llm:SPEC`` is elicited by what the caller hands in (the LLM layer's
+    ``elicited_model``), and without it the spec is one line saying so."""
+    with pytest.raises(ConfigError, match=r"^causal model 'llm:smollm2': an llm: model is elicited by an LLM"):
+        resolve_causal_models(wall, A, "llm:smollm2", seed=3)
+    asked = []
+
+    def elicit(obj, task, spec, seed):
+        asked.append((obj.name, task, spec, seed))
+        return CausalModel(f"llm:{spec}", task, frozenset({wall.attribute("Cord", "Lightbulb")}), "test")
+
+    (m,) = resolve_causal_models(wall, A, "llm: smollm2", seed=3, elicit=elicit)
+    assert asked == [("wall_lamp", A, "smollm2", 3)] and m.name == "llm:smollm2"
+    assert resolve_causal_model(wall, A, "llm:x", elicit=elicit).name == "llm:x" and asked[-1][3] == 0  # no seed: 0
