@@ -4,7 +4,8 @@ holds as JSON — to compare two versions of the code episode by episode (issue 
 The grid: wall lamp, flashlight and desk lamp, both tasks, every fault, 3 runs; greedy (HCM and no prior),
 random, oracle, pomcp and pomcp+hcm (256 simulations), llm and llm+hcm on ten scripted answers (valid,
 repeated, unparseable, a part the object does not have, the wrong arity), and llm+hcm with
-``selection: hcm`` over 3 samples. Timing, provenance and LLM latency are left out (they differ run to run), and the package's
+``selection: hcm`` over 3 samples, with the response cache on (its keys and requests are in the
+snapshot: the prompts). Timing, provenance and LLM latency are left out (they differ run to run), and the package's
 and the temporary folder's paths are written as ``<package>`` and ``<tmp>``.
 
     PYTHONPATH=src python benchmarks/grid_snapshot.py run --out /tmp/after.json
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import sqlite3
 import sys
 import tempfile
 from pathlib import Path
@@ -49,6 +51,7 @@ def _config(folder: Path) -> Path:
     script = folder / "answers.json"
     script.write_text(json.dumps([a if isinstance(a, str) else json.dumps(a) for a in ANSWERS * 6]), encoding="utf-8")
     llm = f"scripted:{script}"
+    cached = {"cache": True, "cache_path": "cache.sqlite"}  # the response cache on: its keys cover every prompt
     raw = {
         "name": "snapshot",
         "objects": ["wall_lamp", "flashlight", "desk_lamp"],
@@ -60,9 +63,9 @@ def _config(folder: Path) -> Path:
             {"name": "oracle"},
             {"name": "pomcp", "options": {"simulations": 256}},
             {"name": "pomcp+hcm", "options": {"simulations": 256}},
-            {"name": "llm", "options": {"llm": llm}},
-            {"name": "llm+hcm", "options": {"llm": llm}},
-            {"name": "llm+hcm", "label": "llm+hcm k3", "options": {"llm": llm, "samples": 3, "selection": "hcm"}},
+            {"name": "llm", "options": {"llm": llm, **cached}},
+            {"name": "llm+hcm", "options": {"llm": llm, **cached}},
+            {"name": "llm+hcm", "label": "llm+hcm k3", "options": {"llm": llm, "samples": 3, "selection": "hcm", **cached}},
         ],
         "runs": 3,
         "seed": 18,
@@ -96,10 +99,13 @@ def run(out: Path, workers: int) -> None:
             rows = st.episodes("snapshot")
         finally:
             st.close()
-        text = json.dumps([{k: _scrub(v) for k, v in r.items() if k not in VOLATILE_COLUMNS} for r in rows],
-                          sort_keys=True, indent=0).replace(str(folder), "<tmp>").replace(package, "<package>")
+        with sqlite3.connect(folder / "cache.sqlite") as db:
+            cache = [list(r) for r in db.execute("SELECT key, request FROM responses ORDER BY key")]
+        snapshot = {"episodes": [{k: _scrub(v) for k, v in r.items() if k not in VOLATILE_COLUMNS} for r in rows],
+                    "cache": cache}
+        text = json.dumps(snapshot, sort_keys=True, indent=0).replace(str(folder), "<tmp>").replace(package, "<package>")
     out.write_text(text, encoding="utf-8")
-    print(f"{summary.played} episodes played, config hash {exp.config_hash}; wrote {out}")
+    print(f"{summary.played} episodes played, {len(cache)} cached LLM requests, config hash {exp.config_hash}; wrote {out}")
 
 
 _RENAMED = {"unknown_part": "hallucinated-part", "wrong_arity": "wrong-arity", "wrong_verb": "wrong-verb"}
@@ -151,15 +157,19 @@ def _differences(a: Any, b: Any, path: str, out: list[str]) -> None:
 
 
 def diff(first: Path, second: Path, renamed: bool) -> int:
-    a, b = json.loads(first.read_text()), json.loads(second.read_text())
+    first_data, second_data = json.loads(first.read_text()), json.loads(second.read_text())
+    a, b = first_data["episodes"], second_data["episodes"]
     if renamed:
         a = _renamed(a)
         _empty_actions(a)
     out: list[str] = []
     _differences(a, b, "", out)
+    _differences(first_data["cache"], second_data["cache"], "cache", out)
     same_keys = [r["episode_key"] for r in a] == [r["episode_key"] for r in b]
     rewards = [(r["reward"], r["basu_reward"], r["steps"]) for r in a] == [(r["reward"], r["basu_reward"], r["steps"]) for r in b]
+    same_cache = first_data["cache"] == second_data["cache"]
     print(f"{len(a)} / {len(b)} episodes; same keys in order: {same_keys}; same rewards and step counts: {rewards}; "
+          f"same {len(first_data['cache'])} / {len(second_data['cache'])} LLM requests and cache keys: {same_cache}; "
           f"{len(out)} differing fields{' (after the issue-18 renames)' if renamed else ''}")
     for line in out[:20]:
         print("  " + line)
