@@ -74,11 +74,41 @@ def test_skip_removes_the_attribute_without_a_reward(store: AssistStore) -> None
     skipped = first.action.attribute
     session.answer("s")
     assert session.belief is not None and skipped not in session.belief
-    assert session.reward == 0 and session.n_answered == 0
+    assert session.reward == 0 and session.n_answered == 0 and session.step_number == 2
     step = session.steps[-1].step
     assert step.kind == StepKind.SKIP and step.reward == 0 and step.basu_reward == 0
-    rest = _play(session, "n" * 8)[:-1]
-    assert str(first.action) not in rest
+
+
+def test_a_skipped_step_is_offered_again_once_nothing_more_likely_is_left(store: AssistStore) -> None:
+    """Skip means "not now": the real fault skipped first (issue 19: it was lost for good, and the session
+    ended "not solved" after 9 steps) comes back after the other likely causes, and solves it."""
+    session = create_session(store, "wall_lamp", "troubleshooting", "greedy", seed=3)
+    first = session.suggest()
+    assert first is not None and str(first.action) == "Replace(Cord)"  # one of the three the model names (0.9)
+    session.answer("s")
+    others = _play(session, "nn")  # the two other causes of belief 0.9 (not less likely than the Cord was)
+    assert str(first.action) not in others
+    again = session.suggest()
+    assert again is not None and str(again.action) == str(first.action)  # every cause left is at 0.1 < 0.9
+    assert "You skipped this step earlier" in " ".join(session.reason())
+    assert session.step_number == 4  # the numbers go on: 1 skipped, 2, 3, now 4
+    session.answer("y")
+    assert session.status == "solved" and session.record().fault == "Cord"
+    assert session.summary() == "Solved in 3 steps: the fault was the Cord."
+    resumed = AssistSession(store, session.id)  # the offer again replays from the stored steps
+    assert [str(s.step.action) for s in resumed.steps] == [str(s.step.action) for s in session.steps]
+    assert resumed.status == "solved"
+
+
+def test_a_step_skipped_twice_stays_skipped_and_the_end_says_so(store: AssistStore) -> None:
+    session = create_session(store, "wall_lamp", "troubleshooting", "random", seed=0)
+    _play(session, "s" + "n" * (BONUS - 1))  # random has no belief: offered again when nothing else is left
+    again = session.suggest()
+    assert again is not None and session.status == "ongoing"  # not ended unsolved with the skip untried
+    assert again.action.attribute is not None and again.action.attribute.label == session.skipped[0]
+    session.answer("s")
+    assert session.status == "unsolved" and session.suggest() is None
+    assert session.summary().startswith(f"Not solved: nothing left to suggest after {BONUS - 1} steps. Skipped: ")
 
 
 def test_undo_replays_into_a_fresh_policy(store: AssistStore) -> None:
@@ -149,15 +179,22 @@ def test_assembly_ends_when_every_connection_is_found(store: AssistStore) -> Non
 
 def test_assembly_done_ends_the_session(store: AssistStore) -> None:
     session = create_session(store, "wall_lamp", "assembly", "greedy", seed=0)
-    _play(session, "nd")
+    _play(session, "n")
+    session.suggest()
+    left = session.expected_left()
+    assert len(left) == 1 and left[0] in {a.label for a in session.hcm.attributes}  # 3 expected, 1 tried, 1 shown
+    _play(session, "d")
     record = session.record()
     assert session.status == "solved" and record.n_steps == 2 and record.reward == -1 + BONUS
     assert record.max_reward == BONUS  # one connection confirmed: k = 1
+    summary = session.summary()
+    assert summary.startswith("Assembled in 2 steps. You said it was complete; the causal model expected more, "
+                              "not made: ") and " and " in summary
 
 
 def test_running_out_of_actions_ends_unsolved(store: AssistStore) -> None:
     session = create_session(store, "wall_lamp", "troubleshooting", "random", seed=0)
-    _play(session, "n" * (BONUS - 1) + "s")
+    _play(session, "n" * (BONUS - 1) + "ss")  # the last one skipped, offered again at once, skipped again
     assert session.status == "unsolved" and session.suggest() is None
     assert session.reward == -(BONUS - 1)
 
@@ -170,6 +207,28 @@ def test_oracle_is_refused(store: AssistStore) -> None:
 def test_unknown_session(store: AssistStore) -> None:
     with pytest.raises(AssistError, match="no session 42"):
         AssistSession(store, 42)
+
+
+def test_likely_causes_are_percentages_of_what_is_left() -> None:
+    from causalplan.assist.words import likely_line, percentages
+
+    assert percentages([("a", 0.9), ("b", 0.9), ("c", 0.9)]) == [("a", 34), ("b", 33), ("c", 33)]
+    assert sum(p for _, p in percentages([(str(i), 0.1 + i / 7) for i in range(7)])) == 100
+    line = likely_line("troubleshooting", [("Cord", 0.9), ("Lightbulb", 0.1), ("Cord-Lightbulb", 0.9)])
+    assert line == "Most likely causes: Cord 48 %, Cord–Lightbulb joint 47 %, Lightbulb 5 %"  # they add up to 100
+    assert likely_line("assembly", [("Cord-Plug", 0.9)]) == "Most likely to connect: Cord and Plug 90 %"
+
+
+def test_an_llm_reason_fits_an_action_only_when_it_names_its_parts() -> None:
+    from causalplan.assist.words import names_action, whole_sentences
+
+    cord = Action(REPLACE, ("Cord",))
+    assert names_action("The cord may be damaged.", WALL, cord)
+    assert not names_action("The lightbulb has a faulty filament.", WALL, cord)  # issue 19's mismatch
+    assert not names_action("The cord and the lightbulb meet.", WALL, cord)  # argues for another step
+    assert names_action("A burnt-out bulb is common.", WALL, Action(REPLACE, ("Lightbulb",)))
+    assert whole_sentences("The cord is old. The bulb has a faulty fil") == "The cord is old."
+    assert whole_sentences("The bulb has a faulty fil") is None
 
 
 def test_keys_and_plain_words() -> None:
@@ -213,10 +272,16 @@ def test_hybrid_explains_and_undo_asks_no_llm(store: AssistStore, tmp_path: Path
     first = session.suggest()
     assert first is not None and str(first.action) == "Replace(Lightbulb)"
     reason = " ".join(session.reason())
-    assert "causal model agrees (case 3)" in reason and "The bulb may be burnt out." in reason and "Belief:" in reason
+    assert "The LLM suggested it, and the causal model agrees" in reason
+    assert 'The LLM\'s reason: "The bulb may be burnt out."' in reason and "Most likely causes:" in reason
+    technical = " ".join(session.reason(explain=True))
+    assert "causal model agrees (case 3)" in technical and "Belief:" in technical
     session.answer("n")
     second = session.suggest()  # Backplate is outside the HCM: case 2, its belief raised, greedy acts
-    assert second is not None and "case 2" in " ".join(session.reason())
+    assert second is not None and "case 2" in " ".join(session.reason(explain=True))
+    reason = " ".join(session.reason())
+    assert str(second.action) != "Replace(Backplate)" and "backplate could be loose" not in reason  # not its reason
+    assert 'The LLM suggested "Replace the Backplate"; the causal model weighed that in' in reason
     assert counting.calls == 2
     session.answer("n")
     session.answer("u")
@@ -228,22 +293,52 @@ def test_hybrid_explains_and_undo_asks_no_llm(store: AssistStore, tmp_path: Path
     assert resumed.belief.as_dict() == session.belief.as_dict()
 
 
-def test_a_wasted_llm_suggestion_is_scored_without_asking(store: AssistStore, tmp_path: Path) -> None:
+def test_no_hidden_steps_a_repeat_or_nonsense_is_replaced_by_the_models_choice(store: AssistStore,
+                                                                               tmp_path: Path) -> None:
+    """Issue 19: the llm planner's repeats were scored as "wasted (not asked)" steps behind the person's back
+    and the session ended after 2 questions. Now each is replaced by the causal model's most likely untried
+    step, shown and asked, and the reason says so."""
     spec = _scripted(tmp_path, [
         _answer("Replace", ["Lightbulb"], "bulb"),
-        _answer("Replace", ["Lightbulb"], "bulb again"),  # a repeat: a wasted step, as in the simulation
-        {"nonsense": True},  # unparseable: wasted too
+        _answer("Replace", ["Lightbulb"], "bulb again"),  # a repeat
+        {"nonsense": True},  # unparseable
         _answer("Replace", ["Cord"], "cord"),
     ])
     session = create_session(store, "wall_lamp", "troubleshooting", "llm", {"llm": spec}, seed=0)
     _play(session, "n")
     shown = session.suggest()
-    assert shown is not None and str(shown.action) == "Replace(Cord)"
-    assert [s.answer for s in session.steps] == ["n", "auto", "auto"]
-    assert [s.step.kind for s in session.steps] == [StepKind.NEW, StepKind.REPEAT, StepKind.INVALID]
-    assert session.reward == -3 and session.n_answered == 3
-    session.answer("u")  # takes back the person's answer and the wasted steps after it
-    assert session.steps == [] and session.pending is not None and str(session.pending.action) == "Replace(Lightbulb)"
+    hcm = {a.label for a in session.hcm.attributes}
+    assert shown is not None and str(shown.action) != "Replace(Lightbulb)"
+    assert shown.action.attribute is not None and shown.action.attribute.label in hcm  # the model's most likely
+    reason = " ".join(session.reason())
+    assert 'The LLM suggested "Replace the Lightbulb", which was tried already. Nothing is done on your behalf' in reason
+    session.answer("n")
+    third = session.suggest()
+    assert third is not None and third.action.attribute is not None and third.action.attribute not in session.env.tried
+    assert "which is not a step it can take" in " ".join(session.reason())
+    assert [s.answer for s in session.steps] == ["n", "n"]  # nothing answered on the person's behalf
+    assert [s.step.kind for s in session.steps] == [StepKind.NEW, StepKind.NEW]
+    assert session.reward == -2 and session.n_answered == 2
+    resumed = AssistSession(store, session.id)  # the replacement replays from the stored LLM answers
+    assert resumed.pending is not None and str(resumed.pending.action) == str(third.action)
+    session.answer("u")
+    assert [s.answer for s in session.steps] == ["n"]
+
+
+def test_a_stored_wasted_step_of_an_older_session_still_replays(store: AssistStore, tmp_path: Path) -> None:
+    from causalplan.assist.store import StoredStep
+
+    spec = _scripted(tmp_path, [_answer("Replace", ["Lightbulb"], "bulb"), _answer("Replace", ["Lightbulb"], "again"),
+                                _answer("Replace", ["Cord"], "cord")])
+    session = create_session(store, "wall_lamp", "troubleshooting", "llm", {"llm": spec}, seed=0)
+    _play(session, "n")
+    decision = session.policy.decide([x.step for x in session.steps])  # the repeat, as the old code stored it
+    session.pending = None
+    session._apply(decision, "auto")
+    session._write_step(session.steps[-1])
+    assert isinstance(session.steps[-1], StoredStep) and session.steps[-1].answer == "auto"
+    resumed = AssistSession(store, session.id)
+    assert [s.answer for s in resumed.steps] == ["n", "auto"] and resumed.history()[1][2] == "wasted (not asked)"
 
 
 def test_pomcp_helps_too(store: AssistStore) -> None:

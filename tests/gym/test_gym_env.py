@@ -291,6 +291,15 @@ def test_bad_arguments_and_calls_are_clear_errors():
         env.step(env.action_space.n)
 
 
+def test_an_unknown_keyword_to_make_is_the_projects_one_line_error_not_a_type_error():
+    with pytest.raises(ConfigError, match=r"^causalplan/Assembly-v0: unknown keyword 'fault'; use one of object, "
+                                          r"reward, causal_model, render_mode; assembly has no fault"):
+        gymnasium.make("causalplan/Assembly-v0", fault="Cord")  # a TypeError before
+    with pytest.raises(ConfigError, match=r"^causalplan/Troubleshooting-v0: unknown keyword 'faults'; use one of "
+                                          r"object, fault, reward"):
+        gymnasium.make("causalplan/Troubleshooting-v0", faults="Cord")
+
+
 def test_gymnasium_is_imported_only_by_causalplan_gym_and_a_missing_one_names_the_extra():
     code = "import sys, causalplan, causalplan.planners; print('gymnasium' in sys.modules)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -9,257 +9,78 @@ and no fault; the environment is replaced by the person, who answers each sugges
 ``d`` (done; assembly only)
     they connect, and the object is complete: the session ends, solved. It also ends, solved,
     once as many connections were confirmed as the object file lists (only their number is used).
+    While connections the causal model expects are left, the terminal and the web page ask to
+    confirm first (:meth:`AssistSession.expected_left`), and the summary names them.
 ``n`` (no)
     a failed step.
-``s`` (skip: the person cannot do it)
-    the attribute is not testable: it leaves the belief (the planner observes a failure on it)
-    and the step costs nothing; it is stored as a step of kind ``skip``.
+``s`` (skip: not now)
+    the attribute leaves the belief (the planner observes a failure on it) and the step costs
+    nothing; it is stored as a step of kind ``skip``. It is **offered again** once nothing more
+    likely is left (every untried attribute's belief is below the one it had when skipped; for a
+    planner without a belief, when nothing untried is left), before the session may end unsolved.
+    Skipped again, it stays skipped; the summary lists what was skipped.
 ``u`` (undo)
     the last answer is taken back: the steps are replayed from the store into a fresh policy
     (the same seed; LLM answers come from the stored steps, so no model is asked again), and
     the step undone is suggested again.
 
 Rewards are the paper's: −1 for each step that does not end the session solved, +(P + n) for
-the one that does; skips 0. A planner's wasted suggestion (a repeat or an invalid action,
-``llm`` only) is stored as a wasted step without asking (answer ``auto``), as the simulated
-environment would score it. The session ends unsolved after A answered steps or when every
-attribute was tried or skipped. The maximum reward, for the percentages, counts one fault for
-troubleshooting and, for assembly, the connections confirmed (solved) or the object file's number.
+the one that does; skips 0. **No hidden steps**: a planner's suggestion that repeats a tried
+action or names no valid one (``llm``) is never scored on the person's behalf: the step shown is
+the causal model's most likely untried action instead (the greedy choice on the planner's belief,
+or on the causal model's prior for a planner without one), the planner is told that action's
+outcome, and the reason says so. Sessions stored before this rule kept such steps as wasted
+(answer ``auto``); they replay as they were. The session ends unsolved after A answered steps or
+when every attribute was tried (or skipped twice). The maximum reward, for the percentages, counts
+one fault for troubleshooting and, for assembly, the connections confirmed (solved) or the object
+file's number.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import math
-import secrets
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
-from functools import cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import TypeAdapter
 
-from causalplan.assist.store import AssistError, AssistStore, SessionChanged, SessionRow, StoredStep
-from causalplan.errors import CausalplanError, ConfigError
-from causalplan.llm.backends.base import LLMRequest, LLMResponse
-from causalplan.llm.parsing import parse_answer
-from causalplan.objects import CausalModel, ObjectModel, Task, load_object
-from causalplan.objects.loader import CATALOGUE, load_object_file
-from causalplan.objects.sources import resolve_causal_model
+from causalplan.assist.loading import assist_problem, causal_model_from_json, object_from_text, session_object
+from causalplan.assist.record import AUTO, ONGOING, SOLVED, UNSOLVED, session_record, session_rows
+from causalplan.assist.replay import ReplayBackend
+from causalplan.assist.store import AssistError, AssistStore, SessionChanged, StoredStep
+from causalplan.assist.words import KEYS, STEP_ANSWERS, TOP, parse_key, plain_action, question
+from causalplan.objects import Attribute, Task
 from causalplan.planners.base import Decision, Planner, Policy
-from causalplan.planners.record import (
-    CausalModelRef,
-    DecisionLog,
-    EpisodeRecord,
-    GreedyLog,
-    HybridLog,
-    LLMCall,
-    LLMLog,
-    POMCPLog,
-    Step,
-    llm_calls,
-)
-from causalplan.planners.registry import make_planner, planner_info, planners
-from causalplan.planners.run import initial_belief, json_value
-from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, AnyAction, InvalidAction
-from causalplan.pomdp.assembly import AssemblyProblem
-from causalplan.pomdp.belief import FactoredBelief
-from causalplan.pomdp.problem import Environment, Problem, StepOutcome
+from causalplan.planners.record import DecisionLog, EpisodeRecord, ExtraLog, LLMCall, Step, llm_calls
+from causalplan.planners.registry import make_planner
+from causalplan.pomdp.actions import AnyAction
+from causalplan.pomdp.belief import TIE_TOLERANCE, FactoredBelief
+from causalplan.pomdp.problem import Environment, StepOutcome
 from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward
-from causalplan.pomdp.troubleshooting import TroubleshootingProblem
-from causalplan.redact import redact_json
 
-#: What a person may answer, by key (the words are accepted too).
-KEYS = {"y": "yes", "n": "no", "s": "skip", "d": "done", "u": "undo", "w": "why", "q": "quit"}
-#: Answers that are steps (stored); the rest are commands.
-STEP_ANSWERS = ("y", "n", "s", "d")
-AUTO = "auto"
-ONGOING, SOLVED, UNSOLVED = "ongoing", "solved", "unsolved"
-#: How many attributes "why" and the web page's bar chart show.
-TOP = 6
+#: ``ExtraLog.values["assist"]`` of a step the assistant chose, not the planner: a skipped step offered again.
+OFFERED_AGAIN = "offered again"
 
 _LOG = TypeAdapter(DecisionLog)
 
-
-def parse_key(text: str | None) -> str | None:
-    """The answer key of a typed line (``y``, ``Yes``, `` n ``...), or None if it is not one."""
-    word = (text or "").strip().lower()
-    for key, name in KEYS.items():
-        if word in (key, name, f"[{key}]"):
-            return key
-    return None
-
-
-def assist_problem(obj: ObjectModel, task: Task | str, hcm: CausalModel) -> Problem:
-    """The task's POMDP of ``obj`` with no hidden truth: the truth is empty (unknown), the person answers."""
-    task = Task(task)
-    if task is Task.ASSEMBLY:
-        return AssemblyProblem(object=obj, task=task, truth=frozenset(), causal_model=hcm)
-    return TroubleshootingProblem(object=obj, task=task, truth=frozenset(), causal_model=hcm, fault=None)
-
-
-def assist_planners() -> list[str]:
-    """The planners that can help a person: every planner not declared ``oracle`` (reading the ground truth)."""
-    return [name for name, info in planners().items() if not info.oracle]
-
-
-def refuse_oracle(planner: str) -> None:
-    """A planner that reads the ground truth cannot help a person: a one-line ConfigError."""
-    if planner_info(planner).oracle:
-        raise ConfigError(
-            f"planner {planner!r} needs the hidden ground truth, which a real object does not tell; "
-            f"use one of {', '.join(assist_planners())}"
-        )
-
-
-# ----- plain words ----------------------------------------------------------------------------------
-def part_words(part: str) -> str:
-    return part.replace("_", " ")
-
-
-def plain_action(action: Action | InvalidAction | str) -> str:
-    """``Replace the Lightbulb.``, ``Connect the Cord and the Plug.``, ``Inspect the Cord and the
-    Lightbulb where they meet, and correct them if necessary.``"""
-    if isinstance(action, str):
-        return action
-    if isinstance(action, InvalidAction):
-        return f"(no valid action: {action.reason})"
-    names = [f"the {part_words(p)}" for p in action.parts]
-    if action.verb == REPLACE:
-        return f"Replace {names[0]}."
-    if action.verb == CONNECT:
-        return f"Connect {' and '.join(names)}."
-    if action.verb == INSPECT:
-        return f"Inspect {' and '.join(names)} where they meet, and correct them if necessary."
-    return str(action)
-
-
-def question(task: Task | str) -> str:
-    done = " / [d]one (it worked and the object is complete)" if Task(task) is Task.ASSEMBLY else ""
-    return f"did it work? [y]es{done} / [n]o / [s]kip (cannot do it) / [u]ndo / [w]hy / [q]uit"
-
-
-# ----- the object and causal model of a stored session ----------------------------------------------
-@cache
-def _objects_dir() -> Path:
-    return Path(tempfile.mkdtemp(prefix="causalplan-assist-"))
-
-
-def object_from_text(text: str, name: str) -> ObjectModel:
-    """An object from its file's text (an upload, a stored session), checked as the CLI checks a file;
-    errors name ``name``, not the temporary file."""
-    digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:16]
-    safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in Path(name).name)[:60] or "object.yaml"
-    if not safe.lower().endswith((".yaml", ".yml")):
-        safe += ".yaml"
-    folder = _objects_dir() / digest
-    folder.mkdir(exist_ok=True)
-    path = folder / safe
-    path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    try:
-        return load_object_file(path)
-    except AssistError:
-        raise
-    except Exception as exc:
-        if hasattr(exc, "args") and exc.args and isinstance(exc.args[0], str) and str(path) in exc.args[0]:
-            exc.args = (exc.args[0].replace(str(path), name), *exc.args[1:])
-        raise
-
-
-def _session_object(row: SessionRow) -> ObjectModel:
-    if row.object_yaml is None:
-        return load_object(row.object_source)
-    return object_from_text(row.object_yaml, row.object_source)
-
-
-def _causal_model_json(hcm: CausalModel) -> dict[str, Any]:
-    return {"name": hcm.name, "source": str(hcm.source), "attributes": sorted(a.label for a in hcm.attributes)}
-
-
-def _causal_model(obj: ObjectModel, task: Task, data: dict[str, Any]) -> CausalModel:
-    attrs = [obj.parse_attribute(label) for label in data.get("attributes", [])]
-    return CausalModel.from_attributes(str(data.get("name", "")), task, attrs, source=str(data.get("source", "")))
-
-
-def _settings(planner: Planner) -> dict[str, Any]:
-    """The planner's settings as stored with the session (credentials redacted, as the episodes' are)."""
-    value: dict[str, Any] = redact_json(json.loads(json.dumps(planner.settings(), default=json_value)))
-    return value
-
-
-def create_session(
-    store: AssistStore,
-    obj: ObjectModel | str,
-    task: Task | str,
-    planner: str = "llm+hcm",
-    options: dict[str, Any] | None = None,
-    causal_model: str = "expert",
-    seed: int | None = None,
-    *,
-    object_text: str | None = None,
-    object_source: str | None = None,
-) -> AssistSession:
-    """Start a session: ``obj`` is a catalogue name, a file path or a loaded object (then give
-    ``object_text``, its file's text, unless it is from the catalogue). Checks everything first."""
-    task = Task(task)
-    refuse_oracle(planner)
-    options = dict(options or {})
-    if isinstance(obj, str):
-        source = obj
-        loaded = load_object(obj)
-        if obj not in CATALOGUE:
-            object_text = Path(obj).read_text(encoding="utf-8")
-            source = str(Path(obj).resolve())
-        obj = loaded
-    else:
-        source = object_source or obj.name
-    if object_text is None and obj.name not in CATALOGUE:
-        raise ConfigError(f"object {obj.name!r} is not from the catalogue: give its file's text")
-    seed = secrets.randbelow(2**31) if seed is None else int(seed)
-    hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
-    built = make_planner(planner, **options)
-    problem = assist_problem(obj, task, hcm)
-    policy = built.start(problem, np.random.default_rng(seed))
-    session_id = store.create(
-        object=obj.name, object_source=source if object_text is not None else obj.name, object_yaml=object_text,
-        task=str(task), planner=planner, planner_options=json.loads(json.dumps(options, default=json_value)),
-        planner_settings=_settings(built), causal_model=_causal_model_json(hcm), initial_belief=initial_belief(policy),
-        seed=seed,
-    )
-    return AssistSession(store, session_id, planner=built)
-
-
-# ----- replaying stored LLM answers -----------------------------------------------------------------
-class ReplayBackend:
-    """Serves the stored LLM answers of a session's steps in order (undo, resume): no model is asked."""
-
-    name = "replay"
-
-    def __init__(self, calls: Sequence[LLMCall]):
-        self.calls = list(calls)
-
-    def generate(self, request: LLMRequest) -> LLMResponse:
-        if not self.calls:
-            raise AssistError("cannot replay the session: a step asks for an LLM answer that was not stored")
-        c = self.calls.pop(0)
-        p = c.mean_token_probability
-        logprobs = None if p is None else ((math.log(p) if p > 0 else -math.inf),)
-        return LLMResponse(
-            text=c.raw, prompt_tokens=c.prompt_tokens, completion_tokens=c.completion_tokens,
-            cached_prompt_tokens=c.cached_prompt_tokens, latency_s=c.latency_s, token_logprobs=logprobs,
-            finish_reason=c.finish_reason, response_format=c.response_format, cache_hit=c.cache_hit,
-        )
+__all__ = [  # the names other modules took from here before the split (issue 18: modules under ~400 lines)
+    "AUTO", "KEYS", "OFFERED_AGAIN", "ONGOING", "SOLVED", "STEP_ANSWERS", "TOP", "UNSOLVED", "AssistSession",
+    "ReplayBackend", "assist_problem", "object_from_text", "parse_key", "plain_action", "question",
+    "session_record", "session_rows",
+]
 
 
 def _pending_json(decision: Decision) -> dict[str, Any]:
     attr = decision.action.attribute
     return {"action": str(decision.action), "attribute": attr.label if attr is not None else None,
             "info": decision.info.model_dump(mode="json")}
+
+
+def offered_again(info: DecisionLog) -> bool:
+    """Whether a step's log marks a skipped step the assistant offered again."""
+    return isinstance(info, ExtraLog) and info.values.get("assist") == OFFERED_AGAIN
 
 
 # ----- the session ----------------------------------------------------------------------------------
@@ -277,9 +98,9 @@ class AssistSession:
         """Read the session from the store and rebuild the policy by replaying its steps."""
         row, stored = self.store.load(self.id)
         self.row = row
-        self.obj = _session_object(row)
+        self.obj = session_object(row)
         self.task = Task(row.task)
-        self.hcm = _causal_model(self.obj, self.task, row.causal_model)
+        self.hcm = causal_model_from_json(self.obj, self.task, row.causal_model)
         self.problem = assist_problem(self.obj, self.task, self.hcm)
         if self.planner is None:
             self.planner = make_planner(row.planner, **row.planner_options)
@@ -288,7 +109,8 @@ class AssistSession:
         rng = np.random.default_rng(row.seed)
         self.env = Environment(self.problem)
         self.found: list[str] = []
-        self.skipped: list[str] = []
+        self.skipped: list[str] = []  # every skip, in order (one skipped twice is listed once)
+        self.deferred: dict[str, float] = {}  # skipped, to be offered again: label -> its belief when skipped
         self.steps: list[StoredStep] = []
         self.n_answered = 0  # steps that count (not skips)
         self.pending: Decision | None = None
@@ -296,16 +118,16 @@ class AssistSession:
         with self._replaying(calls):
             self.policy: Policy = self.planner.start(self.problem, rng)
             for s in stored:
-                decision = self.policy.decide([x.step for x in self.steps])
-                if str(decision.action) != s.step.action:
+                decision = self._next(legacy=s.answer == AUTO)
+                if decision is None or str(decision.action) != s.step.action:
                     raise AssistError(
                         f"session {self.id} cannot be replayed: step {s.position + 1} was {s.step.action}, "
-                        f"the planner now gives {decision.action} (another version of causalplan?)"
+                        f"the planner now gives {decision.action if decision else 'nothing'} (another version of causalplan?)"
                     )
                 self._apply(decision, s.answer)
             if row.pending is not None and self.status == ONGOING:
-                decision = self.policy.decide([x.step for x in self.steps])
-                if str(decision.action) == row.pending["action"]:
+                decision = self._next()
+                if decision is not None and str(decision.action) == row.pending["action"]:
                     self.pending = decision
                 else:  # cannot happen with the same code; suggest afresh
                     raise AssistError(f"session {self.id} cannot be replayed: its pending suggestion changed")
@@ -333,7 +155,9 @@ class AssistSession:
     def status(self) -> str:
         if self.solved:
             return SOLVED
-        if self.n_answered >= self.problem.step_limit or len(self.env.tried) >= len(self.problem.attributes):
+        if self.n_answered >= self.problem.step_limit:
+            return UNSOLVED
+        if len(self.env.tried) >= len(self.problem.attributes) and not self.deferred:
             return UNSOLVED
         return ONGOING
 
@@ -346,17 +170,85 @@ class AssistSession:
         return self.row.revision
 
     @property
+    def step_number(self) -> int:
+        """The number the next step is shown with (skips count, so the numbers never repeat)."""
+        return len(self.steps) + 1
+
+    @property
+    def needs_planning(self) -> bool:
+        """True when :meth:`suggest` would ask the planner (the slow part: an LLM call, a search)."""
+        return self.pending is None and self.status == ONGOING
+
+    @property
     def belief(self) -> FactoredBelief | None:
         belief = getattr(self.policy, "belief", None)
         return belief if isinstance(belief, FactoredBelief) else None
+
+    def untried(self) -> list[Attribute]:
+        return [a for a in self.problem.attributes if a not in self.env.tried]
+
+    def chances(self) -> list[tuple[str, float]]:
+        """The untried attributes and how likely each is (the planner's belief; for a planner without
+        one, the causal model's prior), in attribute order."""
+        belief = self.belief
+        if belief is not None:
+            return list(belief.as_dict().items())
+        alpha = float(self.row.planner_settings.get("alpha", 0.9) or 0.9)
+        prior = FactoredBelief.from_hcm(self.untried(), self.hcm.attributes, alpha)
+        return list(prior.as_dict().items())
 
     def top_belief(self, n: int = TOP) -> list[tuple[str, float]]:
         """The ``n`` attributes of highest belief now (none for planners without a factored belief)."""
         belief = self.belief
         if belief is None:
             return []
-        items = sorted(belief.as_dict().items(), key=lambda kv: -kv[1])
-        return items[:n]
+        return sorted(belief.as_dict().items(), key=lambda kv: -kv[1])[:n]
+
+    # ----- what comes next ------------------------------------------------------------
+    def _next(self, *, legacy: bool = False) -> Decision | None:
+        """The next step to show: a skipped step due again, else the planner's decision — a repeat or
+        an invalid action replaced by the causal model's most likely untried one (``legacy``: a stored
+        wasted step of an older session, replayed as it was)."""
+        if self.status != ONGOING:
+            return None
+        again = self._due_again()
+        if again is not None:
+            return Decision(self.problem.action_for(again),
+                            ExtraLog(values={"assist": OFFERED_AGAIN, "skipped": again.label}))
+        decision = self.policy.decide([x.step for x in self.steps])
+        if legacy or self.env.kind_of(decision.action) == StepKind.NEW:
+            return decision
+        return Decision(self.problem.action_for(self._most_likely_untried()), decision.info)
+
+    def _due_again(self) -> Attribute | None:
+        """A skipped attribute to offer again: once nothing untried is more likely than it was."""
+        if not self.deferred:
+            return None
+        label = max(self.deferred, key=lambda k: self.deferred[k])  # ties: the first skipped
+        untried = self.untried()
+        if untried:
+            belief = self.belief
+            if belief is None:
+                return None
+            best = max((belief[a] for a in untried if a in belief), default=0.0)
+            if best >= self.deferred[label] - TIE_TOLERANCE:
+                return None
+        return self.obj.parse_attribute(label)
+
+    def _most_likely_untried(self) -> Attribute:
+        """Greedy on the belief (ties: the first), or on the causal model's prior without a belief."""
+        ranked = dict(self.chances())
+        untried = self.untried()
+        return max(untried, key=lambda a: (ranked.get(a.label, 0.0), -untried.index(a)))
+
+    def expected_left(self) -> list[str]:
+        """Assembly: the untried connections the causal model still expects (belief ≥ ½), most likely
+        first — what "done" leaves behind."""
+        if self.task is not Task.ASSEMBLY:
+            return []
+        pending = self.pending.action.attribute if self.pending is not None else None
+        left = [(k, v) for k, v in self.chances() if v >= 0.5 and (pending is None or k != pending.label)]
+        return [k for k, _ in sorted(left, key=lambda kv: -kv[1])]
 
     # ----- playing --------------------------------------------------------------------
     def _apply(self, decision: Decision, answer: str) -> Step:
@@ -364,14 +256,20 @@ class AssistSession:
         action: AnyAction = decision.action
         attr = action.attribute
         p = self.problem
-        kind = self.env.kind_of(action)
+        again = offered_again(decision.info)
+        kind = StepKind.NEW if again else self.env.kind_of(action)
         terminal = observation = False
         if answer == "s":
             if attr is None or kind != StepKind.NEW:
                 raise AssistError("only an action not tried yet can be skipped")
             reward = basu = 0
-            self.env.tried.add(attr)
-            self.skipped.append(attr.label)
+            if again:
+                self.deferred.pop(attr.label, None)  # skipped twice: it stays skipped
+            else:
+                belief = self.belief
+                self.deferred[attr.label] = belief[attr] if belief is not None and attr in belief else 0.0
+                self.env.tried.add(attr)
+                self.skipped.append(attr.label)
             outcome = StepOutcome(observation=False, kind=StepKind.NEW, terminal=False, truncated=False, reward=0,
                                   basu_reward=0)
             kind = StepKind.SKIP
@@ -383,6 +281,8 @@ class AssistSession:
                 if kind != StepKind.NEW or attr is None:
                     raise AssistError(f"{action} cannot be answered (it is a {kind} action)")
                 self.env.tried.add(attr)
+                if again:
+                    self.deferred.pop(attr.label, None)
                 observation = answer in ("y", "d")
                 if observation:
                     self.found.append(attr.label)
@@ -394,7 +294,8 @@ class AssistSession:
             basu = basu_step_reward(kind, terminal, p.n_actions)
             outcome = StepOutcome(observation=observation, kind=kind, terminal=terminal, truncated=truncated,
                                   reward=reward, basu_reward=basu)
-        self.policy.observe(decision, outcome)
+        if not again:  # the planner saw this attribute's first (skip) outcome already
+            self.policy.observe(decision, outcome)
         step = Step(step=len(self.steps) + 1, action=str(action), attribute=attr.label if attr is not None else None,
                     kind=kind, observation=observation, reward=reward, basu_reward=basu, info=decision.info)
         self.steps.append(StoredStep(len(self.steps), answer, step))
@@ -413,13 +314,11 @@ class AssistSession:
 
     def suggest(self) -> Decision | None:
         """The action to suggest now (asks the planner once, stores it as pending), or None when the
-        session is over. A wasted suggestion (repeat, invalid) is stored as a wasted step first."""
-        while self.pending is None and self.status == ONGOING:
-            decision = self.policy.decide([x.step for x in self.steps])
-            if self.env.kind_of(decision.action) != StepKind.NEW:
-                self._apply(decision, AUTO)
-                self._write_step(self.steps[-1])
-                continue
+        session is over."""
+        if self.pending is None and self.status == ONGOING:
+            decision = self._next()
+            if decision is None:
+                return None
             try:
                 rev = self.store.set_pending(self.id, self.row.revision, _pending_json(decision))
             except SessionChanged:
@@ -467,145 +366,29 @@ class AssistSession:
         finally:
             self.reload()
 
-    # ----- explaining -----------------------------------------------------------------
-    def _llm_suggestion(self, call: LLMCall) -> str:
-        """The LLM's suggestion in plain words, quoted (``"Replace the Backplate"``), or as it named it."""
-        parsed = parse_answer(call.raw, self.problem, set())
-        if isinstance(parsed.action, Action):
-            return f'"{plain_action(parsed.action).rstrip(".")}"'
-        return call.named or call.parsed_action
+    # ----- words ----------------------------------------------------------------------
+    def reason(self, decision: Decision | None = None, *, explain: bool = False, likely: bool = True) -> list[str]:
+        """Why ``decision`` (the pending one) is suggested: plain lines (:mod:`causalplan.assist.explain`)."""
+        from causalplan.assist.explain import reason_lines
 
-    def _llm_reason(self, call: LLMCall) -> str | None:
-        parsed = parse_answer(call.raw, self.problem, set())
-        return parsed.reasoning.strip() if parsed.reasoning else None
-
-    def reason(self, decision: Decision | None = None, *, belief: bool = True) -> list[str]:
-        """Why the planner suggests ``decision`` (the pending one): short lines, plain words; the last
-        one the belief of the top attributes (unless ``belief=False``: the web page draws it)."""
-        decision = decision or self.pending
-        if decision is None:
-            return []
-        info = decision.info
-        lines: list[str] = []
-        if isinstance(info, HybridLog):
-            suggested = self._llm_suggestion(info.llm)
-            if info.case == 3:
-                lines.append(f"The LLM suggested {suggested}, and the causal model agrees (case 3).")
-            elif info.case == 2 and info.update is not None:
-                u = info.update
-                lines.append(f"The LLM suggested {suggested}, which the causal model does not mark (case 2): its belief "
-                             f"rose from {u.before:.2f} to {u.after:.2f}, and the attribute of highest belief is suggested.")
-            else:
-                what = (f"suggested {suggested}, which was tried already" if info.llm.status == "repeat"
-                        else f"gave no usable action ({str(info.llm.status).replace('_', ' ')})")
-                lines.append(f"The LLM {what} (case 1): the attribute of highest belief is suggested.")
-        elif isinstance(info, LLMLog):
-            lines.append(f"The LLM suggested {self._llm_suggestion(info.llm)}.")
-        elif isinstance(info, GreedyLog):
-            lines.append(f"It has the highest belief left ({info.belief:.2f}).")
-        elif isinstance(info, POMCPLog):
-            if info.random:
-                lines.append("POMCP ran out of particles: an untried action, uniformly.")
-            else:
-                value = f"{info.value:.2f}" if info.value is not None else "?"
-                lines.append(f"POMCP's best action: value {value} after {info.visits} visits ({info.particles} particles).")
-        else:
-            lines.append("Chosen uniformly among the actions not tried yet." if self.row.planner == "random"
-                         else f"The {self.row.planner} planner's choice.")
-        for call in llm_calls(info):
-            why = self._llm_reason(call)
-            if why:
-                lines.append(f"The LLM's reason: {why}")
-        top = self.top_belief() if belief else []
-        if top:
-            lines.append("Belief: " + ", ".join(f"{k} {v:.2f}" for k, v in top))
-        return lines
+        return reason_lines(self, decision or self.pending, explain=explain, likely=likely)
 
     def explain(self, decision: Decision | None = None) -> list[str]:
-        """The longer explanation (``why``): the short one, the whole belief, the LLM's raw answer."""
-        decision = decision or self.pending
-        lines = self.reason(decision)
-        belief = self.belief
-        if belief is not None:
-            lines.append("The whole belief (the chance that each attribute is "
-                         + ("the fault" if self.task is Task.TROUBLESHOOTING else "a true connection") + "):")
-            lines += [f"  {k:<40} {v:.3f}" for k, v in sorted(belief.as_dict().items(), key=lambda kv: -kv[1])]
-        if decision is not None:
-            for call in llm_calls(decision.info):
-                lines.append(f"The LLM's answer, as it came ({call.status}, {call.prompt_tokens} prompt + "
-                             f"{call.completion_tokens} completion tokens{', cached' if call.cache_hit else ''}):")
-                lines.append("  " + (call.raw.strip() or "(empty)"))
-            lines.append(f"Action: {decision.action}")
-        if self.skipped:
-            lines.append("Skipped (cannot be done): " + ", ".join(self.skipped))
-        return lines
+        """The longer explanation (``why``, ``--explain``, the web page's details)."""
+        from causalplan.assist.explain import explain_lines
 
-    # ----- summaries ------------------------------------------------------------------
-    def summary(self) -> str:
-        """``Solved in 4 steps: the fault was Backplate. Reward 7 / 10 (70.0 %).``"""
-        record = self.record()
-        n = self.n_answered
-        steps = f"{n} step{'s' * (n != 1)}"
-        if self.status == SOLVED:
-            what = f"the fault was {record.fault}" if self.task is Task.TROUBLESHOOTING else "the object is assembled"
-            head = f"Solved in {steps}: {what}."
-        elif self.status == UNSOLVED:
-            head = f"No suggestion left after {steps}: not solved."
-        else:
-            head = f"Ongoing: {steps} so far."
-        return f"{head} Reward {record.reward} / {record.max_reward} ({record.reward_pct:.1f} %)."
+        return explain_lines(self, decision or self.pending)
+
+    def summary(self, *, explain: bool = False) -> str:
+        from causalplan.assist.explain import summary
+
+        return summary(self, explain=explain)
 
     def history(self) -> list[tuple[int, str, str, int]]:
-        """Each stored step: its number, the action in plain words, the answer in words, its reward."""
-        out = []
-        for s in self.steps:
-            action = plain_action(self._action(s.step))
-            answer = "wasted (not asked)" if s.answer == AUTO else KEYS.get(s.answer, s.answer)
-            out.append((s.step.step, action, answer, s.step.reward))
-        return out
+        from causalplan.assist.explain import history
 
-    def _action(self, step: Step) -> Action | str:
-        if step.attribute is None or step.kind == StepKind.INVALID:
-            return step.action
-        return self.problem.action_for(self.obj.parse_attribute(step.attribute))
+        return history(self)
 
     # ----- the record -----------------------------------------------------------------
     def record(self) -> EpisodeRecord:
         return session_record(self.row, self.steps, self.obj, status=self.status)
-
-
-def session_record(row: SessionRow, steps: Sequence[StoredStep], obj: ObjectModel | None = None, *,
-                   status: str | None = None) -> EpisodeRecord:
-    """A session as an episode record of kind ``assist`` (for the report and ``--list``)."""
-    obj = obj or _session_object(row)
-    task = Task(row.task)
-    status = status or row.status
-    attrs = obj.attributes(task)
-    n_actions = len(attrs)
-    bonus = obj.n_pairs + obj.n_parts
-    found = [s.step.attribute for s in steps if s.step.observation]
-    solved = status == SOLVED
-    k = 1 if task is Task.TROUBLESHOOTING else (len(found) if solved else max(1, len(obj.connections)))
-    return EpisodeRecord(
-        object=obj.name, task=str(task), fault=found[-1] if solved and task is Task.TROUBLESHOOTING else None,
-        causal_model=CausalModelRef(name=str(row.causal_model.get("name", "")), source=str(row.causal_model.get("source", ""))),
-        planner=row.planner, planner_settings=row.planner_settings, seed=row.seed, kind="assist",
-        steps=[s.step for s in steps], initial_belief=row.initial_belief, terminal=solved,
-        max_reward=bonus - (k - 1), basu_max_reward=n_actions - k,
-        experiment_id="assist", episode_key=f"session {row.id} ({status})", planner_label=row.planner, run_index=row.id,
-        provenance={"status": status, "object_source": row.object_source, "session": row.id,
-                    "answers": "".join(s.answer[0] if s.answer != AUTO else "-" for s in steps)},
-        created_at=row.created_at,
-    )  # type: ignore[call-arg]  # the totals are filled in from the steps
-
-
-def session_rows(store: AssistStore) -> list[dict[str, Any]]:
-    """Every session as a store row of the pseudo-experiment ``assist`` (what the report reads)."""
-    rows = []
-    for row in store.sessions():
-        try:
-            record = session_record(row, store.steps(row.id))
-        except CausalplanError as exc:  # e.g. a stored object file that no longer loads with this version
-            raise AssistError(f"session {row.id}: cannot be read ({exc})") from None
-        rows.append({**record.to_row(), "id": row.id})
-    return rows

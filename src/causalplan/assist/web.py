@@ -1,23 +1,31 @@
 """``causalplan serve``: the assistant's sessions in a small local web app (Starlette + Jinja2).
 
 Server-rendered HTML (Jinja2 with autoescape on: every object, part, planner or LLM string is
-escaped), a few lines of plain JavaScript that only disable the buttons while a step is being
-sent; no build step. Routes:
+escaped) and a few lines of plain JavaScript (keys y/n/s/d/u, buttons disabled while an answer is
+sent, answers sent with ``fetch`` and the page *replaced*, so Back leaves the session instead of
+stepping through copies of it; the working page's polling); no build step. Routes:
 
 ``GET /``                      start a session (catalogue object or uploaded object file, task,
                                planner, LLM, causal model, seed) and the list of stored sessions
 ``POST /sessions``             create one, then redirect to its page (a bad object file: the form
                                again with the CLI's one-line error)
-``GET /sessions/{id}``         the suggested action, the reason, the belief of the top attributes as
-                               bars, the history, and the buttons Worked / Did not work / Skip / Undo
-``POST /sessions/{id}/answer`` ``answer`` = y | n | s | d | u and the page's ``revision``
+``GET /sessions/{id}``         the suggested action, why, the most likely causes as bars, the details
+                               (the paper's terms) in a disclosure, the history, and the buttons Worked /
+                               Did not work / Skip (not now) / Undo; while the planner works on the
+                               step, a working page instead (:mod:`causalplan.assist.pool`)
+``GET /sessions/{id}/state``   JSON: is the planner working on it, on what, for how long
+``POST /sessions/{id}/answer`` ``answer`` = y | n | s | d | u, the page's ``revision`` and ``step``;
+                               answers at once (the next step is planned in the background). The same
+                               answer to the same step again (a double click) is not a second answer;
+                               assembly's ``d`` while the causal model expects more connections asks
+                               to confirm (``confirm=yes``)
 ``GET /healthz``               ``ok``
 
 Sessions are the store's (:mod:`causalplan.assist.store`), so one started with ``causalplan
 assist`` continues here and the other way round: each request reloads a session another process
 wrote meanwhile (its revision changed), and an answer given on an outdated page is refused (the
-page is shown as it is now). Planner steps — possibly slow LLM calls — run in a thread pool, one
-lock per session, so other sessions are served meanwhile.
+page is shown as it is now). Planner steps — possibly slow LLM calls — run in a background thread
+per session, under one lock per session, so requests and other sessions are served meanwhile.
 
 What a page on another site could do is refused: a POST from another ``Origin`` (403), and a
 request naming another host than those served (400: a DNS-rebinding page names its own host;
@@ -32,51 +40,43 @@ the request, never from the server's disk.
 from __future__ import annotations
 
 import re
-import threading
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Collection, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
-from urllib.parse import urlsplit
+from typing import Any
+from urllib.parse import quote, urlsplit
 
 import jinja2
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import Headers, UploadFile
+from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
 from starlette.requests import Request
-from starlette.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
+from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response
 from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from causalplan.assist.session import (
-    KEYS,
-    STEP_ANSWERS,
-    AssistSession,
-    assist_planners,
-    create_session,
-    object_from_text,
-    plain_action,
-    question,
-)
+from causalplan.assist.loading import object_from_text
+from causalplan.assist.pool import SessionPool
+from causalplan.assist.session import AssistSession
+from causalplan.assist.start import assist_planners, create_session
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged
+from causalplan.assist.views import NOTICES, answered_twice, session_view
+from causalplan.assist.words import KEYS, STEP_ANSWERS
 from causalplan.errors import CausalplanError, ConfigError, one_line
 from causalplan.experiments.store import ReadOnlyStoreError
-from causalplan.limits import MAX_YAML_BYTES, whole_number
+from causalplan.limits import MAX_YAML_BYTES, short_list, whole_number
 from causalplan.llm.backends.registry import spec_files
 from causalplan.objects import EXPERT, Task, load_object
 from causalplan.objects.loader import CATALOGUE
-from causalplan.objects.sources import parse_causal_model_spec
+from causalplan.objects.sources import CAUSAL_MODEL_SPECS, looks_like_path, parse_causal_model_spec
 from causalplan.redact import redact
-
-T = TypeVar("T")
 
 _ENV = jinja2.Environment(
     loader=jinja2.PackageLoader("causalplan.assist", "templates"),
     autoescape=True,
     undefined=jinja2.StrictUndefined,
 )
-#: How many attributes the belief chart shows.
-BARS = 8
 #: The host names a request may give when the app is served on a loopback address.
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 #: Bytes of a request body: an object file and the form's few fields.
@@ -147,19 +147,27 @@ class _TooLarge(Exception):
     """A request body past :data:`MAX_BODY_BYTES` (raised while it is read, answered 413)."""
 
 
-def check_form_files(llm: str, causal_model: str, folders: Sequence[Path], attached: Collection[str] = ()) -> None:
+def check_form_files(llm: str, causal_model: str, folders: Sequence[Path], attached: Collection[str] = (), *,
+                     obj: str = "", task: str = "") -> None:
     """Refuse a file the form's LLM spec or causal model would read outside ``folders`` (none: every
     file). A causal model is a built-in kind (expert, none, crowd…, llm:SPEC), a model ``attached`` to
-    the object, or else a file: refused with the same message whether it exists or not (the form can
-    neither read nor probe the server's disk, not even its working folder)."""
+    the object, a file (a path, or NAME:LINE), refused with the same message whether it exists or not
+    (the form can neither read nor probe the server's disk, not even its working folder), or else an
+    unknown name: the CLI's error (``obj`` ``task``: no causal model named …; use one of …)."""
     named: list[tuple[str, str]] = []
     if llm:
         named += [("llm", path) for path in spec_files(llm).values()]
     if causal_model:
         parsed = parse_causal_model_spec(causal_model)
+        spec = causal_model.strip()
         if parsed.kind == "llm":
             named += [("causal_model", path) for path in spec_files(parsed.arg).values()]
-        elif parsed.kind in ("file", "name") and causal_model.strip() not in attached:
+        elif parsed.kind in ("file", "name") and spec not in attached:
+            if not looks_like_path(spec) and not re.search(r":\d+$", spec):  # a name, whether a file has it or not
+                raise ConfigError(
+                    f"{obj}: no {task} causal model named {spec!r}; use one of {', '.join(CAUSAL_MODEL_SPECS)}"
+                    f" (attached to {obj}: {short_list(attached) or 'none'})"
+                )
             named.append(("causal_model", parsed.arg if parsed.kind == "file" else re.sub(r":\d+$", "", parsed.arg)))
     roots = [f.expanduser().resolve() for f in folders]
     for field, path in named:
@@ -173,37 +181,6 @@ def check_form_files(llm: str, causal_model: str, folders: Sequence[Path], attac
                 f"{field}: {path[:80]!r}: this web app reads {allowed} "
                 "(`causalplan serve --files DIR` allows a folder; object files can be uploaded)"
             )
-
-
-class SessionPool:
-    """The sessions being served: loaded on first use, one lock each (steps run in worker threads)."""
-
-    def __init__(self, store: AssistStore):
-        self.store = store
-        self._sessions: dict[int, AssistSession] = {}
-        self._locks: dict[int, threading.Lock] = {}
-        self._guard = threading.Lock()
-
-    def _lock(self, session_id: int) -> threading.Lock:
-        with self._guard:
-            return self._locks.setdefault(session_id, threading.Lock())
-
-    def run(self, session_id: int, fn: Callable[[AssistSession], T]) -> T:
-        """``fn(session)`` under the session's lock, the session brought up to date with the store first."""
-        if session_id not in self._sessions and self.store.revision(session_id) is None:
-            self.store.session(session_id)  # AssistError "no session": no lock kept for an unknown id
-        with self._lock(session_id):
-            session = self._sessions.get(session_id)
-            if session is None:
-                session = AssistSession(self.store, session_id)
-                self._sessions[session_id] = session
-            else:
-                session.refresh()
-            return fn(session)
-
-    def add(self, session: AssistSession) -> None:
-        with self._lock(session.id):
-            self._sessions[session.id] = session
 
 
 def _render(template: str, code: int = 200, **context: Any) -> HTMLResponse:
@@ -227,37 +204,6 @@ def _not_a_form() -> HTMLResponse:
 
 def _catalogue() -> list[tuple[str, str]]:
     return [(name, load_object(name).display_name) for name in CATALOGUE]
-
-
-def _view(session: AssistSession, notice: str | None = None) -> dict[str, Any]:
-    """What the session page shows (computed under the session's lock; may ask the planner)."""
-    decision = session.suggest()
-    top = session.top_belief(BARS)
-    peak = max((v for _, v in top), default=1.0) or 1.0
-    return {
-        "id": session.id,
-        "object": session.obj.display_name,
-        "object_name": session.obj.name,
-        "task": str(session.task),
-        "problem": session.obj.problem if session.task is Task.TROUBLESHOOTING else None,
-        "planner": session.row.planner,
-        "causal_model": session.hcm.name,
-        "seed": session.row.seed,
-        "status": session.status,
-        "revision": session.revision,
-        "step_number": session.n_answered + 1,
-        "suggestion": plain_action(decision.action) if decision is not None else None,
-        "action": str(decision.action) if decision is not None else None,
-        "question": question(session.task),
-        "reason": session.reason(belief=False) if decision is not None else [],
-        "explain": session.explain() if decision is not None else [],
-        "bars": [(label, value, 100.0 * value / peak) for label, value in top],
-        "history": session.history(),
-        "summary": session.summary(),
-        "assembly": session.task is Task.ASSEMBLY,
-        "can_undo": any(s.answer != "auto" for s in session.steps),
-        "notice": notice,
-    }
 
 
 def _same_origin(request: Request) -> bool:
@@ -316,7 +262,8 @@ async def create(request: Request) -> Response:
         if text is None and fields["object"] not in CATALOGUE:
             raise AssistError(f"unknown object {fields['object'][:64]!r}: choose one of the catalogue or upload an object file")
         obj = object_from_text(text, filename) if text is not None else load_object(fields["object"])
-        check_form_files(fields["llm"], causal_model, folders, attached=obj.causal_models.get(Task(fields["task"]), {}))
+        check_form_files(fields["llm"], causal_model, folders, attached=obj.causal_models.get(Task(fields["task"]), {}),
+                         obj=obj.name, task=fields["task"])
         return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
                               object_text=text, object_source=filename if text is not None else None)
 
@@ -328,13 +275,34 @@ async def create(request: Request) -> Response:
     return RedirectResponse(f"/sessions/{session.id}", status_code=303)
 
 
+def _store_hint(pool: SessionPool) -> str:
+    return redact(pool.store.url.removeprefix("sqlite:///"))
+
+
 async def show(request: Request) -> Response:
+    """The session's step — or, while the planner works on it, a working page that polls ``/state``."""
     pool: SessionPool = request.app.state.pool
     session_id = int(request.path_params["id"])
-    notice = {"changed": "The session was changed elsewhere; this is how it is now."}.get(
-        request.query_params.get("notice", ""))
+    notice = NOTICES.get(request.query_params.get("notice", ""))
+    confirm = request.query_params.get("confirm") == "d"
+    job = pool.job(session_id)
+    if job is not None and not job.done.is_set():
+        return _working(session_id, job.what, job.elapsed)
+    error = pool.collect(session_id)
+    if error is not None:  # shown once; a reload plans again
+        return _failed(error, back=f"/sessions/{session_id}")
     try:
-        view = await run_in_threadpool(pool.run, session_id, lambda s: _view(s, notice))
+        needs = await run_in_threadpool(pool.run, session_id, lambda s: (s.needs_planning, s.step_number))
+    except AssistError as exc:
+        return _render("error.html", 404, message=one_line(exc))
+    except CausalplanError as exc:
+        return _failed(exc)
+    if needs[0]:
+        job = pool.plan(session_id, f"planning step {needs[1]}")
+        return _working(session_id, job.what, job.elapsed)
+    store = _store_hint(pool)
+    try:
+        view = await run_in_threadpool(pool.run, session_id, lambda s: session_view(s, store, notice, confirm))
     except SessionChanged:
         return RedirectResponse(f"/sessions/{session_id}?notice=changed", status_code=303)
     except AssistError as exc:
@@ -344,6 +312,21 @@ async def show(request: Request) -> Response:
     return _render("session.html", **view)
 
 
+def _working(session_id: int, what: str, elapsed: float) -> HTMLResponse:
+    return _render("working.html", id=session_id, what=what, elapsed=elapsed)
+
+
+async def state(request: Request) -> Response:
+    """``{"working": true, "what": "planning step 2", "elapsed": 3.2}`` while the planner works, else
+    ``{"working": false}`` (the working page then loads the step)."""
+    pool: SessionPool = request.app.state.pool
+    job = pool.job(int(request.path_params["id"]))
+    if job is not None and not job.done.is_set():
+        return JSONResponse({"working": True, "what": job.what, "elapsed": round(job.elapsed, 1)},
+                            headers={"Cache-Control": "no-store"})
+    return JSONResponse({"working": False}, headers={"Cache-Control": "no-store"})
+
+
 async def answer(request: Request) -> Response:
     if not _same_origin(request):
         return PlainTextResponse("cross-site request refused", status_code=403)
@@ -351,9 +334,11 @@ async def answer(request: Request) -> Response:
         return _not_a_form()
     pool: SessionPool = request.app.state.pool
     session_id = int(request.path_params["id"])
-    async with request.form(max_files=0, max_fields=5) as form:
+    async with request.form(max_files=0, max_fields=8) as form:
         key = str(form.get("answer") or "")
         revision_text = str(form.get("revision") or "")
+        confirmed = str(form.get("confirm") or "") == "yes"
+        step_text = str(form.get("step") or "")
     if key not in (*STEP_ANSWERS, "u"):
         allowed = ", ".join(k for k in KEYS if k not in "wq")
         return _render("error.html", 400, message=f"{key[:20]!r} is not an answer; use one of {allowed}")
@@ -361,17 +346,38 @@ async def answer(request: Request) -> Response:
         revision = whole_number(revision_text, "the form's revision")
     except ConfigError as exc:
         return _render("error.html", 400, message=f"{one_line(exc)}; reload the session's page")
+    page = f"/sessions/{session_id}"
+
+    def act(s: AssistSession) -> str | None:
+        if answered_twice(s, key, step_text):
+            return "?notice=twice"  # a double click, or the form sent again: the first one counted
+        if key == "d" and s.task is Task.ASSEMBLY and not confirmed and s.revision == revision and s.expected_left():
+            return "?confirm=d"  # the causal model expects more connections: ask first
+        s.answer(key, revision=revision)
+        return None
+
     try:
-        await run_in_threadpool(pool.run, session_id, lambda s: s.answer(key, revision=revision))
+        query = await run_in_threadpool(pool.run, session_id, act)
     except SessionChanged:
-        return RedirectResponse(f"/sessions/{session_id}?notice=changed", status_code=303)
+        return RedirectResponse(f"{page}?notice=changed", status_code=303)
     except AssistError as exc:
         if "no session" in str(exc):
             return _render("error.html", 404, message=one_line(exc))
-        return _render("error.html", 409, message=one_line(exc), back=f"/sessions/{session_id}")
+        return _render("error.html", 409, message=one_line(exc), back=page)
     except CausalplanError as exc:
-        return _failed(exc, back=f"/sessions/{session_id}")
-    return RedirectResponse(f"/sessions/{session_id}", status_code=303)
+        return _failed(exc, back=page)
+    if query is None:
+        needs = await run_in_threadpool(pool.run, session_id, lambda s: (s.needs_planning, s.step_number))
+        if needs[0]:
+            pool.plan(session_id, f"planning step {needs[1]}")
+    return RedirectResponse(page + (query or ""), status_code=303)
+
+
+async def not_found(request: Request, exc: Exception) -> Response:
+    code = exc.status_code if isinstance(exc, HTTPException) else 404
+    what = "no such page" if code == 404 else f"{code}: {getattr(exc, 'detail', '')}"
+    return _render("error.html", code, message=f"{what}: {quote(request.url.path)[:120]}", back="/",
+                   back_label="Back to the start page")
 
 
 async def healthz(request: Request) -> Response:
@@ -389,9 +395,10 @@ def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOST
         Route("/", index, methods=["GET"]),
         Route("/sessions", create, methods=["POST"]),
         Route("/sessions/{id:int}", show, methods=["GET"]),
+        Route("/sessions/{id:int}/state", state, methods=["GET"]),
         Route("/sessions/{id:int}/answer", answer, methods=["POST"]),
         Route("/healthz", healthz, methods=["GET"]),
-    ])
+    ], exception_handlers={404: not_found, 405: not_found})
     app.state.pool = SessionPool(st)
     app.state.files = [Path(f) for f in files]
     return app

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import typer
 
 from causalplan.cli.app import app
+from causalplan.cli.working import Working
 from causalplan.errors import ConfigError
 from causalplan.limits import MAX_INT
 from causalplan.objects import EXPERT, Task
@@ -81,34 +82,72 @@ def _describe(session: AssistSession) -> str:
             f"causal model {session.hcm.name} · seed {row.seed}")
 
 
-def _history(session: AssistSession) -> list[str]:
-    lines = [f"  {n:>2}. {action:<60} {answer:<6} reward {reward:+d}" for n, action, answer, reward in session.history()]
+def _history(session: AssistSession, explain: bool = False) -> list[str]:
+    lines = [f"  {n:>2}. {action} — {answer}" + (f" (reward {reward:+d})" if explain else "")
+             for n, action, answer, reward in session.history()]
     return lines or ["  (no steps yet)"]
 
 
-def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
-    """The terminal loop: suggest, ask, store; returns the exit status (0, or 130 after Ctrl-C)."""
-    from causalplan.assist.session import parse_key, plain_action, question
-    from causalplan.assist.store import AssistError, SessionChanged
+def _echo(lines: list[str]) -> None:
+    from causalplan.assist.words import wrap
 
+    for line in wrap(lines):
+        typer.echo(line)
+
+
+def _confirm_done(session: AssistSession, answers: Answers) -> bool | None:
+    """Assembly's ``d`` while the causal model expects more connections: ask first (None: no answer left)."""
+    from causalplan.assist.words import plain_label
+
+    left = session.expected_left()
+    if not left:
+        return True
+    shown = ", ".join(plain_label(k, session.task) for k in left[:4]) + (", …" if len(left) > 4 else "")
+    _echo([f"   The causal model still expects {len(left)} more connection{'s' * (len(left) != 1)} ({shown})."])
+    while True:
+        line = answers.ask("   Is the object complete all the same? [y]es / [n]o > ")
+        if line is None:
+            return None
+        word = line.strip().lower()
+        if word in ("y", "yes", "n", "no"):
+            return word.startswith("y")
+        typer.echo("   type y or n")
+
+
+def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: bool = False,
+         working: Working | None = None) -> int:
+    """The terminal loop: suggest, ask, store; returns the exit status (0, or 130 after Ctrl-C).
+
+    ``working``: the live line shown while the planner works (one that is already running, e.g.
+    since the session was being loaded, is taken over); ``explain``: the paper's terms."""
+    from causalplan.assist.store import AssistError, SessionChanged
+    from causalplan.assist.words import parse_key, plain_action, question
+
+    working = working or Working()
     resume = f"causalplan assist --resume {session.id}{store_hint}"
-    typer.echo(_describe(session))
+    working.stop()
+    _echo([_describe(session)])
     if session.steps:
-        typer.echo("history:\n" + "\n".join(_history(session)))
+        typer.echo("history:")
+        _echo(_history(session, explain))
     try:
         while True:
             try:
-                decision = session.suggest()
+                if session.needs_planning:
+                    with working.doing(f"planning step {session.step_number} ({session.row.planner})"):
+                        decision = session.suggest()
+                else:
+                    decision = session.suggest()
             except SessionChanged:  # another process (a browser tab) wrote first: suggest() reloaded it
                 typer.echo(f"   session {session.id} was changed elsewhere; it is shown as it is now")
                 continue
             if decision is None:
-                typer.echo(session.summary())
+                _echo([session.summary(explain=explain)])
                 prompt = "the session is over: [u]ndo the last answer / [w]hy / [q]uit > "
             else:
-                typer.echo(f"\nStep {session.n_answered + 1}. {plain_action(decision.action)}")
-                for why in session.reason():
-                    typer.echo(f"   {why}")
+                typer.echo("")
+                _echo([f"Step {session.step_number} · Try this: {plain_action(decision.action)}"])
+                _echo([f"   {why}" for why in session.reason(explain=explain)])
                 prompt = f"{question(session.task)} > "
             while True:
                 line = answers.ask(prompt)
@@ -127,9 +166,17 @@ def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
                     typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
                     return 0
                 if key == "w":
-                    lines = session.explain() if decision is not None else ["history:", *_history(session)]
-                    typer.echo("\n".join(f"   {x}" for x in lines))
+                    lines = session.explain() if decision is not None else ["history:", *_history(session, True)]
+                    _echo([f"   {x}" for x in lines])
                     continue
+                if key == "d" and session.task is Task.ASSEMBLY:
+                    sure = _confirm_done(session, answers)
+                    if sure is None:
+                        typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                        return 0
+                    if not sure:
+                        typer.echo("   not done: answer the step with y (it connected) or n")
+                        continue
                 try:
                     session.answer(key)
                 except AssistError as exc:  # nothing to undo; changed by another process (reloaded)
@@ -137,10 +184,15 @@ def play(session: AssistSession, answers: Answers, store_hint: str) -> int:
                 else:
                     if key == "u":
                         typer.echo("   undone: the last answer was taken back")
+                    elif key == "s":
+                        typer.echo("   skipped for now: it is offered again when nothing more likely is left")
                 break
     except KeyboardInterrupt:
+        working.stop()
         typer.echo(f"\ninterrupted: session {session.id} is stored ({session.status}); continue with: {resume}")
         return 130
+    finally:
+        working.stop()
 
 
 @app.command("assist")
@@ -162,9 +214,26 @@ def assist_command(
     resume: int | None = typer.Option(None, "--resume", metavar="ID", min=1, max=MAX_INT, help="Continue stored session ID."),
     list_sessions: bool = typer.Option(False, "--list", help="List the stored sessions."),
     answers: str | None = typer.Option(None, "--answers", help="Answers for scripts, e.g. y,n,s,u (else stdin)."),
+    explain: bool = typer.Option(
+        False, "--explain", help="Show each step in the paper's terms (the hybrid's case, the belief, the reward)."
+    ),
 ) -> None:
     """Help a person troubleshoot or assemble a real object: suggest a step, ask whether it worked, store it."""
-    from causalplan.assist.session import AssistSession, create_session, refuse_oracle
+    working = Working()
+    if not list_sessions:  # from the first moment: the imports and the planner's model take a while
+        working.show("starting the session" if resume is None else f"loading session {resume}")
+    try:
+        _assist(obj_name, task, planner_name, llm, causal_model, seed, option, store, resume, list_sessions, answers,
+                explain, working)
+    finally:
+        working.stop()
+
+
+def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, llm: str | None,
+            causal_model: str | None, seed: int | None, option: list[str], store: str | None, resume: int | None,
+            list_sessions: bool, answers: str | None, explain: bool, working: Working) -> None:
+    from causalplan.assist.session import AssistSession
+    from causalplan.assist.start import create_session, refuse_oracle
     from causalplan.cli.run_cmd import parse_options
 
     starts = {"--object": obj_name, "--task": task, "--planner": planner_name, "--llm": llm,
@@ -193,9 +262,11 @@ def assist_command(
         options = parse_options(option)
         if llm is not None:
             options["llm"] = llm
+        working.show(f"starting the session (loading the {planner} planner)")
         session = create_session(st, obj_name, task, planner, options, causal_model or EXPERT, seed)
+        working.stop()
         typer.echo(f"new session {session.id} in {st.url.removeprefix('sqlite:///')}")
-    status = play(session, Answers(answers), hint)
+    status = play(session, Answers(answers), hint, explain=explain, working=working)
     if status:
         raise typer.Exit(status)
 

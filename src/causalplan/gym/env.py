@@ -214,6 +214,16 @@ class CausalplanEnv(gymnasium.Env[Observation, np.int64]):
         return "\n".join(lines)
 
 
+def refuse_keywords(env_id: str, unknown: dict[str, object], allowed: tuple[str, ...]) -> None:
+    """A keyword the environment does not take (``gymnasium.make(..., fault="Cord")`` for assembly):
+    the project's one-line ConfigError naming it and what is allowed, not Python's TypeError."""
+    if not unknown:
+        return
+    name = sorted(unknown)[0]
+    hint = "; assembly has no fault (fault is for causalplan/Troubleshooting-v0)" if name == "fault" else ""
+    raise ConfigError(f"{env_id}: unknown keyword {name!r}; use one of {', '.join(allowed)}{hint}")
+
+
 class AssemblyEnv(CausalplanEnv):
     """``causalplan/Assembly-v0``: connect pairs of parts until every true connection is found."""
 
@@ -223,7 +233,9 @@ class AssemblyEnv(CausalplanEnv):
         reward: str = "paper",
         causal_model: str | CausalModel = EXPERT,
         render_mode: str | None = None,
+        **unknown: object,
     ):
+        refuse_keywords("causalplan/Assembly-v0", unknown, ("object", "reward", "causal_model", "render_mode"))
         super().__init__(Task.ASSEMBLY, object, None, reward, causal_model, render_mode)
 
 
@@ -237,5 +249,8 @@ class TroubleshootingEnv(CausalplanEnv):
         reward: str = "paper",
         causal_model: str | CausalModel = EXPERT,
         render_mode: str | None = None,
+        **unknown: object,
     ):
+        refuse_keywords("causalplan/Troubleshooting-v0", unknown,
+                        ("object", "fault", "reward", "causal_model", "render_mode"))
         super().__init__(Task.TROUBLESHOOTING, object, fault, reward, causal_model, render_mode)
