@@ -19,6 +19,7 @@ WALL = load_object("wall_lamp")
 BONUS = WALL.n_pairs + WALL.n_parts
 runner = CliRunner()
 NEW = ["assist", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "greedy", "--seed", "1"]
+ANSWERS = Path(__file__).with_name("wall_lamp_answers.json")
 
 
 def _assist(store: Path, *args: str, input: str | None = None) -> tuple[int, str]:
@@ -31,11 +32,54 @@ def test_scripted_answers_solve_a_session(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
     code, out = _assist(store, *NEW, "--answers", "n,n,y")
     assert code == 0, out
-    assert "Step 1. Replace the Lightbulb." in out and "did it work? [y]es / [n]o / [s]kip (cannot do it)" in out
-    assert "It has the highest belief left (0.90)." in out and "Belief: " in out
-    assert f"Solved in 3 steps: the fault was Lightbulb-Cord. Reward {BONUS - 2} / {BONUS}" in out
+    assert "Step 1 · Try this: Replace the Lightbulb." in out and "did it work? [y]es / [n]o / [s]kip (not now)" in out
+    assert "Why: The causal model rates it the most likely cause left: the Lightbulb generates light" in out
+    assert "Most likely causes: Lightbulb–Cord joint\u00a027\u00a0%, Lightbulb\u00a026\u00a0%" in out  # 3 × 0.9 + 7 × 0.1
+    assert "Solved in 3 steps: the fault was the Lightbulb–Cord joint." in out
+    assert "Reward" not in out and "starting the session" not in out  # no working line when piped
     row = AssistStore(store).sessions()[0]
     assert (row.status, row.steps, row.reward) == ("solved", 3, BONUS - 2)
+
+
+def test_plain_words_by_default_and_the_papers_terms_with_explain(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    scripted = ["--planner", "llm+hcm", "--llm", f"scripted:{ANSWERS}"]
+    code, out = _assist(store, *NEW[:5], *scripted, "--seed", "1", "--answers", "n,n,y")
+    assert code == 0, out
+    out = " ".join(out.split())
+    words = set(re.findall(r"[a-z]+", out.split("seed 1", 1)[1].lower()))  # after the header line
+    assert not words & {"case", "attribute", "attributes", "belief", "reward"}, words & {"case", "attribute", "belief"}
+    assert "The LLM suggested it, and the causal model agrees" in out
+    # step 2: the LLM named the Backplate, the causal model chose another step: the LLM's reason is not shown
+    assert "backplate holds the lamp body" not in out and 'The LLM suggested "Replace the Backplate"' in out
+    code, out = _assist(store, *NEW[:5], *scripted, "--seed", "1", "--answers", "n,n,y", "--explain")
+    assert code == 0, out
+    out = " ".join(out.split())  # the lines are wrapped to the terminal's width
+    assert "(case 3)" in out and "(case 2): its belief rose from 0.10 to 0.40" in out and "Belief: " in out
+    assert "The LLM's reason (for Replace(Backplate)): The backplate holds the lamp body" in out
+    assert f"Reward {BONUS - 2} / {BONUS}" in out
+
+
+def test_text_is_wrapped_to_the_terminal_and_step_numbers_go_on_after_a_skip(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    result = runner.invoke(app, [*NEW, "--answers", "s,n,n,y", "--store", str(store)], env={"COLUMNS": "40"})
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    long = [x for x in lines if len(x) > 40 and "/" not in x]  # paths are never broken
+    assert not long, long
+    numbers = re.findall(r"^Step (\d+) · Try this", result.output, flags=re.M)
+    assert numbers == ["1", "2", "3", "4"]  # a skip does not repeat the number (it did)
+
+
+def test_assembly_done_asks_to_confirm_while_connections_are_expected(tmp_path: Path) -> None:
+    store = tmp_path / "a.sqlite"
+    args = ["assist", "--object", "wall_lamp", "--task", "assembly", "--planner", "greedy", "--seed", "0"]
+    code, out = _assist(store, *args, "--answers", "d,n,n,d,y")
+    assert code == 0, out
+    assert out.count("The causal model still expects") == 2 and "Is the object complete all the same?" in out
+    assert "not done: answer the step with y (it connected) or n" in out
+    assert "Assembled in 2 steps. You said it was complete; the causal model expected more, not made: " in out
+    assert [s.answer for s in AssistStore(store).steps(1)] == ["n", "d"]
 
 
 def test_stdin_garbage_and_empty_lines_lose_nothing(tmp_path: Path) -> None:
@@ -73,11 +117,11 @@ def test_undo_and_skip_from_the_terminal(tmp_path: Path) -> None:
     assert code == 0, out
     assert "   nothing to undo" in out and out.count("undone: the last answer was taken back") == 1
     assert "undone: the last answer was taken back" in out
-    assert "Skipped (cannot be done): Lightbulb" in out  # w after the skip
+    assert "Skipped (not done yet): Lightbulb" in out  # w after the skip
     steps = AssistStore(store).steps(1)
     assert [s.answer for s in steps] == ["s", "y"]
     assert [s.step.reward for s in steps] == [0, BONUS]  # a skip costs nothing; solved in one step
-    assert "Solved in 1 step: the fault was Cord." in out
+    assert "Solved in 1 step (and 1 skip): the fault was the Cord. Skipped: Replace the Lightbulb." in out
 
 
 def test_ctrl_c_keeps_every_answer(tmp_path: Path) -> None:

@@ -151,7 +151,7 @@ def test_a_terminal_session_continues_in_the_browser_and_back(client: TestClient
     page = _answer(client, page, "n")
     assert re.findall(r"<tr><td class=\"num\">(\d+)</td>", page.text) == ["1", "2"]
     result = CliRunner().invoke(cli, ["assist", "--resume", "1", "--store", str(store), "--answers", "n"])
-    assert result.exit_code == 0 and "Step 4." in result.output
+    assert result.exit_code == 0 and "Step 4 · Try this" in result.output
     page = client.get("/sessions/1")  # the browser sees what the terminal answered
     assert re.findall(r"<tr><td class=\"num\">(\d+)</td>", page.text) == ["1", "2", "3"]
     assert _text(page.text, "suggestion") == "Replace the Backplate."

@@ -191,7 +191,8 @@ def summary(session: AssistSession, *, explain: bool = False) -> str:
     """``Solved in 3 steps: the fault was the Cord.`` (what was skipped or left, too); ``explain``
     adds the paper's reward."""
     n = session.n_answered
-    steps = _steps_words(n)
+    skips = sum(1 for s in session.steps if s.answer == "s")
+    steps = _steps_words(n) + (f" (and {skips} skip{'s' * (skips != 1)})" if skips else "")
     skipped = still_skipped(session)
     if session.status == SOLVED:
         if session.task is Task.TROUBLESHOOTING:

@@ -188,14 +188,14 @@ class AssistSession:
         return [a for a in self.problem.attributes if a not in self.env.tried]
 
     def chances(self) -> list[tuple[str, float]]:
-        """The untried attributes and how likely each is (the planner's belief; for a planner without
-        one, the causal model's prior), in attribute order."""
+        """The attributes not ruled out and how likely each is: the untried ones (the planner's belief;
+        for a planner without one, the causal model's prior), in attribute order, then the skipped ones
+        to be offered again (their belief when skipped: a skip rules nothing out)."""
         belief = self.belief
-        if belief is not None:
-            return list(belief.as_dict().items())
-        alpha = float(self.row.planner_settings.get("alpha", 0.9) or 0.9)
-        prior = FactoredBelief.from_hcm(self.untried(), self.hcm.attributes, alpha)
-        return list(prior.as_dict().items())
+        if belief is None:
+            alpha = float(self.row.planner_settings.get("alpha", 0.9) or 0.9)
+            belief = FactoredBelief.from_hcm(self.untried(), self.hcm.attributes, alpha)
+        return list(belief.as_dict().items()) + list(self.deferred.items())
 
     def top_belief(self, n: int = TOP) -> list[tuple[str, float]]:
         """The ``n`` attributes of highest belief now (none for planners without a factored belief)."""
@@ -237,7 +237,7 @@ class AssistSession:
 
     def _most_likely_untried(self) -> Attribute:
         """Greedy on the belief (ties: the first), or on the causal model's prior without a belief."""
-        ranked = dict(self.chances())
+        ranked = dict(self.chances())  # the untried (the skipped are in env.tried)
         untried = self.untried()
         return max(untried, key=lambda a: (ranked.get(a.label, 0.0), -untried.index(a)))
 

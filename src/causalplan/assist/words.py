@@ -21,6 +21,8 @@ KEYS = {"y": "yes", "n": "no", "s": "skip", "d": "done", "u": "undo", "w": "why"
 STEP_ANSWERS = ("y", "n", "s", "d")
 #: How many causes (or connections) a step lists.
 TOP = 6
+#: Between a cause and its percentage: a line is never wrapped inside "Cord 48 %".
+NBSP = "\u00a0"
 
 
 def parse_key(text: str | None) -> str | None:
@@ -90,9 +92,10 @@ def likely_line(task: Task | str, chances: Sequence[tuple[str, float]], top: int
         shown = percentages(ranked)[:top]
         rest = len(ranked) - len(shown)
         tail = f", {rest} more" if rest > 0 else ""
-        return "Most likely causes: " + ", ".join(f"{plain_label(k, task)} {p} %" for k, p in shown) + tail
+        return "Most likely causes: " + ", ".join(f"{plain_label(k, task)}{NBSP}{p}{NBSP}%" for k, p in shown) + tail
     shown_a = ranked[:top]
-    return "Most likely to connect: " + ", ".join(f"{plain_label(k, task)} {round(100 * v)} %" for k, v in shown_a)
+    return "Most likely to connect: " + ", ".join(f"{plain_label(k, task)}{NBSP}{round(100 * v)}{NBSP}%"
+                                                  for k, v in shown_a)
 
 
 def model_words(obj: ObjectModel, task: Task | str, hcm: CausalModel, attribute: Attribute) -> str:

@@ -121,7 +121,7 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
     ``working``: the live line shown while the planner works (one that is already running, e.g.
     since the session was being loaded, is taken over); ``explain``: the paper's terms."""
     from causalplan.assist.store import AssistError, SessionChanged
-    from causalplan.assist.words import parse_key, plain_action, question
+    from causalplan.assist.words import parse_key, plain_action, question, wrap
 
     working = working or Working()
     resume = f"causalplan assist --resume {session.id}{store_hint}"
@@ -148,7 +148,7 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                 typer.echo("")
                 _echo([f"Step {session.step_number} · Try this: {plain_action(decision.action)}"])
                 _echo([f"   {why}" for why in session.reason(explain=explain)])
-                prompt = f"{question(session.task)} > "
+                prompt = "\n".join(wrap([question(session.task)], indent="")) + " > "
             while True:
                 line = answers.ask(prompt)
                 if line is None:
@@ -185,7 +185,7 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                     if key == "u":
                         typer.echo("   undone: the last answer was taken back")
                     elif key == "s":
-                        typer.echo("   skipped for now: it is offered again when nothing more likely is left")
+                        _echo(["   skipped for now: it is offered again when nothing more likely is left"])
                 break
     except KeyboardInterrupt:
         working.stop()
