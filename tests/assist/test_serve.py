@@ -17,6 +17,7 @@ import pytest
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
 import httpx
+from serve_helpers import settled
 from starlette.testclient import TestClient
 from typer.testing import CliRunner
 
@@ -45,14 +46,20 @@ def _revision(page: str) -> str:
     return m.group(1)
 
 
+def _step(page: str) -> str:
+    m = re.search(r'name="step" value="(\d+)"', page)
+    return m.group(1) if m else ""
+
+
 def _start(client: TestClient, **fields: str) -> httpx.Response:
     data = {"object": "wall_lamp", "task": "troubleshooting", "planner": "greedy", "seed": "1", **fields}
-    return client.post("/sessions", data=data)
+    return settled(client, client.post("/sessions", data=data))
 
 
-def _answer(client: TestClient, page: httpx.Response, key: str) -> httpx.Response:
+def _answer(client: TestClient, page: httpx.Response, key: str, **extra: str) -> httpx.Response:
     path = page.url.path.split("?")[0]
-    return client.post(f"{path}/answer", data={"answer": key, "revision": _revision(page.text)})
+    data = {"answer": key, "revision": _revision(page.text), "step": _step(page.text), **extra}
+    return settled(client, client.post(f"{path}/answer", data=data))
 
 
 def test_index_offers_the_catalogue_and_the_planners(client: TestClient) -> None:
@@ -68,14 +75,17 @@ def test_a_whole_wall_lamp_session_to_success(client: TestClient, store: Path) -
     page = _start(client)
     assert page.status_code == 200 and page.url.path == "/sessions/1"
     assert _text(page.text, "suggestion") == "Replace the Lightbulb."
-    assert "It has the highest belief left (0.90)." in page.text
+    assert "Why: The causal model rates it the most likely cause left" in page.text
+    assert "It has the highest belief left (0.90)." in _text(page.text, "explain")  # the paper's terms: in the details
     bars = re.findall(r'class="bar"><span class="label" title="([^"]+)"', page.text)
-    assert len(bars) == 8 and bars[0] in {"Lightbulb-Cord", "Lightbulb", "Cord"}
-    for button in ("Worked", "Did not work", "Skip (cannot do it)"):
-        assert f">{button}</button>" in page.text
-    assert ">Undo</button>" not in page.text  # nothing to undo yet
+    assert len(bars) == 8 and bars[0] in {"Lightbulb–Cord joint", "Lightbulb", "Cord"}
+    values = [int(v) for v in re.findall(r'<span class="value">(\d+) %</span>', page.text)]
+    assert values[:3] == [27, 26, 26] and sum(values) <= 100  # the 10 fault locations, normalised to 100 %
+    for button in ("Worked", "Did not work", "Skip (not now)"):
+        assert f">{button}<kbd>" in page.text
+    assert ">Undo<kbd>" not in page.text  # nothing to undo yet
     page = _answer(client, page, "n")
-    assert _text(page.text, "suggestion") == "Replace the Cord." and ">Undo</button>" in page.text
+    assert _text(page.text, "suggestion") == "Replace the Cord." and ">Undo<kbd>" in page.text
     page = _answer(client, page, "s")
     page = _answer(client, page, "u")  # the skip taken back
     assert _text(page.text, "suggestion") == "Replace the Cord."
@@ -83,8 +93,11 @@ def test_a_whole_wall_lamp_session_to_success(client: TestClient, store: Path) -
     page = _answer(client, page, "n")
     page = _answer(client, page, "y")
     assert page.status_code == 200
-    assert _text(page.text, "result") == f"Solved in 4 steps: the fault was Backplate. Reward {BONUS - 3} / {BONUS} (70.0 %)."
+    assert _text(page.text, "result") == "Solved in 4 steps: the fault was the Backplate."
+    assert page.text.count("Solved in 4 steps") == 1 + ("Solved in 4 steps" in _text(page.text, "explain"))
+    assert 'id="likely"' not in page.text  # no bars for the causes that were not the fault
     assert re.findall(r"<tr><td class=\"num\">(\d+)</td>", page.text) == ["1", "2", "3", "4"]
+    assert f"causalplan assist --resume 1 --store {store}" in html.unescape(page.text)
     row = AssistStore(store).session(1)
     assert (row.status, row.steps, row.reward) == ("solved", 4, BONUS - 3)
     index = client.get("/")
@@ -95,9 +108,59 @@ def test_an_outdated_page_does_not_answer_twice(client: TestClient, store: Path)
     page = _start(client)
     stale = _revision(page.text)
     _answer(client, page, "n")
-    again = client.post("/sessions/1/answer", data={"answer": "n", "revision": stale})  # a double click, the back button
+    again = settled(client, client.post("/sessions/1/answer", data={"answer": "y", "revision": stale}))  # another tab
     assert again.status_code == 200 and "changed elsewhere" in again.text
+    twice = settled(client, client.post("/sessions/1/answer", data={"answer": "n", "revision": stale, "step": "1"}))
+    assert twice.status_code == 200 and "That answer was sent already" in twice.text  # a double click
     assert len(AssistStore(store).steps(1)) == 1
+    assert _text(twice.text, "suggestion") == "Replace the Cord."
+
+
+def test_the_page_answers_at_once_and_shows_a_working_state_until_the_step_is_ready(store: Path) -> None:
+    register_planner("waiting", WaitingPlanner)
+    GATE.clear()
+    ENTERED.clear()
+    client = TestClient(create_app(str(store)), base_url="http://127.0.0.1")
+    created = client.post("/sessions", data={"object": "wall_lamp", "task": "troubleshooting", "planner": "waiting",
+                                             "seed": "0"})
+    assert created.status_code == 200 and 'id="working"' in created.text  # at once, while the planner waits
+    assert "planning step 1" in created.text and 'id="suggestion"' not in created.text
+    assert ENTERED.wait(30)
+    state = client.get("/sessions/1/state").json()
+    assert state["working"] is True and state["what"] == "planning step 1" and state["elapsed"] >= 0
+    again = client.get("/sessions/1")  # a reload while it works: the same job, not a second one
+    assert 'id="working"' in again.text
+    GATE.set()
+    page = settled(client, again)
+    assert _text(page.text, "suggestion").startswith(("Connect", "Replace", "Inspect"))
+    assert client.get("/sessions/1/state").json() == {"working": False}
+
+
+def test_a_missing_page_is_a_page_with_a_way_back(client: TestClient) -> None:
+    for path in ("/nope", "/sessions/abc", "/sessions/1/nothing"):
+        page = client.get(path)
+        assert page.status_code == 404 and 'id="back" href="/"' in page.text and "no such page" in page.text, path
+    page = client.get("/sessions/99")
+    assert page.status_code == 404 and "no session 99" in page.text and 'id="back" href="/"' in page.text
+
+
+def test_a_causal_model_typo_gets_the_clis_error(client: TestClient) -> None:
+    page = _start(client, causal_model="expret")
+    assert page.status_code == 400
+    message = _text(page.text, "error")
+    assert message.startswith("wall_lamp: no troubleshooting causal model named 'expret'; use one of expert, none")
+    assert "reads no file" not in message
+
+
+def test_assembly_done_asks_to_confirm_while_connections_are_expected(client: TestClient, store: Path) -> None:
+    page = _start(client, task="assembly", seed="0")
+    page = _answer(client, page, "n")
+    asked = _answer(client, page, "d")
+    assert "The causal model still expects 1 more connection" in _text(asked.text, "confirm")
+    assert AssistStore(store).session(1).steps == 1  # nothing answered yet
+    done = _answer(client, asked, "d", confirm="yes")
+    assert "You said it was complete; the causal model expected more, not made: " in _text(done.text, "result")
+    assert AssistStore(store).session(1).status == "solved"
 
 
 def test_bad_requests(client: TestClient) -> None:
@@ -133,6 +196,7 @@ def test_an_uploaded_object_and_a_script_part_name_come_out_escaped(client: Test
     text = (HERE / "my_lamp.yaml").read_text(encoding="utf-8").replace("Bulb", evil)
     page = client.post("/sessions", data={"task": "troubleshooting", "planner": "greedy", "seed": "0"},
                        files={"object_file": ("evil.yaml", text.encode(), "application/x-yaml")})
+    page = settled(client, page)
     assert page.status_code == 200, page.text
     assert evil not in page.text
     assert html.escape(evil) in page.text or html.escape(evil, quote=False) in page.text
@@ -146,13 +210,13 @@ def test_a_terminal_session_continues_in_the_browser_and_back(client: TestClient
     result = CliRunner().invoke(cli, ["assist", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "greedy",
                                       "--seed", "1", "--store", str(store), "--answers", "n"])
     assert result.exit_code == 0, result.output
-    page = client.get("/sessions/1")
+    page = settled(client, client.get("/sessions/1"))
     assert _text(page.text, "suggestion") == "Replace the Cord."  # the one the terminal showed last
     page = _answer(client, page, "n")
     assert re.findall(r"<tr><td class=\"num\">(\d+)</td>", page.text) == ["1", "2"]
     result = CliRunner().invoke(cli, ["assist", "--resume", "1", "--store", str(store), "--answers", "n"])
     assert result.exit_code == 0 and "Step 4 · Try this" in result.output
-    page = client.get("/sessions/1")  # the browser sees what the terminal answered
+    page = settled(client, client.get("/sessions/1"))  # the browser sees what the terminal answered
     assert re.findall(r"<tr><td class=\"num\">(\d+)</td>", page.text) == ["1", "2", "3"]
     assert _text(page.text, "suggestion") == "Replace the Backplate."
 
@@ -193,22 +257,25 @@ def test_a_slow_step_does_not_block_other_sessions(store: Path) -> None:
     ENTERED.clear()
     app = create_app(str(store))
 
-    async def scenario() -> tuple[int, str, int]:
+    async def scenario() -> tuple[str, str]:
         transport = httpx.ASGITransport(app=app)
         async with httpx.AsyncClient(transport=transport, base_url="http://localhost:8000") as client:
             form = {"object": "wall_lamp", "task": "troubleshooting", "seed": "0"}
             slow_created = await client.post("/sessions", data={**form, "planner": "waiting"})
             fast_created = await client.post("/sessions", data={**form, "planner": "greedy"})
-            slow = asyncio.create_task(client.get(slow_created.headers["location"]))  # waits in its planner step
+            slow = await client.get(slow_created.headers["location"])  # answered at once: its planner waits
             await asyncio.to_thread(ENTERED.wait, 30)
             fast = await client.get(fast_created.headers["location"])  # served meanwhile
-            done_first = slow.done()
+            for _ in range(3000):  # its step is planned meanwhile, too
+                if 'id="working"' not in fast.text:
+                    break
+                await asyncio.sleep(0.02)
+                fast = await client.get(fast_created.headers["location"])
             GATE.set()
-            slow_page = await slow
-            return fast.status_code, str(done_first), slow_page.status_code
+            return slow.text, fast.text
 
-    fast_code, slow_done_first, slow_code = asyncio.run(scenario())
-    assert fast_code == 200 and slow_done_first == "False" and slow_code == 200
+    slow_page, fast_page = asyncio.run(scenario())
+    assert 'id="working"' in slow_page and 'id="suggestion"' in fast_page
 
 
 def test_serve_binds_to_loopback_by_default(store: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -12,6 +12,7 @@ import pytest
 
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
+from serve_helpers import settled
 from starlette.testclient import TestClient
 
 from causalplan.assist import AssistStore
@@ -131,7 +132,7 @@ def test_a_failing_backend_is_a_502_naming_it(store: Path, tmp_path: Path) -> No
     client = TestClient(create_app(str(store), files=[tmp_path]), base_url="http://127.0.0.1")
     created = _start(client, planner="llm", llm=f"scripted:{tmp_path / 'empty.json'}")
     assert created.status_code == 303, created.text
-    page = client.get(created.headers["location"])
+    page = settled(client, client.get(created.headers["location"]))  # planned in the background, then shown
     assert page.status_code == 502 and "scripted" in page.text.lower()
 
 
