@@ -1,12 +1,15 @@
 """`causalplan serve` in a real headless Chromium (Selenium with Debian's chromium-driver): a wall-lamp
-session clicked through to success; the screenshot of a step is the README's docs/img/serve.png."""
+session clicked through to success at desktop size (1280 × 800) and one at phone size (390 × 844) with
+the working state, the keys, skip-then-offered-again, the finished page and Back; the document is
+never wider than the window. The screenshots of a step are the README's docs/img/serve.png and
+docs/img/serve-phone.png."""
 
 from __future__ import annotations
 
 import shutil
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +28,15 @@ from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
 from causalplan.assist import AssistStore  # noqa: E402
 from causalplan.assist.web import create_app  # noqa: E402
+from causalplan.planners.base import Decision  # noqa: E402
+from causalplan.planners.greedy import GreedyPlanner  # noqa: E402
+from causalplan.planners.registry import register_planner  # noqa: E402
+from causalplan.pomdp.problem import Problem, StepOutcome  # noqa: E402
 
-SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "serve.png"
+IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
+SCREENSHOT = IMG / "serve.png"
+PHONE_SCREENSHOT = IMG / "serve-phone.png"
+WORKING_SCREENSHOT = IMG / "serve-working.png"
 #: The LLM's answers (llm+hcm with the scripted backend: the page shows the case and the LLM's reason).
 ANSWERS = Path(__file__).with_name("wall_lamp_answers.json")
 
@@ -88,6 +98,52 @@ def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     thread.join(10)
 
 
+#: Open: the gated planner plans at once; cleared, its next step waits (a slow LLM call the test controls).
+GATE = threading.Event()
+GATE.set()
+
+
+class _GatedPolicy:
+    def __init__(self, inner: Any):
+        self.inner = inner
+        self.belief = inner.belief
+
+    def decide(self, history: Sequence[Any]) -> Decision:
+        assert GATE.wait(60), "the gate was never opened"
+        decision: Decision = self.inner.decide(history)
+        return decision
+
+    def observe(self, decision: Decision, outcome: StepOutcome) -> None:
+        self.inner.observe(decision, outcome)
+
+
+class GatedGreedy:
+    """Greedy, whose steps wait while :data:`GATE` is closed."""
+
+    name = "gated-greedy"
+
+    def __init__(self, **options: Any) -> None:
+        self.inner = GreedyPlanner(**options)
+
+    def start(self, problem: Problem, rng: Any) -> _GatedPolicy:
+        return _GatedPolicy(self.inner.start(problem, rng))
+
+    def settings(self) -> dict[str, Any]:
+        return self.inner.settings()
+
+
+def _size(driver: Any, width: int, height: int, mobile: bool) -> None:
+    """The page's viewport, as a phone (``mobile``: the page's viewport meta tag applies) or a desktop window."""
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                           {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": mobile})
+
+
+def _no_overflow(driver: Any) -> None:
+    """The document is no wider than the window (no horizontal scrolling)."""
+    width, inner = driver.execute_script("return [document.documentElement.scrollWidth, window.innerWidth]")
+    assert width <= inner, f"the page is {width} px wide in a {inner} px window ({driver.current_url})"
+
+
 @pytest.fixture
 def browser(tmp_path: Path) -> Iterator[Any]:
     chromium = _which("chromium", "chromium-browser", "/usr/bin/chromium")
@@ -98,7 +154,7 @@ def browser(tmp_path: Path) -> Iterator[Any]:
     options.binary_location = chromium
     options.page_load_strategy = "none"  # clicks return at once; the test waits for what it needs (robust on a busy machine)
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
-                "--window-size=880,1040", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"):
+                "--window-size=1280,800", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service(driver_path), options=options)
     driver.set_page_load_timeout(60)
@@ -108,22 +164,36 @@ def browser(tmp_path: Path) -> Iterator[Any]:
         driver.quit()
 
 
-def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any) -> None:
-    url, store = server
-    d = browser
-    wait = WebDriverWait(d, 30)
+def _start(d: Any, wait: Any, url: str, planner: str, seed: str, llm: str = "") -> None:
     d.get(url + "/")
     wait.until(ec.element_to_be_clickable((By.ID, "start")))
     Select(d.find_element(By.ID, "object")).select_by_value("wall_lamp")
     Select(d.find_element(By.ID, "task")).select_by_value("troubleshooting")
-    Select(d.find_element(By.ID, "planner")).select_by_value("llm+hcm")
-    d.find_element(By.ID, "llm").send_keys(f"scripted:{ANSWERS}")
-    seed = d.find_element(By.ID, "seed")
-    seed.clear()
-    seed.send_keys("1")
+    Select(d.find_element(By.ID, "planner")).select_by_value(planner)
+    if llm:
+        d.find_element(By.ID, "llm").send_keys(llm)
+    box = d.find_element(By.ID, "seed")
+    box.clear()
+    box.send_keys(seed)
     start = d.find_element(By.ID, "start")
     start.click()
     wait.until(_gone(start))
+
+
+def _suggestion(d: Any, wait: Any, step: int) -> str:
+    """The suggestion of step ``step``, once its page is shown (after the working page, if any)."""
+    wait.until(lambda _: d.execute_script(
+        "const s = document.getElementById('state'); return s && s.dataset.step") == str(step))
+    text: str = wait.until(ec.visibility_of_element_located((By.ID, "suggestion"))).text
+    return text
+
+
+def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any) -> None:
+    url, store = server
+    d = browser
+    wait = WebDriverWait(d, 60)
+    _size(d, 1280, 800, mobile=False)
+    _start(d, wait, url, "llm+hcm", "1", llm=f"scripted:{ANSWERS}")
 
     def click(key: str) -> None:
         button = wait.until(ec.element_to_be_clickable((By.ID, f"answer-{key}")))
@@ -131,27 +201,92 @@ def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any)
         wait.until(_gone(button))
         wait.until(_loaded)
 
-    suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
-    assert suggestion.text == "Replace the Lightbulb."
-    assert "the causal model agrees (case 3)" in d.find_element(By.ID, "reason").text
+    assert _suggestion(d, wait, 1) == "Replace the Lightbulb."
+    reason = d.find_element(By.ID, "reason").text
+    assert "The LLM suggested it, and the causal model agrees" in reason and "case" not in reason
+    d.find_element(By.CSS_SELECTOR, "#details summary").click()
+    assert "(case 3)" in d.find_element(By.ID, "explain").text  # the paper's terms: in the details
+    _no_overflow(d)
     click("n")
-    assert "(case 2): its belief rose from 0.10 to 0.40" in d.find_element(By.ID, "reason").text
+    _suggestion(d, wait, 2)
+    reason = d.find_element(By.ID, "reason").text
+    assert 'The LLM suggested "Replace the Backplate"' in reason and "backplate holds" not in reason  # not its reason
     click("n")
-    suggestion = wait.until(ec.visibility_of_element_located((By.ID, "suggestion")))
-    assert suggestion.text.startswith("Inspect the Lightbulb and the Cord")
+    assert _suggestion(d, wait, 3).startswith("Inspect the Lightbulb and the Cord")
     assert "a loose contact there cuts the power" in d.find_element(By.ID, "reason").text
-    fills = d.find_elements(By.CSS_SELECTOR, "#belief .fill")
+    fills = d.find_elements(By.CSS_SELECTOR, "#likely .fill")
     widths = [f.size["width"] for f in fills]
     assert len(widths) == 8 and widths[0] > 5 * widths[-1] > 0  # 0.9 against 0.1: the bars are drawn
     assert len(d.find_elements(By.CSS_SELECTOR, "#history tbody tr")) == 2
+    _no_overflow(d)
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
     assert d.save_screenshot(str(SCREENSHOT))
     click("y")
     result = wait.until(ec.visibility_of_element_located((By.ID, "result")))
-    assert result.text.startswith("Solved in 3 steps: the fault was Lightbulb-Cord.")
+    assert result.text == "Solved in 3 steps: the fault was the Lightbulb–Cord joint."
     assert d.find_element(By.ID, "state").get_attribute("data-status") == "solved"
     assert AssistStore(store).session(1).status == "solved"
     assert SCREENSHOT.stat().st_size < 200_000
+
+
+def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: Any) -> None:
+    """390 × 844: the working state while the planner works, the keys, a skip offered again once nothing
+    more likely is left, the finished page (the summary once, the fault, no bars), Back, and no page wider
+    than the phone."""
+    register_planner("gated-greedy", GatedGreedy)
+    url, store = server
+    d = browser
+    wait = WebDriverWait(d, 60)
+    _size(d, 390, 844, mobile=True)
+    GATE.clear()  # the first step waits: the page must say it is working, and keep the time
+    try:
+        _start(d, wait, url, "gated-greedy", "3")
+        working = wait.until(ec.visibility_of_element_located((By.ID, "working")))
+        assert "planning step 1" in working.text
+        first = d.find_element(By.ID, "elapsed").text
+        wait.until(lambda _: d.find_element(By.ID, "elapsed").text != first)  # it updates while it works
+        _no_overflow(d)
+        IMG.mkdir(parents=True, exist_ok=True)
+        _size(d, 390, 300, mobile=True)
+        assert d.save_screenshot(str(WORKING_SCREENSHOT))
+        _size(d, 390, 844, mobile=True)
+    finally:
+        GATE.set()
+    skipped = _suggestion(d, wait, 1)  # the working page turned into the step by itself
+    assert skipped == "Replace the Cord."
+    _no_overflow(d)
+
+    def key(k: str, step: int) -> str:
+        d.find_element(By.TAG_NAME, "body").send_keys(k)
+        return _suggestion(d, wait, step)
+
+    second = key("s", 2)  # skip, with the s key
+    assert second != skipped
+    d.find_element(By.ID, "answer-n").click()
+    third = _suggestion(d, wait, 3)
+    assert third not in (skipped, second)
+    assert d.save_screenshot(str(PHONE_SCREENSHOT))
+    again = key("n", 4)
+    assert again == skipped  # offered again: nothing left is as likely as the Cord was
+    assert "You skipped this step earlier" in d.find_element(By.ID, "reason").text
+    _no_overflow(d)
+    d.find_element(By.TAG_NAME, "body").send_keys("y")
+    result = wait.until(ec.visibility_of_element_located((By.ID, "result")))
+    assert result.text == "Solved in 3 steps (and 1 skip): the fault was the Cord."
+    body = d.find_element(By.TAG_NAME, "body").text
+    assert body.count("Solved in") == 1 and not d.find_elements(By.ID, "likely")  # once; no bars of other causes
+    resume = d.find_element(By.ID, "resume").text
+    assert f"--store {store}" in resume.replace("\n", "")
+    _no_overflow(d)
+    d.back()  # the answers replaced the page: Back leaves the session for the start page
+    wait.until(lambda _: d.current_url.rstrip("/") == url)
+    wait.until(ec.visibility_of_element_located((By.ID, "sessions")))
+    _no_overflow(d)  # the sessions table made it 640 px wide
+    d.get(url + "/sessions/1/nothing")
+    back = wait.until(ec.visibility_of_element_located((By.ID, "back")))
+    assert back.get_attribute("href").rstrip("/") == url
+    assert AssistStore(store).session(1).status == "solved"
+    assert PHONE_SCREENSHOT.stat().st_size < 200_000 and WORKING_SCREENSHOT.stat().st_size < 100_000
 
 
 class _Element:

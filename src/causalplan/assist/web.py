@@ -184,7 +184,9 @@ def check_form_files(llm: str, causal_model: str, folders: Sequence[Path], attac
 
 
 def _render(template: str, code: int = 200, **context: Any) -> HTMLResponse:
-    return HTMLResponse(_ENV.get_template(template).render(**context), status_code=code)
+    # no-store: Back shows a page as it is now, not a copy from the browser's cache (a session answered since)
+    return HTMLResponse(_ENV.get_template(template).render(**context), status_code=code,
+                        headers={"Cache-Control": "no-store"})
 
 
 def _failed(exc: CausalplanError, back: str | None = None) -> HTMLResponse:
