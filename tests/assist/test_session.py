@@ -94,10 +94,21 @@ def test_a_skipped_step_is_offered_again_once_nothing_more_likely_is_left(store:
     assert session.step_number == 4  # the numbers go on: 1 skipped, 2, 3, now 4
     session.answer("y")
     assert session.status == "solved" and session.record().fault == "Cord"
-    assert session.summary() == "Solved in 3 steps: the fault was the Cord."
+    assert session.summary() == "Solved in 3 steps (and 1 skip): the fault was the Cord."
     resumed = AssistSession(store, session.id)  # the offer again replays from the stored steps
     assert [str(s.step.action) for s in resumed.steps] == [str(s.step.action) for s in session.steps]
     assert resumed.status == "solved"
+
+
+def test_a_session_stored_before_skips_were_offered_again_still_replays(store: AssistStore,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    session = create_session(store, "wall_lamp", "troubleshooting", "greedy", seed=3)
+    with monkeypatch.context() as m:
+        m.setattr(AssistSession, "_due_again", lambda self: None)  # the old rule: a skip was for good
+        _play(session, "snnn")
+    stored = [s.step.action for s in store.steps(session.id)]
+    resumed = AssistSession(store, session.id)  # was "cannot be replayed" with the new rule
+    assert [s.step.action for s in resumed.steps] == stored and resumed.deferred == {}
 
 
 def test_a_step_skipped_twice_stays_skipped_and_the_end_says_so(store: AssistStore) -> None:
@@ -108,7 +119,8 @@ def test_a_step_skipped_twice_stays_skipped_and_the_end_says_so(store: AssistSto
     assert again.action.attribute is not None and again.action.attribute.label == session.skipped[0]
     session.answer("s")
     assert session.status == "unsolved" and session.suggest() is None
-    assert session.summary().startswith(f"Not solved: nothing left to suggest after {BONUS - 1} steps. Skipped: ")
+    assert session.summary() == (f"Not solved: nothing left to suggest after {BONUS - 1} steps (and 2 skips). "
+                                 f"Skipped: {plain_action(again.action)}")
 
 
 def test_undo_replays_into_a_fresh_policy(store: AssistStore) -> None:
@@ -215,8 +227,10 @@ def test_likely_causes_are_percentages_of_what_is_left() -> None:
     assert percentages([("a", 0.9), ("b", 0.9), ("c", 0.9)]) == [("a", 34), ("b", 33), ("c", 33)]
     assert sum(p for _, p in percentages([(str(i), 0.1 + i / 7) for i in range(7)])) == 100
     line = likely_line("troubleshooting", [("Cord", 0.9), ("Lightbulb", 0.1), ("Cord-Lightbulb", 0.9)])
+    assert line is not None and "Cord\u00a048\u00a0%" in line  # never wrapped between a cause and its share
+    line = line.replace("\u00a0", " ")
     assert line == "Most likely causes: Cord 48 %, Cord–Lightbulb joint 47 %, Lightbulb 5 %"  # they add up to 100
-    assert likely_line("assembly", [("Cord-Plug", 0.9)]) == "Most likely to connect: Cord and Plug 90 %"
+    assert likely_line("assembly", [("Cord-Plug", 0.9)]) == "Most likely to connect: Cord and Plug\u00a090\u00a0%"
 
 
 def test_an_llm_reason_fits_an_action_only_when_it_names_its_parts() -> None:

@@ -118,7 +118,7 @@ class AssistSession:
         with self._replaying(calls):
             self.policy: Policy = self.planner.start(self.problem, rng)
             for s in stored:
-                decision = self._next(legacy=s.answer == AUTO)
+                decision = self._next(legacy=s.answer == AUTO, expect=s.step.action)
                 if decision is None or str(decision.action) != s.step.action:
                     raise AssistError(
                         f"session {self.id} cannot be replayed: step {s.position + 1} was {s.step.action}, "
@@ -205,16 +205,20 @@ class AssistSession:
         return sorted(belief.as_dict().items(), key=lambda kv: -kv[1])[:n]
 
     # ----- what comes next ------------------------------------------------------------
-    def _next(self, *, legacy: bool = False) -> Decision | None:
+    def _next(self, *, legacy: bool = False, expect: str | None = None) -> Decision | None:
         """The next step to show: a skipped step due again, else the planner's decision — a repeat or
-        an invalid action replaced by the causal model's most likely untried one (``legacy``: a stored
-        wasted step of an older session, replayed as it was)."""
+        an invalid action replaced by the causal model's most likely untried one. Replaying, ``expect``
+        is the stored step's action and ``legacy`` marks a stored wasted step: a session stored before
+        these rules replays as it was (its skips are then not offered again)."""
         if self.status != ONGOING:
             return None
         again = self._due_again()
         if again is not None:
-            return Decision(self.problem.action_for(again),
-                            ExtraLog(values={"assist": OFFERED_AGAIN, "skipped": again.label}))
+            offer = Decision(self.problem.action_for(again),
+                             ExtraLog(values={"assist": OFFERED_AGAIN, "skipped": again.label}))
+            if expect is None or str(offer.action) == expect:
+                return offer
+            self.deferred.clear()  # stored before skips were offered again: they stay skipped, as then
         decision = self.policy.decide([x.step for x in self.steps])
         if legacy or self.env.kind_of(decision.action) == StepKind.NEW:
             return decision
