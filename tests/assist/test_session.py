@@ -113,7 +113,9 @@ def test_a_session_stored_before_skips_were_offered_again_still_replays(store: A
 
 def test_a_step_skipped_twice_stays_skipped_and_the_end_says_so(store: AssistStore) -> None:
     session = create_session(store, "wall_lamp", "troubleshooting", "random", seed=0)
-    _play(session, "s" + "n" * (BONUS - 1))  # random has no belief: offered again when nothing else is left
+    _play(session, "s")
+    assert dict(session.chances())[session.skipped[0]] > 0  # still a likely cause (it showed "0 %")
+    _play(session, "n" * (BONUS - 1))  # random has no belief: offered again when nothing else is left
     again = session.suggest()
     assert again is not None and session.status == "ongoing"  # not ended unsolved with the skip untried
     assert again.action.attribute is not None and again.action.attribute.label == session.skipped[0]
@@ -241,6 +243,7 @@ def test_an_llm_reason_fits_an_action_only_when_it_names_its_parts() -> None:
     assert not names_action("The lightbulb has a faulty filament.", WALL, cord)  # issue 19's mismatch
     assert not names_action("The cord and the lightbulb meet.", WALL, cord)  # argues for another step
     assert names_action("A burnt-out bulb is common.", WALL, Action(REPLACE, ("Lightbulb",)))
+    assert not names_action("No light is being produced.", WALL, Action(REPLACE, ("Lightbulb",)))  # the problem, restated
     assert whole_sentences("The cord is old. The bulb has a faulty fil") == "The cord is old."
     assert whole_sentences("The bulb has a faulty fil") is None
 

@@ -270,8 +270,7 @@ class AssistSession:
             if again:
                 self.deferred.pop(attr.label, None)  # skipped twice: it stays skipped
             else:
-                belief = self.belief
-                self.deferred[attr.label] = belief[attr] if belief is not None and attr in belief else 0.0
+                self.deferred[attr.label] = dict(self.chances()).get(attr.label, 0.0)  # before it leaves B
                 self.env.tried.add(attr)
                 self.skipped.append(attr.label)
             outcome = StepOutcome(observation=False, kind=StepKind.NEW, terminal=False, truncated=False, reward=0,

@@ -145,8 +145,10 @@ def whole_sentences(text: str) -> str | None:
 
 def names_action(reason: str, obj: ObjectModel, action: Action) -> bool:
     """Whether an LLM's reason argues for ``action``: it names one of the action's parts (its name, an
-    alias, or a word of four letters or more of it: "bulb" for the Lightbulb) and no other part."""
-    words = {w for w in re.findall(r"[a-z]+", reason.lower()) if len(w) >= 4}
+    alias, or a word of four letters or more of it: "bulb" for the Lightbulb — not a word of the
+    problem it restates: "light" in "No light is being produced") and no other part."""
+    problem = set(re.findall(r"[a-z]+", obj.problem.lower()))
+    words = {w for w in re.findall(r"[a-z]+", reason.lower()) if len(w) >= 4 and w not in problem}
     text = reason.lower()
 
     def named(part: str) -> bool:
