@@ -160,6 +160,7 @@ def test_bad_invocations_are_one_line_errors(tmp_path: Path) -> None:
         (["assist", "--list", "--seed", "3"], "--list lists the stored sessions: give it alone"),
         (["assist", "--list", "--answers", "y"], "--list lists the stored sessions: give it alone"),
         (["assist", "--object", "nope", "--task", "troubleshooting", "--planner", "greedy"], "unknown object 'nope'"),
+        ([*NEW, "--answers", "n,x,y"], "--answers: 'x' (answer 2) is not an answer; use y, n, s, d, u, w, q"),
     ]:
         code, out = _assist(store, *args)
         assert code == 2, (args, out)

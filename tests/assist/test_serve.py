@@ -136,6 +136,17 @@ def test_the_page_answers_at_once_and_shows_a_working_state_until_the_step_is_re
     assert client.get("/sessions/1/state").json() == {"working": False}
 
 
+def test_the_page_speaks_plainly_and_keeps_the_papers_terms_in_the_details(store: Path) -> None:
+    client = TestClient(create_app(str(store), files=[HERE]), base_url="http://127.0.0.1")
+    page = _start(client, planner="llm+hcm", llm=f"scripted:{HERE / 'wall_lamp_answers.json'}")
+    for _ in range(2):
+        shown = re.sub(r"<details.*?</details>|<script>.*?</script>|<[^>]+>", " ", page.text, flags=re.S)
+        words = set(re.findall(r"[a-z]+", html.unescape(shown).lower()))
+        assert not words & {"case", "attribute", "attributes", "belief", "reward"}, words & {"case", "belief"}
+        assert "(case " in _text(page.text, "explain")
+        page = _answer(client, page, "n")
+
+
 def test_a_missing_page_is_a_page_with_a_way_back(client: TestClient) -> None:
     for path in ("/nope", "/sessions/abc", "/sessions/1/nothing"):
         page = client.get(path)

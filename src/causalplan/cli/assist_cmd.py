@@ -75,6 +75,17 @@ class Answers:
         return line
 
 
+def check_answers(answers: str) -> None:
+    """Every ``--answers`` entry is an answer key or word, or a one-line ConfigError naming the first
+    that is not (it was only a warning, and the script went on with the next answer)."""
+    from causalplan.assist.words import KEYS, parse_key
+
+    for k, entry in enumerate(answers.split(","), start=1):
+        if parse_key(entry) is None:
+            raise ConfigError(f"--answers: {entry.strip()[:40]!r} (answer {k}) is not an answer; "
+                              f"use {', '.join(KEYS)} (or {', '.join(KEYS.values())})")
+
+
 def _describe(session: AssistSession) -> str:
     obj, row = session.obj, session.row
     problem = f" — {obj.problem}" if session.task is Task.TROUBLESHOOTING else ""
@@ -239,6 +250,8 @@ def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, l
     starts = {"--object": obj_name, "--task": task, "--planner": planner_name, "--llm": llm,
               "--causal-model": causal_model, "--seed": seed, "--option": option or None}
     given = [flag for flag, value in starts.items() if value is not None]
+    if answers is not None:
+        check_answers(answers)
     if list_sessions and (given or resume is not None or answers is not None):
         raise ConfigError("--list lists the stored sessions: give it alone (with --store)")
     if resume is not None and given:

@@ -1,0 +1,62 @@
+"""How long a person waits in silence: `causalplan assist` in a pseudo-terminal (pexpect), the time from
+spawning the process to the first frame of the working line, to the session's header, and to the
+first step on the screen, and (``--answers N``) the longest gap between an answer and the next
+thing on the screen. Prints the load average beside the figures (they move with the machine's load).
+
+    .venv/bin/python benchmarks/assist_silence.py                       # llm+hcm, the embedded model
+    .venv/bin/python benchmarks/assist_silence.py --llm scripted:tests/assist/wall_lamp_answers.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pexpect
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--planner", default="llm+hcm")
+    ap.add_argument("--llm", default="smollm2")
+    ap.add_argument("--object", default="wall_lamp")
+    ap.add_argument("--answers", type=int, default=2, help="answers 'n' given after the first step")
+    args = ap.parse_args()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = ["-m", "causalplan", "assist", "--object", args.object, "--task", "troubleshooting", "--planner",
+               args.planner, "--llm", args.llm, "--seed", "1", "--store", str(Path(tmp) / "a.sqlite")]
+        t0 = time.monotonic()
+        child = pexpect.spawn(sys.executable, cmd, env=env, encoding="utf-8", dimensions=(40, 120), timeout=600)
+        child.expect(r"… \d+\.\d s")
+        first_frame = time.monotonic() - t0
+        child.expect("new session")
+        header = time.monotonic() - t0
+        child.expect(r"Step 1 · ")
+        step1 = time.monotonic() - t0
+        gaps = []
+        for k in range(args.answers):
+            child.expect(r"\[q\]uit > ")
+            child.sendline("n")
+            sent = time.monotonic()
+            child.expect(r"… \d+\.\d s|Step \d+ · |Not solved|Solved")
+            gaps.append(time.monotonic() - sent)
+            child.expect(rf"Step {k + 2} · |Not solved|Solved")
+        child.sendline("q")
+        child.expect(pexpect.EOF)
+    print(f"planner {args.planner}, llm {args.llm}, load average {os.getloadavg()[0]:.1f}")
+    print(f"first frame of the working line: {first_frame:.2f} s after spawning")
+    print(f"session header:                   {header:.2f} s")
+    print(f"step 1 on the screen:             {step1:.2f} s")
+    if gaps:
+        print(f"after an answer, the next thing on the screen: at most {max(gaps):.2f} s ({len(gaps)} answers)")
+
+
+if __name__ == "__main__":
+    main()
