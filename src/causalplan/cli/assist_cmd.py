@@ -137,6 +137,9 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
     working = working or Working()
     resume = f"causalplan assist --resume {session.id}{store_hint}"
     working.stop()
+    # the embedded backend loads its model on the first call (a remote server has it loaded)
+    uses_llm = getattr(getattr(session.planner, "backend", None), "name", "") == "embedded"
+    first_llm_call = True
     _echo([_describe(session)])
     if session.steps:
         typer.echo("history:")
@@ -145,8 +148,10 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
         while True:
             try:
                 if session.needs_planning:
-                    with working.doing(f"planning step {session.step_number} ({session.row.planner})"):
+                    loads = " — loading the model first" if first_llm_call and uses_llm else ""
+                    with working.doing(f"planning step {session.step_number} ({session.row.planner}{loads})"):
                         decision = session.suggest()
+                    first_llm_call = False
                 else:
                     decision = session.suggest()
             except SessionChanged:  # another process (a browser tab) wrote first: suggest() reloaded it
