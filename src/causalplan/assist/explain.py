@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from causalplan.assist.record import AUTO, SOLVED, UNSOLVED
+from causalplan.assist.record import AUTO, SOLVED, UNSOLVED, offered_again
 from causalplan.assist.words import KEYS, likely_line, model_words, names_action, plain_action, plain_label, whole_sentences
 from causalplan.llm.parsing import parse_answer
 from causalplan.objects import Task
@@ -55,8 +55,6 @@ def _fitting_reason(session: AssistSession, decision: Decision) -> str | None:
 
 def _who(session: AssistSession, decision: Decision) -> str:
     """Who chose the step, and why, in words made from the causal model."""
-    from causalplan.assist.session import offered_again
-
     info = decision.info
     attr = decision.action.attribute
     because = model_words(session.obj, session.task, session.hcm, attr) if attr is not None else ""

@@ -1,4 +1,5 @@
-"""A session as an episode record of kind ``assist`` (what the report and ``--list`` read)."""
+"""A session as an episode record of kind ``assist`` (what the report and ``--list`` read), and the
+names of a session's states and stored answers."""
 
 from __future__ import annotations
 
@@ -9,10 +10,17 @@ from causalplan.assist.loading import session_object
 from causalplan.assist.store import AssistError, AssistStore, SessionRow, StoredStep
 from causalplan.errors import CausalplanError
 from causalplan.objects import ObjectModel, Task
-from causalplan.planners.record import CausalModelRef, EpisodeRecord
+from causalplan.planners.record import CausalModelRef, DecisionLog, EpisodeRecord, ExtraLog
 
 AUTO = "auto"
 ONGOING, SOLVED, UNSOLVED = "ongoing", "solved", "unsolved"
+#: ``ExtraLog.values["assist"]`` of a step the assistant chose, not the planner: a skipped step offered again.
+OFFERED_AGAIN = "offered again"
+
+
+def offered_again(info: DecisionLog) -> bool:
+    """Whether a step's log marks a skipped step the assistant offered again."""
+    return isinstance(info, ExtraLog) and info.values.get("assist") == OFFERED_AGAIN
 
 
 def session_record(row: SessionRow, steps: Sequence[StoredStep], obj: ObjectModel | None = None, *,

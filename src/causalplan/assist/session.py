@@ -46,8 +46,18 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter
 
+from causalplan.assist import explain as words_of
 from causalplan.assist.loading import assist_problem, causal_model_from_json, object_from_text, session_object
-from causalplan.assist.record import AUTO, ONGOING, SOLVED, UNSOLVED, session_record, session_rows
+from causalplan.assist.record import (
+    AUTO,
+    OFFERED_AGAIN,
+    ONGOING,
+    SOLVED,
+    UNSOLVED,
+    offered_again,
+    session_record,
+    session_rows,
+)
 from causalplan.assist.replay import ReplayBackend
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged, StoredStep
 from causalplan.assist.words import KEYS, STEP_ANSWERS, TOP, parse_key, plain_action, question
@@ -59,9 +69,6 @@ from causalplan.pomdp.actions import AnyAction
 from causalplan.pomdp.belief import TIE_TOLERANCE, FactoredBelief
 from causalplan.pomdp.problem import Environment, StepOutcome
 from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_reward
-
-#: ``ExtraLog.values["assist"]`` of a step the assistant chose, not the planner: a skipped step offered again.
-OFFERED_AGAIN = "offered again"
 
 _LOG = TypeAdapter(DecisionLog)
 
@@ -76,11 +83,6 @@ def _pending_json(decision: Decision) -> dict[str, Any]:
     attr = decision.action.attribute
     return {"action": str(decision.action), "attribute": attr.label if attr is not None else None,
             "info": decision.info.model_dump(mode="json")}
-
-
-def offered_again(info: DecisionLog) -> bool:
-    """Whether a step's log marks a skipped step the assistant offered again."""
-    return isinstance(info, ExtraLog) and info.values.get("assist") == OFFERED_AGAIN
 
 
 # ----- the session ----------------------------------------------------------------------------------
@@ -372,25 +374,17 @@ class AssistSession:
     # ----- words ----------------------------------------------------------------------
     def reason(self, decision: Decision | None = None, *, explain: bool = False, likely: bool = True) -> list[str]:
         """Why ``decision`` (the pending one) is suggested: plain lines (:mod:`causalplan.assist.explain`)."""
-        from causalplan.assist.explain import reason_lines
-
-        return reason_lines(self, decision or self.pending, explain=explain, likely=likely)
+        return words_of.reason_lines(self, decision or self.pending, explain=explain, likely=likely)
 
     def explain(self, decision: Decision | None = None) -> list[str]:
         """The longer explanation (``why``, ``--explain``, the web page's details)."""
-        from causalplan.assist.explain import explain_lines
-
-        return explain_lines(self, decision or self.pending)
+        return words_of.explain_lines(self, decision or self.pending)
 
     def summary(self, *, explain: bool = False) -> str:
-        from causalplan.assist.explain import summary
-
-        return summary(self, explain=explain)
+        return words_of.summary(self, explain=explain)
 
     def history(self) -> list[tuple[int, str, str, int]]:
-        from causalplan.assist.explain import history
-
-        return history(self)
+        return words_of.history(self)
 
     # ----- the record -----------------------------------------------------------------
     def record(self) -> EpisodeRecord:
