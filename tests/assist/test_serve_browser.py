@@ -221,12 +221,17 @@ def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any)
     _no_overflow(d)
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
     assert d.save_screenshot(str(SCREENSHOT))
+    _size(d, 390, 844, mobile=True)  # the same step on a phone
+    wait.until(lambda _: d.execute_script("return window.innerWidth") == 390)
+    _no_overflow(d)
+    assert d.save_screenshot(str(PHONE_SCREENSHOT))
+    _size(d, 1280, 800, mobile=False)
     click("y")
     result = wait.until(ec.visibility_of_element_located((By.ID, "result")))
     assert result.text == "Solved in 3 steps: the fault was the Lightbulb–Cord joint."
     assert d.find_element(By.ID, "state").get_attribute("data-status") == "solved"
     assert AssistStore(store).session(1).status == "solved"
-    assert SCREENSHOT.stat().st_size < 200_000
+    assert SCREENSHOT.stat().st_size < 200_000 and PHONE_SCREENSHOT.stat().st_size < 200_000
 
 
 def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: Any) -> None:
@@ -265,7 +270,6 @@ def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: An
     d.find_element(By.ID, "answer-n").click()
     third = _suggestion(d, wait, 3)
     assert third not in (skipped, second)
-    assert d.save_screenshot(str(PHONE_SCREENSHOT))
     again = key("n", 4)
     assert again == skipped  # offered again: nothing left is as likely as the Cord was
     assert "You skipped this step earlier" in d.find_element(By.ID, "reason").text
@@ -286,7 +290,7 @@ def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: An
     back = wait.until(ec.visibility_of_element_located((By.ID, "back")))
     assert back.get_attribute("href").rstrip("/") == url
     assert AssistStore(store).session(1).status == "solved"
-    assert PHONE_SCREENSHOT.stat().st_size < 200_000 and WORKING_SCREENSHOT.stat().st_size < 100_000
+    assert WORKING_SCREENSHOT.stat().st_size < 100_000
 
 
 class _Element:
