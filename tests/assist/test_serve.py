@@ -124,10 +124,10 @@ def test_the_page_answers_at_once_and_shows_a_working_state_until_the_step_is_re
     created = client.post("/sessions", data={"object": "wall_lamp", "task": "troubleshooting", "planner": "waiting",
                                              "seed": "0"})
     assert created.status_code == 200 and 'id="working"' in created.text  # at once, while the planner waits
-    assert "planning step 1" in created.text and 'id="suggestion"' not in created.text
+    assert "Planning step 1" in created.text and 'id="suggestion"' not in created.text
     assert ENTERED.wait(30)
     state = client.get("/sessions/1/state").json()
-    assert state["working"] is True and state["what"] == "planning step 1" and state["elapsed"] >= 0
+    assert state["working"] is True and state["what"] == "Planning step 1" and state["elapsed"] >= 0
     again = client.get("/sessions/1")  # a reload while it works: the same job, not a second one
     assert 'id="working"' in again.text
     GATE.set()

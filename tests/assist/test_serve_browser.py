@@ -247,7 +247,7 @@ def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: An
     try:
         _start(d, wait, url, "gated-greedy", "3")
         working = wait.until(ec.visibility_of_element_located((By.ID, "working")))
-        assert "planning step 1" in working.text
+        assert "Planning step 1" in working.text
         first = d.find_element(By.ID, "elapsed").text
         wait.until(lambda _: d.find_element(By.ID, "elapsed").text != first)  # it updates while it works
         _no_overflow(d)

@@ -300,7 +300,7 @@ async def show(request: Request) -> Response:
     except CausalplanError as exc:
         return _failed(exc)
     if needs[0]:
-        job = pool.plan(session_id, f"planning step {needs[1]}")
+        job = pool.plan(session_id, f"Planning step {needs[1]}")
         return _working(session_id, job.what, job.elapsed)
     store = _store_hint(pool)
     try:
@@ -319,7 +319,7 @@ def _working(session_id: int, what: str, elapsed: float) -> HTMLResponse:
 
 
 async def state(request: Request) -> Response:
-    """``{"working": true, "what": "planning step 2", "elapsed": 3.2}`` while the planner works, else
+    """``{"working": true, "what": "Planning step 2", "elapsed": 3.2}`` while the planner works, else
     ``{"working": false}`` (the working page then loads the step)."""
     pool: SessionPool = request.app.state.pool
     job = pool.job(int(request.path_params["id"]))
@@ -371,7 +371,7 @@ async def answer(request: Request) -> Response:
     if query is None:
         needs = await run_in_threadpool(pool.run, session_id, lambda s: (s.needs_planning, s.step_number))
         if needs[0]:
-            pool.plan(session_id, f"planning step {needs[1]}")
+            pool.plan(session_id, f"Planning step {needs[1]}")
     return RedirectResponse(page + (query or ""), status_code=303)
 
 
