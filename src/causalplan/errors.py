@@ -6,8 +6,9 @@ them on one line and exits with status 2.
 
 from __future__ import annotations
 
+import difflib
 import re
-from collections.abc import Collection
+from collections.abc import Collection, Iterable
 
 
 def one_line(message: object) -> str:
@@ -61,7 +62,20 @@ class StepTimeoutError(BackendError):
     """One step's LLM call took longer than ``step_timeout_s`` across all its attempts: the run stops."""
 
 
+def plural(n: int, word: str, many: str | None = None) -> str:
+    """``1 step``, ``2 steps`` (``many``: the plural when it is not ``word + "s"``)."""
+    return f"{n} {word if n == 1 else many or word + 's'}"
+
+
+def did_you_mean(value: object, choices: Iterable[object]) -> str:
+    """`` (did you mean 'greedy'?)`` for the choice closest to a mistyped ``value`` (difflib's ratio ≥ 0.6,
+    case ignored), or ``""`` when none is close: what every "unknown NAME" message adds."""
+    names = {str(c).lower(): str(c) for c in choices}
+    close = difflib.get_close_matches(str(value).lower()[:200], list(names), n=1, cutoff=0.6)
+    return f" (did you mean {names[close[0]]!r}?)" if close else ""
+
+
 def check_choice(what: str, value: object, choices: Collection[str]) -> None:
     """Raise :class:`ConfigError` unless ``value`` is one of ``choices`` (names the option and the choices)."""
     if value not in choices:
-        raise ConfigError(f"unknown {what} {value!r}; use one of {', '.join(map(str, choices))}")
+        raise ConfigError(f"unknown {what} {value!r}{did_you_mean(value, choices)}; use one of {', '.join(map(str, choices))}")

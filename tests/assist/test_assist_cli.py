@@ -12,6 +12,7 @@ from causalplan.assist import AssistSession, AssistStore
 from causalplan.assist.store import default_store_path
 from causalplan.cli import app
 from causalplan.cli.assist_cmd import Answers, play
+from causalplan.cli.experiment_cmd import assist_sessions
 from causalplan.objects import load_object
 from causalplan.report import build_report
 
@@ -179,7 +180,7 @@ def test_the_report_shows_sessions_like_episodes(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
     _assist(store, *NEW, "--answers", "n,n,y")
     _assist(store, *NEW, "--answers", "n,s,q")
-    result = build_report(store, tmp_path / "report")
+    result = build_report(store, tmp_path / "report", sessions=assist_sessions)  # what `causalplan report` passes
     html = result.html.read_text(encoding="utf-8")
     assert html.count('<details class="episode"') == 2
     assert "session 1 (solved)" in html and "session 2 (ongoing)" in html

@@ -8,6 +8,8 @@ and exit with status 2; no traceback, no box.
 
 from __future__ import annotations
 
+import ast
+import re
 import sys
 from typing import Any
 
@@ -15,7 +17,7 @@ import typer
 from typer._click import exceptions as click_exceptions  # typer >= 0.20 vendors click as typer._click
 from typer.core import TyperGroup
 
-from causalplan.errors import CausalplanError, one_line
+from causalplan.errors import CausalplanError, did_you_mean, one_line
 from causalplan.redact import redact
 
 
@@ -38,7 +40,7 @@ class CausalplanGroup(TyperGroup):
             exc.show()
             sys.exit(exc.exit_code)
         except click_exceptions.ClickException as exc:  # usage errors: bad option values, missing arguments
-            fail(exc.format_message(), 2)
+            fail(usage_message(exc.format_message()), 2)
         except typer.Abort:
             fail("aborted", 1)
         except CausalplanError as exc:
@@ -48,6 +50,25 @@ class CausalplanGroup(TyperGroup):
                 raise
             fail(_os_error(exc))
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+#: typer's message for a value that is not one of an Enum's or Literal's choices (``--task``).
+_NOT_ONE_OF = re.compile(r"(?P<value>'[^']*'|\"[^\"]*\") is not one of (?P<choices>.*?)\.?$")
+
+
+def usage_message(text: str) -> str:
+    """A usage error as the user reads it: without the "Value error, " typer's choice check leaves in it
+    (it raises a ValueError for a value that is not one of the choices), with "did you mean …"."""
+    text = text.replace("Value error, ", "")
+    m = _NOT_ONE_OF.search(text)
+    if m is None:
+        return text
+    try:
+        value = ast.literal_eval(m["value"])
+        choices = [ast.literal_eval(c.strip()) for c in m["choices"].split(", ")]
+    except (ValueError, SyntaxError):
+        return text
+    return text[: m.end("value")] + did_you_mean(value, choices) + text[m.end("value") :]
 
 
 def _os_error(exc: OSError) -> str:
@@ -78,3 +99,21 @@ app = CausalplanApp(
     rich_markup_mode=None,  # help texts are plain: a docstring naming ``[/bold]`` is not markup
     cls=CausalplanGroup,
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from causalplan import __version__
+
+        print(f"causalplan {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(
+        False, "--version", is_eager=True, callback=_print_version, help="Print the version and exit."
+    ),
+) -> None:
+    """Plan object assembly and troubleshooting with LLMs, human causal models and POMCP."""
+    del version  # handled by its callback

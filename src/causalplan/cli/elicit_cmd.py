@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from causalplan.cli.app import app
+from causalplan.errors import plural
 from causalplan.limits import MAX_INT
 from causalplan.llm.backends.registry import spec_files
 from causalplan.llm.elicit import (
@@ -31,7 +32,7 @@ def _row(label: str, status: str, hallucinated: int | str, m: EdgeMetrics, line:
 
 def print_elicitation(e: Elicitation, obj: ObjectModel) -> None:
     typer.echo(
-        f"{e.object} {e.task}: {len(e.models)} sample(s) from {e.llm}, seed {e.seed}; "
+        f"{e.object} {e.task}: {plural(len(e.models), 'sample')} from {e.llm}, seed {e.seed}; "
         f"against the expert model ({len(e.reference)} attributes)"
     )
     width = max(len(m.name) for m in (*e.models, *([e.aggregate] if e.aggregate else []))) + 1
@@ -49,7 +50,7 @@ def print_elicitation(e: Elicitation, obj: ObjectModel) -> None:
 @app.command("elicit")
 def elicit_command(
     obj_name: str = typer.Option(..., "--object", help="Catalogue name or object file."),
-    task: Task = typer.Option(..., "--task", help="assembly or troubleshooting."),
+    task: Task = typer.Option(..., "--task", case_sensitive=False, help="assembly or troubleshooting."),
     llm: str = typer.Option("smollm2", "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
     samples: int = typer.Option(1, "--samples", min=1, help="Samples K; with K > 1 also the aggregate model."),
     out: Path | None = typer.Option(None, "--out", help="Write the models here (authors' line format, one per sample)."),

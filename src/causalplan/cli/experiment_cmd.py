@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import atexit
 import os
+import shutil
 import signal
 import sys
+import textwrap
 import threading
 from pathlib import Path
 from typing import Any
@@ -35,9 +37,16 @@ def default_store(name: str) -> Path:
     return Path("results") / f"{name}.sqlite"
 
 
+def _presets_help() -> str:
+    """The CONFIG argument's help, naming every shipped preset (``experiment list-presets`` describes them)."""
+    from causalplan.experiments import list_presets
+
+    return f"A config file, or a preset name: {', '.join(list_presets())} (see `causalplan experiment list-presets`)."
+
+
 @experiment_app.command("run")
 def run_command(
-    config: str = typer.Argument(..., metavar="CONFIG|PRESET", help="A config file, or a preset name (quick, paper)."),
+    config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
     store: str | None = typer.Option(
         None, "--store", help="SQLite file or SQLAlchemy URL (default: results/NAME.sqlite)."
     ),
@@ -60,6 +69,7 @@ def run_command(
     ),
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
+    from causalplan.errors import plural
     from causalplan.experiments import Store, load_config, run_experiment
 
     if executor not in ("local", "ray"):
@@ -70,7 +80,7 @@ def run_command(
     exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models)
     dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
-        console.print(f"[yellow]skipping {dropped} unavailable planner(s)[/yellow]")
+        console.print(f"[yellow]skipping {plural(dropped, 'unavailable planner')}[/yellow]")
     target = store or str(default_store(exp.name))
     st = _open_store(Store, target)
     stop = _Stop()
@@ -87,14 +97,17 @@ def run_command(
             raise
         signum = stop.signum or signal.SIGINT
         what = "terminated" if signum == signal.SIGTERM else "interrupted"
-        print(f"{what}: {st.count(exp.name)} episodes of {exp.name} are stored; rerun to resume", file=sys.stderr)
+        stored = st.count(exp.name)
+        print(f"{what}: {plural(stored, 'episode')} of {exp.name} {'is' if stored == 1 else 'are'} stored; rerun to resume",
+              file=sys.stderr)
         stop.stopped(128 + signum)
         raise typer.Exit(128 + signum) from None
     stop.uninstall()
     others = f", {summary.by_others} played by another run" if summary.by_others else ""
     print(
-        f"{summary.experiment} ({summary.config_hash}): {summary.played} episodes played, {summary.skipped} "
-        f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM tokens; {summary.wall_s:.1f} s"
+        f"{summary.experiment} ({summary.config_hash}): {plural(summary.played, 'episode')} played, {summary.skipped} "
+        f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM token{'' if summary.tokens == 1 else 's'}; "
+        f"{summary.wall_s:.1f} s"
     )
     print(f"results: {summary.store}")
     print(f"next: causalplan report {target}")
@@ -168,8 +181,11 @@ def list_presets_command() -> None:
     """The experiment presets shipped with causalplan."""
     from causalplan.experiments import list_presets, preset_path
 
+    width = max(40, min(shutil.get_terminal_size().columns, 100))
     for name, description in list_presets().items():
-        print(f"{name:8s} {description}  ({preset_path(name)})")
+        print(name)
+        print(textwrap.fill(description, width, initial_indent="    ", subsequent_indent="    "))
+        print(f"    {preset_path(name)}")
 
 
 def report_command(
@@ -184,10 +200,19 @@ def report_command(
     from causalplan.report import build_report
 
     target = out or _default_report_dir(store)
-    result = build_report(store, target, experiment=experiment, max_log_episodes=max_log_episodes)
+    result = build_report(store, target, experiment=experiment, max_log_episodes=max_log_episodes,
+                          sessions=assist_sessions)
     for path in result.files:
         print(path)
     print(f"open {result.html}")
+
+
+def assist_sessions(st: Any) -> list[dict[str, Any]]:
+    """The assistant's sessions of a results store as episode rows, for the report (which does not import the assistant)."""
+    from causalplan.assist.session import session_rows
+    from causalplan.assist.store import AssistStore
+
+    return session_rows(AssistStore(st))
 
 
 def _default_report_dir(store: str) -> Path:

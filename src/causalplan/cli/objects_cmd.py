@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import typer
 from rich.console import Console
-from rich.table import Table
+from rich.table import Column, Table
 from rich.text import Text
 
 from causalplan.cli.app import app
 from causalplan.objects import CATALOGUE, Task, load_object
-from causalplan.planners.closed_form import expected_task_reward
+from causalplan.planners.closed_form import references
 from causalplan.pomdp.belief import DEFAULT_ALPHA
 
 console = Console()
@@ -27,14 +27,25 @@ def print_table(table: Table) -> None:
         Console(width=PIPED_WIDTH).print(table)
 
 
+#: Below this terminal width ``causalplan objects`` shows only the name, the parts and the problem.
+NARROW_WIDTH = 72
+
+
 @app.command("objects")
 def objects_command() -> None:
-    """List the objects of the catalogue."""
-    table = Table("object", "parts", "pairs P", "true connections", "faults", "problem")
-    for name in CATALOGUE:
-        obj = load_object(name)
-        table.add_row(name, str(obj.n_parts), str(obj.n_pairs), str(len(obj.connections)), str(len(obj.faults)),
-                      Text(obj.problem))
+    """List the objects of the catalogue (the name to type first, kept whole at any terminal width)."""
+    objects = [load_object(name) for name in CATALOGUE]
+    name_column = Column("object", no_wrap=True, min_width=max(len(o.name) for o in objects))
+    if console.is_terminal and console.width < NARROW_WIDTH:
+        table = Table(name_column, Column("parts", no_wrap=True), "problem",
+                      caption="causalplan show OBJECT: its pairs, connections and faults", caption_justify="left")
+        for obj in objects:
+            table.add_row(obj.name, str(obj.n_parts), Text(obj.problem))
+    else:
+        table = Table(name_column, "parts", "pairs P", "true connections", "faults", "problem")
+        for obj in objects:
+            table.add_row(obj.name, str(obj.n_parts), str(obj.n_pairs), str(len(obj.connections)), str(len(obj.faults)),
+                          Text(obj.problem))
     print_table(table)
 
 
@@ -79,8 +90,8 @@ def references_command(
     for name in CATALOGUE:
         obj = load_object(name)
         for task in Task:
-            g = expected_task_reward(obj, task, "hcm", alpha)
-            r = expected_task_reward(obj, task, "none")
+            ref = references(obj, task, alpha)
+            g, r = ref.greedy, ref.random
             table.add_row(
                 name, str(task), f"{g.max_reward:g}", f"{g.reward:.2f}", f"{g.reward_pct:.1f}", f"{r.reward:.2f}",
                 f"{r.reward_pct:.1f}", f"{g.basu_max_reward:g}", f"{g.basu_reward:.2f}", f"{r.basu_reward:.2f}",

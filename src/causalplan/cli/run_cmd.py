@@ -9,7 +9,7 @@ import yaml
 
 from causalplan._yaml import load_yaml_text, yaml_error_message
 from causalplan.cli.app import app
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, plural
 from causalplan.experiments.episode import provenance
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
@@ -75,7 +75,7 @@ def print_summary(result: EpisodeRecord) -> None:
     status = "solved" if result.terminal else "step limit reached"
     typer.echo(
         f"{result.object} {result.task} fault={result.fault or '-'} seed={result.seed}: {status} in "
-        f"{result.n_steps} steps; reward {result.reward} / {result.max_reward} ({result.reward_pct:.1f} %); "
+        f"{plural(result.n_steps, 'step')}; reward {result.reward} / {result.max_reward} ({result.reward_pct:.1f} %); "
         f"Basu et al. units {result.basu_reward} / {result.basu_max_reward} ({result.basu_reward_pct:.1f} %)"
     )
 
@@ -83,7 +83,7 @@ def print_summary(result: EpisodeRecord) -> None:
 @app.command("run")
 def run_command(
     obj_name: str = typer.Option(..., "--object", help="Catalogue name or object file."),
-    task: Task = typer.Option(..., "--task", help="assembly or troubleshooting."),
+    task: Task = typer.Option(..., "--task", case_sensitive=False, help="assembly or troubleshooting."),
     planner_name: str = typer.Option("greedy", "--planner", help="greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm."),
     fault: list[str] = typer.Option([], "--fault", help="Fault location (troubleshooting), e.g. Cord-Lightbulb; repeatable."),
     all_faults: bool = typer.Option(False, "--all-faults", help="Every fault location (the default when no --fault)."),

@@ -45,7 +45,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.digest import file_digest
-from causalplan.errors import CausalplanError, ConfigError
+from causalplan.errors import CausalplanError, ConfigError, did_you_mean
 from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
 from causalplan.limits import MAX_EPISODES, MAX_INT, MAX_NAME_CHARS, has_control_chars, short_list
 from causalplan.objects import CATALOGUE, CausalModel, ObjectModel, Task, load_object
@@ -363,18 +363,19 @@ def _presets_dir() -> Path:
 
 
 def list_presets() -> dict[str, str]:
-    """Preset name -> first line of its description."""
+    """Preset name -> its whole description, on one line."""
     out = {}
     for path in sorted(_presets_dir().glob("*.yaml")):
         raw = load_yaml_text(path.read_text(encoding="utf-8")) or {}
-        out[path.stem] = str(raw.get("description", "")).strip().splitlines()[0] if raw.get("description") else ""
+        out[path.stem] = " ".join(str(raw.get("description") or "").split())
     return out
 
 
 def preset_path(name: str) -> Path:
     path = _presets_dir() / f"{name}.yaml"
     if not path.is_file():
-        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(list_presets())} or give a config file")
+        raise ConfigError(f"unknown preset {name!r}{did_you_mean(name, list_presets())}; choose one of "
+                          f"{', '.join(list_presets())} or give a config file")
     return path
 
 
@@ -503,7 +504,8 @@ def validate_config(
         where = f"planners[{i}] ({spec.display})"
         registered = registered_planners()
         if spec.name not in registered:
-            raise fail(where, f"unknown planner {spec.name!r}; choose one of {', '.join(registered)}")
+            raise fail(where, f"unknown planner {spec.name!r}{did_you_mean(spec.name, registered)}; "
+                       f"choose one of {', '.join(registered)}")
         info = planner_info(spec.name)
         options, hashed = _resolve_option_files(info, dict(spec.options), base_dir)
         for key in GLOBAL_SETTINGS:

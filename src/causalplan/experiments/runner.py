@@ -37,14 +37,16 @@ from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    ProgressColumn,
     TextColumn,
     TimeElapsedColumn,
-    TimeRemainingColumn,
 )
+from rich.text import Text
 from sqlalchemy.exc import OperationalError
 
 from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
+from causalplan.experiments.eta import EtaEstimate
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
 from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store
@@ -106,6 +108,7 @@ def run_experiment(
     from causalplan.experiments.chains import make_source  # chains of evolving planners play in order
 
     source = make_source(st, exp.name, specs, todo, limit=limit)
+    eta = EtaEstimate(s.planner_label for s in (todo if limit is None else todo[:limit]))
     console = console or Console(stderr=True)
     bar = Progress(
         TextColumn("[bold]{task.description}"),
@@ -114,12 +117,11 @@ def run_experiment(
         TextColumn("episodes"),
         TimeElapsedColumn(),
         TextColumn("ETA"),
-        TimeRemainingColumn(),
+        _EtaColumn(),
         TextColumn("{task.fields[tokens]} LLM tokens"),
         console=console,
         disable=not progress or not console.is_terminal,
         refresh_per_second=4,
-        speed_estimate_period=900,  # LLM episodes take minutes: estimate the rate over a long window
     )
     plain = _PlainProgress(console, exp.name, len(specs), summary.skipped) if progress and not console.is_terminal else None
     results: Iterator[tuple[EpisodeSpec, dict[str, Any]]] | None = None
@@ -140,7 +142,7 @@ def run_experiment(
 
     try:
         with bar:
-            task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0)
+            task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0, eta_at=None)
             results = ex.run(source)
             for spec, record in results:
                 with deferred_signals():  # a Ctrl-C / SIGTERM waits for the episode's transaction to end
@@ -157,9 +159,12 @@ def run_experiment(
                     on_record(spec, record)
                 others = source.by_others - summary.by_others
                 summary.by_others = source.by_others
-                bar.update(task, advance=1 + others, tokens=f"{summary.tokens:,}")
+                eta.played(spec.planner_label, float(record["elapsed_s"]))
+                now = time.perf_counter()
+                left = eta.seconds_left(now - started)
+                bar.update(task, advance=1 + others, tokens=f"{summary.tokens:,}", eta_at=None if left is None else now + left)
                 if plain is not None:
-                    plain.update(summary.played + summary.by_others, summary.tokens)
+                    plain.update(summary.played + summary.by_others, summary.tokens, left)
     except BaseException:
         with deferred_signals(redeliver=False):  # already stopping: a second Ctrl-C changes nothing
             cleanup()
@@ -263,6 +268,24 @@ class LeaseSource:
             log.warning("could not release the leases of %s: %s: %s", self.owner.id, type(exc).__name__, exc)
 
 
+def _clock(seconds: float) -> str:
+    return time.strftime("%H:%M:%S", time.gmtime(max(seconds, 0.0)))
+
+
+class _EtaColumn(ProgressColumn):
+    """The time left, counting down from the last estimate (``eta_at``: when the run should end, on
+    ``time.perf_counter``'s clock), which each finished episode renews (:class:`~causalplan.experiments.eta.EtaEstimate`)."""
+
+    def render(self, task: Any) -> Text:
+        eta_at = task.fields.get("eta_at")
+        if task.finished:
+            return Text("0:00:00", style="progress.remaining")
+        if eta_at is None:
+            return Text("-:--:--", style="progress.remaining")
+        left = max(eta_at - time.perf_counter(), 0.0)
+        return Text(f"{int(left) // 3600}:{int(left) % 3600 // 60:02d}:{int(left) % 60:02d}", style="progress.remaining")
+
+
 class _PlainProgress:
     """Progress for logs (no terminal): one line at most every ``every_s`` seconds, and at the end."""
 
@@ -270,15 +293,14 @@ class _PlainProgress:
         self.console, self.name, self.total, self.skipped, self.every_s = console, name, total, skipped, every_s
         self.started = self.last = time.perf_counter()
 
-    def update(self, played: int, tokens: int) -> None:
+    def update(self, played: int, tokens: int, seconds_left: float | None = None) -> None:
+        """``seconds_left``: the estimate of :class:`~causalplan.experiments.eta.EtaEstimate` (None: not known yet)."""
         now = time.perf_counter()
         done = self.skipped + played
         if now - self.last < self.every_s and done < self.total:
             return
         self.last = now
-        rate = played / max(now - self.started, 1e-9)
-        eta = (self.total - done) / rate if rate > 0 else float("nan")
-        eta_text = time.strftime("%H:%M:%S", time.gmtime(eta)) if eta == eta else "?"
+        eta_text = "?" if seconds_left is None else _clock(seconds_left)
         self.console.print(
             f"{self.name}: {done}/{self.total} episodes, elapsed {time.strftime('%H:%M:%S', time.gmtime(now - self.started))}, "
             f"ETA {eta_text}, {tokens:,} LLM tokens",

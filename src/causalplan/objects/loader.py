@@ -9,7 +9,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from causalplan._yaml import read_yaml_mapping
-from causalplan.errors import ObjectFileError, UnknownObjectError
+from causalplan.errors import ObjectFileError, UnknownObjectError, did_you_mean
 from causalplan.limits import MAX_NAME_CHARS, has_control_chars, short_list
 from causalplan.objects.object_model import EXPERT, ObjectModel, build_object
 from causalplan.objects.spec import ObjectFile
@@ -76,14 +76,25 @@ def _load_cached(key: str, mtime_ns: int) -> ObjectModel:
     return load_object_file(key)
 
 
+def catalogue_name(text: str) -> str | None:
+    """The catalogue name a person means: in any case, with spaces or hyphens for underscores — the
+    display name ``causalplan objects`` prints (``Wall lamp`` → ``wall_lamp``); None if it names none."""
+    key = "_".join(text.strip().lower().replace("-", " ").replace("_", " ").split())
+    return key if key in CATALOGUE else None
+
+
 def load_object(name_or_path: str | Path) -> ObjectModel:
-    """An object by catalogue name (``wall_lamp``) or by the path of a YAML file."""
+    """An object by catalogue name (``wall_lamp``; any case, or its display name ``wall lamp``) or by the
+    path of a YAML file (an existing file wins over a catalogue name written differently)."""
     key = str(name_or_path)
+    if key not in CATALOGUE and len(key) <= MAX_NAME_CHARS and not has_control_chars(key) and not Path(key).exists():
+        key = catalogue_name(key) or key
     path = _catalogue_file(key) if key in CATALOGUE else Path(key)
     if key in CATALOGUE or path.suffix.lower() in {".yaml", ".yml"} or path.exists():
         if not path.is_file():
             raise UnknownObjectError(f"{repr(key) if has_control_chars(key) else key}: no such object file")
         return _load_cached(str(path.resolve()), path.stat().st_mtime_ns)
     raise UnknownObjectError(
-        f"unknown object {key[:MAX_NAME_CHARS]!r}; choose one of {short_list(CATALOGUE)} or give the path of an object file"
+        f"unknown object {key[:MAX_NAME_CHARS]!r}{did_you_mean(key.replace(' ', '_'), CATALOGUE)}; choose one of "
+        f"{short_list(CATALOGUE)} or give the path of an object file"
     )

@@ -28,7 +28,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, did_you_mean
 from causalplan.limits import short_list
 from causalplan.objects.attribute import Task
 from causalplan.objects.basu2025 import (
@@ -207,7 +207,8 @@ def resolve_causal_models(
     if looks_like_path(parsed.arg):
         raise ConfigError(f"causal model {spec!r}: no such file (a file path, or FILE:LINE with LINE ≥ 1)")
     raise ConfigError(
-        f"{obj.name}: no {task} causal model named {spec!r}; use one of {', '.join(CAUSAL_MODEL_SPECS)}"
+        f"{obj.name}: no {task} causal model named {spec!r}{did_you_mean(spec, [*CAUSAL_MODEL_SPECS, *attached])}; "
+        f"use one of {', '.join(CAUSAL_MODEL_SPECS)}"
         f" (attached to {obj.name}: {short_list(attached) or 'none'})"
     )
 

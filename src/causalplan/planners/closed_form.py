@@ -94,3 +94,18 @@ def expected_task_reward(
         basu_reward=sum(r.basu_reward for r in rows) / n,
         basu_max_reward=sum(r.basu_max_reward for r in rows) / n,
     )
+
+
+@dataclass(frozen=True)
+class References:
+    """The two closed-form references of an object and task (``causalplan references``, the report's
+    reference lines): greedy with the HCM prior (the expert causal model, α) — the ceiling a planner
+    that only reorders by the prior reaches — and random play."""
+
+    greedy: ExpectedReward
+    random: ExpectedReward
+
+
+def references(obj: ObjectModel, task: Task | str, alpha: float = DEFAULT_ALPHA) -> References:
+    """Greedy (HCM prior, expert model, ``alpha``) and random expected rewards on ``task`` (every fault averaged)."""
+    return References(expected_task_reward(obj, task, "hcm", alpha), expected_task_reward(obj, task, "none"))

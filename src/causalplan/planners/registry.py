@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
-from causalplan.errors import ConfigError, UnknownPlannerError
+from causalplan.errors import ConfigError, UnknownPlannerError, did_you_mean
 from causalplan.llm.backends.registry import BackendInfo, concurrency_of, match_spec, register_backend, runtime_backends
 from causalplan.options import OpenOptions, Options, describe_options, operational_fields, options_text
 from causalplan.planners.base import Planner
@@ -190,7 +190,7 @@ def planners() -> dict[str, PlannerInfo]:
 def planner_info(name: str) -> PlannerInfo:
     known = planners()
     if name not in known:
-        raise UnknownPlannerError(f"unknown planner {name!r}; choose one of {', '.join(known)}")
+        raise UnknownPlannerError(f"unknown planner {name!r}{did_you_mean(name, known)}; choose one of {', '.join(known)}")
     return known[name]
 
 

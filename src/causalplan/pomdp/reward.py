@@ -38,3 +38,15 @@ def basu_step_reward(kind: StepKind | str, terminal: bool, n_actions: int) -> in
 def percent(reward: float, maximum: float) -> float:
     """Reward as a percentage of the maximum achievable."""
     return 100.0 * reward / maximum
+
+
+def lowest_reward_pct(task: str, max_reward: float, basu_max_reward: float) -> float:
+    """The lowest reward % an episode can score: -A (every one of the A allowed steps wasted) over the
+    maximum, from the two maxima a stored episode carries. Troubleshooting: max = P + n = A. Assembly:
+    max - basu max = (P + n - k + 1) - (P - k) = n + 1, and A = P = n(n - 1)/2."""
+    if str(task) == "assembly":
+        n = max_reward - basu_max_reward - 1
+        steps = n * (n - 1) / 2
+    else:
+        steps = max_reward
+    return -100.0 * steps / max_reward if max_reward > 0 else -100.0

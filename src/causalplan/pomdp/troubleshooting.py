@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from causalplan.errors import FaultError, UnknownPartError
+from causalplan.errors import FaultError, UnknownPartError, did_you_mean
 from causalplan.limits import short_list
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
@@ -52,7 +52,8 @@ def troubleshooting_problem(
         fault_attr = None
     if fault_attr is None or fault_attr not in obj.faults:
         raise FaultError(
-            f"{obj.name}: {label!r} is not a fault location; choose one of {short_list(f.label for f in obj.faults)}"
+            f"{obj.name}: {label!r} is not a fault location{did_you_mean(label, (f.label for f in obj.faults))}; "
+            f"choose one of {short_list(f.label for f in obj.faults)}"
         )
     hcm = obj.causal_model(Task.TROUBLESHOOTING, causal_model) if isinstance(causal_model, str) else causal_model
     return TroubleshootingProblem(

@@ -10,36 +10,39 @@ Writes into the output folder:
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
-import sqlite3
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import sqlalchemy as sa
 from pydantic import ValidationError
-from sqlalchemy.exc import SQLAlchemyError
 
-from causalplan.errors import ConfigError, one_line
+from causalplan.errors import CausalplanError, ConfigError
 from causalplan.experiments.store import Store
+from causalplan.objects import CATALOGUE, ObjectModel, load_object
+from causalplan.planners.closed_form import references
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
 from causalplan.planners.registry import planners as registered_planners
+from causalplan.pomdp.belief import DEFAULT_ALPHA
 from causalplan.report import figures
 from causalplan.report.elicitations import llm_f1, llm_models_report
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
 from causalplan.report.html import axes_html, render_page
 from causalplan.report.scaling import scaling_points, scaling_rows
+from causalplan.report.source import damaged_rows, open_store, pick_experiment, readable
 from causalplan.report.tables import (
+    CLIPPED_NOTE,
     TASK_ORDER,
+    AverageSummary,
+    CellSummary,
     average_rows,
     averages,
     cell_rows,
     cells_markdown,
+    ci_text,
     compare,
     comparison_rows,
     comparisons_markdown,
@@ -48,6 +51,7 @@ from causalplan.report.tables import (
     is_llm_row,
     markdown_table,
     md_cell,
+    object_order,
     summarize,
     write_csv,
 )
@@ -77,91 +81,43 @@ def _log_row(row: dict[str, Any]) -> dict[str, Any]:
     return {**row, "trajectory": json.loads(json.dumps(steps, sort_keys=True))}  # keys in the stored (sorted) order
 
 
-def _llm_records(
-    st: Store, experiment_id: str, episodes: list[dict[str, Any]], sessions: list[dict[str, Any]]
-) -> list[EpisodeRecord]:
-    """The episodes of LLM planners with their steps, for the failure table (other episodes are not read)."""
-    known = registered_planners()
-    llm = [e for e in episodes if is_llm_row(e, known)]
-    if not llm:
-        return []
-    rows = llm if episodes is sessions else st.episodes(experiment_id, keys=[e["episode_key"] for e in llm])
-    records = []
-    for row in rows:
-        try:
-            records.append(EpisodeRecord.from_row(row))
-        except ValidationError:
-            continue  # a damaged row: shown as stored in the log, not counted
-    return records
-
-
 #: The pseudo-experiment under which the report shows the assistant's sessions (episodes of kind ``assist``).
 ASSIST_EXPERIMENT = "assist"
 
-
-def _assist_rows(st: Store) -> list[dict[str, Any]]:
-    """The assistant's sessions as episode rows (finished and ongoing), from the store's assist tables."""
-    from causalplan.assist.session import session_rows
-    from causalplan.assist.store import AssistStore
-
-    return session_rows(AssistStore(st))
+#: Reads the assistant's sessions of a store as episode rows (finished and ongoing). The report does not
+#: import the assistant (it sits above the report): ``causalplan report`` passes
+#: :func:`causalplan.assist.session.session_rows` over the store's assist tables.
+SessionRows = Callable[[Store], list[dict[str, Any]]]
 
 
-def _pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
-    stored = st.experiments()
-    if not stored:
-        raise ConfigError(f"the store {st.url} holds no experiment; run `causalplan experiment run` first")
-    if experiment is None:
-        if len(stored) > 1:
-            names = ", ".join(e.id for e in stored)
-            raise ConfigError(f"the store {st.url} holds several experiments ({names}); choose one with --experiment")
-        return {"id": stored[0].id, **stored[0].config}
-    for e in stored:
-        if e.id == experiment:
-            return {"id": e.id, **e.config}
-    raise ConfigError(f"the store {st.url} has no experiment {experiment!r} ({', '.join(e.id for e in stored)})")
+@dataclass
+class _Build:
+    """What the steps of :func:`build_report` share: the store, the experiment and its episodes, the
+    output folder, and what has been written so far."""
 
+    st: Store
+    exp: dict[str, Any]
+    episodes: list[dict[str, Any]]
+    sessions: list[dict[str, Any]]  # the assistant's sessions, when they are the episodes shown
+    out: Path
+    result: ReportResult
+    planners: list[str] = field(default_factory=list)
+    tasks: list[str] = field(default_factory=list)
+    cells: list[CellSummary] = field(default_factory=list)
+    avgs: list[AverageSummary] = field(default_factory=list)
+    figs: list[tuple[str, Path]] = field(default_factory=list)
+    md: str = ""
 
-def _check_sqlite_store(path: Path) -> None:
-    """Refuse a file that is not a results store, reading it only (opening it as a store could change it)."""
-    try:
-        with path.open("rb") as f:
-            header = f.read(16)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the results store ({exc.strerror or exc})") from None
-    if header != b"SQLite format 3\x00":
-        raise ConfigError(f"{path}: not a causalplan results store (not an SQLite database file)")
-    try:
-        with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)) as conn:
-            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    except sqlite3.Error as exc:
-        if "readonly" in str(exc) and not os.access(path.parent, os.W_OK):
-            raise ConfigError(f"{path}: its folder is read-only, and SQLite needs to write its -shm file beside a "
-                              "WAL database to read it; copy the store to a writable folder") from None
-        raise ConfigError(f"{path}: not a readable causalplan results store ({one_line(exc)})") from None
-    if not {"experiments", "episodes"} <= tables:
-        raise ConfigError(f"{path}: not a causalplan results store (it has no experiments table)")
-    if "migrations" not in tables:  # a look-alike written by another program: never migrated (written to) here
-        raise ConfigError(f"{path}: not a causalplan results store (it has no migrations table)")
+    @property
+    def of_sessions(self) -> bool:
+        return self.episodes is self.sessions
 
-
-@contextlib.contextmanager
-def damaged_rows(store: object) -> Iterator[None]:
-    """A value the store holds but cannot be read back (hand-edited JSON, a number that is text, a
-    config of another shape) becomes one line naming the store, not a traceback."""
-    try:
-        yield
-    except (ValueError, TypeError, KeyError) as exc:
-        if os.environ.get("CAUSALPLAN_DEBUG"):
-            raise
-        tb = exc.__traceback__
-        while tb is not None and tb.tb_next is not None:
-            tb = tb.tb_next
-        at = f" at {Path(tb.tb_frame.f_code.co_filename).name}:{tb.tb_lineno}" if tb is not None else ""
-        raise ConfigError(
-            f"{store}: a stored value cannot be read ({type(exc).__name__}: {one_line(exc)[:160]}{at}); the store "
-            "was changed by hand or by another program, or this is a bug (CAUSALPLAN_DEBUG=1 shows the traceback)"
-        ) from None
+    def rows(self, keys: list[str]) -> list[dict[str, Any]]:
+        """The stored rows (with their steps) of the episodes ``keys``."""
+        if self.of_sessions:
+            wanted = set(keys)
+            return [e for e in self.episodes if e["episode_key"] in wanted]
+        return self.st.episodes(self.exp["id"], keys=keys)
 
 
 def build_report(
@@ -170,40 +126,54 @@ def build_report(
     *,
     experiment: str | None = None,
     max_log_episodes: int = 400,
+    sessions: SessionRows | None = None,
 ) -> ReportResult:
-    """Tables, figures and the HTML page of one experiment of ``store``."""
+    """Tables, figures and the HTML page of one experiment of ``store``.
+
+    ``sessions``: how to read the assistant's sessions (:data:`SessionRows`); with it they are the
+    pseudo-experiment ``assist``, the default when the store holds no experiment."""
     with damaged_rows(store):
-        return _build_report(store, out, experiment=experiment, max_log_episodes=max_log_episodes)
+        b = _open(store, out, experiment, sessions)
+        _write_tables(b)
+        _main_figures(b)
+        _failures(b)
+        _scaling(b)
+        axes_page = _axes_and_llm_models(b)
+        logged, note = _decision_log(b, max_log_episodes)
+        page = render_page(
+            title=f"causalplan experiment {b.exp['id']}",
+            experiment=b.exp,
+            provenance=_provenance(b),
+            n_episodes=len(b.episodes),
+            figures=b.figs,
+            averages=b.result.averages,
+            cells=b.result.cells,
+            comparisons=b.result.comparisons,
+            logged=logged,
+            log_note=note,
+            planners=b.planners,
+            failures=b.result.failures,
+            axes_section=axes_page,
+        )
+        b.result.html.write_text(page, encoding="utf-8")
+        b.result.files.append(b.result.html)
+        return b.result
 
 
-def _build_report(
-    store: Store | str | Path,
-    out: str | Path,
-    *,
-    experiment: str | None = None,
-    max_log_episodes: int = 400,
-) -> ReportResult:
-    if not isinstance(store, Store) and "://" not in str(store) and not Path(store).is_file():
-        raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
-    if not isinstance(store, Store) and "://" not in str(store):
-        _check_sqlite_store(Path(store))
-    st = store if isinstance(store, Store) else Store(store, migrate=False)
-    try:
-        if "experiments" not in sa.inspect(st.engine).get_table_names():
-            raise ConfigError(f"{store}: not a causalplan results store (it has no experiments table)")
-        st.migrate()  # a store written by an earlier version is brought up to date (m003_typed_records, ...)
+def _open(store: Store | str | Path, out: str | Path, experiment: str | None, read_sessions: SessionRows | None) -> _Build:
+    """The store, the chosen experiment (or the assistant's sessions) and its episodes; the output folder, writable."""
+    st = open_store(store)
+    with readable(store):
         # the assistant's sessions (causalplan assist / serve) are the pseudo-experiment "assist": the
         # default when the store holds no experiment, else chosen with --experiment assist
-        sessions = _assist_rows(st) if experiment in (None, ASSIST_EXPERIMENT) else []
+        wanted = read_sessions is not None and experiment in (None, ASSIST_EXPERIMENT)
+        sessions = read_sessions(st) if read_sessions is not None and wanted else []
         exp: dict[str, Any]
         if sessions and (experiment == ASSIST_EXPERIMENT or not st.experiments()):
             exp, episodes = {"id": ASSIST_EXPERIMENT, "config_hash": "-", "planners": []}, sessions
         else:
-            exp = _pick_experiment(st, experiment)
+            exp = pick_experiment(st, experiment)
             episodes = st.episodes(exp["id"], with_trajectory=False)
-    except (SQLAlchemyError, ValueError) as exc:  # not SQLite, or a damaged / foreign database
-        reason = getattr(exc, "orig", None) or exc
-        raise ConfigError(f"{store}: not a readable causalplan results store ({one_line(reason)[:200]})") from None
     if not episodes:
         raise ConfigError(f"experiment {exp['id']!r} in {st.url} has no stored episodes yet")
     out = Path(out)
@@ -213,78 +183,158 @@ def _build_report(
         (out / ".causalplan-write-check").unlink()
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot write the report there ({exc.strerror or exc})") from None
+    b = _Build(st, exp, episodes, sessions, out, ReportResult(out=out, html=out / "report.html"))
     stored_planners = [p["label"] for p in exp.get("planners", [])]
-    planners = stored_planners + sorted({e["planner_label"] for e in episodes} - set(stored_planners))
-    tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in episodes)]
+    b.planners = stored_planners + sorted({e["planner_label"] for e in episodes} - set(stored_planners))
+    b.tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in episodes)]
+    return b
 
-    cells = summarize(episodes)
-    avgs = averages(cells)
-    pairs = [tuple(p) for p in exp.get("comparisons") or []] or default_comparisons(exp.get("planners", []))
-    comps = [c for t, b in pairs for c in compare(episodes, str(t), str(b))]
-    result = ReportResult(out=out, html=out / "report.html")
-    result.cells = cell_rows(cells, planners)
-    result.averages = average_rows(avgs, planners)
+
+def _write_tables(b: _Build) -> None:
+    """The cells, averages and paired comparisons: CSV files and the start of ``report.md``."""
+    cells = b.cells = summarize(b.episodes)
+    b.avgs = averages(cells)
+    pairs = [tuple(p) for p in b.exp.get("comparisons") or []] or default_comparisons(b.exp.get("planners", []))
+    comps = [c for t, base in pairs for c in compare(b.episodes, str(t), str(base))]
+    result = b.result
+    result.cells = cell_rows(cells, b.planners)
+    result.averages = average_rows(b.avgs, b.planners)
     result.comparisons = comparison_rows(comps)
 
     for name, rows in (("cells", result.cells), ("averages", result.averages), ("comparisons", result.comparisons)):
-        write_csv(out / f"{name}.csv", rows)
-        result.files.append(out / f"{name}.csv")
+        write_csv(b.out / f"{name}.csv", rows)
+        result.files.append(b.out / f"{name}.csv")
     avg_md = markdown_table(
-        ["task", "planner", "objects", "reward %", "95 % CI"],
-        [[r["task"], r["planner"], r["objects"], f"{r['reward_pct']:.1f}",
-          "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]"] for r in result.averages],
-    )
+        ["task", "planner", "objects", "episodes", "reward %", "95 % CI"],
+        [[r["task"], r["planner"], r["objects"], r["episodes"], f"{r['reward_pct']:.1f}", ci_text(r)]
+         for r in result.averages],
+    ) + (f"\n{CLIPPED_NOTE}\n" if any(r["ci_clipped"] for r in result.averages) else "")
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
-    md = (
-        f"# Experiment {md_cell(exp['id'])} (config {md_cell(exp.get('config_hash'))})\n\n{len(episodes)} stored episodes. "
-        "Reward is the paper's reward as % of the maximum achievable.\n\n"
+    b.md = (
+        f"# Experiment {md_cell(b.exp['id'])} (config {md_cell(b.exp.get('config_hash'))})\n\n{len(b.episodes)} stored "
+        "episodes. Reward is the paper's reward as % of the maximum achievable.\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
     )
-    (out / "report.md").write_text(md, encoding="utf-8")
-    result.files.append(out / "report.md")
+    _write_md(b)
+    result.files.append(b.out / "report.md")
 
-    figs: list[tuple[str, Path]] = []
-    for task in tasks:
+
+def _write_md(b: _Build) -> None:
+    (b.out / "report.md").write_text(b.md, encoding="utf-8")
+
+
+def _main_figures(b: _Build) -> None:
+    """Figs. 4/6 (average over objects, with the greedy and random reference lines) and 5/7 (per object) of each task."""
+    for task in b.tasks:
         num_a, num_h = figures.FIGURE_NUMBER[("average", task)], figures.FIGURE_NUMBER[("heatmap", task)]
-        paths = figures.average_bar_chart(avgs, task, planners, out)
-        figs.append((f"{task}: average reward % over objects (cf. the paper's Fig. {num_a})", paths[1]))
-        result.files += paths
-        paths = figures.heatmap(cells, task, planners, out)
-        figs.append((f"{task}: reward % per object and planner (cf. Fig. {num_h})", paths[1]))
-        result.files += paths
+        refs = _references(b, task)
+        paths = figures.average_bar_chart(b.avgs, task, b.planners, b.out, refs)
+        lines = (f" Dashed: the {figures.GREEDY_REFERENCE} (greedy with the expert causal model, α = {DEFAULT_ALPHA:g}); "
+                 f"dotted: {figures.RANDOM_REFERENCE} — closed-form expected reward % averaged over the same objects, "
+                 "as `causalplan references` prints them." if refs is not None else
+                 " No reference lines: an object of this task is not in the catalogue nor a loadable file.")
+        clipped = " † marks an interval cut to the possible range." if any(
+            a.ci_clipped for a in b.avgs if a.task == task) else ""
+        b.figs.append((f"{task}: average reward % over objects (cf. the paper's Fig. {num_a}). Error bars: 95 % interval "
+                       "of the mean over objects, m ± 1.96·√(Σ se²)/K (se: each object's standard error over its "
+                       f"episodes), cut to the possible range.{clipped}{lines} n: objects and episodes per bar.", paths[1]))
+        b.result.files += paths
+        paths = figures.heatmap(b.cells, task, b.planners, b.out)
+        b.figs.append((f"{task}: mean reward % per object and planner (cf. Fig. {num_h}); n: episodes per cell "
+                       "(every fault location and run pooled).", paths[1]))
+        b.result.files += paths
 
-    # issue 11 §1: the failure class of every LLM answer, counted (the steps are read for LLM episodes only)
-    fail = summarize_failures(_llm_records(st, exp["id"], episodes, sessions))
+
+def _references(b: _Build, task: str) -> tuple[float, float] | None:
+    """The closed-form greedy (HCM prior, expert model) and random reward % of ``task``, averaged over the objects of
+    its cells as the average figure averages them (:func:`~causalplan.planners.closed_form.references`); None when
+    an object cannot be loaded (an object file that is gone)."""
+    names = object_order(sorted({c.object for c in b.cells if c.task == task}))
+    files = [str(o) for o in b.exp.get("objects") or [] if isinstance(o, str) and o not in CATALOGUE]
+    greedy, rand = [], []
+    for name in names:
+        obj = _load(name, files)
+        if obj is None:
+            return None
+        ref = references(obj, task)
+        greedy.append(ref.greedy.reward_pct)
+        rand.append(ref.random.reward_pct)
+    return (sum(greedy) / len(greedy), sum(rand) / len(rand)) if names else None
+
+
+def _load(name: str, files: list[str]) -> ObjectModel | None:
+    """The object ``name`` of the catalogue, or of one of the config's object files that still loads."""
+    candidates = [name] if name in CATALOGUE else files
+    for candidate in candidates:
+        try:
+            obj = load_object(candidate)
+        except (CausalplanError, OSError):
+            continue
+        if obj.name == name:
+            return obj
+    return None
+
+
+def _failures(b: _Build) -> None:
+    """Issue 11 §1: the failure class of every LLM answer, counted (the steps are read for LLM episodes only)."""
+    fail = summarize_failures(_llm_records(b))
     fail_rows = failure_rows(fail)
     if fail_rows:
-        write_csv(out / "failures.csv", fail_rows)
-        paths = figures.failure_bars(fail, out)
-        figs.append(("What the LLM's answers were: failure class per planner, LLM, object and task", paths[1]))
-        result.files += [out / "failures.csv", *paths]
-        md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
-        (out / "report.md").write_text(md, encoding="utf-8")
-    result.failures = fail_rows
-    # issue 11 §2: reward and tokens per step against k (samples) per selection rule, when k varies
-    scale = scaling_points(episodes)
-    if scale:
-        write_csv(out / "scaling.csv", scaling_rows(scale))
-        result.files.append(out / "scaling.csv")
-        for task in tasks:
-            if any(p.task == task for p in scale):
-                paths = figures.scaling_chart(scale, task, out)
-                figs.append((f"{task}: reward and LLM tokens per step against k, per selection rule and object", paths[1]))
-                result.files += paths
+        write_csv(b.out / "failures.csv", fail_rows)
+        paths = figures.failure_bars(fail, b.out)
+        b.figs.append(("What the LLM's answers were: failure class per planner, LLM, object and task", paths[1]))
+        b.result.files += [b.out / "failures.csv", *paths]
+        b.md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
+        _write_md(b)
+    b.result.failures = fail_rows
 
-    # issue 10: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store has)
-    # issue 10 §3: LLM-made causal models — edge F1 etc. against the expert model beside the reward each gives
-    llm_page, llm_md, result.llm_models, llm_files = llm_models_report(st, exp["id"], episodes, planners, out)
-    axes_page, axes_md = _axes_report(episodes, tasks, out, result, llm_f1(result.llm_models))
+
+def _llm_records(b: _Build) -> list[EpisodeRecord]:
+    """The episodes of LLM planners with their steps, for the failure table (other episodes are not read)."""
+    known = registered_planners()
+    llm = [e for e in b.episodes if is_llm_row(e, known)]
+    if not llm:
+        return []
+    records = []
+    for row in b.rows([e["episode_key"] for e in llm]):
+        try:
+            records.append(EpisodeRecord.from_row(row))
+        except ValidationError:
+            continue  # a damaged row: shown as stored in the log, not counted
+    return records
+
+
+def _scaling(b: _Build) -> None:
+    """Issue 11 §2: reward and tokens per step against k (samples) per selection rule, when k varies."""
+    scale = scaling_points(b.episodes)
+    if not scale:
+        return
+    write_csv(b.out / "scaling.csv", scaling_rows(scale))
+    b.result.files.append(b.out / "scaling.csv")
+    for task in b.tasks:
+        if any(p.task == task for p in scale):
+            paths = figures.scaling_chart(scale, task, b.out)
+            b.figs.append((f"{task}: reward and LLM tokens per step against k, per selection rule and object", paths[1]))
+            b.result.files += paths
+
+
+def _axes_and_llm_models(b: _Build) -> str:
+    """Issue 10: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store
+    has); §3: LLM-made causal models — edge F1 etc. against the expert model beside the reward each gives.
+    Returns the HTML section; the Markdown goes to ``report.md``."""
+    llm_page, llm_md, b.result.llm_models, llm_files = llm_models_report(b.st, b.exp["id"], b.episodes, b.planners, b.out)
+    axes_page, axes_md = _axes_report(b.episodes, b.tasks, b.out, b.result, llm_f1(b.result.llm_models))
     if axes_md or llm_md:
-        report_md = out / "report.md"
-        report_md.write_text(report_md.read_text(encoding="utf-8") + axes_md + llm_md, encoding="utf-8")
-    axes_page, result.files = axes_page + llm_page, result.files + llm_files
+        b.md += axes_md + llm_md
+        _write_md(b)
+    b.result.files += llm_files
+    return axes_page + llm_page
 
+
+def _decision_log(b: _Build, max_log_episodes: int) -> tuple[list[dict[str, Any]], str]:
+    """The episodes whose decision log the page shows (all, or run 0 of each cell up to the limit), and the note saying which."""
+    episodes = b.episodes
     keys = [e["episode_key"] for e in episodes]
     if len(keys) <= max_log_episodes:
         note = f"All {len(keys)} episodes. Click one to see each step's decision."
@@ -294,36 +344,25 @@ def _build_report(
         note = (f"{len(keys)} of {len(episodes)} episodes (run 0 of each cell"
                 + (", cut at --max-log-episodes" if len(first_runs) > max_log_episodes else "")
                 + "); every episode's log is in the store.")
-    rows = [e for e in episodes if e["episode_key"] in set(keys)] if episodes is sessions else st.episodes(exp["id"], keys=keys)
-    logged = [_log_row(row) for row in rows] if keys else []
-    order = {p: i for i, p in enumerate(planners)}
+    logged = [_log_row(row) for row in b.rows(keys)] if keys else []
+    order = {p: i for i, p in enumerate(b.planners)}
     logged.sort(key=lambda e: (e["object"], e["task"], e["fault"] or "", e["run_index"], order.get(e["planner_label"], 99)))
+    return logged, note
+
+
+def _provenance(b: _Build) -> dict[str, Any]:
+    """The first episode's provenance (a warning when the episodes come from several source versions), the store and
+    when the experiment was created."""
+    episodes, st = b.episodes, b.st
     provenance = dict(episodes[0]["provenance"])
     versions = {(e["provenance"].get("git_commit"), e["provenance"].get("source_sha256")) for e in episodes}
     if len(versions) > 1:
         provenance["warning"] = (f"the episodes come from {len(versions)} different source versions "
                                  "(git commit, source hash); this table shows the first episode's")
     provenance["store"] = st.url
-    stored = st.experiment(exp["id"])
+    stored = st.experiment(b.exp["id"])
     provenance["experiment created"] = stored.created_at if stored else ""
-    page = render_page(
-        title=f"causalplan experiment {exp['id']}",
-        experiment=exp,
-        provenance=provenance,
-        n_episodes=len(episodes),
-        figures=figs,
-        averages=result.averages,
-        cells=result.cells,
-        comparisons=result.comparisons,
-        logged=logged,
-        log_note=note,
-        planners=planners,
-        failures=result.failures,
-        axes_section=axes_page,
-    )
-    result.html.write_text(page, encoding="utf-8")
-    result.files.append(result.html)
-    return result
+    return provenance
 
 
 def _axes_report(

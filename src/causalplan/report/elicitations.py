@@ -122,7 +122,8 @@ def quality_html(rows: Sequence[dict[str, Any]], elicitations: Sequence[dict[str
         '<section id="llm-models"><h2 id="llm-made-models">Causal models written by an LLM: quality and reward</h2>'
         '<p class="muted">Edge precision, recall, F1 and Jaccard of each LLM-made model against the expert model, '
         "beside the mean reward % each gives the planners that use it (the expert model is the reference).</p>"
-        f'<table id="llm-model-table"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{answers}</section>'
+        f'<div class="scroll"><table id="llm-model-table"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>'
+        f"{answers}</section>"
     )
 
 

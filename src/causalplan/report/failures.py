@@ -25,9 +25,13 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from causalplan.errors import ConfigError
 from causalplan.llm.parsing import VALID_NEW_CLASSES, FailureClass
 from causalplan.planners.record import EpisodeRecord, llm_calls, step_failure
+from causalplan.planners.registry import planners
+from causalplan.report.source import damaged_rows, open_store, pick_experiment, readable
 from causalplan.report.stats import wilson_ci
+from causalplan.report.tables import is_llm_row
 
 FAILURE_CLASSES: tuple[FailureClass, ...] = tuple(FailureClass)
 GroupBy = Literal["cell", "model", "object", "task"]
@@ -197,43 +201,21 @@ def failures_text(rows: Sequence[FailureRow]) -> str:
 
 def store_failures(store: str, *, experiment: str | None = None, by: str = "cell") -> list[FailureRow]:
     """The failure table of one experiment of a results store (``causalplan failures STORE``)."""
-    from causalplan.report.build import damaged_rows
-
     with damaged_rows(store):
         return _store_failures(store, experiment=experiment, by=by)
 
 
 def _store_failures(store: str, *, experiment: str | None, by: str) -> list[FailureRow]:
-    from pathlib import Path
-
-    import sqlalchemy as sa
-    from sqlalchemy.exc import SQLAlchemyError
-
-    from causalplan.errors import ConfigError, one_line
-    from causalplan.experiments.store import Store
-    from causalplan.planners.registry import planners
-    from causalplan.report.build import _check_sqlite_store, _pick_experiment
-    from causalplan.report.tables import is_llm_row
-
     if by not in _GROUP_FIELDS:
         raise ConfigError(f"--by {by}: must be one of model, object, task")
-    if "://" not in store:
-        if not Path(store).is_file():
-            raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
-        _check_sqlite_store(Path(store))
-    st = Store(store, migrate=False)
+    st = open_store(store)
     try:
-        if "experiments" not in sa.inspect(st.engine).get_table_names():
-            raise ConfigError(f"{store}: not a causalplan results store (it has no experiments table)")
-        st.migrate()
-        exp = _pick_experiment(st, experiment)
-        rows = st.episodes(exp["id"], with_trajectory=False)
-        known = planners()
-        keys = [r["episode_key"] for r in rows if is_llm_row(r, known)]
-        records = st.records(exp["id"], keys=keys) if keys else []
-    except (SQLAlchemyError, ValueError) as exc:
-        reason = getattr(exc, "orig", None) or exc
-        raise ConfigError(f"{store}: not a readable causalplan results store ({one_line(reason)[:200]})") from None
+        with readable(store):
+            exp = pick_experiment(st, experiment)
+            rows = st.episodes(exp["id"], with_trajectory=False)
+            known = planners()
+            keys = [r["episode_key"] for r in rows if is_llm_row(r, known)]
+            records = st.records(exp["id"], keys=keys) if keys else []
     finally:
         st.close()
     return summarize_failures(records, by)

@@ -40,47 +40,74 @@ def _metadata(ext: str) -> dict[str, str | None]:
     return {"Date": None} if ext == "svg" else {"Software": None}
 
 
-def average_bar_chart(avgs: Sequence[AverageSummary], task: str, planners: Sequence[str], out: Path) -> list[Path]:
-    """Fig. 4/6 style: mean reward % over objects per planner, with 95 % intervals."""
+#: How the average figures name the two reference lines (and how a test finds them in the SVG).
+GREEDY_REFERENCE = "greedy ceiling"
+RANDOM_REFERENCE = "random play"
+
+
+def average_bar_chart(
+    avgs: Sequence[AverageSummary], task: str, planners: Sequence[str], out: Path,
+    references: tuple[float, float] | None = None,
+) -> list[Path]:
+    """Fig. 4/6 style: mean reward % over objects per planner, with 95 % intervals (cut to the possible
+    range, † on the value when cut) and n (objects, episodes) under each bar. ``references``: the mean over
+    the same objects of greedy's (HCM prior, expert model) and random play's closed-form reward %
+    (:func:`~causalplan.planners.closed_form.references`), drawn as a dashed and a dotted line."""
     rows = {a.planner: a for a in avgs if a.task == task}
     labels = [p for p in planners if p in rows]
     means = np.array([rows[p].mean for p in labels])
     err_low = np.array([0.0 if math.isnan(rows[p].low) else rows[p].mean - rows[p].low for p in labels])
     err_high = np.array([0.0 if math.isnan(rows[p].high) else rows[p].high - rows[p].mean for p in labels])
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(labels) + 1.5), 3.8))
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(labels) + 1.5), 4.2))
     colors = plt.get_cmap("tab10")(np.arange(len(labels)) % 10)
-    bars = ax.bar(labels, means, yerr=[err_low, err_high], capsize=4, color=colors, edgecolor="black", linewidth=0.5)
-    for bar, m, up in zip(bars, means, err_high, strict=True):
-        ax.annotate(f"{m:.1f}", (bar.get_x() + bar.get_width() / 2, max(m + up, 0)), ha="center", va="bottom",
-                    xytext=(0, 3), textcoords="offset points", fontsize=8)
+    ticks = [f"{p}\nn={rows[p].objects} obj, {rows[p].episodes} ep" for p in labels]
+    bars = ax.bar(ticks, means, yerr=[err_low, err_high], capsize=4, color=colors, edgecolor="black", linewidth=0.5,
+                  error_kw={"elinewidth": 1, "capthick": 1})
+    for bar, p, m, up in zip(bars, labels, means, err_high, strict=True):
+        mark = "†" if rows[p].ci_clipped else ""
+        ax.annotate(f"{m:.1f}{mark}", (bar.get_x() + bar.get_width() / 2, max(m + up, 0)), ha="center", va="bottom",
+                    xytext=(0, 4), textcoords="offset points", fontsize=8,
+                    bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.85})
+    if references is not None:
+        greedy, rand = references
+        ax.axhline(greedy, color="#1b7837", linestyle="--", linewidth=1.1, label=f"{GREEDY_REFERENCE} {greedy:.1f}")
+        ax.axhline(rand, color="#555555", linestyle=":", linewidth=1.3, label=f"{RANDOM_REFERENCE} {rand:.1f}")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     n_obj = max((rows[p].objects for p in labels), default=0)
     num = FIGURE_NUMBER.get(("average", task), "")
-    ax.set_title(f"{task.capitalize()}: average reward over {n_obj} object(s) (cf. Fig. {num})", fontsize=10)
+    ax.set_title(f"{task.capitalize()}: average reward over {n_obj} object{'s' if n_obj != 1 else ''} (cf. Fig. {num})",
+                 fontsize=10)
     ax.set_ylabel("reward (% of maximum)")
     ax.axhline(0, color="black", linewidth=0.6)
-    ax.set_ylim(min(0.0, float(np.min(means - err_low)) - 5 if len(means) else 0.0), 112)
-    ax.tick_params(axis="x", labelrotation=20)
+    top = float(np.max(means + err_high)) if len(means) else 100.0
+    bottom = float(np.min(means - err_low)) if len(means) else 0.0
+    if references is not None:
+        bottom = min(bottom, *references)
+    ax.set_ylim(min(0.0, bottom - 8), max(112.0, top + 14))  # room for the labels above the error caps
+    ax.tick_params(axis="x", labelsize=8)
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, out, f"fig_average_{task}")
 
 
 def heatmap(cells: Sequence[CellSummary], task: str, planners: Sequence[str], out: Path) -> list[Path]:
-    """Fig. 5/7 style: object × planner, mean reward % in each cell."""
+    """Fig. 5/7 style: object × planner, mean reward % and the number of episodes n in each cell."""
     rows = [c for c in cells if c.task == task]
     objs = object_order([c.object for c in rows])
     cols = [p for p in planners if any(c.planner == p for c in rows)]
     grid = np.full((len(objs), len(cols)), np.nan)
+    counts = np.zeros((len(objs), len(cols)), dtype=int)
     for c in rows:
         grid[objs.index(c.object), cols.index(c.planner)] = c.reward.mean
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(cols) + 2.0), max(2.5, 0.55 * len(objs) + 1.4)))
+        counts[objs.index(c.object), cols.index(c.planner)] = c.reward.n
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(cols) + 2.0), max(2.5, 0.62 * len(objs) + 1.4)))
     vmin = min(0.0, float(np.nanmin(grid))) if np.isfinite(grid).any() else 0.0
     im = ax.imshow(np.ma.masked_invalid(grid), cmap="RdYlGn", vmin=vmin, vmax=100.0, aspect="auto")
     ax.set_xticks(range(len(cols)), cols, rotation=20, ha="right")
-    ax.set_yticks(range(len(objs)), [o.replace("_", " ") for o in objs])
+    ax.set_yticks(range(len(objs)), list(objs))  # the names as the tables write them
     for i in range(len(objs)):
         for j in range(len(cols)):
             v = grid[i, j]
-            ax.text(j, i, "–" if math.isnan(v) else f"{v:.1f}", ha="center", va="center", fontsize=8)
+            ax.text(j, i, "–" if math.isnan(v) else f"{v:.1f}\nn={counts[i, j]}", ha="center", va="center", fontsize=7)
     num = FIGURE_NUMBER.get(("heatmap", task), "")
     ax.set_title(f"{task.capitalize()}: reward (% of maximum) per object (cf. Fig. {num})", fontsize=10)
     fig.colorbar(im, ax=ax, label="reward %", shrink=0.9)
@@ -88,8 +115,9 @@ def heatmap(cells: Sequence[CellSummary], task: str, planners: Sequence[str], ou
 
 
 def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failures") -> list[Path]:
-    """Issue 11 §1: per group (planner × LLM × object × task), the share of each failure class, stacked."""
-    labels = [" · ".join(v.replace("_", " ") for v in r.group.values()) for r in rows]
+    """Issue 11 §1: per group (planner × LLM × object × task), the share of each failure class, stacked;
+    n = the group's answers."""
+    labels = [" · ".join(r.group.values()) + f" (n={r.answers})" for r in rows]  # the names as the table writes them
     fig, ax = plt.subplots(figsize=(7.5, max(2.2, 0.32 * len(rows) + 1.6)))
     left = np.zeros(len(rows))
     for cls in FAILURE_CLASSES:
@@ -132,7 +160,7 @@ def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[
             ax.set_xscale("log", base=2)
             ax.set_xticks([1, 2, 4, 8], ["1", "2", "4", "8"])
             ax.grid(alpha=0.3)
-        ax_r.set_ylabel(f"{obj.replace('_', ' ')}\nreward %", fontsize=8)
+        ax_r.set_ylabel(f"{obj}\nreward %", fontsize=8)
         ax_t.set_ylabel("LLM tokens / step", fontsize=8)
     axes[-1][0].set_xlabel("k (answers per step)")
     axes[-1][1].set_xlabel("k (answers per step)")
@@ -148,7 +176,7 @@ def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[
 def participants_boxplot(summaries: Sequence[ModelSummary], task: str, out: Path) -> list[Path]:
     """Per object and planner: the distribution of the crowd participants' mean reward (box), the expert's (◆)."""
     rows = [s for s in summaries if s.task == task and s.participants]
-    labels = [f"{s.object.replace('_', ' ')}\n{s.planner}" for s in rows]
+    labels = [f"{s.object}\n{s.planner}\nn={len(s.participants)}" for s in rows]
     fig, ax = plt.subplots(figsize=(max(4.5, 0.9 * len(rows) + 1.5), 4.2))
     if rows:
         ax.boxplot([list(s.participants.values()) for s in rows], positions=range(len(rows)), widths=0.55,
@@ -202,9 +230,11 @@ def alpha_beta_heatmap(
     alphas = sorted({float(p.alpha) for p in rows})
     betas = _beta_order([p.beta for p in rows])
     grid = np.full((len(alphas), len(betas)), np.nan)
+    counts = np.zeros((len(alphas), len(betas)), dtype=int)
     for p in rows:
         column = betas.index(p.beta if isinstance(p.beta, int | float) else str(p.beta))
         grid[alphas.index(float(p.alpha)), column] = p.reward.mean
+        counts[alphas.index(float(p.alpha)), column] = p.reward.n
     best = max(rows, key=lambda p: p.reward.mean, default=None)
     fig, ax = plt.subplots(figsize=(max(4.5, 0.8 * len(betas) + 2.5), max(3.0, 0.5 * len(alphas) + 1.6)))
     im = ax.imshow(np.ma.masked_invalid(grid), cmap="RdYlGn", vmin=min(0.0, float(np.nanmin(grid))) if rows else 0.0,
@@ -214,7 +244,7 @@ def alpha_beta_heatmap(
     for i in range(len(alphas)):
         for j in range(len(betas)):
             v = grid[i, j]
-            ax.text(j, i, "–" if math.isnan(v) else f"{v:.0f}", ha="center", va="center", fontsize=8)
+            ax.text(j, i, "–" if math.isnan(v) else f"{v:.0f}\nn={counts[i, j]}", ha="center", va="center", fontsize=7)
     ax.set_xlabel("β")
     ax.set_ylabel("α")
     title = f"{task.capitalize()}: {planner} reward % over α × β"

@@ -17,22 +17,24 @@ from pathlib import Path
 from typing import Any
 
 from causalplan.report.failures import FAILURE_CLASSES, FAILURE_COLOURS
-from causalplan.report.tables import TASK_ORDER, object_order
+from causalplan.report.tables import CLIPPED_MARK, CLIPPED_NOTE, TASK_ORDER, object_order
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2rem auto;max-width:1200px;
-padding:0 1rem;color:#222;line-height:1.4}
+padding:0 1rem;color:#222;line-height:1.4;overflow-wrap:break-word}
+.scroll{max-width:100%;overflow-x:auto}
 h1{font-size:1.6rem}h2{margin-top:2.2rem;border-bottom:1px solid #ddd}
 table{border-collapse:collapse;margin:.6rem 0;font-size:.85rem}
 th,td{border:1px solid #ccc;padding:.2rem .5rem;text-align:left;vertical-align:top}
 th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
-figure{display:inline-block;margin:.5rem 1rem .5rem 0;vertical-align:top}figure svg{max-width:100%;height:auto}
-figcaption{font-size:.8rem;color:#555}
+figure{display:inline-block;margin:.5rem 1rem .5rem 0;vertical-align:top;max-width:100%}
+figure svg{max-width:100%;height:auto}
+figcaption{font-size:.8rem;color:#555;max-width:40rem}
 details.episode{margin:.15rem 0;border:1px solid #e2e2e2;border-radius:4px;padding:.15rem .5rem}
 details.episode>summary{cursor:pointer;font-family:ui-monospace,Menlo,Consolas,monospace;font-size:.82rem}
 .ok{color:#17803d}.bad{color:#b42318}.muted{color:#777}
 pre{white-space:pre-wrap;background:#f7f7f7;padding:.3rem;margin:.1rem 0;font-size:.78rem;max-height:18rem;overflow:auto}
-dl.info{margin:0;display:grid;grid-template-columns:max-content 1fr;gap:0 .6rem;font-size:.8rem}
+dl.info{margin:0;display:grid;grid-template-columns:max-content minmax(0,1fr);gap:0 .6rem;font-size:.8rem}
 dl.info dt{font-weight:600}dl.info dd{margin:0}
 .chips{display:flex;flex-wrap:wrap;gap:.15rem .3rem}.chip{font-size:.75rem;background:#f1f1f1;border-radius:3px;
 padding:0 .25rem;white-space:nowrap}.chip.changed{background:#fff3c4}
@@ -104,28 +106,48 @@ def num(x: Any, spec: str = "") -> str:
     return esc(x)
 
 
-def inline_svg(path: Path) -> str:
-    """The ``<svg>`` element of a matplotlib SVG file (XML prolog and doctype dropped)."""
+def inline_svg(path: Path, label: str = "") -> str:
+    """The ``<svg>`` element of a matplotlib SVG file (XML prolog and doctype dropped); with ``label``, an
+    image for assistive technology: ``role="img"``, ``aria-label`` and a ``<title>`` (its text alternative)."""
     text = path.read_text(encoding="utf-8")
     start = text.find("<svg")
-    return text[start:] if start >= 0 else ""
+    if start < 0:
+        return ""
+    svg = text[start:]
+    end = svg.find(">")
+    if not label or end < 0:
+        return svg
+    return f'<svg role="img" aria-label="{esc(label)}"{svg[4:end]}><title>{esc(label)}</title>{svg[end + 1:]}'
+
+
+def figure_html(caption: str, path: Path, css_class: str = "plot") -> str:
+    """A figure: the inline SVG (its caption as the text alternative) and the caption."""
+    ident = esc(Path(str(path)).stem)
+    return f'<figure class="{css_class}" id="{ident}">{inline_svg(path, caption)}<figcaption>{esc(caption)}</figcaption></figure>'
+
+
 
 
 def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -> str:
+    """A table in a container that scrolls sideways when it is wider than the page; an interval cut to the
+    possible range (``ci_clipped``) is marked † and explained under the table."""
     head = "".join(f"<th>{esc(title)}</th>" for _, title in columns)
     body = []
     for r in rows:
         tds = []
         for key, _ in columns:
             v = r.get(key)
-            if isinstance(v, float):
+            if isinstance(v, float) and key in ("ci_low", "ci_high") and r.get("ci_clipped") is True:
+                tds.append(f'<td class="num">{num(v, ".1f")}{CLIPPED_MARK}</td>')
+            elif isinstance(v, float):
                 tds.append(f'<td class="num">{num(v, ".3g" if key == "p_value" else ".1f")}</td>')
             elif isinstance(v, int) and not isinstance(v, bool):
                 tds.append(f'<td class="num">{num(v)}</td>')
             else:
                 tds.append(f"<td>{'–' if v is None else esc(v)}</td>")
         body.append("<tr>" + "".join(tds) + "</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    note = f'<p class="muted">{esc(CLIPPED_NOTE)}</p>' if any(r.get("ci_clipped") is True for r in rows) else ""
+    return f"<div class=\"scroll\"><table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>{note}"
 
 
 def _is_number(x: Any) -> bool:
@@ -196,8 +218,8 @@ def _episode(e: dict[str, Any]) -> str:
             f"<td>{obs}</td><td class=num>{num(s.get('reward'))}</td><td>{_render_value(s.get('info') or {})}</td></tr>"
         )
     table = (
-        "<table><thead><tr><th>step</th><th>final action</th><th>kind</th><th>observation</th><th>reward</th>"
-        f"<th>decision log</th></tr></thead><tbody>{''.join(steps)}</tbody></table>"
+        '<div class="scroll"><table><thead><tr><th>step</th><th>final action</th><th>kind</th><th>observation</th>'
+        f"<th>reward</th><th>decision log</th></tr></thead><tbody>{''.join(steps)}</tbody></table></div>"
     )
     settings = esc(json.dumps(e.get("planner_settings")))
     meta = f'<p class="muted">seed {num(e["seed"])} · key {esc(e["episode_key"])} · settings {settings}</p>'
@@ -233,7 +255,8 @@ def _failures_section(rows: Sequence[dict[str, Any]]) -> str:
         '<h2 id="failures">What the LLM got wrong</h2><p class="muted">Share (%) of each failure class among the '
         "answers the steps acted on, with Wilson 95 % intervals; steps to the first valid new answer and the longest "
         "run of repeats are episode means; tokens per useful step are all LLM tokens over the valid new answers.</p>"
-        f'<table id="failure-table"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+        f'<div class="scroll"><table id="failure-table"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody>'
+        "</table></div>"
     )
 
 
@@ -258,16 +281,14 @@ def render_page(
     failures: Sequence[dict[str, Any]] = (),
     axes_section: str = "",
 ) -> str:
-    figs = "".join(
-        f'<figure class="plot" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
-        for cap, p in figures
-    )
+    figs = "".join(figure_html(cap, p) for cap, p in figures)
     comp_cols = [("treatment", "treatment"), ("baseline", "baseline"), ("task", "task"), ("pairs", "pairs"),
                  ("treatment_pct", "treatment %"), ("baseline_pct", "baseline %"), ("mean_diff_pp", "Δ (pp)"),
                  ("diff_ci_low", "Δ 95 % CI low"), ("diff_ci_high", "Δ 95 % CI high"),
                  ("relative_improvement_pct", "improvement %"), ("wins", "wins"), ("ties", "ties"),
                  ("losses", "losses"), ("p_value", "p"), ("test", "test")]
-    avg_cols = [("task", "task"), ("planner", "planner"), ("objects", "objects"), ("reward_pct", "reward %"),
+    avg_cols = [("task", "task"), ("planner", "planner"), ("objects", "objects"), ("episodes", "episodes"),
+                ("reward_pct", "reward %"),
                 ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high")]
     cell_cols = [("task", "task"), ("object", "object"), ("planner", "planner"), ("episodes", "episodes"),
                  ("reward_pct", "reward %"), ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high"),
@@ -284,7 +305,7 @@ def render_page(
     no_pair = "<p class='muted'>No treatment/baseline pair in this experiment.</p>"
     legend = FAILURE_LEGEND if failures else ""
     comps = _table(comparisons, comp_cols) if comparisons else no_pair
-    prov = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in provenance.items())
+    prov = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in provenance.items())  # in a .scroll
     cfg = esc(json.dumps(experiment, indent=2, sort_keys=True))
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{esc(title)}</title>
@@ -304,7 +325,7 @@ as the paper reports it; p is a two-sided Wilcoxon signed-rank test.</p>
 {_failures_section(failures)}
 <section id="log-section"><h2 id="log">Decision log</h2><p class="muted">{esc(log_note)}</p>{legend}{filters}
 <div id="episodes">{"".join(_episode(e) for e in logged)}</div></section>
-<h2 id="provenance">Provenance</h2><table>{prov}</table>
+<h2 id="provenance">Provenance</h2><div class="scroll"><table>{prov}</table></div>
 <details><summary>Experiment config</summary><pre>{cfg}</pre></details>
 <script>{SCRIPT}</script>
 </body></html>
@@ -326,10 +347,7 @@ def axes_html(figures: Sequence[tuple[str, Path]], models: Sequence[dict[str, An
     """The report's section on the grid axes (causal models, α × β, evolving models); empty without axes."""
     if not figures and not models and not best:
         return ""
-    figs = "".join(
-        f'<figure class="plot axis" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
-        for cap, p in figures
-    )
+    figs = "".join(figure_html(cap, p, "plot axis") for cap, p in figures)
     parts = ['<section id="axes-section"><h2 id="axes">Grid axes: causal models, α and β, evolving models</h2>', figs]
     if models:
         parts.append('<h3 id="causal-models">Reward % per causal model (crowd: mean over participants ± SE)</h3>')

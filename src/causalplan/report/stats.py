@@ -1,6 +1,7 @@
 """Small statistics for the report, in numpy only (no scipy).
 
-- :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n.
+- :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n;
+  :func:`clip_ci` cuts it to the values' possible range (the report marks a cut interval).
 - :func:`wilson_ci` — Wilson score 95 % interval of a proportion (failure-class rates).
 - :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference.
 - :func:`wilcoxon_signed_rank` — two-sided Wilcoxon signed-rank test of paired differences
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -111,6 +112,15 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
     se = float(x.std(ddof=1)) / math.sqrt(n)
     half = t_ppf(0.5 + level / 2.0, n - 1) * se
     return MeanCI(n, m, m - half, m + half, se)
+
+
+def clip_ci(ci: MeanCI, low: float, high: float) -> tuple[MeanCI, bool]:
+    """The interval cut to the possible range [low, high] of the values, and whether it was cut (a t
+    interval of few values can run far outside it: two episodes at -100 % and 100 % give ±1270.6)."""
+    if math.isnan(ci.low) or math.isnan(ci.high):
+        return ci, False
+    lo, hi = max(ci.low, low), min(ci.high, high)
+    return replace(ci, low=lo, high=hi), (lo, hi) != (ci.low, ci.high)
 
 
 def wilson_ci(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:

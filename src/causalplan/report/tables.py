@@ -4,6 +4,10 @@ Reward % is the paper's reward as a percentage of the maximum (DESIGN §3). A ce
 (planner, object, task); troubleshooting cells pool every fault location and run, as the
 paper averages over fault locations. The average over objects gives every object the same
 weight (Figs. 4 and 6); its interval is m ± 1.96 · √(Σ se²)/K over the K object means.
+
+An interval never leaves the possible range of reward %: [-100 · A / max, 100] for a cell (A steps
+all wasted; :func:`~causalplan.pomdp.reward.lowest_reward_pct`), the mean of its objects' ranges for an
+average. One that would is cut to it and marked (``ci_clipped``; † in the tables).
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from causalplan.objects import CATALOGUE
-from causalplan.report.stats import MeanCI, mean_ci, paired_bootstrap_ci, wilcoxon_signed_rank
+from causalplan.pomdp.reward import lowest_reward_pct
+from causalplan.report.stats import MeanCI, clip_ci, mean_ci, paired_bootstrap_ci, wilcoxon_signed_rank
 
 TASK_ORDER = ("assembly", "troubleshooting")
 
@@ -35,6 +40,8 @@ class CellSummary:
     success: float  # share of episodes reaching the terminal state
     steps: float
     tokens: float  # LLM tokens per episode
+    lowest: float = -math.inf  # the lowest reward % an episode of the cell can score (the highest is 100)
+    ci_clipped: bool = False  # the t interval was cut to [lowest, 100]
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,8 @@ class AverageSummary:
     low: float
     high: float
     objects: int
+    episodes: int = 0
+    ci_clipped: bool = False  # the interval was cut to the possible range
 
 
 @dataclass(frozen=True)
@@ -77,19 +86,30 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[CellSummary]:
         groups[(e["planner_label"], e["object"], e["task"])].append(e)
     out = []
     for (planner, obj, task), rows in groups.items():
+        lowest = min(_lowest(r) for r in rows)
+        reward, clipped = clip_ci(mean_ci([r["reward_pct"] for r in rows]), lowest, 100.0)
         out.append(
             CellSummary(
                 planner=planner,
                 object=obj,
                 task=task,
-                reward=mean_ci([r["reward_pct"] for r in rows]),
+                reward=reward,
                 basu_reward_pct=float(np.mean([r["basu_reward_pct"] for r in rows])),
                 success=float(np.mean([bool(r["terminal"]) for r in rows])),
                 steps=float(np.mean([r["steps"] for r in rows])),
                 tokens=float(np.mean([r["prompt_tokens"] + r["completion_tokens"] for r in rows])),
+                lowest=lowest,
+                ci_clipped=clipped,
             )
         )
     return out
+
+
+def _lowest(row: dict[str, Any]) -> float:
+    """The lowest reward % the episode could have scored (-inf for a row without its maxima)."""
+    if row.get("max_reward") is None or row.get("basu_max_reward") is None:
+        return -math.inf
+    return lowest_reward_pct(str(row["task"]), float(row["max_reward"]), float(row["basu_max_reward"]))
 
 
 def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
@@ -101,12 +121,15 @@ def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
     for (planner, task), cs in groups.items():
         m = float(np.mean([c.reward.mean for c in cs]))
         ses = [c.reward.se for c in cs]
+        clipped = False
         if any(math.isnan(s) for s in ses):
             low = high = math.nan
         else:
             half = 1.96 * math.sqrt(sum(s * s for s in ses)) / len(cs)
-            low, high = m - half, m + half
-        out.append(AverageSummary(planner, task, m, low, high, len(cs)))
+            lowest = float(np.mean([c.lowest for c in cs]))
+            low, high = max(m - half, lowest), min(m + half, 100.0)
+            clipped = (low, high) != (m - half, m + half)
+        out.append(AverageSummary(planner, task, m, low, high, len(cs), sum(c.reward.n for c in cs), clipped))
     return out
 
 
@@ -221,6 +244,7 @@ def cell_rows(cells: Sequence[CellSummary], planners: Sequence[str]) -> list[dic
             "reward_pct": round(c.reward.mean, 3),
             "ci_low": None if math.isnan(c.reward.low) else round(c.reward.low, 3),
             "ci_high": None if math.isnan(c.reward.high) else round(c.reward.high, 3),
+            "ci_clipped": c.ci_clipped,
             "basu_reward_pct": round(c.basu_reward_pct, 3),
             "success_rate": round(c.success, 4),
             "mean_steps": round(c.steps, 3),
@@ -265,16 +289,28 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The mark of an interval cut to the possible range, and the note that explains it.
+CLIPPED_MARK = "†"
+CLIPPED_NOTE = "† the 95 % interval ran outside the possible range of reward % and is cut to it."
+
+
+def ci_text(row: Mapping[str, Any], low: str = "ci_low", high: str = "ci_high") -> str:
+    """``[low, high]`` of a table row (``–`` without one), marked † when it was cut to the possible range."""
+    if row.get(low) is None or row.get(high) is None:
+        return "–"
+    return f"[{row[low]:.1f}, {row[high]:.1f}]" + (CLIPPED_MARK if row.get("ci_clipped") else "")
+
+
 def cells_markdown(rows: Sequence[dict[str, Any]]) -> str:
     body = [
-        [r["task"], r["object"], r["planner"], r["episodes"], _fmt(r["reward_pct"]),
-         "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]",
+        [r["task"], r["object"], r["planner"], r["episodes"], _fmt(r["reward_pct"]), ci_text(r),
          _fmt(r["basu_reward_pct"]), _fmt(100 * r["success_rate"], 0), _fmt(r["mean_steps"])]
         for r in rows
     ]
-    return markdown_table(
+    table = markdown_table(
         ["task", "object", "planner", "episodes", "reward %", "95 % CI", "Basu reward %", "solved %", "steps"], body
     )
+    return table + (f"\n{CLIPPED_NOTE}\n" if any(r.get("ci_clipped") for r in rows) else "")
 
 
 def average_rows(avgs: Sequence[AverageSummary], planners: Sequence[str]) -> list[dict[str, Any]]:
@@ -282,9 +318,10 @@ def average_rows(avgs: Sequence[AverageSummary], planners: Sequence[str]) -> lis
     ordered = sorted(avgs, key=lambda a: (TASK_ORDER.index(a.task) if a.task in TASK_ORDER else 9,
                                           order.get(a.planner, 99)))
     return [
-        {"task": a.task, "planner": a.planner, "objects": a.objects, "reward_pct": round(a.mean, 3),
+        {"task": a.task, "planner": a.planner, "objects": a.objects, "episodes": a.episodes,
+         "reward_pct": round(a.mean, 3),
          "ci_low": None if math.isnan(a.low) else round(a.low, 3),
-         "ci_high": None if math.isnan(a.high) else round(a.high, 3)}
+         "ci_high": None if math.isnan(a.high) else round(a.high, 3), "ci_clipped": a.ci_clipped}
         for a in ordered
     ]
 

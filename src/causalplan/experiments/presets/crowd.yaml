@@ -1,9 +1,10 @@
 name: crowd
 description: |
-  Every crowd participant's causal model of the four lamps (Basu et al. 2025) with pomcp+hcm, greedy, llm+hcm.
-  pomcp+hcm, greedy and llm+hcm (embedded SmolLM2) with every participant's causal model of the four lamps, both tasks, beside the expert, ChatGPT and (troubleshooting)
-  aggregate and ensemble models; 1 run per fault location and model, POMCP at 1,024 simulations per step.
-  Long (thousands of episodes): try it with --limit, and see benchmarks/crowd_basu2025.py for their numbers.
+  Every crowd participant's causal model of the four lamps (from Basu et al. 2025), played by pomcp+hcm,
+  greedy and llm+hcm (the embedded SmolLM2 model) on both tasks, beside the expert's and ChatGPT's models
+  and, for troubleshooting, the aggregate and ensemble models; 1 run per fault location and model, POMCP
+  at 1,024 simulations per step. Long (thousands of episodes): try it with --limit first; the report
+  shows the spread of the participants' models.
 objects: [wall_lamp, desk_lamp, flashlight, kerosene_lamp]
 tasks: [assembly, troubleshooting]
 planners:

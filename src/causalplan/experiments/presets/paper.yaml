@@ -1,8 +1,8 @@
 name: paper
 description: |
-  The full grid of the paper's §4 (Figures 4-7): 7 objects x 2 tasks x {pomcp, pomcp+hcm, llm, llm+hcm}
-  x 10 runs x every fault location. The LLM planners use the embedded SmolLM2-135M model; point `llm` at
-  an OpenAI-compatible model (e.g. gpt-4o with beta from logprobs) to reproduce the paper's numbers.
+  The full grid of the paper's §4 (Figures 4-7): 7 objects, both tasks, pomcp, pomcp+hcm, llm and
+  llm+hcm, 10 runs of every fault location. The LLM planners use the embedded SmolLM2-135M model; point
+  `llm` at an OpenAI-compatible model (e.g. gpt-4o, with beta from logprobs) to reproduce the paper's numbers.
 objects: [wall_lamp, desk_lamp, flashlight, kerosene_lamp, bicycle, sink, toilet]
 tasks: [assembly, troubleshooting]
 planners:

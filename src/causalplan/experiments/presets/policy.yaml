@@ -1,9 +1,9 @@
 name: policy
 description: |
-  Issue 11 §3, the LLM's whole action distribution against the paper's rule, on the four lamps, both tasks,
-  embedded model: llm as in the paper, llm with mask tried (the answer can name only untried actions),
-  llm acting on argmax p_LLM (policy score), llm+hcm as in the paper, and llm+hcm acting on
-  argmax B · p_LLM^τ (policy score, selection product). `causalplan failures` shows the repeat/invalid rates.
+  How the LLM's choice of action is turned into a step, on the four lamps, both tasks, embedded model:
+  llm and llm+hcm as in the paper, llm that may name only untried actions, llm acting on its most
+  probable action, and llm+hcm acting on the product of the belief and the LLM's probabilities.
+  `causalplan failures` then shows how often each one repeats itself or names something invalid.
 objects: [wall_lamp, desk_lamp, flashlight, kerosene_lamp]
 tasks: [assembly, troubleshooting]
 planners:

@@ -1,10 +1,8 @@
 name: scaling
 description: |
-  Issue 11 §2, inference-time scaling: llm and llm+hcm drawing k = 1, 2, 4, 8 answers per step from the
-  embedded model (temperature 0.7, batched sequences sharing the prompt's KV cache), each selection rule
-  (first, vote, hcm, logprob), on the four lamps, both tasks. One planner entry per (planner, k, rule):
-  at k = 1 first, vote and logprob are the same planner (labelled "k=1"); hcm at k = 1 differs (B decides
-  when the answer is not valid). `causalplan report` draws reward and tokens per step against k.
+  Does asking the LLM several times per step help? llm and llm+hcm draw k = 1, 2, 4 or 8 answers per
+  step from the embedded model and pick one by each rule (the first, a vote, the belief, the LLM's
+  probabilities), on the four lamps, both tasks. The report draws reward and LLM tokens per step against k.
 objects: [wall_lamp, desk_lamp, flashlight, kerosene_lamp]
 tasks: [assembly, troubleshooting]
 planners:

@@ -28,7 +28,7 @@ from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 
-from causalplan.errors import BackendError, ConfigError
+from causalplan.errors import BackendError, ConfigError, did_you_mean
 from causalplan.options import OPERATIONAL, Options, describe_options, options_text, show
 from causalplan.plugins import load_plugins
 
@@ -305,7 +305,7 @@ def _best_form(spec: str) -> tuple[BackendInfo, SpecForm, dict[str, str]]:
             if found is not None and (best is None or form.literal_length > best[0]):
                 best = (form.literal_length, info, form, found)
     if best is None:
-        raise ConfigError(f"unknown LLM spec {spec!r}; use one of: {', '.join(spec_forms())}")
+        raise ConfigError(f"unknown LLM spec {spec!r}{did_you_mean(spec, spec_forms())}; use one of: {', '.join(spec_forms())}")
     return best[1], best[2], best[3]
 
 
@@ -372,7 +372,7 @@ def text_listing(names: list[str] | None = None) -> str:
     known = backends()
     for name in names or []:
         if name not in known:
-            raise ConfigError(f"unknown LLM backend {name!r}; choose one of {', '.join(known)}")
+            raise ConfigError(f"unknown LLM backend {name!r}{did_you_mean(name, known)}; choose one of {', '.join(known)}")
     out = []
     for name, info in known.items():
         if names and name not in names:
