@@ -6,12 +6,10 @@ import json
 from pathlib import Path
 
 import pytest
-import yaml
 from typer.testing import CliRunner
 
 from causalplan import load_object, make_planner, run_episode, troubleshooting_problem
 from causalplan.cli import app
-from causalplan.experiments import load_config, run_experiment
 from causalplan.llm import LLMResponse, ScriptedBackend
 from causalplan.llm.parsing import FailureClass, ParseStatus, failure_class
 from causalplan.planners.record import EpisodeRecord, HybridLog, LLMCall
@@ -101,23 +99,6 @@ def test_wilson_known_values():
     assert wilson_ci(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
     lo, hi = wilson_ci(0, 20)
     assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-4)
-
-
-@pytest.fixture(scope="module")
-def llm_store(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("failures")
-    answers = folder / "answers.json"
-    answers.write_text(json.dumps([a["text"] for a in FIXTURE["llm"]]), encoding="utf-8")
-    config = {
-        "name": "fail", "objects": ["wall_lamp"], "tasks": ["troubleshooting"], "runs": 1, "seed": 1, "faults": 2,
-        "planners": [{"name": "llm", "options": {"llm": f"scripted:{answers}"}},
-                     {"name": "llm+hcm", "options": {"llm": f"scripted:{answers}"}}, {"name": "greedy"}],
-    }
-    path = folder / "fail.yaml"
-    path.write_text(yaml.safe_dump(config), encoding="utf-8")
-    store = folder / "fail.sqlite"
-    run_experiment(load_config(path), store, workers=1, progress=False)
-    return store
 
 
 def test_report_has_the_failure_table_figure_and_coloured_log(llm_store, tmp_path):

@@ -61,7 +61,7 @@ def test_figures_are_png_and_svg(report_store: Path, tmp_path: Path) -> None:
             root = ET.parse(tmp_path / "out" / f"fig_{kind}_{task}.svg").getroot()
             assert root.tag.endswith("svg")
     svg = (tmp_path / "out" / "fig_heatmap_troubleshooting.svg").read_text()
-    assert "wall lamp" in svg and "greedy+hcm" in svg  # text kept as text (svg.fonttype none)
+    assert "wall_lamp" in svg and "greedy+hcm" in svg  # text kept as text (svg.fonttype none), names as the tables write them
 
 
 def test_report_is_reproducible_from_the_store(report_store: Path, tmp_path: Path) -> None:

@@ -76,3 +76,23 @@ def test_decision_log_shows_each_step(report_store: Path, tmp_path: Path) -> Non
     assert "run 0 of each cell, cut at --max-log-episodes" in html
     block = html.split('<details class="episode"')[1]
     assert "<th>final action</th>" in block and "belief" in block
+
+
+#: Appended to a copy of the page: the document's width once it has rendered, on <body>, for --dump-dom.
+WIDTH_PROBE = ("<script>window.addEventListener('load',()=>{document.body.dataset.documentWidth=String("
+               "Math.max(document.documentElement.scrollWidth,document.body.scrollWidth))});</script></body>")
+
+
+@pytest.mark.parametrize("store", ["report_store", "llm_store"])
+def test_no_horizontal_overflow_in_a_1280_px_window(store: str, request: pytest.FixtureRequest, tmp_path: Path) -> None:
+    """The failure table, the decision log, the provenance scroll in their own boxes: the page is never wider
+    than the window (main had 1,604 px for the LLM store's failure table and decision log)."""
+    browser = _chromium()
+    result = build_report(request.getfixturevalue(store), tmp_path / "out")
+    page = result.html.read_text(encoding="utf-8")
+    probe = tmp_path / "out" / "probe.html"
+    probe.write_text(page.replace("</body>", WIDTH_PROBE), encoding="utf-8")
+    dom = _run(browser, tmp_path, "--window-size=1280,800", "--hide-scrollbars", "--dump-dom", probe.resolve().as_uri())
+    width = re.search(r'data-document-width="(\d+)"', dom.stdout)
+    assert width is not None, dom.stderr[-2000:]
+    assert int(width.group(1)) <= 1280

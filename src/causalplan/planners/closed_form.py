@@ -83,9 +83,10 @@ def expected_task_reward(
     prior: str = "hcm",
     alpha: float = DEFAULT_ALPHA,
     causal_model: CausalModel | str = EXPERT,
+    faults: list[str] | None = None,
 ) -> ExpectedReward:
-    """Expected reward on a task, averaged over every fault location for troubleshooting."""
-    rows = [expected_reward(p, prior, alpha) for p in make_problems(obj, task, causal_model=causal_model)]
+    """Expected reward on a task, averaged over every fault location for troubleshooting (or over ``faults``)."""
+    rows = [expected_reward(p, prior, alpha) for p in make_problems(obj, task, faults=faults, causal_model=causal_model)]
     n = len(rows)
     return ExpectedReward(
         steps=sum(r.steps for r in rows) / n,
@@ -106,6 +107,10 @@ class References:
     random: ExpectedReward
 
 
-def references(obj: ObjectModel, task: Task | str, alpha: float = DEFAULT_ALPHA) -> References:
-    """Greedy (HCM prior, expert model, ``alpha``) and random expected rewards on ``task`` (every fault averaged)."""
-    return References(expected_task_reward(obj, task, "hcm", alpha), expected_task_reward(obj, task, "none"))
+def references(
+    obj: ObjectModel, task: Task | str, alpha: float = DEFAULT_ALPHA, faults: list[str] | None = None
+) -> References:
+    """Greedy (HCM prior, expert model, ``alpha``) and random expected rewards on ``task`` (every fault
+    location averaged, or the ``faults`` named: those a grid played)."""
+    return References(expected_task_reward(obj, task, "hcm", alpha, faults=faults),
+                      expected_task_reward(obj, task, "none", faults=faults))

@@ -231,8 +231,8 @@ def _main_figures(b: _Build) -> None:
         refs = _references(b, task)
         paths = figures.average_bar_chart(b.avgs, task, b.planners, b.out, refs)
         lines = (f" Dashed: the {figures.GREEDY_REFERENCE} (greedy with the expert causal model, α = {DEFAULT_ALPHA:g}); "
-                 f"dotted: {figures.RANDOM_REFERENCE} — closed-form expected reward % averaged over the same objects, "
-                 "as `causalplan references` prints them." if refs is not None else
+                 f"dotted: {figures.RANDOM_REFERENCE} — closed-form expected reward % over the same objects and fault "
+                 "locations (`causalplan references` prints them for every fault location)." if refs is not None else
                  " No reference lines: an object of this task is not in the catalogue nor a loadable file.")
         clipped = " † marks an interval cut to the possible range." if any(
             a.ci_clipped for a in b.avgs if a.task == task) else ""
@@ -248,8 +248,8 @@ def _main_figures(b: _Build) -> None:
 
 def _references(b: _Build, task: str) -> tuple[float, float] | None:
     """The closed-form greedy (HCM prior, expert model) and random reward % of ``task``, averaged over the objects of
-    its cells as the average figure averages them (:func:`~causalplan.planners.closed_form.references`); None when
-    an object cannot be loaded (an object file that is gone)."""
+    its cells as the average figure averages them, each over the fault locations its episodes played
+    (:func:`~causalplan.planners.closed_form.references`); None when an object cannot be loaded (a file that is gone)."""
     names = object_order(sorted({c.object for c in b.cells if c.task == task}))
     files = [str(o) for o in b.exp.get("objects") or [] if isinstance(o, str) and o not in CATALOGUE]
     greedy, rand = [], []
@@ -257,7 +257,11 @@ def _references(b: _Build, task: str) -> tuple[float, float] | None:
         obj = _load(name, files)
         if obj is None:
             return None
-        ref = references(obj, task)
+        played = sorted({str(e["fault"]) for e in b.episodes if e["task"] == task and e["object"] == name and e["fault"]})
+        try:
+            ref = references(obj, task, faults=played or None)
+        except CausalplanError:  # a fault the object (changed since) no longer has
+            return None
         greedy.append(ref.greedy.reward_pct)
         rand.append(ref.random.reward_pct)
     return (sum(greedy) / len(greedy), sum(rand) / len(rand)) if names else None

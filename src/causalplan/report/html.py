@@ -137,7 +137,7 @@ def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -
         tds = []
         for key, _ in columns:
             v = r.get(key)
-            if isinstance(v, float) and key in ("ci_low", "ci_high") and r.get("ci_clipped") is True:
+            if isinstance(v, float) and key in ("ci_low", "ci_high") and _cut(r, key):
                 tds.append(f'<td class="num">{num(v, ".1f")}{CLIPPED_MARK}</td>')
             elif isinstance(v, float):
                 tds.append(f'<td class="num">{num(v, ".3g" if key == "p_value" else ".1f")}</td>')
@@ -146,8 +146,14 @@ def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -
             else:
                 tds.append(f"<td>{'–' if v is None else esc(v)}</td>")
         body.append("<tr>" + "".join(tds) + "</tr>")
-    note = f'<p class="muted">{esc(CLIPPED_NOTE)}</p>' if any(r.get("ci_clipped") is True for r in rows) else ""
+    note = f'<p class="muted">{esc(CLIPPED_NOTE)}</p>' if any(_cut(r, "ci_low") or _cut(r, "ci_high") for r in rows) else ""
     return f"<div class=\"scroll\"><table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>{note}"
+
+
+def _cut(row: dict[str, Any], key: str) -> bool:
+    """Whether the interval bound ``key`` (ci_low, ci_high) of a table row was cut to the possible range."""
+    cut = row.get("ci_clipped")
+    return isinstance(cut, str) and key.removeprefix("ci_") in cut.split("+")
 
 
 def _is_number(x: Any) -> bool:

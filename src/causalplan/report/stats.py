@@ -114,13 +114,18 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
     return MeanCI(n, m, m - half, m + half, se)
 
 
-def clip_ci(ci: MeanCI, low: float, high: float) -> tuple[MeanCI, bool]:
-    """The interval cut to the possible range [low, high] of the values, and whether it was cut (a t
-    interval of few values can run far outside it: two episodes at -100 % and 100 % give ±1270.6)."""
+def clip_ci(ci: MeanCI, low: float, high: float) -> tuple[MeanCI, str]:
+    """The interval cut to the possible range [low, high] of the values, and which bounds were cut
+    (``""``, ``"low"``, ``"high"`` or ``"low+high"``): a t interval of few values can run far outside
+    it (two episodes at -100 % and 100 % give ±1270.6)."""
     if math.isnan(ci.low) or math.isnan(ci.high):
-        return ci, False
-    lo, hi = max(ci.low, low), min(ci.high, high)
-    return replace(ci, low=lo, high=hi), (lo, hi) != (ci.low, ci.high)
+        return ci, ""
+    return replace(ci, low=max(ci.low, low), high=min(ci.high, high)), clipped_bounds(ci.low < low, ci.high > high)
+
+
+def clipped_bounds(low: bool, high: bool) -> str:
+    """``low``, ``high``, ``low+high`` or ``""``: which bounds of an interval were cut to the possible range."""
+    return "+".join(name for name, cut in (("low", low), ("high", high)) if cut)
 
 
 def wilson_ci(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:

@@ -7,7 +7,7 @@ weight (Figs. 4 and 6); its interval is m ± 1.96 · √(Σ se²)/K over the K o
 
 An interval never leaves the possible range of reward %: [-100 · A / max, 100] for a cell (A steps
 all wasted; :func:`~causalplan.pomdp.reward.lowest_reward_pct`), the mean of its objects' ranges for an
-average. One that would is cut to it and marked (``ci_clipped``; † in the tables).
+average. One that would is cut to it and marked (``ci_clipped``: the bounds cut; † on them in the tables).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from causalplan.objects import CATALOGUE
 from causalplan.pomdp.reward import lowest_reward_pct
-from causalplan.report.stats import MeanCI, clip_ci, mean_ci, paired_bootstrap_ci, wilcoxon_signed_rank
+from causalplan.report.stats import MeanCI, clip_ci, clipped_bounds, mean_ci, paired_bootstrap_ci, wilcoxon_signed_rank
 
 TASK_ORDER = ("assembly", "troubleshooting")
 
@@ -41,7 +41,7 @@ class CellSummary:
     steps: float
     tokens: float  # LLM tokens per episode
     lowest: float = -math.inf  # the lowest reward % an episode of the cell can score (the highest is 100)
-    ci_clipped: bool = False  # the t interval was cut to [lowest, 100]
+    ci_clipped: str = ""  # which bounds of the t interval were cut to [lowest, 100]: low, high, low+high
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class AverageSummary:
     high: float
     objects: int
     episodes: int = 0
-    ci_clipped: bool = False  # the interval was cut to the possible range
+    ci_clipped: str = ""  # which bounds were cut to the possible range: low, high, low+high
 
 
 @dataclass(frozen=True)
@@ -121,14 +121,14 @@ def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
     for (planner, task), cs in groups.items():
         m = float(np.mean([c.reward.mean for c in cs]))
         ses = [c.reward.se for c in cs]
-        clipped = False
+        clipped = ""
         if any(math.isnan(s) for s in ses):
             low = high = math.nan
         else:
             half = 1.96 * math.sqrt(sum(s * s for s in ses)) / len(cs)
             lowest = float(np.mean([c.lowest for c in cs]))
             low, high = max(m - half, lowest), min(m + half, 100.0)
-            clipped = (low, high) != (m - half, m + half)
+            clipped = clipped_bounds(m - half < lowest, m + half > 100.0)
         out.append(AverageSummary(planner, task, m, low, high, len(cs), sum(c.reward.n for c in cs), clipped))
     return out
 
@@ -298,7 +298,9 @@ def ci_text(row: Mapping[str, Any], low: str = "ci_low", high: str = "ci_high") 
     """``[low, high]`` of a table row (``–`` without one), marked † when it was cut to the possible range."""
     if row.get(low) is None or row.get(high) is None:
         return "–"
-    return f"[{row[low]:.1f}, {row[high]:.1f}]" + (CLIPPED_MARK if row.get("ci_clipped") else "")
+    cut = str(row.get("ci_clipped") or "")
+    lo, hi = (CLIPPED_MARK if "low" in cut else ""), (CLIPPED_MARK if "high" in cut else "")
+    return f"[{row[low]:.1f}{lo}, {row[high]:.1f}{hi}]"
 
 
 def cells_markdown(rows: Sequence[dict[str, Any]]) -> str:
