@@ -68,10 +68,10 @@ def plural(n: int, word: str, many: str | None = None) -> str:
 
 
 def did_you_mean(value: object, choices: Iterable[object]) -> str:
-    """`` (did you mean 'greedy'?)`` for the choice closest to a mistyped ``value`` (difflib's ratio ≥ 0.6,
+    """`` (did you mean 'greedy'?)`` for the choice closest to a mistyped ``value`` (difflib's ratio ≥ 0.75,
     case ignored), or ``""`` when none is close: what every "unknown NAME" message adds."""
     names = {str(c).lower(): str(c) for c in choices}
-    close = difflib.get_close_matches(str(value).lower()[:200], list(names), n=1, cutoff=0.6)
+    close = difflib.get_close_matches(str(value).lower()[:200], list(names), n=1, cutoff=0.75)
     return f" (did you mean {names[close[0]]!r}?)" if close else ""
 
 

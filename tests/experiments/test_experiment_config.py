@@ -81,7 +81,7 @@ def test_corrupt_yaml_is_rejected(tmp_path: Path) -> None:
 
 
 def test_unknown_preset(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="unknown preset 'quik'; choose one of"):
+    with pytest.raises(ConfigError, match=r"unknown preset 'quik' \(did you mean 'quick'\?\); choose one of"):
         load_config("quik")
 
 
@@ -124,4 +124,4 @@ def test_cli_lists_presets() -> None:
     proc = subprocess.run([sys.executable, "-m", "causalplan", "experiment", "list-presets"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "\npaper " in "\n" + proc.stdout and "\nquick " in proc.stdout
+    assert "\npaper\n" in "\n" + proc.stdout and "\nquick\n" in proc.stdout  # a name, then its description

@@ -184,7 +184,8 @@ def list_presets_command() -> None:
     width = max(40, min(shutil.get_terminal_size().columns, 100))
     for name, description in list_presets().items():
         print(name)
-        print(textwrap.fill(description, width, initial_indent="    ", subsequent_indent="    "))
+        print(textwrap.fill(description, width, initial_indent="    ", subsequent_indent="    ",
+                            break_long_words=False, break_on_hyphens=False))
         print(f"    {preset_path(name)}")
 
 
