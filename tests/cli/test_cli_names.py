@@ -96,22 +96,26 @@ def test_one_step_is_singular() -> None:
 
 
 def test_eta_weighs_each_planners_remaining_episodes_by_its_measured_time() -> None:
-    # the mixed grid of the issue: 20 fast greedy episodes done first, then 10 LLM episodes of ~3.5 s each
+    # the mixed grid of the issue: 20 fast greedy episodes first, then 10 LLM episodes of 3.5 s, one at a time
     eta = EtaEstimate(["greedy"] * 20 + ["llm"] * 10)
-    for _ in range(20):
-        eta.played("greedy", 0.05)
-    eta.played("llm", 3.5)
-    # 20 × 0.05 + 3.5 = 4.5 s of episode time in 4.5 s of wall time: one at a time; 9 LLM episodes left
-    assert eta.seconds_left(4.5) == pytest.approx(9 * 3.5)
-    # a count-based rate (21 episodes in 4.5 s) would say 9 × 4.5 / 21 ≈ 1.9 s
-    assert eta.seconds_left(2.25) == pytest.approx(9 * 3.5 / 2)  # two at a time: half
-    for _ in range(9):
-        eta.played("llm", 3.5)
-    assert eta.seconds_left(35.0) == 0.0
+    for i in range(20):
+        eta.played("greedy", 0.05, finished_at=0.05 * (i + 1))
+    assert eta.seconds_left() is None  # the LLM's episodes are still to come: unknown, not "0.2 s left"
+    eta.played("llm", 3.5, finished_at=5.0)
+    assert eta.seconds_left() == pytest.approx(9 * 3.5)  # a count-based rate (21 in 5 s) would say 2.1 s
+    for i in range(9):
+        eta.played("llm", 3.5, finished_at=5.0 + 3.5 * (i + 1))
+    assert eta.seconds_left() == 0.0
 
 
-def test_eta_before_a_planner_is_measured_uses_the_mean_of_all() -> None:
-    eta = EtaEstimate(["a", "a", "b", "b"])
-    assert eta.seconds_left(1.0) is None  # nothing measured yet
-    eta.played("a", 2.0)
-    assert eta.seconds_left(2.0) == pytest.approx(3 * 2.0)
+def test_eta_divides_by_the_episodes_seen_running_at_once_and_ignores_a_slow_first_one() -> None:
+    eta = EtaEstimate(["pomcp"] * 12)
+    eta.played("pomcp", 6.0, finished_at=6.0)  # each worker's first episode compiles code
+    eta.played("pomcp", 6.0, finished_at=6.1)
+    for end in (7.0, 7.1, 8.0, 8.1):  # then 1 s each, two at a time
+        eta.played("pomcp", 1.0, finished_at=end)
+    assert eta.parallelism() == 2
+    assert eta.seconds_left() == pytest.approx(6 * 1.0 / 2)  # the median, not the mean (2.7 s)
+    for end in (9.0, 9.1, 10.0, 10.1, 11.0):
+        eta.played("pomcp", 1.0, finished_at=end)
+    assert eta.seconds_left() == pytest.approx(1.0)  # one episode left: it runs alone

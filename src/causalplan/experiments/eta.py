@@ -5,17 +5,27 @@ minutes (an LLM, POMCP at thousands of simulations). Episodes done per second sa
 what is left when the fast ones come first: a mixed grid showed "5 s left" at 26 s of a 61 s run.
 Here the work left is
 
-    W = Σ_p  left_p · t̄_p
+    W = Σ_p  left_p · t̃_p
 
-(``left_p`` the episodes of planner label p still to play, ``t̄_p`` the mean episode time measured for
-p so far — the mean over every measured episode for a planner not measured yet), and the wall time
-left is W divided by the parallelism seen so far, Σ measured episode times / wall time elapsed.
+(``left_p`` the episodes of planner label p still to play, ``t̃_p`` the median time of p's last
+:data:`WINDOW` measured episodes: a worker's first episode, which compiles code, does not weigh on the
+rest), and the wall time left is W over the parallelism: the most episodes seen running at once among
+the last :data:`WINDOW` measured ones (their intervals [end − elapsed, end]), at most the episodes left.
+While a planner with episodes left has none measured the time left is unknown (None): the episodes
+measured so far say nothing about it, and a guess from them is the "5 s left" the issue saw while the
+slow planner's episodes were still to come.
 """
 
 from __future__ import annotations
 
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from collections.abc import Iterable
+from statistics import median
+
+#: How many of the latest measured episodes the medians and the parallelism are taken over.
+WINDOW = 50
+#: Seconds by which an overlap of two measured episodes must exceed the delay with which their records arrive.
+MARGIN_S = 0.05
 
 
 class EtaEstimate:
@@ -23,30 +33,42 @@ class EtaEstimate:
 
     def __init__(self, planned: Iterable[str]):
         self.left: Counter[str] = Counter(planned)  # planner label -> episodes still to play
-        self.total_s: dict[str, float] = defaultdict(float)  # planner label -> measured episode seconds
-        self.count: Counter[str] = Counter()
+        self.times: dict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))  # label -> latest episode seconds
+        self.intervals: deque[tuple[float, float]] = deque(maxlen=WINDOW)  # (start, end) of the latest, in run seconds
 
-    def played(self, label: str, elapsed_s: float) -> None:
-        """An episode of ``label`` finished after ``elapsed_s`` seconds of its own (the stored ``elapsed_s``)."""
+    def played(self, label: str, elapsed_s: float, finished_at: float | None = None) -> None:
+        """An episode of ``label`` finished, after ``elapsed_s`` seconds of its own (the stored ``elapsed_s``), at
+        ``finished_at`` seconds of the run (None: the episodes are taken as played one after another)."""
+        elapsed_s = max(float(elapsed_s), 0.0)
         if self.left[label] > 0:
             self.left[label] -= 1
-        self.total_s[label] += max(float(elapsed_s), 0.0)
-        self.count[label] += 1
+        self.times[label].append(elapsed_s)
+        if finished_at is None:
+            finished_at = (self.intervals[-1][1] if self.intervals else 0.0) + elapsed_s
+        self.intervals.append((finished_at - elapsed_s, finished_at))
 
     def work_left_s(self) -> float | None:
-        """W: the episode seconds left (None before any episode is measured)."""
-        n = sum(self.count.values())
-        if n == 0:
+        """W: the episode seconds left (None while a planner with episodes left has none measured)."""
+        if any(k > 0 and not self.times[p] for p, k in self.left.items()):
             return None
-        overall = sum(self.total_s.values()) / n
-        return sum(k * (self.total_s[p] / self.count[p] if self.count[p] else overall) for p, k in self.left.items())
+        return sum(k * median(self.times[p]) for p, k in self.left.items() if k > 0)
 
-    def seconds_left(self, wall_s: float) -> float | None:
-        """The wall seconds left after ``wall_s`` seconds of the run (None before any episode is measured)."""
+    def parallelism(self) -> int:
+        """The most of the latest measured episodes that ran at once (1 before any)."""
+        # an end sorts before a start at the same time; each start moves MARGIN_S later (at most half the episode):
+        # the ends are when the records arrived, later than the episodes ended by a varying delay, and two episodes
+        # played one after the other must not look as if they overlapped
+        starts = [(min(s + MARGIN_S, (s + e) / 2), 1) for s, e in self.intervals]
+        events = sorted(starts + [(e, -1) for _, e in self.intervals])
+        running = peak = 0
+        for _, step in events:
+            running += step
+            peak = max(peak, running)
+        return max(peak, 1)
+
+    def seconds_left(self, wall_s: float | None = None) -> float | None:
+        """The wall seconds left (None while unknown). ``wall_s`` is not needed: kept for callers that pass it."""
         work = self.work_left_s()
-        measured = sum(self.total_s.values())
         if work is None:
             return None
-        if measured <= 0 or wall_s <= 0:
-            return 0.0 if work <= 0 else None
-        return work * wall_s / measured
+        return work / min(self.parallelism(), max(sum(self.left.values()), 1))

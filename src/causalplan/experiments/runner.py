@@ -159,8 +159,8 @@ def run_experiment(
                     on_record(spec, record)
                 others = source.by_others - summary.by_others
                 summary.by_others = source.by_others
-                eta.played(spec.planner_label, float(record["elapsed_s"]))
                 now = time.perf_counter()
+                eta.played(spec.planner_label, float(record["elapsed_s"]), now - started)
                 left = eta.seconds_left(now - started)
                 bar.update(task, advance=1 + others, tokens=f"{summary.tokens:,}", eta_at=None if left is None else now + left)
                 if plain is not None:
