@@ -134,3 +134,18 @@ def test_figure_labels_are_the_tables_labels(llm_report: Path, report: Path) -> 
         assert f"{label} (n={row['answers']})" in failure_texts  # wall_lamp, not "wall lamp"
     heat = _svg_texts(report / "fig_heatmap_assembly.svg")
     assert {"wall_lamp", "desk_lamp", "flashlight"} <= set(heat) and "wall lamp" not in heat
+
+
+def test_axis_scaling_and_chain_points_cut_their_intervals_too() -> None:
+    from causalplan.report.scaling import scaling_points
+    from causalplan.report.tables import axis_points, chain_points
+
+    rows = [{"task": "troubleshooting", "object": "wall_lamp", "planner": "llm", "planner_label": "llm", "reward_pct": pct,
+             "max_reward": 10, "basu_max_reward": 9, "steps": 3, "prompt_tokens": 5, "completion_tokens": 5,
+             "planner_settings": {"llm": "x", "samples": k}, "axes": {"alpha": 0.9, "episode_index": 0}}
+            for pct in (-100.0, 100.0) for k in (1, 2)]
+    points = [p.reward for p in axis_points(rows, "alpha")] + [p.reward for p in chain_points(rows)]
+    points += [p.reward for p in scaling_points(rows)]
+    assert len(points) == 4
+    for ci in points:  # unclipped: 0 ± 12.7 · 100 / √2 … far outside
+        assert -100.0 <= ci.low <= ci.high <= 100.0, ci

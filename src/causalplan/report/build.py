@@ -319,7 +319,8 @@ def _scaling(b: _Build) -> None:
     for task in b.tasks:
         if any(p.task == task for p in scale):
             paths = figures.scaling_chart(scale, task, b.out)
-            b.figs.append((f"{task}: reward and LLM tokens per step against k, per selection rule and object", paths[1]))
+            b.figs.append((f"{task}: reward and LLM tokens per step against k, per selection rule and object. Error bars: "
+                           "95 % t interval of the mean over the point's episodes, cut to the possible range.", paths[1]))
             b.result.files += paths
 
 
@@ -404,7 +405,8 @@ def _axes_report(
         points = axis_points(episodes, "alpha")
         for task in tasks:
             paths = figures.alpha_lines(points, task, out)
-            figs.append((f"{task}: reward % vs α per planner (95 % CI band; other axes pooled)", paths[1]))
+            figs.append((f"{task}: reward % vs α per planner (band: 95 % t interval of the mean, cut to the possible range; "
+                         "other axes pooled)", paths[1]))
             result.files += paths
     if has_axis(episodes, "beta"):
         grid = axis_points(episodes, "alpha_beta")
@@ -415,7 +417,8 @@ def _axes_report(
                 if not any(p.task == task and p.planner == planner and p.beta is not None for p in grid):
                     continue
                 paths, best = figures.alpha_beta_heatmap(grid, task, planner, out)
-                figs.append((f"{task}: {planner} reward % over α × β (best cell in the title)", paths[1]))
+                figs.append((f"{task}: {planner} reward % over α × β (best cell in the title); n: episodes per cell",
+                             paths[1]))
                 result.files += paths
                 if best is not None:
                     best_rows.append({"task": task, "planner": planner, "alpha": best.alpha, "beta": best.beta,
@@ -434,7 +437,8 @@ def _axes_report(
         chain = chain_points(episodes)
         for task in tasks:
             paths = figures.evolve_lines(chain, task, out)
-            figs.append((f"{task}: reward % vs episode index, evolving vs fixed causal models", paths[1]))
+            figs.append((f"{task}: reward % vs episode index, evolving vs fixed causal models (band: 95 % t interval "
+                         "of the mean, cut to the possible range)", paths[1]))
             result.files += paths
         notes.append("Evolving planners play each chain (object, task, planner, starting model) in order; the episode "
                      "index is the same (run, fault) order for every planner, so evolving and fixed lines are paired.")

@@ -5,7 +5,7 @@ settings (absent: 1 and ``first``, the paper's step). At k = 1 the rules ``first
 ``logprob`` are the same planner, so a k = 1 ``first`` cell is drawn as every one of those rules'
 k = 1 point (``hcm`` at k = 1 is its own: B acts when the answer is not valid). A series is
 (planner, rule) with at least two values of k; the figure has one row per object, reward % (mean
-± 95 % t interval) on the left and LLM tokens per step on the right (the cost of each point).
+± 95 % t interval, cut to the possible range) on the left and LLM tokens per step on the right (the cost of each point).
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from causalplan.report.stats import MeanCI, mean_ci
+from causalplan.report.stats import MeanCI
+from causalplan.report.tables import reward_ci
 
 #: The rules whose k = 1 point is the ``first`` planner's.
 SAME_AT_K1 = ("first", "vote", "logprob")
@@ -55,8 +56,7 @@ def scaling_points(episodes: Sequence[dict[str, Any]]) -> list[ScalingPoint]:
             continue
         steps = sum(int(r["steps"]) for r in rows)
         tokens = sum(int(r["prompt_tokens"]) + int(r["completion_tokens"]) for r in rows)
-        out.append(ScalingPoint(planner, rule, obj, task, k, mean_ci([float(r["reward_pct"]) for r in rows]),
-                                tokens / steps if steps else 0.0))
+        out.append(ScalingPoint(planner, rule, obj, task, k, reward_ci(rows), tokens / steps if steps else 0.0))
     return out
 
 

@@ -453,16 +453,21 @@ class AxisPoint:
     reward: MeanCI
 
 
+def reward_ci(rows: Sequence[dict[str, Any]]) -> MeanCI:
+    """Mean reward % of episode rows with its 95 % t interval, cut to the rows' possible range."""
+    return clip_ci(mean_ci([r["reward_pct"] for r in rows]), min(_lowest(r) for r in rows), 100.0)[0]
+
+
 def axis_points(episodes: Sequence[dict[str, Any]], axis: str) -> list[AxisPoint]:
     """Mean reward % per task, planner and value of ``axis`` (alpha, or alpha × beta), pooled over the rest."""
-    groups: dict[tuple[Any, ...], list[float]] = defaultdict(list)
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = defaultdict(list)
     for e in episodes:
         a = _axes(e)
         if a.get("alpha") is None:
             continue
         beta = a.get("beta") if axis == "alpha_beta" else None
-        groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].append(e["reward_pct"])
-    return [AxisPoint(t, p, al, b, mean_ci(v)) for (t, p, al, b), v in groups.items()]
+        groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].append(e)
+    return [AxisPoint(t, p, al, b, reward_ci(v)) for (t, p, al, b), v in groups.items()]
 
 
 def best_cell(points: Sequence[AxisPoint]) -> AxisPoint | None:
@@ -480,12 +485,12 @@ class ChainPoint:
 
 def chain_points(episodes: Sequence[dict[str, Any]]) -> list[ChainPoint]:
     """Mean reward % at each episode index, per task, planner label and starting model kind (evolving and fixed)."""
-    groups: dict[tuple[Any, ...], list[float]] = defaultdict(list)
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = defaultdict(list)
     for e in episodes:
         a = _axes(e)
         index = a.get("episode_index")
         if index is None:
             continue
         line = f"{e['planner_label']} · {model_kind(a.get('causal_model'))}"
-        groups[(e["task"], line, bool(a.get("evolve")), int(index))].append(e["reward_pct"])
-    return [ChainPoint(t, line, ev, i, mean_ci(v)) for (t, line, ev, i), v in sorted(groups.items(), key=str)]
+        groups[(e["task"], line, bool(a.get("evolve")), int(index))].append(e)
+    return [ChainPoint(t, line, ev, i, reward_ci(v)) for (t, line, ev, i), v in sorted(groups.items(), key=str)]
