@@ -13,7 +13,8 @@ The layers, lowest first (docs/decisions.md, "Layers"):
 6. ``report`` (reads the store); 7. ``assist`` (the assistant, an application over the store and the planners);
 8. ``cli``; 9. ``__main__`` and the package's own ``__init__`` (the public facade), on top.
 
-No two files import each other, directly or in a circle (inside a package too).
+No two files import each other, directly or in a circle (inside a package too; counting the imports that
+run: an annotation's back-reference under ``if TYPE_CHECKING:`` is no circle).
 
 Bare ``import causalplan`` (for ``__version__`` and ``__file__``) is no layer's import: the package is loaded
 before any of its modules. A service a lower layer needs from a higher one is passed in (e.g. the
@@ -46,13 +47,6 @@ LAYERS: list[set[str]] = [
 ]
 RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
 
-#: Upward imports in files another engineer is changing right now (issue 19: the report stops reading
-#: the assistant's modules); each is checked by its own xfail test below, so it is seen when fixed.
-KNOWN = {
-    ("causalplan.report.build", "causalplan.assist.session"): "issue 19 (h19b): the report's modules are being restructured",
-    ("causalplan.report.build", "causalplan.assist.store"): "issue 19 (h19b): the report's modules are being restructured",
-}
-
 _ENTRY_POINT = re.compile(r"^(causalplan(?:\.\w+)+):\w+$")
 
 
@@ -75,12 +69,25 @@ def unit(module: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
-def imports(module: str, path: Path) -> list[tuple[str, int]]:
-    """(imported module, line) for every import of ``module``'s file, wherever it stands."""
+def _type_checking_only(tree: ast.AST) -> set[int]:
+    """ids of the nodes under ``if TYPE_CHECKING:`` (imports for annotations only, never run)."""
+    out: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            out |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    return out
+
+
+def imports(module: str, path: Path, *, runtime: bool = False) -> list[tuple[str, int]]:
+    """(imported module, line) for every import of ``module``'s file, wherever it stands (``runtime``:
+    leaving out those under ``if TYPE_CHECKING:``)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    skip = _type_checking_only(tree) if runtime else set()
     found: list[tuple[str, int]] = []
     for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             found += [(a.name, node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -120,16 +127,10 @@ def test_every_package_has_a_layer() -> None:
 
 
 def test_no_module_imports_a_higher_layer() -> None:
-    bad = [(m, t, line) for m, t, line in upward_imports() if (m, t) not in KNOWN]
+    bad = upward_imports()
     assert not bad, "upward or sideways imports (module → target, line):\n" + "\n".join(
         f"  {m} → {t} (line {line})" for m, t, line in bad
     )
-
-
-@pytest.mark.parametrize(("module", "target"), sorted(KNOWN), ids=[f"{m}->{t}" for m, t in sorted(KNOWN)])
-@pytest.mark.xfail(reason="an upward import another issue is removing (KNOWN)", strict=False)
-def test_known_upward_imports_are_gone(module: str, target: str) -> None:
-    assert (module, target) not in {(m, t) for m, t, _ in upward_imports()}, KNOWN[(module, target)]
 
 
 def test_the_walk_sees_imports_inside_functions_and_entry_points(tmp_path: Path) -> None:
@@ -138,19 +139,19 @@ def test_the_walk_sees_imports_inside_functions_and_entry_points(tmp_path: Path)
         "def f():\n    from causalplan.planners.options import LLMOptions\n"
         "from ..planners import registry\n"
         "FACTORY = 'causalplan.experiments.runner:run_experiment'\n"
+        "if TYPE_CHECKING:\n    from causalplan.report.build import build_report\n"
     )
     path = tmp_path / "probe.py"
     path.write_text(code, encoding="utf-8")
     found = {t for t, _ in imports("causalplan.llm.probe", path)}
-    assert {"causalplan.planners.options", "causalplan.planners.registry", "causalplan.experiments.runner"} <= found
+    assert {"causalplan.planners.options", "causalplan.planners.registry", "causalplan.experiments.runner",
+            "causalplan.report.build"} <= found
+    assert "causalplan.report.build" not in {t for t, _ in imports("causalplan.llm.probe", path, runtime=True)}
 
 
 # ----- no circle between files ------------------------------------------------------------------
 #: Import circles in files others are changing right now; each is checked by its own xfail test below.
 KNOWN_CYCLES = {
-    frozenset({"causalplan.report.build", "causalplan.report.elicitations", "causalplan.report.failures",
-               "causalplan.report.figures", "causalplan.report.html"}):
-        "issue 18/19 (h19b): the report's modules without private cross-imports or a circle",
     frozenset({"causalplan.experiments.chains", "causalplan.experiments.runner"}):
         "chains imports runner's LeaseSource, runner imports chains in a function; the leases are being "
         "reworked (issue 17, h17a): LeaseSource belongs in a module of its own",
@@ -159,8 +160,9 @@ KNOWN_CYCLES = {
 
 @functools.cache
 def import_cycles() -> list[frozenset[str]]:
-    """The sets of modules that import each other in a circle (strongly connected, more than one module)."""
-    graph = {m: sorted({t for t, _ in imports(m, p) if t in MODULES and t != m}) for m, p in MODULES.items()}
+    """The sets of modules that import each other in a circle (strongly connected, more than one module),
+    counting the imports that run (a back-reference for annotations under TYPE_CHECKING is no circle)."""
+    graph = {m: sorted({t for t, _ in imports(m, p, runtime=True) if t in MODULES and t != m}) for m, p in MODULES.items()}
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -207,13 +209,6 @@ def test_known_import_circles_are_gone(cycle: frozenset[str]) -> None:
 
 
 # ----- no module reads another's private names ----------------------------------------------------
-#: Private names read across modules in files others are changing right now (checked by the xfail test below).
-KNOWN_PRIVATE = {
-    ("causalplan.report.failures", "causalplan.report.build._check_sqlite_store"): "issue 18 item 5 (h19b)",
-    ("causalplan.report.failures", "causalplan.report.build._pick_experiment"): "issue 18 item 5 (h19b)",
-}
-
-
 @functools.cache
 def private_imports() -> list[tuple[str, str, int]]:
     """(module, imported private name, line): ``from M import _name`` where ``_name`` is not a module."""
@@ -234,13 +229,8 @@ def private_imports() -> list[tuple[str, str, int]]:
 
 def test_no_module_imports_another_modules_private_names() -> None:
     """e.g. llm/elicit.py reads parsing's public ``json_candidates``, not a private helper."""
-    bad = [(m, t, line) for m, t, line in private_imports() if (m, t) not in KNOWN_PRIVATE]
+    bad = private_imports()
     assert not bad, "private names imported from another module:\n" + "\n".join(
         f"  {m} → {t} (line {line})" for m, t, line in bad
     )
 
-
-@pytest.mark.parametrize(("module", "name"), sorted(KNOWN_PRIVATE), ids=[n for _, n in sorted(KNOWN_PRIVATE)])
-@pytest.mark.xfail(reason="a private import another issue is removing (KNOWN_PRIVATE)", strict=False)
-def test_known_private_imports_are_gone(module: str, name: str) -> None:
-    assert (module, name) not in {(m, t) for m, t, _ in private_imports()}, KNOWN_PRIVATE[(module, name)]
