@@ -6,6 +6,7 @@ rendering), and its error is one short line.
 
 from __future__ import annotations
 
+import unicodedata
 from collections.abc import Iterable
 
 from causalplan.errors import ConfigError
@@ -37,6 +38,9 @@ MAX_SIMULATIONS = 1 << 20
 MAX_INT = (1 << 63) - 1
 #: Characters of one LLM answer kept (a server that ignores max_tokens; 25,000 reasoning tokens are ~100k).
 MAX_ANSWER_CHARS = 200_000
+#: Bytes of one HTTP answer from an LLM server, counted as decoded (after gzip or deflate), read as it
+#: arrives: a small compressed body can unpack to gigabytes. 16 MiB holds k = 64 answers with logprobs.
+MAX_RESPONSE_BYTES = 16 * 1024 * 1024
 #: Names an error message lists before "… and N more".
 MAX_LISTED = 10
 
@@ -52,6 +56,65 @@ def short_list(names: Iterable[object], limit: int = MAX_LISTED) -> str:
 def has_control_chars(text: str) -> bool:
     """True when ``text`` holds a newline, tab or another control character."""
     return any(ord(c) < 32 or 0x7F <= ord(c) < 0xA0 or c in "\u2028\u2029" for c in text)
+
+
+#: Bidirectional controls (embeddings, overrides, isolates, the marks): a name holding one can show
+#: its characters in another order than they are stored ("Trojan source").
+BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069\u200e\u200f\u061c")
+#: Unicode categories a name may not hold: controls, format characters (zero-width space and joiners,
+#: the byte-order mark, soft hyphen, bidi controls), surrogates, private use, unassigned code points.
+_NOT_IN_NAMES = {
+    "Cc": "a control character",
+    "Cf": "an invisible format character",
+    "Cs": "a lone surrogate",
+    "Co": "a private-use character",
+    "Cn": "an unassigned code point",
+    "Zl": "a line separator",
+    "Zp": "a paragraph separator",
+}
+
+
+def name_problem(text: str) -> str | None:
+    """Why ``text`` cannot be a name (object, part, alias, label, causal model), or None.
+
+    The one rule for names, wherever they come from (an object file, a config, the command line, an
+    upload, the library): no control, format (zero-width, bidi), surrogate, private-use or unassigned
+    characters (Unicode categories Cc, Cf, Cs, Co, Cn, Zl, Zp).
+    """
+    for c in text:
+        if c in BIDI_CONTROLS:
+            return f"a name cannot contain U+{ord(c):04X} (a bidirectional control)"
+        what = _NOT_IN_NAMES.get(unicodedata.category(c))
+        if what is not None:
+            return f"a name cannot contain U+{ord(c):04X} ({what})"
+    return None
+
+
+def check_name(text: str) -> str:
+    """``text`` in Unicode NFC (the form names are compared and stored in), or :class:`ValueError`
+    saying why it cannot be a name (:func:`name_problem`; the surrogate check comes first, NFC
+    cannot change that)."""
+    problem = name_problem(text)
+    if problem is not None:
+        raise ValueError(problem)
+    return unicodedata.normalize("NFC", text)
+
+
+def name_key(text: str) -> str:
+    """The key two names are the same under: NFC, then case folding (``Plug``, ``PLUG`` and
+    ``plug`` are one name; so are ``é`` composed and ``e`` + combining acute)."""
+    return unicodedata.normalize("NFC", unicodedata.normalize("NFC", str(text).strip()).casefold())
+
+
+def shown_name(text: object, limit: int = MAX_NAME_CHARS) -> str:
+    """A name for an error line: as is when it is a plain name, else quoted with escapes (``'\\ud800Plug'``),
+    so printing it can neither fail (a lone surrogate) nor reorder the line (a bidi control); cut at ``limit``."""
+    t = str(text)
+    cut = "…" if len(t) > limit else ""
+    t = t[:limit]
+    if name_problem(t) is not None or has_control_chars(t) or t.strip() != t or not t:
+        return repr(t) + cut
+    return t + cut
 
 
 def whole_number(text: str, what: str) -> int:

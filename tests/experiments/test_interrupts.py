@@ -3,6 +3,15 @@
 The contract: exit 130 (143 for SIGTERM) promptly with one line on stderr and no traceback (the worker
 processes ignore SIGINT: the runner decides), no worker process left, no lease left in the store, and the
 stored episodes kept: a rerun plays the rest, and the store holds the full grid, each episode once.
+
+These tests do not depend on how the suite was started. A background job of a non-interactive shell
+(``pytest … &`` in a script, nohup, some CI runners) inherits SIGINT ignored, and so would the run under
+test, which rightly keeps an ignored SIGINT ignored. So the run is started through a small launcher
+(:data:`LAUNCHER`) that first sets SIGINT to Python's own handler (``signal.default_int_handler``, what an
+interpreter started from a terminal has) and SIGTERM to its default, then runs ``python -m causalplan``;
+each test checks in ``/proc/PID/status`` that the run does not ignore the signal it is sent, and that the
+signal arrived mid-grid (the run was alive, and fewer episodes than the grid's were stored). A separate
+test keeps the documented behaviour: a run started with SIGINT ignored stays so.
 """
 
 from __future__ import annotations
@@ -37,9 +46,31 @@ def _config(tmp_path: Path) -> Path:
     )
 
 
-def _cli(config: Path, store: Path) -> list[str]:
-    return [sys.executable, "-m", "causalplan", "experiment", "run", str(config), "--store", str(store),
-            "--workers", "2", "--no-progress"]
+#: ``python -c LAUNCHER sigint ARGS…``: SIGINT set to Python's handler ("default") or ignored ("ignore"), SIGTERM
+#: to its default, whatever this process inherited; then ``causalplan ARGS…`` as ``python -m causalplan`` runs it.
+LAUNCHER = (
+    "import runpy, signal, sys\n"
+    "mode = sys.argv.pop(1)\n"
+    "signal.signal(signal.SIGINT, signal.default_int_handler if mode == 'default' else signal.SIG_IGN)\n"
+    "signal.signal(signal.SIGTERM, signal.SIG_DFL)\n"
+    "sys.argv[0] = 'causalplan'\n"
+    "runpy.run_module('causalplan', run_name='__main__', alter_sys=True)\n"
+)
+
+
+def _cli(config: Path, store: Path, sigint: str | None = None) -> list[str]:
+    """The run's command line; with ``sigint`` ("default" or "ignore") started through :data:`LAUNCHER`."""
+    args = ["experiment", "run", str(config), "--store", str(store), "--workers", "2", "--no-progress"]
+    if sigint is None:
+        return [sys.executable, "-m", "causalplan", *args]
+    return [sys.executable, "-c", LAUNCHER, sigint, *args]
+
+
+def _ignores(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` ignores ``signum`` (the SigIgn mask of /proc/PID/status)."""
+    status = (Path("/proc") / str(pid) / "status").read_text()
+    mask = int(next(line.split()[1] for line in status.splitlines() if line.startswith("SigIgn:")), 16)
+    return bool(mask >> (signum - 1) & 1)
 
 
 def _stat(pid: int) -> list[str] | None:
@@ -128,20 +159,28 @@ Ready = Callable[[subprocess.Popen[bytes], Path], Callable[[], bool]]  # (run, s
 
 def _interrupt(
     tmp_path: Path, send: Callable[[subprocess.Popen[bytes]], None], ready: Ready, what: str,
+    signum: int = signal.SIGINT, sigint: str = "default", exit_timeout_s: float = EXIT_TIMEOUT_S,
 ) -> tuple[int, list[str], Path, Path]:
-    """Start a run, wait for ``ready``, ``send`` it signals; its exit code and stderr lines once it has ended
-    (killed after EXIT_TIMEOUT_S: a hang fails the test)."""
+    """Start a run (through :data:`LAUNCHER`: SIGINT handled, or ignored with ``sigint="ignore"``), wait for
+    ``ready``, check that it does not ignore ``signum`` (unless told to) and that the grid is under way, ``send``
+    it signals; its exit code and stderr lines once it has ended (killed after EXIT_TIMEOUT_S: a hang fails)."""
     config, store, err = _config(tmp_path), tmp_path / "s.sqlite", tmp_path / "stderr.txt"
+    total = len(expand(load_config(config)))
     with err.open("wb") as err_file:
-        proc = subprocess.Popen(_cli(config, store), stdout=subprocess.DEVNULL, stderr=err_file, start_new_session=True)
+        proc = subprocess.Popen(_cli(config, store, sigint), stdout=subprocess.DEVNULL, stderr=err_file,
+                                start_new_session=True)
     try:
         _wait_for(proc, err, ready(proc, store), what)
+        assert _ignores(proc.pid, signum) is (sigint == "ignore" and signum == signal.SIGINT), (
+            f"the run under test ignores signal {signum}: the launcher did not reset it")
+        # the signal arrives mid-grid: the run is alive and has not stored the whole grid
+        assert proc.poll() is None and _stored(store) < total, f"the grid ended before the signal ({_stored(store)} of {total})"
         send(proc)
         try:
-            proc.wait(timeout=EXIT_TIMEOUT_S)
+            proc.wait(timeout=exit_timeout_s)
         except subprocess.TimeoutExpired:
             left = sorted(_in_session(proc.pid))
-            pytest.fail(f"the run did not exit within {EXIT_TIMEOUT_S} s of the signal (processes {left}): "
+            pytest.fail(f"the run did not exit within {exit_timeout_s} s of the signal (processes {left}): "
                         f"{err.read_text()[-3000:]}")
         # the workers (and the resource tracker) end with the run: give them a moment, never a hang
         deadline = time.monotonic() + 10
@@ -207,9 +246,10 @@ def test_ctrl_c_while_the_workers_start(tmp_path: Path) -> None:
             return bool(seen) and time.monotonic() - seen[0] >= 0.15
         return ready
 
-    rc, lines, _, store = _interrupt(tmp_path, lambda proc: os.killpg(proc.pid, signal.SIGINT), starting,
-                                    "worker process starting")
+    rc, lines, config, store = _interrupt(tmp_path, lambda proc: os.killpg(proc.pid, signal.SIGINT), starting,
+                                          "worker process starting")
     assert rc == 130, lines
+    assert _stored(store) < len(expand(load_config(config))), "the run was not interrupted mid-grid"
     _assert_one_line(lines, "interrupted: ")
     assert _query(store, "SELECT count(*) FROM episode_leases") == 0, "the interrupted run left leases in the store"
 
@@ -222,7 +262,23 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path: Path, target: str) -> None:
         else:
             os.killpg(proc.pid, signal.SIGTERM)
 
-    rc, lines, config, store = _interrupt(tmp_path, term, _mid_run, "episodes stored by two ready workers")
+    rc, lines, config, store = _interrupt(tmp_path, term, _mid_run, "episodes stored by two ready workers",
+                                          signum=signal.SIGTERM)
     assert rc == 128 + signal.SIGTERM, lines
     _assert_one_line(lines, "terminated: ")
     _assert_resumes(config, store)
+
+
+def test_a_run_started_with_sigint_ignored_keeps_it_ignored(tmp_path: Path) -> None:
+    """README "Failure behaviour": whoever starts a run with SIGINT ignored (nohup, a background job) keeps it
+    so — a Ctrl-C to the run, sent mid-grid, changes nothing: the run plays the whole grid and exits 0."""
+    def ctrl_c(proc: subprocess.Popen[bytes]) -> None:
+        os.killpg(proc.pid, signal.SIGINT)
+
+    rc, lines, config, store = _interrupt(tmp_path, ctrl_c, _mid_run, "episodes stored by two ready workers",
+                                          sigint="ignore", exit_timeout_s=120)
+    assert rc == 0, lines
+    assert "Traceback" not in "\n".join(lines) and not any(line.startswith("interrupted") for line in lines), lines
+    total = len(expand(load_config(config)))
+    assert _stored(store) == total
+    assert _query(store, "SELECT count(*) FROM episode_leases") == 0

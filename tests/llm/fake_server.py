@@ -31,6 +31,10 @@ logprob-nan        the same with NaN
 usage-nonsense     usage counts of 10^30, −50 and "lots"
 echo-key           an answer whose text holds the request's ``Authorization`` header
 huge-answer        a 2 MB answer (a server that ignores ``max_tokens``)
+gzip-bomb          HTTP 200, ``Content-Encoding: gzip``: 3 MB on the wire that unpack to ``bomb_mib`` MiB (700)
+gzip-bomb-500      the same bomb as the body of an HTTP 500 (an error answer is read too)
+huge-body          HTTP 200, ``bomb_mib`` MiB sent uncompressed, a MiB at a time (a server that never stops)
+logprob-strings    an answer whose token log-probabilities are strings (``"-0.1"``)
 =================  ==========================================================================
 
 Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body).
@@ -38,9 +42,11 @@ Every request is recorded in :attr:`FakeServer.requests` (path, headers with low
 
 from __future__ import annotations
 
+import functools
 import json
 import threading
 import time
+import zlib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -74,6 +80,10 @@ MODES = (
     "usage-nonsense",
     "echo-key",
     "huge-answer",
+    "gzip-bomb",
+    "gzip-bomb-500",
+    "huge-body",
+    "logprob-strings",
 )
 
 _ALIASES = {"500-then-ok": ["server-error", "ok"]}
@@ -83,6 +93,18 @@ LLAMA_CPP_SCHEMA_ERROR = (
     "'msg': \"Input should be 'text' or 'json_object'\", 'input': 'json_schema', "
     "'ctx': {'expected': \"'text' or 'json_object'\"}}]"
 )
+
+
+@functools.cache
+def gzip_bomb(mib: int) -> bytes:
+    """One gzip member that unpacks to ``mib`` MiB (a JSON object's start, then spaces), compressed 4 MiB at a
+    time (the bomb is never whole in memory) and kept for the next request: ~1.7 s once, 3.2 MB for 700 MiB."""
+    packer = zlib.compressobj(1, zlib.DEFLATED, 16 + zlib.MAX_WBITS)
+    block = b" " * (4 << 20)
+    parts = [packer.compress(b'{"choices": [{"message": {"content": "')]
+    parts += [packer.compress(block) for _ in range(max(1, mib // 4))]
+    parts.append(packer.flush())
+    return b"".join(parts)
 
 
 def _expand(modes: str | Sequence[str]) -> list[str]:
@@ -106,6 +128,7 @@ class FakeServer:
         retry_after: str = "1",
         hang_s: float = 3.0,
         trickle_s: float = 0.05,
+        bomb_mib: int = 700,
         lifetime_s: float = 120.0,
         max_requests: int = 500,
     ):
@@ -114,6 +137,7 @@ class FakeServer:
         self.retry_after = retry_after
         self.hang_s = hang_s
         self.trickle_s = trickle_s
+        self.bomb_mib = bomb_mib
         self.lifetime_s = lifetime_s
         self.max_requests = max_requests
         self.requests: list[dict[str, Any]] = []
@@ -235,6 +259,21 @@ class _Handler(BaseHTTPRequestHandler):
         except (BrokenPipeError, ConnectionResetError):  # the client gave up
             pass
 
+    def _huge_body(self, mib: int) -> None:
+        """A 200 of ``mib`` MiB of spaces after a JSON object's start, written a MiB at a time until the client hangs up."""
+        head = b'{"choices": [{"message": {"content": "'
+        try:
+            self.send_response(200)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(head) + (mib << 20)))
+            self.end_headers()
+            self.wfile.write(head)
+            block = b" " * (1 << 20)
+            for _ in range(mib):
+                self.wfile.write(block)
+        except (BrokenPipeError, ConnectionResetError):  # the client gave up, as it should
+            pass
+
     def do_GET(self) -> None:
         if self.path.rstrip("/").endswith("/models"):
             self._send(200, {"object": "list", "data": [{"id": "fake", "object": "model"}]})
@@ -311,6 +350,15 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(200, fake.completion(body, text))
         elif mode == "huge-answer":
             self._send(200, fake.completion(body, answer + " " * 2_000_000))
+        elif mode in ("gzip-bomb", "gzip-bomb-500"):
+            self._send(200 if mode == "gzip-bomb" else 500, gzip_bomb(fake.bomb_mib), headers={"Content-Encoding": "gzip"})
+        elif mode == "huge-body":
+            self._huge_body(fake.bomb_mib)
+        elif mode == "logprob-strings":
+            out = fake.completion(body, answer, logprobs=True)
+            for token in out["choices"][0]["logprobs"]["content"]:
+                token["logprob"] = str(token["logprob"])
+            self._send(200, out)
         else:  # pragma: no cover - _expand rejects unknown modes
             self._send(500, {"error": {"message": f"bad mode {mode}"}})
 

@@ -32,7 +32,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import secrets
+import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -145,23 +147,56 @@ def question(task: Task | str) -> str:
 
 
 # ----- the object and causal model of a stored session ----------------------------------------------
+#: Prefix of the folder an object text is written to while it is loaded (``causalplan-assist-PID-…``).
+OBJECTS_DIR_PREFIX = "causalplan-assist-"
+
+
 @cache
 def _objects_dir() -> Path:
-    return Path(tempfile.mkdtemp(prefix="causalplan-assist-"))
+    """This process's folder for object texts being loaded; the folders of processes gone are removed first."""
+    clean_objects_dirs()
+    return Path(tempfile.mkdtemp(prefix=f"{OBJECTS_DIR_PREFIX}{os.getpid()}-"))
+
+
+def clean_objects_dirs(root: str | Path | None = None) -> int:
+    """Remove the object-text folders (:data:`OBJECTS_DIR_PREFIX`) that no live process owns — left by a
+    process that was killed, or by versions that kept every upload; how many were removed."""
+    removed = 0
+    for folder in Path(root or tempfile.gettempdir()).glob(f"{OBJECTS_DIR_PREFIX}*"):
+        owner = folder.name.removeprefix(OBJECTS_DIR_PREFIX).partition("-")[0]
+        if owner.isdigit() and _alive(int(owner)):
+            continue  # this process's, or another live server's
+        try:
+            if folder.is_dir() and not folder.is_symlink() and folder.stat().st_uid == os.getuid():
+                shutil.rmtree(folder, ignore_errors=True)
+                removed += 1
+        except OSError:
+            pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return pid > 0
+    return True
 
 
 def object_from_text(text: str, name: str) -> ObjectModel:
     """An object from its file's text (an upload, a stored session), checked as the CLI checks a file;
-    errors name ``name``, not the temporary file."""
+    errors name ``name``, not the temporary file. The file exists only while it is read: a rejected
+    upload leaves nothing on disk, and the folder holds at most the texts being loaded at the moment."""
     digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:16]
     safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in Path(name).name)[:60] or "object.yaml"
     if not safe.lower().endswith((".yaml", ".yml")):
         safe += ".yaml"
-    folder = _objects_dir() / digest
-    folder.mkdir(exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix=f"{digest}-", dir=_objects_dir()))  # one per load: concurrent loads apart
     path = folder / safe
-    path.write_text(text, encoding="utf-8", errors="surrogatepass")
     try:
+        path.write_text(text, encoding="utf-8", errors="surrogatepass")
         return load_object_file(path)
     except AssistError:
         raise
@@ -169,6 +204,8 @@ def object_from_text(text: str, name: str) -> ObjectModel:
         if hasattr(exc, "args") and exc.args and isinstance(exc.args[0], str) and str(path) in exc.args[0]:
             exc.args = (exc.args[0].replace(str(path), name), *exc.args[1:])
         raise
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _session_object(row: SessionRow) -> ObjectModel:

@@ -53,6 +53,7 @@ from causalplan.assist.session import (
     STEP_ANSWERS,
     AssistSession,
     assist_planners,
+    clean_objects_dirs,
     create_session,
     object_from_text,
     plain_action,
@@ -385,6 +386,7 @@ def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOST
     ``hosts``: the Host header names served (:func:`served_hosts`; ``"*"``: any). ``files``: folders
     whose files the form may name (LLM specs, causal models); none by default."""
     st = store if isinstance(store, AssistStore) else AssistStore(store)
+    clean_objects_dirs()  # uploads' temporary folders left by servers that were killed
     app = Starlette(middleware=[Middleware(_Guard, hosts=tuple(hosts))], routes=[
         Route("/", index, methods=["GET"]),
         Route("/sessions", create, methods=["POST"]),

@@ -72,6 +72,7 @@ def run_command(
     if dropped:
         console.print(f"[yellow]skipping {dropped} unavailable planner(s)[/yellow]")
     target = store or str(default_store(exp.name))
+    _refuse_memory_store(target)
     st = _open_store(Store, target)
     stop = _Stop()
     stop.install()
@@ -151,6 +152,26 @@ class _Stop:
             sys.stderr.flush()
             sys.stdout.flush()
             os._exit(self.exit_code)
+
+
+def _refuse_memory_store(target: str) -> None:
+    """An in-memory SQLite store (``sqlite://``, ``sqlite:///:memory:``, ``?mode=memory``) is lost when the
+    run ends: a one-line :class:`~causalplan.errors.ConfigError` before anything is played."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    from causalplan.errors import ConfigError
+
+    if "://" not in target:  # a path (even ":memory:") is a file
+        return
+    try:
+        url = make_url(target)
+    except (ArgumentError, ValueError):
+        return  # the store reports a bad URL itself
+    memory = url.database in (None, "", ":memory:") or str(url.query.get("mode", "")) == "memory" or (
+        (url.database or "").startswith("file::memory:"))
+    if url.get_backend_name() == "sqlite" and memory:
+        raise ConfigError(f"--store {target[:80]}: an in-memory store is lost when the run ends; give a file or a database URL")
 
 
 def _open_store(store_class: Any, target: str) -> Any:

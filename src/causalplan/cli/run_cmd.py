@@ -11,6 +11,7 @@ from causalplan._yaml import load_yaml_text, yaml_error_message
 from causalplan.cli.app import app
 from causalplan.errors import ConfigError
 from causalplan.experiments.episode import provenance
+from causalplan.limits import MAX_EPISODES, MAX_INT
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
@@ -34,6 +35,17 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
         except RecursionError:
             raise ConfigError(f"-o {key.strip()}: the value is nested too deeply") from None
     return out
+
+
+def check_run_numbers(seed: int, runs: int, locations: int) -> None:
+    """The limits of ``assist --seed`` and of a grid (README "Failure behaviour"): every seed used
+    (``seed`` … ``seed + runs − 1``) at most 2^63 − 1, at most 10^6 episodes, checked before any is played."""
+    if seed + runs - 1 > MAX_INT:
+        raise ConfigError(f"--seed {seed:,} with --runs {runs:,}: the last run's seed passes {MAX_INT:,} (2^63 − 1)")
+    if runs * locations > MAX_EPISODES:
+        raise ConfigError(
+            f"--runs {runs:,} × {locations} fault location(s) is {runs * locations:,} episodes; at most {MAX_EPISODES:,}"
+        )
 
 
 def resolve_causal_model(obj: ObjectModel, task: Task, spec: str, seed: int | None = None) -> CausalModel:
@@ -87,8 +99,8 @@ def run_command(
     planner_name: str = typer.Option("greedy", "--planner", help="greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm."),
     fault: list[str] = typer.Option([], "--fault", help="Fault location (troubleshooting), e.g. Cord-Lightbulb; repeatable."),
     all_faults: bool = typer.Option(False, "--all-faults", help="Every fault location (the default when no --fault)."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the first run; run i uses seed + i."),
-    runs: int = typer.Option(1, "--runs", min=1, help="Runs per fault location."),
+    seed: int = typer.Option(0, "--seed", min=0, max=MAX_INT, help="Seed of the first run; run i uses seed + i."),
+    runs: int = typer.Option(1, "--runs", min=1, max=MAX_EPISODES, help="Runs per fault location."),
     causal_model: str = typer.Option(EXPERT, "--causal-model", help="expert, none, crowd#K, aggregate, llm:SPEC, FILE:LINE…"),
     alpha: float | None = typer.Option(None, "--alpha", help=f"α, confidence in the causal model (default {DEFAULT_ALPHA})."),
     prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
@@ -108,6 +120,7 @@ def run_command(
         raise ConfigError("give --fault or --all-faults, not both")
     if task is Task.ASSEMBLY and fault:
         raise ConfigError("--fault is for troubleshooting; assembly has one ground truth")
+    check_run_numbers(seed, runs, 1 if task is Task.ASSEMBLY else len(fault) or len(obj.faults))
     options = parse_options(option)
     flags = {
         "alpha": alpha, "prior": prior, "llm": llm, "simulations": simulations, "temperature": temperature,

@@ -47,7 +47,7 @@ from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.digest import file_digest
 from causalplan.errors import CausalplanError, ConfigError
 from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
-from causalplan.limits import MAX_EPISODES, MAX_INT, MAX_NAME_CHARS, has_control_chars, short_list
+from causalplan.limits import MAX_EPISODES, MAX_INT, MAX_NAME_CHARS, check_name, has_control_chars, name_key, short_list
 from causalplan.objects import CATALOGUE, CausalModel, ObjectModel, Task, load_object
 from causalplan.options import Options
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
@@ -80,7 +80,7 @@ class PlannerSpec(BaseModel):
     def _label_is_one_line(cls, v: str | None) -> str | None:
         if v is not None and has_control_chars(v):  # it is part of episode keys, CSV cells and figure legends
             raise ValueError("a label cannot contain newlines or other control characters")
-        return v
+        return v if v is None else check_name(v)  # the names rule: no format/bidi/surrogate characters; NFC
 
     @property
     def display(self) -> str:
@@ -137,8 +137,9 @@ class ExperimentConfig(BaseModel):
     @model_validator(mode="after")
     def _unique(self) -> ExperimentConfig:
         labels = [p.display for p in self.planners]
+        keys = [name_key(label) for label in labels]  # "LLM" and "llm" would be one column of the report
         for i, label in enumerate(labels):
-            if labels.index(label) != i:
+            if keys.index(keys[i]) != i:
                 raise ValueError(
                     f"planners[{i}]: two planners are called {label!r}; give each a distinct `label`"
                 )

@@ -10,7 +10,7 @@ from pathlib import Path
 from .backends.base import LLMBackend
 from .backends.registry import BACKEND_SPECS, DEFAULT_SPEC, resolve_backend
 from .cache import CachedBackend, open_cache
-from .wrappers import DEFAULT_STEP_TIMEOUT_S, LoggingBackend, RetryingBackend
+from .wrappers import DEFAULT_STEP_TIMEOUT_S, LoggingBackend, LogprobsRequired, RetryingBackend
 
 __all__ = ["BACKEND_SPECS", "DEFAULT_SPEC", "resolve_backend", "spec_of", "wrap_backend"]
 
@@ -22,14 +22,17 @@ def wrap_backend(
     cache_path: str | Path | None = None,
     retries: int = 5,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
+    require_logprobs: bool = False,
 ) -> LLMBackend:
     """The standard stack: logging ∘ cache ∘ retries ∘ backend (a cache hit skips the retries).
 
     ``step_timeout_s`` bounds the total time one request may spend across its retries (None: no bound).
+    ``require_logprobs`` (``beta: logprobs`` without ``logprobs_fallback``): an answer without usable
+    logprobs is a fault, under the retries (:class:`~causalplan.llm.wrappers.LogprobsRequired`).
     """
-    inner: LLMBackend = backend
+    inner: LLMBackend = LogprobsRequired(backend) if require_logprobs else backend
     if retries > 1 or step_timeout_s is not None:
-        inner = RetryingBackend(backend, attempts=retries, step_timeout_s=step_timeout_s)
+        inner = RetryingBackend(inner, attempts=retries, step_timeout_s=step_timeout_s)
     if cache:
         inner = CachedBackend(inner, open_cache(cache_path))
     return LoggingBackend(inner)

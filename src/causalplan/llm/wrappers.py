@@ -130,6 +130,35 @@ class RetryingBackend(_Wrapper):
         )
 
 
+#: The planner option that allows β = 0.7 for a step whose answer has no usable logprobs.
+LOGPROBS_FALLBACK_OPTION = "logprobs_fallback"
+
+
+class LogprobsRequired(_Wrapper):
+    """``beta: logprobs`` without ``logprobs_fallback``: an answer that asked for token log-probabilities
+    and has none usable (missing, or not numbers) is a :class:`TransientBackendError` — retried, never
+    cached, stored or scored — and, once the attempts are spent, an error naming the option."""
+
+    def generate(self, request: LLMRequest) -> LLMResponse:
+        return self._check(request, self.inner.generate(request))
+
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        from .sampling import generate_many
+
+        responses = generate_many(self.inner, requests)
+        for request, response in zip(requests, responses, strict=True):
+            self._check(request, response)
+        return responses
+
+    def _check(self, request: LLMRequest, response: LLMResponse) -> LLMResponse:
+        if request.settings.logprobs and response.mean_token_probability is None:
+            raise TransientBackendError(
+                "the answer has no usable token log-probabilities, which beta: logprobs needs (planner option "
+                f"{LOGPROBS_FALLBACK_OPTION}: true takes beta = 0.7 for such a step instead)"
+            )
+        return response
+
+
 class LoggingBackend(_Wrapper):
     """Logs each call (tokens, latency, cache hit) at DEBUG on the ``causalplan.llm`` logger."""
 

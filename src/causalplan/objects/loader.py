@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from causalplan._yaml import read_yaml_mapping
 from causalplan.errors import ObjectFileError, UnknownObjectError
-from causalplan.limits import MAX_NAME_CHARS, has_control_chars, short_list
+from causalplan.limits import MAX_NAME_CHARS, has_control_chars, short_list, shown_name
 from causalplan.objects.object_model import EXPERT, ObjectModel, build_object
 from causalplan.objects.spec import ObjectFile
 
@@ -51,12 +51,8 @@ def load_object_file(path: str | Path) -> ObjectModel:
 
 
 def _loc_part(x: object) -> str:
-    """One element of an error location, printable on one line (odd names quoted and cut)."""
-    text = str(x)
-    if has_control_chars(text) or len(text) > MAX_NAME_CHARS or text.strip() != text or not text:
-        shown = repr(text[:MAX_NAME_CHARS])
-        return shown + ("…" if len(text) > MAX_NAME_CHARS else "")
-    return text
+    """One element of an error location, printable on one line (odd names quoted with escapes, and cut)."""
+    return shown_name(x)
 
 
 def validation_message(exc: ValidationError) -> str:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 from causalplan.errors import ObjectFileError, UnknownPartError
-from causalplan.limits import MAX_NAME_CHARS, MAX_PARTS, short_list
+from causalplan.limits import MAX_NAME_CHARS, MAX_PARTS, check_name, name_key, short_list, shown_name
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 
@@ -28,7 +28,7 @@ class ObjectModel:
     function: str
     parts: tuple[str, ...]
     part_functions: dict[str, str]
-    aliases: dict[str, str]  # lower-case name or alias -> canonical part name
+    aliases: dict[str, str]  # name_key of a name or alias (NFC, case-folded) -> canonical part name
     connections: frozenset[Attribute]
     problem: str
     faults: tuple[Attribute, ...]
@@ -48,7 +48,7 @@ class ObjectModel:
 
     def resolve_part(self, name: str, where: str = "") -> str:
         """Canonical name of a part given by name or alias, in any case."""
-        key = str(name).strip().lower()
+        key = name_key(name)
         try:
             return self.aliases[key]
         except KeyError:
@@ -60,7 +60,7 @@ class ObjectModel:
 
     def find_part(self, name: str) -> str | None:
         """Like :meth:`resolve_part` but returns None for an unknown name."""
-        return self.aliases.get(str(name).strip().lower())
+        return self.aliases.get(name_key(name))
 
     def attribute(self, *names: str) -> Attribute:
         """The attribute of one part or of an unordered pair (names resolved, a,a = a)."""
@@ -129,15 +129,33 @@ def build_object(
         raise fail("parts", "the object has no parts; list at least two")
     if len(parts) > MAX_PARTS:
         raise fail("parts", f"{len(parts):,} parts; an object has at most {MAX_PARTS}")
+
+    def named(where: str, text: str) -> str:  # the names rule (causalplan.limits.check_name), for library callers too
+        try:
+            return check_name(text)
+        except ValueError as exc:
+            raise fail(where, str(exc)) from None
+
+    listed = [(named(f"parts.{shown_name(p)}", p), f, [named(f"parts.{shown_name(p)}.aliases", a) for a in al])
+              for p, (f, al) in parts.items()]
+    model_keys: dict[str, str] = {}
+    for task_models in (assembly_models, troubleshooting_models):
+        model_keys.clear()
+        for model_name in task_models:
+            named("causal_models", model_name)
+            if (k := name_key(model_name)) in model_keys:
+                raise fail("causal_models", f"{model_keys[k]!r} and {model_name!r} are the same name")
+            model_keys[k] = model_name
     aliases: dict[str, str] = {}
-    for part, (_, part_aliases) in parts.items():
+    for part, _, part_aliases in listed:
         for alias in [part, *part_aliases]:
-            key = alias.strip().lower()
+            key = name_key(alias)
             if key in aliases and aliases[key] != part:
-                raise fail(f"parts.{part}", f"name or alias {alias!r} is also used by {aliases[key]!r}")
+                raise fail(f"parts.{shown_name(part)}", f"name or alias {alias!r} is also used by {aliases[key]!r}")
             if key in aliases and alias == part:
-                raise fail(f"parts.{part}", f"duplicate part {part!r}")
+                raise fail(f"parts.{shown_name(part)}", f"duplicate part {part!r}")
             aliases[key] = part
+    parts = {p: (f, al) for p, f, al in listed}
     proto = ObjectModel(
         name=name,
         display_name=display_name or name.replace("_", " "),

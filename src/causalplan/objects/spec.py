@@ -29,18 +29,22 @@ characters; the file itself is UTF-8, at most 1 MiB, without duplicate keys.
 
 from __future__ import annotations
 
+import unicodedata
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator, field_validator
 
 from causalplan.limits import (
+    BIDI_CONTROLS,
     MAX_ALIASES,
     MAX_CAUSAL_MODELS,
     MAX_ENTRIES,
     MAX_NAME_CHARS,
     MAX_PARTS,
     MAX_TEXT_CHARS,
+    check_name,
     has_control_chars,
+    name_problem,
 )
 
 #: Characters that separate the two parts of a pair label (``Cord-Lightbulb``, ``cord,lightbulb``).
@@ -52,6 +56,7 @@ def _check_name(value: str) -> str:
         raise ValueError("a name cannot be empty")
     if has_control_chars(value):
         raise ValueError("a name cannot contain newlines or other control characters")
+    value = check_name(value)  # no format, bidi, surrogate, private-use or unassigned characters; NFC
     if len(value) > MAX_NAME_CHARS:
         raise ValueError(f"a name is at most {MAX_NAME_CHARS} characters, this one has {len(value):,}")
     if value.strip() != value:
@@ -72,7 +77,11 @@ def _check_text(value: str) -> str:
         raise ValueError(f"a text is at most {MAX_TEXT_CHARS:,} characters, this one has {len(value):,}")
     if has_control_chars(value.strip()):
         raise ValueError("a text is one line, without control characters")
-    return value.strip()
+    bad = next((c for c in value if 0xD800 <= ord(c) <= 0xDFFF or c in BIDI_CONTROLS), None)
+    if bad is not None:  # a lone surrogate cannot be printed or stored; a bidi control reorders the line
+        kind = "a lone surrogate" if 0xD800 <= ord(bad) <= 0xDFFF else "a bidirectional control"
+        raise ValueError(f"a text cannot contain U+{ord(bad):04X} ({kind})")
+    return unicodedata.normalize("NFC", value.strip())
 
 
 #: An object, display or causal-model name.
@@ -88,6 +97,8 @@ def _check_entry(value: Any) -> str | list[str]:
     for n in names:
         if len(n) > MAX_NAME_CHARS:
             raise ValueError(f"a name is at most {MAX_NAME_CHARS} characters, this one has {len(n):,}")
+        if (problem := name_problem(n)) is not None:  # it names no part (and could not be printed or stored)
+            raise ValueError(problem)
     return value
 
 
@@ -96,6 +107,23 @@ def _check_pair(value: Any) -> list[str]:
     if not isinstance(entry, list) or len(entry) != 2:
         raise ValueError(f"an entry here is a pair [a, b] of part names, got {_short(value)}")
     return entry
+
+
+def _distinct_keys(value: Any, what: str) -> Any:
+    """Keys of a mapping that are one name in Unicode NFC (``é`` composed and decomposed) are refused here,
+    before the mapping of normalised names would keep only the last; names that differ in case only are
+    refused where the names are resolved (:func:`~causalplan.objects.object_model.build_object`)."""
+    if isinstance(value, dict):
+        seen: dict[str, str] = {}
+        for n in value:
+            if not isinstance(n, str) or name_problem(n) is not None:
+                continue  # refused with its own message
+            key = unicodedata.normalize("NFC", n)
+            if key in seen:
+                raise ValueError(f"{what}s {seen[key][:MAX_NAME_CHARS]!r} and {n[:MAX_NAME_CHARS]!r} are the same name "
+                                 "in Unicode NFC")
+            seen[key] = n
+    return value
 
 
 def _short(value: Any) -> str:
@@ -124,6 +152,11 @@ class AssemblySpec(BaseModel):
     causal_model: PairList = Field(description="Expert causal model (pairs).")
     causal_models: ModelDict = Field(default_factory=dict)
 
+    @field_validator("causal_models", mode="before")
+    @classmethod
+    def _distinct_models(cls, v: Any) -> Any:
+        return _distinct_keys(v, "causal model")
+
 
 class TroubleshootingSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -132,6 +165,11 @@ class TroubleshootingSpec(BaseModel):
     faults: EntryList = Field(description="Possible fault locations (parts or pairs).")
     causal_model: EntryList = Field(description="Expert causal model, trimmed at the malfunction.")
     causal_models: ModelDict = Field(default_factory=dict)
+
+    @field_validator("causal_models", mode="before")
+    @classmethod
+    def _distinct_models(cls, v: Any) -> Any:
+        return _distinct_keys(v, "causal model")
 
 
 class ObjectFile(BaseModel):
@@ -143,5 +181,10 @@ class ObjectFile(BaseModel):
     display_name: Name | None = None
     function: Text = Field(description="Function of the whole object.")
     parts: dict[PartName, PartSpec] = Field(max_length=MAX_PARTS)
+
+    @field_validator("parts", mode="before")
+    @classmethod
+    def _distinct_parts(cls, v: Any) -> Any:
+        return _distinct_keys(v, "part")
     assembly: AssemblySpec
     troubleshooting: TroubleshootingSpec

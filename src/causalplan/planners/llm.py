@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from causalplan.errors import ConfigError
+from causalplan.errors import BackendError, ConfigError
 from causalplan.llm.backends.base import (
     GenerationSettings,
     LLMBackend,
@@ -199,8 +199,10 @@ class LLMPlannerBase:
         self.llm_spec = o.llm if isinstance(o.llm, str) else spec_of(raw)
         self.constrained = bool(getattr(raw, "default_constrained", False)) if o.constrained is None else o.constrained
         self.cache = (getattr(raw, "name", "") != "scripted") if o.cache is None else o.cache
+        self.logprobs_fallback: bool = o.logprobs_fallback
         self.backend: LLMBackend = wrap_backend(
-            raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s
+            raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s,
+            require_logprobs=o.beta == LOGPROBS and not o.logprobs_fallback,  # issue 20 §4: no silent β = 0.7
         )
         # policy score (issue 11 §3) asks the backend itself (scores are neither cached nor retried)
         self.scorer: Any = getattr(raw, "score_candidates", None) if o.policy == "score" else None
@@ -239,6 +241,7 @@ class LLMPlannerBase:
             # issue 11 §2–3, only when set (the paper's behaviour keeps the settings it had)
             **{k: v for k, v in (("samples", self.samples), ("selection", self.selection), ("mask", self.mask),
                                  ("policy", self.policy), ("tau", self.tau)) if v != _OFF[k]},
+            **({"logprobs_fallback": True} if self.logprobs_fallback else {}),
         }
 
 
@@ -329,6 +332,11 @@ class LLMPolicyBase:
             beta, source = float(p.beta), "fixed"
         elif response.mean_token_probability is not None:
             beta, source = response.mean_token_probability, LOGPROBS
+        elif not p.logprobs_fallback:  # only a cached answer gets here (the backend stack refuses the rest)
+            raise BackendError(
+                f"step {len(self.history) + 1}: the answer has no usable token log-probabilities, which beta: logprobs "
+                "needs (a cached answer of a run that allowed the fallback?); set logprobs_fallback: true, or cache: false"
+            )
         else:
             if not self._warned_beta:
                 log.warning("beta='logprobs' but the backend returned no logprobs; using beta=%s", DEFAULT_BETA)

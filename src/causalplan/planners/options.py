@@ -159,6 +159,11 @@ class LLMOptions(TieBreakOption, AlphaOption, BetaOption, LLMSpecOption):
     model_config = ConfigDict(extra="allow")
 
     temperature: float | None = Field(0.7, ge=0.0, description="Sampling temperature (none: not sent, the backend's default).")
+    # not operational: it decides which β a step gets, so it is part of the config hash
+    logprobs_fallback: bool = Field(
+        False, description="beta logprobs: a step whose answer has no usable logprobs takes beta 0.7 (stored per step "
+        "as 'fallback', counted in the report) instead of being a fault (retried, then the run stops).",
+    )
     constrained: bool | None = Field(
         None, description="JSON-schema-constrained answers (none: the backend's default, on for the embedded model)."
     )

@@ -263,6 +263,8 @@ def _build_report(
         figs.append(("What the LLM's answers were: failure class per planner, LLM, object and task", paths[1]))
         result.files += [out / "failures.csv", *paths]
         md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
+        if fallbacks := sum(r.beta_fallbacks for r in fail):  # issue 20 §4: never shown as β from logprobs
+            md += f"\nβ was the fallback 0.7, not the answer's logprobs, on {fallbacks} step(s) (logprobs_fallback).\n"
         (out / "report.md").write_text(md, encoding="utf-8")
     result.failures = fail_rows
     # issue 11 §2: reward and tokens per step against k (samples) per selection rule, when k varies

@@ -63,6 +63,7 @@ class EpisodeFailures:
     longest_repeat_run: int
     tokens: int  # LLM tokens, every sample
     useful_steps: int  # steps whose answer was valid and new
+    beta_fallbacks: int = 0  # steps whose β fell back to 0.7 (beta logprobs, logprobs_fallback, no logprobs)
 
     @property
     def tokens_per_useful_step(self) -> float | None:
@@ -81,7 +82,8 @@ def episode_failures(record: EpisodeRecord) -> EpisodeFailures | None:
         longest = max(longest, run)
     tokens = sum(c.prompt_tokens + c.completion_tokens for s in record.steps for c in llm_calls(s.info))
     useful = sum(c in VALID_NEW_CLASSES for c in classes)
-    return EpisodeFailures(tuple(classes), first, longest, tokens, useful)
+    fallbacks = sum(getattr(getattr(s.info, "llm", None), "beta_source", None) == "fallback" for s in record.steps)
+    return EpisodeFailures(tuple(classes), first, longest, tokens, useful, fallbacks)
 
 
 def llm_label(record: EpisodeRecord) -> str:
@@ -101,6 +103,7 @@ class FailureRow:
     steps_to_first_valid: float
     longest_repeat_run: float
     tokens_per_useful_step: float | None
+    beta_fallbacks: int = 0  # steps whose β was the fallback 0.7, not the answer's logprobs
 
     def rate(self, cls: FailureClass) -> float:
         return self.counts[cls] / self.answers if self.answers else math.nan
@@ -139,6 +142,7 @@ def summarize_failures(records: Iterable[EpisodeRecord], by: str = "cell") -> li
                 steps_to_first_valid=sum(firsts) / len(firsts),
                 longest_repeat_run=sum(f.longest_repeat_run for _, f in members) / len(members),
                 tokens_per_useful_step=tokens / useful if useful else None,
+                beta_fallbacks=sum(f.beta_fallbacks for _, f in members),
             )
         )
     return rows
@@ -161,6 +165,7 @@ def failure_rows(rows: Sequence[FailureRow]) -> list[dict[str, Any]]:
         d["steps_to_first_valid"] = _r(row.steps_to_first_valid, 3)
         d["longest_repeat_run"] = _r(row.longest_repeat_run, 3)
         d["tokens_per_useful_step"] = _r(row.tokens_per_useful_step, 1)
+        d["beta_fallback_steps"] = row.beta_fallbacks
         out.append(d)
     return out
 

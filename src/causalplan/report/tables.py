@@ -237,9 +237,10 @@ FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
 def csv_cell(value: Any) -> Any:
     """A CSV cell: a text that a spreadsheet would run as a formula gets a leading ``'``.
 
-    Only texts are changed; numbers (negative ones too) stay numbers.
+    Only texts are changed; numbers (negative ones too) stay numbers. Leading whitespace is looked
+    past (a spreadsheet trims it: `` =HYPERLINK(…)`` is a formula too).
     """
-    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+    if isinstance(value, str) and (value.startswith(FORMULA_STARTS) or value.lstrip().startswith(FORMULA_STARTS)):
         return "'" + value
     return value
 

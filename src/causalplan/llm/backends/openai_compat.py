@@ -32,6 +32,9 @@
   registered secret the server echoes in the text (an API key) is masked before the answer is
   cached, stored or shown; an answer longer than :data:`~causalplan.limits.MAX_ANSWER_CHARS`
   (a server ignoring ``max_tokens``) is cut there and counts as cut at the limit (``length``).
+- Every HTTP answer (200 or an error) is read as it arrives and given up past
+  :data:`~causalplan.limits.MAX_RESPONSE_BYTES` (16 MiB) *decoded* — a gzip bomb stops there, with
+  bounded memory — as a malformed response (retried; :func:`bounded_http_client`).
 - Constrained answers: ``response_format={"type": "json_schema", ...}`` first; a server
   that rejects it (llama-cpp-python's server answers HTTP 500 "Input should be 'text' or
   'json_object'") is retried with llama.cpp's ``{"type": "json_object", "schema": ...}``,
@@ -52,7 +55,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from causalplan.errors import BackendError, TransientBackendError
-from causalplan.limits import MAX_ANSWER_CHARS
+from causalplan.limits import MAX_ANSWER_CHARS, MAX_RESPONSE_BYTES
 from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_known, redact_url, register_secret
 
 from .base import (
@@ -177,7 +180,8 @@ class OpenAICompatBackend:
                 key = "not-needed"
             register_secret(key)
             try:
-                client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=self.timeout_s, max_retries=0)
+                client = openai.OpenAI(api_key=key, base_url=self.base_url, timeout=self.timeout_s, max_retries=0,
+                                       http_client=bounded_http_client(openai))
             except Exception as exc:  # e.g. $OPENAI_BASE_URL with a bad port or host (httpx's InvalidURL)
                 raise BackendError(f"openai backend: base URL {self.where} is not a valid URL ({redact(exc)})") from None
         self.client = client
@@ -292,6 +296,8 @@ class OpenAICompatBackend:
                 wait = retry_after_s(_headers(exc))
                 raise TransientBackendError(f"{where}: rate limited ({_short(exc)})", retry_after_s=wait) from None
             except (openai.APITimeoutError, openai.APIConnectionError) as exc:
+                if isinstance(exc.__cause__, _too_large_error()):  # a bomb or a server that does not stop
+                    raise _malformed(where, str(exc.__cause__)) from None
                 raise TransientBackendError(f"{where}: {type(exc).__name__}: {_short(exc)}") from None
             except openai.APIStatusError as exc:
                 if mode != "none" and _is_format_rejection(exc):
@@ -307,6 +313,49 @@ class OpenAICompatBackend:
                 raise TransientBackendError(f"{where}: {type(exc).__name__}: {_short(exc)}") from None
             latency = time.perf_counter() - t0
             return _decode(raw, text, where), mode, latency, kwargs
+
+
+@functools.cache
+def _too_large_error() -> type[Exception]:
+    """The error of an answer past :data:`~causalplan.limits.MAX_RESPONSE_BYTES`: a ``DecodingError`` of the
+    SDK's HTTP library (``httpx2`` for openai 3.x), so the SDK reports it as a failed exchange."""
+    try:
+        import httpx2 as http
+    except ImportError:  # pragma: no cover - an SDK on httpx
+        import httpx as http  # type: ignore[no-redef]
+
+    class ResponseTooLarge(http.DecodingError):
+        """An answer larger than the limit, decoded."""
+
+    return ResponseTooLarge
+
+
+def bounded_http_client(openai: Any, limit: int = MAX_RESPONSE_BYTES) -> Any:
+    """The SDK's default HTTP client, but every answer (200 or not) is read as it arrives and given up past
+    ``limit`` bytes *decoded*: a gzip body of 700 KB that unpacks to 700 MiB stops at ``limit``, with the
+    memory of ``limit`` and one decoded piece (the HTTP library inflates in pieces of 1 MiB)."""
+    too_large = _too_large_error()
+
+    class BoundedClient(openai.DefaultHttpxClient):
+        def send(self, request: Any, *, stream: bool = False, **kwargs: Any) -> Any:
+            response = super().send(request, stream=True, **kwargs)
+            if stream:  # pragma: no cover - causalplan asks for whole answers only
+                return response
+            chunks, size = [], 0
+            try:
+                for chunk in response.iter_bytes():
+                    size += len(chunk)
+                    if size > limit:
+                        raise too_large(f"a body larger than {limit:,} bytes decoded (MAX_RESPONSE_BYTES)",
+                                        request=request)  # type: ignore[call-arg]
+                    chunks.append(chunk)
+            finally:
+                response.close()
+            # what Response.read() would have stored: later reads (.text, .json()) return it
+            response._content = b"".join(chunks)
+            return response
+
+    return BoundedClient()
 
 
 def _exchange(client: Any, kwargs: dict[str, Any], timeout: float) -> tuple[Any, str | BaseException]:
