@@ -227,6 +227,12 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format: str, *args: Any) -> None:  # quiet
         pass
 
+    def handle(self) -> None:
+        try:
+            super().handle()
+        except (ConnectionResetError, BrokenPipeError):  # the client hung up (a bomb it gave up reading)
+            pass
+
     def _send(self, status: int, payload: Any, *, content_type: str = "application/json", headers: dict[str, str] | None = None):
         data = payload if isinstance(payload, bytes) else (payload if isinstance(payload, str) else json.dumps(payload)).encode()
         try:

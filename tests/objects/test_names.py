@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from causalplan.errors import ConfigError, ObjectFileError
-from causalplan.limits import check_name, name_key, name_problem
 from causalplan.objects import load_object
 from causalplan.objects.loader import load_object_file
 
@@ -104,6 +103,8 @@ def test_names_are_kept_in_nfc_and_found_in_any_form_or_case(tmp_path: Path) -> 
 
 
 def test_the_rule_itself() -> None:
+    from causalplan.limits import check_name, name_key, name_problem
+
     assert check_name("Cafe\u0301") == "Caf\u00e9"
     assert name_key("Straße") == name_key("STRASSE")
     assert name_problem("Lamp_body") is None and name_problem("Backplate 2") is None and name_problem("Лампа") is None
