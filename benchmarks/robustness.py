@@ -13,7 +13,14 @@
 6. two concurrent ``causalplan experiment run`` on one store: the grid is finished once, with no
    episode played twice;
 7. ``kill -9`` of a run (twice), then a resume: every episode stored once, the workers gone, the
-   SQLite file intact.
+   SQLite file intact;
+8. issue 20's findings: ``run``'s seeds and episode counts and an in-memory ``experiment run`` store (one
+   line each); answers that unpack to 700 MiB (gzip bomb, as a 200 and as a 500, and uncompressed) given
+   up at 16 MiB with the client's peak RSS printed; ``beta: logprobs`` against a server without usable
+   logprobs (one line naming ``logprobs_fallback``; with it, records whose β is ``fallback``); an upload
+   with a lone surrogate in a part name (400, no session, no file left); a label `` =HYPERLINK(…)`` in the
+   report's CSV files. (Names with surrogates, bidi controls, zero-width characters and NFC/case
+   duplicates are among the bad object files of probe 1.)
 
     .venv/bin/python benchmarks/robustness.py [--skip-server] [--skip-concurrent]
 
@@ -171,7 +178,7 @@ ANSWERING = {
     # answers with something wrong that is mended, not refused: nonsense token counts count 0, an echoed
     # key is masked (checked below: never printed), a huge answer is cut; `run` here asks for no
     # log-probabilities, so impossible ones are not read (with beta: logprobs they make the answer malformed)
-    "usage-nonsense", "echo-key", "huge-answer", "logprob-positive", "logprob-nan",
+    "usage-nonsense", "echo-key", "huge-answer", "logprob-positive", "logprob-nan", "logprob-strings",
 }
 EITHER = {"truncated", "schema-500"}  # a usable answer or a clean error, depending on the planner's handling
 
@@ -300,6 +307,128 @@ def kill_resume(tmp: Path) -> bool:
     return _report("kill -9 and resume", 1, ["; ".join(failures)] if failures else [], "complete, no duplicates, no orphans")
 
 
+#: A client that asks the fake server once (two attempts) and prints its outcome and its own peak RSS.
+_CLIENT = """
+import json, resource, sys
+from causalplan.llm.backends.base import LLMRequest, Message
+from causalplan.llm.backends.openai_compat import OpenAICompatBackend
+from causalplan.llm.wrappers import RetryingBackend
+backend = RetryingBackend(OpenAICompatBackend("fake", base_url=sys.argv[1], timeout_s=100), attempts=2,
+                          base_delay_s=0.0, step_timeout_s=None)
+try:
+    backend.generate(LLMRequest(messages=(Message(role="user", content="hi"),)))
+    outcome = "answered"
+except Exception as exc:
+    outcome = f"{type(exc).__name__}: {exc}"
+print(json.dumps({"outcome": outcome, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def third_round(tmp: Path) -> bool:
+    """Issue 20: what got through the third probe (names are in the bad object files)."""
+    import json
+
+    from causalplan.limits import MAX_INT
+
+    failures: list[str] = []
+    total = 0
+    run = ["run", "--object", "wall_lamp", "--task", "troubleshooting"]
+    config = tmp / "grid.yaml"
+    config.write_text(yaml.safe_dump({"name": "g", "objects": ["wall_lamp"], "tasks": ["troubleshooting"], "runs": 1,
+                                      "planners": [{"name": "greedy"}]}), encoding="utf-8")
+    lines: list[tuple[str, list[str], str]] = [
+        ("run --seed 10^30", [*run, "--seed", "9" * 30], "--seed"),
+        ("run --seed 2^63-1 --runs 2", [*run, "--seed", str(MAX_INT), "--runs", "2"], "the last run's seed passes"),
+        ("run --runs 10^9", [*run, "--runs", "1000000000"], "--runs"),
+        ("run --runs 400000 (3 faults)", [*run, "--runs", "400000"], "at most 1,000,000"),
+        ("experiment run --store sqlite://", ["experiment", "run", str(config), "--store", "sqlite://"], "in-memory"),
+        ("experiment run --store sqlite:///:memory:", ["experiment", "run", str(config), "--store", "sqlite:///:memory:"],
+         "in-memory"),
+    ]
+    for what, args, fragment in lines:
+        total += 1
+        if problem := _one_line_error(args, fragment, tmp):
+            failures.append(f"{what}: {problem}")
+        print(f"  {what}: {'one line' if not problem else problem}")
+
+    path = ROOT / "tests" / "llm" / "fake_server.py"
+    fake = _module(path)
+    fake.gzip_bomb(700)
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "CAUSALPLAN_CACHE_DIR": str(tmp / "cache")}
+    for mode in ("gzip-bomb", "gzip-bomb-500", "huge-body"):
+        total += 1
+        with fake.fake_server(mode, bomb_mib=700) as srv:
+            started = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-c", _CLIENT, srv.url], capture_output=True, text=True, env=env,
+                                  timeout=600)
+            seconds = time.perf_counter() - started
+        try:
+            result = json.loads(proc.stdout.strip().splitlines()[-1])
+        except (IndexError, ValueError):
+            result = {"outcome": f"exit {proc.returncode}: {proc.stderr[-200:]}", "max_rss_mb": float("nan")}
+        print(f"  {mode} (700 MiB decoded): peak RSS {result['max_rss_mb']:.0f} MB, {seconds:.1f} s: {result['outcome'][:150]}")
+        if not result["max_rss_mb"] < 300 or "malformed response" not in result["outcome"]:
+            failures.append(f"{mode}: {result}")
+
+    for mode in ("ok", "logprob-strings"):
+        with fake.fake_server(mode) as srv:
+            cmd = [sys.executable, "-m", "causalplan", "run", "--object", "wall_lamp", "--task", "troubleshooting",
+                   "--fault", "Lightbulb", "--planner", "llm+hcm", "--llm", "openai:fake", "--base-url", srv.url,
+                   "--beta", "logprobs", "--json", "-o", "retries=2", "--no-cache"]
+            strict = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, cwd=tmp)
+            allowed = subprocess.run([*cmd, "-o", "logprobs_fallback=true"], capture_output=True, text=True, env=env,
+                                     timeout=300, cwd=tmp)
+        total += 1
+        last = strict.stderr.strip().splitlines()[-1:] or [""]
+        records = [line for line in allowed.stdout.splitlines() if line.startswith("{")]
+        sources = set(re.findall(r'"beta_source":\s*"(\w+)"', allowed.stdout))
+        ok = strict.returncode == 2 and "logprobs_fallback" in last[0] and records and sources == {"fallback"}
+        print(f"  beta logprobs, server mode {mode}: strict exit {strict.returncode} ({last[0][:90]}…); "
+              f"with logprobs_fallback: {len(records)} record(s), beta_source {sorted(sources)}")
+        if not ok:
+            failures.append(f"beta logprobs / {mode}: strict exit {strict.returncode}, fallback sources {sources}")
+
+    total += 1
+    try:
+        import tempfile as tf
+
+        from starlette.testclient import TestClient
+
+        from causalplan.assist import AssistStore
+        from causalplan.assist.web import create_app
+
+        bad = (FIXTURES / "bad_objects" / "surrogate_part.yaml").read_bytes()
+        before = {p for p in Path(tf.gettempdir()).glob("causalplan-assist-*/**/*") if p.is_file()}
+        client = TestClient(create_app(str(tmp / "assist.sqlite")), base_url="http://127.0.0.1")
+        page = client.post("/sessions", data={"task": "troubleshooting", "planner": "greedy"},
+                           files={"object_file": ("lamp.yaml", bad, "application/x-yaml")})
+        left = {p for p in Path(tf.gettempdir()).glob("causalplan-assist-*/**/*") if p.is_file()} - before
+        sessions = AssistStore(tmp / "assist.sqlite").sessions()
+        print(f"  upload with a surrogate part name: HTTP {page.status_code}, {len(sessions)} session(s), "
+              f"{len(left)} file(s) left")
+        if page.status_code != 400 or sessions or left:
+            failures.append(f"upload: HTTP {page.status_code}, {len(sessions)} sessions, {len(left)} files left")
+    except ImportError:
+        print("  upload: skipped (starlette is missing)")
+
+    total += 1
+    label = ' =HYPERLINK("http://y")'
+    config.write_text(yaml.safe_dump({"name": "csv", "objects": ["wall_lamp"], "tasks": ["troubleshooting"], "runs": 1,
+                                      "planners": [{"name": "greedy", "label": label}]}), encoding="utf-8")
+    from causalplan.experiments import run_experiment
+    from causalplan.report import build_report
+
+    run_experiment(load_config(config), tmp / "csv.sqlite", workers=1, progress=False)
+    build_report(tmp / "csv.sqlite", tmp / "report")
+    raw = [c for name in ("cells.csv", "averages.csv")
+           for c in (tmp / "report" / name).read_text(encoding="utf-8").replace('""', '"').split(",") if "HYPERLINK" in c]
+    neutral = all(c.lstrip('"').startswith("'") for c in raw)
+    print(f"  label {label!r} in cells.csv / averages.csv: {len(raw)} cell(s), {'all' if neutral else 'NOT all'} prefixed with '")
+    if not raw or not neutral:
+        failures.append(f"csv: {raw}")
+    return _report("issue 20 probes", total, failures, "held")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--skip-server", action="store_true", help="Skip the fake-server modes.")
@@ -311,7 +440,7 @@ def main() -> int:
         os.environ["CAUSALPLAN_CACHE_DIR"] = str(tmp / "cache")
         probes: list[Callable[[Path], bool]] = [bad_objects, bad_configs, bad_command_lines, oversized]
         if not args.skip_server:
-            probes.append(server_modes)
+            probes += [server_modes, third_round]
         if not args.skip_concurrent:
             probes += [concurrent_runs, kill_resume]
         for probe in probes:

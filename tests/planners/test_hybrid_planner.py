@@ -132,7 +132,9 @@ def test_beta_from_logprobs(lamp):
 def test_beta_falls_back_when_no_logprobs(lamp):
     backend = ScriptedBackend(FIG8_ANSWERS)
     result = run_episode(
-        troubleshooting_problem(lamp, "Lightbulb"), HybridPlanner(llm=backend, beta="logprobs", tie_break="last"), seed=0
+        troubleshooting_problem(lamp, "Lightbulb"),
+        HybridPlanner(llm=backend, beta="logprobs", tie_break="last", logprobs_fallback=True),  # else a fault (issue 20)
+        seed=0,
     )
     assert result.steps[0].info.llm.beta_source == "fallback"
     assert result.steps[0].info.llm.beta == 0.7
