@@ -189,6 +189,7 @@ def server_modes(tmp: Path) -> bool:
         print("fake-server modes: skipped (tests/llm/fake_server.py is missing)")
         return True
     fake = _module(path)
+    fake.gzip_bomb(700)  # made before the first request that sends it (else that request times out instead)
     failures = []
     env = {**os.environ, "OPENAI_API_KEY": SECRET, "CAUSALPLAN_CACHE_DIR": str(tmp / "cache")}
     for mode in fake.MODES:
