@@ -56,7 +56,7 @@ from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, R
 from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from causalplan.assist.loading import object_from_text
+from causalplan.assist.loading import clean_objects_dirs, object_from_text
 from causalplan.assist.pool import SessionPool
 from causalplan.assist.session import AssistSession
 from causalplan.assist.start import assist_planners, create_session
@@ -393,6 +393,7 @@ def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOST
     ``hosts``: the Host header names served (:func:`served_hosts`; ``"*"``: any). ``files``: folders
     whose files the form may name (LLM specs, causal models); none by default."""
     st = store if isinstance(store, AssistStore) else AssistStore(store)
+    clean_objects_dirs()  # uploads' temporary folders left by servers that were killed
     app = Starlette(middleware=[Middleware(_Guard, hosts=tuple(hosts))], routes=[
         Route("/", index, methods=["GET"]),
         Route("/sessions", create, methods=["POST"]),

@@ -157,6 +157,11 @@ class LLMOptions(GenerationOptions, TieBreakOption, AlphaOption, BetaOption, LLM
 
     model_config = ConfigDict(extra="allow")
 
+    # not operational: it decides which β a step gets, so it is part of the config hash
+    logprobs_fallback: bool = Field(
+        False, description="beta logprobs: a step whose answer has no usable logprobs takes beta 0.7 (stored per step "
+        "as 'fallback', counted in the report) instead of being a fault (retried, then the run stops).",
+    )
     step_timeout_s: float = Field(
         DEFAULT_STEP_TIMEOUT_S, gt=0.0, description="Seconds one step may spend on the LLM, across retries.",
         json_schema_extra={OPERATIONAL: True},

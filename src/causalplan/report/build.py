@@ -290,6 +290,8 @@ def _failures(b: _Build) -> None:
         b.figs.append(("What the LLM's answers were: failure class per planner, LLM, object and task", paths[1]))
         b.result.files += [b.out / "failures.csv", *paths]
         b.md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
+        if fallbacks := sum(r.beta_fallbacks for r in fail):  # issue 20 §4: never shown as β from logprobs
+            b.md += f"\nβ was the fallback 0.7, not the answer's logprobs, on {fallbacks} step(s) (logprobs_fallback).\n"
         _write_md(b)
     b.result.failures = fail_rows
 
