@@ -23,12 +23,15 @@ from typing import Any
 import typer
 from rich.console import Console
 
+from causalplan.run_options import RunOptions
+
 experiment_app = typer.Typer(
     name="experiment",
     help="Run experiment grids (configs or presets) into a results store.",
     no_args_is_help=True,
 )
 console = Console(stderr=True)
+_RUN_FIELDS = RunOptions.model_fields  # the flags of the run's operational options take their defaults and help here
 
 
 def default_store(name: str) -> Path:
@@ -42,6 +45,14 @@ def run_command(
         None, "--store", help="SQLite file or SQLAlchemy URL (default: results/NAME.sqlite)."
     ),
     executor: str = typer.Option("local", "--executor", help="local (processes + threads) or ray."),
+    ray_address: str | None = typer.Option(
+        None, "--ray-address", metavar="HOST:PORT",
+        help="The Ray cluster to join with --executor ray (its head's GCS address, ray://HOST:PORT, or auto; default "
+        "$RAY_ADDRESS, else a local Ray instance). See docs/cluster.md.",
+    ),
+    episode_retries: int = typer.Option(
+        _RUN_FIELDS["episode_retries"].default, "--episode-retries", help=_RUN_FIELDS["episode_retries"].description
+    ),
     workers: int | None = typer.Option(None, "--workers", min=1, help="Worker processes (default: the CPU count)."),
     llm_concurrency: int = typer.Option(4, "--llm-concurrency", min=1, help="HTTP LLM episodes in flight."),
     skip_unavailable: bool = typer.Option(
@@ -64,6 +75,11 @@ def run_command(
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
+    run_options = RunOptions.validated("experiment run", {"episode_retries": episode_retries})
+    if ray_address is not None and executor != "ray":
+        from causalplan.errors import ConfigError
+
+        raise ConfigError(f"--ray-address {ray_address}: only with --executor ray")
     models: list[str] | str | None = None
     if causal_model:
         models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
@@ -78,7 +94,7 @@ def run_command(
     try:
         summary = run_experiment(
             exp, st, executor=executor, workers=workers, llm_concurrency=llm_concurrency, progress=not no_progress,
-            console=console, limit=limit,
+            console=console, limit=limit, ray_address=ray_address, options=run_options,
         )
     except BaseException as exc:
         # a signal wins over what it caused on the way (a worker that died of the group's SIGTERM, say)
@@ -97,6 +113,12 @@ def run_command(
         f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM tokens; {summary.wall_s:.1f} s"
     )
     print(f"results: {summary.store}")
+    if summary.failed:
+        for key, reason in summary.failed:
+            print(f"failed: {key}: {reason}", file=sys.stderr)
+        print(f"error: {len(summary.failed)} episodes of {exp.name} failed (the rest of the grid is stored); "
+              "rerun the same command to play them", file=sys.stderr)
+        raise typer.Exit(1)
     print(f"next: causalplan report {target}")
 
 

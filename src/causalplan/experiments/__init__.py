@@ -13,7 +13,9 @@ from causalplan.experiments.config import (
     preset_path,
     validate_config,
 )
-from causalplan.experiments.executors import EpisodeError, LocalExecutor, RayExecutor, make_executor
+from causalplan.experiments.executors import EpisodeError, LocalExecutor, make_executor
+from causalplan.experiments.ray_executor import RayExecutor
+from causalplan.run_options import RunOptions
 from causalplan.experiments.grid import EpisodeSpec, episode_seed, expand
 from causalplan.experiments.runner import RunSummary, run_experiment
 from causalplan.experiments.store import MIGRATIONS, VOLATILE_COLUMNS, Store
@@ -28,6 +30,7 @@ __all__ = [
     "LocalExecutor",
     "PlannerSpec",
     "RayExecutor",
+    "RunOptions",
     "RunSummary",
     "Store",
     "episode_seed",

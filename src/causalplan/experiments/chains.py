@@ -122,6 +122,13 @@ class ChainLeaseSource(LeaseSource):
             self._left -= len(claim.claimed)
         return out
 
+    def lost(self, spec: EpisodeSpec, reason: str) -> None:
+        super().lost(spec, reason)
+        chain = self._by_key.get(spec.key)
+        if chain is not None:  # its later episodes need this one's evidence: the chain stops here, a rerun goes on
+            chain.position = len(chain.specs)
+            chain.in_flight = False
+
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
         super().finished(spec)
         chain = self._by_key.get(spec.key)

@@ -7,11 +7,9 @@
   this process, which is easiest to debug. Embedded-model planners whose backend batches
   (``batch: true``) run in threads of this process too, as many as the model decodes at once
   (``parallel``), so one model serves them all (:func:`batched_slots`).
-- :class:`RayExecutor` — one Ray task per episode (``--executor ray``); the cluster address
-  comes from the usual Ray setting (``RAY_ADDRESS``), else ``ray.init()`` starts a local
-  instance. Workers on other machines need causalplan installed (or a ``runtime_env``). Planners
-  and backends registered at run time (``register_planner``, ``register_backend``) go with every
-  task, as they go to the local executor's worker processes.
+- :class:`~causalplan.experiments.ray_executor.RayExecutor` — one Ray task per episode
+  (``--executor ray``, ``--ray-address``); a crashed worker or a lost node is retried
+  (:mod:`causalplan.experiments.ray_executor`).
 
 Both yield ``(spec, record)`` pairs as episodes finish and keep only a bounded number of
 episodes in flight, so stopping early wastes little work. They take the episodes from a list,
@@ -89,12 +87,17 @@ class SpecSource(Protocol):
         """Block a little while when nothing is available and nothing is in flight."""
         ...
 
+    def lost(self, spec: EpisodeSpec, reason: str) -> None:
+        """``spec``, handed out, could not be played (its worker or node died on every try); the rest goes on."""
+        ...
+
 
 class ListSource:
     """The episodes of a list, in order."""
 
     def __init__(self, specs: Sequence[EpisodeSpec]):
         self._specs = deque(specs)
+        self.lost_episodes: list[tuple[EpisodeSpec, str]] = []
 
     def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
         # no other run takes from a list: its order is kept, the quota is not needed
@@ -106,6 +109,9 @@ class ListSource:
 
     def wait(self) -> None:
         pass
+
+    def lost(self, spec: EpisodeSpec, reason: str) -> None:
+        self.lost_episodes.append((spec, reason))
 
 
 def as_source(specs: Sequence[EpisodeSpec] | SpecSource) -> SpecSource:
@@ -267,6 +273,98 @@ class _ChunkSize:
         return max(1, min(self.MAX, int(self.TARGET_S / max(self.mean_s, 1e-6))))
 
 
+class _Schedule:
+    """The local executor's queues: specs pulled from the source as slots free up, queued per planner
+    label (source order within a label) and taken round-robin across labels; a future runs a chunk of one
+    label's episodes, sized from that label's mean episode time (one for threads and for slow planners).
+    Enough is pulled to fill every free slot with a full chunk."""
+
+    def __init__(self, workers: int, llm_concurrency: int, make_pool: Callable[[str, int | None], cf.Executor]):
+        self.inline = workers == 1
+        self.queues: dict[str, deque[EpisodeSpec]] = {}
+        self.kind_of: dict[str, str] = {}  # label -> process | thread | batch
+        self.chunks: dict[str, _ChunkSize] = {}
+        self.pools: dict[str, cf.Executor] = {}
+        self.limits = {"process": 2 * workers, "thread": llm_concurrency, "batch": 1}
+        self.in_flight = {"process": 0, "thread": 0, "batch": 0}
+        self._make_pool = make_pool
+        self._turn = 0
+
+    def queued(self) -> int:
+        return sum(len(q) for q in self.queues.values())
+
+    def chunk_of(self, label: str) -> int:
+        """Episodes of the label a future runs."""
+        return self.chunks[label]() if self.kind_of.get(label, "process") == "process" and label in self.chunks else 1
+
+    def quota(self, label: str) -> int:
+        """A full chunk for every slot of the label's kind, less those queued: fast labels claim in big batches,
+        slow ones (and labels not seen yet) one per slot, so runs sharing a store share them too."""
+        return max(0, self.limits[self.kind_of.get(label, "process")] * self.chunk_of(label) - len(self.queues.get(label, ())))
+
+    def refill(self, source: SpecSource) -> None:
+        if source.exhausted:
+            return
+        total = sum(  # in all, a full chunk of the kind's fastest label for every slot
+            self.limits[kind] * max([self.chunk_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
+            for kind in (set(self.kind_of.values()) or {"process"})
+        )
+        have = self.queued()
+        if 2 * have > total:
+            return
+        for spec in source.take(total - have, self.quota):
+            if spec.planner_label not in self.queues:
+                self._new_label(spec)
+            self.queues[spec.planner_label].append(spec)
+
+    def _new_label(self, spec: EpisodeSpec) -> None:
+        label = spec.planner_label
+        self.queues[label] = deque()
+        slots = batched_slots(spec)
+        kind = self.kind_of[label] = "batch" if slots else "thread" if spec.concurrency == "thread" else "process"
+        self.chunks[label] = _ChunkSize()
+        if slots:
+            self.limits["batch"] = max(self.limits["batch"], slots)
+        if kind not in self.pools and not (kind == "process" and self.inline):
+            self.pools[kind] = self._make_pool(kind, self.limits[kind] if kind == "batch" else None)
+
+    def next_label(self, kind: str) -> str | None:
+        labels = [label for label, q in self.queues.items() if q and self.kind_of[label] == kind]
+        if not labels:
+            return None
+        self._turn += 1
+        return labels[self._turn % len(labels)]
+
+    def batches(self) -> Iterator[tuple[cf.Executor, list[EpisodeSpec]]]:
+        """The chunks to submit now, one per free slot of each pool."""
+        for kind, pool in self.pools.items():
+            while self.in_flight[kind] < self.limits[kind] and (label := self.next_label(kind)) is not None:
+                size = 1 if kind != "process" else self.chunks[label]()
+                queue = self.queues[label]
+                self.in_flight[kind] += 1
+                yield pool, [queue.popleft() for _ in range(min(size, len(queue)))]
+
+    def inline_left(self) -> bool:
+        """Whether this process has episodes of its own to play (workers=1)."""
+        return self.inline and any(q and self.kind_of[label] == "process" for label, q in self.queues.items())
+
+    def done(self, spec: EpisodeSpec, record: dict[str, Any]) -> None:
+        self.chunks[spec.planner_label].update(float(record["elapsed_s"]))
+
+
+def _play_inline(plan: _Schedule) -> Result:
+    """The next CPU-bound episode, played in this process (``workers=1``)."""
+    label = plan.next_label("process")
+    assert label is not None
+    spec = plan.queues[label].popleft()
+    try:
+        record = play_spec(spec)
+    except Exception as exc:
+        raise EpisodeError(spec, exc) from exc
+    plan.done(spec, record)
+    return spec, record
+
+
 class LocalExecutor:
     #: Seconds :meth:`close` gives idle worker processes to exit on their own before terminating them.
     GRACE_S = 3.0
@@ -304,107 +402,45 @@ class LocalExecutor:
         return pool
 
     def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
-        # Specs are pulled from the source as slots free up, queued per planner label (source
-        # order within a label) and taken round-robin across labels; a future runs a chunk of one
-        # label's episodes, sized from that label's mean episode time (one for threads and for
-        # slow planners). Enough is pulled to fill every free slot with a full chunk.
         source = as_source(specs)
-        queues: dict[str, deque[EpisodeSpec]] = {}
-        kind_of: dict[str, str] = {}
-        chunks: dict[str, _ChunkSize] = {}
-        inline = self.workers == 1
-        pools: dict[str, cf.Executor] = {}
-        limits = {"process": 2 * self.workers, "thread": self.llm_concurrency, "batch": 1}
-        in_flight = {"process": 0, "thread": 0, "batch": 0}
+        plan = _Schedule(self.workers, self.llm_concurrency, self._pool)
         pending: dict[cf.Future[list[dict[str, Any]]], list[EpisodeSpec]] = {}
-        turn = 0
-
-        def queued() -> int:
-            return sum(len(q) for q in queues.values())
-
-        def chunk_of(label: str) -> int:  # episodes of the label a future runs
-            return chunks[label]() if kind_of.get(label, "process") == "process" and label in chunks else 1
-
-        def quota(label: str) -> int:
-            # a full chunk for every slot of the label's kind, less those queued: fast labels claim in big
-            # batches, slow ones (and labels not seen yet) one per slot, so runs sharing a store share them too
-            return max(0, limits[kind_of.get(label, "process")] * chunk_of(label) - len(queues.get(label, ())))
-
-        def refill() -> None:
-            if source.exhausted:
-                return
-            total = sum(  # in all, a full chunk of the kind's fastest label for every slot
-                limits[kind] * max([chunk_of(label) for label in queues if kind_of[label] == kind] or [1])
-                for kind in (set(kind_of.values()) or {"process"})
-            )
-            have = queued()
-            if 2 * have > total:
-                return
-            for spec in source.take(total - have, quota):
-                label = spec.planner_label
-                if label not in queues:
-                    queues[label] = deque()
-                    slots = batched_slots(spec)
-                    kind_of[label] = "batch" if slots else "thread" if spec.concurrency == "thread" else "process"
-                    chunks[label] = _ChunkSize()
-                    kind = kind_of[label]
-                    if slots:
-                        limits["batch"] = max(limits["batch"], slots)
-                    if kind not in pools and not (kind == "process" and inline):
-                        pools[kind] = self._pool(kind, limits[kind] if kind == "batch" else None)
-                queues[label].append(spec)
-
-        def next_label(kind: str) -> str | None:
-            nonlocal turn
-            labels = [label for label, q in queues.items() if q and kind_of[label] == kind]
-            if not labels:
-                return None
-            turn += 1
-            return labels[turn % len(labels)]
-
         try:
             while True:
-                refill()
-                for kind, pool in pools.items():
-                    while in_flight[kind] < limits[kind] and (label := next_label(kind)) is not None:
-                        size = 1 if kind != "process" else chunks[label]()
-                        batch = [queues[label].popleft() for _ in range(min(size, len(queues[label])))]
-                        pending[self._submit(pool, batch)] = batch
-                        in_flight[kind] += 1
-                inline_left = inline and any(q and kind_of[label] == "process" for label, q in queues.items())
+                plan.refill(source)
+                for pool, batch in plan.batches():
+                    pending[self._submit(pool, batch)] = batch
+                inline_left = plan.inline_left()
                 if pending:
-                    # poll while this process has episodes of its own to play (workers=1), or the
-                    # source may have more later
-                    timeout = 0 if inline_left else None if source.exhausted or queued() else POLL_S
-                    done, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
-                    for fut in done:
-                        batch = pending.pop(fut)
-                        self._futures.pop(fut, None)
-                        in_flight[kind_of[batch[0].planner_label]] -= 1
-                        try:
-                            records = fut.result()
-                        except Exception as exc:
-                            raise EpisodeError(batch[0] if len(batch) == 1 else _first_failing(batch), exc) from exc
-                        for spec, record in zip(batch, records, strict=True):
-                            chunks[spec.planner_label].update(float(record["elapsed_s"]))
-                            yield spec, record
+                    # poll while this process has episodes of its own to play, or the source may have more later
+                    timeout = 0 if inline_left else None if source.exhausted or plan.queued() else POLL_S
+                    yield from self._collect(pending, plan, timeout)
                 if inline_left:
-                    label = next_label("process")
-                    assert label is not None
-                    spec = queues[label].popleft()
-                    try:
-                        record = play_spec(spec)
-                    except Exception as exc:
-                        raise EpisodeError(spec, exc) from exc
-                    chunks[label].update(float(record["elapsed_s"]))
-                    yield spec, record
-                elif not pending and not queued():
+                    yield _play_inline(plan)
+                elif not pending and not plan.queued():
                     if source.exhausted:
                         return
                     source.wait()
         finally:
             for fut in pending:
                 fut.cancel()
+
+    def _collect(
+        self, pending: dict[cf.Future[list[dict[str, Any]]], list[EpisodeSpec]], plan: _Schedule, timeout: float | None
+    ) -> Iterator[Result]:
+        """The episodes of the futures that finish within ``timeout`` (at least one when it is None)."""
+        done, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        for fut in done:
+            batch = pending.pop(fut)
+            self._futures.pop(fut, None)
+            plan.in_flight[plan.kind_of[batch[0].planner_label]] -= 1
+            try:
+                records = fut.result()
+            except Exception as exc:
+                raise EpisodeError(batch[0] if len(batch) == 1 else _first_failing(batch), exc) from exc
+            for spec, record in zip(batch, records, strict=True):
+                plan.done(spec, record)
+                yield spec, record
 
     def close(self) -> None:
         """Shut the pools down, never waiting long on a worker process (see the module docstring): after a
@@ -479,76 +515,17 @@ def _first_failing(batch: Sequence[EpisodeSpec]) -> EpisodeSpec:
     return batch[0]
 
 
-def _play_registered(spec: EpisodeSpec, registrations: Registrations | None) -> dict[str, Any]:
-    """A Ray task: repeat the driver's run-time registrations in this worker (Ray workers are
-    separate processes that rebuild the registry from entry points only), then play ``spec``."""
-    if registrations is not None:
-        install_registrations(registrations)
-    return play_spec(spec)
-
-
-class RayExecutor:
-    """One Ray task per episode, at most ``2 × cluster CPUs`` in flight."""
-
-    def __init__(self, workers: int | None = None, address: str | None = None):
-        try:
-            import ray
-        except ImportError:
-            raise ConfigError("the Ray executor needs ray: pip install 'causalplan[ray]'") from None
-        self.ray = ray
-        self._started = False
-        if not ray.is_initialized():
-            # an address (argument or RAY_ADDRESS) joins that cluster; none starts a local instance
-            target = address or os.environ.get("RAY_ADDRESS") or None
-            extra: dict[str, Any] = {} if target else {"include_dashboard": False}
-            try:
-                ray.init(address=target, logging_level=logging.WARNING, **extra)
-            except (ConnectionError, ValueError, RuntimeError) as exc:
-                raise ConfigError(f"cannot start or reach Ray (address {target or 'local'}): {exc}") from None
-            self._started = True
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        self.in_flight = max(1, 2 * (workers or cpus))
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(_play_registered)
-        self._remote_io = ray.remote(num_cpus=0.25, max_retries=0)(_play_registered)
-        # this process's run-time planner/backend registrations go with every task (one object in Ray's store)
-        registrations = runtime_registrations()
-        self._registrations: Any = ray.put(registrations) if any(registrations) else None
-
-    def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
-        ray = self.ray
-        source = as_source(specs)
-        pending: dict[Any, EpisodeSpec] = {}
-        try:
-            while not source.exhausted or pending:
-                if len(pending) < self.in_flight and not source.exhausted:
-                    for spec in source.take(self.in_flight - len(pending)):
-                        fn = self._remote_io if spec.concurrency == "thread" else self._remote
-                        pending[fn.remote(spec, self._registrations)] = spec
-                if not pending:
-                    source.wait()
-                    continue
-                done, _ = ray.wait(list(pending), num_returns=1, timeout=None if source.exhausted else POLL_S)
-                for ref in done:
-                    spec = pending.pop(ref)
-                    try:
-                        record = ray.get(ref)
-                    except Exception as exc:  # ray wraps the worker's exception
-                        cause = getattr(exc, "cause", None) or exc
-                        raise EpisodeError(spec, cause) from exc
-                    yield spec, record
-        finally:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-
-    def close(self) -> None:
-        if self._started:
-            self.ray.shutdown()
-            self._started = False
-
-
-def make_executor(kind: str, workers: int | None = None, llm_concurrency: int = 4) -> Executor:
+def make_executor(
+    kind: str, workers: int | None = None, llm_concurrency: int = 4, *, ray_address: str | None = None,
+    retries: int | None = None,
+) -> Executor:
+    """The executor ``kind`` names (``local`` or ``ray``). ``ray_address``: the Ray cluster to join (else
+    ``RAY_ADDRESS``, else a local instance); ``retries``: the run option ``episode_retries`` (Ray only)."""
     if kind == "local":
         return LocalExecutor(workers, llm_concurrency)
     if kind == "ray":
-        return RayExecutor(workers)
+        from causalplan.experiments.ray_executor import RayExecutor
+        from causalplan.run_options import DEFAULT_RUN_OPTIONS
+
+        return RayExecutor(workers, ray_address, retries=DEFAULT_RUN_OPTIONS.episode_retries if retries is None else retries)
     raise ConfigError(f"unknown executor {kind!r}; use 'local' or 'ray'")

@@ -47,6 +47,7 @@ from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
+from causalplan.run_options import DEFAULT_RUN_OPTIONS, RunOptions
 from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store
 
 log = logging.getLogger("causalplan.experiments")
@@ -68,6 +69,8 @@ class RunSummary:
     llm_s: float = 0.0
     episode_s: float = 0.0
     by_planner: dict[str, int] = field(default_factory=dict)
+    #: episodes that could not be played (their worker or node died on every try): (key, reason); a rerun plays them
+    failed: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def tokens(self) -> int:
@@ -85,11 +88,15 @@ def run_experiment(
     console: Console | None = None,
     limit: int | None = None,
     on_record: Callable[[EpisodeSpec, dict[str, Any]], None] | None = None,
+    ray_address: str | None = None,
+    options: RunOptions = DEFAULT_RUN_OPTIONS,
 ) -> RunSummary:
     """Play every episode of ``experiment`` not yet in ``store``.
 
     ``limit`` stops after that many new episodes (for smoke tests). The config is validated
-    and checked against the store before any episode starts.
+    and checked against the store before any episode starts. ``ray_address``: the cluster of the Ray
+    executor; ``options``: the run's operational options (:class:`RunOptions`). Episodes the executor
+    lost (a worker or node that died on every try) are in :attr:`RunSummary.failed`; the rest is played.
     """
     exp = experiment if isinstance(experiment, Experiment) else load_config(experiment)
     st = store if isinstance(store, Store) else Store(store)
@@ -102,7 +109,8 @@ def run_experiment(
     started = time.perf_counter()
     if not todo or limit == 0:
         return summary
-    ex = make_executor(executor, workers, llm_concurrency) if isinstance(executor, str) else executor
+    ex = (make_executor(executor, workers, llm_concurrency, ray_address=ray_address, retries=options.episode_retries)
+          if isinstance(executor, str) else executor)
     from causalplan.experiments.chains import make_source  # chains of evolving planners play in order
 
     source = make_source(st, exp.name, specs, todo, limit=limit)
@@ -136,6 +144,7 @@ def run_experiment(
             finally:
                 source.close()
                 summary.by_others = source.by_others
+                summary.failed = [(spec.key, reason) for spec, reason in source.lost_episodes]
                 summary.wall_s = time.perf_counter() - started
 
     try:
@@ -195,6 +204,7 @@ class LeaseSource:
         self._left = limit  # episodes this run may still claim (None: no limit)
         self._last_busy_check = 0.0
         self.by_others = 0
+        self.lost_episodes: list[tuple[EpisodeSpec, str]] = []  # handed out, not played (SpecSource.lost)
         self._stop = threading.Event()
         self._beat = threading.Thread(target=self._heartbeat, name="causalplan-lease-heartbeat", daemon=True)
         self._beat.start()
@@ -237,6 +247,16 @@ class LeaseSource:
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
         """``spec`` is stored (its row is ``record``): its lease is released with the next claim (or at :meth:`close`)."""
         self._stored.append(spec.key)
+
+    def lost(self, spec: EpisodeSpec, reason: str) -> None:
+        """``spec`` could not be played: noted for the summary, and its lease given up now (another run may
+        play it; a rerun does)."""
+        self.lost_episodes.append((spec, reason))
+        log.warning("episode %s failed: %s", spec.key, reason)
+        try:
+            self.store.release(self.experiment_id, self.owner, [spec.key])
+        except Exception as exc:  # the lease goes with close(), or goes stale
+            log.warning("could not release the lease of %s: %s: %s", spec.key, type(exc).__name__, exc)
 
     def _heartbeat(self) -> None:
         while not self._stop.wait(self.HEARTBEAT_S):

@@ -25,6 +25,7 @@ from pydantic import ValidationError
 from sqlalchemy.exc import SQLAlchemyError
 
 from causalplan.errors import ConfigError, one_line
+from causalplan.experiments.progress import grid_line, grid_size
 from causalplan.experiments.store import Store
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
@@ -235,8 +236,9 @@ def _build_report(
           "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]"] for r in result.averages],
     )
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
+    grid_total = None if exp["id"] == ASSIST_EXPERIMENT else grid_size(exp)  # a partial grid says so at the top
     md = (
-        f"# Experiment {md_cell(exp['id'])} (config {md_cell(exp.get('config_hash'))})\n\n{len(episodes)} stored episodes. "
+        f"# Experiment {md_cell(exp['id'])} (config {md_cell(exp.get('config_hash'))})\n\n{grid_line(len(episodes), grid_total)}. "
         "Reward is the paper's reward as % of the maximum achievable.\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
@@ -320,6 +322,7 @@ def _build_report(
         planners=planners,
         failures=result.failures,
         axes_section=axes_page,
+        grid_total=grid_total,
     )
     result.html.write_text(page, encoding="utf-8")
     result.files.append(result.html)

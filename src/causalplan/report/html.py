@@ -257,7 +257,11 @@ def render_page(
     planners: Sequence[str],
     failures: Sequence[dict[str, Any]] = (),
     axes_section: str = "",
+    grid_total: int | None = None,
 ) -> str:
+    counted = f"{num(n_episodes)} stored episodes" if grid_total is None else f"{num(n_episodes)} of {num(grid_total)} episodes"
+    if grid_total is not None and n_episodes < grid_total:  # a report built mid-run says so at the top
+        counted = f"<strong>{counted}; partial</strong> (the grid is not finished: every figure and test is of the episodes stored so far)"
     figs = "".join(
         f'<figure class="plot" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
         for cap, p in figures
@@ -291,7 +295,7 @@ def render_page(
 <meta name="viewport" content="width=device-width, initial-scale=1"><style>{CSS}</style></head>
 <body>
 <h1>{esc(title)}</h1>
-<p>{num(n_episodes)} stored episodes · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
+<p>{counted} · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
 reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built from the results store only.</p>
 <h2 id="figures">Figures</h2>{figs}
 {axes_section}

@@ -1,0 +1,136 @@
+"""`causalplan status STORE [--experiment NAME] [--watch [--interval S] [--count N]]`: where a grid stands.
+
+Per experiment: episodes stored of the grid's total, the runs holding leases per host (episodes, heartbeat
+age, stale or not), episodes stored per minute over the last minutes with an ETA, and the episodes that
+failed and are still not stored, with their errors (:mod:`causalplan.experiments.progress`). It reads the
+store only: run it from any machine that can reach it, while runs play the grid.
+
+``--watch`` prints it again every ``--interval`` seconds until every grid is complete and no lease is held,
+or ``--count`` times; Ctrl-C ends it (exit status 130, nothing printed).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from causalplan.cli.app import app
+
+
+@app.command("status")
+def status_command(
+    store: str = typer.Argument(..., metavar="STORE", help="The results store (SQLite file or SQLAlchemy URL)."),
+    experiment: str | None = typer.Option(None, "--experiment", help="Only this experiment of the store."),
+    watch: bool = typer.Option(False, "--watch", help="Refresh until the grids are complete (Ctrl-C ends it)."),
+    interval: float = typer.Option(5.0, "--interval", min=0.5, max=3600, help="Seconds between refreshes with --watch."),
+    count: int | None = typer.Option(None, "--count", min=1, help="With --watch: stop after this many refreshes."),
+) -> None:
+    """Episodes stored of each grid, who holds leases (heartbeat ages), the rate, an ETA and failed episodes."""
+    st = _open(store)
+    try:
+        if not watch:
+            typer.echo(status_text(st, experiment), nl=False)
+            return
+        _watch(st, experiment, interval, count)
+    finally:
+        st.close()
+
+
+def _open(store: str) -> Any:
+    from causalplan.errors import ConfigError
+    from causalplan.experiments import Store
+
+    if "://" not in store and not Path(store).is_file():
+        raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
+    st = Store(store, migrate=False)
+    try:
+        st.experiments()
+    except Exception as exc:  # not a store, a damaged file, a server that does not answer
+        st.close()
+        from causalplan.errors import one_line
+        from causalplan.redact import redact
+
+        reason = getattr(exc, "orig", None) or exc
+        raise ConfigError(f"{redact(store)}: not a readable causalplan results store ({one_line(reason)[:200]})") from None
+    return st
+
+
+def _watch(st: Any, experiment: str | None, interval: float, count: int | None) -> None:
+    from causalplan.experiments.progress import store_status
+
+    shown = 0
+    try:
+        while True:
+            statuses = store_status(st, experiment)
+            text = status_text(st, experiment, statuses)
+            if sys.stdout.isatty():
+                text = "\x1b[H\x1b[2J" + text  # redraw in place
+            typer.echo(text, nl=False)
+            shown += 1
+            done = all(s.complete and not s.holders for s in statuses)
+            if done or (count is not None and shown >= count):
+                return
+            time.sleep(interval)
+    except KeyboardInterrupt:
+        raise typer.Exit(130) from None
+
+
+def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | None = None) -> str:
+    """The status of the store's experiments as lines of text."""
+    from causalplan.errors import ConfigError
+    from causalplan.experiments.progress import grid_line, store_status
+    from causalplan.redact import redact
+
+    statuses = store_status(st, experiment) if statuses is None else statuses
+    now = datetime.now(UTC)
+    lines = [f"store {redact(st.url)} at {now:%Y-%m-%d %H:%M:%S} UTC"]
+    if not statuses:
+        if experiment is not None:
+            names = ", ".join(e.id for e in st.experiments()) or "none"
+            raise ConfigError(f"the store {redact(st.url)} has no experiment {experiment!r} ({names})")
+        lines.append("no experiment yet")
+    for s in statuses:
+        pct = f" ({100 * s.stored / s.total:.0f} %)" if s.total else ""
+        lines.append(f"experiment {s.id} (config {s.config_hash}): {grid_line(s.stored, s.total)}{pct}")
+        lines.append("  rate: " + _rate_text(s, now))
+        n_leases = sum(h.episodes for h in s.holders)
+        lines.append(f"  leases: {n_leases} held by {len(s.holders)} run{'s' if len(s.holders) != 1 else ''}"
+                     + (":" if s.holders else ""))
+        for host, holders in s.hosts.items():
+            lines.append(f"    {host}")
+            for h in holders:
+                stale = " (stale: its episodes go to another run)" if h.stale else ""
+                lines.append(f"      pid {h.pid}: {h.episodes} episode{'s' if h.episodes != 1 else ''}, "
+                             f"heartbeat {_age(h.heartbeat_age_s)} ago{stale}")
+        if s.failures:
+            lines.append(f"  failed: {len(s.failures)} episode{'s' if len(s.failures) != 1 else ''} not stored "
+                         "(a rerun plays them):")
+            for f in s.failures:
+                lines.append(f"    {f.key}: {redact(f.error)} ({f.host}, {f.failed_at[:19].replace('T', ' ')} UTC)")
+    return "\n".join(lines) + "\n"
+
+
+def _rate_text(s: Any, now: datetime) -> str:
+    minutes = " ".join(str(n) for n in s.per_minute)
+    if s.rate_per_min is None:
+        return "no episode stored yet"
+    rate = f"{s.rate_per_min:.1f} episodes/min over the last {len(s.per_minute)} min (per minute, oldest first: {minutes})"
+    if s.complete:
+        return rate + "; the grid is complete"
+    if s.eta_s is None:
+        return rate + "; ETA unknown" + ("" if s.total is not None else " (grid size unknown)")
+    end = datetime.fromtimestamp(now.timestamp() + s.eta_s, UTC)
+    return rate + f"; ETA {_age(s.eta_s)} ({end:%H:%M} UTC)"
+
+
+def _age(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

@@ -1,0 +1,180 @@
+"""Where a grid stands, read from its store alone (``causalplan status``, the report's partial-grid banner).
+
+Per experiment: episodes stored of the grid's total (:func:`grid_size`, from the stored config), the runs
+holding leases now (per host and process: how many episodes, the age of their last heartbeat, stale or
+not), the episodes stored per minute over the last minutes with an ETA, and the episodes that failed
+(their worker or node died on every try; :mod:`causalplan.experiments.store.failures`) and are still not
+stored. Nothing here writes to the store.
+
+Times: episodes carry the UTC time the run that stored them wrote them (each host's clock), leases their
+heartbeat as the store keeps it; ages and rates are taken against this machine's clock, so a host whose
+clock is off shifts them by as much.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+from causalplan.experiments.store import Store
+from causalplan.experiments.store.failures import failures
+from causalplan.experiments.store.progress import lease_rows, stored_counts, stored_times
+
+#: The window (seconds) of the rate and the ETA.
+RATE_WINDOW_S = 300.0
+
+
+def grid_size(config: dict[str, Any]) -> int | None:
+    """How many episodes the grid of a stored experiment config has (None: it cannot tell, e.g. a planner
+    not installed here decides whether it plays once per causal model)."""
+    try:
+        objects = [o["name"] for o in config["objects"]]
+        tasks = [str(t) for t in config["tasks"]]
+        planners = config["planners"]
+        runs = int(config["runs"])
+        faults = config["faults"]
+    except (KeyError, TypeError, ValueError):
+        return None
+    models: dict[str, Any] = config.get("causal_models") or {}
+    total = 0
+    for obj in objects:
+        for task in tasks:
+            cells = len(faults.get(obj, ())) if task == "troubleshooting" else 1
+            n_models = len(models.get(f"{obj}/{task}", [None]))
+            for p in planners:
+                uses_hcm = _uses_hcm(str(p.get("name"))) if n_models > 1 else False
+                if uses_hcm is None:
+                    return None
+                total += cells * runs * (n_models if uses_hcm else 1)
+    return total
+
+
+def _uses_hcm(planner: str) -> bool | None:
+    from causalplan.errors import CausalplanError
+    from causalplan.planners.registry import planner_info
+
+    try:
+        return bool(planner_info(planner).uses_hcm)
+    except (CausalplanError, KeyError, ValueError):
+        return None
+
+
+def grid_line(stored: int, total: int | None) -> str:
+    """``62 of 204 episodes; partial``, ``204 of 204 episodes``, or ``62 stored episodes`` (total unknown)."""
+    if total is None:
+        return f"{stored:,} stored episodes"
+    return f"{stored:,} of {total:,} episodes" + ("; partial" if stored < total else "")
+
+
+@dataclass
+class Holder:
+    """A run holding leases: its host and pid, how many episodes, and its heartbeat's age."""
+
+    host: str
+    pid: int
+    owner: str
+    episodes: int
+    heartbeat_age_s: float
+    stale: bool
+
+
+@dataclass
+class Failure:
+    key: str
+    error: str
+    host: str
+    failed_at: str
+
+
+@dataclass
+class ExperimentStatus:
+    id: str
+    config_hash: str
+    stored: int
+    total: int | None
+    holders: list[Holder] = field(default_factory=list)
+    per_minute: list[int] = field(default_factory=list)  # episodes stored in each of the last minutes, oldest first
+    rate_per_min: float | None = None  # over the window (or since the first episode, if later)
+    eta_s: float | None = None
+    failures: list[Failure] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return self.total is not None and self.stored >= self.total
+
+    @property
+    def hosts(self) -> dict[str, list[Holder]]:
+        by: dict[str, list[Holder]] = defaultdict(list)
+        for h in self.holders:
+            by[h.host].append(h)
+        return dict(sorted(by.items()))
+
+
+def store_status(
+    store: Store, experiment: str | None = None, *, now: float | None = None, window_s: float = RATE_WINDOW_S,
+    stale_after_s: float | None = None,
+) -> list[ExperimentStatus]:
+    """The status of every experiment of ``store`` (or of ``experiment``), in the order they were created."""
+    if stale_after_s is None:
+        from causalplan.experiments.runner import LeaseSource
+
+        stale_after_s = LeaseSource.STALE_AFTER_S
+    now = time.time() if now is None else now
+    experiments = [e for e in store.experiments() if experiment is None or e.id == experiment]
+    counts = stored_counts(store)
+    leases = lease_rows(store)
+    out = []
+    for e in experiments:
+        status = ExperimentStatus(e.id, e.config_hash, counts.get(e.id, 0), grid_size(e.config))
+        status.holders = _holders([r for r in leases if r["experiment_id"] == e.id], now, stale_after_s)
+        _rate(status, stored_times(store, e.id, since=_iso(now - window_s)), now, window_s, _first(store, e.id))
+        status.failures = [Failure(r["episode_key"], r["error"], r["host"], r["failed_at"]) for r in failures(store, e.id)]
+        out.append(status)
+    return out
+
+
+def _holders(rows: list[dict[str, Any]], now: float, stale_after_s: float) -> list[Holder]:
+    by: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by[r["owner"]].append(r)
+    holders = []
+    for owner, group in by.items():
+        age = now - max(float(r["heartbeat_at"]) for r in group)
+        holders.append(Holder(group[0]["host"], int(group[0]["pid"]), owner, len(group), max(0.0, age), age > stale_after_s))
+    return sorted(holders, key=lambda h: (h.host, h.pid, h.owner))
+
+
+def _first(store: Store, experiment_id: str) -> str | None:
+    times = stored_times(store, experiment_id, since=None, first_only=True)
+    return times[0] if times else None
+
+
+def _rate(status: ExperimentStatus, times: list[str], now: float, window_s: float, first: str | None) -> None:
+    """Episodes per minute over the window (from the first episode, when that is later), per minute, and the ETA."""
+    stamps = [_epoch(t) for t in times]
+    minutes = max(1, int(window_s // 60))
+    status.per_minute = [sum(1 for t in stamps if now - 60 * (i + 1) < t <= now - 60 * i) for i in reversed(range(minutes))]
+    if first is None:
+        return
+    span = min(window_s, max(now - _epoch(first), 1.0))
+    status.rate_per_min = 60.0 * len(stamps) / span
+    left = None if status.total is None else max(0, status.total - status.stored)
+    if left == 0:
+        status.eta_s = 0.0
+    elif left is not None and status.rate_per_min > 0:
+        status.eta_s = 60.0 * left / status.rate_per_min
+
+
+def _iso(epoch: float) -> str:
+    """The store's time format (:func:`~causalplan.experiments.store.now_iso`), which sorts as text."""
+    return datetime.fromtimestamp(epoch, UTC).isoformat(timespec="milliseconds")
+
+
+def _epoch(text: str) -> float:
+    try:
+        return datetime.fromisoformat(text).timestamp()
+    except ValueError:
+        return 0.0

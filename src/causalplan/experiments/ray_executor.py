@@ -1,0 +1,180 @@
+"""The Ray executor: one Ray task per episode (``--executor ray``).
+
+The cluster: ``address`` (``--ray-address``; ``auto`` is the last cluster ``ray start`` made on this
+machine), else the usual Ray setting ``RAY_ADDRESS``, else a new local instance. Workers on other machines need causalplan installed (or a
+``runtime_env``). Planners and backends registered at run time (``register_planner``,
+``register_backend``) go with every task, as they go to the local executor's worker processes.
+
+An address that nothing answers at is one :class:`~causalplan.errors.ConfigError` line within
+:data:`CONNECT_TIMEOUT_S` (``ray.init`` alone waits for minutes): a TCP connection to it is tried first,
+and ``ray.init`` itself gets the rest of that time.
+
+Faults. A task whose worker process crashed (``kill -9``, out of memory) or whose node was lost is
+played again by Ray, up to ``retries`` times (the run option ``episode_retries``); an episode is claimed
+and seeded, so a retry gives the same record. One that still fails is *lost*: the source is told
+(:meth:`~causalplan.experiments.executors.SpecSource.lost`; the runner records it in the store and reports
+it at the end) and the rest of the grid is played. An error the episode itself raised (a planner's bug, a
+backend that gave up) is not retried: it stops the run as with the local executor
+(:class:`~causalplan.experiments.executors.EpisodeError`).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+from causalplan.errors import ConfigError
+from causalplan.experiments.episode import play_spec
+from causalplan.experiments.executors import POLL_S, EpisodeError, Result, SpecSource, as_source
+from causalplan.experiments.grid import EpisodeSpec
+from causalplan.run_options import DEFAULT_RUN_OPTIONS
+from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
+
+#: Seconds within which a Ray address that does not answer is an error.
+CONNECT_TIMEOUT_S = 20.0
+#: Seconds the TCP check of an address may take (of :data:`CONNECT_TIMEOUT_S`).
+PROBE_TIMEOUT_S = 5.0
+
+
+def _play_registered(spec: EpisodeSpec, registrations: Registrations | None) -> dict[str, Any]:
+    """A Ray task: repeat the driver's run-time registrations in this worker (Ray workers are
+    separate processes that rebuild the registry from entry points only), then play ``spec``."""
+    if registrations is not None:
+        install_registrations(registrations)
+    return play_spec(spec)
+
+
+def probe_address(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> None:
+    """Raise a one-line ConfigError unless something accepts a TCP connection at ``address``
+    (``HOST:PORT``, the head's GCS port, or ``ray://HOST:PORT``, Ray Client); ``auto`` and ``local`` pass."""
+    if address in ("auto", "local"):
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(
+            f"--ray-address {address}: must be HOST:PORT (the head's GCS port, 6379 unless `ray start --port` "
+            "says otherwise), ray://HOST:PORT (Ray Client), or auto"
+        )
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
+        raise ConfigError(
+            f"--ray-address {address}: no Ray cluster answers there ({reason}); start one with "
+            "`ray start --head` or give its head's address"
+        ) from None
+
+
+def _init_within(ray: Any, target: str | None, timeout_s: float) -> None:
+    """``ray.init``, given up (a ConfigError) when it has not connected within ``timeout_s``."""
+    # no address: a new local instance ("local"; None would join the last `ray start` cluster of this machine)
+    extra: dict[str, Any] = {} if target else {"include_dashboard": False}
+    outcome: list[BaseException | None] = []
+
+    def init() -> None:
+        try:
+            ray.init(address=target or "local", logging_level=logging.WARNING, **extra)
+            outcome.append(None)
+        except BaseException as exc:  # handed to the caller's thread
+            outcome.append(exc)
+
+    if target is None:  # a local instance: nothing to wait for on the network
+        init()
+    else:
+        quiet = _NotMainThreadFilter()  # Ray warns that it sets no SIGTERM handler from a thread: the CLI has its own
+        logging.getLogger("ray").addFilter(quiet)
+        for handler in logging.getLogger("ray").handlers:
+            handler.addFilter(quiet)
+        thread = threading.Thread(target=init, name="causalplan-ray-init", daemon=True)
+        thread.start()
+        thread.join(timeout_s)
+    where = target or "local"
+    if not outcome:
+        raise ConfigError(f"--ray-address {where}: no Ray cluster answered within {timeout_s:.0f} s")
+    error = outcome[0]
+    if isinstance(error, (ConnectionError, ValueError, RuntimeError)):
+        raise ConfigError(f"cannot start or reach Ray (address {where}): {str(error).splitlines()[0]}") from None
+    if error is not None:
+        raise error
+
+
+class _NotMainThreadFilter(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "not the main thread" not in record.getMessage()
+
+
+class RayExecutor:
+    """One Ray task per episode, at most ``2 × cluster CPUs`` in flight (see the module docstring)."""
+
+    def __init__(
+        self, workers: int | None = None, address: str | None = None, *,
+        retries: int = DEFAULT_RUN_OPTIONS.episode_retries,
+    ):
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("the Ray executor needs ray: pip install 'causalplan[ray]'") from None
+        self.ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            target = address or os.environ.get("RAY_ADDRESS") or None
+            started = time.monotonic()
+            if target is not None:
+                probe_address(target)
+            _init_within(ray, target, max(1.0, CONNECT_TIMEOUT_S - (time.monotonic() - started)))
+            self._started = True
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.in_flight = max(1, 2 * (workers or cpus))
+        self.retries = retries
+        # max_retries: Ray plays a task again when its worker died or its node was lost (not when it raised)
+        self._remote = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False)(_play_registered)
+        self._remote_io = ray.remote(num_cpus=0.25, max_retries=retries, retry_exceptions=False)(_play_registered)
+        # this process's run-time planner/backend registrations go with every task (one object in Ray's store)
+        registrations = runtime_registrations()
+        self._registrations: Any = ray.put(registrations) if any(registrations) else None
+
+    def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
+        ray = self.ray
+        source = as_source(specs)
+        pending: dict[Any, EpisodeSpec] = {}
+        try:
+            while not source.exhausted or pending:
+                if len(pending) < self.in_flight and not source.exhausted:
+                    for spec in source.take(self.in_flight - len(pending)):
+                        fn = self._remote_io if spec.concurrency == "thread" else self._remote
+                        pending[fn.remote(spec, self._registrations)] = spec
+                if not pending:
+                    source.wait()
+                    continue
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=None if source.exhausted else POLL_S)
+                for ref in done:
+                    spec = pending.pop(ref)
+                    record = self._result(ref, spec, source)
+                    if record is not None:
+                        yield spec, record
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+    def _result(self, ref: Any, spec: EpisodeSpec, source: SpecSource) -> dict[str, Any] | None:
+        """The task's record; None when it is lost (its worker or node died on every try: the source is told)."""
+        try:
+            record: dict[str, Any] = self.ray.get(ref)
+            return record
+        except self.ray.exceptions.RayTaskError as exc:  # the episode raised: Ray wraps its exception
+            raise EpisodeError(spec, getattr(exc, "cause", None) or exc) from exc
+        except self.ray.exceptions.RayError as exc:  # a crashed worker, a lost node, a lost object
+            first = (str(exc).strip().splitlines() or [""])[0]
+            source.lost(spec, f"{type(exc).__name__}: {first} (tried {self.retries + 1} times)")
+            return None
+
+    def close(self) -> None:
+        if self._started:
+            self.ray.shutdown()
+            self._started = False
