@@ -7,7 +7,9 @@ machine), else the usual Ray setting ``RAY_ADDRESS``, else a new local instance.
 
 An address that nothing answers at is one :class:`~causalplan.errors.ConfigError` line within
 :data:`CONNECT_TIMEOUT_S` (``ray.init`` alone waits for minutes): a TCP connection to it is tried first,
-and ``ray.init`` itself gets the rest of that time.
+and ``ray.init`` itself gets the rest of that time (with Ray's GCS connect timeout,
+``RAY_gcs_rpc_server_connect_timeout_s``, raised past it unless it is set, so that Ray's own warnings
+do not come before that line).
 
 Faults. A task whose worker process crashed (``kill -9``, out of memory) or whose node was lost is
 played again by Ray, up to ``retries`` times (the run option ``episode_retries``); an episode is claimed
@@ -36,7 +38,7 @@ from causalplan.run_options import DEFAULT_RUN_OPTIONS
 from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
 
 #: Seconds within which a Ray address that does not answer is an error.
-CONNECT_TIMEOUT_S = 20.0
+CONNECT_TIMEOUT_S = 15.0
 #: Seconds the TCP check of an address may take (of :data:`CONNECT_TIMEOUT_S`).
 PROBE_TIMEOUT_S = 5.0
 
@@ -116,6 +118,11 @@ class RayExecutor:
         self, workers: int | None = None, address: str | None = None, *,
         retries: int = DEFAULT_RUN_OPTIONS.episode_retries,
     ):
+        target = address or os.environ.get("RAY_ADDRESS") or None
+        if target is not None:
+            # Ray's core warns on stderr when the GCS has not answered within 5 s: with a longer connect timeout
+            # (unless one is set; Ray reads it when imported) it stays quiet until this run gave up with its line
+            os.environ.setdefault("RAY_gcs_rpc_server_connect_timeout_s", str(int(4 * CONNECT_TIMEOUT_S)))
         try:
             import ray
         except ImportError:
@@ -123,7 +130,6 @@ class RayExecutor:
         self.ray = ray
         self._started = False
         if not ray.is_initialized():
-            target = address or os.environ.get("RAY_ADDRESS") or None
             started = time.monotonic()
             if target is not None:
                 probe_address(target)
