@@ -1,6 +1,7 @@
 """How a run does its work: the run's operational options, declared once.
 
-This module imports only the options base (the CLI reads it when it starts). None of them changes what an episode computes (they are :data:`~causalplan.options.OPERATIONAL`): a run
+This module imports only the options base (the CLI reads it when it starts). None of them changes what an
+episode computes (they are :data:`~causalplan.options.OPERATIONAL`): a run
 stopped by one resumes on the same store with another value. ``causalplan experiment run`` makes a flag
 of each (``--episode-retries``), its default and help taken from here.
 """
@@ -24,4 +25,4 @@ class RunOptions(Options):
 
 
 #: The defaults, for callers that set none.
-DEFAULT_RUN_OPTIONS = RunOptions()
+DEFAULT_RUN_OPTIONS = RunOptions.model_validate({})

@@ -61,7 +61,7 @@ def test_status_of_a_grid_being_played(tmp_path: Path) -> None:
     assert (status.stored, status.total, status.complete) == (5, total, False)
     assert [(h.host, h.episodes, h.stale) for h in status.holders] == [("node-a", 3, True), ("node-b", 2, True)]
     assert all(85 <= h.heartbeat_age_s <= 200 for h in status.holders)
-    assert sum(status.per_minute) == 0  # the five episodes were stored more than a minute before "now"
+    assert sum(status.per_minute) == 5 and status.per_minute[-1] == 0  # stored more than a minute before "now"
     [fresh] = store_status(st, stale_after_s=60)
     assert sum(fresh.per_minute) == 5 and fresh.rate_per_min and fresh.eta_s and fresh.eta_s > 0
     assert not any(h.stale for h in fresh.holders)

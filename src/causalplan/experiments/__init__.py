@@ -14,11 +14,11 @@ from causalplan.experiments.config import (
     validate_config,
 )
 from causalplan.experiments.executors import EpisodeError, LocalExecutor, make_executor
-from causalplan.experiments.ray_executor import RayExecutor
-from causalplan.run_options import RunOptions
 from causalplan.experiments.grid import EpisodeSpec, episode_seed, expand
+from causalplan.experiments.ray_executor import RayExecutor
 from causalplan.experiments.runner import RunSummary, run_experiment
 from causalplan.experiments.store import MIGRATIONS, VOLATILE_COLUMNS, Store
+from causalplan.run_options import RunOptions
 
 __all__ = [
     "MIGRATIONS",

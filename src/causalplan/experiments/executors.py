@@ -37,7 +37,6 @@ cleanup).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import logging
 import multiprocessing
 import os
 import signal

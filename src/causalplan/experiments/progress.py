@@ -21,7 +21,7 @@ from typing import Any
 
 from causalplan.experiments.store import Store
 from causalplan.experiments.store.failures import failures
-from causalplan.experiments.store.progress import lease_rows, stored_counts, stored_times
+from causalplan.experiments.store.progress import stored_counts, stored_times
 
 #: The window (seconds) of the rate and the ETA.
 RATE_WINDOW_S = 300.0
@@ -125,7 +125,7 @@ def store_status(
     now = time.time() if now is None else now
     experiments = [e for e in store.experiments() if experiment is None or e.id == experiment]
     counts = stored_counts(store)
-    leases = lease_rows(store)
+    leases = store.leases()
     out = []
     for e in experiments:
         status = ExperimentStatus(e.id, e.config_hash, counts.get(e.id, 0), grid_size(e.config))

@@ -1,8 +1,8 @@
 """The Ray executor: one Ray task per episode (``--executor ray``).
 
 The cluster: ``address`` (``--ray-address``; ``auto`` is the last cluster ``ray start`` made on this
-machine), else the usual Ray setting ``RAY_ADDRESS``, else a new local instance. Workers on other machines need causalplan installed (or a
-``runtime_env``). Planners and backends registered at run time (``register_planner``,
+machine), else the usual Ray setting ``RAY_ADDRESS``, else a new local instance. Workers on other
+machines need causalplan installed (or a ``runtime_env``). Planners and backends registered at run time (``register_planner``,
 ``register_backend``) go with every task, as they go to the local executor's worker processes.
 
 An address that nothing answers at is one :class:`~causalplan.errors.ConfigError` line within
@@ -34,8 +34,8 @@ from causalplan.errors import ConfigError
 from causalplan.experiments.episode import play_spec
 from causalplan.experiments.executors import POLL_S, EpisodeError, Result, SpecSource, as_source
 from causalplan.experiments.grid import EpisodeSpec
-from causalplan.run_options import DEFAULT_RUN_OPTIONS
 from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
+from causalplan.run_options import DEFAULT_RUN_OPTIONS
 
 #: Seconds within which a Ray address that does not answer is an error.
 CONNECT_TIMEOUT_S = 15.0

@@ -47,8 +47,9 @@ from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
-from causalplan.run_options import DEFAULT_RUN_OPTIONS, RunOptions
 from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store
+from causalplan.experiments.store.failures import record_failure
+from causalplan.run_options import DEFAULT_RUN_OPTIONS, RunOptions
 
 log = logging.getLogger("causalplan.experiments")
 
@@ -253,10 +254,11 @@ class LeaseSource:
         play it; a rerun does)."""
         self.lost_episodes.append((spec, reason))
         log.warning("episode %s failed: %s", spec.key, reason)
-        try:
+        try:  # noted in the store for `causalplan status` (not a result: the episode stays to be played)
+            record_failure(self.store, self.experiment_id, spec.key, reason, host=self.owner.host, pid=self.owner.pid)
             self.store.release(self.experiment_id, self.owner, [spec.key])
         except Exception as exc:  # the lease goes with close(), or goes stale
-            log.warning("could not release the lease of %s: %s: %s", spec.key, type(exc).__name__, exc)
+            log.warning("could not note the failure of %s: %s: %s", spec.key, type(exc).__name__, exc)
 
     def _heartbeat(self) -> None:
         while not self._stop.wait(self.HEARTBEAT_S):

@@ -237,8 +237,9 @@ def _build_report(
     )
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
     grid_total = None if exp["id"] == ASSIST_EXPERIMENT else grid_size(exp)  # a partial grid says so at the top
+    counted = grid_line(len(episodes), grid_total)
     md = (
-        f"# Experiment {md_cell(exp['id'])} (config {md_cell(exp.get('config_hash'))})\n\n{grid_line(len(episodes), grid_total)}. "
+        f"# Experiment {md_cell(exp['id'])} (config {md_cell(exp.get('config_hash'))})\n\n{counted}. "
         "Reward is the paper's reward as % of the maximum achievable.\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"

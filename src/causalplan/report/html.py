@@ -261,7 +261,8 @@ def render_page(
 ) -> str:
     counted = f"{num(n_episodes)} stored episodes" if grid_total is None else f"{num(n_episodes)} of {num(grid_total)} episodes"
     if grid_total is not None and n_episodes < grid_total:  # a report built mid-run says so at the top
-        counted = f"<strong>{counted}; partial</strong> (the grid is not finished: every figure and test is of the episodes stored so far)"
+        counted = (f"<strong>{counted}; partial</strong> (the grid is not finished: every figure and test is of the "
+                   "episodes stored so far)")
     figs = "".join(
         f'<figure class="plot" id="{esc(Path(str(p)).stem)}">{inline_svg(p)}<figcaption>{esc(cap)}</figcaption></figure>'
         for cap, p in figures

@@ -10,6 +10,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
+from causalplan.experiments.store.failures import m008_episode_failures
 from causalplan.experiments.store.schema import assist_v1, elicitations_v1, leases_v1, schema_v1
 
 
@@ -124,5 +125,6 @@ MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m005_assist_sessions", _m005_assist_sessions),
     ("m006_episode_axes", _m006_episode_axes),
     ("m007_elicitations", _m007_elicitations),
+    ("m008_episode_failures", m008_episode_failures),  # causalplan.experiments.store.failures
 ]
 
