@@ -14,23 +14,27 @@ unset RAY_ADDRESS
 
 if [ "${1:-}" = "--inside" ]; then  # the Ray part, in private network and process namespaces (see below)
   shift
-  WORK=$1 URL=$2
+  WORK=$1 URL=$2 PGURL=$3
   ip link set lo up
   RAY_BIN="$(dirname "$PY")/ray"
   [ -x "$RAY_BIN" ] || RAY_BIN="$PY -m ray.scripts.scripts"
   $RAY_BIN start --head --port 6399 --num-cpus 2 --include-dashboard=false --disable-usage-stats >"$WORK/ray.log" 2>&1
   echo "demo: Ray head on 127.0.0.1:6399 (private network namespace: only lo)"
   run() { "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }
+  count() { psql "$PGURL" -tAc "SELECT count(*) FROM episodes" 2>/dev/null || echo 0; }
+  until_stored() {  # until N episodes are stored (or driver A ended; at most a minute)
+    for _ in $(seq 300); do
+      [ "$(count)" -ge "$1" ] && return 0
+      kill -0 "$A" 2>/dev/null || return 0
+      sleep 0.2
+    done
+  }
   run --executor ray --ray-address 127.0.0.1:6399 >"$WORK/a.out" 2>"$WORK/a.err" &
   A=$!
-  run --workers 1 >"$WORK/b.out" 2>"$WORK/b.err" &
+  until_stored 4
+  run --workers 1 >"$WORK/b.out" 2>"$WORK/b.err" &  # "the same experiment run on another machine"
   B=$!
-  count() { "$PY" -c 'import sys; from causalplan.experiments import Store; print(Store(sys.argv[1], migrate=False).count())' "$URL"; }
-  for _ in $(seq 600); do  # until the Ray driver has stored a few episodes (at most a minute)
-    [ "$(count)" -ge 8 ] && break
-    kill -0 "$A" 2>/dev/null || break
-    sleep 0.1
-  done
+  until_stored 12
   kill -9 "$A" 2>/dev/null || true
   wait "$A" 2>/dev/null || true
   echo "demo: driver A (--executor ray) killed with SIGKILL at $(count) stored episodes"
@@ -43,7 +47,7 @@ if [ "${1:-}" = "--inside" ]; then  # the Ray part, in private network and proce
 fi
 
 command -v initdb >/dev/null 2>&1 || PATH="$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1):$PATH"
-command -v initdb >/dev/null 2>&1 || { echo "error: the demo needs PostgreSQL's initdb and pg_ctl (Debian: apt-get install postgresql)" >&2; exit 2; }
+command -v initdb >/dev/null 2>&1 && command -v psql >/dev/null 2>&1 || { echo "error: the demo needs PostgreSQL's initdb, pg_ctl and psql (Debian: apt-get install postgresql)" >&2; exit 2; }
 "$PY" -c 'import psycopg, ray' 2>/dev/null || { echo "error: the demo needs psycopg and ray: bash scripts/setup.sh dev, then pip install 'causalplan[postgres]'" >&2; exit 2; }
 if unshare -n true 2>/dev/null; then CONFINE=(unshare -n -p -f --mount-proc)
 elif unshare -r -n true 2>/dev/null; then CONFINE=(unshare -r -n -p -f --mount-proc)
@@ -66,25 +70,25 @@ stop_all() {
 }
 trap stop_all EXIT
 "${AS[@]}" initdb -D "$PGDATA" -A trust -U postgres >"$WORK/initdb.log" 2>&1 || { cat "$WORK/initdb.log"; exit 1; }
-"${AS[@]}" pg_ctl -D "$PGDATA" -l "$WORK/pg.log" -w \
-  -o "-k $PGSOCK -c listen_addresses='' -p $PGPORT" start >/dev/null || { cat "$WORK/pg.log"; exit 1; }
+"${AS[@]}" pg_ctl -D "$PGDATA" -l "$PGSOCK/server.log" -w \
+  -o "-k $PGSOCK -c listen_addresses='' -p $PGPORT" start >/dev/null || { cat "$PGSOCK/server.log"; exit 1; }
 "${AS[@]}" createdb -h "$PGSOCK" -p "$PGPORT" -U postgres causalplan
 URL="postgresql+psycopg://postgres@/causalplan?host=$PGSOCK&port=$PGPORT"
-echo "demo: PostgreSQL $("${AS[@]}" pg_ctl --version | awk '{print $NF}') on the unix socket $PGSOCK (no TCP)"
+echo "demo: PostgreSQL $("${AS[@]}" pg_ctl --version | awk '{print $3}') on the unix socket $PGSOCK (no TCP)"
 
 cat >"$WORK/grid.yaml" <<'YAML'
 name: cluster-demo
-objects: [wall_lamp, flashlight, desk_lamp]
+objects: [wall_lamp, flashlight]
 tasks: [troubleshooting]
 planners:
   - name: pomcp+hcm
-    options: {simulations: 2000}
+    options: {simulations: 1000}
   - name: greedy
-runs: 3
+runs: 2
 seed: 7
 YAML
 
-"${CONFINE[@]}" bash "$ROOT/scripts/cluster_demo.sh" --inside "$WORK" "$URL"
+"${CONFINE[@]}" bash "$ROOT/scripts/cluster_demo.sh" --inside "$WORK" "$URL" "postgresql://postgres@/causalplan?host=$PGSOCK&port=$PGPORT"
 
 "$PY" - "$URL" <<'PY'
 import sys

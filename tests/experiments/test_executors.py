@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -52,27 +54,42 @@ def test_an_episode_error_stops_the_run_and_keeps_what_finished(tmp_path: Path) 
     assert rest.skipped == 6 and rest.played == rest.total - 6
 
 
+#: The child of the Ray test: the run-time registration, then the grid on a local Ray instance.
+_RAY_CHILD = """
+import sys
+from causalplan.experiments import load_config, run_experiment
+from causalplan.planners import registry
+from causalplan.planners.options import NoOptions
+registry.register_planner("runtime-random", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions)
+summary = run_experiment(load_config(sys.argv[1]), sys.argv[2], executor="ray", progress=False)
+print(summary.played, summary.total)
+"""
+
+
 @pytest.mark.slow
-def test_ray_executor_matches_local(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_ray_executor_matches_local(tmp_path: Path) -> None:
     """Also with a planner registered at run time (``register_planner``): Ray's worker processes get the
-    driver's registrations with each task (before, they raised UnknownPlannerError)."""
-    ray = pytest.importorskip("ray", reason="the Ray executor test needs ray (pip install 'causalplan[ray]')")
+    driver's registrations with each task (before, they raised UnknownPlannerError). Ray runs in a child
+    process in private network and process namespaces: it listens on loopback only (ray_helpers)."""
+    pytest.importorskip("ray", reason="the Ray executor test needs ray (pip install 'causalplan[ray]')")
+    from ray_helpers import env, private_network_prefix
+
     from causalplan.planners import registry
     from causalplan.planners.options import NoOptions
 
-    for table in ("_REGISTRY", "_RUNTIME", "PLANNERS"):  # the registration does not outlive the test
-        monkeypatch.setattr(registry, table, dict(getattr(registry, table)))
+    prefix = private_network_prefix()
+    if prefix is None:
+        pytest.skip("no private network namespace can be made here (unshare -n): Ray would listen on every interface")
     registry.register_planner("runtime-random", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions)
     planners = [*REFERENCE_PLANNERS, {"name": "greedy", "label": "greedy (threads)", "concurrency": "thread"},
                 {"name": "runtime-random"}]
     config = write_config(tmp_path / "grid.yaml", objects=["wall_lamp", "desk_lamp"], planners=planners, runs=1)
     run_experiment(load_config(config), tmp_path / "local.sqlite", workers=2, progress=False)
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
-    try:
-        summary = run_experiment(load_config(config), tmp_path / "ray.sqlite", executor="ray", progress=False)
-    finally:
-        ray.shutdown()
-    assert summary.played == summary.total
+    proc = subprocess.run([*prefix, sys.executable, "-c", _RAY_CHILD, str(config), str(tmp_path / "ray.sqlite")],
+                          capture_output=True, text=True, timeout=120, env=env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    played, total = map(int, proc.stdout.split())
+    assert played == total
     a, b = snapshot(tmp_path / "ray.sqlite"), snapshot(tmp_path / "local.sqlite")
     assert a == b, first_difference(a, b)
     assert any(r["planner_label"] == "runtime-random" for r in a)

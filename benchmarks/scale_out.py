@@ -1,0 +1,269 @@
+"""How a POMCP grid scales out: episodes per second with 1 and 2 local workers and with Ray on 1 and 2 CPUs,
+each on SQLite and on PostgreSQL, and what the store costs per episode.
+
+- The grid: pomcp+hcm (``--simulations``, default 192: about 20 ms an episode here) on four lamps,
+  troubleshooting, every fault, ``--runs`` runs. A warm-up run first fills numba's on-disk cache, so no
+  worker compiles during a measurement.
+- Throughput: ``run_experiment`` into a fresh store; episodes per second from the first stored episode to
+  the last (the start — store, worker processes, the Ray instance — is left out, and shown apart as the wall
+  time with the start). Ray runs in a child process inside private network and process namespaces
+  (``unshare -n``): it listens on loopback only. PostgreSQL is a throw-away cluster in a temp folder on a
+  unix socket (``initdb``; as root, run as the ``postgres`` user); without it, or without psycopg, those rows
+  are skipped with the reason.
+- Store overhead: the runner and the store alone, with the episodes' records replayed by an executor that
+  plays nothing (claims, one transaction per episode, lease release): time per episode from the first stored
+  episode to the last, in ms and as a share of a 20 ms episode and of the measured mean episode time.
+
+    .venv/bin/python benchmarks/scale_out.py [--runs 6] [--simulations 192] [--skip-ray] [--skip-postgres]
+
+Targets on 2 cores: store overhead under 5 % of a 20 ms episode on both databases; 2 workers ≥ 1.8 × one.
+Timings on a shared machine are noisy: the load (``uptime``) is printed beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+OBJECTS = ["wall_lamp", "desk_lamp", "flashlight", "kerosene_lamp"]
+
+
+def write_config(folder: Path, runs: int, simulations: int, name: str = "scale-out") -> Path:
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": name, "objects": OBJECTS, "tasks": ["troubleshooting"],
+        "planners": [{"name": "pomcp+hcm", "options": {"simulations": simulations}}], "runs": runs, "seed": 3,
+    }))
+    return path
+
+
+# ----- PostgreSQL: a throw-away cluster on a unix socket ------------------------------------------------
+def _pg_bin(name: str) -> str | None:
+    found = shutil.which(name)
+    if found:
+        return found
+    versions = sorted(Path("/usr/lib/postgresql").glob(f"*/bin/{name}"))
+    return str(versions[-1]) if versions else None
+
+
+@contextlib.contextmanager
+def postgres(folder: Path) -> Iterator[str]:
+    """A PostgreSQL server in ``folder`` listening on a unix socket only; yields a SQLAlchemy URL of a fresh database."""
+    initdb, pg_ctl, createdb = (_pg_bin(n) for n in ("initdb", "pg_ctl", "createdb"))
+    if not (initdb and pg_ctl and createdb):
+        raise RuntimeError("PostgreSQL's initdb / pg_ctl are not installed")
+    data, sock = folder / "pgdata", folder / "pgsock"
+    data.mkdir(parents=True)
+    sock.mkdir()
+    as_user: list[str] = []
+    if os.geteuid() == 0:  # initdb refuses root
+        as_user = ["runuser", "-u", "postgres", "--"]
+        folder.chmod(0o755)
+        folder.parent.chmod(0o755)
+        shutil.chown(data, "postgres")
+        shutil.chown(sock, "postgres")
+    port = "5438"
+    subprocess.run([*as_user, initdb, "-D", str(data), "-A", "trust", "-U", "postgres"], check=True,
+                   capture_output=True, timeout=120)
+    subprocess.run([*as_user, pg_ctl, "-D", str(data), "-l", str(sock / "server.log"), "-w", "-o",
+                    f"-k {sock} -c listen_addresses='' -p {port}", "start"], check=True, capture_output=True,
+                   timeout=120)
+    try:
+        yield f"postgresql+psycopg://postgres@/postgres?host={sock}&port={port}"
+    finally:
+        subprocess.run([*as_user, pg_ctl, "-D", str(data), "-m", "fast", "-w", "stop"], capture_output=True, timeout=120)
+
+
+def fresh_database(url: str, name: str) -> str:
+    import sqlalchemy as sa
+
+    engine = sa.create_engine(url, isolation_level="AUTOCOMMIT")
+    with engine.connect() as conn:
+        conn.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}"'))
+        conn.execute(sa.text(f'CREATE DATABASE "{name}"'))
+    engine.dispose()
+    return url.replace("/postgres?", f"/{name}?", 1)
+
+
+# ----- the measurements ----------------------------------------------------------------------------------
+def timed_run(config: Path, store: str, **kwargs: Any) -> dict[str, float]:
+    """One run into ``store``: its wall time (with the start: store, workers), the episodes played, the mean
+    episode time, and the rate — episodes per second from the first stored episode to the last."""
+    from causalplan.experiments import load_config, run_experiment
+
+    elapsed: list[float] = []
+    stamps: list[float] = []
+
+    def note(spec: Any, record: dict[str, Any]) -> None:
+        stamps.append(time.perf_counter())
+        elapsed.append(float(record["elapsed_s"]))
+
+    start = time.perf_counter()
+    summary = run_experiment(load_config(config), store, progress=False, on_record=note, **kwargs)
+    wall = time.perf_counter() - start
+    # from the first stored episode to the last: the start (store, worker processes) is left out
+    steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 and stamps[-1] > stamps[0] else 0.0
+    return {"wall": wall, "played": summary.played, "mean": sum(elapsed) / max(1, len(elapsed)), "rate": steady}
+
+
+class Replay:
+    """An executor that plays nothing: it hands back the records of a finished store (the store's own cost)."""
+
+    def __init__(self, records: dict[str, dict[str, Any]]):
+        self.records = records
+
+    def run(self, specs: Any) -> Iterator[tuple[Any, dict[str, Any]]]:
+        from causalplan.experiments.executors import as_source
+
+        source = as_source(specs)
+        while not source.exhausted:
+            batch = source.take(16)
+            if not batch:
+                source.wait()
+            for spec in batch:
+                yield spec, self.records[spec.key]
+
+    def close(self) -> None:
+        pass
+
+
+def store_overhead_ms(config: Path, records: dict[str, dict[str, Any]], store: str) -> float:
+    """Milliseconds per episode of the runner and the store alone (from the first stored episode to the last)."""
+    out = timed_run(config, store, executor=Replay(records))
+    return 1000 / out["rate"] if out["rate"] else float("nan")
+
+
+def ray_case(config: Path, store: str, cpus: int) -> dict[str, Any]:
+    """Run in a child (private network namespace): a Ray instance with ``cpus`` CPUs, then the timed run."""
+    import ray
+
+    ray.init(address="local", num_cpus=cpus, include_dashboard=False, logging_level="ERROR")
+    try:
+        return timed_run(config, store, executor="ray")
+    finally:
+        ray.shutdown()
+
+
+def run_ray_child(config: Path, store: str, cpus: int) -> dict[str, float] | str:
+    unshare, ip = shutil.which("unshare"), shutil.which("ip")
+    if unshare is None or ip is None:
+        return "skipped: no unshare / ip to confine Ray to loopback"
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *filter(None, [env.get("PYTHONPATH")])])
+    env["RAY_USAGE_STATS_ENABLED"] = "0"
+    for user in ([], ["-r"]):
+        cmd = [unshare, *user, "-n", "-p", "-f", "--mount-proc", "sh", "-c", f'{ip} link set lo up && exec "$@"', "sh",
+               sys.executable, __file__, "--ray-child", json.dumps([str(config), store, cpus])]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
+        if proc.returncode == 0:
+            return json.loads(proc.stdout.strip().splitlines()[-1])
+        if "unshare" not in proc.stderr:
+            return f"failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}"
+    return "skipped: no private network namespace can be made here"
+
+
+def uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=10).stdout.strip()
+    except OSError:
+        return f"load average {os.getloadavg()}"
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=6)
+    ap.add_argument("--simulations", type=int, default=192)
+    ap.add_argument("--skip-ray", action="store_true")
+    ap.add_argument("--skip-postgres", action="store_true")
+    ap.add_argument("--ray-child", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.ray_child:
+        config, store, cpus = json.loads(args.ray_child)
+        print(json.dumps(ray_case(Path(config), store, int(cpus))))
+        return
+
+    from causalplan.experiments import Store, expand, load_config
+
+    with tempfile.TemporaryDirectory(prefix="causalplan-scale-out-") as tmp:
+        folder = Path(tmp)
+        config = write_config(folder, args.runs, args.simulations)
+        n = len(expand(load_config(config)))
+        print(f"grid: pomcp+hcm ({args.simulations} simulations), {len(OBJECTS)} lamps, troubleshooting, every fault, "
+              f"{args.runs} runs: {n} episodes")
+        print(f"load before: {uptime()}")
+        # warm-up: numba's cache filled, and the records the overhead measurement replays
+        warm = folder / "warm.sqlite"
+        timed_run(config, str(warm), workers=1)
+        records = {r["episode_key"]: r for r in Store(warm).episodes()}
+        mean_s = timed_run(write_config(folder, 1, args.simulations, "probe"), str(folder / "probe.sqlite"), workers=1)["mean"]
+
+        databases: list[tuple[str, Any]] = [("SQLite", None)]
+        pg_error = None
+        stack = contextlib.ExitStack()
+        if not args.skip_postgres:
+            try:
+                import psycopg  # noqa: F401
+
+                databases.append(("PostgreSQL", stack.enter_context(postgres(folder / "pg"))))
+            except Exception as exc:  # noqa: BLE001 - a missing server or driver is a skipped row, said so
+                pg_error = f"{type(exc).__name__}: {exc}"
+        with stack:
+            print(f"\n{'executor':24s} {'database':11s} {'episodes/s':>11s} {'mean episode ms':>16s} "
+                  f"{'wall s (with start)':>20s}")
+            rates: dict[tuple[str, str], float] = {}
+            cases: list[tuple[str, dict[str, Any] | None]] = [
+                ("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
+                ("ray, 1 CPU", None), ("ray, 2 CPUs", None),
+            ]
+            for db_name, base in databases:
+                for i, (label, kwargs) in enumerate(cases):
+                    if base is None:
+                        store = f"sqlite:///{folder / f'run{i}.sqlite'}"
+                    else:
+                        store = fresh_database(base, f"run{i}")
+                    if kwargs is not None:
+                        out = timed_run(config, store, **kwargs)
+                    elif args.skip_ray:
+                        continue
+                    else:
+                        child = run_ray_child(config, store, 1 if "1 CPU" in label else 2)
+                        if isinstance(child, str):
+                            print(f"{label:24s} {db_name:11s} {child}")
+                            continue
+                        out = child
+                    rates[(label, db_name)] = out["rate"]
+                    print(f"{label:24s} {db_name:11s} {out['rate']:11.1f} {1000 * out['mean']:16.1f} {out['wall']:20.1f}")
+            if pg_error:
+                print(f"{'(all)':24s} {'PostgreSQL':11s} skipped: {pg_error}")
+            print()
+            for db_name, _ in databases:
+                one, two = rates.get(("local, 1 worker", db_name)), rates.get(("local, 2 workers", db_name))
+                if one and two:
+                    print(f"{db_name}: 2 local workers / 1 = {two / one:.2f}× (target ≥ 1.8×)")
+                r1, r2 = rates.get(("ray, 1 CPU", db_name)), rates.get(("ray, 2 CPUs", db_name))
+                if r1 and r2:
+                    print(f"{db_name}: Ray 2 CPUs / 1 = {r2 / r1:.2f}×")
+            print(f"\nstore overhead per episode (runner + store, records replayed; mean episode {1000 * mean_s:.1f} ms):")
+            for db_name, base in databases:
+                store = f"sqlite:///{folder / 'replay.sqlite'}" if base is None else fresh_database(base, "replay")
+                ms = store_overhead_ms(config, records, store)
+                print(f"  {db_name:11s} {ms:6.2f} ms = {100 * ms / 20:.1f} % of a 20 ms episode "
+                      f"({100 * ms / (1000 * mean_s):.1f} % of this grid's) (target < 5 %)")
+        print(f"\nload after: {uptime()}")
+
+
+if __name__ == "__main__":
+    main()
