@@ -218,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 import psycopg  # noqa: F401
 
                 databases.append(("PostgreSQL", stack.enter_context(postgres(folder / "pg"))))
-            except Exception as exc:  # noqa: BLE001 - a missing server or driver is a skipped row, said so
+            except Exception as exc:
                 pg_error = f"{type(exc).__name__}: {exc}"
         with stack:
             print(f"\n{'executor':24s} {'database':11s} {'episodes/s':>11s} {'mean episode ms':>16s} "

@@ -21,6 +21,7 @@ if [ "${1:-}" = "--inside" ]; then  # the Ray part, in private network and proce
   $RAY_BIN start --head --port 6399 --num-cpus 2 --include-dashboard=false --disable-usage-stats >"$WORK/ray.log" 2>&1
   echo "demo: Ray head on 127.0.0.1:6399 (private network namespace: only lo)"
   run() { "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }
+  driver() { exec "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }  # as `driver … &`: $! is its pid
   count() { psql "$PGURL" -tAc "SELECT count(*) FROM episodes" 2>/dev/null || echo 0; }
   until_stored() {  # until N episodes are stored (or driver A ended; at most a minute)
     for _ in $(seq 300); do
@@ -29,12 +30,12 @@ if [ "${1:-}" = "--inside" ]; then  # the Ray part, in private network and proce
       sleep 0.2
     done
   }
-  run --executor ray --ray-address 127.0.0.1:6399 >"$WORK/a.out" 2>"$WORK/a.err" &
+  driver --executor ray --ray-address 127.0.0.1:6399 >"$WORK/a.out" 2>"$WORK/a.err" &
   A=$!
   until_stored 4
-  run --workers 1 >"$WORK/b.out" 2>"$WORK/b.err" &  # "the same experiment run on another machine"
+  driver --workers 1 >"$WORK/b.out" 2>"$WORK/b.err" &  # "the same experiment run on another machine"
   B=$!
-  until_stored 12
+  until_stored 10
   kill -9 "$A" 2>/dev/null || true
   wait "$A" 2>/dev/null || true
   echo "demo: driver A (--executor ray) killed with SIGKILL at $(count) stored episodes"
