@@ -177,7 +177,8 @@ class RayExecutor:
             raise EpisodeError(spec, getattr(exc, "cause", None) or exc) from exc
         except self.ray.exceptions.RayError as exc:  # a crashed worker, a lost node, a lost object
             first = (str(exc).strip().splitlines() or [""])[0]
-            source.lost(spec, f"{type(exc).__name__}: {first} (tried {self.retries + 1} times)")
+            tries = self.retries + 1
+            source.lost(spec, f"{type(exc).__name__}: {first} (tried {tries} time{'s' if tries > 1 else ''})")
             return None
 
     def close(self) -> None:

@@ -253,7 +253,7 @@ class LeaseSource:
         """``spec`` could not be played: noted for the summary, and its lease given up now (another run may
         play it; a rerun does)."""
         self.lost_episodes.append((spec, reason))
-        log.warning("episode %s failed: %s", spec.key, reason)
+        log.info("episode %s failed: %s", spec.key, reason)  # the run reports it at the end
         try:  # noted in the store for `causalplan status` (not a result: the episode stays to be played)
             record_failure(self.store, self.experiment_id, spec.key, reason, host=self.owner.host, pid=self.owner.pid)
             self.store.release(self.experiment_id, self.owner, [spec.key])
