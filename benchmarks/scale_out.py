@@ -1,20 +1,21 @@
 """How a POMCP grid scales out: episodes per second with 1 and 2 local workers and with Ray on 1 and 2 CPUs,
 each on SQLite and on PostgreSQL, and what the store costs per episode.
 
-- The grid: pomcp+hcm (``--simulations``, default 192: about 20 ms an episode here) on four lamps,
-  troubleshooting, every fault, ``--runs`` runs. A warm-up run first fills numba's on-disk cache, so no
+- The grid: pomcp+hcm (``--simulations``, default 768: about 20 ms an episode on an idle core here) on
+  four lamps, troubleshooting, every fault, ``--runs`` runs. A warm-up run first fills numba's on-disk cache, so no
   worker compiles during a measurement.
-- Throughput: ``run_experiment`` into a fresh store; episodes per second from the first stored episode to
-  the last (the start — store, worker processes, the Ray instance — is left out, and shown apart as the wall
-  time with the start). Ray runs in a child process inside private network and process namespaces
-  (``unshare -n``): it listens on loopback only. PostgreSQL is a throw-away cluster in a temp folder on a
+- Throughput: ``run_experiment`` into a fresh store; episodes per second over the second half of the
+  episodes stored (the steady rate: worker processes start and load numba's kernels during the first ones),
+  and over the whole run with its start (store, worker processes; the Ray instance is started before).
+  Ray runs in a child process inside private network and process namespaces (``unshare -n``): it listens
+  on loopback only. PostgreSQL is a throw-away cluster in a temp folder on a
   unix socket (``initdb``; as root, run as the ``postgres`` user); without it, or without psycopg, those rows
   are skipped with the reason.
 - Store overhead: the runner and the store alone, with the episodes' records replayed by an executor that
-  plays nothing (claims, one transaction per episode, lease release): time per episode from the first stored
-  episode to the last, in ms and as a share of a 20 ms episode and of the measured mean episode time.
+  plays nothing (claims, one transaction per episode, lease release): time per episode over the second
+  half, in ms and as a share of a 20 ms episode and of the measured mean episode time.
 
-    .venv/bin/python benchmarks/scale_out.py [--runs 6] [--simulations 192] [--skip-ray] [--skip-postgres]
+    .venv/bin/python benchmarks/scale_out.py [--runs 8] [--simulations 768] [--skip-ray] [--skip-postgres]
 
 Targets on 2 cores: store overhead under 5 % of a 20 ms episode on both databases; 2 workers ≥ 1.8 × one.
 Timings on a shared machine are noisy: the load (``uptime``) is printed beside them.
@@ -101,7 +102,7 @@ def fresh_database(url: str, name: str) -> str:
 # ----- the measurements ----------------------------------------------------------------------------------
 def timed_run(config: Path, store: str, **kwargs: Any) -> dict[str, float]:
     """One run into ``store``: its wall time (with the start: store, workers), the episodes played, the mean
-    episode time, and the rate — episodes per second from the first stored episode to the last."""
+    episode time and the rate over the second half of the episodes stored, and the rate over the whole run."""
     from causalplan.experiments import load_config, run_experiment
 
     elapsed: list[float] = []
@@ -114,9 +115,12 @@ def timed_run(config: Path, store: str, **kwargs: Any) -> dict[str, float]:
     start = time.perf_counter()
     summary = run_experiment(load_config(config), store, progress=False, on_record=note, **kwargs)
     wall = time.perf_counter() - start
-    # from the first stored episode to the last: the start (store, worker processes) is left out
-    steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 and stamps[-1] > stamps[0] else 0.0
-    return {"wall": wall, "played": summary.played, "mean": sum(elapsed) / max(1, len(elapsed)), "rate": steady}
+    # the second half of the episodes: every worker has started and loaded numba's compiled kernels
+    half = stamps[len(stamps) // 2:]
+    steady = (len(half) - 1) / (half[-1] - half[0]) if len(half) > 1 and half[-1] > half[0] else 0.0
+    late = elapsed[len(elapsed) // 2:]
+    return {"wall": wall, "played": summary.played, "mean": sum(late) / max(1, len(late)), "rate": steady,
+            "overall": summary.played / wall}
 
 
 class Replay:
@@ -141,7 +145,7 @@ class Replay:
 
 
 def store_overhead_ms(config: Path, records: dict[str, dict[str, Any]], store: str) -> float:
-    """Milliseconds per episode of the runner and the store alone (from the first stored episode to the last)."""
+    """Milliseconds per episode of the runner and the store alone (over the second half of the episodes)."""
     out = timed_run(config, store, executor=Replay(records))
     return 1000 / out["rate"] if out["rate"] else float("nan")
 
@@ -184,8 +188,8 @@ def uptime() -> str:
 
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=6)
-    ap.add_argument("--simulations", type=int, default=192)
+    ap.add_argument("--runs", type=int, default=8)
+    ap.add_argument("--simulations", type=int, default=768)
     ap.add_argument("--skip-ray", action="store_true")
     ap.add_argument("--skip-postgres", action="store_true")
     ap.add_argument("--ray-child", help=argparse.SUPPRESS)
@@ -222,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 pg_error = f"{type(exc).__name__}: {exc}"
         with stack:
             print(f"\n{'executor':24s} {'database':11s} {'episodes/s':>11s} {'mean episode ms':>16s} "
-                  f"{'wall s (with start)':>20s}")
+                  f"{'with start: episodes/s':>23s} {'wall s':>7s}")
             rates: dict[tuple[str, str], float] = {}
             cases: list[tuple[str, dict[str, Any] | None]] = [
                 ("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
@@ -245,7 +249,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                             continue
                         out = child
                     rates[(label, db_name)] = out["rate"]
-                    print(f"{label:24s} {db_name:11s} {out['rate']:11.1f} {1000 * out['mean']:16.1f} {out['wall']:20.1f}")
+                    print(f"{label:24s} {db_name:11s} {out['rate']:11.1f} {1000 * out['mean']:16.1f} "
+                          f"{out['overall']:23.1f} {out['wall']:7.1f}")
             if pg_error:
                 print(f"{'(all)':24s} {'PostgreSQL':11s} skipped: {pg_error}")
             print()
@@ -256,7 +261,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 r1, r2 = rates.get(("ray, 1 CPU", db_name)), rates.get(("ray, 2 CPUs", db_name))
                 if r1 and r2:
                     print(f"{db_name}: Ray 2 CPUs / 1 = {r2 / r1:.2f}×")
-            print(f"\nstore overhead per episode (runner + store, records replayed; mean episode {1000 * mean_s:.1f} ms):")
+            print(f"\nstore overhead per episode (runner + store, records replayed; mean episode {1000 * mean_s:.1f} ms "
+                  "played in this process):")
             for db_name, base in databases:
                 store = f"sqlite:///{folder / 'replay.sqlite'}" if base is None else fresh_database(base, "replay")
                 ms = store_overhead_ms(config, records, store)

@@ -6,9 +6,9 @@ not), the episodes stored per minute over the last minutes with an ETA, and the 
 (their worker or node died on every try; :mod:`causalplan.experiments.store.failures`) and are still not
 stored. Nothing here writes to the store.
 
-Times: episodes carry the UTC time the run that stored them wrote them (each host's clock), leases their
-heartbeat as the store keeps it; ages and rates are taken against this machine's clock, so a host whose
-clock is off shifts them by as much.
+Times: episodes carry the UTC time the run that stored them wrote them (each host's clock), and the rate is
+taken against this machine's clock, so a host whose clock is off shifts it by as much; heartbeat ages are
+taken on the clock the store keeps lease times on (the database's, where the store reads it).
 """
 
 from __future__ import annotations
@@ -117,11 +117,10 @@ def store_status(
     store: Store, experiment: str | None = None, *, now: float | None = None, window_s: float = RATE_WINDOW_S,
     stale_after_s: float | None = None,
 ) -> list[ExperimentStatus]:
-    """The status of every experiment of ``store`` (or of ``experiment``), in the order they were created."""
-    if stale_after_s is None:
-        from causalplan.experiments.runner import LeaseSource
-
-        stale_after_s = LeaseSource.STALE_AFTER_S
+    """The status of every experiment of ``store`` (or of ``experiment``), in the order they were created.
+    ``now``: this machine's clock (episodes' times); lease ages are taken on the store's own clock."""
+    stale_after_s = _stale_after_s(store) if stale_after_s is None else stale_after_s
+    lease_clock = _lease_clock(store) if now is None else now
     now = time.time() if now is None else now
     experiments = [e for e in store.experiments() if experiment is None or e.id == experiment]
     counts = stored_counts(store)
@@ -129,11 +128,30 @@ def store_status(
     out = []
     for e in experiments:
         status = ExperimentStatus(e.id, e.config_hash, counts.get(e.id, 0), grid_size(e.config))
-        status.holders = _holders([r for r in leases if r["experiment_id"] == e.id], now, stale_after_s)
+        status.holders = _holders([r for r in leases if r["experiment_id"] == e.id], lease_clock, stale_after_s)
         _rate(status, stored_times(store, e.id, since=_iso(now - window_s)), now, window_s, _first(store, e.id))
         status.failures = [Failure(r["episode_key"], r["error"], r["host"], r["failed_at"]) for r in failures(store, e.id)]
         out.append(status)
     return out
+
+
+def _stale_after_s(store: Store) -> float:
+    """The heartbeat age past which a lease is taken over: the store's option where it declares one."""
+    value = getattr(getattr(store, "options", None), "lease_stale_s", None)
+    if value is not None:
+        return float(value)
+    from causalplan.experiments.runner import LeaseSource
+
+    return float(getattr(LeaseSource, "STALE_AFTER_S", 60.0))
+
+
+def _lease_clock(store: Store) -> float:
+    """Now, on the clock the store's lease times use: the database's where the store reads it (``db_now``)."""
+    db_now = getattr(store, "db_now", None)
+    if db_now is None:
+        return time.time()
+    with store.engine.connect() as conn:
+        return float(db_now(conn))
 
 
 def _holders(rows: list[dict[str, Any]], now: float, stale_after_s: float) -> list[Holder]:
