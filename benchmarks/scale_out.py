@@ -112,15 +112,15 @@ def timed_run(config: Path, store: str, **kwargs: Any) -> dict[str, float]:
         stamps.append(time.perf_counter())
         elapsed.append(float(record["elapsed_s"]))
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     summary = run_experiment(load_config(config), store, progress=False, on_record=note, **kwargs)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     # the second half of the episodes: every worker has started and loaded numba's compiled kernels
     half = stamps[len(stamps) // 2:]
     steady = (len(half) - 1) / (half[-1] - half[0]) if len(half) > 1 and half[-1] > half[0] else 0.0
     late = elapsed[len(elapsed) // 2:]
     return {"wall": wall, "played": summary.played, "mean": sum(late) / max(1, len(late)), "rate": steady,
-            "overall": summary.played / wall}
+            "overall": summary.played / wall, "cpu": cpu / max(1, summary.played)}
 
 
 class Replay:
@@ -144,10 +144,11 @@ class Replay:
         pass
 
 
-def store_overhead_ms(config: Path, records: dict[str, dict[str, Any]], store: str) -> float:
-    """Milliseconds per episode of the runner and the store alone (over the second half of the episodes)."""
+def store_overhead_ms(config: Path, records: dict[str, dict[str, Any]], store: str) -> tuple[float, float]:
+    """Milliseconds per episode of the runner and the store alone: wall time over the second half of the
+    episodes, and this process's CPU time over the whole run (load-independent; not the database server's)."""
     out = timed_run(config, store, executor=Replay(records))
-    return 1000 / out["rate"] if out["rate"] else float("nan")
+    return (1000 / out["rate"] if out["rate"] else float("nan")), 1000 * out["cpu"]
 
 
 def ray_case(config: Path, store: str, cpus: int) -> dict[str, Any]:
@@ -265,9 +266,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                   "played in this process):")
             for db_name, base in databases:
                 store = f"sqlite:///{folder / 'replay.sqlite'}" if base is None else fresh_database(base, "replay")
-                ms = store_overhead_ms(config, records, store)
+                ms, cpu_ms = store_overhead_ms(config, records, store)
                 print(f"  {db_name:11s} {ms:6.2f} ms = {100 * ms / 20:.1f} % of a 20 ms episode "
-                      f"({100 * ms / (1000 * mean_s):.1f} % of this grid's) (target < 5 %)")
+                      f"({100 * ms / (1000 * mean_s):.1f} % of this grid's) (target < 5 %); "
+                      f"CPU of this process {cpu_ms:.2f} ms an episode")
         print(f"\nload after: {uptime()}")
 
 
