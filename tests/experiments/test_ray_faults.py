@@ -179,3 +179,9 @@ def test_an_episode_that_still_fails_is_reported_and_a_rerun_plays_exactly_it(tm
     after = subprocess.run(cli("status", str(store)), capture_output=True, text=True, timeout=60, env=env())
     assert f"{total} of {total} episodes" in after.stdout and "partial" not in after.stdout
     assert "failed:" not in after.stdout  # stored since: no longer a failure
+
+
+def test_episode_retries_is_checked_by_its_declaration(tmp_path: Path) -> None:
+    proc = subprocess.run(cli("experiment", "run", str(_grid(tmp_path)), "--store", str(tmp_path / "s.sqlite"),
+                              "--episode-retries", "-1"), capture_output=True, text=True, timeout=90, env=env())
+    assert "--episode-retries: option episode_retries=-1: must be an integer between 0 and 100" in _one_error_line(proc)

@@ -75,7 +75,7 @@ def run_command(
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
-    run_options = RunOptions.validated("experiment run", {"episode_retries": episode_retries})
+    run_options = RunOptions.validated("--episode-retries", {"episode_retries": episode_retries})
     if ray_address is not None and executor != "ray":
         from causalplan.errors import ConfigError
 
