@@ -52,6 +52,7 @@ def test_an_address_nothing_answers_at_is_one_line(tmp_path: Path, how: str) -> 
     assert Store(tmp_path / "s.sqlite").count() == 0
 
 
+@pytest.mark.slow
 def test_an_address_that_answers_but_is_not_ray_is_one_line(tmp_path: Path) -> None:
     """A listener that never speaks (not a Ray head): ray.init would wait; the run gives up within its bound."""
     server = socket.socket()
