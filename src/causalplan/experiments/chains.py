@@ -123,8 +123,9 @@ class ChainLeaseSource(LeaseSource):
         return out
 
     def lost(self, spec: EpisodeSpec, reason: str) -> None:
-        super().lost(spec, reason)
         chain = self._by_key.get(spec.key)
+        later = 0 if chain is None else len(chain.specs) - chain.position - 1
+        super().lost(spec, reason + (f"; the {later} later episodes of its chain wait for a rerun" if later else ""))
         if chain is not None:  # its later episodes need this one's evidence: the chain stops here, a rerun goes on
             chain.position = len(chain.specs)
             chain.in_flight = False
