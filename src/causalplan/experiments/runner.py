@@ -50,6 +50,8 @@ from causalplan.experiments.eta import EtaEstimate
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
 from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store
+from causalplan.experiments.store.failures import record_failure
+from causalplan.run_options import DEFAULT_RUN_OPTIONS, RunOptions
 
 log = logging.getLogger("causalplan.experiments")
 
@@ -70,6 +72,8 @@ class RunSummary:
     llm_s: float = 0.0
     episode_s: float = 0.0
     by_planner: dict[str, int] = field(default_factory=dict)
+    #: episodes that could not be played (their worker or node died on every try): (key, reason); a rerun plays them
+    failed: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def tokens(self) -> int:
@@ -87,11 +91,15 @@ def run_experiment(
     console: Console | None = None,
     limit: int | None = None,
     on_record: Callable[[EpisodeSpec, dict[str, Any]], None] | None = None,
+    ray_address: str | None = None,
+    options: RunOptions = DEFAULT_RUN_OPTIONS,
 ) -> RunSummary:
     """Play every episode of ``experiment`` not yet in ``store``.
 
     ``limit`` stops after that many new episodes (for smoke tests). The config is validated
-    and checked against the store before any episode starts.
+    and checked against the store before any episode starts. ``ray_address``: the cluster of the Ray
+    executor; ``options``: the run's operational options (:class:`RunOptions`). Episodes the executor
+    lost (a worker or node that died on every try) are in :attr:`RunSummary.failed`; the rest is played.
     """
     exp = experiment if isinstance(experiment, Experiment) else load_config(experiment)
     st = store if isinstance(store, Store) else Store(store)
@@ -104,7 +112,8 @@ def run_experiment(
     started = time.perf_counter()
     if not todo or limit == 0:
         return summary
-    ex = make_executor(executor, workers, llm_concurrency) if isinstance(executor, str) else executor
+    ex = (make_executor(executor, workers, llm_concurrency, ray_address=ray_address, retries=options.episode_retries)
+          if isinstance(executor, str) else executor)
     from causalplan.experiments.chains import make_source  # chains of evolving planners play in order
 
     source = make_source(st, exp.name, specs, todo, limit=limit)
@@ -138,6 +147,7 @@ def run_experiment(
             finally:
                 source.close()
                 summary.by_others = source.by_others
+                summary.failed = [(spec.key, reason) for spec, reason in source.lost_episodes]
                 summary.wall_s = time.perf_counter() - started
 
     try:
@@ -200,6 +210,7 @@ class LeaseSource:
         self._left = limit  # episodes this run may still claim (None: no limit)
         self._last_busy_check = 0.0
         self.by_others = 0
+        self.lost_episodes: list[tuple[EpisodeSpec, str]] = []  # handed out, not played (SpecSource.lost)
         self._stop = threading.Event()
         self._beat = threading.Thread(target=self._heartbeat, name="causalplan-lease-heartbeat", daemon=True)
         self._beat.start()
@@ -242,6 +253,17 @@ class LeaseSource:
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
         """``spec`` is stored (its row is ``record``): its lease is released with the next claim (or at :meth:`close`)."""
         self._stored.append(spec.key)
+
+    def lost(self, spec: EpisodeSpec, reason: str) -> None:
+        """``spec`` could not be played: noted for the summary, and its lease given up now (another run may
+        play it; a rerun does)."""
+        self.lost_episodes.append((spec, reason))
+        log.info("episode %s failed: %s", spec.key, reason)  # the run reports it at the end
+        try:  # noted in the store for `causalplan status` (not a result: the episode stays to be played)
+            record_failure(self.store, self.experiment_id, spec.key, reason, host=self.owner.host, pid=self.owner.pid)
+            self.store.release(self.experiment_id, self.owner, [spec.key])
+        except Exception as exc:  # the lease goes with close(), or goes stale
+            log.warning("could not note the failure of %s: %s: %s", spec.key, type(exc).__name__, exc)
 
     def _heartbeat(self) -> None:
         while not self._stop.wait(self.HEARTBEAT_S):

@@ -20,6 +20,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from causalplan.errors import CausalplanError, ConfigError
+from causalplan.experiments.progress import grid_line, grid_size
 from causalplan.experiments.store import Store
 from causalplan.objects import CATALOGUE, ObjectModel, load_object
 from causalplan.planners.closed_form import references
@@ -154,6 +155,7 @@ def build_report(
             planners=b.planners,
             failures=b.result.failures,
             axes_section=axes_page,
+            grid_total=_grid_total(b),
         )
         b.result.html.write_text(page, encoding="utf-8")
         b.result.files.append(b.result.html)
@@ -190,6 +192,11 @@ def _open(store: Store | str | Path, out: str | Path, experiment: str | None, re
     return b
 
 
+def _grid_total(b: _Build) -> int | None:
+    """The grid's size, so that a partial grid says so at the top (None: the assistant's sessions, or unknown)."""
+    return None if b.of_sessions or b.exp["id"] == ASSIST_EXPERIMENT else grid_size(b.exp)
+
+
 def _write_tables(b: _Build) -> None:
     """The cells, averages and paired comparisons: CSV files and the start of ``report.md``."""
     cells = b.cells = summarize(b.episodes)
@@ -211,8 +218,8 @@ def _write_tables(b: _Build) -> None:
     ) + (f"\n{CLIPPED_NOTE}\n" if any(r["ci_clipped"] for r in result.averages) else "")
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
     b.md = (
-        f"# Experiment {md_cell(b.exp['id'])} (config {md_cell(b.exp.get('config_hash'))})\n\n{len(b.episodes)} stored "
-        "episodes. Reward is the paper's reward as % of the maximum achievable.\n\n"
+        f"# Experiment {md_cell(b.exp['id'])} (config {md_cell(b.exp.get('config_hash'))})\n\n"
+        f"{grid_line(len(b.episodes), _grid_total(b))}. Reward is the paper's reward as % of the maximum achievable.\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
     )
