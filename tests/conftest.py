@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from pg_helpers import PgServer, find_server
 
 # A Ray instance started by a test binds to loopback only (Ray reads this when imported;
 # without it Ray uses the machine's interface address).
@@ -35,3 +37,38 @@ def _registries_restored(monkeypatch: pytest.MonkeyPatch) -> None:
         for name in names:
             value = getattr(module, name)
             monkeypatch.setattr(module, name, dict(value) if isinstance(value, dict) else value)
+
+
+@pytest.fixture(scope="session")
+def pg_server() -> Iterator[PgServer]:
+    """A throw-away PostgreSQL cluster for the whole session (a unix socket only, stopped at the end);
+    the tests that need it are skipped, with the reason, where none can be started."""
+    server = find_server()
+    if isinstance(server, str):
+        pytest.skip(f"no PostgreSQL server for the tests: {server}")
+    try:
+        server.init()
+        server.start()
+    except Exception as exc:
+        server.remove()
+        pytest.skip(f"no PostgreSQL server for the tests: {exc}")
+    try:
+        assert server.listen_addresses() == "", "the test server must not listen on any TCP address"
+        yield server
+    finally:
+        server.remove()
+
+
+@pytest.fixture
+def pg_url(pg_server: PgServer) -> str:
+    """The SQLAlchemy URL of a new, empty PostgreSQL database (with a password in it)."""
+    pg_server.ensure_running()  # a fault test before may have left it stopped
+    return pg_server.create_database()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A new results store, once as a SQLite file and once as a PostgreSQL database."""
+    if request.param == "sqlite":
+        return str(tmp_path / "store.sqlite")
+    return str(request.getfixturevalue("pg_url"))

@@ -64,3 +64,43 @@ def first_difference(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> str:
             fields = {k: (ra.get(k), rb.get(k)) for k in ra if ra.get(k) != rb.get(k)}
             return f"{ra['episode_key']}: {str(fields)[:1500]}"
     return "no difference"
+
+
+_ENGINES: dict[str, Any] = {}
+
+
+def query_store(store: str | Path, sql: str = "SELECT count(*) FROM episodes") -> int:
+    """One number from a store while runs write it (0 until its tables exist): a SQLite file is opened
+    read-only (this never creates or migrates it), a URL through SQLAlchemy."""
+    import sqlite3
+
+    import sqlalchemy as sa
+
+    text = str(store)
+    if "://" not in text:
+        if not Path(text).exists():
+            return 0
+        try:
+            con = sqlite3.connect(f"file:{text}?mode=ro", uri=True, timeout=10)
+            try:
+                return int(con.execute(sql).fetchone()[0])
+            finally:
+                con.close()
+        except sqlite3.OperationalError:  # tables not created yet
+            return 0
+    engine = _ENGINES.get(text)
+    if engine is None:
+        engine = _ENGINES[text] = sa.create_engine(text, poolclass=sa.pool.NullPool)  # no idle connection kept
+    try:
+        with engine.connect() as conn:
+            return int(conn.execute(sa.text(sql)).scalar_one())
+    except sa.exc.ProgrammingError:  # tables not created yet
+        return 0
+
+
+def stored_count(store: str | Path) -> int:
+    return query_store(store, "SELECT count(*) FROM episodes")
+
+
+def lease_count(store: str | Path) -> int:
+    return query_store(store, "SELECT count(*) FROM episode_leases")

@@ -61,6 +61,7 @@ def run_command(
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.experiments import Store, load_config, run_experiment
+    from causalplan.redact import redact_url
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
@@ -96,8 +97,8 @@ def run_command(
         f"{summary.experiment} ({summary.config_hash}): {summary.played} episodes played, {summary.skipped} "
         f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM tokens; {summary.wall_s:.1f} s"
     )
-    print(f"results: {summary.store}")
-    print(f"next: causalplan report {target}")
+    print(f"results: {redact_url(summary.store)}")  # a store URL's password is never printed
+    print(f"next: causalplan report {redact_url(target) if '://' in target else target}")
 
 
 class _Stop:

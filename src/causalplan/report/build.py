@@ -29,6 +29,7 @@ from causalplan.experiments.store import Store
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
 from causalplan.planners.registry import planners as registered_planners
+from causalplan.redact import redact_url
 from causalplan.report import figures
 from causalplan.report.elicitations import llm_f1, llm_models_report
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
@@ -303,7 +304,7 @@ def _build_report(
     if len(versions) > 1:
         provenance["warning"] = (f"the episodes come from {len(versions)} different source versions "
                                  "(git commit, source hash); this table shows the first episode's")
-    provenance["store"] = st.url
+    provenance["store"] = redact_url(st.url)  # never the password of a store URL
     stored = st.experiment(exp["id"])
     provenance["experiment created"] = stored.created_at if stored else ""
     page = render_page(
