@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
 from pg_helpers import PgServer, find_server
 
 # A Ray instance started by a test binds to loopback only (Ray reads this when imported;

@@ -14,8 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-from experiment_helpers import lease_count, stored_count, write_config
+from experiment_helpers import stored_count, write_config
 
 from causalplan.experiments import Store, load_config, run_experiment
 from causalplan.objects import CATALOGUE

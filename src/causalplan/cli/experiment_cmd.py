@@ -23,6 +23,9 @@ from typing import Any
 import typer
 from rich.console import Console
 
+from causalplan.experiments.store.retry import StoreOptions
+from causalplan.options import default_text
+
 experiment_app = typer.Typer(
     name="experiment",
     help="Run experiment grids (configs or presets) into a results store.",
@@ -33,6 +36,12 @@ console = Console(stderr=True)
 
 def default_store(name: str) -> Path:
     return Path("results") / f"{name}.sqlite"
+
+
+def _store_option_help(name: str) -> str:
+    """A store option's help: its declaration's description and default (:class:`StoreOptions`)."""
+    info = StoreOptions.model_fields[name]
+    return f"{info.description} Default {default_text(info)}."
 
 
 @experiment_app.command("run")
@@ -58,6 +67,10 @@ def run_command(
         None, "--data-dir",
         help="Folder of Basu et al.'s causal-model files (default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).",
     ),
+    db_retry_s: float | None = typer.Option(None, "--db-retry-s", metavar="SECONDS", help=_store_option_help("retry_s")),
+    lease_stale_s: float | None = typer.Option(
+        None, "--lease-stale-s", metavar="SECONDS", help=_store_option_help("lease_stale_s")
+    ),
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.experiments import Store, load_config, run_experiment
@@ -68,12 +81,17 @@ def run_command(
     models: list[str] | str | None = None
     if causal_model:
         models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
+    values: dict[str, float] = {}
+    for name, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
+        if value is not None:  # checked by the declaration: one line naming the flag
+            values[name] = getattr(StoreOptions.validated(flag, {name: value}), name)
+    store_options = StoreOptions(**values)
     exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models)
     dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
         console.print(f"[yellow]skipping {dropped} unavailable planner(s)[/yellow]")
     target = store or str(default_store(exp.name))
-    st = _open_store(Store, target)
+    st = _open_store(Store, target, store_options)
     stop = _Stop()
     stop.install()
     try:
@@ -154,12 +172,12 @@ class _Stop:
             os._exit(self.exit_code)
 
 
-def _open_store(store_class: Any, target: str) -> Any:
+def _open_store(store_class: Any, target: str, options: StoreOptions | None = None) -> Any:
     """The results store at ``target``; a path that cannot hold one is a one-line ConfigError."""
     from causalplan.errors import ConfigError
 
     try:
-        return store_class(target)
+        return store_class(target, options=options)
     except OSError as exc:  # the folder cannot be created, or the file cannot be opened
         raise ConfigError(f"--store {target}: cannot create the results store there ({exc.strerror or exc})") from None
 

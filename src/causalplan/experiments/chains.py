@@ -105,7 +105,7 @@ class ChainLeaseSource(LeaseSource):
         self._last_wait_check = now
         n_chain = n_left if self._left is None else min(n_left, self._left)
         claim = self.store.claim(
-            self.experiment_id, heads, self.owner, n=n_chain, stale_after_s=self.STALE_AFTER_S, release=self._stored
+            self.experiment_id, heads, self.owner, n=n_chain, stale_after_s=self.stale_after_s, release=self._stored
         )
         self._stored = []
         if claim.stored:  # another run played them: learn from its records, their successors come next time

@@ -8,9 +8,14 @@ Several runs of one experiment on one store (processes, or machines sharing a da
 share the grid: an episode is claimed (a lease, :meth:`Store.claim`) before it is played, in
 batches sized to the executor's free slots, so two runs finish a grid in about half the time
 and none plays an episode another has claimed. A background thread refreshes this run's
-heartbeat; the leases of a run that died (its pid is gone on this host, or its heartbeat is
-older than :attr:`LeaseSource.STALE_AFTER_S`) are claimed again. A run returns when every
-episode of the grid is stored, waiting for the episodes other runs are still playing.
+heartbeat; the leases of a run that died are claimed again: at once when it ran on this host (its
+pid is gone), else once its heartbeat is older than the store's ``lease_stale_s`` on the database's
+clock. A run returns when every episode of the grid is stored, waiting for the episodes other runs
+are still playing.
+
+A transient database fault (a lost connection, a server restart) is waited out by the store, up to
+its ``retry_s``; the run goes on where it was. Past that the run stops (:class:`StoreUnavailableError`,
+one line), its workers end, and it releases its leases if the database lets it.
 
 An interrupt (KeyboardInterrupt: Ctrl-C, or a signal a caller turns into one, as the CLI does
 with SIGTERM) stops the run where it is: the stored episodes stay, the executor ends its
@@ -41,13 +46,12 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
-from sqlalchemy.exc import OperationalError
 
 from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
-from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store
+from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store, StoreOptions, StoreUnavailableError
 
 log = logging.getLogger("causalplan.experiments")
 
@@ -85,14 +89,16 @@ def run_experiment(
     console: Console | None = None,
     limit: int | None = None,
     on_record: Callable[[EpisodeSpec, dict[str, Any]], None] | None = None,
+    store_options: StoreOptions | None = None,
 ) -> RunSummary:
     """Play every episode of ``experiment`` not yet in ``store``.
 
     ``limit`` stops after that many new episodes (for smoke tests). The config is validated
-    and checked against the store before any episode starts.
+    and checked against the store before any episode starts. ``store_options``: the retry budget and
+    lease stale time of a store given by path or URL (a :class:`Store` object has its own).
     """
     exp = experiment if isinstance(experiment, Experiment) else load_config(experiment)
-    st = store if isinstance(store, Store) else Store(store)
+    st = store if isinstance(store, Store) else Store(store, options=store_options)
     st.register(exp)
     stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
     specs = expand(exp)
@@ -102,10 +108,14 @@ def run_experiment(
     started = time.perf_counter()
     if not todo or limit == 0:
         return summary
-    ex = make_executor(executor, workers, llm_concurrency) if isinstance(executor, str) else executor
     from causalplan.experiments.chains import make_source  # chains of evolving planners play in order
 
-    source = make_source(st, exp.name, specs, todo, limit=limit)
+    source = make_source(st, exp.name, specs, todo, limit=limit)  # first: it may find the database away
+    try:
+        ex = make_executor(executor, workers, llm_concurrency) if isinstance(executor, str) else executor
+    except BaseException:
+        source.close()
+        raise
     console = console or Console(stderr=True)
     bar = Progress(
         TextColumn("[bold]{task.description}"),
@@ -143,9 +153,10 @@ def run_experiment(
             task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0)
             results = ex.run(source)
             for spec, record in results:
-                with deferred_signals():  # a Ctrl-C / SIGTERM waits for the episode's transaction to end
-                    st.add_episodes(exp.name, exp.config_hash, [record])  # one transaction per episode
-                    source.finished(spec, record)
+                # one transaction per episode; a Ctrl-C / SIGTERM waits for it to end (not for a database
+                # that is away: between the attempts of a retried write it stops the run at once)
+                st.add_episodes(exp.name, exp.config_hash, [record], guard=deferred_signals)
+                source.finished(spec, record)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
                 summary.completion_tokens += int(record["completion_tokens"])
@@ -181,13 +192,16 @@ class LeaseSource:
     """
 
     HEARTBEAT_S = 5.0
-    STALE_AFTER_S = 60.0
     POLL_S = 1.0
 
     def __init__(self, store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], *, limit: int | None = None):
         self.store = store
         self.experiment_id = experiment_id
         self.owner = LeaseOwner()
+        #: a lease whose heartbeat is older than this (the database's clock) is another run's no more
+        self.stale_after_s = store.options.lease_stale_s
+        self._beat_s = min(self.HEARTBEAT_S, self.stale_after_s / 4)
+        store.drop_dead_leases(experiment_id, self.owner)  # a dead run's leases on this host: taken over at once
         self._specs = {s.key: s for s in specs}
         self._todo = [s.key for s in specs]  # not yet examined, in grid order
         self._busy: list[str] = []  # held by another live run when last examined
@@ -215,7 +229,7 @@ class LeaseSource:
         else:
             return []
         claim = self.store.claim(
-            self.experiment_id, keys, self.owner, n=n, stale_after_s=self.STALE_AFTER_S, release=self._stored,
+            self.experiment_id, keys, self.owner, n=n, stale_after_s=self.stale_after_s, release=self._stored,
             quota=None if quota is None else (lambda key: self._specs[key].planner_label, quota),
         )
         self._stored = []
@@ -239,26 +253,29 @@ class LeaseSource:
         self._stored.append(spec.key)
 
     def _heartbeat(self) -> None:
-        while not self._stop.wait(self.HEARTBEAT_S):
+        while not self._stop.wait(self._beat_s):
             try:
-                self.store.heartbeat(self.owner)
-            except Exception as exc:  # a busy or unreachable database: the next beat may do; never die
+                self.store.heartbeat(self.owner, retry=False)  # one attempt: the next beat is the retry
+            except StoreUnavailableError:  # the database is away: the run waits for it (or stops) in its own thread
+                continue
+            except Exception as exc:  # never die
                 log.warning("lease heartbeat failed: %s: %s", type(exc).__name__, exc)
 
     def close(self) -> None:
         """Stop the heartbeat, give up every lease this run holds (stored or not) and drop those
-        a dead run left on stored episodes."""
+        a dead run left on stored episodes. One attempt each (a run stopping does not wait for a
+        database that is away: its leases then go stale)."""
         self._stop.set()
         self._beat.join(timeout=5)
         try:
             try:
-                self.store.release(self.experiment_id, self.owner)
-            except OperationalError:  # "database is locked": a connection an interrupt left mid-transaction
+                self.store.release(self.experiment_id, self.owner, retry=False)
+            except StoreUnavailableError:  # "database is locked": a connection an interrupt left mid-transaction?
                 self.store.engine.dispose()  # closes the pooled connections (rolling back), then once more
-                self.store.release(self.experiment_id, self.owner)
-            self.store.prune_leases(self.experiment_id)
-        except ReadOnlyStoreError:  # a store that cannot be written holds no lease of this run: nothing to say
-            pass
+                self.store.release(self.experiment_id, self.owner, retry=False)
+            self.store.prune_leases(self.experiment_id, retry=False)
+        except (ReadOnlyStoreError, StoreUnavailableError):
+            pass  # a store that cannot be written holds no lease of this run; one that is away: they go stale
         except Exception as exc:  # do not hide why the run stopped; the leases go stale
             log.warning("could not release the leases of %s: %s: %s", self.owner.id, type(exc).__name__, exc)
 

@@ -16,10 +16,11 @@ Tables
 
 - ``episode_leases``: the episodes some run is playing now — experiment id, episode key, the
   owner (a token naming host and pid), its pid and host, when it claimed the episode and its
-  last heartbeat. A lease is taken before an episode is played and deleted in the transaction
-  that stores it; one whose heartbeat is older than the timeout, or whose owner's pid is dead
-  on this host, is stale and may be claimed again. So several runs (processes or machines) on
-  one store share a grid, and none plays an episode another is playing or has stored.
+  last heartbeat, on the database's clock. A lease is taken before an episode is played and deleted
+  with the claim after it is stored; one whose heartbeat is older than the stale time
+  (``StoreOptions.lease_stale_s``), or whose owner is dead on this host, is stale and may be claimed
+  again. So several runs (processes or machines) on one store share a grid, and none plays an episode
+  another is playing or has stored.
 
 - ``assist_sessions`` / ``assist_steps``: sessions of the assistant (``causalplan assist`` and
   ``serve``: a planner playing against a person, no hidden truth) and their answered steps, written
@@ -32,7 +33,10 @@ Tables
   the grid first expands; a resumed or concurrent run plans with the stored model.
 
 Writes are transactional: a batch of finished episodes is committed together, so a killed
-run loses only the episodes that were still in flight. Concurrent starts are safe: on SQLite
+run loses only the episodes that were still in flight. A transient database fault (a lost
+connection, a server restarting, a lock timeout…) is waited out: the operation is run again, whole,
+within a budget (:mod:`.retry`; ``StoreOptions.retry_s``), and past it the run stops with one line.
+Concurrent starts are safe: on SQLite
 every write transaction takes the write lock first (``BEGIN IMMEDIATE``, with a busy
 timeout), and migrations and registration re-check what is there inside it; on PostgreSQL
 they hold a transaction-level advisory lock.
@@ -40,7 +44,8 @@ they hold a transaction-level advisory lock.
 The package, by job: :mod:`.schema` (the tables), :mod:`.migrations` (append-only schema changes),
 :mod:`.base` (opening a URL, write transactions, SQLite pragmas, migrating), :mod:`.episodes`
 (experiments and episode I/O), :mod:`.leases` (claims and leases), :mod:`.elicitations` (the
-elicited causal models); the assistant's tables are read and written by :mod:`causalplan.assist.store`.
+elicited causal models), :mod:`.retry` (transient faults, the retry budget, the store's options);
+the assistant's tables are read and written by :mod:`causalplan.assist.store`.
 :class:`Store` is all of them in one object.
 """
 
@@ -51,6 +56,7 @@ from causalplan.experiments.store.elicitations import ElicitationStore
 from causalplan.experiments.store.episodes import EpisodeStore, StoredExperiment
 from causalplan.experiments.store.leases import Claim, LeaseOwner, LeaseStore
 from causalplan.experiments.store.migrations import MIGRATIONS
+from causalplan.experiments.store.retry import StoreOptions, StoreUnavailableError
 from causalplan.experiments.store.schema import (
     ASSIST_SESSIONS,
     ASSIST_STEPS,
@@ -93,6 +99,8 @@ __all__ = [
     "ReadOnlyStoreError",
     "Store",
     "StoreBase",
+    "StoreOptions",
+    "StoreUnavailableError",
     "StoredExperiment",
     "metadata",
     "now_iso",

@@ -1,16 +1,20 @@
 """The store's connection: opening a URL or path, write transactions that hold the write lock,
-SQLite's pragmas, and applying the migrations. :class:`StoreBase` is what the store's parts
-(:mod:`.episodes`, :mod:`.leases`, :mod:`.elicitations`) build on."""
+SQLite's pragmas, applying the migrations, the database's clock, and running every operation within
+the retry budget (:mod:`.retry`). :class:`StoreBase` is what the store's parts (:mod:`.episodes`,
+:mod:`.leases`, :mod:`.elicitations`) build on.
+
+A store URL's password never leaves the object: :attr:`StoreBase.url` is the URL as messages, reports
+and summaries show it (``postgresql+psycopg://***@host/db``); the engine alone holds the real one."""
 
 from __future__ import annotations
 
 import sqlite3
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
@@ -18,9 +22,15 @@ from sqlalchemy.exc import OperationalError, SQLAlchemyError
 
 from causalplan.errors import ConfigError
 from causalplan.experiments.store.migrations import MIGRATIONS
+from causalplan.experiments.store.retry import Retrier, StoreOptions
 from causalplan.experiments.store.schema import MIGRATIONS_TABLE
 from causalplan.limits import short_list
-from causalplan.redact import redact
+from causalplan.redact import install_log_filter, redact, redact_url, register_secret
+
+T = TypeVar("T")
+
+#: Seconds to wait for a PostgreSQL server to accept a connection (a URL may set its own ``connect_timeout``).
+CONNECT_TIMEOUT_S = 10
 
 
 def now_iso() -> str:
@@ -46,26 +56,75 @@ class ReadOnlyStoreError(ConfigError):
 
 
 class StoreBase:
-    """Open (creating and migrating as needed) the results store at a path or URL."""
+    """Open (creating and migrating as needed) the results store at a path or URL. ``options``: the
+    retry budget and the lease stale time (:class:`~causalplan.experiments.store.retry.StoreOptions`)."""
 
-    def __init__(self, store: str | Path, *, migrate: bool = True):
-        self.url = store_url(store)
+    def __init__(self, store: str | Path, *, migrate: bool = True, options: StoreOptions | None = None):
+        secret_url = store_url(store)
+        self.url = redact_url(secret_url) or secret_url  # what every message shows: no password
+        self.options = options or StoreOptions()
         try:
-            self.engine: Engine = sa.create_engine(self.url, future=True)
+            url = sa.engine.make_url(secret_url)
+            register_secret(url.password if isinstance(url.password, str) else None)  # masked in any text from now on
+            if url.password:
+                install_log_filter()
+            kwargs: dict[str, Any] = {}
+            if url.get_backend_name() != "sqlite":
+                kwargs["pool_pre_ping"] = True  # a pooled connection the server dropped is replaced, not used
+            if url.get_backend_name() == "postgresql" and "connect_timeout" not in url.query:
+                kwargs["connect_args"] = {"connect_timeout": CONNECT_TIMEOUT_S}
+            self.engine: Engine = sa.create_engine(url, future=True, **kwargs)
         except (SQLAlchemyError, ImportError, ValueError) as exc:
-            raise ConfigError(f"cannot open the results store {store!s}: {exc}") from None
+            raise ConfigError(f"cannot open the results store {redact_url(str(store))}: {redact(exc)}") from None
         if self.engine.dialect.name == "sqlite":
             sa.event.listen(self.engine, "connect", _sqlite_pragmas)
             sa.event.listen(self.engine, "begin", _sqlite_begin)
+        self._retry = Retrier(self.url, self.options.retry_s, self.engine.dispose)
         if migrate:
             self.migrate()
 
+    # ----- running operations within the retry budget -----------------------------------
+    def _transaction(
+        self, op: Callable[[Connection], T], *, retry: bool = True,
+        guard: Callable[[], AbstractContextManager[Any]] | None = None,
+    ) -> T:
+        """``op(conn)`` in one write transaction (:meth:`_write`), run again, whole, on a transient
+        database fault until the retry budget is spent (``retry=False``: one attempt)."""
+        def attempt() -> T:
+            with self._write() as conn:
+                return op(conn)
+        return self._retry(attempt, retry=retry, guard=guard)
+
+    def _read(self, op: Callable[[Connection], T], *, retry: bool = True) -> T:
+        """``op(conn)`` on a connection of its own (reads), within the retry budget like :meth:`_transaction`."""
+        def attempt() -> T:
+            with self.engine.connect() as conn:
+                return op(conn)
+        return self._retry(attempt, retry=retry)
+
+    def _retrying(self, op: Callable[[], T], *, retry: bool = True,
+                  guard: Callable[[], AbstractContextManager[Any]] | None = None) -> T:
+        """``op()`` (several transactions that are one unit of work) within the retry budget."""
+        return self._retry(op, retry=retry, guard=guard)
+
+    def db_now(self, conn: Connection) -> float:
+        """The database's clock, in seconds since the epoch: lease ages are measured on it, so runs on
+        machines whose clocks disagree agree on them (PostgreSQL's ``clock_timestamp()``; SQLite's own,
+        which is its host's; another database: this host's)."""
+        dialect = self.engine.dialect.name
+        if dialect == "postgresql":
+            return float(conn.execute(sa.text("SELECT extract(epoch FROM clock_timestamp())")).scalar_one())
+        if dialect == "sqlite":
+            return float(conn.execute(sa.text("SELECT (julianday('now') - 2440587.5) * 86400.0")).scalar_one())
+        return time.time()
+
     # ----- schema ---------------------------------------------------------------------
     def applied_migrations(self) -> list[str]:
-        with self.engine.connect() as conn:
+        def read(conn: Connection) -> list[str]:
             if not sa.inspect(conn).has_table("migrations"):
                 return []
             return [r[0] for r in conn.execute(sa.select(MIGRATIONS_TABLE.c.name))]
+        return self._read(read)
 
     @contextmanager
     def _write(self) -> Iterator[Connection]:
@@ -82,7 +141,7 @@ class StoreBase:
         except OperationalError as exc:
             if "readonly" in str(exc.orig).lower() or "read-only" in str(exc.orig).lower():
                 raise ReadOnlyStoreError(
-                    f"the results store {redact(self.url)} cannot be written ({exc.orig}); "
+                    f"the results store {self.url} cannot be written ({exc.orig}); "
                     "check its file's and folder's permissions, or give another --store"
                 ) from None
             raise
@@ -93,26 +152,34 @@ class StoreBase:
         Safe when several processes start on one store at once: each migration re-checks, under
         the write lock, that no other process applied it meanwhile."""
         done: list[str] = []
-        try:
-            with self._write() as conn:
-                tables = set(sa.inspect(conn).get_table_names())
-                if tables and MIGRATIONS_TABLE.name not in tables:  # another program's database: not adopted
-                    raise ConfigError(
-                        f"{redact(self.url)} is not a causalplan results store (it holds the tables "
-                        f"{short_list(sorted(tables))} and no migrations table); give a new file or a results store"
-                    )
-                MIGRATIONS_TABLE.create(conn, checkfirst=True)
-            for name, fn in MIGRATIONS:
-                with self._write() as conn:
-                    applied = {r[0] for r in conn.execute(sa.select(MIGRATIONS_TABLE.c.name))}
-                    if name not in applied:
-                        fn(conn)
-                        conn.execute(sa.insert(MIGRATIONS_TABLE).values(name=name, applied_at=now_iso()))
+
+        def prepare(conn: Connection) -> None:
+            tables = set(sa.inspect(conn).get_table_names())
+            if tables and MIGRATIONS_TABLE.name not in tables:  # another program's database: not adopted
+                raise ConfigError(
+                    f"{self.url} is not a causalplan results store (it holds the tables "
+                    f"{short_list(sorted(tables))} and no migrations table); give a new file or a results store"
+                )
+            MIGRATIONS_TABLE.create(conn, checkfirst=True)
+
+        def apply(name: str, fn: Callable[[Connection], None]) -> Callable[[Connection], None]:
+            def op(conn: Connection) -> None:
+                applied = {r[0] for r in conn.execute(sa.select(MIGRATIONS_TABLE.c.name))}
+                if name not in applied:
+                    fn(conn)
+                    conn.execute(sa.insert(MIGRATIONS_TABLE).values(name=name, applied_at=now_iso()))
+                    if name not in done:
                         done.append(name)
+            return op
+
+        try:
+            self._transaction(prepare)
+            for name, fn in MIGRATIONS:
+                self._transaction(apply(name, fn))
                 if name == upto:
                     break
         except SQLAlchemyError as exc:
-            raise ConfigError(f"cannot prepare the results store {self.url}: {exc}") from None
+            raise ConfigError(f"cannot prepare the results store {self.url}: {redact(exc)}") from None
         return done
 
     def close(self) -> None:

@@ -7,6 +7,7 @@ import json
 from typing import Any
 
 import sqlalchemy as sa
+from sqlalchemy.engine import Connection
 from sqlalchemy.exc import IntegrityError
 
 from causalplan.errors import ConfigError
@@ -33,8 +34,7 @@ class ElicitationStore(StoreBase):
     def elicitation(self, experiment_id: str, obj: str, task: str, spec: str, seed: int) -> dict[str, Any] | None:
         """The stored elicitation of ``llm:SPEC`` for ``obj`` and ``task`` at ``seed`` (JSON columns decoded), or None."""
         q = sa.select(ELICITATIONS).where(self._elicitation_where(experiment_id, obj, task, spec, seed))
-        with self.engine.connect() as conn:
-            row = conn.execute(q).mappings().first()
+        row = self._read(lambda conn: conn.execute(q).mappings().first())
         return None if row is None else self._elicitation_row(row)
 
     def add_elicitation(self, row: dict[str, Any]) -> dict[str, Any]:
@@ -47,10 +47,12 @@ class ElicitationStore(StoreBase):
         values["created_at"] = now_iso()
         where = self._elicitation_where(values["experiment_id"], values["object"], values["task"], values["spec"],
                                         values["seed"])
+        def insert(conn: Connection) -> None:
+            if conn.execute(sa.select(ELICITATIONS.c.id).where(where)).first() is None:
+                conn.execute(sa.insert(ELICITATIONS).values(**values))
+
         try:
-            with self._write() as conn:
-                if conn.execute(sa.select(ELICITATIONS.c.id).where(where)).first() is None:
-                    conn.execute(sa.insert(ELICITATIONS).values(**values))
+            self._transaction(insert)
         except IntegrityError:  # a database without a write lock at BEGIN: the other run's row stays
             pass
         stored = self.elicitation(values["experiment_id"], values["object"], values["task"], values["spec"], values["seed"])
@@ -64,8 +66,9 @@ class ElicitationStore(StoreBase):
         q = sa.select(ELICITATIONS).order_by(t.experiment_id, t.object, t.task, t.spec, t.seed)
         if experiment_id is not None:
             q = q.where(t.experiment_id == experiment_id)
-        with self.engine.connect() as conn:
+        def read(conn: Connection) -> list[dict[str, Any]]:
             if not sa.inspect(conn).has_table("elicitations"):  # a store not migrated yet
                 return []
             return [self._elicitation_row(r) for r in conn.execute(q).mappings()]
+        return self._read(read)
 

@@ -4,11 +4,13 @@ batch), and reading them back as rows or typed records."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
 
 import sqlalchemy as sa
+from sqlalchemy.engine import Connection
 from sqlalchemy.exc import IntegrityError
 
 from causalplan.errors import ConfigError
@@ -31,91 +33,99 @@ class EpisodeStore(StoreBase):
     """The store's experiments and episodes (tables ``experiments`` and ``episodes``)."""
 
     def experiment(self, experiment_id: str) -> StoredExperiment | None:
-        with self.engine.connect() as conn:
-            row = conn.execute(sa.select(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment_id)).mappings().first()
+        q = sa.select(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment_id)
+        row = self._read(lambda conn: conn.execute(q).mappings().first())
         if row is None:
             return None
         return StoredExperiment(row["id"], row["config_hash"], json.loads(row["config"]), row["created_at"])
 
     def experiments(self) -> list[StoredExperiment]:
-        with self.engine.connect() as conn:
-            rows = conn.execute(sa.select(EXPERIMENTS).order_by(EXPERIMENTS.c.created_at)).mappings().all()
+        q = sa.select(EXPERIMENTS).order_by(EXPERIMENTS.c.created_at)
+        rows = self._read(lambda conn: conn.execute(q).mappings().all())
         return [StoredExperiment(r["id"], r["config_hash"], json.loads(r["config"]), r["created_at"]) for r in rows]
 
     def register(self, experiment: Experiment) -> StoredExperiment:
         """Record the experiment, or check that the stored one has the same config hash (under the
         write lock, so two runs starting at once agree on one row)."""
-        try:
-            return self._register(experiment)
-        except IntegrityError:  # a database without a write lock at BEGIN: the other run won, compare
-            return self._register(experiment)
+        def register() -> StoredExperiment:
+            try:
+                with self._write() as conn:
+                    return self._register(conn, experiment)
+            except IntegrityError:  # a database without a write lock at BEGIN: the other run won, compare
+                with self._write() as conn:
+                    return self._register(conn, experiment)
+        return self._retrying(register)
 
-    def _register(self, experiment: Experiment) -> StoredExperiment:
-        with self._write() as conn:
-            row = conn.execute(sa.select(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)).mappings().first()
-            stored = None if row is None else StoredExperiment(
-                row["id"], row["config_hash"], json.loads(row["config"]), row["created_at"]
+    def _register(self, conn: Connection, experiment: Experiment) -> StoredExperiment:
+        row = conn.execute(sa.select(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)).mappings().first()
+        stored = None if row is None else StoredExperiment(
+            row["id"], row["config_hash"], json.loads(row["config"]), row["created_at"]
+        )
+        if stored is None:
+            created = now_iso()
+            conn.execute(
+                sa.insert(EXPERIMENTS).values(
+                    id=experiment.name,
+                    config_hash=experiment.config_hash,
+                    config=json.dumps(experiment.to_json(), sort_keys=True),
+                    created_at=created,
+                )
             )
-            if stored is None:
-                created = now_iso()
-                conn.execute(
-                    sa.insert(EXPERIMENTS).values(
-                        id=experiment.name,
-                        config_hash=experiment.config_hash,
-                        config=json.dumps(experiment.to_json(), sort_keys=True),
-                        created_at=created,
-                    )
-                )
-                return StoredExperiment(experiment.name, experiment.config_hash, experiment.to_json(), created)
-            if stored.config_hash not in (experiment.config_hash, experiment.legacy_config_hash):
-                raise ConfigError(
-                    f"{experiment.source}: the store {self.url} already holds experiment {experiment.name!r} "
-                    f"with config hash {stored.config_hash} (from {stored.config.get('source')}), but this "
-                    f"config hashes to {experiment.config_hash}; its episodes would not match. Use another "
-                    "--store, or give the changed config a new `name`."
-                )
-            if stored.config_hash != experiment.config_hash:  # hashed with its operational options (before they were not)
-                config = {**stored.config, "config_hash": experiment.config_hash}
-                conn.execute(sa.update(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)
-                             .values(config_hash=experiment.config_hash, config=json.dumps(config, sort_keys=True)))
-                stored = StoredExperiment(stored.id, experiment.config_hash, config, stored.created_at)
+            return StoredExperiment(experiment.name, experiment.config_hash, experiment.to_json(), created)
+        if stored.config_hash not in (experiment.config_hash, experiment.legacy_config_hash):
+            raise ConfigError(
+                f"{experiment.source}: the store {self.url} already holds experiment {experiment.name!r} "
+                f"with config hash {stored.config_hash} (from {stored.config.get('source')}), but this "
+                f"config hashes to {experiment.config_hash}; its episodes would not match. Use another "
+                "--store, or give the changed config a new `name`."
+            )
+        if stored.config_hash != experiment.config_hash:  # hashed with its operational options (before they were not)
+            config = {**stored.config, "config_hash": experiment.config_hash}
+            conn.execute(sa.update(EXPERIMENTS).where(EXPERIMENTS.c.id == experiment.name)
+                         .values(config_hash=experiment.config_hash, config=json.dumps(config, sort_keys=True)))
+            stored = StoredExperiment(stored.id, experiment.config_hash, config, stored.created_at)
         return stored
 
     def finished_keys(self, experiment_id: str) -> set[str]:
-        with self.engine.connect() as conn:
-            q = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
-            return {r[0] for r in conn.execute(q)}
+        q = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
+        return self._read(lambda conn: {r[0] for r in conn.execute(q)})
 
     def count(self, experiment_id: str | None = None) -> int:
         q = sa.select(sa.func.count()).select_from(EPISODES)
         if experiment_id is not None:
             q = q.where(EPISODES.c.experiment_id == experiment_id)
-        with self.engine.connect() as conn:
-            return int(conn.execute(q).scalar_one())
+        return self._read(lambda conn: int(conn.execute(q).scalar_one()))
 
     def add_episodes(
-        self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord]
+        self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord], *,
+        guard: Callable[[], AbstractContextManager[Any]] | None = None,
     ) -> int:
-        """Insert finished episodes (store rows or records) in one transaction; episodes already stored are skipped."""
+        """Insert finished episodes (store rows or records) in one transaction; episodes already stored are skipped.
+
+        On a transient database fault the whole insert is tried again (a commit whose answer was lost is
+        found stored and skipped). ``guard``: a context each attempt runs in (see :meth:`_transaction`)."""
         rows = [self._row(experiment_id, config_hash, r.to_row() if isinstance(r, EpisodeRecord) else r) for r in records]
         if not rows:
             return 0
-        try:
+
+        def insert() -> int:
+            try:
+                with self._write() as conn:
+                    conn.execute(sa.insert(EPISODES), rows)
+                return len(rows)
+            except IntegrityError:
+                pass  # some were stored already (e.g. a retried task): insert the others one by one
+            added = 0
             with self._write() as conn:
-                conn.execute(sa.insert(EPISODES), rows)
-            return len(rows)
-        except IntegrityError:
-            pass  # some were stored already (e.g. a retried task): insert the others one by one
-        added = 0
-        with self._write() as conn:
-            for row in rows:
-                try:
-                    with conn.begin_nested():
-                        conn.execute(sa.insert(EPISODES).values(**row))
-                    added += 1
-                except IntegrityError:
-                    continue
-        return added
+                for row in rows:
+                    try:
+                        with conn.begin_nested():
+                            conn.execute(sa.insert(EPISODES).values(**row))
+                        added += 1
+                    except IntegrityError:
+                        continue
+            return added
+        return self._retrying(insert, guard=guard)
 
     @staticmethod
     def _row(experiment_id: str, config_hash: str, record: dict[str, Any]) -> dict[str, Any]:
@@ -142,10 +152,9 @@ class EpisodeStore(StoreBase):
         queries = [base] if wanted is None else [
             base.where(EPISODES.c.episode_key.in_(wanted[i : i + 500])) for i in range(0, len(wanted), 500)
         ]
-        rows: list[dict[str, Any]] = []
-        with self.engine.connect() as conn:
-            for q in queries:
-                rows.extend(dict(r) for r in conn.execute(q).mappings())
+        def read(conn: Connection) -> list[dict[str, Any]]:
+            return [dict(r) for q in queries for r in conn.execute(q).mappings()]
+        rows = self._read(read)
         if wanted is not None:
             rows.sort(key=lambda r: (r["experiment_id"], r["episode_key"]))
         for row in rows:

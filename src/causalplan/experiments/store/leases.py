@@ -1,14 +1,19 @@
 """Claims and leases: how several runs (processes or machines) on one store share a grid.
 
 A lease is taken before an episode is played and deleted in the transaction that stores it; one
-whose heartbeat is older than the stale time, or whose owner's pid is dead on this host, is stale
-and may be claimed again, so no run plays an episode another is playing or has stored."""
+whose heartbeat is older than the stale time, or whose owner is dead on this host, is stale and may
+be claimed again, so no run plays an episode another is playing or has stored.
+
+Lease times (``claimed_at``, ``heartbeat_at``) are the database's clock (:meth:`StoreBase.db_now`),
+never a host's: machines whose clocks disagree agree on a lease's age. An owner is dead on this host
+when its pid is gone, a zombie, or now another process (its start time, in the owner's id, differs);
+a run starting takes over such leases at once (:meth:`LeaseStore.drop_dead_leases`), and those on
+episodes already stored, wherever they are in the grid."""
 
 from __future__ import annotations
 
 import os
 import socket
-import time
 import uuid
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -21,13 +26,35 @@ from causalplan.experiments.store.base import StoreBase
 from causalplan.experiments.store.schema import EPISODES, LEASES
 
 
+def _proc_stat(pid: int) -> list[str] | None:
+    """The fields of ``/proc/PID/stat`` after the command name (state first), or None (no such process, no /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+            return f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def _start_ticks(pid: int) -> str:
+    """When process ``pid`` started (clock ticks since boot, from /proc), or "" where that is unknown."""
+    fields = _proc_stat(pid)
+    return fields[19] if fields is not None and len(fields) > 19 else ""
+
+
+def _token() -> str:
+    """A new owner token: random, and this process's start time (a pid reused later is told apart)."""
+    start = _start_ticks(os.getpid())
+    return uuid.uuid4().hex[:12] + (f".{start}" if start else "")
+
+
 @dataclass(frozen=True)
 class LeaseOwner:
-    """Who holds a lease: this process (``token`` tells two runs of one process apart)."""
+    """Who holds a lease: this process (``token`` tells two runs of one process apart, and holds the
+    process's start time where the system tells it)."""
 
     host: str = field(default_factory=socket.gethostname)
     pid: int = field(default_factory=os.getpid)
-    token: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+    token: str = field(default_factory=_token)
 
     @property
     def id(self) -> str:
@@ -47,89 +74,124 @@ class LeaseStore(StoreBase):
     """The store's lease protocol (table ``episode_leases``)."""
 
     def claim(
-        self, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, *, n: int, stale_after_s: float,
+        self, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, *, n: int, stale_after_s: float | None = None,
         release: Sequence[str] = (), quota: tuple[Callable[[str], str], Callable[[str], int]] | None = None,
     ) -> Claim:
         """Lease up to ``n`` of ``keys`` (taken in order) to ``owner``: those neither stored nor
         leased by a live owner (a lease is stale when its heartbeat is older than
-        ``stale_after_s``, or its pid is dead on this host). One transaction, under the write
-        lock; the keys after the ``n``-th claimed one are not examined. ``release``: the owner's
+        ``stale_after_s`` on the database's clock — default: the store's ``lease_stale_s`` — or its
+        owner is dead on this host). One transaction, under the write lock, tried again whole on a
+        transient fault; the keys after the ``n``-th claimed one are not examined. ``release``: the owner's
         leases to drop in the same transaction (episodes it has stored since its last claim: a
         stored episode is never claimed again, whoever holds its lease). ``quota``: (group of a key, most
         keys of a group to claim); a key of a full group is passed over, not examined."""
+        stale_s = self.options.lease_stale_s if stale_after_s is None else stale_after_s
+        return self._transaction(lambda conn: self._claim(conn, experiment_id, keys, owner, n, stale_s, release, quota))
+
+    def _claim(
+        self, conn: Connection, experiment_id: str, keys: Sequence[str], owner: LeaseOwner, n: int, stale_after_s: float,
+        release: Sequence[str], quota: tuple[Callable[[str], str], Callable[[str], int]] | None,
+    ) -> Claim:
         out = Claim()
         left: dict[str, int] = {}
-        now = time.time()
+        now = self.db_now(conn)
         window = max(64, 2 * n)
-        with self._write() as conn:
-            self._release(conn, experiment_id, owner.id, list(release))
-            for start in range(0, len(keys), window):
+        self._release(conn, experiment_id, owner.id, list(release))
+        for start in range(0, len(keys), window):
+            if len(out.claimed) >= n:
+                break
+            part = [k for k in keys[start : start + window] if quota is None or left.get(quota[0](k), 1) > 0]
+            if not part:  # every key of this window is of a full group: nothing to look up
+                continue
+            stored = {r[0] for r in conn.execute(
+                sa.select(EPISODES.c.episode_key).where(
+                    EPISODES.c.experiment_id == experiment_id, EPISODES.c.episode_key.in_(part)
+                )
+            )}
+            leases = {r.episode_key: r for r in conn.execute(
+                sa.select(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(part))
+            )}
+            fresh: list[dict[str, Any]] = []
+            stale: list[str] = []
+            for key in part:
                 if len(out.claimed) >= n:
                     break
-                part = [k for k in keys[start : start + window] if quota is None or left.get(quota[0](k), 1) > 0]
-                if not part:  # every key of this window is of a full group: nothing to look up
+                group = quota[0](key) if quota is not None else ""
+                if quota is not None:
+                    if group not in left:
+                        left[group] = quota[1](group)
+                    if left[group] <= 0:
+                        continue
+                if key in stored:
+                    out.stored.append(key)
                     continue
-                stored = {r[0] for r in conn.execute(
-                    sa.select(EPISODES.c.episode_key).where(
-                        EPISODES.c.experiment_id == experiment_id, EPISODES.c.episode_key.in_(part)
-                    )
-                )}
-                leases = {r.episode_key: r for r in conn.execute(
-                    sa.select(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(part))
-                )}
-                fresh: list[dict[str, Any]] = []
-                stale: list[str] = []
-                for key in part:
-                    if len(out.claimed) >= n:
-                        break
-                    group = quota[0](key) if quota is not None else ""
-                    if quota is not None:
-                        if group not in left:
-                            left[group] = quota[1](group)
-                        if left[group] <= 0:
-                            continue
-                    if key in stored:
-                        out.stored.append(key)
-                        continue
-                    lease = leases.get(key)
-                    if lease is not None and lease.owner != owner.id and not _stale(lease, now, stale_after_s, owner):
-                        out.busy.append(key)
-                        continue
-                    if lease is not None:
-                        stale.append(key)
-                    if quota is not None:
-                        left[group] -= 1
-                    fresh.append({"experiment_id": experiment_id, "episode_key": key, "owner": owner.id,
-                                  "pid": owner.pid, "host": owner.host, "claimed_at": now, "heartbeat_at": now})
-                    out.claimed.append(key)
-                if stale:
-                    conn.execute(sa.delete(LEASES).where(
-                        LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stale)
-                    ))
-                if fresh:
-                    conn.execute(sa.insert(LEASES), fresh)
+                lease = leases.get(key)
+                if lease is not None and lease.owner != owner.id and not _stale(lease, now, stale_after_s, owner):
+                    out.busy.append(key)
+                    continue
+                if lease is not None:
+                    stale.append(key)
+                if quota is not None:
+                    left[group] -= 1
+                fresh.append({"experiment_id": experiment_id, "episode_key": key, "owner": owner.id,
+                              "pid": owner.pid, "host": owner.host, "claimed_at": now, "heartbeat_at": now})
+                out.claimed.append(key)
+            if stale:
+                conn.execute(sa.delete(LEASES).where(
+                    LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stale)
+                ))
+            if fresh:
+                conn.execute(sa.insert(LEASES), fresh)
         return out
 
-    def heartbeat(self, owner: LeaseOwner) -> int:
-        """Refresh the heartbeat of every lease ``owner`` holds; return how many it holds."""
-        with self._write() as conn:
-            result = conn.execute(sa.update(LEASES).where(LEASES.c.owner == owner.id).values(heartbeat_at=time.time()))
-        return int(result.rowcount or 0)
+    def heartbeat(self, owner: LeaseOwner, *, retry: bool = True) -> int:
+        """Refresh the heartbeat of every lease ``owner`` holds (the database's clock); return how many
+        it holds. ``retry=False``: one attempt (a transient fault is :class:`StoreUnavailableError`)."""
+        def beat(conn: Connection) -> int:
+            now = self.db_now(conn)
+            result = conn.execute(sa.update(LEASES).where(LEASES.c.owner == owner.id).values(heartbeat_at=now))
+            return int(result.rowcount or 0)
+        return self._transaction(beat, retry=retry)
 
-    def release(self, experiment_id: str, owner: LeaseOwner, keys: Iterable[str] | None = None) -> None:
+    def release(self, experiment_id: str, owner: LeaseOwner, keys: Iterable[str] | None = None, *,
+                retry: bool = True) -> None:
         """Give up ``owner``'s leases (on ``keys``, or all it holds in the experiment)."""
-        with self._write() as conn:
-            self._release(conn, experiment_id, owner.id, None if keys is None else list(keys))
+        wanted = None if keys is None else list(keys)
+        self._transaction(lambda conn: self._release(conn, experiment_id, owner.id, wanted), retry=retry)
 
-    def prune_leases(self, experiment_id: str) -> int:
+    def prune_leases(self, experiment_id: str, *, retry: bool = True) -> int:
         """Drop every lease, whoever holds it, on an episode already stored (they mean nothing: a
         stored episode is never claimed again); e.g. those a killed run left. Returns how many."""
         stored = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
-        with self._write() as conn:
+
+        def prune(conn: Connection) -> int:
             result = conn.execute(sa.delete(LEASES).where(
                 LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stored)
             ))
-        return int(result.rowcount or 0)
+            return int(result.rowcount or 0)
+        return self._transaction(prune, retry=retry)
+
+    def drop_dead_leases(self, experiment_id: str, owner: LeaseOwner) -> int:
+        """What a run does as it starts: drop the leases on episodes already stored (:meth:`prune_leases`)
+        and every lease of an owner dead on ``owner``'s host (pid gone, a zombie, or reused), wherever
+        its episode is in the grid — they are taken over at once, not when the claims reach them or
+        their heartbeat grows old. One transaction. Returns how many leases went."""
+        stored = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
+
+        def drop(conn: Connection) -> int:
+            gone = int(conn.execute(sa.delete(LEASES).where(
+                LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stored)
+            )).rowcount or 0)
+            here = conn.execute(sa.select(LEASES.c.owner, LEASES.c.pid, LEASES.c.host).distinct().where(
+                LEASES.c.experiment_id == experiment_id, LEASES.c.host == owner.host, LEASES.c.owner != owner.id
+            )).all()
+            dead = [row.owner for row in here if _owner_dead(row, owner)]
+            for i in range(0, len(dead), 500):
+                gone += int(conn.execute(sa.delete(LEASES).where(
+                    LEASES.c.experiment_id == experiment_id, LEASES.c.owner.in_(dead[i : i + 500])
+                )).rowcount or 0)
+            return gone
+        return self._transaction(drop)
 
     @staticmethod
     def _release(conn: Connection, experiment_id: str, owner: str | None, keys: list[str] | None) -> None:
@@ -147,8 +209,7 @@ class LeaseStore(StoreBase):
         q = sa.select(LEASES).order_by(LEASES.c.experiment_id, LEASES.c.episode_key)
         if experiment_id is not None:
             q = q.where(LEASES.c.experiment_id == experiment_id)
-        with self.engine.connect() as conn:
-            return [dict(r) for r in conn.execute(q).mappings()]
+        return self._read(lambda conn: [dict(r) for r in conn.execute(q).mappings()])
 
 
 def _pid_alive(pid: int) -> bool:
@@ -161,8 +222,26 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _owner_dead(lease: Any, owner: LeaseOwner) -> bool:
+    """Whether the owner of ``lease`` is a process of ``owner``'s host that is gone: no such pid, a
+    zombie (killed, not yet reaped: a signal to it still succeeds), or a pid now another process's
+    (its start time differs from the one in the lease owner's token)."""
+    if lease.host != owner.host:
+        return False
+    pid = int(lease.pid)
+    if not _pid_alive(pid):
+        return True
+    fields = _proc_stat(pid)
+    if fields is None:
+        return False  # no /proc: the pid is alive, nothing more is known
+    if fields[0] in ("Z", "X"):
+        return True
+    started = str(lease.owner).rsplit(":", 1)[-1].partition(".")[2]
+    return bool(started) and len(fields) > 19 and fields[19] != started
+
+
 def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> bool:
-    """A lease whose heartbeat is too old, or whose owner's pid is gone from this host."""
+    """A lease whose heartbeat is too old (``now``: the database's clock), or whose owner is dead on this host."""
     if now - float(lease.heartbeat_at) > stale_after_s:
         return True
-    return bool(lease.host == owner.host and not _pid_alive(int(lease.pid)))
+    return _owner_dead(lease, owner)

@@ -1,0 +1,170 @@
+"""Transient database faults waited out: a store operation retried, whole, on a fresh connection.
+
+A store operation is one transaction (or one read). When the database fails it for a reason that
+passes — a lost connection, a server restarting or shutting down (PostgreSQL's ``AdminShutdown``,
+SQLSTATE 57P01), starting up, out of connection slots, a serialization failure or deadlock, a lock
+timeout, SQLite's "database is locked" — the operation is run again from its start on a fresh
+connection (the engine pre-pings pooled connections, and the pool is emptied after a failure), with
+backoff, until it succeeds or the budget (:attr:`StoreOptions.retry_s`, 300 s by default) is spent.
+Then :class:`StoreUnavailableError`: one line naming the store, its password masked.
+
+Retrying is safe because each operation is idempotent as a whole: an episode already stored is
+skipped, a lease this run holds is renewed, a migration or registration re-checks what is there.
+So a commit whose acknowledgement was lost with the connection changes nothing when it is repeated,
+and nothing is ever half-written: an episode is one transaction.
+
+What does not pass is not waited for: a wrong password, a database that does not exist, a server
+never reached since the store was opened (a mistyped address is said at once), bad SQL.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from typing import Any, TypeVar
+
+from pydantic import Field
+from sqlalchemy.exc import DBAPIError
+
+from causalplan.errors import CausalplanError, one_line
+from causalplan.options import OPERATIONAL, Options
+from causalplan.redact import redact
+
+log = logging.getLogger("causalplan.experiments")
+
+T = TypeVar("T")
+
+#: The default budget (seconds) a store operation waits out transient database faults.
+DEFAULT_RETRY_S = 300.0
+#: The default time (seconds) after its last heartbeat that a lease is stale.
+DEFAULT_LEASE_STALE_S = 60.0
+
+
+class StoreOptions(Options):
+    """How a run uses its results store. Both are operational: not part of any config or its hash,
+    so a run stopped by its budget resumes on the same store with another."""
+
+    retry_s: float = Field(
+        default=DEFAULT_RETRY_S, ge=0, le=7 * 86400,
+        description="Seconds a store operation waits out transient database faults (lost connection, server "
+        "restart, lock timeout, serialization failure) before the run stops; 0: not at all.",
+        json_schema_extra={OPERATIONAL: True},
+    )
+    lease_stale_s: float = Field(
+        default=DEFAULT_LEASE_STALE_S, gt=0, le=7 * 86400,
+        description="Seconds after its last heartbeat, on the database's clock, that another run's lease is "
+        "taken over (a lease of a dead process on this host is taken over at once).",
+        json_schema_extra={OPERATIONAL: True},
+    )
+
+
+class StoreUnavailableError(CausalplanError):
+    """The results store could not be reached within the retry budget (nothing stored is lost)."""
+
+
+#: SQLSTATEs that pass: the server restarting or busy, a transaction that lost a race.
+TRANSIENT_SQLSTATES = {
+    "40001": "serialization failure",
+    "40P01": "deadlock",
+    "55P03": "lock timeout",
+    "57P01": "the server is shutting down",
+    "57P02": "the server crashed",
+    "57P03": "the server is starting up",
+    "53300": "too many connections",
+    "53400": "configuration limit exceeded",
+}
+#: Words of a connection failure that waiting does not mend (the server answered and said no).
+_PERMANENT = (
+    "password", "authentication", "does not exist", "pg_hba.conf", "permission denied", "no such database",
+    "invalid", "unsupported", "certificate", "ssl",
+)
+#: Words of a server on its way down or up: waited for even before the store first connected.
+_STARTING_OR_STOPPING = ("starting up", "shutting down", "in recovery mode", "not yet accepting connections")
+
+
+def transient(exc: BaseException, *, connected: bool) -> str | None:
+    """Why ``exc`` is a database fault worth waiting out (a few words), or None.
+
+    ``connected``: whether this store has reached its database before; until it has, a server that
+    cannot be reached is an error at once (a wrong address), unless it says it is starting up."""
+    if not isinstance(exc, DBAPIError):
+        return None
+    orig = exc.orig
+    state = getattr(orig, "sqlstate", None) or getattr(orig, "pgcode", None)
+    text = str(orig).lower()
+    if state in TRANSIENT_SQLSTATES:
+        return TRANSIENT_SQLSTATES[state]
+    if isinstance(state, str) and state.startswith("08") and connected:  # connection exception
+        return "connection lost"
+    if "database is locked" in text or "database table is locked" in text:  # SQLite, past its busy timeout
+        return "database is locked"
+    if any(w in text for w in _STARTING_OR_STOPPING):
+        return "the server is starting up or shutting down"
+    if state is not None or any(w in text for w in _PERMANENT):
+        return None
+    if exc.connection_invalidated:
+        return "connection lost"
+    if connected and exc.__class__.__name__ in ("OperationalError", "InterfaceError"):
+        return "cannot reach the server"
+    return None
+
+
+class Retrier:
+    """Runs store operations within the retry budget (see the module docstring).
+
+    ``name``: the store as messages show it (password masked); ``reset``: empties the connection
+    pool after a failure (the next attempt connects afresh)."""
+
+    MAX_DELAY_S = 2.0
+
+    def __init__(self, name: str, budget_s: float, reset: Callable[[], None]):
+        self.name = name
+        self.budget_s = budget_s
+        self.reset = reset
+        self.connected = False  # the database answered once: a connection failure from now on is a fault
+        self.down = False  # the budget ran out: later operations try once (a run stopping releases what it can)
+
+    def __call__(
+        self, op: Callable[[], T], *, retry: bool = True, guard: Callable[[], AbstractContextManager[Any]] | None = None,
+    ) -> T:
+        """``op()``, run again on a transient fault until the budget is spent. ``retry=False``: one attempt
+        (a transient fault is then :class:`StoreUnavailableError` at once). ``guard``: a context each attempt
+        runs in (the runner's deferral of signals: a Ctrl-C waits for a transaction, not for the budget)."""
+        started: float | None = None
+        delay = 0.05
+        while True:
+            try:
+                with guard() if guard is not None else contextlib.nullcontext():
+                    result = op()
+            except DBAPIError as exc:
+                reason = transient(exc, connected=self.connected)
+                if reason is None:
+                    raise
+                with contextlib.suppress(Exception):
+                    self.reset()
+                now = time.monotonic()
+                if started is None:
+                    started = now
+                    log.info("the results store %s failed (%s): retrying for up to %g s", self.name, reason, self.budget_s)
+                waited = now - started
+                if not retry or self.down or waited >= self.budget_s:
+                    if retry and not self.down:
+                        self.down = True
+                    raise StoreUnavailableError(self._message(reason, exc, waited if retry else 0.0)) from None
+                time.sleep(min(delay, max(0.0, self.budget_s - waited)))
+                delay = min(2 * delay, self.MAX_DELAY_S)
+                continue
+            self.connected = True
+            self.down = False
+            if started is not None:
+                log.info("the results store %s is back after %.1f s", self.name, time.monotonic() - started)
+            return result
+
+    def _message(self, reason: str, exc: DBAPIError, waited: float) -> str:
+        detail = redact(one_line(exc.orig))[:200]
+        waited_text = f" for {waited:.0f} s" if waited > 0 else ""
+        return (f"the results store {self.name} cannot be reached{waited_text} ({reason}: {detail}); nothing stored "
+                "is lost: rerun the same command to resume once the database is back")
