@@ -1,0 +1,191 @@
+"""Transient database faults are waited out (store/retry.py), against a real PostgreSQL server.
+
+A server restarted mid-run: the run finishes the whole grid, with the rewards of an uninterrupted run.
+A server away for longer than the budget: one line naming the store (password masked), exit 2; once it
+is back a rerun completes the grid, each episode once. Serialization failures, lock timeouts and
+SQLite's "database is locked" are classified as transient; a wrong password and a mistyped address
+are not waited for.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from experiment_helpers import first_difference, lease_count, query_store, snapshot, stored_count, write_config
+
+from causalplan.errors import ConfigError
+from causalplan.experiments import Store, load_config, run_experiment
+from causalplan.experiments.grid import expand
+from causalplan.experiments.store import StoreUnavailableError
+from causalplan.experiments.store.retry import Retrier, transient
+from causalplan.objects import CATALOGUE
+from pg_helpers import PgServer
+
+#: Bounds on waits (seconds): they tell a hang from a slow machine, never a speed.
+WAIT_S = 120
+
+
+def _config(tmp_path: Path) -> Path:
+    # 520 fast episodes (one transaction each): long enough to be cut in two
+    return write_config(tmp_path / "faults.yaml", name="faults", objects=list(CATALOGUE), runs=2, seed=9)
+
+
+def _run(config: Path, store: str, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "causalplan", "experiment", "run", str(config), "--store", store, "--workers", "1",
+         "--no-progress", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _wait_stored(proc: subprocess.Popen[str], store: str, n: int) -> None:
+    deadline = time.monotonic() + WAIT_S
+    while stored_count(store) < n:
+        assert proc.poll() is None, proc.communicate()[1]
+        assert time.monotonic() < deadline, f"fewer than {n} episodes stored within {WAIT_S} s"
+        time.sleep(0.05)
+
+
+def _finish(proc: subprocess.Popen[str]) -> tuple[str, str]:
+    try:
+        return proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+
+
+def test_a_server_restarted_mid_run_is_waited_out(tmp_path: Path, pg_server: PgServer, pg_url: str) -> None:
+    config = _config(tmp_path)
+    total = len(expand(load_config(config)))
+    proc = _run(config, pg_url)
+    try:
+        _wait_stored(proc, pg_url, 50)
+        pg_server.stop("fast")  # the run's connections get AdminShutdown; new ones are refused
+        assert proc.poll() is None, proc.communicate()[1]
+        time.sleep(2.0)  # an outage of a few seconds: the run waits (its budget is 300 s)
+        assert proc.poll() is None, "the run did not wait for the server"
+        pg_server.start()
+        out, err = _finish(proc)
+    finally:
+        pg_server.ensure_running()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and err.strip() == "", err
+    assert f"{total} episodes played, 0 already stored, {total} in the grid" in out  # it went on where it was
+    assert query_store(pg_url, "SELECT count(DISTINCT episode_key) FROM episodes") == stored_count(pg_url) == total
+    assert lease_count(pg_url) == 0
+    clean = tmp_path / "clean.sqlite"
+    run_experiment(load_config(config), clean, workers=1, progress=False)  # uninterrupted, and on SQLite
+    a, b = snapshot(pg_url), snapshot(clean)
+    assert a == b, first_difference(a, b)
+
+
+def test_an_outage_past_the_budget_is_one_line_and_a_rerun_completes(
+    tmp_path: Path, pg_server: PgServer, pg_url: str
+) -> None:
+    config = _config(tmp_path)
+    total = len(expand(load_config(config)))
+    proc = _run(config, pg_url, "--db-retry-s", "2")
+    try:
+        _wait_stored(proc, pg_url, 50)
+        pg_server.stop("fast")
+        out, err = _finish(proc)
+    finally:
+        pg_server.ensure_running()
+    assert proc.returncode == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: the results store postgresql+psycopg://***@/"), lines[0]
+    assert "cannot be reached" in lines[0] and "rerun" in lines[0]
+    assert pg_server.password not in err + out
+    stored = stored_count(pg_url)
+    assert 0 < stored < total, f"the run was not cut mid-grid ({stored} of {total})"
+    # the server is back: a rerun plays exactly what is missing
+    rerun = _run(config, pg_url)
+    out, err = _finish(rerun)
+    assert rerun.returncode == 0, err
+    assert f"{total - stored} episodes played, {stored} already stored, {total} in the grid" in out
+    assert query_store(pg_url, "SELECT count(DISTINCT episode_key) FROM episodes") == stored_count(pg_url) == total
+    assert lease_count(pg_url) == 0
+
+
+def test_a_store_never_reached_is_an_error_at_once(tmp_path: Path, pg_server: PgServer, pg_url: str) -> None:
+    started = time.monotonic()
+    with pytest.raises(ConfigError, match=r"cannot prepare the results store postgresql\+psycopg://\*\*\*@") as err:
+        Store(pg_url.replace(pg_server.password, "wrong-password"))
+    assert "wrong-password" not in str(err.value) and pg_server.password not in str(err.value)
+    with pytest.raises(ConfigError, match="cannot prepare the results store"):
+        Store(pg_url.replace(f"host={pg_server.socket_dir}", f"host={tmp_path}"))  # no server there
+    assert time.monotonic() - started < WAIT_S  # not the 300 s budget (a bound for a hang, not a speed)
+
+
+def test_serialization_failures_and_lock_timeouts_are_transient(pg_url: str) -> None:
+    engine = sa.create_engine(pg_url)
+    with engine.begin() as conn:
+        conn.execute(sa.text("CREATE TABLE t (k int PRIMARY KEY, v int)"))
+        conn.execute(sa.text("INSERT INTO t VALUES (1, 0), (2, 0)"))
+    serializable = engine.execution_options(isolation_level="SERIALIZABLE")
+    with serializable.connect() as a, serializable.connect() as b:
+        a.begin()
+        b.begin()
+        a.execute(sa.text("SELECT sum(v) FROM t")).all()
+        b.execute(sa.text("SELECT sum(v) FROM t")).all()
+        a.execute(sa.text("UPDATE t SET v = 1 WHERE k = 1"))
+        b.execute(sa.text("UPDATE t SET v = 1 WHERE k = 2"))
+        a.commit()
+        with pytest.raises(sa.exc.DBAPIError) as caught:
+            b.commit()
+    assert transient(caught.value, connected=True) == "serialization failure"
+    with engine.connect() as holder, engine.connect() as waiter:
+        holder.begin()
+        holder.execute(sa.text("SELECT * FROM t WHERE k = 1 FOR UPDATE")).all()
+        waiter.begin()
+        waiter.execute(sa.text("SET LOCAL lock_timeout = '50ms'"))
+        with pytest.raises(sa.exc.DBAPIError) as caught:
+            waiter.execute(sa.text("UPDATE t SET v = 2 WHERE k = 1"))
+        holder.rollback()
+    assert transient(caught.value, connected=True) == "lock timeout"
+    with engine.connect() as conn, pytest.raises(sa.exc.DBAPIError) as caught:
+        conn.execute(sa.text("SELECT * FROM no_such_table"))
+    assert transient(caught.value, connected=True) is None  # a bug is not waited out
+    engine.dispose()
+
+
+def test_sqlite_database_is_locked_is_waited_out(tmp_path: Path) -> None:
+    path = tmp_path / "s.sqlite"
+    Store(path).close()
+    holder = sqlite3.connect(path, isolation_level=None)
+    holder.execute("BEGIN EXCLUSIVE")  # another process's long write transaction
+    engine = sa.create_engine(f"sqlite:///{path}", connect_args={"timeout": 0.05})
+    attempts: list[int] = []
+
+    def write() -> int:
+        attempts.append(1)
+        if len(attempts) == 3:
+            holder.execute("COMMIT")  # the other writer is done
+        with engine.begin() as conn:
+            conn.execute(sa.text("INSERT INTO migrations VALUES ('x', 'now')"))
+        return len(attempts)
+
+    retry = Retrier("sqlite:///s.sqlite", 60.0, engine.dispose)
+    retry.connected = True
+    assert retry(write) >= 3  # "database is locked" twice, then written
+    with pytest.raises(sa.exc.IntegrityError):  # not transient: raised at once
+        retry(write)
+    holder.execute("BEGIN EXCLUSIVE")
+
+    def locked_out() -> None:
+        with engine.begin() as conn:
+            conn.execute(sa.text("INSERT INTO migrations VALUES ('y', 'now')"))
+
+    with pytest.raises(StoreUnavailableError, match="database is locked"):  # past the budget: one message
+        Retrier("sqlite:///s.sqlite", 0.2, engine.dispose)(locked_out)
+    holder.execute("ROLLBACK")
+    holder.close()
+    engine.dispose()
