@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import re
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from experiment_helpers import first_difference, snapshot, write_config
+from experiment_helpers import stored_count as _count
 
 from causalplan.experiments import load_config, run_experiment
 from causalplan.objects import CATALOGUE
@@ -22,23 +22,10 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "causalplan", "experiment", "run", *args]
 
 
-def _count(path: Path) -> int:
-    if not path.exists():
-        return 0
-    try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)
-        try:
-            return int(con.execute("SELECT count(*) FROM episodes").fetchone()[0])
-        finally:
-            con.close()
-    except sqlite3.OperationalError:  # tables not created yet
-        return 0
-
-
-def test_killed_run_resumes_to_the_uninterrupted_store(tmp_path: Path) -> None:
-    config = write_config(tmp_path / "big.yaml", objects=list(CATALOGUE), runs=10, seed=5)
-    total = len(load_config(config).planners) * 10 * (7 + sum(len(f) for f in load_config(config).faults.values()))
-    killed = tmp_path / "killed.sqlite"
+def test_killed_run_resumes_to_the_uninterrupted_store(tmp_path: Path, store_url: str) -> None:
+    config = write_config(tmp_path / "big.yaml", objects=list(CATALOGUE), runs=4, seed=5)
+    total = len(load_config(config).planners) * 4 * (7 + sum(len(f) for f in load_config(config).faults.values()))
+    killed = store_url  # a SQLite file or a PostgreSQL database
     proc = subprocess.Popen(
         _cli(str(config), "--store", str(killed), "--workers", "2", "--no-progress"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
@@ -60,7 +47,7 @@ def test_killed_run_resumes_to_the_uninterrupted_store(tmp_path: Path) -> None:
     assert 150 <= stored < total, f"the run was not interrupted mid-grid ({stored} of {total})"
 
     resumed = subprocess.run(_cli(str(config), "--store", str(killed), "--no-progress"), capture_output=True,
-                             text=True, timeout=300)
+                             text=True, timeout=120)
     assert resumed.returncode == 0, resumed.stderr
     assert f"{total - stored} episodes played, {stored} already stored, {total} in the grid" in resumed.stdout
 

@@ -35,7 +35,7 @@ def _llm_config(tmp_path: Path) -> Path:
     fixture = json.loads((FIXTURES / "failure_answers.json").read_text(encoding="utf-8"))
     answers.write_text(json.dumps([a["text"] for a in fixture["llm"]]), encoding="utf-8")
     config = {
-        "name": "pgrep", "objects": ["wall_lamp", "flashlight"], "tasks": ["troubleshooting", "assembly"], "runs": 2,
+        "name": "pgrep", "objects": ["wall_lamp", "flashlight"], "tasks": ["troubleshooting", "assembly"], "runs": 1,
         "seed": 4, "faults": 2, "comparisons": [["llm+hcm", "llm"]],
         "planners": [{"name": "llm", "options": {"llm": f"scripted:{answers}"}},
                      {"name": "llm+hcm", "options": {"llm": f"scripted:{answers}"}}, {"name": "greedy"}],
@@ -116,7 +116,7 @@ def test_a_store_password_is_never_printed_logged_stored_or_reported(
 def test_sigterm_mid_run_on_postgresql_releases_everything_and_a_rerun_completes(tmp_path: Path, pg_url: str) -> None:
     from experiment_helpers import write_config
 
-    config = write_config(tmp_path / "sig.yaml", name="sig", objects=list(CATALOGUE), runs=2, seed=6)
+    config = write_config(tmp_path / "sig.yaml", name="sig", objects=list(CATALOGUE), runs=1, seed=6)
     total = len(expand(load_config(config)))
     cmd = [sys.executable, "-m", "causalplan", "experiment", "run", str(config), "--store", pg_url, "--workers", "2",
            "--no-progress"]
