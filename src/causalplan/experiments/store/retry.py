@@ -101,6 +101,8 @@ def transient(exc: BaseException, *, connected: bool) -> str | None:
         return "connection lost"
     if "database is locked" in text or "database table is locked" in text:  # SQLite, past its busy timeout
         return "database is locked"
+    if type(orig).__module__.startswith("sqlite3"):  # a file: nothing else about it passes by waiting
+        return None
     if any(w in text for w in _STARTING_OR_STOPPING):
         return "the server is starting up or shutting down"
     if state is not None or any(w in text for w in _PERMANENT):
