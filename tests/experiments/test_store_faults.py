@@ -189,3 +189,53 @@ def test_sqlite_database_is_locked_is_waited_out(tmp_path: Path) -> None:
     holder.execute("ROLLBACK")
     holder.close()
     engine.dispose()
+
+
+def _locked() -> sa.exc.OperationalError:
+    return sa.exc.OperationalError("INSERT ...", {}, sqlite3.OperationalError("database is locked"))
+
+
+def test_a_signal_during_a_failed_attempt_stops_the_waiting() -> None:
+    """Ctrl-C while the store waits for its database: the run stops at once, whether the signal comes
+    between two attempts or during one (held until the attempt ends, then delivered though it failed)."""
+    import signal
+
+    from causalplan.experiments.runner import one_attempt
+
+    attempts: list[int] = []
+
+    def fails_after_a_signal() -> None:
+        attempts.append(1)
+        if len(attempts) == 2:
+            signal.raise_signal(signal.SIGINT)  # arrives during the attempt: held by the guard
+        raise _locked()
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # however the suite was started
+    try:
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            Retrier("s", 600.0, lambda: None)(fails_after_a_signal, guard=one_attempt)
+        assert len(attempts) == 2, "the store went on retrying after the signal"
+        assert time.monotonic() - started < WAIT_S  # not the budget (a bound for a hang, not a speed)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    # without a signal, the failed attempt's error goes on to the retry loop (and past the budget, one line)
+    with pytest.raises(StoreUnavailableError, match="database is locked"):
+        Retrier("s", 0.1, lambda: None)(lambda: (_ for _ in ()).throw(_locked()), guard=one_attempt)
+
+
+def test_the_store_options_are_checked_by_their_declaration(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from causalplan.cli import app
+
+    config = write_config(tmp_path / "c.yaml", objects=["wall_lamp"], runs=1)
+    for flag, value in (("--db-retry-s", "-1"), ("--lease-stale-s", "0")):
+        result = CliRunner().invoke(app, ["experiment", "run", str(config), "--store", str(tmp_path / "s.sqlite"),
+                                          flag, value])
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"error: {flag}: option ") and "must be" in lines[0], lines
+    result = CliRunner().invoke(app, ["experiment", "run", str(config), "--store", str(tmp_path / "s.sqlite"),
+                                      "--db-retry-s", "0", "--lease-stale-s", "5", "--no-progress"])
+    assert result.exit_code == 0, result.output

@@ -32,6 +32,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -155,7 +156,7 @@ def run_experiment(
             for spec, record in results:
                 # one transaction per episode; a Ctrl-C / SIGTERM waits for it to end (not for a database
                 # that is away: between the attempts of a retried write it stops the run at once)
-                st.add_episodes(exp.name, exp.config_hash, [record], guard=deferred_signals)
+                st.add_episodes(exp.name, exp.config_hash, [record], guard=one_attempt)
                 source.finished(spec, record)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
@@ -178,6 +179,21 @@ def run_experiment(
     with deferred_signals():
         cleanup()
     return summary
+
+
+@contextmanager
+def one_attempt() -> Iterator[None]:
+    """Around one attempt of a store write: SIGINT and SIGTERM wait for it to end (:func:`deferred_signals`),
+    and one that arrived is delivered then even when the attempt failed — the store would otherwise try
+    again and the signal would be lost while it waits for a database that is away."""
+    error: BaseException | None = None
+    with deferred_signals():
+        try:
+            yield
+        except BaseException as exc:  # held until the signals are delivered: a KeyboardInterrupt wins
+            error = exc
+    if error is not None:
+        raise error
 
 
 class LeaseSource:
