@@ -1,7 +1,8 @@
 """Secrets never leave the process: one place that removes them from text, URLs and JSON.
 
 Everything causalplan prints, logs or stores that may carry a secret goes through
-:func:`redact` (text), :func:`redact_url` (a URL) or :func:`redact_json` (a JSON value):
+:func:`redact` (text), :func:`redact_url` (a URL), :func:`redact_password` (a results store's URL) or
+:func:`redact_json` (a JSON value):
 error messages (a server's 401 body may echo the key), planner settings (``base_url``),
 experiment configs in the results store, reports built from it, and log records of the
 ``causalplan``, ``openai`` and ``httpx`` loggers (:func:`install_log_filter`).
@@ -109,6 +110,29 @@ def redact_url(url: str | None) -> str | None:
         pairs = parse_qsl(query, keep_blank_values=True)
         query = urlencode([(k, MASK if _QUERY_SECRET.match(k) else v) for k, v in pairs], safe="*")
     return redact(urlunsplit((parts.scheme, netloc, parts.path, query, "")))
+
+
+def redact_password(url: str | None) -> str | None:
+    """A URL with only its password masked (``user:***@host``; a user name alone is kept) and secret
+    query values masked: how a results store's URL is shown. The user name is no secret, and a URL
+    without a password (the password in ``PGPASSWORD`` or ``~/.pgpass``) stays one that can be pasted."""
+    if url is None:
+        return None
+    try:
+        parts = urlsplit(str(url).strip())
+    except ValueError:
+        return redact(url)
+    if not parts.scheme or not parts.netloc:
+        return redact(url)
+    userinfo, at, host = parts.netloc.rpartition("@")
+    if at and ":" in userinfo:
+        userinfo = f"{userinfo.split(':', 1)[0]}:{MASK}"
+    netloc = f"{userinfo}@{host}" if at else host
+    query = parts.query
+    pairs = parse_qsl(query, keep_blank_values=True) if query else []
+    if any(_QUERY_SECRET.match(k) for k, _ in pairs):
+        query = urlencode([(k, MASK if _QUERY_SECRET.match(k) else v) for k, v in pairs], safe="*/")
+    return redact_known(urlunsplit((parts.scheme, netloc, parts.path, query, parts.fragment)))
 
 
 _DEFAULT_PORTS = {"http": 80, "https": 443}

@@ -117,7 +117,7 @@ def test_an_outage_past_the_budget_is_one_line_and_a_rerun_completes(
 
 def test_a_store_never_reached_is_an_error_at_once(tmp_path: Path, pg_server: PgServer, pg_url: str) -> None:
     started = time.monotonic()
-    with pytest.raises(ConfigError, match=r"cannot prepare the results store postgresql\+psycopg://\*\*\*@") as err:
+    with pytest.raises(ConfigError, match=r"cannot prepare the results store postgresql\+psycopg://postgres:\*\*\*@") as err:
         Store(pg_url.replace(pg_server.password, "wrong-password"))
     assert "wrong-password" not in str(err.value) and pg_server.password not in str(err.value)
     with pytest.raises(ConfigError, match="cannot prepare the results store"):

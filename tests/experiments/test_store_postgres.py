@@ -86,8 +86,16 @@ def test_a_store_password_is_never_printed_logged_stored_or_reported(
     code, out, err = _cli("experiment", "run", str(config), "--store", pg_url, "--workers", "1", "--no-progress")
     assert code == 0, err
     results = [line for line in out.splitlines() if line.startswith(("results:", "next:"))]
-    assert len(results) == 2 and all("postgresql+psycopg://***@/" in line for line in results), out
+    assert len(results) == 2 and all("postgresql+psycopg://postgres:***@/" in line for line in results), out
     texts = {"experiment run": out + err}
+    # the password kept out of the URL (libpq reads PGPASSWORD): the `next:` line is one to paste
+    bare = pg_url.replace(f":{secret}@", "@")
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("PGPASSWORD", secret)
+        code, out, err = _cli("experiment", "run", str(config), "--store", bare, "--no-progress")
+    assert code == 0, err
+    assert f"next: causalplan report {bare}" in out.splitlines(), out
+    texts["experiment run (PGPASSWORD)"] = out + err
     code, out, err = _cli("report", pg_url, "--out", str(tmp_path / "report"))
     assert code == 0, err
     texts["report"] = out + err

@@ -84,7 +84,7 @@ def run_command(
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.errors import plural
     from causalplan.experiments import Store, load_config, run_experiment
-    from causalplan.redact import redact_url
+    from causalplan.redact import redact_password
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
@@ -128,8 +128,8 @@ def run_command(
         f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM token{'' if summary.tokens == 1 else 's'}; "
         f"{summary.wall_s:.1f} s"
     )
-    print(f"results: {redact_url(summary.store)}")  # a store URL's password is never printed
-    print(f"next: causalplan report {redact_url(target) if '://' in target else target}")
+    print(f"results: {redact_password(summary.store)}")  # a store URL's password is never printed
+    print(f"next: causalplan report {redact_password(target) if '://' in target else target}")
 
 
 class _Stop:

@@ -4,7 +4,7 @@ the retry budget (:mod:`.retry`). :class:`StoreBase` is what the store's parts (
 :mod:`.leases`, :mod:`.elicitations`) build on.
 
 A store URL's password never leaves the object: :attr:`StoreBase.url` is the URL as messages, reports
-and summaries show it (``postgresql+psycopg://***@host/db``); the engine alone holds the real one."""
+and summaries show it (``postgresql+psycopg://user:***@host/db``); the engine alone holds the real one."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from causalplan.experiments.store.migrations import MIGRATIONS
 from causalplan.experiments.store.retry import Retrier, StoreOptions
 from causalplan.experiments.store.schema import MIGRATIONS_TABLE
 from causalplan.limits import short_list
-from causalplan.redact import install_log_filter, redact, redact_url, register_secret
+from causalplan.redact import install_log_filter, redact, redact_password, redact_url, register_secret
 
 T = TypeVar("T")
 
@@ -61,7 +61,7 @@ class StoreBase:
 
     def __init__(self, store: str | Path, *, migrate: bool = True, options: StoreOptions | None = None):
         secret_url = store_url(store)
-        self.url = redact_url(secret_url) or secret_url  # what every message shows: no password
+        self.url = redact_password(secret_url) or secret_url  # what every message shows: no password
         self.options = options or StoreOptions()
         try:
             url = sa.engine.make_url(secret_url)
