@@ -33,7 +33,7 @@ def test_actions_are_executed_as_is(lamp):
     )
     result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), make_planner("llm", llm=backend), seed=0)
     assert [s.kind for s in result.steps] == ["invalid", "invalid", "new", "repeat", "new"]
-    assert [s.info.llm.status for s in result.steps] == ["unparseable", "unknown_part", "ok", "repeat", "ok"]
+    assert [s.info.llm.failure for s in result.steps] == ["unparseable", "hallucinated-part", "ok-new", "repeat", "ok-new"]
     assert result.terminal and result.n_steps == 5
     assert result.reward == (6 + 4) - 4
     assert result.basu_reward == -1 - 1 - 1 - 10 + (-1 + 10)
@@ -44,6 +44,16 @@ def test_actions_are_executed_as_is(lamp):
         "STEP 3:\nACTION: Replace(Cord)\nOBSERVATION: Failure\n"
         "STEP 4:\nACTION: Replace(Cord)\nOBSERVATION: Failure"
     )
+
+
+def test_an_empty_answer_is_classed_empty_and_the_prompt_keeps_its_words(lamp):
+    """A refusal is ``empty`` from the parse on; the history still shows it as before the one class
+    existed, so prompts (and the response cache's keys) did not change."""
+    backend = ScriptedBackend(["I'm sorry, but I can't help with that.", answer("Replace", "Lightbulb")])
+    result = run_episode(troubleshooting_problem(lamp, "Lightbulb"), make_planner("llm", llm=backend), seed=0)
+    assert result.steps[0].info.llm.failure == "empty" and result.steps[0].action.startswith("Invalid[empty]")
+    history = backend.requests[-1].messages[1].content
+    assert history.endswith("STEP 1:\nACTION: (no valid action: unparseable)\nOBSERVATION: Failure")
 
 
 def test_runs_to_the_step_limit(lamp):

@@ -70,13 +70,13 @@ def _who(session: AssistSession, decision: Decision) -> str:
                 return f"The LLM suggested it; the causal model had not named it, but now rates it most likely: {because}."
             return (f"The LLM suggested {suggested}; the causal model weighed that in and still rates this step "
                     f"the most likely: {because}.")
-        what = "was tried already" if info.llm.status == "repeat" else "was not a step it can take"
+        what = "was tried already" if info.llm.failure == "repeat" else "was not a step it can take"
         return f"The LLM's suggestion ({suggested}) {what}, so the causal model chose this step: {because}."
     if isinstance(info, LLMLog):
         if info.llm.parsed_action == str(decision.action):
             return "The LLM suggested it."
         suggested = _suggested(session, info.llm)
-        what = "which was tried already" if info.llm.status == "repeat" else "which is not a step it can take"
+        what = "which was tried already" if info.llm.failure == "repeat" else "which is not a step it can take"
         if info.final_action == str(decision.action):  # selection hcm: no valid new answer, greedy on B
             return f"The LLM suggested {suggested}, {what}; the causal model chose this step: {because}."
         return (f"The LLM suggested {suggested}, {what}. Nothing is done on your behalf: instead, the causal "
@@ -125,11 +125,11 @@ def technical_lines(session: AssistSession, decision: Decision, *, belief: bool 
             lines.append(f"The LLM suggested {suggested}, which the causal model does not mark (case 2): its belief "
                          f"rose from {u.before:.2f} to {u.after:.2f}, and the attribute of highest belief is suggested.")
         else:
-            what = (f"suggested {suggested}, which was tried already" if info.llm.status == "repeat"
-                    else f"gave no usable action ({str(info.llm.status).replace('_', ' ')})")
+            what = (f"suggested {suggested}, which was tried already" if info.llm.failure == "repeat"
+                    else f"gave no usable action ({str(info.llm.failure).replace('-', ' ')})")
             lines.append(f"The LLM {what} (case 1): the attribute of highest belief is suggested.")
     elif isinstance(info, LLMLog):
-        lines.append(f"The LLM suggested {_suggested(session, info.llm)} ({info.llm.status}); executed: "
+        lines.append(f"The LLM suggested {_suggested(session, info.llm)} ({info.llm.failure}); executed: "
                      f"{decision.action}.")
     elif isinstance(info, GreedyLog):
         lines.append(f"It has the highest belief left ({info.belief:.2f}).")
@@ -162,7 +162,7 @@ def explain_lines(session: AssistSession, decision: Decision | None) -> list[str
         lines += [f"  {k:<40} {v:.3f}" for k, v in sorted(belief.as_dict().items(), key=lambda kv: -kv[1])]
     if decision is not None:
         for call in llm_calls(decision.info):
-            lines.append(f"The LLM's answer, as it came ({call.status}, {call.prompt_tokens} prompt + "
+            lines.append(f"The LLM's answer, as it came ({call.failure}, {call.prompt_tokens} prompt + "
                          f"{call.completion_tokens} completion tokens{', cached' if call.cache_hit else ''}):")
             lines.append("  " + (call.raw.strip() or "(empty)"))
         lines.append(f"Action: {decision.action}")

@@ -14,12 +14,13 @@ from causalplan.assist.loading import assist_problem, causal_model_json
 from causalplan.assist.session import AssistSession
 from causalplan.assist.store import AssistStore
 from causalplan.errors import ConfigError
+from causalplan.llm.elicit import elicited_model
 from causalplan.objects import ObjectModel, Task, load_object
 from causalplan.objects.loader import CATALOGUE
 from causalplan.objects.sources import resolve_causal_model
 from causalplan.planners.base import Planner
 from causalplan.planners.registry import make_planner, planner_info, planners
-from causalplan.planners.run import initial_belief, json_value
+from causalplan.planners.run import json_value, policy_belief
 from causalplan.redact import redact_json
 
 
@@ -72,14 +73,14 @@ def create_session(
     if object_text is None and obj.name not in CATALOGUE:
         raise ConfigError(f"object {obj.name!r} is not from the catalogue: give its file's text")
     seed = secrets.randbelow(2**31) if seed is None else int(seed)
-    hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
+    hcm = resolve_causal_model(obj, task, causal_model, seed=seed, elicit=elicited_model)
     built = make_planner(planner, **options)
     problem = assist_problem(obj, task, hcm)
     policy = built.start(problem, np.random.default_rng(seed))
     session_id = store.create(
         object=obj.name, object_source=source if object_text is not None else obj.name, object_yaml=object_text,
         task=str(task), planner=planner, planner_options=json.loads(json.dumps(options, default=json_value)),
-        planner_settings=_settings(built), causal_model=causal_model_json(hcm), initial_belief=initial_belief(policy),
+        planner_settings=_settings(built), causal_model=causal_model_json(hcm), initial_belief=policy_belief(policy),
         seed=seed,
     )
     return AssistSession(store, session_id, planner=built)
