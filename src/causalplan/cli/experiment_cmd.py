@@ -25,6 +25,8 @@ from typing import Any
 import typer
 from rich.console import Console
 
+from causalplan.experiments.store.retry import StoreOptions
+from causalplan.options import default_text
 from causalplan.run_options import RunOptions
 
 experiment_app = typer.Typer(
@@ -45,6 +47,12 @@ def _presets_help() -> str:
     from causalplan.experiments import list_presets
 
     return f"A config file, or a preset name: {', '.join(list_presets())} (see `causalplan experiment list-presets`)."
+
+
+def _store_option_help(name: str) -> str:
+    """A store option's help: its declaration's description and default (:class:`StoreOptions`)."""
+    info = StoreOptions.model_fields[name]
+    return f"{info.description} Default {default_text(info)}."
 
 
 @experiment_app.command("run")
@@ -78,10 +86,15 @@ def run_command(
         None, "--data-dir",
         help="Folder of Basu et al.'s causal-model files (default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).",
     ),
+    db_retry_s: float | None = typer.Option(None, "--db-retry-s", metavar="SECONDS", help=_store_option_help("retry_s")),
+    lease_stale_s: float | None = typer.Option(
+        None, "--lease-stale-s", metavar="SECONDS", help=_store_option_help("lease_stale_s")
+    ),
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.errors import plural
     from causalplan.experiments import Store, load_config, run_experiment
+    from causalplan.redact import redact_password
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
@@ -93,13 +106,18 @@ def run_command(
     models: list[str] | str | None = None
     if causal_model:
         models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
+    values: dict[str, float] = {}
+    for name, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
+        if value is not None:  # checked by the declaration: one line naming the flag
+            values[name] = getattr(StoreOptions.validated(flag, {name: value}), name)
+    store_options = StoreOptions(**values)
     exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models)
     dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
         console.print(f"[yellow]skipping {plural(dropped, 'unavailable planner')}[/yellow]")
     target = store or str(default_store(exp.name))
     _refuse_memory_store(target)
-    st = _open_store(Store, target)
+    st = _open_store(Store, target, store_options)
     stop = _Stop()
     stop.install()
     try:
@@ -126,14 +144,14 @@ def run_command(
         f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM token{'' if summary.tokens == 1 else 's'}; "
         f"{summary.wall_s:.1f} s"
     )
-    print(f"results: {summary.store}")
+    print(f"results: {redact_password(summary.store)}")  # a store URL's password is never printed
     if summary.failed:
         for key, reason in summary.failed:
             print(f"failed: {key}: {reason}", file=sys.stderr)
         print(f"error: {len(summary.failed)} episodes of {exp.name} failed (the rest of the grid is stored); "
               "rerun the same command to play them", file=sys.stderr)
         raise typer.Exit(1)
-    print(f"next: causalplan report {target}")
+    print(f"next: causalplan report {redact_password(target) if '://' in target else target}")
 
 
 class _Stop:
@@ -209,12 +227,12 @@ def _refuse_memory_store(target: str) -> None:
         raise ConfigError(f"--store {target[:80]}: an in-memory store is lost when the run ends; give a file or a database URL")
 
 
-def _open_store(store_class: Any, target: str) -> Any:
+def _open_store(store_class: Any, target: str, options: StoreOptions | None = None) -> Any:
     """The results store at ``target``; a path that cannot hold one is a one-line ConfigError."""
     from causalplan.errors import ConfigError
 
     try:
-        return store_class(target)
+        return store_class(target, options=options)
     except OSError as exc:  # the folder cannot be created, or the file cannot be opened
         raise ConfigError(f"--store {target}: cannot create the results store there ({exc.strerror or exc})") from None
 
