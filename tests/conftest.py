@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -24,14 +25,9 @@ def basu2025_dir() -> Path:
 
 
 @pytest.fixture(autouse=True)
-def _registries_restored(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Planners and backends a test registers do not outlive it (they would show up in later
-    tests, e.g. in the generated README tables)."""
-    from causalplan.llm.backends import registry as backends
-    from causalplan.planners import registry as planners
+def _registries_restored() -> Iterator[None]:
+    """Planners and backends a test registers (or installs on sys.path) do not outlive it."""
+    from causalplan.plugins import registries_restored
 
-    for module, names in ((backends, ("_REGISTRY", "_RUNTIME", "_entry_points_loaded")),
-                          (planners, ("_REGISTRY", "_RUNTIME", "PLANNERS", "_entry_points_loaded"))):
-        for name in names:
-            value = getattr(module, name)
-            monkeypatch.setattr(module, name, dict(value) if isinstance(value, dict) else value)
+    with registries_restored():
+        yield

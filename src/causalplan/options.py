@@ -32,6 +32,10 @@ ALLOWED = "allowed"
 #: (retries, time budgets, the response cache): an experiment's config hash leaves it out, so a run
 #: stopped by its budget resumes on the same store with a larger one.
 OPERATIONAL = "operational"
+#: ``json_schema_extra`` key giving an LLM backend's option a flag of its own on the command line
+#: (``--base-url URL`` for ``-o base_url=URL``): the commands that take ``--llm`` read the flags from
+#: the backends' declarations (:func:`~causalplan.llm.backends.registry.backend_flags`).
+FLAG = "flag"
 
 
 def operational_fields(model: type[BaseModel]) -> set[str]:

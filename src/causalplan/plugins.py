@@ -1,24 +1,294 @@
-"""Entry-point plugins: what the planner and LLM-backend registries load from installed packages."""
+"""One registry for what can be plugged in — planners and LLM backends (:class:`Registry`).
+
+A registry holds declarations (:class:`~causalplan.planners.registry.PlannerInfo`,
+:class:`~causalplan.llm.backends.registry.BackendInfo`): the built-in ones, those installed
+packages declare through an entry-point group (loaded the first time the registry is read) and
+those registered at run time. Run-time registrations go with the work: the local executor hands
+:meth:`Registry.runtime` to its worker processes, the Ray executor to every task, and both repeat
+them there with :meth:`Registry.install`; installed plugins are found by every process from the
+package metadata (on every machine that runs episodes they must be installed).
+
+**One name rule**: an entry is known by its declared name, whatever its entry point is called
+(an entry point ``misnamed = pkg:PLANNER`` whose ``PLANNER.name`` is ``thompson`` is the planner
+``thompson``; ``misnamed`` is unknown, and the error says which name it declares). An installed
+entry named like a built-in, or like another installed one, is not used: :meth:`Registry.problems`
+says so in one line each, ``causalplan planners`` / ``backends`` print them, and the first lookup
+of that name logs the line. A registration at run time replaces an entry of its name (it is an
+explicit call).
+
+A planner entry point may name a bare factory instead of a declaration: its options are then the
+keyword parameters of its signature (:func:`signature_options`), checked like declared ones; a
+factory that takes ``**kwargs`` is refused (its options cannot be checked), with a line saying how
+to declare them.
+
+Distributions: each installed entry keeps the distribution (name, version) that declared it, and
+:meth:`Registry.distribution` finds the one of a run-time registration from its factory's module;
+episodes store them in their provenance (``plugins``).
+"""
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib
 import importlib.metadata
+import importlib.util
+import inspect
 import logging
-from collections.abc import Collection, Iterator
-from typing import Any
+import typing
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from typing import Any, Generic, Protocol, TypeVar
+
+from pydantic import Field, create_model
+
+from causalplan.errors import ConfigError
+from causalplan.options import Options
 
 log = logging.getLogger("causalplan")
 
+#: The tutorial a refusal points to.
+PLUGINS_DOC = "docs/plugins.md"
 
-def load_plugins(group: str, known: Collection[str], what: str) -> Iterator[tuple[importlib.metadata.EntryPoint, Any]]:
-    """``(entry point, loaded object)`` for every plugin of ``group`` not already in ``known``;
-    a plugin that fails to import is logged as ``what`` and skipped (it must not break the rest)."""
-    for ep in importlib.metadata.entry_points(group=group):
-        if ep.name in known:
+Distribution = tuple[str, str]
+
+
+class Entry(Protocol):
+    """What a registry holds: a frozen declaration with a name, a factory and the modules it needs."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def factory(self) -> str | Callable[..., Any]: ...
+
+    @property
+    def requires(self) -> tuple[str, ...]: ...
+
+
+E = TypeVar("E", bound=Entry)
+
+
+class Refused(Exception):
+    """An installed entry that cannot be used (the message is its one line)."""
+
+
+def load_factory(factory: str | Callable[..., Any], who: str) -> Callable[..., Any]:
+    """The callable a declaration's ``factory`` names (``"module:callable"`` is imported now)."""
+    if not isinstance(factory, str):
+        return factory
+    module, _, attr = factory.partition(":")
+    try:
+        loaded = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"{who} is not available: {exc}") from None
+    if not callable(loaded):
+        raise ConfigError(f"{who}: its factory {factory} is not callable")
+    return typing.cast(Callable[..., Any], loaded)
+
+
+def missing_modules(entry: Entry) -> str | None:
+    """What is not installed for ``entry`` to run (its factory's module, a module it requires), without importing it."""
+    if isinstance(entry.factory, str) and not _findable(entry.factory.partition(":")[0]):
+        return f"no module {entry.factory.partition(':')[0]}"
+    for need in entry.requires:
+        if not _findable(need):
+            return f"needs {need}"
+    return None
+
+
+def _findable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+# ----- options of a bare factory --------------------------------------------------------------------
+class SignatureOptions(Options):
+    """Base of the options models read from a bare factory's signature (:func:`signature_options`)."""
+
+    factory_name: typing.ClassVar[str] = ""
+
+
+def signature_options(factory: Callable[..., Any], who: str) -> type[SignatureOptions]:
+    """The options model of a bare factory: one option per keyword parameter, typed by its annotation
+    (any value where it has none), its default the parameter's (required where it has none).
+
+    A factory that takes ``**kwargs`` is refused: nothing could tell its options from a typo."""
+    target = factory.__init__ if inspect.isclass(factory) else factory  # type: ignore[misc]
+    try:
+        params = list(inspect.signature(factory).parameters.values())
+    except (TypeError, ValueError):
+        raise Refused(f"{who}: its factory's signature cannot be read; {_declare_hint(who)}") from None
+    try:
+        hints = typing.get_type_hints(target)
+    except Exception:  # an annotation that names what is not importable here: no type check for it
+        hints = {}
+    fields: dict[str, Any] = {}
+    for p in params:
+        if p.kind is inspect.Parameter.VAR_KEYWORD:
+            raise Refused(f"{who}: its factory takes **{p.name}, so its options cannot be checked; {_declare_hint(who)}")
+        if p.kind in (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.POSITIONAL_ONLY):
             continue
-        try:
-            loaded = ep.load()
-        except Exception as exc:
-            log.warning("%s plugin %s (%s) cannot be loaded: %s", what, ep.name, ep.value, exc)
-            continue
-        yield ep, loaded
+        default = ... if p.default is inspect.Parameter.empty else p.default
+        fields[p.name] = (hints.get(p.name, Any), Field(default, description="A parameter of the factory (not declared)."))
+    name = getattr(factory, "__qualname__", "factory")
+    model = create_model(f"{name}Options", __base__=SignatureOptions, **fields)
+    model.factory_name = name
+    return model
+
+
+def _declare_hint(who: str) -> str:
+    return f"declare its options instead (an Options model in its declaration, see {PLUGINS_DOC})"
+
+
+# ----- the registry ---------------------------------------------------------------------------------
+class Registry(Generic[E]):
+    """Built-in, installed (entry points of ``group``) and run-time entries of one ``kind``, by declared name.
+
+    ``coerce(entry_point_name, loaded)`` turns what an entry point names into an entry, or raises
+    :class:`Refused` with the line that says why it cannot be used."""
+
+    def __init__(self, kind: str, group: str, builtin: Iterable[E], coerce: Callable[[str, Any], E]):
+        self.kind = kind
+        self.group = group
+        self.builtin: dict[str, E] = {e.name: e for e in builtin}
+        self._coerce = coerce
+        self._installed: dict[str, E] | None = None
+        self._runtime: dict[str, E] = {}
+        self._dists: dict[str, Distribution] = {}
+        self._problems: dict[str, str] = {}  # name -> the line that says why an installed entry is not used
+        self._aliases: dict[str, str] = {}  # entry-point name -> the declared name, where they differ
+        self._warned: set[str] = set()
+        _ALL.append(self)
+
+    # ----- reading -------------------------------------------------------------------------------
+    def entries(self) -> dict[str, E]:
+        """Every entry by name: built in, installed, then registered at run time (which replace)."""
+        return {**self.builtin, **self._load(), **self._runtime}
+
+    def get(self, name: str) -> E | None:
+        """The entry ``name`` (None: unknown); the first lookup of a name with a problem logs its line."""
+        found = self.entries().get(name)
+        if name in self._problems and name not in self._warned:
+            self._warned.add(name)
+            log.warning("%s", self._problems[name])
+        return found
+
+    def unknown(self, name: str) -> str:
+        """The one line for an unknown name: the names known, and the declared name of an entry point so called."""
+        alias = self._aliases.get(name)
+        hint = f" (the entry point {name!r} declares the {self.kind} {alias!r})" if alias else ""
+        problem = f" ({self._problems[name]})" if name in self._problems else ""
+        return f"unknown {self.kind} {name!r}{hint}{problem}; choose one of {', '.join(self.entries())}"
+
+    def problems(self) -> list[str]:
+        """One line per installed entry that is not used (a clash of names, a failed import, a refused factory)."""
+        self._load()
+        return list(self._problems.values())
+
+    def distribution(self, name: str) -> Distribution | None:
+        """The distribution (name, version) that provides entry ``name`` (None: a built-in, or not found)."""
+        if name in self._runtime:
+            return module_distribution(self._runtime[name].factory)
+        self._load()
+        return self._dists.get(name)
+
+    # ----- run-time registrations ------------------------------------------------------------------
+    def register(self, entry: E) -> E:
+        self._runtime[entry.name] = entry
+        return entry
+
+    def runtime(self) -> list[E]:
+        """The entries registered at run time, for worker processes (picklable when their parts are importable)."""
+        return list(self._runtime.values())
+
+    def install(self, entries: Iterable[E]) -> None:
+        """Repeat another process's run-time registrations here (a worker's initializer, a Ray task)."""
+        for entry in entries:
+            self.register(entry)
+
+    # ----- installed plugins ---------------------------------------------------------------------
+    def rescan(self) -> None:
+        """Read the entry points again (a test that put a plugin on ``sys.path``)."""
+        self._installed = None
+        _packages_distributions.cache_clear()
+
+    def _load(self) -> dict[str, E]:
+        if self._installed is not None:
+            return self._installed
+        self._installed, self._problems, self._aliases, self._dists = {}, {}, {}, {}
+        eps = sorted(importlib.metadata.entry_points(group=self.group),
+                     key=lambda ep: ((ep.dist.name if ep.dist else ""), ep.name))
+        for ep in eps:
+            dist = (ep.dist.name, ep.dist.version) if ep.dist is not None else None
+            where = f"{ep.name} = {ep.value}" + (f" of {dist[0]} {dist[1]}" if dist else "")
+            try:
+                entry = self._coerce(ep.name, ep.load())
+            except Refused as exc:
+                self._refuse(ep.name, f"{self.kind} plugin {where}: {exc}")
+                continue
+            except Exception as exc:  # a plugin that fails to import must not break the rest
+                self._refuse(ep.name, f"{self.kind} plugin {where} cannot be loaded: {type(exc).__name__}: {exc}")
+                continue
+            if entry.name != ep.name:
+                self._aliases[ep.name] = entry.name
+            other = "a built-in" if entry.name in self.builtin else "another plugin" if entry.name in self._installed else None
+            if other is not None:
+                self._refuse(entry.name, f"{self.kind} plugin {where} is named {entry.name!r} like {other}; "
+                                         f"it is not used (rename it in its declaration)")
+                continue
+            self._installed[entry.name] = entry
+            if dist is not None:
+                self._dists[entry.name] = dist
+        return self._installed
+
+    def _refuse(self, name: str, line: str) -> None:
+        self._problems[name] = line if name not in self._problems else f"{self._problems[name]}; {line}"
+        log.debug("%s", line)
+
+
+_ALL: list[Registry[Any]] = []
+
+
+def module_distribution(factory: str | Callable[..., Any]) -> Distribution | None:
+    """The installed distribution (name, version) whose top-level package holds ``factory``'s module."""
+    module = factory.partition(":")[0] if isinstance(factory, str) else getattr(factory, "__module__", "") or ""
+    top = module.partition(".")[0]
+    if not top or top == "causalplan":
+        return None
+    names = _packages_distributions().get(top)
+    if not names:
+        return None
+    try:
+        return names[0], importlib.metadata.version(names[0])
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+@functools.cache
+def _packages_distributions() -> Mapping[str, list[str]]:
+    return importlib.metadata.packages_distributions()
+
+
+@contextlib.contextmanager
+def registries_restored() -> Iterator[None]:
+    """Within this block, run-time registrations and re-read entry points do not outlive it (tests)."""
+    saved = [(r, dict(r._runtime), r._installed, dict(r._problems), dict(r._aliases), dict(r._dists), set(r._warned))
+             for r in _ALL]
+    try:
+        yield
+    finally:
+        for r, runtime, installed, problems, aliases, dists, warned in saved:
+            r._runtime, r._installed, r._problems, r._aliases, r._dists, r._warned = (
+                runtime, installed, problems, aliases, dists, warned)
+
+
+@contextlib.contextmanager
+def builtins_only() -> Iterator[None]:
+    """Within this block, every registry holds its built-in entries only (tests of the built-ins'
+    listings and README tables, which must not depend on what else is installed)."""
+    with registries_restored():
+        for r in _ALL:
+            r._installed, r._runtime, r._problems, r._aliases = {}, {}, {}, {}
+        yield

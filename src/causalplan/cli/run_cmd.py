@@ -14,6 +14,7 @@ from causalplan.experiments.episode import provenance
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
+from causalplan.planners.registry import plugin_distributions
 from causalplan.planners.record import BeliefReplay, EpisodeRecord, Step
 from causalplan.pomdp import make_problems
 from causalplan.pomdp.belief import DEFAULT_ALPHA
@@ -80,8 +81,34 @@ def print_summary(result: EpisodeRecord) -> None:
     )
 
 
-@app.command("run")
+def backend_flag_options(args: list[str]) -> dict[str, Any]:
+    """The LLM backends' own flags among the words ``run`` did not know (``--base-url URL`` or
+    ``--base-url=URL``: :func:`~causalplan.llm.backends.registry.backend_flags`), as options; any other
+    word is a one-line error."""
+    from causalplan.llm.backends.registry import backend_flags
+
+    flags = backend_flags()
+    out: dict[str, Any] = {}
+    words = list(args)
+    while words:
+        word = words.pop(0)
+        flag, eq, value = word.partition("=")
+        if flag not in flags:
+            known = ", ".join(flags) or "none"
+            raise ConfigError(f"no such option: {word} (the LLM backends' flags: {known}; or -o key=value)")
+        if not eq:
+            if not words:
+                raise ConfigError(f"option {flag} requires a value")
+            value = words.pop(0)
+        out[flags[flag][0]] = value
+    return out
+
+
+@app.command("run", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             epilog="The flags an LLM backend declares are taken too (openai: --base-url URL, --reasoning-effort "
+             "LEVEL; `causalplan backends` lists every backend's options).")
 def run_command(
+    ctx: typer.Context,
     obj_name: str = typer.Option(..., "--object", help="Catalogue name or object file."),
     task: Task = typer.Option(..., "--task", help="assembly or troubleshooting."),
     planner_name: str = typer.Option("greedy", "--planner", help="greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm."),
@@ -95,8 +122,6 @@ def run_command(
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
     beta: str | None = typer.Option(None, "--beta", help="β: a number, or 'logprobs'."),
     temperature: float | None = typer.Option(None, "--temperature", help="LLM sampling temperature (default 0.7)."),
-    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible endpoint (with --llm openai:MODEL)."),
-    reasoning_effort: str | None = typer.Option(None, "--reasoning-effort", help="o-series models: low, medium, high."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Bypass the LLM response cache."),
     simulations: int | None = typer.Option(None, "--simulations", help="POMCP simulations per step."),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
@@ -109,21 +134,23 @@ def run_command(
     if task is Task.ASSEMBLY and fault:
         raise ConfigError("--fault is for troubleshooting; assembly has one ground truth")
     options = parse_options(option)
+    options.update(backend_flag_options(ctx.args))  # --base-url… : flags the LLM backends declare
     flags = {
         "alpha": alpha, "prior": prior, "llm": llm, "simulations": simulations, "temperature": temperature,
-        "base_url": base_url, "reasoning_effort": reasoning_effort, "cache": False if no_cache else None,
+        "cache": False if no_cache else None,
     }
     options.update({key: value for key, value in flags.items() if value is not None})
     if beta is not None:
         options["beta"] = beta  # a number or 'logprobs': the declaration (planners/options.py) checks it
     planner = make_planner(planner_name, **options)
+    plugins = plugin_distributions(planner_name, options)
     hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
     problems = make_problems(obj, task, faults=fault or None, causal_model=hcm)
     for problem in problems:
         for i in range(runs):
             if as_json:
                 result = run_episode(problem, planner, seed + i)
-                print(result.model_copy(update={"provenance": provenance()}).to_json())
+                print(result.model_copy(update={"provenance": provenance(plugins)}).to_json())
                 continue
             typer.echo(f"--- {problem.describe()} | planner {planner.name} | seed {seed + i}")
             trace = Trace()

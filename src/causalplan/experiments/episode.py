@@ -19,20 +19,22 @@ from causalplan.experiments.grid import EpisodeSpec
 from causalplan.objects import CausalModel, ObjectModel, load_object
 from causalplan.planners.base import Planner
 from causalplan.planners.evolve import EvolvedModel
-from causalplan.planners.registry import make_planner
+from causalplan.planners.registry import make_planner, plugin_distributions
 from causalplan.planners.run import run_episode
 from causalplan.pomdp import make_problems
 from causalplan.pomdp.problem import Problem
 
-_PLANNERS: dict[str, Planner] = {}
+_PLANNERS: dict[str, tuple[Planner, list[dict[str, str]]]] = {}
 
 
-def _planner(spec: EpisodeSpec) -> Planner:
+def _planner(spec: EpisodeSpec) -> tuple[Planner, list[dict[str, str]]]:
+    """The spec's planner and the plugin distributions it uses (built once per worker)."""
     key = json.dumps([spec.planner, spec.options], sort_keys=True)
-    planner = _PLANNERS.get(key)
-    if planner is None:
-        planner = _PLANNERS[key] = make_planner(spec.planner, **spec.options)
-    return planner
+    found = _PLANNERS.get(key)
+    if found is None:
+        found = _PLANNERS[key] = (make_planner(spec.planner, **spec.options),
+                                  plugin_distributions(spec.planner, spec.options))
+    return found
 
 
 def _version(dist: str) -> str | None:
@@ -76,9 +78,15 @@ def source_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def provenance(plugins: list[dict[str, str]] | None = None) -> dict[str, Any]:
+    """Package versions, interpreter, platform and git commit of this process, and the distributions
+    (name, version) of the plugins the episode used (``plugins``:
+    :func:`~causalplan.planners.registry.plugin_distributions`)."""
+    return {**_process_provenance(), "plugins": list(plugins or [])}
+
+
 @functools.cache
-def provenance() -> dict[str, Any]:
-    """Package versions, interpreter, platform and git commit of this process."""
+def _process_provenance() -> dict[str, Any]:
     import causalplan
 
     return {
@@ -115,14 +123,15 @@ def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
     and return its store row (:meth:`EpisodeRecord.to_row <causalplan.planners.record.EpisodeRecord.to_row>`)
     with the episode's axis values (column ``axes``)."""
     problem = _problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
-    result = run_episode(problem, _planner(spec), spec.seed)
+    planner, plugins = _planner(spec)
+    result = run_episode(problem, planner, spec.seed)
     record = result.model_copy(update={
         "episode_key": spec.key,
         "object": spec.object,
         "planner": spec.planner,
         "planner_label": spec.planner_label,
         "run_index": spec.run_index,
-        "provenance": provenance(),
+        "provenance": provenance(plugins),
     })
     row = record.to_row()
     axes = dict(spec.axes)

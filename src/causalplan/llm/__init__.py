@@ -6,13 +6,17 @@ in :mod:`causalplan.planners.llm` and :mod:`causalplan.planners.hybrid`.
 
 from causalplan.errors import TransientBackendError
 from causalplan.llm.backends.base import (
+    Backend,
+    CandidateScores,
+    Capabilities,
     GenerationSettings,
     LLMBackend,
     LLMRequest,
     LLMResponse,
     Message,
+    as_backend,
 )
-from causalplan.llm.backends.registry import BackendInfo, SpecForm, backends, register_backend
+from causalplan.llm.backends.registry import BackendInfo, ResolvedBackend, SpecForm, backends, match_spec, register_backend, resolve
 from causalplan.llm.backends.scripted import ScriptedBackend
 from causalplan.llm.cache import CachedBackend, ResponseCache, cache_key, default_cache_path, open_cache
 from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
@@ -23,8 +27,11 @@ from causalplan.llm.wrappers import LoggingBackend, RetryingBackend
 __all__ = [
     "BACKEND_SPECS",
     "DEFAULT_SPEC",
+    "Backend",
     "BackendInfo",
     "CachedBackend",
+    "CandidateScores",
+    "Capabilities",
     "GenerationSettings",
     "HistoryEntry",
     "LLMBackend",
@@ -33,20 +40,24 @@ __all__ = [
     "LoggingBackend",
     "Message",
     "ParsedAnswer",
+    "ResolvedBackend",
     "ResponseCache",
     "RetryingBackend",
     "ScriptedBackend",
     "SpecForm",
     "TransientBackendError",
     "answer_schema",
+    "as_backend",
     "backends",
     "build_messages",
     "cache_key",
     "default_cache_path",
     "open_cache",
     "parse_answer",
+    "match_spec",
     "register_backend",
     "render",
+    "resolve",
     "resolve_backend",
     "wrap_backend",
 ]

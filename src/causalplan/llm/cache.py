@@ -1,8 +1,12 @@
 """SQLite response cache: a rerun with the same seed is free and identical (STYLE: lmms-eval, inspect_ai).
 
-The key is a SHA-256 over backend name, model, the backend's identity, messages, generation
-settings and sample index (:func:`cache_key`). The identity is what else changes answers
-(:func:`~causalplan.llm.backends.base.backend_identity`): for an HTTP backend the normalised
+The key is a SHA-256 over backend name, model, the backend's declared options, its identity,
+messages, generation settings and sample index (:func:`cache_key`). The options are every option
+the backend's declaration lists that is not operational (:data:`~causalplan.options.OPERATIONAL`:
+timeouts), a file option by its content's digest
+(:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`): a plugin backend need do
+nothing for a changed option to miss the cache. The identity is what else changes answers
+(:attr:`~causalplan.llm.backends.base.LLMBackend.identity`): for an HTTP backend the normalised
 endpoint (``scheme://host:port/path``, credentials and query dropped), so a dead or another
 server is never answered from this one's answers; for a GGUF model a digest of the file
 (size, mtime, SHA-256 of its first and last MiB), so another file under the same name never
@@ -57,7 +61,8 @@ from typing import Any, TypeVar
 from causalplan.errors import BackendError, ConfigError
 from causalplan.limits import short_list
 
-from .backends.base import LLMBackend, LLMRequest, LLMResponse, backend_identity, backend_max_tokens, backend_model, backend_name
+from .backends.base import LLMBackend, LLMRequest, LLMResponse
+from .wrappers import Wrapper
 
 #: (name, SQL) pairs, applied once each, in order. Append only.
 MIGRATIONS: list[tuple[str, str]] = [
@@ -147,11 +152,18 @@ def _migration_table(sql: str) -> str:
     return m.group(1)
 
 
-def cache_key(backend: str, model: str, request: LLMRequest, identity: dict[str, Any] | None = None) -> str:
-    """SHA-256 of the canonical JSON of (backend, model, identity, messages, settings, sample index).
+def cache_key(
+    backend: str,
+    model: str,
+    request: LLMRequest,
+    identity: dict[str, Any] | None = None,
+    options: dict[str, Any] | None = None,
+) -> str:
+    """SHA-256 of the canonical JSON of (backend, model, options, identity, messages, settings, sample index).
 
-    ``identity`` (the backend's endpoint, model-file digest...) is left out of the JSON when
-    empty. ``request.step`` is not part of the key: the messages determine it.
+    ``options`` (the backend's declared options that are not operational) and ``identity`` (its
+    endpoint, model-file digest...) are left out of the JSON when empty. ``request.step`` is not part
+    of the key: the messages determine it.
     """
     payload: dict[str, Any] = {
         "backend": backend,
@@ -162,6 +174,8 @@ def cache_key(backend: str, model: str, request: LLMRequest, identity: dict[str,
     }
     if identity:
         payload["identity"] = identity
+    if options:
+        payload["options"] = options
     return hashlib.sha256(json.dumps(payload, sort_keys=True, ensure_ascii=False).encode()).hexdigest()
 
 
@@ -424,20 +438,20 @@ def open_cache(path: str | os.PathLike[str] | None = None) -> ResponseCache:
         return _OPEN[p]
 
 
-class CachedBackend:
+class CachedBackend(Wrapper):
     """Serves a request from the cache when it can, otherwise asks ``inner`` and stores the answer.
 
+    ``options``: the backend's declared options the key covers
+    (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`; none for a backend object).
     A hit returns the stored response with ``cache_hit=True`` and ``latency_s`` of the
     lookup. An answer with no text is passed on but not stored. (``--no-cache`` does not wrap
     the backend in a cache at all: :func:`wrap_backend`.)
     """
 
-    def __init__(self, inner: LLMBackend, cache: ResponseCache):
-        self.inner = inner
+    def __init__(self, inner: LLMBackend, cache: ResponseCache, options: dict[str, Any] | None = None):
+        super().__init__(inner)
         self.cache = cache
-        self.name = backend_name(inner)
-        self.model = backend_model(inner)
-        self.default_constrained = bool(getattr(inner, "default_constrained", False))
+        self.options = dict(options or {})
         self.hits = 0
         self.misses = 0
         self._identity: dict[str, Any] | None = None
@@ -446,19 +460,18 @@ class CachedBackend:
     def identity(self) -> dict[str, Any]:
         """The inner backend's identity (read once: a model-file digest reads the file)."""
         if self._identity is None:
-            self._identity = backend_identity(self.inner)
+            self._identity = self.inner.identity
         return self._identity
 
-    @property
-    def default_max_tokens(self) -> int:
-        return backend_max_tokens(self.inner)
+    def key(self, request: LLMRequest) -> str:
+        return cache_key(self.name, self.model, request, self.identity, self.options)
 
     def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
         """The k samples of one step: each from the cache when it holds it (keys differ by sample
         index), the others asked for together (:func:`~causalplan.llm.sampling.generate_many`)."""
         from .sampling import generate_many
 
-        keys = [cache_key(self.name, self.model, r, self.identity) for r in requests]
+        keys = [self.key(r) for r in requests]
         t0 = time.perf_counter()
         stored = [self.cache.get(k) for k in keys]
         lookup = time.perf_counter() - t0
@@ -480,7 +493,7 @@ class CachedBackend:
         return out
 
     def generate(self, request: LLMRequest) -> LLMResponse:
-        key = cache_key(self.name, self.model, request, self.identity)
+        key = self.key(request)
         t0 = time.perf_counter()
         stored = self.cache.get(key)
         if stored is not None:

@@ -47,7 +47,7 @@ from causalplan.objects.basu2025 import format_line, write_causal_models
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import EXPERT, ObjectModel
 
-from .backends.base import GenerationSettings, LLMBackend, LLMRequest, Message
+from .backends.base import GenerationSettings, LLMBackend, LLMRequest, Message, as_backend
 from .parsing import _json_candidates
 from .prompts import part_functions_json
 
@@ -380,7 +380,7 @@ def elicit_causal_model(
 ) -> Elicitation:
     """Ask ``backend`` ``samples`` times for the causal model of ``obj`` for ``task``.
 
-    ``constrained`` None = the backend's default (``default_constrained``); ``max_tokens`` None =
+    ``constrained`` None = the backend's default (``capabilities.constrained``); ``max_tokens`` None =
     enough for the longest allowed answer. Sample k is request ``sample_index`` k and ``step`` k
     (a scripted backend answers sample k with its k-th answer).
     """
@@ -388,8 +388,9 @@ def elicit_causal_model(
     if samples < 1:
         raise ConfigError(f"samples must be ≥ 1, got {samples}")
     check_settings(temperature=temperature, max_tokens=max_tokens, constrained=constrained)
-    name = llm or str(getattr(backend, "model", "") or getattr(backend, "name", "llm"))
-    use_schema = bool(getattr(backend, "default_constrained", False)) if constrained is None else constrained
+    backend = as_backend(backend)
+    name = llm or backend.model or backend.name
+    use_schema = backend.capabilities.constrained if constrained is None else constrained
     schema = elicitation_schema(obj, task) if use_schema else None
     budget = max_tokens or 96 + 14 * len(obj.attributes(task))
     messages = elicitation_messages(obj, task)
@@ -451,13 +452,14 @@ def elicit_with_spec(
     through the standard stack (retries, the response cache — on except for scripted backends)."""
     from causalplan import llm as _llm  # the package's public names (the backend registry may move)
 
-    names = ("base_url", "reasoning_effort", "timeout_s", "n_ctx", "n_threads")
-    backend_opts = {k: options.pop(k) for k in names if k in options}
+    declared = _llm.match_spec(spec)[0].options.model_fields if isinstance(spec, str) else {}
+    backend_opts = {k: options.pop(k) for k in list(options) if k in declared}  # what the spec's backend declares
     # checked before the backend is resolved: a bad value loads no model
     check_settings(**{k: v for k, v in options.items() if k in ("temperature", "max_tokens", "constrained")})
-    raw = _llm.resolve_backend(spec, **backend_opts)
-    use_cache = (getattr(raw, "name", "") != "scripted") if cache is None else cache
-    backend = _llm.wrap_backend(raw, cache=use_cache, cache_path=cache_path)
+    resolved = _llm.resolve(spec, **backend_opts)
+    raw = resolved.backend
+    use_cache = (raw.name != "scripted") if cache is None else cache
+    backend = _llm.wrap_backend(raw, cache=use_cache, cache_path=cache_path, key_options=resolved.cache_options())
     label = spec if isinstance(spec, str) else None
     return elicit_causal_model(obj, task, backend, samples, seed, llm=label, **options)
 

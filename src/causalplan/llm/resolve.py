@@ -6,13 +6,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-from .backends.base import LLMBackend
-from .backends.registry import BACKEND_SPECS, DEFAULT_SPEC, resolve_backend
+from .backends.base import LLMBackend, as_backend
+from .backends.registry import BACKEND_SPECS, DEFAULT_SPEC, ResolvedBackend, resolve, resolve_backend
 from .cache import CachedBackend, open_cache
 from .wrappers import DEFAULT_STEP_TIMEOUT_S, LoggingBackend, RetryingBackend
 
-__all__ = ["BACKEND_SPECS", "DEFAULT_SPEC", "resolve_backend", "spec_of", "wrap_backend"]
+__all__ = ["BACKEND_SPECS", "DEFAULT_SPEC", "ResolvedBackend", "resolve", "resolve_backend", "spec_of", "wrap_backend"]
 
 
 def wrap_backend(
@@ -22,21 +23,22 @@ def wrap_backend(
     cache_path: str | Path | None = None,
     retries: int = 5,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
+    key_options: dict[str, Any] | None = None,
 ) -> LLMBackend:
     """The standard stack: logging ∘ cache ∘ retries ∘ backend (a cache hit skips the retries).
 
     ``step_timeout_s`` bounds the total time one request may spend across its retries (None: no bound).
+    ``key_options``: the backend's options the cache keys on (:meth:`ResolvedBackend.cache_options`).
     """
+    backend = as_backend(backend)
     inner: LLMBackend = backend
     if retries > 1 or step_timeout_s is not None:
         inner = RetryingBackend(backend, attempts=retries, step_timeout_s=step_timeout_s)
     if cache:
-        inner = CachedBackend(inner, open_cache(cache_path))
+        inner = CachedBackend(inner, open_cache(cache_path), key_options)
     return LoggingBackend(inner)
 
 
 def spec_of(backend: LLMBackend) -> str:
     """A readable spec of a backend object, for settings."""
-    name = str(getattr(backend, "name", type(backend).__name__))
-    model = str(getattr(backend, "model", ""))
-    return f"{name}:{model}" if model else name
+    return f"{backend.name}:{backend.model}" if backend.model else backend.name

@@ -4,22 +4,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 from causalplan.errors import BackendError, StepTimeoutError, TransientBackendError
 from causalplan.redact import install_log_filter, redact
 
-from .backends.base import (
-    LLMBackend,
-    LLMRequest,
-    LLMResponse,
-    backend_identity,
-    backend_max_tokens,
-    backend_model,
-    backend_name,
-    step_deadline,
-)
+from .backends.base import Backend, Capabilities, CandidateScores, LLMBackend, LLMRequest, LLMResponse, Message, step_deadline
 
 log = logging.getLogger("causalplan.llm")
 _T = TypeVar("_T")
@@ -31,23 +22,27 @@ MAX_RETRY_AFTER_S = 60.0
 DEFAULT_STEP_TIMEOUT_S = 300.0
 
 
-class _Wrapper:
+class Wrapper(Backend):
+    """A backend around another: name, model, capabilities, identity and scoring are the inner one's."""
+
     def __init__(self, inner: LLMBackend):
         self.inner = inner
-        self.name = backend_name(inner)
-        self.model = backend_model(inner)
-        self.default_constrained = bool(getattr(inner, "default_constrained", False))
+        self.name = inner.name
+        self.model = inner.model
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return self.inner.capabilities
 
     @property
     def identity(self) -> dict[str, Any]:
-        return backend_identity(self.inner)
+        return self.inner.identity
 
-    @property
-    def default_max_tokens(self) -> int:
-        return backend_max_tokens(self.inner)
+    def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> CandidateScores:
+        return self.inner.score_candidates(messages, texts)
 
 
-class RetryingBackend(_Wrapper):
+class RetryingBackend(Wrapper):
     """Retries :class:`TransientBackendError`, within a time budget per request.
 
     The wait before retry k (0-based) is the server's ``Retry-After`` when it sent one
@@ -130,7 +125,7 @@ class RetryingBackend(_Wrapper):
         )
 
 
-class LoggingBackend(_Wrapper):
+class LoggingBackend(Wrapper):
     """Logs each call (tokens, latency, cache hit) at DEBUG on the ``causalplan.llm`` logger."""
 
     def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:

@@ -25,17 +25,10 @@ from typing import Any
 import numpy as np
 
 from causalplan.errors import ConfigError
-from causalplan.llm.backends.base import (
-    GenerationSettings,
-    LLMBackend,
-    LLMRequest,
-    LLMResponse,
-    backend_identity,
-    backend_max_tokens,
-)
+from causalplan.llm.backends.base import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
 from causalplan.llm.parsing import FailureClass, ParsedAnswer, ParseStatus, answer_schema, failure_class, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
-from causalplan.llm.resolve import resolve_backend, spec_of, wrap_backend
+from causalplan.llm.resolve import resolve, spec_of, wrap_backend
 from causalplan.llm.sampling import candidate_text, generate_many, softmax
 from causalplan.objects.attribute import Attribute
 from causalplan.planners.base import Decision
@@ -46,7 +39,7 @@ from causalplan.pomdp.actions import Action, AnyAction
 from causalplan.pomdp.belief import TIE_BREAKERS, FactoredBelief
 from causalplan.pomdp.problem import Problem, StepOutcome
 from causalplan.pomdp.reward import StepKind
-from causalplan.redact import redact_url
+from causalplan.redact import redact_json
 
 log = logging.getLogger("causalplan.llm")
 
@@ -161,9 +154,10 @@ class LLMPlannerBase:
     """Options shared by ``llm`` and ``llm+hcm``: :class:`~causalplan.planners.options.LLMOptions`
     (``llm``, ``beta``, ``alpha``, ``temperature``, ``constrained``, ``max_tokens``, ``step_timeout_s``,
     ``retries``, ``cache``, ``cache_path``, ``reasoning_max_chars``, ``tie_break``), plus the options
-    of the backend ``llm`` names (``base_url``, ``timeout_s``, ``reasoning_effort``, ``n_ctx``,
-    ``n_threads``…: :mod:`causalplan.llm.backends.registry`). ``llm`` may also be a backend object.
-    ``name`` (not an option) renames the planner.
+    the backend ``llm`` names declares (:mod:`causalplan.llm.backends.registry`), which this planner
+    passes on without knowing them: they are stored in its settings (``backend_options``) and the
+    response cache keys on them. ``llm`` may also be a backend object. ``name`` (not an option)
+    renames the planner.
     """
 
     name = "llm"
@@ -192,21 +186,23 @@ class LLMPlannerBase:
         self.mask: str = o.mask
         self.policy: str = o.policy
         self.tau: float = o.tau
-        self.base_url: str | None = backend_opts.get("base_url")
-        self.reasoning_effort: str | None = backend_opts.get("reasoning_effort")
         self.cache_path = o.cache_path
-        raw = resolve_backend(o.llm, **backend_opts)
+        resolved = resolve(o.llm, owner, **backend_opts)
+        raw = resolved.backend
         self.llm_spec = o.llm if isinstance(o.llm, str) else spec_of(raw)
-        self.constrained = bool(getattr(raw, "default_constrained", False)) if o.constrained is None else o.constrained
-        self.cache = (getattr(raw, "name", "") != "scripted") if o.cache is None else o.cache
+        #: the backend's declared options (defaults included), as stored in the settings
+        self.backend_options: dict[str, Any] = resolved.declared_options()
+        self.constrained = raw.capabilities.constrained if o.constrained is None else o.constrained
+        self.cache = (raw.name != "scripted") if o.cache is None else o.cache
         self.backend: LLMBackend = wrap_backend(
-            raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s
+            raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s,
+            key_options=resolved.cache_options(),
         )
         # policy score (issue 11 §3) asks the backend itself (scores are neither cached nor retried)
-        self.scorer: Any = getattr(raw, "score_candidates", None) if o.policy == "score" else None
-        if o.policy == "score" and not callable(self.scorer):
+        self.scorer: Any = raw.score_candidates if o.policy == "score" else None
+        if o.policy == "score" and not raw.capabilities.scoring:
             raise ConfigError(
-                f"{owner}: option policy=score: the {getattr(raw, 'name', type(raw).__name__)} backend cannot score "
+                f"{owner}: option policy=score: the {raw.name} backend cannot score "
                 "candidate actions (it returns no prompt logprobs); use the embedded model (llm: smollm2) or policy=sample"
             )
         if o.selection == "product" and self.options_model is LLMOptions:
@@ -216,13 +212,13 @@ class LLMPlannerBase:
     def answer_max_tokens(self) -> int:
         """The answer token limit sent: the ``max_tokens`` option, else the backend's default
         (:data:`~causalplan.llm.backends.base.DEFAULT_MAX_TOKENS`, more for reasoning models)."""
-        return self.max_tokens if self.max_tokens is not None else backend_max_tokens(self.backend)
+        return self.max_tokens if self.max_tokens is not None else self.backend.capabilities.max_tokens
 
     def settings(self) -> dict[str, Any]:
         return {
             "llm": self.llm_spec,
-            "backend": str(getattr(self.backend, "name", "")),
-            "model": str(getattr(self.backend, "model", "")),
+            "backend": self.backend.name,
+            "model": self.backend.model,
             "beta": self.beta,
             "alpha": self.alpha,
             "temperature": self.temperature,
@@ -233,9 +229,8 @@ class LLMPlannerBase:
             "max_tokens": self.answer_max_tokens,
             "reasoning_max_chars": self.reasoning_max_chars if self.constrained else None,
             "reasoning": self.reasoning,
-            "base_url": redact_url(self.base_url),
-            "backend_identity": backend_identity(self.backend),
-            "reasoning_effort": self.reasoning_effort,
+            "backend_options": redact_json(self.backend_options),  # no credentials (a base_url with user:pass@)
+            "backend_identity": self.backend.identity,
             # issue 11 §2–3, only when set (the paper's behaviour keeps the settings it had)
             **{k: v for k, v in (("samples", self.samples), ("selection", self.selection), ("mask", self.mask),
                                  ("policy", self.policy), ("tau", self.tau)) if v != _OFF[k]},
@@ -285,7 +280,7 @@ class LLMPolicyBase:
         probs = softmax(scores.logliks)
         best = max(range(len(actions)), key=lambda i: (probs[i], -i))
         response = LLMResponse(
-            text=texts[best], model=str(getattr(p.backend, "model", "")), prompt_tokens=scores.prompt_tokens,
+            text=texts[best], model=p.backend.model, prompt_tokens=scores.prompt_tokens,
             completion_tokens=max(0, scores.evaluated_tokens - (scores.prompt_tokens - scores.cached_prompt_tokens)),
             cached_prompt_tokens=scores.cached_prompt_tokens, latency_s=scores.latency_s, finish_reason="scored",
             response_format="score",
@@ -305,14 +300,13 @@ class LLMPolicyBase:
             untried = [a for a in self.problem.attributes if a not in self.tried]
             if self.schema is not None:
                 schema = answer_schema(self.problem, p.reasoning_max_chars, p.reasoning, untried=set(untried))
-            if getattr(p.backend, "name", "") != "embedded":
+            if p.backend.name != "embedded":
                 listed = [str(self.problem.action_for(a)) for a in untried]
         settings = GenerationSettings(
             temperature=p.temperature,
             max_tokens=p.answer_max_tokens,
             logprobs=want_logprobs,
             response_schema=schema,
-            reasoning_effort=p.reasoning_effort,
             seed=(sample_index + len(self.history)) % (2**31 - 1),
         )
         return LLMRequest(

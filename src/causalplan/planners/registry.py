@@ -1,11 +1,11 @@
 """Planners by name: each declares its options, how it runs and what it is (:class:`PlannerInfo`).
 
-The built-in planners are below. Installed packages add theirs through the entry-point group
-``causalplan.planners`` (an entry point names a :class:`PlannerInfo`, or a factory callable
-whose options are then not declared), loaded the first time a name is looked up.
-:func:`register_planner` adds one at run time; the local executor hands run-time
-registrations to its worker processes (:func:`runtime_registrations`,
-:func:`install_registrations`), so they work with ``workers > 1`` too.
+The built-in planners are below; they, installed plugins (entry-point group ``causalplan.planners``:
+an entry point names a :class:`PlannerInfo`, or a bare factory whose options are then read from
+its signature) and run-time registrations (:func:`register_planner`) live in one
+:class:`~causalplan.plugins.Registry` (:data:`REGISTRY`), by declared name. The local and Ray
+executors hand run-time registrations to their workers (:func:`runtime_registrations`,
+:func:`install_registrations`), so they work with ``workers > 1`` too. See ``docs/plugins.md``.
 
 Heavy planners (LLM, POMCP) are imported only when one is built: the declarations import
 nothing but :mod:`causalplan.planners.options`.
@@ -13,35 +13,39 @@ nothing but :mod:`causalplan.planners.options`.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from causalplan.errors import ConfigError, UnknownPlannerError
-from causalplan.llm.backends.registry import BackendInfo, concurrency_of, match_spec, register_backend, runtime_backends
+from causalplan.llm.backends.registry import BACKENDS, BackendInfo, concurrency_of, match_spec
 from causalplan.options import OpenOptions, Options, describe_options, operational_fields, options_text
 from causalplan.planners.base import Planner
 from causalplan.planners.options import GreedyOptions, HybridOptions, LLMOptions, NoOptions, POMCPHCMOptions, POMCPOptions
-from causalplan.plugins import load_plugins
+from causalplan.plugins import Refused, Registry, load_factory, missing_modules, signature_options
 
 ENTRY_POINT_GROUP = "causalplan.planners"
 
 Concurrency = Literal["process", "thread", "backend"]
+
+#: Options models read from bare factories' signatures, by factory (read once per process).
+_SIGNATURES: dict[Any, type[Options]] = {}
 
 
 @dataclass(frozen=True)
 class PlannerInfo:
     """A planner's declaration.
 
+    name         the name it is known and stored by (whatever its entry point is called)
     factory      ``"module:callable"`` (or a callable) taking the options as keywords, returning a Planner
-    options      the options model (:class:`~causalplan.options.OpenOptions`: not declared, anything goes)
+    options      the options model (the default, :class:`~causalplan.options.OpenOptions`: read from the
+                 factory's signature, :func:`~causalplan.plugins.signature_options`)
     concurrency  how the local executor runs it: ``process`` (CPU-bound), ``thread`` (waits on I/O),
                  or ``backend``: as its LLM backend says (threads for HTTP endpoints)
     llm          it asks an LLM;  uses_hcm: it uses the problem's causal model
     oracle       it reads the ground truth (not a real planner: a reference)
     baseline     the planner it is compared with in the report's headline comparison (it without the HCM)
+    requires     modules it needs (checked without importing them: ``causalplan planners`` says what is missing)
     """
 
     name: str
@@ -59,9 +63,22 @@ class PlannerInfo:
     def owner(self) -> str:
         return f"planner {self.name}"
 
-    def validate(self, options: dict[str, Any]) -> Options:
+    @property
+    def declared(self) -> type[Options]:
+        """The options model: the declared one, else the factory's signature's (ConfigError if it has none)."""
+        if self.options is not OpenOptions:
+            return self.options
+        key = self.factory
+        if key not in _SIGNATURES:
+            try:
+                _SIGNATURES[key] = signature_options(load_factory(self.factory, self.owner), self.owner)
+            except Refused as exc:
+                raise ConfigError(str(exc)) from None
+        return _SIGNATURES[key]
+
+    def validate(self, options: Mapping[str, Any]) -> Options:
         """The options checked against the declaration (ConfigError naming the option otherwise)."""
-        return self.options.validated(self.owner, options)
+        return self.declared.validated(self.owner, options)
 
     def runs_in(self, options: dict[str, Any]) -> Literal["process", "thread"]:
         """Where the local executor runs it with these options."""
@@ -71,52 +88,51 @@ class PlannerInfo:
         backend = getattr(validated, "backend_options", None)
         return concurrency_of(getattr(validated, "llm", ""), backend(self.owner) if callable(backend) else None)
 
+    def llm_spec(self, options: Mapping[str, Any]) -> str | None:
+        """The LLM spec these options name (None: not an LLM planner, or a backend object)."""
+        llm = getattr(self.validate(options), "llm", None) if self.llm else None
+        return llm if isinstance(llm, str) else None
+
     def missing(self, options: dict[str, Any]) -> str | None:
         """What is not installed for it to run (its module, numba, the backend's package), without importing it."""
-        if not isinstance(self.factory, str):
-            return None
-        module = self.factory.partition(":")[0]
-        try:
-            found = importlib.util.find_spec(module) is not None
-        except (ImportError, ValueError):
-            found = False
-        if not found:
-            return f"no module {module}"
-        for need in self.requires:
-            if importlib.util.find_spec(need) is None:
-                return f"needs {need}"
-        llm = getattr(self.validate(options), "llm", None) if self.llm else None
-        if isinstance(llm, str):
-            for need in match_spec(llm)[0].requires:
-                if importlib.util.find_spec(need) is None:
-                    return f"its LLM backend needs {need}"
+        gone = missing_modules(self)
+        if gone is not None:
+            return gone
+        spec = self.llm_spec(options)
+        if spec is not None:
+            need = missing_modules(match_spec(spec)[0])
+            if need is not None:
+                return f"its LLM backend {need}"
         return None
 
     def declares(self, option: str) -> bool:
-        return option in self.options.model_fields
+        return option in self.declared.model_fields
 
     def operational(self, options: dict[str, Any]) -> set[str]:
         """Which of these options are declared operational (:data:`~causalplan.options.OPERATIONAL`), its
         LLM backend's included: how the work is done (retries, budgets, the cache), not what it computes."""
-        names = operational_fields(self.options)
-        llm = getattr(self.validate(options), "llm", None) if self.llm else None
-        if isinstance(llm, str):
-            names |= operational_fields(match_spec(llm)[0].options)
+        names = operational_fields(self.declared)
+        spec = self.llm_spec(options)
+        if spec is not None:
+            names |= operational_fields(match_spec(spec)[0].options)
         return names & set(options)
 
     def build(self, options: dict[str, Any]) -> Planner:
+        """The planner, its options checked first; it carries the declared name (the one rule: what is stored)."""
         validated = self.validate(options)
-        factory = self.factory
-        if isinstance(factory, str):
-            module, _, attr = factory.partition(":")
-            try:
-                factory = getattr(importlib.import_module(module), attr)
-            except (ImportError, AttributeError) as exc:
-                raise ConfigError(f"planner {self.name!r} is not available: {exc}") from None
+        factory = load_factory(self.factory, f"planner {self.name!r}")
         try:
             planner: Planner = factory(**validated.given())
-        except TypeError as exc:  # an undeclared plugin's factory refusing an option
-            raise ConfigError(f"{self.owner}: {exc}") from None
+        except TypeError as exc:  # a declaration whose factory does not take the options it declares
+            raise ConfigError(f"{self.owner}: its factory does not take the options its declaration lists ({exc})") from None
+        if getattr(planner, "name", None) != self.name:
+            try:
+                planner.name = self.name  # type: ignore[misc]
+            except AttributeError:
+                raise ConfigError(
+                    f"{self.owner}: its factory made a planner named {getattr(planner, 'name', None)!r} that cannot be "
+                    f"renamed; a planner is stored under its declared name, so name it {self.name!r}"
+                ) from None
         return planner
 
 
@@ -142,12 +158,24 @@ BUILTIN: tuple[PlannerInfo, ...] = (
                 baseline="pomcp", requires=("numba",)),
 )
 
-_REGISTRY: dict[str, PlannerInfo] = {p.name: p for p in BUILTIN}
-_RUNTIME: dict[str, PlannerInfo] = {}
-_entry_points_loaded = False
+def _coerce(entry_point: str, loaded: Any) -> PlannerInfo:
+    """What a ``causalplan.planners`` entry point names, as a declaration (a bare factory: by the entry point's name)."""
+    if isinstance(loaded, PlannerInfo):
+        info = loaded
+    elif callable(loaded):
+        info = PlannerInfo(entry_point, loaded)
+    else:
+        raise Refused(f"names a {type(loaded).__name__}, neither a PlannerInfo nor a factory")
+    if info.options is OpenOptions:
+        try:
+            info.declared  # noqa: B018 - a factory whose options cannot be read is refused now, in the listing
+        except ConfigError as exc:
+            raise Refused(str(exc).removeprefix(f"{info.owner}: ")) from None
+    return info
 
-#: Name -> factory target of every planner known so far (kept for compatibility; prefer :func:`planner_info`).
-PLANNERS: dict[str, str] = {p.name: str(p.factory) for p in BUILTIN}
+
+#: The planners: built in, installed (entry points) and registered at run time.
+REGISTRY: Registry[PlannerInfo] = Registry("planner", ENTRY_POINT_GROUP, BUILTIN, _coerce)
 
 
 def register_planner(name: str, target: str | Callable[..., Planner] | PlannerInfo, **declaration: Any) -> PlannerInfo:
@@ -161,37 +189,19 @@ def register_planner(name: str, target: str | Callable[..., Planner] | PlannerIn
     info = target if isinstance(target, PlannerInfo) else PlannerInfo(name, target, **declaration)
     if info.name != name:
         info = replace(info, name=name)
-    _REGISTRY[name] = info
-    _RUNTIME[name] = info
-    PLANNERS[name] = str(info.factory)
-    return info
-
-
-def _load_entry_points() -> None:
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    for ep, loaded in load_plugins(ENTRY_POINT_GROUP, _REGISTRY, "planner"):
-        info = loaded if isinstance(loaded, PlannerInfo) else PlannerInfo(ep.name, ep.value)
-        _REGISTRY.setdefault(ep.name, replace(info, name=ep.name))
-        PLANNERS.setdefault(ep.name, str(info.factory))
+    return REGISTRY.register(info)
 
 
 def planners() -> dict[str, PlannerInfo]:
     """Every planner: built in, installed (entry points) and registered at run time."""
-    _load_entry_points()
-    out = dict(_REGISTRY)
-    for name, target in PLANNERS.items():  # entries written into PLANNERS directly (old style)
-        out.setdefault(name, PlannerInfo(name, target))
-    return out
+    return REGISTRY.entries()
 
 
 def planner_info(name: str) -> PlannerInfo:
-    known = planners()
-    if name not in known:
-        raise UnknownPlannerError(f"unknown planner {name!r}; choose one of {', '.join(known)}")
-    return known[name]
+    info = REGISTRY.get(name)
+    if info is None:
+        raise UnknownPlannerError(REGISTRY.unknown(name))
+    return info
 
 
 def baseline_of(name: str) -> str | None:
@@ -210,22 +220,36 @@ def make_planner(name: str, **options: Any) -> Planner:
     return planner_info(name).build(options)
 
 
+def plugin_distributions(name: str, options: Mapping[str, Any]) -> list[dict[str, str]]:
+    """The distributions (name, version) of the plugins planner ``name`` with these options uses: the
+    planner's and its LLM backend's, where they are not built in (an episode's provenance ``plugins``)."""
+    found = set()
+    dist = REGISTRY.distribution(name)
+    if dist is not None:
+        found.add(dist)
+    info = REGISTRY.entries().get(name)
+    spec = info.llm_spec(options) if info is not None else None
+    if spec is not None:
+        dist = BACKENDS.distribution(match_spec(spec)[0].name)
+        if dist is not None:
+            found.add(dist)
+    return [{"name": n, "version": v} for n, v in sorted(found)]
+
+
 # ----- run-time registrations, for worker processes -------------------------------------------------
 Registrations = tuple[list[PlannerInfo], list[BackendInfo]]
 
 
 def runtime_registrations() -> Registrations:
     """What :func:`register_planner` / ``register_backend`` added in this process (picklable)."""
-    return list(_RUNTIME.values()), runtime_backends()
+    return REGISTRY.runtime(), BACKENDS.runtime()
 
 
 def install_registrations(registrations: Registrations) -> None:
-    """Repeat another process's run-time registrations here (a worker initializer)."""
+    """Repeat another process's run-time registrations here (a worker initializer, a Ray task)."""
     planner_infos, backend_infos = registrations
-    for info in planner_infos:
-        register_planner(info.name, info)
-    for backend in backend_infos:
-        register_backend(backend)
+    REGISTRY.install(planner_infos)
+    BACKENDS.install(backend_infos)
 
 
 # ----- listings ---------------------------------------------------------------------------------------
@@ -236,19 +260,39 @@ def _traits(info: PlannerInfo) -> str:
     return f"uses {', '.join(traits) if traits else 'nothing but the observations'}; runs {runs}{base}"
 
 
+def _options_lines(info: PlannerInfo) -> list[str]:
+    try:
+        model = info.declared
+    except ConfigError as exc:
+        return [f"  options: cannot be read ({exc})"]
+    lines = options_text(model)
+    if model is not info.options:
+        lines.insert(0, "  options (read from the factory's signature, not declared):")
+    return lines
+
+
 def text_listing(names: list[str] | None = None) -> str:
-    """What ``causalplan planners`` prints: each planner, what it is, and its options."""
+    """What ``causalplan planners`` prints: each planner, what it is, and its options; where it comes from
+    when a plugin provides it, and what is missing when it cannot run here."""
     out = []
     for name, info in planners().items():
         if names and name not in names:
             continue
-        out += [f"{name} — {info.description or info.factory}", f"  {_traits(info)}", *options_text(info.options), ""]
+        out += [f"{name} — {info.description or info.factory}", f"  {_traits(info)}"]
+        dist = REGISTRY.distribution(name)
+        if dist is not None:
+            out.append(f"  from {dist[0]} {dist[1]}")
+        gone = missing_modules(info)
+        if gone is not None:
+            out.append(f"  not available here: {gone}")
+        out += [*_options_lines(info), ""]
     return "\n".join(out)
 
 
 def markdown_table() -> str:
-    """The README's planner tables: the planners, then every option with the planners that take it."""
-    known = planners()
+    """The README's planner tables: the built-in planners (whatever else is installed), then every
+    option with the planners that take it."""
+    known = {p.name: p for p in BUILTIN}
     lines = ["| planner | what it is | uses | options |", "|---|---|---|---|"]
     for name, info in known.items():
         traits = [t for t, on in (("LLM", info.llm), ("HCM", info.uses_hcm), ("ground truth", info.oracle)) if on]

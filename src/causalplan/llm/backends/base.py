@@ -1,8 +1,13 @@
-"""The LLM backend interface: one required method, ``generate(request) -> response``.
+"""The LLM backend interface (:class:`LLMBackend`): one method to write, ``generate(request) -> response``.
 
-Backends (embedded llama.cpp, OpenAI-compatible HTTP, scripted) implement only
-:meth:`LLMBackend.generate`. Retries, caching and logging are wrappers around a backend
-(:mod:`causalplan.llm.wrappers`, :mod:`causalplan.llm.cache`), not part of each one.
+Backends (embedded llama.cpp, OpenAI-compatible HTTP, scripted, plugins) subclass :class:`Backend`
+and write :meth:`~LLMBackend.generate`; everything else the planners use is a typed member of the
+protocol with a default there — ``name``, ``model``, :class:`Capabilities` (constrained answers by
+default, the answer token limit, scoring), ``identity`` (what identifies the model beyond its name,
+for the response cache), ``generate_many`` (the k samples of a step), ``score_candidates``. A
+backend object that does not subclass :class:`Backend` is adapted once (:func:`as_backend`).
+Retries, caching and logging are wrappers around a backend (:mod:`causalplan.llm.wrappers`,
+:mod:`causalplan.llm.cache`), not part of each one.
 
 Requests and responses cross a boundary (they are cached and stored), so they are
 pydantic models; both are frozen.
@@ -13,11 +18,14 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextvars import ContextVar
+from dataclasses import dataclass
 from typing import Any, Literal, Protocol, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from causalplan.errors import BackendError, ConfigError
 
 #: The answer token limit a backend applies when the planner option ``max_tokens`` is None.
 DEFAULT_MAX_TOKENS = 160
@@ -55,7 +63,6 @@ class GenerationSettings(BaseModel):
     max_tokens: int | None = None
     logprobs: bool = False
     response_schema: dict[str, Any] | None = None
-    reasoning_effort: str | None = None
     seed: int | None = None
 
 
@@ -105,37 +112,145 @@ class LLMResponse(BaseModel):
         return sum(math.exp(lp) for lp in self.token_logprobs) / len(self.token_logprobs)
 
 
+@dataclass(frozen=True)
+class CandidateScores:
+    """The log-likelihood of each candidate answer text given the prompt, and what scoring cost.
+
+    ``prompt_tokens``: the prompt's; ``cached_prompt_tokens``: those served from the KV cache of
+    the previous call; ``evaluated_tokens``: every token decoded (prompt tail + candidates)."""
+
+    logliks: tuple[float, ...]
+    prompt_tokens: int = 0
+    cached_prompt_tokens: int = 0
+    evaluated_tokens: int = 0
+    latency_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a backend does beyond answering a request, declared (the planners and wrappers read it).
+
+    constrained  its answers follow the request's JSON schema unless the planner says otherwise
+                 (planner option ``constrained: null``: on for the embedded model)
+    max_tokens   the answer token limit it applies when a request sets none (``max_tokens: null``)
+    scoring      :meth:`LLMBackend.score_candidates` works (planner option ``policy: score``)
+    """
+
+    constrained: bool = False
+    max_tokens: int = DEFAULT_MAX_TOKENS
+    scoring: bool = False
+
+
 @runtime_checkable
 class LLMBackend(Protocol):
-    """A chat model. Optional attributes read with ``getattr``: ``name`` (backend kind),
-    ``model`` (model id), ``default_constrained`` (use schema-constrained decoding unless told)."""
+    """A chat model, as the planners, the wrappers and the response cache use it.
+
+    Write :meth:`generate`; subclass :class:`Backend` for the defaults of the rest."""
+
+    @property
+    def name(self) -> str:
+        """The backend kind (``embedded``, ``openai``, a plugin's name): part of the cache key and the stored settings."""
+        ...
+
+    @property
+    def model(self) -> str:
+        """The model id (a file name, ``gpt-4o``): part of the cache key and the stored settings."""
+        ...
+
+    @property
+    def capabilities(self) -> Capabilities:
+        """What it does beyond ``generate``."""
+        ...
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        """What identifies its answers beyond name, model and its declared options (the response cache keys
+        on it): the endpoint it resolved (a default from the environment), a model file's digest…; JSON-ready,
+        no secrets; ``{}`` when the options say it all."""
+        ...
 
     def generate(self, request: LLMRequest) -> LLMResponse:
         """Answer one request. Raise :class:`~causalplan.errors.BackendError` for failures a retry
         will not fix and :class:`TransientBackendError` for those it may."""
         ...
 
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """The answers to the k samples of one step, in order (one ``n = k`` request, batched sequences…)."""
+        ...
 
-def backend_name(backend: object) -> str:
-    return str(getattr(backend, "name", type(backend).__name__))
-
-
-def backend_model(backend: object) -> str:
-    return str(getattr(backend, "model", ""))
-
-
-def backend_identity(backend: object) -> dict[str, Any]:
-    """What else identifies a backend's answers beside name and model (the response cache keys
-    on it): the normalised endpoint of an HTTP backend, the digest of a GGUF file... Backends
-    expose it as an ``identity`` property (a JSON-ready dict, no secrets); wrappers pass it on."""
-    identity = getattr(backend, "identity", None)
-    return dict(identity) if isinstance(identity, dict) else {}
+    def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> CandidateScores:
+        """The log-likelihood of each text as the answer to ``messages`` (``capabilities.scoring``)."""
+        ...
 
 
-def backend_max_tokens(backend: object) -> int:
-    """The answer token limit a backend applies when a request sets none (``default_max_tokens``)."""
-    value = getattr(backend, "default_max_tokens", None)
-    return int(value) if isinstance(value, int) and value > 0 else DEFAULT_MAX_TOKENS
+class Backend:
+    """Base of a backend: write :meth:`generate`, override what else it can do (see :class:`LLMBackend`)."""
+
+    name: str = "backend"
+    model: str = ""
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return Capabilities()
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        return {}
+
+    def generate(self, request: LLMRequest) -> LLMResponse:
+        raise NotImplementedError(f"{type(self).__name__}.generate")
+
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        """One after the other (a backend that can answer them together overrides this)."""
+        return [self.generate(r) for r in requests]
+
+    def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> CandidateScores:
+        raise BackendError(f"the {self.name} backend cannot score candidate actions")
+
+
+class _Adapted(Backend):
+    """A backend object that does not subclass :class:`Backend`, with the members it lacks defaulted."""
+
+    def __init__(self, inner: Any):
+        self.inner = inner
+        self.name = str(getattr(inner, "name", type(inner).__name__))
+        self.model = str(getattr(inner, "model", ""))
+        caps = getattr(inner, "capabilities", None)
+        self._capabilities = caps if isinstance(caps, Capabilities) else Capabilities()
+        identity = getattr(inner, "identity", None)
+        self._identity = dict(identity) if isinstance(identity, dict) else {}
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return self._capabilities
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        return self._identity
+
+    def generate(self, request: LLMRequest) -> LLMResponse:
+        response: LLMResponse = self.inner.generate(request)
+        return response
+
+    def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
+        many = getattr(self.inner, "generate_many", None)
+        return list(many(requests)) if callable(many) else super().generate_many(requests)
+
+    def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> CandidateScores:
+        if not self._capabilities.scoring:
+            return super().score_candidates(messages, texts)
+        scores: CandidateScores = self.inner.score_candidates(messages, texts)
+        return scores
+
+
+def as_backend(obj: object) -> LLMBackend:
+    """``obj`` as a full :class:`LLMBackend`: a :class:`Backend` as it is, any other object with a
+    ``generate`` method adapted once (the members it lacks get :class:`Backend`'s defaults)."""
+    if isinstance(obj, Backend):
+        return obj
+    if not callable(getattr(obj, "generate", None)):
+        raise ConfigError(f"not an LLM backend (no generate method): {obj!r}")
+    return _Adapted(obj)
 
 
 # ----- the time budget of one step ---------------------------------------------------------

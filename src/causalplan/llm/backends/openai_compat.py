@@ -59,6 +59,8 @@ from .base import (
     DEFAULT_MAX_TOKENS,
     DEFAULT_REASONING_MAX_TOKENS,
     DEFAULT_REQUEST_TIMEOUT_S,
+    Backend,
+    Capabilities,
     LLMRequest,
     LLMResponse,
     remaining_s,
@@ -142,11 +144,10 @@ def _short(text: str, n: int = 120) -> str:
     return redact(text if len(text) <= n else text[: n - 1] + "…")
 
 
-class OpenAICompatBackend:
+class OpenAICompatBackend(Backend):
     """Chat completions over HTTP with the ``openai`` SDK."""
 
     name = "openai"
-    default_constrained = False
 
     def __init__(
         self,
@@ -197,8 +198,9 @@ class OpenAICompatBackend:
         return bool(self.reasoning_effort) or is_reasoning_model(self.model)
 
     @property
-    def default_max_tokens(self) -> int:
-        return DEFAULT_REASONING_MAX_TOKENS if self.reasoning else DEFAULT_MAX_TOKENS
+    def capabilities(self) -> Capabilities:
+        """Free answers by default; the answer limit of a reasoning model covers its hidden reasoning."""
+        return Capabilities(max_tokens=DEFAULT_REASONING_MAX_TOKENS if self.reasoning else DEFAULT_MAX_TOKENS)
 
     @property
     def identity(self) -> dict[str, Any]:
@@ -208,7 +210,7 @@ class OpenAICompatBackend:
     def _kwargs(self, request: LLMRequest, mode: str) -> dict[str, Any]:
         s = request.settings
         kwargs: dict[str, Any] = {"model": self.model, "messages": [m.model_dump() for m in request.messages]}
-        effort = s.reasoning_effort or self.reasoning_effort
+        effort = self.reasoning_effort
         if effort or is_reasoning_model(self.model):
             if effort:
                 kwargs["reasoning_effort"] = effort

@@ -3,9 +3,10 @@
 Each backend declares, in its :class:`BackendInfo`, the spec forms it answers to, its
 options (an :class:`~causalplan.options.Options` model), how to build it and how the local
 executor should run planners that use it (``process`` for in-process models, ``thread`` for
-HTTP endpoints). The built-in backends are below; installed packages add theirs through the
-entry-point group ``causalplan.llm_backends`` (an entry point names a :class:`BackendInfo`),
-loaded the first time a spec is looked up; :func:`register_backend` adds one at run time.
+HTTP endpoints). The built-in backends are below; they, installed plugins (entry-point group
+``causalplan.llm_backends``: an entry point names a :class:`BackendInfo`) and run-time
+registrations (:func:`register_backend`) live in one :class:`~causalplan.plugins.Registry`
+(:data:`BACKENDS`), by declared name. See ``docs/plugins.md``.
 
 A spec is matched against every form of every backend; the form with the longest literal
 part wins, so ``openai:model.gguf`` is an OpenAI model, not a GGUF file. A placeholder of a
@@ -17,7 +18,6 @@ Nothing here imports llama-cpp-python or the openai SDK: a backend is built only
 
 from __future__ import annotations
 
-import importlib
 import logging
 import re
 from collections.abc import Callable, Mapping
@@ -28,11 +28,12 @@ from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 
+from causalplan.digest import file_digest
 from causalplan.errors import BackendError, ConfigError
-from causalplan.options import OPERATIONAL, Options, describe_options, options_text, show
-from causalplan.plugins import load_plugins
+from causalplan.options import FLAG, OPERATIONAL, Options, describe_options, operational_fields, options_text, show
+from causalplan.plugins import Refused, Registry, load_factory, missing_modules
 
-from .base import DEFAULT_REQUEST_TIMEOUT_S, LLMBackend
+from .base import DEFAULT_REQUEST_TIMEOUT_S, LLMBackend, as_backend
 
 log = logging.getLogger("causalplan.llm")
 
@@ -80,13 +81,7 @@ class BackendInfo:
     files: tuple[str, ...] = ()  # options that name an input file (model_path, file)
 
     def build(self, options: Options) -> LLMBackend:
-        factory = self.factory
-        if isinstance(factory, str):
-            module, _, attr = factory.partition(":")
-            try:
-                factory = getattr(importlib.import_module(module), attr)
-            except (ImportError, AttributeError) as exc:
-                raise ConfigError(f"LLM backend {self.name!r} is not available: {exc}") from None
+        factory = load_factory(self.factory, f"LLM backend {self.name!r}")
         backend: LLMBackend = factory(**{k: getattr(options, k) for k in type(options).model_fields})
         return backend
 
@@ -137,11 +132,17 @@ class EmbeddedOptions(Options):
 
 class OpenAIOptions(Options):
     model: str = Field(min_length=1, description="The model id (set by openai:MODEL), e.g. gpt-4o or o3-mini.")
-    base_url: str | None = Field(None, description="OpenAI-compatible endpoint (none: $OPENAI_BASE_URL, else api.openai.com).")
+    base_url: str | None = Field(
+        None, description="OpenAI-compatible endpoint (none: $OPENAI_BASE_URL, else api.openai.com).",
+        json_schema_extra={FLAG: "--base-url"},
+    )
     timeout_s: float = Field(
         DEFAULT_REQUEST_TIMEOUT_S, gt=0, description="Seconds one HTTP request may take.", json_schema_extra={OPERATIONAL: True}
     )
-    reasoning_effort: str | None = Field(None, min_length=1, description="Reasoning models (o-series): low, medium or high.")
+    reasoning_effort: str | None = Field(
+        None, min_length=1, description="Reasoning models (o-series): low, medium or high.",
+        json_schema_extra={FLAG: "--reasoning-effort"},
+    )
 
     @field_validator("model")
     @classmethod
@@ -254,38 +255,30 @@ BUILTIN: tuple[BackendInfo, ...] = (
     ),
 )
 
-_REGISTRY: dict[str, BackendInfo] = {b.name: b for b in BUILTIN}
-_RUNTIME: dict[str, BackendInfo] = {}
-_entry_points_loaded = False
+def _coerce(entry_point: str, loaded: Any) -> BackendInfo:
+    if not isinstance(loaded, BackendInfo):
+        raise Refused(f"names a {type(loaded).__name__}, not a BackendInfo (a backend declares its spec forms and "
+                      "options: BackendInfo(name, description, forms, options, factory), see docs/plugins.md)")
+    return loaded
+
+
+#: The LLM backends: built in, installed (entry points) and registered at run time.
+BACKENDS: Registry[BackendInfo] = Registry("LLM backend", ENTRY_POINT_GROUP, BUILTIN, _coerce)
 
 
 def register_backend(info: BackendInfo) -> None:
     """Add (or replace) a backend at run time; the local executor hands it to its worker processes."""
-    _REGISTRY[info.name] = info
-    _RUNTIME[info.name] = info
+    BACKENDS.register(info)
 
 
 def runtime_backends() -> list[BackendInfo]:
     """The backends added with :func:`register_backend` (picklable when their parts are importable)."""
-    return list(_RUNTIME.values())
-
-
-def _load_entry_points() -> None:
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    for ep, info in load_plugins(ENTRY_POINT_GROUP, _REGISTRY, "LLM backend"):
-        if not isinstance(info, BackendInfo):
-            log.warning("LLM backend plugin %s (%s) is not a BackendInfo; ignored", ep.name, ep.value)
-            continue
-        _REGISTRY.setdefault(info.name, info)
+    return BACKENDS.runtime()
 
 
 def backends() -> dict[str, BackendInfo]:
     """Every backend: built in, installed (entry points) and registered at run time."""
-    _load_entry_points()
-    return dict(_REGISTRY)
+    return BACKENDS.entries()
 
 
 def spec_forms() -> list[str]:
@@ -306,6 +299,7 @@ def _best_form(spec: str) -> tuple[BackendInfo, SpecForm, dict[str, str]]:
                 best = (form.literal_length, info, form, found)
     if best is None:
         raise ConfigError(f"unknown LLM spec {spec!r}; use one of: {', '.join(spec_forms())}")
+    BACKENDS.get(best[1].name)  # a plugin of this name that is not used: said once, at use
     return best[1], best[2], best[3]
 
 
@@ -343,16 +337,64 @@ def backend_options(spec: str, options: Mapping[str, Any], owner: str = "") -> t
     return info, info.options.validated(who, {**options, **from_spec})
 
 
-def resolve_backend(spec: str | LLMBackend | None = None, **options: Any) -> LLMBackend:
-    """The backend a spec string names, built with its options (a backend object is returned as is)."""
+@dataclass(frozen=True)
+class ResolvedBackend:
+    """A backend built from a spec with its declared options (``info`` None: a backend object from Python)."""
+
+    backend: LLMBackend
+    info: BackendInfo | None = None
+    options: Options | None = None
+
+    def declared_options(self) -> dict[str, Any]:
+        """Every declared option's value (defaults included): what the planner stores in its settings."""
+        if self.options is None:
+            return {}
+        return {k: getattr(self.options, k) for k in type(self.options).model_fields}
+
+    def cache_options(self) -> dict[str, Any]:
+        """What of the options the response cache keys on: every declared option that is not
+        :data:`~causalplan.options.OPERATIONAL`, and for an option naming a file (``files``) the digest
+        of its content instead of its path (another file under the same name is another key)."""
+        if self.options is None or self.info is None:
+            return {}
+        out: dict[str, Any] = {}
+        for name in sorted(set(type(self.options).model_fields) - operational_fields(type(self.options))):
+            value = getattr(self.options, name)
+            if name in self.info.files and isinstance(value, str):
+                try:
+                    value = {"sha256": file_digest(value)}
+                except OSError as exc:
+                    raise ConfigError(f"LLM backend {self.info.name}: option {name}: cannot read {value} ({exc})") from None
+            out[name] = _jsonable(value)
+        return out
+
+
+def _jsonable(value: Any) -> Any:
+    """A value as the cache key's canonical JSON holds it (anything else by its repr)."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return repr(value)
+
+
+def resolve(spec: str | object | None = None, owner: str = "", **options: Any) -> ResolvedBackend:
+    """The backend a spec string names, built with its options (checked against its declaration);
+    a backend object is taken as it is (:func:`~causalplan.llm.backends.base.as_backend`)."""
     if spec is not None and not isinstance(spec, str):
-        if not hasattr(spec, "generate"):
-            raise ConfigError(f"not an LLM backend (no generate method): {spec!r}")
         if options:
             raise ConfigError(f"backend options {', '.join(options)} need an LLM spec, not a backend object")
-        return spec
-    info, validated = backend_options(spec or DEFAULT_SPEC, {k: v for k, v in options.items() if v is not None})
-    return info.build(validated)
+        return ResolvedBackend(as_backend(spec))
+    info, validated = backend_options(spec or DEFAULT_SPEC, {k: v for k, v in options.items() if v is not None}, owner)
+    return ResolvedBackend(as_backend(info.build(validated)), info, validated)
+
+
+def resolve_backend(spec: str | object | None = None, **options: Any) -> LLMBackend:
+    """The backend a spec string names, built with its options (a backend object is returned as is,
+    adapted to the full protocol if it does not subclass :class:`~causalplan.llm.backends.base.Backend`)."""
+    return resolve(spec, **options).backend
 
 
 def concurrency_of(spec: str | object, options: Mapping[str, Any] | None = None) -> Literal["process", "thread"]:
@@ -366,13 +408,25 @@ def concurrency_of(spec: str | object, options: Mapping[str, Any] | None = None)
     return info.concurrency
 
 
+def backend_flags() -> dict[str, tuple[str, str]]:
+    """``{flag: (option, help)}`` of the backend options that declare a command-line flag (:data:`~causalplan.options.FLAG`)."""
+    out: dict[str, tuple[str, str]] = {}
+    for info in backends().values():
+        for name, field in info.options.model_fields.items():
+            extra = field.json_schema_extra
+            flag = extra.get(FLAG) if isinstance(extra, dict) else None
+            if isinstance(flag, str) and flag not in out:
+                out[flag] = (name, f"{field.description or name} (LLM backend {info.name}; -o {name}=…)")
+    return out
+
+
 # ----- listings ---------------------------------------------------------------------------------
 def text_listing(names: list[str] | None = None) -> str:
     """What ``causalplan backends`` prints: each backend, its spec forms, and its options."""
     known = backends()
     for name in names or []:
-        if name not in known:
-            raise ConfigError(f"unknown LLM backend {name!r}; choose one of {', '.join(known)}")
+        if BACKENDS.get(name) is None:
+            raise ConfigError(BACKENDS.unknown(name))
     out = []
     for name, info in known.items():
         if names and name not in names:
@@ -381,15 +435,21 @@ def text_listing(names: list[str] | None = None) -> str:
             "in a thread (HTTP)" if info.concurrency == "thread"
             else "in threads of one process with batch, else in a process" if callable(info.concurrency) else "in a process"
         )
-        out += [f"{name} — {info.description}", f"  --llm {' | '.join(f.form for f in info.forms)}; runs {runs}",
-                *options_text(info.options), ""]
+        out += [f"{name} — {info.description}", f"  --llm {' | '.join(f.form for f in info.forms)}; runs {runs}"]
+        dist = BACKENDS.distribution(name)
+        if dist is not None:
+            out.append(f"  from {dist[0]} {dist[1]}")
+        gone = missing_modules(info)
+        if gone is not None:
+            out.append(f"  not available here: {gone}")
+        out += [*options_text(info.options), ""]
     return "\n".join(out)
 
 
 def markdown_table() -> str:
-    """The README's backend table: spec forms, what each backend is, its options."""
+    """The README's backend table: the built-in backends' spec forms, what each is, its options."""
     lines = ["| spec | backend | options (default) |", "|---|---|---|"]
-    for info in backends().values():
+    for info in BUILTIN:
         forms = ", ".join(f"`{f.form}`" for f in info.forms)
         opts = "; ".join(f"`{n}` ({d}): {desc.rstrip('.')}" for n, _, d, desc in describe_options(info.options))
         lines.append(f"| {forms} | **{info.name}**: {info.description} | {opts} |")

@@ -33,12 +33,12 @@ from typing import Any
 from causalplan._yaml import read_text_file
 from causalplan.errors import BackendError
 
-from .base import LLMRequest, LLMResponse
+from .base import Backend, LLMRequest, LLMResponse
 
 Answer = str | LLMResponse
 
 
-class ScriptedBackend:
+class ScriptedBackend(Backend):
     """Returns scripted answers (see the module docstring); raises :class:`BackendError` when
     there is none for a request.
 
@@ -47,7 +47,6 @@ class ScriptedBackend:
     """
 
     name = "scripted"
-    default_constrained = False
 
     def __init__(
         self,
