@@ -115,7 +115,7 @@ def signature_options(factory: Callable[..., Any], who: str) -> type[SignatureOp
     (any value where it has none), its default the parameter's (required where it has none).
 
     A factory that takes ``**kwargs`` is refused: nothing could tell its options from a typo."""
-    target = factory.__init__ if inspect.isclass(factory) else factory  # type: ignore[misc]
+    target = factory.__init__ if inspect.isclass(factory) else factory
     try:
         params = list(inspect.signature(factory).parameters.values())
     except (TypeError, ValueError):

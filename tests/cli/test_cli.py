@@ -74,7 +74,10 @@ def test_run_json_says_what_produced_the_record(tmp_path: Path) -> None:
     row = json.loads(line)
     settings = row["planner_settings"]
     assert (settings["backend"], settings["beta"], settings["alpha"], settings["temperature"]) == ("scripted", 0.6, 0.8, 0.2)
-    assert settings["constrained"] is False and "base_url" in settings and settings["llm"].startswith("scripted:")
+    assert settings["constrained"] is False and settings["llm"].startswith("scripted:")
+    # the backend's declared options, nothing of another backend's (OpenAI's base_url, reasoning_effort)
+    assert settings["backend_options"] == {"file": str(_fig8_answers(tmp_path))}
+    assert not {"base_url", "reasoning_effort"} & set(settings) and row["provenance"]["plugins"] == []
     assert row["causal_model"]["name"] == "expert" and {"git_commit", "source_sha256"} <= set(row["provenance"])
     record = EpisodeRecord.from_row(row)
     first = record.steps[0].info

@@ -60,8 +60,7 @@ def test_ray_executor_matches_local(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     from causalplan.planners import registry
     from causalplan.planners.options import NoOptions
 
-    for table in ("_REGISTRY", "_RUNTIME", "PLANNERS"):  # the registration does not outlive the test
-        monkeypatch.setattr(registry, table, dict(getattr(registry, table)))
+    # the registration does not outlive the test (tests/conftest.py)
     registry.register_planner("runtime-random", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions)
     planners = [*REFERENCE_PLANNERS, {"name": "greedy", "label": "greedy (threads)", "concurrency": "thread"},
                 {"name": "runtime-random"}]

@@ -110,9 +110,10 @@ def test_cli_rejects_a_bad_config_with_one_line_and_no_store(tmp_path: Path) -> 
 
 
 def test_unavailable_planners_fail_or_are_skipped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from causalplan.planners import registry
+    from causalplan.planners.options import NoOptions
+    from causalplan.planners.registry import register_planner
 
-    monkeypatch.setitem(registry.PLANNERS, "ghost", "causalplan.planners.no_such_module:Ghost")
+    register_planner("ghost", "causalplan.planners.no_such_module:Ghost", options=NoOptions)
     path = write_config(tmp_path / "g.yaml", planners=[{"name": "greedy"}, {"name": "ghost"}])
     with pytest.raises(ConfigError, match=r"planners\[1\] \(ghost\): planner 'ghost' is not available"):
         load_config(path)

@@ -26,16 +26,12 @@ PLANNER = PlannerInfo("demo", "cp_demo_plugin:demo_planner", NoOptions, "Random 
 
 
 @pytest.fixture
-def clean_registry(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Registrations made by a test do not outlive it."""
-    from causalplan.llm.backends import registry as backends
+def clean_registry() -> None:
+    """The entry points are read again (registrations made by a test do not outlive it: tests/conftest.py)."""
+    from causalplan.llm.backends.registry import BACKENDS
 
-    monkeypatch.setattr(backends, "_REGISTRY", dict(backends._REGISTRY))
-    monkeypatch.setattr(backends, "_RUNTIME", dict(backends._RUNTIME))
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
-    monkeypatch.setattr(registry, "_RUNTIME", dict(registry._RUNTIME))
-    monkeypatch.setattr(registry, "PLANNERS", dict(registry.PLANNERS))
-    monkeypatch.setattr(registry, "_entry_points_loaded", False)
+    registry.REGISTRY.rescan()
+    BACKENDS.rescan()
 
 
 def _played(store: Path) -> dict[str, int]:

@@ -57,13 +57,13 @@ def _bad(annotation: Any, metadata: list[Any]) -> Any:
 
 PLANNER_CASES = [
     pytest.param(name, option, bad_value(field), id=f"{name}.{option}")
-    for name, info in planner_registry.planners().items()
+    for name, info in {p.name: p for p in planner_registry.BUILTIN}.items()  # not what else is installed
     for option, field in info.options.model_fields.items()
 ]
 BACKEND_SPEC = {"embedded": "smollm2", "openai": "openai:gpt-4o", "scripted": "scripted:{file}"}
 BACKEND_CASES = [
     pytest.param(name, option, bad_value(field), id=f"{name}.{option}")
-    for name, info in backend_registry.backends().items()
+    for name, info in {b.name: b for b in backend_registry.BUILTIN}.items()
     for option, field in info.options.model_fields.items()
 ]
 
@@ -161,7 +161,8 @@ def test_spec_forms_pick_the_most_specific_backend(tmp_path: Path) -> None:
 def test_listings_come_from_the_declarations() -> None:
     r = CliRunner().invoke(app, ["planners"])
     assert r.exit_code == 0, r.output
-    for name, info in planner_registry.planners().items():
+    for info in planner_registry.BUILTIN:
+        name = info.name
         assert f"\n{name} — " in "\n" + r.output
         for option in info.options.model_fields:
             assert re.search(rf"^  {re.escape(option)} ", r.output, flags=re.M), option

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from causalplan.cli import app
 from causalplan.errors import UnknownPlannerError
 from causalplan.experiments import load_config, run_experiment
-from causalplan.planners import registry
+from causalplan.planners.options import HybridOptions
 from causalplan.planners.registry import planner_info, register_planner
 from causalplan.report import build_report
 from causalplan.report.tables import is_llm_hcm_row, is_llm_row
@@ -71,11 +71,9 @@ def test_a_store_with_a_planner_no_longer_registered_still_reports(store, tmp_pa
     assert out.exit_code == 0 and "wall_lamp" in out.output, out.output
 
 
-def test_the_llm_hcm_partner_is_the_declared_one(monkeypatch):
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
-    monkeypatch.setattr(registry, "_RUNTIME", dict(registry._RUNTIME))
-    monkeypatch.setattr(registry, "PLANNERS", dict(registry.PLANNERS))
-    register_planner("my-hybrid", planner_info("llm+hcm").factory, llm=True, uses_hcm=True, baseline="llm")
+def test_the_llm_hcm_partner_is_the_declared_one():
+    register_planner("my-hybrid", planner_info("llm+hcm").factory, options=HybridOptions, llm=True, uses_hcm=True,
+                     baseline="llm")
     assert is_llm_hcm_row({"planner": "my-hybrid", "planner_settings": {}})
     assert is_llm_hcm_row({"planner": "llm+hcm"}) and not is_llm_hcm_row({"planner": "llm"})
     assert not is_llm_row({"planner": "greedy", "planner_settings": {"llm": "smollm2"}})

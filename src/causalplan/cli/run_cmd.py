@@ -14,8 +14,8 @@ from causalplan.experiments.episode import provenance
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
-from causalplan.planners.registry import plugin_distributions
 from causalplan.planners.record import BeliefReplay, EpisodeRecord, Step
+from causalplan.planners.registry import plugin_distributions
 from causalplan.pomdp import make_problems
 from causalplan.pomdp.belief import DEFAULT_ALPHA
 from causalplan.pomdp.reward import StepKind

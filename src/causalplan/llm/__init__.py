@@ -16,7 +16,15 @@ from causalplan.llm.backends.base import (
     Message,
     as_backend,
 )
-from causalplan.llm.backends.registry import BackendInfo, ResolvedBackend, SpecForm, backends, match_spec, register_backend, resolve
+from causalplan.llm.backends.registry import (
+    BackendInfo,
+    ResolvedBackend,
+    SpecForm,
+    backends,
+    match_spec,
+    register_backend,
+    resolve,
+)
 from causalplan.llm.backends.scripted import ScriptedBackend
 from causalplan.llm.cache import CachedBackend, ResponseCache, cache_key, default_cache_path, open_cache
 from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
@@ -52,9 +60,9 @@ __all__ = [
     "build_messages",
     "cache_key",
     "default_cache_path",
+    "match_spec",
     "open_cache",
     "parse_answer",
-    "match_spec",
     "register_backend",
     "render",
     "resolve",

@@ -10,7 +10,7 @@ from typing import Any, TypeVar
 from causalplan.errors import BackendError, StepTimeoutError, TransientBackendError
 from causalplan.redact import install_log_filter, redact
 
-from .backends.base import Backend, Capabilities, CandidateScores, LLMBackend, LLMRequest, LLMResponse, Message, step_deadline
+from .backends.base import Backend, CandidateScores, Capabilities, LLMBackend, LLMRequest, LLMResponse, Message, step_deadline
 
 log = logging.getLogger("causalplan.llm")
 _T = TypeVar("_T")
