@@ -106,7 +106,8 @@ def kind_error(annotation: Any, value: Any) -> str | None:
 
 
 class OpenOptions(Options):
-    """Options that are not declared (a plugin planner registered with a factory only): anything goes."""
+    """No options model given: a planner declaration with this default reads its options from its
+    factory's signature (:func:`causalplan.plugins.signature_options`); nothing is ever validated by it."""
 
     model_config = ConfigDict(extra="allow")
 

@@ -194,6 +194,18 @@ class Registry(Generic[E]):
         self._load()
         return self._dists.get(name)
 
+    def notes(self, name: str) -> list[str]:
+        """The listing's lines about entry ``name``: the distribution that provides it, what is missing to run it."""
+        lines = []
+        dist = self.distribution(name)
+        if dist is not None:
+            lines.append(f"  from {dist[0]} {dist[1]}")
+        entry = self.entries().get(name)
+        gone = missing_modules(entry) if entry is not None else None
+        if gone is not None:
+            lines.append(f"  not available here: {gone}")
+        return lines
+
     # ----- run-time registrations ------------------------------------------------------------------
     def register(self, entry: E) -> E:
         self._runtime[entry.name] = entry

@@ -279,13 +279,7 @@ def text_listing(names: list[str] | None = None) -> str:
         if names and name not in names:
             continue
         out += [f"{name} — {info.description or info.factory}", f"  {_traits(info)}"]
-        dist = REGISTRY.distribution(name)
-        if dist is not None:
-            out.append(f"  from {dist[0]} {dist[1]}")
-        gone = missing_modules(info)
-        if gone is not None:
-            out.append(f"  not available here: {gone}")
-        out += [*_options_lines(info), ""]
+        out += [*REGISTRY.notes(name), *_options_lines(info), ""]
     return "\n".join(out)
 
 

@@ -31,7 +31,7 @@ from pydantic import Field, field_validator
 from causalplan.digest import file_digest
 from causalplan.errors import BackendError, ConfigError
 from causalplan.options import FLAG, OPERATIONAL, Options, describe_options, operational_fields, options_text, show
-from causalplan.plugins import Refused, Registry, load_factory, missing_modules
+from causalplan.plugins import Refused, Registry, load_factory
 
 from .base import DEFAULT_REQUEST_TIMEOUT_S, LLMBackend, as_backend
 
@@ -436,13 +436,7 @@ def text_listing(names: list[str] | None = None) -> str:
             else "in threads of one process with batch, else in a process" if callable(info.concurrency) else "in a process"
         )
         out += [f"{name} — {info.description}", f"  --llm {' | '.join(f.form for f in info.forms)}; runs {runs}"]
-        dist = BACKENDS.distribution(name)
-        if dist is not None:
-            out.append(f"  from {dist[0]} {dist[1]}")
-        gone = missing_modules(info)
-        if gone is not None:
-            out.append(f"  not available here: {gone}")
-        out += [*options_text(info.options), ""]
+        out += [*BACKENDS.notes(name), *options_text(info.options), ""]
     return "\n".join(out)
 
 

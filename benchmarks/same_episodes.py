@@ -1,0 +1,104 @@
+"""Do two source trees play the same episodes? Plays one grid with each and compares them episode by episode.
+
+Compared per episode (by key): planner, reward, Basu reward, steps, and the trajectory — every step's action,
+observation, kind and reward, and an LLM step's raw answer, parsed action and β. Not compared: what is
+allowed to change with the code (provenance, timing, planner settings, cache hits — a changed cache key
+makes a rerun miss the cache, not answer differently).
+
+    python benchmarks/same_episodes.py --base /tmp/base/src                  # a small grid: greedy, random,
+        # oracle, POMCP and the LLM planners on a scripted backend (no model needed), 2 workers
+    python benchmarks/same_episodes.py --base /tmp/base/src --preset quick   # the quick grid (embedded model)
+
+``--base`` is the ``src`` folder of the other tree (e.g. ``git archive REV src | tar -x -C /tmp/base``); this
+tree is the one this script lives in. Prints the number of episodes compared and the differences (exit 1 if any).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+HERE = Path(__file__).resolve().parents[1]
+ANSWERS = HERE / "tests" / "fixtures" / "fig8_answers.json"
+STEP_KEYS = ("action", "observation", "kind", "reward", "basu_reward")
+LLM_KEYS = ("raw", "parsed_action", "status", "beta", "failure")
+
+
+def small_grid() -> dict[str, Any]:
+    scripted = {"llm": f"scripted:{ANSWERS}"}
+    return {
+        "name": "same", "objects": ["wall_lamp", "flashlight"], "tasks": ["assembly", "troubleshooting"],
+        "planners": [{"name": "greedy"}, {"name": "greedy", "label": "greedy-none", "options": {"prior": "none"}},
+                     {"name": "random"}, {"name": "oracle"}, {"name": "pomcp"}, {"name": "pomcp+hcm"},
+                     {"name": "llm", "options": scripted}, {"name": "llm+hcm", "options": scripted}],
+        "simulations": 256, "runs": 2, "seed": 7,
+    }
+
+
+def play(src: Path, config: Path, store: Path, workers: int, cache_dir: Path) -> float:
+    env = {**os.environ, "PYTHONPATH": str(src), "CAUSALPLAN_CACHE_DIR": str(cache_dir)}
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "causalplan", "experiment", "run", str(config), "--store", str(store),
+                    "--workers", str(workers)], env=env, check=True, timeout=3600, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def _llm(info: dict[str, Any]) -> dict[str, Any] | None:
+    call = info.get("llm") if isinstance(info, dict) else None
+    return {k: call.get(k) for k in LLM_KEYS} if isinstance(call, dict) else None
+
+
+def episodes(store: Path) -> dict[str, dict[str, Any]]:
+    db = sqlite3.connect(store)
+    db.row_factory = sqlite3.Row
+    out = {}
+    for row in db.execute("SELECT * FROM episodes"):
+        r = dict(row)
+        steps = json.loads(r["trajectory"]) if r.get("trajectory") else []
+        out[r["episode_key"]] = {
+            "planner": r["planner"], "reward": r["reward"], "basu_reward": r["basu_reward"], "steps": r["steps"],
+            "trajectory": [{**{k: s.get(k) for k in STEP_KEYS}, "llm": _llm(s.get("info", {}))} for s in steps],
+        }
+    db.close()
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", type=Path, required=True, help="the src folder of the other tree")
+    ap.add_argument("--preset", help="a preset grid instead of the small one (e.g. quick)")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        if args.preset:
+            config = t / "grid.yaml"
+            raw = yaml.safe_load((HERE / "src/causalplan/experiments/presets" / f"{args.preset}.yaml").read_text())
+            config.write_text(yaml.safe_dump(raw), encoding="utf-8")
+        else:
+            config = t / "grid.yaml"
+            config.write_text(yaml.safe_dump(small_grid(), sort_keys=False), encoding="utf-8")
+        a = play(args.base.resolve(), config, t / "base.sqlite", args.workers, t / "cache-base")
+        b = play(HERE / "src", config, t / "this.sqlite", args.workers, t / "cache-this")
+        ea, eb = episodes(t / "base.sqlite"), episodes(t / "this.sqlite")
+    diffs = [k for k in sorted(set(ea) | set(eb)) if ea.get(k) != eb.get(k)]
+    llm_steps = sum(1 for e in eb.values() for s in e["trajectory"] if s["llm"] is not None)
+    print(f"episodes: base {len(ea)}, this tree {len(eb)}; LLM steps {llm_steps}; differing episodes: {len(diffs)}")
+    print(f"wall time: base {a:.0f} s, this tree {b:.0f} s (load {os.getloadavg()[0]:.1f})")
+    for k in diffs[:10]:
+        print(f"  {k}:\n    base {ea.get(k)}\n    this {eb.get(k)}")
+    return 1 if diffs else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
