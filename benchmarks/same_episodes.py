@@ -29,19 +29,24 @@ from typing import Any
 import yaml
 
 HERE = Path(__file__).resolve().parents[1]
-ANSWERS = HERE / "tests" / "fixtures" / "fig8_answers.json"
+#: Scripted answers for every step (wall-lamp actions in turn; on the flashlight they name parts it lacks).
+SCRIPT = [{"reasoning": "scripted", "next_step": {"action": verb, "parts": parts}} for verb, parts in (
+    ("Replace", ["Lightbulb"]), ("Connect", ["Backplate", "Lamp_body"]), ("Replace", ["Cord"]),
+    ("Inspect_and_correct_if_necessary", ["Lamp_body", "Lightbulb"]), ("Connect", ["Cord", "Lightbulb"]),
+    ("Replace", ["Lamp_body"]), ("Connect", ["Lamp_body", "Lightbulb"]), ("Replace", ["Backplate"]),
+)] * 8
 STEP_KEYS = ("action", "observation", "kind", "reward", "basu_reward")
 LLM_KEYS = ("raw", "parsed_action", "status", "beta", "failure")
 
 
-def small_grid() -> dict[str, Any]:
-    scripted = {"llm": f"scripted:{ANSWERS}"}
+def small_grid(answers: Path) -> dict[str, Any]:
+    scripted = {"llm": f"scripted:{answers}"}
     return {
         "name": "same", "objects": ["wall_lamp", "flashlight"], "tasks": ["assembly", "troubleshooting"],
         "planners": [{"name": "greedy"}, {"name": "greedy", "label": "greedy-none", "options": {"prior": "none"}},
                      {"name": "random"}, {"name": "oracle"}, {"name": "pomcp"}, {"name": "pomcp+hcm"},
                      {"name": "llm", "options": scripted}, {"name": "llm+hcm", "options": scripted}],
-        "simulations": 256, "runs": 2, "seed": 7,
+        "simulations": 256, "runs": 1, "faults": 2, "seed": 7,
     }
 
 
@@ -87,7 +92,9 @@ def main() -> int:
             config.write_text(yaml.safe_dump(raw), encoding="utf-8")
         else:
             config = t / "grid.yaml"
-            config.write_text(yaml.safe_dump(small_grid(), sort_keys=False), encoding="utf-8")
+            answers = t / "answers.json"
+            answers.write_text(json.dumps([json.dumps(a) for a in SCRIPT]), encoding="utf-8")
+            config.write_text(yaml.safe_dump(small_grid(answers), sort_keys=False), encoding="utf-8")
         a = play(args.base.resolve(), config, t / "base.sqlite", args.workers, t / "cache-base")
         b = play(HERE / "src", config, t / "this.sqlite", args.workers, t / "cache-this")
         ea, eb = episodes(t / "base.sqlite"), episodes(t / "this.sqlite")

@@ -23,7 +23,7 @@ from causalplan.llm.backends.registry import (
     backends,
     match_spec,
     register_backend,
-    resolve,
+    resolve_spec,
 )
 from causalplan.llm.backends.scripted import ScriptedBackend
 from causalplan.llm.cache import CachedBackend, ResponseCache, cache_key, default_cache_path, open_cache
@@ -65,7 +65,7 @@ __all__ = [
     "parse_answer",
     "register_backend",
     "render",
-    "resolve",
     "resolve_backend",
+    "resolve_spec",
     "wrap_backend",
 ]

@@ -456,7 +456,7 @@ def elicit_with_spec(
     backend_opts = {k: options.pop(k) for k in list(options) if k in declared}  # what the spec's backend declares
     # checked before the backend is resolved: a bad value loads no model
     check_settings(**{k: v for k, v in options.items() if k in ("temperature", "max_tokens", "constrained")})
-    resolved = _llm.resolve(spec, **backend_opts)
+    resolved = _llm.resolve_spec(spec, **backend_opts)
     raw = resolved.backend
     use_cache = (raw.name != "scripted") if cache is None else cache
     backend = _llm.wrap_backend(raw, cache=use_cache, cache_path=cache_path, key_options=resolved.cache_options())

@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from .backends.base import LLMBackend, as_backend
-from .backends.registry import BACKEND_SPECS, DEFAULT_SPEC, ResolvedBackend, resolve, resolve_backend
+from .backends.registry import BACKEND_SPECS, DEFAULT_SPEC, ResolvedBackend, resolve_backend, resolve_spec
 from .cache import CachedBackend, open_cache
 from .wrappers import DEFAULT_STEP_TIMEOUT_S, LoggingBackend, RetryingBackend
 
-__all__ = ["BACKEND_SPECS", "DEFAULT_SPEC", "ResolvedBackend", "resolve", "resolve_backend", "spec_of", "wrap_backend"]
+__all__ = ["BACKEND_SPECS", "DEFAULT_SPEC", "ResolvedBackend", "resolve_backend", "resolve_spec", "spec_of", "wrap_backend"]
 
 
 def wrap_backend(

@@ -28,7 +28,7 @@ from causalplan.errors import ConfigError
 from causalplan.llm.backends.base import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
 from causalplan.llm.parsing import FailureClass, ParsedAnswer, ParseStatus, answer_schema, failure_class, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
-from causalplan.llm.resolve import resolve, spec_of, wrap_backend
+from causalplan.llm.resolve import resolve_spec, spec_of, wrap_backend
 from causalplan.llm.sampling import candidate_text, generate_many, softmax
 from causalplan.objects.attribute import Attribute
 from causalplan.planners.base import Decision
@@ -187,7 +187,7 @@ class LLMPlannerBase:
         self.policy: str = o.policy
         self.tau: float = o.tau
         self.cache_path = o.cache_path
-        resolved = resolve(o.llm, owner, **backend_opts)
+        resolved = resolve_spec(o.llm, owner, **backend_opts)
         raw = resolved.backend
         self.llm_spec = o.llm if isinstance(o.llm, str) else spec_of(raw)
         #: the backend's declared options (defaults included), as stored in the settings

@@ -380,7 +380,7 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
-def resolve(spec: str | object | None = None, owner: str = "", **options: Any) -> ResolvedBackend:
+def resolve_spec(spec: str | object | None = None, owner: str = "", **options: Any) -> ResolvedBackend:
     """The backend a spec string names, built with its options (checked against its declaration);
     a backend object is taken as it is (:func:`~causalplan.llm.backends.base.as_backend`)."""
     if spec is not None and not isinstance(spec, str):
@@ -394,7 +394,7 @@ def resolve(spec: str | object | None = None, owner: str = "", **options: Any) -
 def resolve_backend(spec: str | object | None = None, **options: Any) -> LLMBackend:
     """The backend a spec string names, built with its options (a backend object is returned as is,
     adapted to the full protocol if it does not subclass :class:`~causalplan.llm.backends.base.Backend`)."""
-    return resolve(spec, **options).backend
+    return resolve_spec(spec, **options).backend
 
 
 def concurrency_of(spec: str | object, options: Mapping[str, Any] | None = None) -> Literal["process", "thread"]:
