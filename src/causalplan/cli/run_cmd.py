@@ -95,7 +95,7 @@ def backend_flag_options(args: list[str]) -> dict[str, Any]:
         flag, eq, value = word.partition("=")
         if flag not in flags:
             known = ", ".join(flags) or "none"
-            raise ConfigError(f"no such option: {word} (the LLM backends' flags: {known}; or -o key=value)")
+            raise ConfigError(f"No such option: {flag} (the LLM backends' flags: {known}; or -o key=value)")
         if not eq:
             if not words:
                 raise ConfigError(f"option {flag} requires a value")
@@ -128,13 +128,14 @@ def run_command(
     as_json: bool = typer.Option(False, "--json", help="One JSON record per episode instead of the trace."),
 ) -> None:
     """Play episodes and print the step-by-step trace and the final reward in both units."""
+    backend_flags = backend_flag_options(ctx.args)  # --base-url… : flags the LLM backends declare
     obj = load_object(obj_name)
     if fault and all_faults:
         raise ConfigError("give --fault or --all-faults, not both")
     if task is Task.ASSEMBLY and fault:
         raise ConfigError("--fault is for troubleshooting; assembly has one ground truth")
     options = parse_options(option)
-    options.update(backend_flag_options(ctx.args))  # --base-url… : flags the LLM backends declare
+    options.update(backend_flags)
     flags = {
         "alpha": alpha, "prior": prior, "llm": llm, "simulations": simulations, "temperature": temperature,
         "cache": False if no_cache else None,

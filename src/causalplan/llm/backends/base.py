@@ -209,14 +209,24 @@ class Backend:
 
 
 class _Adapted(Backend):
-    """A backend object that does not subclass :class:`Backend`, with the members it lacks defaulted."""
+    """A backend object that does not subclass :class:`Backend`, with the members it lacks defaulted. This is
+    the one place an object's members are probed: an object without ``capabilities`` is read as the
+    attributes it had before they were declared (``default_constrained``, ``default_max_tokens``, a
+    ``score_candidates`` method)."""
 
     def __init__(self, inner: Any):
         self.inner = inner
         self.name = str(getattr(inner, "name", type(inner).__name__))
         self.model = str(getattr(inner, "model", ""))
         caps = getattr(inner, "capabilities", None)
-        self._capabilities = caps if isinstance(caps, Capabilities) else Capabilities()
+        if not isinstance(caps, Capabilities):  # an object written before capabilities were declared
+            limit = getattr(inner, "default_max_tokens", None)
+            caps = Capabilities(
+                constrained=bool(getattr(inner, "default_constrained", False)),
+                max_tokens=limit if isinstance(limit, int) and limit > 0 else DEFAULT_MAX_TOKENS,
+                scoring=callable(getattr(inner, "score_candidates", None)),
+            )
+        self._capabilities = caps
         identity = getattr(inner, "identity", None)
         self._identity = dict(identity) if isinstance(identity, dict) else {}
 
