@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from causalplan.errors import ConfigError
-from causalplan.llm.backends.base import GenerationSettings, LLMBackend, LLMRequest, LLMResponse
+from causalplan.llm.backends.base import GenerationSettings, LLMBackend, LLMRequest, LLMResponse, as_backend
 from causalplan.llm.parsing import FailureClass, ParsedAnswer, ParseStatus, answer_schema, failure_class, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 from causalplan.llm.resolve import resolve_spec, spec_of, wrap_backend
@@ -194,7 +194,7 @@ class LLMPlannerBase:
         self.backend_options: dict[str, Any] = resolved.declared_options()
         self.constrained = raw.capabilities.constrained if o.constrained is None else o.constrained
         self.cache = (raw.name != "scripted") if o.cache is None else o.cache
-        self.backend: LLMBackend = wrap_backend(
+        self.backend = wrap_backend(
             raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s,
             key_options=resolved.cache_options(),
         )
@@ -207,6 +207,15 @@ class LLMPlannerBase:
             )
         if o.selection == "product" and self.options_model is LLMOptions:
             raise ConfigError(f"{owner}: option selection=product: llm+hcm only (llm acts on argmax p_LLM with policy=score)")
+
+    @property
+    def backend(self) -> LLMBackend:
+        """The wrapped backend the policies ask (one set from outside, e.g. a replay, is adapted to the protocol)."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, value: object) -> None:
+        self._backend = as_backend(value)
 
     @property
     def answer_max_tokens(self) -> int:
