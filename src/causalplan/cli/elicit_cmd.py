@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from causalplan.cli.app import app
+from causalplan.cli.run_cmd import backend_flag_options
 from causalplan.limits import MAX_INT
 from causalplan.llm.backends.registry import spec_files
 from causalplan.llm.elicit import (
@@ -46,8 +47,10 @@ def print_elicitation(e: Elicitation, obj: ObjectModel) -> None:
         typer.echo(f"hallucinated parts (dropped): {e.hallucinated} — {', '.join(names)}")
 
 
-@app.command("elicit")
+@app.command("elicit", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             epilog="The flags an LLM backend declares are taken too (openai: --base-url URL, --reasoning-effort LEVEL).")
 def elicit_command(
+    ctx: typer.Context,
     obj_name: str = typer.Option(..., "--object", help="Catalogue name or object file."),
     task: Task = typer.Option(..., "--task", help="assembly or troubleshooting."),
     llm: str = typer.Option("smollm2", "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
@@ -60,7 +63,6 @@ def elicit_command(
     constrained: bool | None = typer.Option(
         None, "--constrained/--free", help="Schema-constrained answers (default: the backend's default)."
     ),
-    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible endpoint (with --llm openai:MODEL)."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Bypass the LLM response cache."),
     force: bool = typer.Option(False, "--force", help="Replace --out files that exist (refused without it)."),
 ) -> None:
@@ -72,13 +74,12 @@ def elicit_command(
     refused before the LLM is asked (--force replaces it; never the object or answers file read);
     each is written atomically.
     """
+    backend_flags = backend_flag_options(ctx.args)  # --base-url… : flags the LLM backends declare
     obj = load_object(obj_name)
     if out is not None:
         inputs: list[str | Path] = [Path(obj_name), *spec_files(llm).values()]
         check_outputs(elicitation_paths(out, samples), overwrite=force, inputs=inputs)
-    options: dict[str, Any] = {"temperature": temperature, "constrained": constrained}
-    if base_url:
-        options["base_url"] = base_url
+    options: dict[str, Any] = {"temperature": temperature, "constrained": constrained, **backend_flags}
     e = elicit_with_spec(obj, task, llm, samples, seed, cache=False if no_cache else None, **options)
     print_elicitation(e, obj)
     if out is not None:

@@ -452,8 +452,8 @@ def elicit_with_spec(
     through the standard stack (retries, the response cache — on except for scripted backends)."""
     from causalplan import llm as _llm  # the package's public names (the backend registry may move)
 
-    declared = _llm.match_spec(spec)[0].options.model_fields if isinstance(spec, str) else {}
-    backend_opts = {k: options.pop(k) for k in list(options) if k in declared}  # what the spec's backend declares
+    # everything but the generation settings is the backend's, checked by its declaration (a bad name: one line)
+    backend_opts = {k: options.pop(k) for k in list(options) if k not in ("temperature", "max_tokens", "constrained")}
     # checked before the backend is resolved: a bad value loads no model
     check_settings(**{k: v for k, v in options.items() if k in ("temperature", "max_tokens", "constrained")})
     resolved = _llm.resolve_spec(spec, **backend_opts)
