@@ -10,7 +10,9 @@ makes a rerun miss the cache, not answer differently).
     python benchmarks/same_episodes.py --base /tmp/base/src --preset quick   # the quick grid (embedded model)
 
 ``--base`` is the ``src`` folder of the other tree (e.g. ``git archive REV src | tar -x -C /tmp/base``); this
-tree is the one this script lives in. Prints the number of episodes compared and the differences (exit 1 if any).
+tree is the one this script lives in. ``--compare A.sqlite B.sqlite`` compares two stores already played (e.g.
+``causalplan experiment run quick`` run from each tree with its own ``CAUSALPLAN_CACHE_DIR``). Prints the number
+of episodes compared and the differences (exit 1 if any).
 """
 
 from __future__ import annotations
@@ -80,10 +82,15 @@ def episodes(store: Path) -> dict[str, dict[str, Any]]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", type=Path, required=True, help="the src folder of the other tree")
+    ap.add_argument("--base", type=Path, help="the src folder of the other tree")
+    ap.add_argument("--compare", type=Path, nargs=2, metavar=("BASE", "THIS"), help="compare two stores, play nothing")
     ap.add_argument("--preset", help="a preset grid instead of the small one (e.g. quick)")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
+    if args.compare:
+        return report(episodes(args.compare[0]), episodes(args.compare[1]), None)
+    if args.base is None:
+        ap.error("give --base SRC or --compare BASE THIS")
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         if args.preset:
@@ -97,11 +104,15 @@ def main() -> int:
             config.write_text(yaml.safe_dump(small_grid(answers), sort_keys=False), encoding="utf-8")
         a = play(args.base.resolve(), config, t / "base.sqlite", args.workers, t / "cache-base")
         b = play(HERE / "src", config, t / "this.sqlite", args.workers, t / "cache-this")
-        ea, eb = episodes(t / "base.sqlite"), episodes(t / "this.sqlite")
+        return report(episodes(t / "base.sqlite"), episodes(t / "this.sqlite"), (a, b))
+
+
+def report(ea: dict[str, dict[str, Any]], eb: dict[str, dict[str, Any]], times: tuple[float, float] | None) -> int:
     diffs = [k for k in sorted(set(ea) | set(eb)) if ea.get(k) != eb.get(k)]
     llm_steps = sum(1 for e in eb.values() for s in e["trajectory"] if s["llm"] is not None)
     print(f"episodes: base {len(ea)}, this tree {len(eb)}; LLM steps {llm_steps}; differing episodes: {len(diffs)}")
-    print(f"wall time: base {a:.0f} s, this tree {b:.0f} s (load {os.getloadavg()[0]:.1f})")
+    if times is not None:
+        print(f"wall time: base {times[0]:.0f} s, this tree {times[1]:.0f} s (load {os.getloadavg()[0]:.1f})")
     for k in diffs[:10]:
         print(f"  {k}:\n    base {ea.get(k)}\n    this {eb.get(k)}")
     return 1 if diffs else 0
