@@ -84,11 +84,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", type=Path, help="the src folder of the other tree")
     ap.add_argument("--compare", type=Path, nargs=2, metavar=("BASE", "THIS"), help="compare two stores, play nothing")
+    ap.add_argument("--common", action="store_true", help="with --compare: only the episodes both stores hold (runs in progress)")
     ap.add_argument("--preset", help="a preset grid instead of the small one (e.g. quick)")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     if args.compare:
-        return report(episodes(args.compare[0]), episodes(args.compare[1]), None)
+        ea, eb = episodes(args.compare[0]), episodes(args.compare[1])
+        if args.common:
+            ea, eb = ({k: v for k, v in e.items() if k in ea and k in eb} for e in (ea, eb))
+        return report(ea, eb, None)
     if args.base is None:
         ap.error("give --base SRC or --compare BASE THIS")
     with tempfile.TemporaryDirectory() as tmp:
