@@ -32,6 +32,10 @@ ALLOWED = "allowed"
 #: (retries, time budgets, the response cache): an experiment's config hash leaves it out, so a run
 #: stopped by its budget resumes on the same store with a larger one.
 OPERATIONAL = "operational"
+#: ``json_schema_extra`` key giving an LLM backend's option a flag of its own on the command line
+#: (``--base-url URL`` for ``-o base_url=URL``): the commands that take ``--llm`` read the flags from
+#: the backends' declarations (:func:`~causalplan.llm.backends.registry.backend_flags`).
+FLAG = "flag"
 
 
 def operational_fields(model: type[BaseModel]) -> set[str]:
@@ -102,7 +106,8 @@ def kind_error(annotation: Any, value: Any) -> str | None:
 
 
 class OpenOptions(Options):
-    """Options that are not declared (a plugin planner registered with a factory only): anything goes."""
+    """No options model given: a planner declaration with this default reads its options from its
+    factory's signature (:func:`causalplan.plugins.signature_options`); nothing is ever validated by it."""
 
     model_config = ConfigDict(extra="allow")
 

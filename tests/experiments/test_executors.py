@@ -80,6 +80,7 @@ def test_ray_executor_matches_local(tmp_path: Path) -> None:
     prefix = private_network_prefix()
     if prefix is None:
         pytest.skip("no private network namespace can be made here (unshare -n): Ray would listen on every interface")
+    # the registration does not outlive the test (tests/conftest.py)
     registry.register_planner("runtime-random", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions)
     planners = [*REFERENCE_PLANNERS, {"name": "greedy", "label": "greedy (threads)", "concurrency": "thread"},
                 {"name": "runtime-random"}]

@@ -18,6 +18,7 @@ from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_obje
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
 from causalplan.planners.record import BeliefReplay, EpisodeRecord, Step
+from causalplan.planners.registry import plugin_distributions
 from causalplan.pomdp import make_problems
 from causalplan.pomdp.belief import DEFAULT_ALPHA
 from causalplan.pomdp.reward import StepKind
@@ -94,8 +95,34 @@ def print_summary(result: EpisodeRecord) -> None:
     )
 
 
-@app.command("run")
+def backend_flag_options(args: list[str]) -> dict[str, Any]:
+    """The LLM backends' own flags among the words ``run`` did not know (``--base-url URL`` or
+    ``--base-url=URL``: :func:`~causalplan.llm.backends.registry.backend_flags`), as options; any other
+    word is a one-line error."""
+    from causalplan.llm.backends.registry import backend_flags
+
+    flags = backend_flags()
+    out: dict[str, Any] = {}
+    words = list(args)
+    while words:
+        word = words.pop(0)
+        flag, eq, value = word.partition("=")
+        if flag not in flags:
+            known = ", ".join(flags) or "none"
+            raise ConfigError(f"No such option: {flag} (the LLM backends' flags: {known}; or -o key=value)")
+        if not eq:
+            if not words:
+                raise ConfigError(f"option {flag} requires a value")
+            value = words.pop(0)
+        out[flags[flag][0]] = value
+    return out
+
+
+@app.command("run", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             epilog="The flags an LLM backend declares are taken too (openai: --base-url URL, --reasoning-effort "
+             "LEVEL; `causalplan backends` lists every backend's options).")
 def run_command(
+    ctx: typer.Context,
     obj_name: str = typer.Option(..., "--object", help="Catalogue name or object file."),
     task: Task = typer.Option(..., "--task", case_sensitive=False, help="assembly or troubleshooting."),
     planner_name: str = typer.Option("greedy", "--planner", help="greedy, random, oracle, llm, llm+hcm, pomcp, pomcp+hcm."),
@@ -111,14 +138,13 @@ def run_command(
     temperature: float | None = typer.Option(
         None, "--temperature", help=f"LLM sampling temperature (default {DEFAULT_TEMPERATURE})."
     ),
-    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible endpoint (with --llm openai:MODEL)."),
-    reasoning_effort: str | None = typer.Option(None, "--reasoning-effort", help="o-series models: low, medium, high."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Bypass the LLM response cache."),
     simulations: int | None = typer.Option(None, "--simulations", help="POMCP simulations per step."),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
     as_json: bool = typer.Option(False, "--json", help="One JSON record per episode instead of the trace."),
 ) -> None:
     """Play episodes and print the step-by-step trace and the final reward in both units."""
+    backend_flags = backend_flag_options(ctx.args)  # --base-url… : flags the LLM backends declare
     obj = load_object(obj_name)
     if fault and all_faults:
         raise ConfigError("give --fault or --all-faults, not both")
@@ -126,21 +152,23 @@ def run_command(
         raise ConfigError("--fault is for troubleshooting; assembly has one ground truth")
     check_run_numbers(seed, runs, 1 if task is Task.ASSEMBLY else len(fault) or len(obj.faults))
     options = parse_options(option)
+    options.update(backend_flags)
     flags = {
         "alpha": alpha, "prior": prior, "llm": llm, "simulations": simulations, "temperature": temperature,
-        "base_url": base_url, "reasoning_effort": reasoning_effort, "cache": False if no_cache else None,
+        "cache": False if no_cache else None,
     }
     options.update({key: value for key, value in flags.items() if value is not None})
     if beta is not None:
         options["beta"] = beta  # a number or 'logprobs': the declaration (planners/options.py) checks it
     planner = make_planner(planner_name, **options)
+    plugins = plugin_distributions(planner_name, options)
     hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
     problems = make_problems(obj, task, faults=fault or None, causal_model=hcm)
     for problem in problems:
         for i in range(runs):
             if as_json:
                 result = run_episode(problem, planner, seed + i)
-                print(result.model_copy(update={"provenance": provenance()}).to_json())
+                print(result.model_copy(update={"provenance": provenance(plugins)}).to_json())
                 continue
             typer.echo(f"--- {problem.describe()} | planner {planner.name} | seed {seed + i}")
             trace = Trace()

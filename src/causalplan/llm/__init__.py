@@ -6,13 +6,25 @@ in :mod:`causalplan.planners.llm` and :mod:`causalplan.planners.hybrid`.
 
 from causalplan.errors import TransientBackendError
 from causalplan.llm.backends.base import (
+    Backend,
+    CandidateScores,
+    Capabilities,
     GenerationSettings,
     LLMBackend,
     LLMRequest,
     LLMResponse,
     Message,
+    as_backend,
 )
-from causalplan.llm.backends.registry import BackendInfo, SpecForm, backends, register_backend
+from causalplan.llm.backends.registry import (
+    BackendInfo,
+    ResolvedBackend,
+    SpecForm,
+    backends,
+    match_spec,
+    register_backend,
+    resolve_spec,
+)
 from causalplan.llm.backends.scripted import ScriptedBackend
 from causalplan.llm.cache import CachedBackend, ResponseCache, cache_key, default_cache_path, open_cache
 from causalplan.llm.parsing import ParsedAnswer, answer_schema, parse_answer
@@ -23,8 +35,11 @@ from causalplan.llm.wrappers import LoggingBackend, RetryingBackend
 __all__ = [
     "BACKEND_SPECS",
     "DEFAULT_SPEC",
+    "Backend",
     "BackendInfo",
     "CachedBackend",
+    "CandidateScores",
+    "Capabilities",
     "GenerationSettings",
     "HistoryEntry",
     "LLMBackend",
@@ -33,20 +48,24 @@ __all__ = [
     "LoggingBackend",
     "Message",
     "ParsedAnswer",
+    "ResolvedBackend",
     "ResponseCache",
     "RetryingBackend",
     "ScriptedBackend",
     "SpecForm",
     "TransientBackendError",
     "answer_schema",
+    "as_backend",
     "backends",
     "build_messages",
     "cache_key",
     "default_cache_path",
+    "match_spec",
     "open_cache",
     "parse_answer",
     "register_backend",
     "render",
     "resolve_backend",
+    "resolve_spec",
     "wrap_backend",
 ]
