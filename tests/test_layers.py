@@ -34,7 +34,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "causalplan"
 
 LAYERS: list[set[str]] = [
-    {"errors", "limits", "_yaml", "digest", "redact", "options", "plugins"},
+    {"errors", "limits", "_yaml", "digest", "redact", "options", "run_options", "plugins"},
     {"objects"},
     {"pomdp"},
     {"llm"},
@@ -151,11 +151,7 @@ def test_the_walk_sees_imports_inside_functions_and_entry_points(tmp_path: Path)
 
 # ----- no circle between files ------------------------------------------------------------------
 #: Import circles in files others are changing right now; each is checked by its own xfail test below.
-KNOWN_CYCLES = {
-    frozenset({"causalplan.experiments.chains", "causalplan.experiments.runner"}):
-        "chains imports runner's LeaseSource, runner imports chains in a function; the leases are being "
-        "reworked (issue 17, h17a): LeaseSource belongs in a module of its own",
-}
+KNOWN_CYCLES: dict[frozenset[str], str] = {}  # none left (chains ↔ runner went with experiments/leasing.py)
 
 
 @functools.cache
@@ -200,12 +196,6 @@ def test_no_import_circle_between_files() -> None:
     """Inside a package too: e.g. pomdp/problem.py imports none of the task modules that build on it."""
     bad = [sorted(c) for c in import_cycles() if not any(c <= known for known in KNOWN_CYCLES)]
     assert not bad, "modules importing each other in a circle:\n" + "\n".join(f"  {' ↔ '.join(c)}" for c in bad)
-
-
-@pytest.mark.parametrize("cycle", sorted(KNOWN_CYCLES, key=sorted), ids=[min(c) for c in sorted(KNOWN_CYCLES, key=sorted)])
-@pytest.mark.xfail(reason="an import circle another issue is removing (KNOWN_CYCLES)", strict=False)
-def test_known_import_circles_are_gone(cycle: frozenset[str]) -> None:
-    assert not any(c <= cycle for c in import_cycles()), KNOWN_CYCLES[cycle]
 
 
 # ----- no module reads another's private names ----------------------------------------------------

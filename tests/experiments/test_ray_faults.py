@@ -17,6 +17,7 @@ import pytest
 from experiment_helpers import first_difference, snapshot, write_config
 from ray_helpers import cli, env, free_port, private_network_prefix
 
+from causalplan.errors import plural
 from causalplan.experiments import Store, expand, load_config, run_experiment
 
 pytest.importorskip("ray", reason="the Ray executor tests need ray (pip install 'causalplan[ray]')")
@@ -172,7 +173,7 @@ def test_an_episode_that_still_fails_is_reported_and_a_rerun_plays_exactly_it(tm
     rerun = subprocess.run(cli("experiment", "run", str(_grid(tmp_path)), "--store", str(store), "--workers", "1",
                                "--no-progress"), capture_output=True, text=True, timeout=120, env=env())
     assert rerun.returncode == 0, rerun.stderr[-2000:]
-    assert f"{len(failed)} episodes played, {total - len(failed)} already stored" in rerun.stdout
+    assert f"{plural(len(failed), 'episode')} played, {total - len(failed)} already stored" in rerun.stdout
     local = tmp_path / "local.sqlite"
     run_experiment(exp, local, workers=1, progress=False)
     a, b = snapshot(store), snapshot(local)

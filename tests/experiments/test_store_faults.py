@@ -200,7 +200,7 @@ def test_a_signal_during_a_failed_attempt_stops_the_waiting() -> None:
     between two attempts or during one (held until the attempt ends, then delivered though it failed)."""
     import signal
 
-    from causalplan.experiments.runner import one_attempt
+    from causalplan.experiments.leasing import one_attempt
 
     attempts: list[int] = []
 

@@ -3,7 +3,7 @@
 A chain (:attr:`EpisodeSpec.chain <causalplan.experiments.grid.EpisodeSpec.chain>`) is the
 episodes of one evolving planner variant on one object, task and causal model, in
 ``chain_index`` order. :class:`ChainLeaseSource` hands the runner's executor the independent
-episodes as :class:`~causalplan.experiments.runner.LeaseSource` does, plus, for each chain, only
+episodes as :class:`~causalplan.experiments.leasing.LeaseSource` does, plus, for each chain, only
 its next episode — with the causal model carrying the evidence of the chain's stored episodes
 (:class:`~causalplan.planners.evolve.EvolvedModel`) — and only once the one before is stored.
 So the executor never plays two episodes of one chain at once, while different chains play
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from causalplan.experiments.grid import EpisodeSpec
-from causalplan.experiments.runner import LeaseSource
+from causalplan.experiments.leasing import LeaseSource
 from causalplan.experiments.store import Store
 from causalplan.planners.evolve import EvidenceCounts
 

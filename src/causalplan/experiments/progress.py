@@ -140,7 +140,7 @@ def _stale_after_s(store: Store) -> float:
     value = getattr(getattr(store, "options", None), "lease_stale_s", None)
     if value is not None:
         return float(value)
-    from causalplan.experiments.runner import LeaseSource
+    from causalplan.experiments.leasing import LeaseSource
 
     return float(getattr(LeaseSource, "STALE_AFTER_S", 60.0))
 

@@ -32,7 +32,7 @@ from typing import Any
 
 from causalplan.errors import ConfigError
 from causalplan.experiments.episode import play_spec
-from causalplan.experiments.executors import POLL_S, EpisodeError, Result, SpecSource, as_source
+from causalplan.experiments.executor_base import POLL_S, EpisodeError, Result, SpecSource, as_source
 from causalplan.experiments.grid import EpisodeSpec
 from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
 from causalplan.run_options import DEFAULT_RUN_OPTIONS

@@ -7,46 +7,19 @@ stored, its failure no longer shows (:func:`failures` leaves stored episodes out
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import sqlalchemy as sa
-from sqlalchemy.engine import Connection
 
-from causalplan.experiments.store.schema import EPISODES
-
-if TYPE_CHECKING:  # base imports the migrations, which import this module
-    from causalplan.experiments.store.base import StoreBase
+from causalplan.experiments.store.base import StoreBase, now_iso
+from causalplan.experiments.store.schema import EPISODES, FAILURES
 
 #: Longest error text kept.
 MAX_ERROR_CHARS = 2000
 
 
-def failures_v1(md: sa.MetaData) -> sa.Table:
-    """The table as migration m008 creates it (frozen)."""
-    return sa.Table(
-        "episode_failures",
-        md,
-        sa.Column("experiment_id", sa.String(200), primary_key=True),
-        sa.Column("episode_key", sa.String(500), primary_key=True),
-        sa.Column("error", sa.Text, nullable=False),
-        sa.Column("host", sa.String(255), nullable=False),
-        sa.Column("pid", sa.Integer, nullable=False),
-        sa.Column("failed_at", sa.String(40), nullable=False),
-    )
-
-
-FAILURES = failures_v1(sa.MetaData())
-
-
-def m008_episode_failures(conn: Connection) -> None:
-    """Table ``episode_failures``: episodes whose worker or node died on every try (not results)."""
-    failures_v1(sa.MetaData()).create(conn, checkfirst=True)
-
-
 def record_failure(store: StoreBase, experiment_id: str, key: str, error: str, *, host: str, pid: int) -> None:
     """Note that ``key`` failed (replacing an earlier note of it), in one transaction."""
-    from causalplan.experiments.store.base import now_iso
-
     row = {"experiment_id": experiment_id, "episode_key": key, "error": error[:MAX_ERROR_CHARS], "host": host,
            "pid": pid, "failed_at": now_iso()}
     with store.engine.begin() as conn:

@@ -10,8 +10,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
-from causalplan.experiments.store.failures import m008_episode_failures
-from causalplan.experiments.store.schema import assist_v1, elicitations_v1, leases_v1, schema_v1
+from causalplan.experiments.store.schema import assist_v1, elicitations_v1, failures_v1, leases_v1, schema_v1
 
 
 def _m001_initial(conn: Connection) -> None:
@@ -117,6 +116,11 @@ def _m007_elicitations(conn: Connection) -> None:
     elicitations_v1(md).create(conn, checkfirst=True)
 
 
+def _m008_episode_failures(conn: Connection) -> None:
+    """Table ``episode_failures``: episodes whose worker or node died on every try (not results)."""
+    failures_v1(sa.MetaData()).create(conn, checkfirst=True)
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
@@ -125,6 +129,6 @@ MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m005_assist_sessions", _m005_assist_sessions),
     ("m006_episode_axes", _m006_episode_axes),
     ("m007_elicitations", _m007_elicitations),
-    ("m008_episode_failures", m008_episode_failures),  # causalplan.experiments.store.failures
+    ("m008_episode_failures", _m008_episode_failures),  # read and written by causalplan.experiments.store.failures
 ]
 

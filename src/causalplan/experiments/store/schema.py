@@ -154,6 +154,22 @@ def elicitations_v1(md: sa.MetaData) -> sa.Table:
 
 
 ELICITATIONS = elicitations_v1(metadata)
+def failures_v1(md: sa.MetaData) -> sa.Table:
+    """The table as migration m008 creates it (frozen)."""
+    return sa.Table(
+        "episode_failures",
+        md,
+        sa.Column("experiment_id", sa.String(200), primary_key=True),
+        sa.Column("episode_key", sa.String(500), primary_key=True),
+        sa.Column("error", sa.Text, nullable=False),
+        sa.Column("host", sa.String(255), nullable=False),
+        sa.Column("pid", sa.Integer, nullable=False),
+        sa.Column("failed_at", sa.String(40), nullable=False),
+    )
+
+
+FAILURES = failures_v1(metadata)
+
 #: The JSON columns of ``elicitations``.
 ELICITATION_JSON_COLUMNS = ("prompts", "raw", "parsed", "metrics", "settings")
 
