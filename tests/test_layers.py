@@ -28,8 +28,6 @@ import functools
 import re
 from pathlib import Path
 
-import pytest
-
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "causalplan"
 
