@@ -22,16 +22,12 @@ How it works (llama.cpp's low-level API through llama-cpp-python's ctypes bindin
   When two requests share a prefix, the engine pins it in a spare sequence id (the system
   prompt and the object description of an object × task, in practice), so later episodes of
   that object start from it even after the sequences that read it moved on.
-- **Sampling per sequence**, with llama.cpp's samplers, the chain of ``Llama.generate``
-  (greedy at temperature 0, else top-k 40, typical 1, top-p 0.95, min-p 0.05, temperature,
-  seeded dist). A JSON-schema grammar is one grammar sampler per sequence. As in llama.cpp's
-  own server, a token is first drawn without the grammar and checked against it; only if the
-  grammar rejects it is it drawn again from the grammar-masked distribution — the same token
-  at temperature 0, the same distribution otherwise (up to where top-k/top-p cut), and the
-  grammar is applied to one token instead of the whole vocabulary on most steps.
-- **Log-probabilities** of the sampled tokens come from the raw logits (log-softmax over the
-  vocabulary, before the grammar masks it), as ``create_chat_completion(logprobs=True)`` reports
-  them, without ``logits_all``.
+- **Sampling per sequence**: one :class:`~._decode.AnswerDecoder` per request (llama.cpp's sampler
+  chain, a grammar sampler checked against the drawn token first, log-probabilities from the raw
+  logits). With an answer plan (**jump-forward**, :mod:`._jump`) the decoder returns the chosen
+  token and the forced span after it; the engine evaluates them in the sequence's next pass, as
+  it reads a prompt chunk, with an output row at the last (every one with log-probabilities).
+  Answer chunks go into a pass before prompt chunks.
 - **Thread-safe front.** :meth:`BatchEngine.submit` returns a :class:`~concurrent.futures.Future`;
   one worker thread owns the context and runs the decode loop (continuous batching: requests
   join and leave between forward passes). ctypes releases the GIL during ``llama_decode``, so
@@ -54,9 +50,7 @@ agreement). Flash attention is off: its f16 accumulation moves log-probabilities
 from __future__ import annotations
 
 import atexit
-import ctypes
 import logging
-import math
 import threading
 import time
 from collections import deque
@@ -65,33 +59,17 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from causalplan.errors import BackendError
 
+from ._decode import AnswerDecoder, Job
 from ._llama import common_prefix, new_context
+
+__all__ = ["BatchEngine", "Completion", "Job"]
 
 log = logging.getLogger("causalplan.llm")
 
 #: A shared prefix shorter than this is not worth pinning in a sequence of its own.
 MIN_PIN_TOKENS = 64
-
-
-@dataclass(frozen=True)
-class Job:
-    """One completion to decode: prompt token ids and how to sample."""
-
-    prompt: tuple[int, ...]
-    max_tokens: int
-    temperature: float = 0.0
-    seed: int = 0
-    grammar: Any = None  # a llama_cpp.LlamaGrammar, or None for a free answer
-    logprobs: bool = False
-    stop: tuple[bytes, ...] = ()
-    top_k: int = 40
-    top_p: float = 0.95
-    min_p: float = 0.05
-    typical_p: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -114,16 +92,13 @@ class _Slot:
     tokens: list[int] = field(default_factory=list)  # the tokens held in the KV cache, by position
     job: Job | None = None
     future: Future[Completion] | None = None
-    todo: list[int] = field(default_factory=list)  # prompt tokens still to evaluate
-    next_token: int | None = None  # sampled, to be evaluated in the next pass
-    out: list[int] = field(default_factory=list)
-    logprobs: list[float] = field(default_factory=list)
-    text_tail: bytes = b""
+    todo: list[int] = field(default_factory=list)  # prompt or answer tokens still to evaluate
+    out_from: int = 0  # todo[out_from:] are output rows (the last only, unless log-probabilities are asked)
+    answering: bool = False  # todo is a chosen token and the forced span after it, not a prompt
+    dec: AnswerDecoder | None = None
     reused: int = 0
     started: float = 0.0
     last_used: float = 0.0
-    chain_free: Any = None  # sampler chain without the grammar
-    chain_grammar: Any = None  # grammar + sampler chain (None for free answers)
 
     @property
     def busy(self) -> bool:
@@ -186,15 +161,12 @@ class BatchEngine:
         self._cv = threading.Condition()
         self._closed = False
         self._grammar_templates: dict[tuple[str, str], Any] = {}
-        self._one = llama_cpp.llama_token_data()
-        self._one_arr = llama_cpp.llama_token_data_array(
-            data=ctypes.pointer(self._one), size=1, selected=-1, sorted=False
-        )
         # counters (read by benchmarks)
         self.passes = 0
         self.tokens_evaluated = 0
         self.tokens_generated = 0
         self.grammar_resamples = 0
+        self.tokens_forced = 0  # answer tokens a plan forced (jump-forward): appended without sampling
         self._thread = threading.Thread(target=self._run, name="causalplan-llm-batch", daemon=True)
         self._thread.start()
         atexit.register(self.close)
@@ -316,15 +288,21 @@ class BatchEngine:
             del target.tokens[reused:]
         target.job = job
         target.future = fut
-        target.todo = prompt[reused:]
-        target.next_token = None
-        target.out = []
-        target.logprobs = []
-        target.text_tail = b""
         target.reused = reused
         target.started = t0
         target.last_used = time.perf_counter()
-        self._make_samplers(target, job)
+        self._free_samplers(target)
+        dec = target.dec = AnswerDecoder(
+            self._lib, self.model, job, self._grammar_template(job.grammar) if job.grammar is not None else None,
+            self._tokenize, id(self.model),
+        )
+        head = dec.start()
+        if dec.finish_reason:  # a plan of one answer: nothing to evaluate
+            self._finish(target)
+            return
+        target.todo = prompt[reused:] + head
+        target.out_from = len(prompt) - reused - 1 if dec.all_rows else len(target.todo) - 1
+        target.answering = False
 
     def _pin(self, source: _Slot, n: int) -> None:
         """Keep ``source.tokens[:n]`` in a pinned sequence (reuse a pin it extends, else the LRU one)."""
@@ -360,102 +338,45 @@ class BatchEngine:
             self._grammar_templates[key] = g
         return self._grammar_templates[key]
 
-    def _chain(self, job: Job, seed: int, grammar: Any = None) -> Any:
-        lib = self._lib
-        chain = lib.llama_sampler_chain_init(lib.llama_sampler_chain_default_params())
-        if grammar is not None:
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_clone(self._grammar_template(grammar)))
-        if job.temperature <= 0.0:
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_greedy())
-        else:
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_top_k(job.top_k))
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_typical(job.typical_p, 1))
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_top_p(job.top_p, 1))
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_min_p(job.min_p, 1))
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_temp(job.temperature))
-            lib.llama_sampler_chain_add(chain, lib.llama_sampler_init_dist(seed & 0xFFFFFFFF))
-        return chain
-
-    def _make_samplers(self, slot: _Slot, job: Job) -> None:
-        self._free_samplers(slot)
-        slot.chain_free = self._chain(job, job.seed)
-        slot.chain_grammar = self._chain(job, job.seed ^ 0x5BD1E995, job.grammar) if job.grammar is not None else None
+    def _tokenize(self, text: bytes) -> list[int]:
+        return list(self.llama.tokenize(text, add_bos=False, special=False))
 
     def _free_samplers(self, slot: _Slot) -> None:
-        for name in ("chain_free", "chain_grammar"):
-            chain = getattr(slot, name)
-            if chain is not None:
-                self._lib.llama_sampler_free(chain)
-                setattr(slot, name, None)
-
-    def _sample(self, slot: _Slot, idx: int) -> int:
-        lib = self._lib
-        job = slot.job
-        assert job is not None
-        logits = None
-        if job.temperature <= 0.0:
-            logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
-            token = int(np.argmax(logits))
-        else:
-            token = int(lib.llama_sampler_sample(slot.chain_free, self.ctx, idx))
-        if slot.chain_grammar is not None:
-            grammar = lib.llama_sampler_chain_get(slot.chain_grammar, 0)
-            if logits is None:
-                logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
-            self._one.id = token  # type: ignore[assignment]
-            self._one.logit = float(logits[token])
-            self._one.p = 0.0
-            self._one_arr.size = 1
-            self._one_arr.selected = -1
-            self._one_arr.sorted = False
-            lib.llama_sampler_apply(grammar, ctypes.byref(self._one_arr))
-            if math.isinf(self._one.logit) and self._one.logit < 0:
-                self.grammar_resamples += 1
-                token = int(lib.llama_sampler_sample(slot.chain_grammar, self.ctx, idx))  # also accepts it
-            else:
-                lib.llama_sampler_accept(slot.chain_grammar, token)
-        if job.logprobs:
-            if logits is None:
-                logits = np.ctypeslib.as_array(lib.llama_get_logits_ith(self.ctx, idx), shape=(self.n_vocab,))
-            row = logits.astype(np.float64)
-            top = float(row.max())
-            lse = top + math.log(float(np.exp(row - top).sum()))
-            slot.logprobs.append(float(row[token]) - lse)
-        return token
+        if slot.dec is not None:
+            self.grammar_resamples += slot.dec.grammar_resamples
+            if slot.dec.state is not None:
+                self.tokens_forced += slot.dec.state.forced_count
+            slot.dec.close()
+            slot.dec = None
 
     # ----- one forward pass ---------------------------------------------------------------------
     def _step(self) -> None:
         lib = self._lib
-        b = self.batch
         n = 0
         outputs: list[tuple[_Slot, int]] = []
         budget = self.n_batch
-        running = [s for s in self.slots if s.busy]
-        for s in running:  # one generated token each
-            if s.next_token is not None and n < budget:
-                self._put(n, s.next_token, len(s.tokens), s.seq, True)
-                outputs.append((s, n))
-                s.tokens.append(s.next_token)
-                s.next_token = None
-                n += 1
-        for s in sorted((s for s in running if s.todo), key=lambda s: s.started):  # prompts, oldest first
+        running = [s for s in self.slots if s.busy and s.todo]
+        answers = [s for s in running if s.answering]  # a chosen token and its forced span each
+        prompts = sorted((s for s in running if not s.answering), key=lambda s: s.started)  # oldest first
+        for s in [*answers, *prompts]:
             if n >= budget:
                 break
             take = min(len(s.todo), budget - n)
             for k in range(take):
-                last = k == take - 1 and take == len(s.todo)
-                self._put(n, s.todo[k], len(s.tokens), s.seq, last)
+                out = k >= s.out_from
+                self._put(n, s.todo[k], len(s.tokens), s.seq, out)
                 s.tokens.append(s.todo[k])
-                if last:
+                if out:
                     outputs.append((s, n))
                 n += 1
             del s.todo[:take]
+            s.out_from = max(0, s.out_from - take)
         if n == 0:
             return
-        b.n_tokens = n
-        ret = lib.llama_decode(self.ctx, b)
+        self.batch.n_tokens = n
+        ret = lib.llama_decode(self.ctx, self.batch)
         if ret == 1 and self._evict():
-            ret = lib.llama_decode(self.ctx, b)
+            ret = lib.llama_decode(self.ctx, self.batch)
         if ret != 0:
             raise BackendError(
                 f"llama_decode returned {ret} (KV cache of {self.n_ctx_total} cells full?); "
@@ -475,53 +396,51 @@ class BatchEngine:
         b.logits[i] = 1 if logits else 0
 
     def _after_output(self, s: _Slot, idx: int) -> None:
-        job = s.job
-        assert job is not None
-        token = self._sample(s, idx)
-        if self._lib.llama_vocab_is_eog(self.vocab, token):
-            self._finish(s, reason="stop")
+        dec = s.dec
+        if dec is None or s.job is None:  # finished by an earlier row of this pass
             return
-        s.out.append(token)
-        self.tokens_generated += 1
-        if job.stop:
-            s.text_tail = (s.text_tail + self.model.token_to_piece(token))[-64:]
-            if any(x in s.text_tail for x in job.stop):
-                self._finish(s, reason="stop", cut_stop=True)
-                return
-        if len(s.out) >= job.max_tokens or len(s.tokens) + 1 >= self.n_ctx_seq:
-            self._finish(s, reason="length")
+        nxt = dec.feed(self.ctx, idx)
+        if nxt is None:  # a forced token's log-probability
             return
-        s.next_token = token
+        if not nxt:
+            self._finish(s)
+            return
+        if len(s.tokens) + len(nxt) >= self.n_ctx_seq:
+            dec.finish_reason = "length"
+            self._finish(s)
+            return
+        s.todo = nxt
+        s.out_from = 0 if dec.all_rows else len(nxt) - 1
+        s.answering = True
 
-    def _finish(self, s: _Slot, *, reason: str = "stop", cut_stop: bool = False, error: BaseException | None = None) -> None:
-        job, fut = s.job, s.future
+    def _finish(self, s: _Slot, *, error: BaseException | None = None) -> None:
+        job, fut, dec = s.job, s.future, s.dec
         s.job = None
         s.future = None
         s.todo = []
-        s.next_token = None
+        s.answering = False
         s.last_used = time.perf_counter()
+        if dec is not None:
+            self.tokens_generated += len(dec.out)
+        result = None
+        if error is None and fut is not None and job is not None and dec is not None:
+            result = Completion(
+                tokens=tuple(dec.out),
+                text=dec.text(),
+                prompt_tokens=len(job.prompt),
+                cached_prompt_tokens=s.reused,
+                finish_reason=dec.finish_reason or "stop",
+                token_logprobs=tuple(dec.logprobs) if job.logprobs else None,
+                latency_s=time.perf_counter() - s.started,
+            )
         self._free_samplers(s)
         if fut is None or job is None:
             return
-        if error is not None:
-            fut.set_exception(error if isinstance(error, BackendError) else BackendError(f"batched decode failed: {error}"))
+        if error is not None or result is None:
+            err = error or BackendError("batched decode failed")
+            fut.set_exception(err if isinstance(err, BackendError) else BackendError(f"batched decode failed: {err}"))
             return
-        raw = self.model.detokenize(s.out, special=False)
-        if cut_stop:
-            for x in job.stop:
-                if x in raw:
-                    raw = raw[: raw.index(x)]
-        fut.set_result(
-            Completion(
-                tokens=tuple(s.out),
-                text=raw.decode("utf-8", errors="ignore"),
-                prompt_tokens=len(job.prompt),
-                cached_prompt_tokens=s.reused,
-                finish_reason=reason,
-                token_logprobs=tuple(s.logprobs) if job.logprobs else None,
-                latency_s=time.perf_counter() - s.started,
-            )
-        )
+        fut.set_result(result)
 
     def _evict(self) -> bool:
         """Free KV cells: the least recently used pin, else the idle sequences' caches."""
@@ -547,4 +466,5 @@ class BatchEngine:
             "tokens_evaluated": self.tokens_evaluated,
             "tokens_generated": self.tokens_generated,
             "grammar_resamples": self.grammar_resamples,
+            "tokens_forced": self.tokens_forced,
         }

@@ -14,6 +14,12 @@ by path.
   replays the last token to refresh the logits).
 - Constrained decoding: ``settings.response_schema`` is compiled once to a llama.cpp grammar
   (``LlamaGrammar.from_json_schema``) and passed to the sampler.
+- ``jump_forward=True`` (:mod:`._jump`, :mod:`._decode`): a schema of the planner's answer shape is
+  compiled instead to an answer plan — canonical JSON text, fixed whitespace — whose forced tokens
+  (structure, the rest of a verb or part name once its first token is chosen) are appended without
+  sampling and evaluated in one pass with the next free position; only the reasoning string is
+  sampled. Both paths decode it with llama.cpp's low-level API (the sequential one on the
+  ``Llama``'s own context, keeping its prompt-prefix reuse). Other schemas decode as before.
 - The response cache keys a model by :func:`model_digest` (SHA-256 of the file's size and
   first and last MiB; memoised per path, size and mtime), not by its name: another
   file under the same name never gets this one's cached answers (``identity``).
@@ -62,6 +68,7 @@ _INSTALL_HINT = "install the 'embedded' extra: pip install 'causalplan[embedded]
 _LOCK = threading.RLock()
 _INSTANCES: dict[tuple[str, int, int, bool], Any] = {}
 _GRAMMARS: dict[str, Any] = {}
+_GRAMMAR_SAMPLERS: dict[tuple[int, str], Any] = {}
 
 
 def default_model_path() -> Path:
@@ -142,6 +149,36 @@ def _grammar(schema: dict[str, Any]) -> Any:
         return _GRAMMARS[text]
 
 
+def _plan_grammar(plan: Any) -> Any:
+    """The llama.cpp grammar of an answer plan (None for a plan without free text: its trie is the constraint)."""
+    if not plan.free:
+        return None
+    with _LOCK:
+        key = "gbnf:" + plan.gbnf
+        if key not in _GRAMMARS:
+            llama_cpp = _llama_module()
+            _GRAMMARS[key] = llama_cpp.LlamaGrammar.from_string(plan.gbnf, verbose=False)
+        return _GRAMMARS[key]
+
+
+def _grammar_sampler(llama: Any, grammar: Any) -> Any:
+    """A compiled grammar sampler for ``llama``'s vocabulary (the sequential jump-forward path clones it)."""
+    if grammar is None:
+        return None
+    key = (id(llama), grammar._grammar)
+    with _LOCK:
+        if key not in _GRAMMAR_SAMPLERS:
+            import llama_cpp
+
+            g = llama_cpp.llama_sampler_init_grammar(
+                llama._model.vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8")
+            )
+            if not g:
+                raise BackendError("llama.cpp could not compile the answer grammar")
+            _GRAMMAR_SAMPLERS[key] = g
+        return _GRAMMAR_SAMPLERS[key]
+
+
 _ENGINES: dict[tuple[str, int, int, int, int | None, bool], Any] = {}
 _FORMATTERS: dict[int, Any] = {}
 
@@ -190,6 +227,11 @@ def _formatter(llama: Any) -> Any:
         return _FORMATTERS[id(llama)]
 
 
+def _has_chat_template(llama: Any) -> bool:
+    """Whether the model's chat prompts can be formatted here (:func:`chat_tokens`) as ``create_chat_completion`` does."""
+    return bool(llama.chat_format == "chat_template.default" and llama.metadata.get("tokenizer.chat_template"))
+
+
 def chat_tokens(llama: Any, messages: list[dict[str, str]]) -> tuple[list[int], tuple[bytes, ...]]:
     """The prompt tokens and stop strings of a chat request, as ``create_chat_completion`` makes them."""
     result = _formatter(llama)(messages=messages)
@@ -220,6 +262,7 @@ class EmbeddedBackend:
         parallel: int | None = None,
         batch_ctx: int | None = None,
         batch_kv: str = "auto",
+        jump_forward: bool = False,
     ):
         _llama_module()  # fail early, with the extra to install, if llama-cpp-python is missing
         self.path = Path(model_path) if model_path is not None else default_model_path()
@@ -233,6 +276,7 @@ class EmbeddedBackend:
         self.parallel = parallel or default_parallel()
         self.batch_ctx = batch_ctx
         self.batch_kv = batch_kv
+        self.jump_forward = bool(jump_forward)
 
     @property
     def model_digest(self) -> str:
@@ -243,7 +287,18 @@ class EmbeddedBackend:
     def identity(self) -> dict[str, Any]:
         """Beside name and model, what changes answers: the file's digest and the llama.cpp build."""
         llama_cpp = _llama_module()
-        return {"model_digest": self.model_digest, "llama_cpp": str(getattr(llama_cpp, "__version__", ""))}
+        out = {"model_digest": self.model_digest, "llama_cpp": str(getattr(llama_cpp, "__version__", ""))}
+        if self.jump_forward:  # other tokens (fixed whitespace), other answers: never today's cache entries
+            out["decoding"] = "jump-forward"
+        return out
+
+    def plan(self, schema: dict[str, Any] | None) -> Any:
+        """The jump-forward answer plan of ``schema`` (None: jump_forward off, no schema, or another shape)."""
+        if not self.jump_forward or schema is None:
+            return None
+        from ._jump import plan_for
+
+        return plan_for(schema)
 
     def llama(self, logits_all: bool = False) -> Any:
         return get_llama(self.path, self.n_ctx, self.n_threads, logits_all)
@@ -264,25 +319,12 @@ class EmbeddedBackend:
         """Answer several requests at once: decoded together when ``batch=True``, else in turn."""
         if not self.batch:
             return [self._generate_sequential(r) for r in requests]
-        from ._batch import Job
-
         engine = self.engine(len(requests))
         jobs, formats = [], []
         for request in requests:
             s = request.settings
             tokens, stop = chat_tokens(engine.llama, [m.model_dump() for m in request.messages])
-            max_tokens = s.max_tokens or self.default_max_tokens
-            jobs.append(
-                Job(
-                    prompt=tuple(tokens),
-                    max_tokens=max(1, min(max_tokens, self.n_ctx - len(tokens))),
-                    temperature=0.0 if s.temperature is None else float(s.temperature),
-                    seed=s.seed if s.seed is not None else request.sample_index,
-                    grammar=_grammar(s.response_schema) if s.response_schema is not None else None,
-                    logprobs=s.logprobs,
-                    stop=stop,
-                )
-            )
+            jobs.append(self._job(request, tokens, stop))
             formats.append("json_schema" if s.response_schema is not None else "none")
         futures = [engine.submit(job) for job in jobs]
         completions = self._wait(futures)
@@ -300,6 +342,27 @@ class EmbeddedBackend:
             )
             for c, fmt in zip(completions, formats, strict=True)
         ]
+
+    def _job(self, request: LLMRequest, tokens: list[int], stop: tuple[bytes, ...]) -> Any:
+        from ._decode import Job
+
+        s = request.settings
+        plan = self.plan(s.response_schema)
+        if plan is not None:
+            grammar = _plan_grammar(plan)
+        else:
+            grammar = _grammar(s.response_schema) if s.response_schema is not None else None
+        max_tokens = s.max_tokens or self.default_max_tokens
+        return Job(
+            prompt=tuple(tokens),
+            max_tokens=max(1, min(max_tokens, self.n_ctx - len(tokens))),
+            temperature=0.0 if s.temperature is None else float(s.temperature),
+            seed=s.seed if s.seed is not None else request.sample_index,
+            grammar=grammar,
+            logprobs=s.logprobs,
+            stop=stop,
+            plan=plan,
+        )
 
     def _wait(self, futures: list[Any]) -> list[Any]:
         """The engine's completions, waited for no longer than what is left of the step's budget
@@ -345,6 +408,8 @@ class EmbeddedBackend:
 
     def _generate_sequential(self, request: LLMRequest) -> LLMResponse:
         s = request.settings
+        if self.plan(s.response_schema) is not None and _has_chat_template(self.llama()):
+            return self._generate_jump(request)
         llm = self.llama(logits_all=s.logprobs)
         kwargs: dict[str, Any] = {
             "messages": [m.model_dump() for m in request.messages],
@@ -388,4 +453,35 @@ class EmbeddedBackend:
             token_logprobs=logprobs,
             finish_reason=choice.get("finish_reason"),
             response_format=fmt,
+        )
+
+    def _generate_jump(self, request: LLMRequest) -> LLMResponse:
+        """The sequential path with jump-forward (:func:`._decode.decode_alone` on the shared ``Llama``)."""
+        import llama_cpp
+
+        from ._decode import decode_alone
+
+        llm = self.llama(logits_all=False)  # log-probabilities come from the rows asked for, not logits_all
+        with _LOCK:
+            tokens, stop = chat_tokens(llm, [m.model_dump() for m in request.messages])
+            if len(tokens) >= self.n_ctx:
+                raise BackendError(
+                    f"{self.model}: Requested tokens ({len(tokens)}) exceed context window of {self.n_ctx}; pass a larger n_ctx"
+                )
+            job = self._job(request, tokens, stop)
+            t0 = time.perf_counter()
+            dec, reused, _ = decode_alone(llama_cpp, llm, job, _grammar_sampler(llm, job.grammar))
+            latency = time.perf_counter() - t0
+            text = dec.text()
+            dec.close()
+        return LLMResponse(
+            text=text,
+            model=self.model,
+            prompt_tokens=len(tokens),
+            completion_tokens=len(dec.out),
+            cached_prompt_tokens=reused,
+            latency_s=latency,
+            token_logprobs=tuple(dec.logprobs) if job.logprobs else None,
+            finish_reason=dec.finish_reason or "stop",
+            response_format="json_schema",
         )

@@ -128,6 +128,11 @@ class EmbeddedOptions(Options):
         "unified pool (the k samples of a step: their attention over the shared prompt is one matrix product); "
         "auto: unified for a group of samples, streams for single requests.",
     )
+    jump_forward: bool = Field(
+        False,
+        description="Jump-forward constrained decoding: the answer is canonical JSON (fixed whitespace), the tokens "
+        "its schema forces are appended without sampling and evaluated in one pass with the next free one.",
+    )
 
     @field_validator("model_path")
     @classmethod
@@ -191,11 +196,13 @@ def _embedded(
     parallel: int | None,
     batch_ctx: int | None,
     batch_kv: str,
+    jump_forward: bool = False,
 ) -> LLMBackend:
     from .embedded import EmbeddedBackend
 
     return EmbeddedBackend(
-        model_path, n_ctx=n_ctx, n_threads=n_threads, batch=batch, parallel=parallel, batch_ctx=batch_ctx, batch_kv=batch_kv
+        model_path, n_ctx=n_ctx, n_threads=n_threads, batch=batch, parallel=parallel, batch_ctx=batch_ctx, batch_kv=batch_kv,
+        jump_forward=jump_forward,
     )
 
 
