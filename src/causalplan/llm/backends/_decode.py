@@ -52,6 +52,17 @@ class Job:
     plan: AnswerPlan | None = None  # jump-forward over the answer's forced tokens (grammar: the plan's)
 
 
+def token_piece(lib: Any, vocab: Any, token: int) -> bytes:
+    """The bytes of one token (``LlamaModel.token_to_piece`` returns its whole 32-byte buffer, NULs included)."""
+    size = 64
+    while True:
+        buf = ctypes.create_string_buffer(size)
+        n = int(lib.llama_token_to_piece(vocab, token, buf, size, 0, False))
+        if n >= 0:
+            return buf.raw[:n]
+        size = -n
+
+
 def log_softmax_at(row: Any, token: int) -> float:
     """log p(token) under the logits ``row`` (float64 log-sum-exp)."""
     r = np.asarray(row, dtype=np.float64)
@@ -85,6 +96,7 @@ class AnswerDecoder:
         self._expect: deque[int] = deque()  # forced tokens whose log-probabilities the next rows give
         self._finish_after_rows = False
         self._text_tail = b""
+        self._pieces: dict[int, bytes] = {}
         self.chain_free = self._chain(job.seed)
         self.chain_grammar = self._chain(job.seed ^ 0x5BD1E995, grammar_template) if grammar_template is not None else None
         self.grammar_resamples = 0
@@ -155,7 +167,7 @@ class AnswerDecoder:
             self.logprobs.append(log_softmax_at(row, token))
         if state is not None and state.trie is not None and in_grammar and self.chain_grammar is not None:
             lib.llama_sampler_accept(self.chain_grammar, token)  # a choice in the head: the grammar follows
-        piece = self.model.token_to_piece(token)
+        piece = self._piece(token)
         if state is not None:
             state.push(token, piece)
         self._append([token], forced=False, grammar=False)
@@ -192,7 +204,7 @@ class AnswerDecoder:
                 if job.logprobs:
                     self._expect.append(tok)
             if job.stop:
-                self._text_tail = (self._text_tail + self.model.token_to_piece(tok))[-64:]
+                self._text_tail = (self._text_tail + self._piece(tok))[-64:]
                 if any(x in self._text_tail for x in job.stop):
                     self.finish_reason, self.cut_stop = "stop", True
                     self._expect.clear()
@@ -201,6 +213,12 @@ class AnswerDecoder:
                 self.finish_reason = "length"
                 self._expect.clear()
                 return
+
+    def _piece(self, token: int) -> bytes:
+        piece = self._pieces.get(token)
+        if piece is None:
+            piece = self._pieces[token] = token_piece(self.lib, self.vocab, token)
+        return piece
 
     # ----- choosing a token ---------------------------------------------------------------------------
     def _choose(self, ctx: Any, idx: int, logits: Any) -> int:

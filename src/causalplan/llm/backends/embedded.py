@@ -66,7 +66,7 @@ DEFAULT_N_CTX = 4096
 _INSTALL_HINT = "install the 'embedded' extra: pip install 'causalplan[embedded]'"
 
 _LOCK = threading.RLock()
-_INSTANCES: dict[tuple[str, int, int, bool], Any] = {}
+_INSTANCES: dict[tuple[str, int, int, bool, int], Any] = {}
 _GRAMMARS: dict[str, Any] = {}
 _GRAMMAR_SAMPLERS: dict[tuple[int, str], Any] = {}
 
@@ -121,9 +121,15 @@ def default_parallel() -> int:
     return max(4, min(4 * (os.cpu_count() or 2), 16))
 
 
-def get_llama(path: Path, n_ctx: int, n_threads: int, logits_all: bool) -> Any:
-    """The process-wide ``Llama`` for these load options (loaded on first use)."""
-    key = (str(path), n_ctx, n_threads, logits_all)
+def get_llama(path: Path, n_ctx: int, n_threads: int, logits_all: bool, n_threads_batch: int | None = None) -> Any:
+    """The process-wide ``Llama`` for these load options (loaded on first use).
+
+    ``n_threads_batch`` (the threads of a pass of several tokens: a prompt, a jump-forward span) is
+    ``n_threads`` unless given: llama-cpp-python's default is every core, and 2 spinning threads on
+    2 busy cores made such passes 10–30× slower in CPU time here than 1 thread.
+    """
+    n_threads_batch = n_threads_batch or n_threads
+    key = (str(path), n_ctx, n_threads, logits_all, n_threads_batch)
     with _LOCK:
         if key not in _INSTANCES:
             llama_cpp = _llama_module()
@@ -132,6 +138,7 @@ def get_llama(path: Path, n_ctx: int, n_threads: int, logits_all: bool) -> Any:
                     model_path=str(path),
                     n_ctx=n_ctx,
                     n_threads=n_threads,
+                    n_threads_batch=n_threads_batch,
                     logits_all=logits_all,
                     verbose=False,
                 )
