@@ -187,8 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         if 8 in d:
             print(f"  ⇒ k = 8 samples cost ≥ {8 * base / d[8]:.1f} × the decoding of one answer (issue 11 asks ≤ 3×)")
         if 16 in jc:
-            print(f"  ⇒ a forced span of 16 tokens costs {jc[1] / jc[16]:.2f}× one token's pass: jump-forward's ceiling "
-                  f"is the share of tokens forced")
+            print(f"  ⇒ a token of a 16-token forced span costs {jc[1] / jc[16]:.2f}× a one-token pass: jump-forward saves "
+                  f"at most {100 * (1 - jc[1] / jc[16]):.0f} % of a forced token's pass (plus its sampling)")
     one = rows[0]["decode_tok_s"][batches[0]]
     for row in rows:
         if 8 in row["decode_tok_s"]:

@@ -117,7 +117,8 @@ def summary(name: str, eps: list[tuple[Any, list[LLMRequest]]], wall: float, cpu
     )
     row = {"way": name, "steps": steps, "wall_s": wall, "steps_per_s": steps / wall, "completion_tokens": tokens,
            "tokens_per_s": tokens / wall, "cpu_s_per_step": cpu / steps, "valid_answers": valid,
-           "actions": [[str(parse_answer(x.text, problem).action) for x in r] for (problem, _), r in zip(eps, results, strict=True)]}
+           "actions": [[str(parse_answer(x.text, problem).action) for x in r]
+                       for (problem, _), r in zip(eps, results, strict=True)]}
     print(f"  {name:<34} {wall:7.1f} s  {row['steps_per_s']:5.3f} steps/s  {row['tokens_per_s']:6.1f} tok/s  "
           f"{row['cpu_s_per_step']:5.2f} CPU-s/step  ({tokens / steps:.0f} tokens/answer, {valid}/{steps} valid)",
           flush=True)

@@ -1,6 +1,7 @@
 """Cost of one planning step of the embedded model: a 10-step bicycle assembly episode.
 
-    .venv/bin/python benchmarks/llm_step.py [--steps 10] [--seed 0] [--threads N] [--free] [--json FILE]
+    .venv/bin/python benchmarks/llm_step.py [--steps 10] [--seed 0] [--threads N] [--free] [--jump-forward] [--json FILE]
+    .venv/bin/python benchmarks/llm_step.py --compare [--steps 8] [--rounds 2]   # jump-forward against today's decoding
 
 Plays the ``llm`` planner (SmolLM2-135M-Instruct through llama-cpp-python, schema-constrained
 answers unless ``--free``, no response cache) for 10 steps of bicycle assembly and prints,
@@ -18,6 +19,13 @@ How the KV-cache share is measured (two independent ways, both printed):
    (It can read one token high: a prompt tail of a single token is decoded as a generation
    step, counted in ``n_eval`` — hence "1" on the first step.)
 
+``--compare`` replays the same requests (bicycle assembly, step k's prompt after the first k actions
+failed, constrained, temperature 0) through today's decoding with llama-cpp-python's default batch
+threads (every core: what main runs), today's decoding with ``n_threads_batch = n_threads``, and
+jump-forward (backend option ``jump_forward``), in alternating rounds, each from a cleared KV cache
+whose first request is not timed; it prints CPU and wall seconds per step, completion tokens and
+forward passes, and the ratios, with ``uptime``.
+
 The first step starts from an empty context (nothing served). Timings on a shared 2-core
 machine are noisy: run it alone for figures worth quoting.
 """
@@ -26,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -52,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None, help="llama.cpp threads (default: half the cores)")
     ap.add_argument("--free", action="store_true", help="free answers (no JSON-schema constraint)")
+    ap.add_argument("--jump-forward", action="store_true", help="the backend option jump_forward")
+    ap.add_argument("--compare", action="store_true", help="replay the same requests: main, today's decoding, jump-forward")
+    ap.add_argument("--rounds", type=int, default=2, help="with --compare: rounds of each way, alternating")
     ap.add_argument("--model", default="smollm2", help="smollm2 or a path to a .gguf file")
     ap.add_argument("--json", default=None, help="also write the rows and summary to this file")
     ap.add_argument("--score-steps", type=int, default=3,
@@ -60,7 +72,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    planner = LLMPlanner(llm=args.model, cache=False, constrained=not args.free, n_threads=args.threads)
+    if args.compare:
+        return compare(args.model, args.steps, args.threads, args.rounds, args.json)
+    planner = LLMPlanner(llm=args.model, cache=False, constrained=not args.free, n_threads=args.threads,
+                         jump_forward=args.jump_forward)
     backend = planner.backend
     while hasattr(backend, "inner"):
         backend = backend.inner
@@ -146,6 +161,88 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "summary": summary, "args": vars(args)}, f, indent=2)
+    return 0
+
+
+def uptime() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
+
+
+def compare(model: str, steps: int, threads: int | None, rounds: int, json_path: str | None) -> int:
+    """Jump-forward against today's decoding on the same requests (see the module docstring)."""
+    import llama_cpp
+
+    from causalplan.llm.backends import embedded
+    from causalplan.llm.backends.base import GenerationSettings, LLMRequest
+    from causalplan.llm.parsing import answer_schema, parse_answer
+    from causalplan.llm.prompts import HistoryEntry, build_messages
+
+    class MainThreads(embedded.EmbeddedBackend):
+        """Today's main: the ``Llama`` loaded with llama-cpp-python's default batch threads (every core)."""
+
+        def llama(self, logits_all: bool = False):  # type: ignore[no-untyped-def]
+            return embedded.get_llama(self.path, self.n_ctx, self.n_threads, logits_all, n_threads_batch=os.cpu_count())
+
+    path = None if model == "smollm2" else model
+    ways = {
+        "main (today's decoding, batch threads = all cores)": MainThreads(path, n_threads=threads),
+        "today's decoding (jump_forward: false)": embedded.EmbeddedBackend(path, n_threads=threads),
+        "jump-forward (jump_forward: true)": embedded.EmbeddedBackend(path, n_threads=threads, jump_forward=True),
+    }
+    problem = assembly_problem(load_object("bicycle"))
+    actions = [problem.action_for(a) for a in problem.attributes]
+    schema = answer_schema(problem)
+    requests = [
+        LLMRequest(messages=build_messages(problem.object, problem.task, [HistoryEntry(str(a), False) for a in actions[:k]]),
+                   settings=GenerationSettings(temperature=0.0, response_schema=schema, seed=k), step=k)
+        for k in range(steps + 1)
+    ]
+    passes = [0]
+    decode = llama_cpp.llama_decode
+
+    def counted(ctx, batch):  # type: ignore[no-untyped-def]
+        passes[0] += 1
+        return decode(ctx, batch)
+
+    llama_cpp.llama_decode = counted  # the jump-forward path's passes (llama-cpp-python's own calls bind their own)
+    print(f"bicycle assembly, {steps} timed requests (+1 to fill the cache) × {rounds} rounds per way; uptime: {uptime()}")
+    stats: dict[str, dict[str, list[float]]] = {w: {"cpu": [], "wall": [], "tokens": [], "passes": [], "ok": []} for w in ways}
+    for r in range(rounds):
+        for name, backend in ways.items():
+            llama = backend.llama()
+            llama.reset()
+            llama_cpp.llama_memory_clear(llama_cpp.llama_get_memory(llama._ctx.ctx), True)
+            backend.generate(requests[0])
+            for req in requests[1:]:
+                passes[0] = 0
+                cpu, wall = time.process_time(), time.perf_counter()
+                resp = backend.generate(req)
+                st = stats[name]
+                st["cpu"].append(time.process_time() - cpu)
+                st["wall"].append(time.perf_counter() - wall)
+                st["tokens"].append(resp.completion_tokens)
+                st["passes"].append(passes[0])
+                st["ok"].append(parse_answer(resp.text, problem).status.value in ("ok", "repeat"))
+            s = stats[name]
+            print(f"  round {r + 1} {name}: {statistics.fmean(s['cpu'][-steps:]):.2f} CPU-s/step", flush=True)
+    llama_cpp.llama_decode = decode
+    summary = {}
+    names = list(ways)
+    print(f"\n{'way':<52} {'CPU-s/step':>10} {'s/step':>7} {'tokens':>6} {'passes':>6}  valid")
+    for name, s in stats.items():
+        summary[name] = {k: statistics.fmean(v) for k, v in s.items()}
+        m = summary[name]
+        shown_passes = f"{m['passes']:.0f}" if name == names[2] else "-"
+        print(f"{name:<52} {m['cpu']:>10.2f} {m['wall']:>7.2f} {m['tokens']:>6.1f} {shown_passes:>6}  "
+              f"{sum(s['ok'])}/{len(s['ok'])}")
+    jump, today, main = (summary[n]["cpu"] for n in (names[2], names[1], names[0]))
+    print(f"CPU time per step: jump-forward {main / jump:.2f}× lower than main, {today / jump:.2f}× lower than today's "
+          f"decoding with the thread fix (target ≥ 1.5× against main)")
+    print(f"uptime at the end: {uptime()}")
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump({"summary": summary, "stats": stats, "uptime": uptime()}, f, indent=2)
     return 0
 
 
