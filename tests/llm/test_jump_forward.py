@@ -201,3 +201,38 @@ def test_a_sampled_rerun_with_a_fixed_seed_reproduces_itself(model) -> None:
     assert runs[0] == runs[1]
     for (problem, _), text in zip(pairs, runs[0], strict=True):
         assert parse_answer(text, problem).status.value in ("ok", "repeat"), text
+
+
+def test_the_llama_runs_multi_token_passes_on_its_own_threads(model) -> None:
+    """llama-cpp-python's default batch threads are every core: a prompt pass then spun them on busy cores."""
+    from causalplan.llm.backends.embedded import default_model_path, get_llama
+
+    llama = get_llama(default_model_path(), 256, 1, False)
+    assert llama.context_params.n_threads == 1 and llama.context_params.n_threads_batch == 1
+
+
+def test_token_pieces_are_the_tokens_bytes(model) -> None:
+    import llama_cpp
+
+    from causalplan.llm.backends._decode import token_piece
+    from causalplan.llm.backends.embedded import default_model_path, get_llama
+
+    llama = get_llama(default_model_path(), 256, 1, False)
+    for tok in llama.tokenize(b'{"reasoning": "The bulb", "next_step": {}}', add_bos=False):
+        piece = token_piece(llama_cpp, llama._model.vocab, tok)
+        assert piece == llama._model.detokenize([tok]) and b"\x00" not in piece
+
+
+@pytest.mark.slow
+def test_the_kernel_benchmark_runs_with_a_short_cache(model, capsys) -> None:
+    """``llm_kernels.py --kv N`` crashed for N < 384: its 512-token chunk overflowed a stream of N + 128 cells."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "llm_kernels.py"
+    spec = importlib.util.spec_from_file_location("llm_kernels", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--kv", "100", "--threads", "1", "--batches", "1,2", "--rounds", "1", "--short", "20"]) == 0
+    assert "attention over the prompt" in capsys.readouterr().out
