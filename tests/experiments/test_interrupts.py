@@ -203,7 +203,7 @@ def _assert_resumes(config: Path, store: Path) -> None:
     stored = _stored(store)
     total = len(expand(load_config(config)))
     assert 0 <= stored < total, f"the run was not interrupted mid-grid ({stored} of {total})"
-    rerun = subprocess.run(_cli(config, store), capture_output=True, text=True, timeout=300)
+    rerun = subprocess.run(_cli(config, store), capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
     assert f"{total - stored} episodes played, {stored} already stored, {total} in the grid" in rerun.stdout
     assert _stored(store) == total
