@@ -30,6 +30,7 @@ from causalplan.assist import AssistStore  # noqa: E402
 from causalplan.assist.web import create_app  # noqa: E402
 from causalplan.planners.base import Decision  # noqa: E402
 from causalplan.planners.greedy import GreedyPlanner  # noqa: E402
+from causalplan.planners.options import GreedyOptions  # noqa: E402
 from causalplan.planners.registry import register_planner  # noqa: E402
 from causalplan.pomdp.problem import Problem, StepOutcome  # noqa: E402
 
@@ -238,7 +239,7 @@ def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: An
     """390 × 844: the working state while the planner works, the keys, a skip offered again once nothing
     more likely is left, the finished page (the summary once, the fault, no bars), Back, and no page wider
     than the phone."""
-    register_planner("gated-greedy", GatedGreedy)
+    register_planner("gated-greedy", GatedGreedy, options=GreedyOptions)  # **options: declared, not read from the signature
     url, store = server
     d = browser
     wait = WebDriverWait(d, 60)

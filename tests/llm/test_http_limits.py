@@ -1,7 +1,7 @@
 """Every HTTP answer is read with a limit on the bytes decoded (issue 20 §3): a 3 MB gzip body that unpacks
 to 700 MiB, the same bomb as an HTTP 500, and a 700 MiB uncompressed body are each given up at
 ``MAX_RESPONSE_BYTES`` (16 MiB) as a malformed response — retried, then one clear error — and the client's
-memory stays small. The client runs in a child process, which reports its own peak RSS (``ru_maxrss``)."""
+memory stays small. The client runs in a child process, which reports its own peak RSS (``VmHWM``)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ pytest.importorskip("openai")
 MAX_RSS_MB = 300
 
 CLIENT = """
-import json, resource, sys
+import json, sys
 from causalplan.llm.backends.base import LLMRequest, Message
 from causalplan.llm.backends.openai_compat import OpenAICompatBackend
 from causalplan.llm.wrappers import RetryingBackend
@@ -31,7 +31,10 @@ try:
     outcome = "answered"
 except Exception as exc:
     outcome = f"{type(exc).__name__}: {exc}"
-print(json.dumps({"outcome": outcome, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+# VmHWM: this process's own peak (ru_maxrss is inherited across fork and exec on Linux, so a child of a big
+# pytest process would report the parent's peak)
+hwm = next(line for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print(json.dumps({"outcome": outcome, "max_rss_mb": int(hwm.split()[1]) / 1024}))
 """
 
 

@@ -35,6 +35,9 @@ pytestmark = pytest.mark.slow
 
 #: Short reasoning keeps each step to ~40 generated tokens on this 2-core machine.
 FAST = {"reasoning_max_chars": 24, "max_tokens": 120}
+#: Answer classes (``LLMCall.failure``) of a valid action, and of a valid new one.
+VALID = {"ok-new", "ok-but-overridden", "repeat"}
+NEW = {"ok-new", "ok-but-overridden"}
 
 
 def summary(result, hcm) -> dict:
@@ -43,9 +46,9 @@ def summary(result, hcm) -> dict:
         "steps": result.n_steps,
         "terminal": result.terminal,
         "reward_pct": result.reward_pct,
-        "valid": sum(i["status"] in ("ok", "repeat") for i in infos),
-        "new": sum(i["status"] == "ok" for i in infos),
-        "in_hcm": sum(i["status"] in ("ok", "repeat") and _attr(i["parsed_action"]) in hcm for i in infos),
+        "valid": sum(i["failure"] in VALID for i in infos),
+        "new": sum(i["failure"] in NEW for i in infos),
+        "in_hcm": sum(i["failure"] in VALID and _attr(i["parsed_action"]) in hcm for i in infos),
         "cases": [getattr(s.info, "case", None) for s in result.steps],
         "actions": [s.action for s in result.steps],
     }
@@ -80,7 +83,7 @@ def test_embedded_llm_planner(lamp_problem, hcm_labels, tmp_path, capsys):
     check_log(result)
     infos = [s.info.llm.model_dump() for s in result.steps]
     # schema-constrained decoding (the embedded default): every answer is a parseable action
-    assert all(i["status"] in ("ok", "repeat") for i in infos)
+    assert all(i["failure"] in VALID for i in infos)
     # KV cache: after the first call, the shared prefix of the prompt is not evaluated again
     assert all(i["cached_prompt_tokens"] > 0 for i in infos[1:])
     with capsys.disabled():
@@ -177,7 +180,7 @@ def test_server_hybrid_with_logprobs(llama_server, lamp_problem, hcm_labels, cap
         assert info["beta_source"] == "logprobs" and 0.0 < info["beta"] <= 1.0
         # the server rejects json_schema (HTTP 500); the backend fell back to llama.cpp's json_object + schema
         assert info["response_format"] == "json_object_schema"
-        assert info["status"] in ("ok", "repeat")
+        assert info["failure"] in VALID
     with capsys.disabled():
         print("\n[server llm+hcm]", summary(result, hcm_labels), [round(i["beta"], 3) for i in infos])
 
