@@ -25,7 +25,7 @@ import logging
 import re
 import threading
 from typing import Any
-from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+from urllib.parse import SplitResult, parse_qsl, urlencode, urlsplit, urlunsplit
 
 MASK = "***"
 
@@ -92,8 +92,9 @@ def redact(text: object) -> str:
     return s
 
 
-def redact_url(url: str | None) -> str | None:
-    """A URL without credentials (``user:pass@``) and with secret query values masked."""
+def _url_parts(url: str | None) -> SplitResult | str | None:
+    """The parts of a URL with a scheme and a host, or what to show instead: None for None, the text
+    redacted as any text for anything else (not a URL, or one that does not split)."""
     if url is None:
         return None
     try:
@@ -102,6 +103,14 @@ def redact_url(url: str | None) -> str | None:
         return redact(url)
     if not parts.scheme or not parts.netloc:
         return redact(url)
+    return parts
+
+
+def redact_url(url: str | None) -> str | None:
+    """A URL without credentials (``user:pass@``) and with secret query values masked."""
+    parts = _url_parts(url)
+    if not isinstance(parts, SplitResult):
+        return parts
     netloc = parts.netloc.rsplit("@", 1)[-1]
     if "@" in parts.netloc:
         netloc = f"{MASK}@{netloc}"
@@ -116,14 +125,9 @@ def redact_password(url: str | None) -> str | None:
     """A URL with only its password masked (``user:***@host``; a user name alone is kept) and secret
     query values masked: how a results store's URL is shown. The user name is no secret, and a URL
     without a password (the password in ``PGPASSWORD`` or ``~/.pgpass``) stays one that can be pasted."""
-    if url is None:
-        return None
-    try:
-        parts = urlsplit(str(url).strip())
-    except ValueError:
-        return redact(url)
-    if not parts.scheme or not parts.netloc:
-        return redact(url)
+    parts = _url_parts(url)
+    if not isinstance(parts, SplitResult):
+        return parts
     userinfo, at, host = parts.netloc.rpartition("@")
     if at and ":" in userinfo:
         userinfo = f"{userinfo.split(':', 1)[0]}:{MASK}"

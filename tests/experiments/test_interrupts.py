@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -26,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from experiment_helpers import write_config
+from experiment_helpers import query_store, write_config
 
 from causalplan.experiments import load_config
 from causalplan.experiments.grid import expand
@@ -121,21 +120,8 @@ def _workers(pid: int) -> set[int]:
     return {c for c in _children(pid) if not _is_tracker(c)}
 
 
-def _query(store: Path, sql: str) -> int:
-    if not store.exists():
-        return 0
-    try:
-        con = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=10)
-        try:
-            return int(con.execute(sql).fetchone()[0])
-        finally:
-            con.close()
-    except sqlite3.OperationalError:  # tables not created yet
-        return 0
-
-
 def _stored(store: Path) -> int:
-    return _query(store, "SELECT count(*) FROM episodes")
+    return query_store(store, "SELECT count(*) FROM episodes")
 
 
 def _wait_for(proc: subprocess.Popen[bytes], err: Path, ready: Callable[[], bool], what: str) -> None:
@@ -199,7 +185,7 @@ def _interrupt(
 
 def _assert_resumes(config: Path, store: Path) -> None:
     """No lease left; a rerun plays exactly what is missing; the store then holds the full grid, each episode once."""
-    assert _query(store, "SELECT count(*) FROM episode_leases") == 0, "the interrupted run left leases in the store"
+    assert query_store(store, "SELECT count(*) FROM episode_leases") == 0, "the interrupted run left leases in the store"
     stored = _stored(store)
     total = len(expand(load_config(config)))
     assert 0 <= stored < total, f"the run was not interrupted mid-grid ({stored} of {total})"
@@ -207,8 +193,8 @@ def _assert_resumes(config: Path, store: Path) -> None:
     assert rerun.returncode == 0, rerun.stderr
     assert f"{total - stored} episodes played, {stored} already stored, {total} in the grid" in rerun.stdout
     assert _stored(store) == total
-    assert _query(store, "SELECT count(DISTINCT episode_key) FROM episodes") == total
-    assert _query(store, "SELECT count(*) FROM episode_leases") == 0
+    assert query_store(store, "SELECT count(DISTINCT episode_key) FROM episodes") == total
+    assert query_store(store, "SELECT count(*) FROM episode_leases") == 0
 
 
 def _assert_one_line(lines: list[str], prefix: str) -> None:
@@ -251,7 +237,7 @@ def test_ctrl_c_while_the_workers_start(tmp_path: Path) -> None:
     assert rc == 130, lines
     assert _stored(store) < len(expand(load_config(config))), "the run was not interrupted mid-grid"
     _assert_one_line(lines, "interrupted: ")
-    assert _query(store, "SELECT count(*) FROM episode_leases") == 0, "the interrupted run left leases in the store"
+    assert query_store(store, "SELECT count(*) FROM episode_leases") == 0, "the interrupted run left leases in the store"
 
 
 @pytest.mark.parametrize("target", ["runner", "group"])
@@ -281,4 +267,4 @@ def test_a_run_started_with_sigint_ignored_keeps_it_ignored(tmp_path: Path) -> N
     assert "Traceback" not in "\n".join(lines) and not any(line.startswith("interrupted") for line in lines), lines
     total = len(expand(load_config(config)))
     assert _stored(store) == total
-    assert _query(store, "SELECT count(*) FROM episode_leases") == 0
+    assert query_store(store, "SELECT count(*) FROM episode_leases") == 0
