@@ -112,7 +112,7 @@ def summary(name: str, eps: list[tuple[Any, list[LLMRequest]]], wall: float, cpu
     steps = sum(len(r) for r in results)
     tokens = sum(x.completion_tokens for r in results for x in r)
     valid = sum(
-        parse_answer(x.text, problem).status.value in ("ok", "repeat")
+        parse_answer(x.text, problem).failure in ("ok-new", "repeat")
         for (problem, _), r in zip(eps, results, strict=True) for x in r
     )
     row = {"way": name, "steps": steps, "wall_s": wall, "steps_per_s": steps / wall, "completion_tokens": tokens,

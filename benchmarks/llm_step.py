@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                 "served_prefix": info["cached_prompt_tokens"],
                 "served_perf": perf_served,
                 "completion_tokens": info["completion_tokens"],
-                "status": info["status"],  # what parsing made of the answer
+                "status": info["failure"],  # what parsing made of the answer (its class)
                 "kind": str(outcome.kind),  # what the environment made of the action: new / repeat / invalid
                 "action": str(decision.action),
                 "observation": outcome.observation,
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         r = rows[-1]
         print(
             f"{k:>4} {step_s:>7.2f} {r['prompt_tokens']:>6} {r['served_prefix']:>6} "
-            f"{'' if perf_served is None else perf_served:>7} {r['completion_tokens']:>5}  {r['status']:<7} "
+            f"{'' if perf_served is None else perf_served:>7} {r['completion_tokens']:>5}  {r['status']:<17} "
             f"{r['action']} {'Success' if outcome.observation else 'Failure'}"
         )
     prompt = sum(r["prompt_tokens"] for r in rows)
@@ -223,7 +223,7 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
                 st["wall"].append(time.perf_counter() - wall)
                 st["tokens"].append(resp.completion_tokens)
                 st["passes"].append(passes[0])
-                st["ok"].append(parse_answer(resp.text, problem).status.value in ("ok", "repeat"))
+                st["ok"].append(parse_answer(resp.text, problem).failure in ("ok-new", "repeat"))
             s = stats[name]
             print(f"  round {r + 1} {name}: {statistics.fmean(s['cpu'][-steps:]):.2f} CPU-s/step", flush=True)
     llama_cpp.llama_decode = decode

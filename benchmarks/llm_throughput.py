@@ -7,7 +7,7 @@ Plays N episodes of the ``llm`` planner at once (wall lamp and flashlight, assem
 troubleshooting, SmolLM2-135M-Instruct, JSON-schema-constrained answers, temperature 0.7, no
 response cache), each for ``--steps`` steps (or until it ends), and prints per N:
 
-- **useful steps/s**: steps whose answer was a valid action not taken before (status ``ok``) —
+- **useful steps/s**: steps whose answer was a valid action not taken before (class ``ok-new``) —
   repeats and invalid answers cost a step but do not plan;
 - steps/s, completion tokens/s (answer tokens decoded) and prompt tokens/s (prompt tokens
   read, i.e. not served from the KV cache), and the mean seconds a step waited for its answer;
@@ -81,7 +81,7 @@ def play(planner: LLMPlanner, problem: Any, seed: int, steps: int, rows: list[di
         call = decision.info.llm
         rows.append(
             {
-                "status": str(call.status),
+                "status": str(call.failure),
                 "prompt_tokens": call.prompt_tokens,
                 "cached_prompt_tokens": call.cached_prompt_tokens or 0,
                 "completion_tokens": call.completion_tokens,
@@ -129,10 +129,10 @@ def run(n: int, batch: bool, args: argparse.Namespace) -> dict[str, Any]:
         "threads": raw.n_threads,  # type: ignore[attr-defined]
         "parallel": raw.parallel if batch else 1,  # type: ignore[attr-defined]
         "steps": len(rows),
-        "useful_steps": sum(r["status"] == "ok" for r in rows),
+        "useful_steps": sum(r["status"] == "ok-new" for r in rows),
         "wall_s": wall,
         "steps_per_s": len(rows) / wall,
-        "useful_steps_per_s": sum(r["status"] == "ok" for r in rows) / wall,
+        "useful_steps_per_s": sum(r["status"] == "ok-new" for r in rows) / wall,
         "completion_tokens_per_s": sum(r["completion_tokens"] for r in rows) / wall,
         "prompt_tokens_per_s": evaluated / wall,
         "mean_completion_tokens": statistics.fmean(r["completion_tokens"] for r in rows),

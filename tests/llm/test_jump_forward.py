@@ -43,7 +43,7 @@ def test_the_plan_holds_one_canonical_answer_per_action(reasoning: str) -> None:
         assert len(texts) == len(actions)
         for text in texts:
             assert json.dumps(json.loads(text)) == text  # canonical: json.dumps's whitespace
-            assert parse_answer(text, problem).status.value == "ok", text
+            assert parse_answer(text, problem).failure == "ok-new", text
         # the grammar has no optional whitespace (today's writes `space ::= " "?` around every token)
         assert "?" not in plan.gbnf.replace("char{0,", "")
         assert re.search(r"^free ::= char\{0,\d+\}$", plan.gbnf, re.M) or not plan.free
@@ -113,7 +113,7 @@ def test_forced_tokens_are_what_every_remaining_answer_continues_with() -> None:
         tok = min(state.choices() or [0])
         state.push(tok, text[tok])
         answer += text[tok] + b"".join(text[t] for t in state.forced())
-    assert parse_answer(answer.decode(), problem).status.value == "ok", answer
+    assert parse_answer(answer.decode(), problem).failure == "ok-new", answer
     assert state.forced_count > len(head) + len(forced)
 
 
@@ -166,7 +166,7 @@ def test_jump_forward_answers_parse_and_reproduce_and_agree_with_todays(model) -
     same = 0
     for (problem, _), a, b in zip(pairs, old, new, strict=True):
         pa, pb = parse_answer(a.text, problem), parse_answer(b.text, problem)
-        assert pb.status.value in ("ok", "repeat"), b.text
+        assert pb.failure in ("ok-new", "repeat"), b.text
         plan = plan_for(answer_schema(problem))
         assert plan is not None  # canonical whitespace: the head, free text, one of the tails
         assert b.text.startswith(plan.heads[0].decode()) and any(b.text.endswith(t.decode()) for t in plan.tails)
@@ -189,7 +189,7 @@ def test_a_sampled_rerun_with_a_fixed_seed_reproduces_itself(model) -> None:
     again = [seq.generate(r) for _, r in pairs]
     assert [x.text for x in first] == [x.text for x in again]
     for (problem, _), x in zip(pairs, first, strict=True):
-        assert parse_answer(x.text, problem).status.value in ("ok", "repeat"), x.text
+        assert parse_answer(x.text, problem).failure in ("ok-new", "repeat"), x.text
         # a log-probability for every answer token, forced ones included (from the row before each)
         assert x.token_logprobs is not None and len(x.token_logprobs) == x.completion_tokens
         assert all(lp <= 0.0 for lp in x.token_logprobs)
@@ -200,7 +200,7 @@ def test_a_sampled_rerun_with_a_fixed_seed_reproduces_itself(model) -> None:
             [r for _, r in pairs])])
     assert runs[0] == runs[1]
     for (problem, _), text in zip(pairs, runs[0], strict=True):
-        assert parse_answer(text, problem).status.value in ("ok", "repeat"), text
+        assert parse_answer(text, problem).failure in ("ok-new", "repeat"), text
 
 
 def test_the_llama_runs_multi_token_passes_on_its_own_threads(model) -> None:
