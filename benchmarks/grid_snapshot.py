@@ -8,9 +8,10 @@ repeated, unparseable, a part the object does not have, the wrong arity), and ll
 snapshot: the prompts). Timing, provenance and LLM latency are left out (they differ run to run), and the package's
 and the temporary folder's paths are written as ``<package>`` and ``<tmp>``.
 
-    PYTHONPATH=src python benchmarks/grid_snapshot.py run --out /tmp/after.json
-    PYTHONPATH=/path/to/old/src python benchmarks/grid_snapshot.py run --out /tmp/before.json
-    python benchmarks/grid_snapshot.py diff /tmp/before.json /tmp/after.json [--renamed]
+    git worktree add ../causalplan-old REV                       # the other version, beside this checkout
+    PYTHONPATH=src python benchmarks/grid_snapshot.py run --out after.json
+    PYTHONPATH=../causalplan-old/src python benchmarks/grid_snapshot.py run --out before.json
+    python benchmarks/grid_snapshot.py diff before.json after.json [--renamed]
 
 ``diff`` prints how many episodes and fields agree and the first differences. ``--renamed`` first maps
 the words issue 18 renamed in new records (an LLM call's ``status`` is gone, its ``failure`` kept; an

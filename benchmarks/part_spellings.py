@@ -2,8 +2,9 @@
 (spaces, hyphens, underscores, case, quotes, one letter short or long), written as JSON — to compare two
 versions of the parser (issue 18: the ``re.sub`` spelling of a name was removed as dead code).
 
-    PYTHONPATH=/path/to/old/src python benchmarks/part_spellings.py /tmp/before.json
-    PYTHONPATH=src python benchmarks/part_spellings.py /tmp/after.json --compare /tmp/before.json
+    git worktree add ../causalplan-old REV                       # the other version, beside this checkout
+    PYTHONPATH=../causalplan-old/src python benchmarks/part_spellings.py before.json
+    PYTHONPATH=src python benchmarks/part_spellings.py after.json --compare before.json
 """
 
 from __future__ import annotations

@@ -5,11 +5,11 @@ observation, kind and reward, and an LLM step's raw answer, parsed action and β
 allowed to change with the code (provenance, timing, planner settings, cache hits — a changed cache key
 makes a rerun miss the cache, not answer differently).
 
-    python benchmarks/same_episodes.py --base /tmp/base/src                  # a small grid: greedy, random,
+    python benchmarks/same_episodes.py --base ../causalplan-old/src                  # a small grid: greedy, random,
         # oracle, POMCP and the LLM planners on a scripted backend (no model needed), 2 workers
-    python benchmarks/same_episodes.py --base /tmp/base/src --preset quick   # the quick grid (embedded model)
+    python benchmarks/same_episodes.py --base ../causalplan-old/src --preset quick   # the quick grid (embedded model)
 
-``--base`` is the ``src`` folder of the other tree (e.g. ``git archive REV src | tar -x -C /tmp/base``); this
+``--base`` is the ``src`` folder of the other tree (e.g. ``git worktree add ../causalplan-old REV``); this
 tree is the one this script lives in. ``--compare A.sqlite B.sqlite`` compares two stores already played (e.g.
 ``causalplan experiment run quick`` run from each tree with its own ``CAUSALPLAN_CACHE_DIR``). Prints the number
 of episodes compared and the differences (exit 1 if any).

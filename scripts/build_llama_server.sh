@@ -11,7 +11,7 @@
 # the embedded backend run the same llama.cpp), fetched through pip unless given. It prints the
 # binary's path on its last line; benchmarks/llm_server_peer.py finds it there.
 # On 2 busy cores this takes 10-20 minutes: run it in the background, e.g.
-#   nice -n 10 bash scripts/build_llama_server.sh > /tmp/llama-server-build.log 2>&1 &
+#   nice -n 10 bash scripts/build_llama_server.sh > llama-server-build.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${PYTHON:-.venv/bin/python}"
