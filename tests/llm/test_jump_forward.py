@@ -160,7 +160,7 @@ def test_jump_forward_answers_parse_and_reproduce_and_agree_with_todays(model) -
     pairs = _requests(0.0)[1:]  # 3 requests: the slow set must stay short
     today = EmbeddedBackend(jump_forward=False)
     jump = EmbeddedBackend(jump_forward=True)
-    assert jump.identity["decoding"] == "jump-forward" and "decoding" not in today.identity
+    assert jump.identity["decoding"] == "jump-forward" and today.identity["decoding"] == "check-first"
     old = [today.generate(r) for _, r in pairs]
     new = [jump.generate(r) for _, r in pairs]
     same = 0
