@@ -1,7 +1,7 @@
 """Cost of one planning step of the embedded model: a 10-step bicycle assembly episode.
 
-    .venv/bin/python benchmarks/llm_step.py [--steps 10] [--seed 0] [--threads N] [--free] [--jump-forward] [--json FILE]
-    .venv/bin/python benchmarks/llm_step.py --compare [--steps 8] [--rounds 2]   # jump-forward against today's decoding
+    .venv/bin/python benchmarks/llm_step.py [--steps 10] [--seed 0] [--threads N] [--free] [--no-jump-forward] [--json FILE]
+    .venv/bin/python benchmarks/llm_step.py --compare [--steps 8] [--rounds 2]   # jump-forward against the other decodings
 
 Plays the ``llm`` planner (SmolLM2-135M-Instruct through llama-cpp-python, schema-constrained
 answers unless ``--free``, no response cache) for 10 steps of bicycle assembly and prints,
@@ -20,9 +20,10 @@ How the KV-cache share is measured (two independent ways, both printed):
    step, counted in ``n_eval`` — hence "1" on the first step.)
 
 ``--compare`` replays the same requests (bicycle assembly, step k's prompt after the first k actions
-failed, constrained, temperature 0) through today's decoding with llama-cpp-python's default batch
-threads (every core: what main runs), today's decoding with ``n_threads_batch = n_threads``, and
-jump-forward (backend option ``jump_forward``), in alternating rounds, each from a cleared KV cache
+failed, constrained, temperature 0) through llama-cpp-python's ``create_chat_completion`` with its
+default batch threads (every core: what main ran before issue 21), the same with
+``n_threads_batch = n_threads``, check-first decoding (``jump_forward: false``) and jump-forward (the
+default), in alternating rounds, each from a cleared KV cache
 whose first request is not timed; it prints CPU and wall seconds per step, completion tokens and
 forward passes, and the ratios, with ``uptime``.
 
@@ -61,8 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None, help="llama.cpp threads (default: half the cores)")
     ap.add_argument("--free", action="store_true", help="free answers (no JSON-schema constraint)")
-    ap.add_argument("--jump-forward", action="store_true", help="the backend option jump_forward")
-    ap.add_argument("--compare", action="store_true", help="replay the same requests: main, today's decoding, jump-forward")
+    ap.add_argument("--no-jump-forward", action="store_true", help="the backend option jump_forward: false")
+    ap.add_argument("--compare", action="store_true",
+                    help="replay the same requests: main before issue 21, create_chat_completion, check-first, jump-forward")
     ap.add_argument("--rounds", type=int, default=2, help="with --compare: rounds of each way, alternating")
     ap.add_argument("--model", default="smollm2", help="smollm2 or a path to a .gguf file")
     ap.add_argument("--json", default=None, help="also write the rows and summary to this file")
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.compare:
         return compare(args.model, args.steps, args.threads, args.rounds, args.json)
     planner = LLMPlanner(llm=args.model, cache=False, constrained=not args.free, n_threads=args.threads,
-                         jump_forward=args.jump_forward)
+                         jump_forward=not args.no_jump_forward)
     backend = planner.backend
     while hasattr(backend, "inner"):
         backend = backend.inner
@@ -178,17 +180,24 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
     from causalplan.llm.parsing import answer_schema, parse_answer
     from causalplan.llm.prompts import HistoryEntry, build_messages
 
-    class MainThreads(embedded.EmbeddedBackend):
-        """Today's main: the ``Llama`` loaded with llama-cpp-python's default batch threads (every core)."""
+    class ChatCompletion(embedded.EmbeddedBackend):
+        """Before issue 21: llama-cpp-python's ``create_chat_completion`` (grammar over the whole vocabulary)."""
+
+        def _generate_sequential(self, request):  # type: ignore[no-untyped-def]
+            return self._generate_chat_completion(request)
+
+    class MainThreads(ChatCompletion):
+        """Main before issue 21: also the ``Llama`` loaded with llama-cpp-python's default batch threads (every core)."""
 
         def llama(self, logits_all: bool = False):  # type: ignore[no-untyped-def]
             return embedded.get_llama(self.path, self.n_ctx, self.n_threads, logits_all, n_threads_batch=os.cpu_count())
 
     path = None if model == "smollm2" else model
     ways = {
-        "main (today's decoding, batch threads = all cores)": MainThreads(path, n_threads=threads),
-        "today's decoding (jump_forward: false)": embedded.EmbeddedBackend(path, n_threads=threads),
-        "jump-forward (jump_forward: true)": embedded.EmbeddedBackend(path, n_threads=threads, jump_forward=True),
+        "main before issue 21 (batch threads = all cores)": MainThreads(path, n_threads=threads, jump_forward=False),
+        "create_chat_completion, batch threads fixed": ChatCompletion(path, n_threads=threads, jump_forward=False),
+        "check-first (jump_forward: false)": embedded.EmbeddedBackend(path, n_threads=threads, jump_forward=False),
+        "jump-forward (the default)": embedded.EmbeddedBackend(path, n_threads=threads, jump_forward=True),
     }
     problem = assembly_problem(load_object("bicycle"))
     actions = [problem.action_for(a) for a in problem.attributes]
@@ -233,12 +242,13 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
     for name, s in stats.items():
         summary[name] = {k: statistics.fmean(v) for k, v in s.items()}
         m = summary[name]
-        shown_passes = f"{m['passes']:.0f}" if name == names[2] else "-"
+        shown_passes = f"{m['passes']:.0f}" if name in names[2:] else "-"
         print(f"{name:<52} {m['cpu']:>10.2f} {m['wall']:>7.2f} {m['tokens']:>6.1f} {shown_passes:>6}  "
               f"{sum(s['ok'])}/{len(s['ok'])}")
-    jump, today, main = (summary[n]["cpu"] for n in (names[2], names[1], names[0]))
-    print(f"CPU time per step: jump-forward {main / jump:.2f}× lower than main, {today / jump:.2f}× lower than today's "
-          f"decoding with the thread fix (target ≥ 1.5× against main)")
+    main, fixed, check, jump = (summary[n]["cpu"] for n in names)
+    print(f"CPU time per step: jump-forward {main / jump:.2f}× lower than main before issue 21 (target ≥ 1.5×), "
+          f"{fixed / jump:.2f}× lower than create_chat_completion with the thread fix, {check / jump:.2f}× lower than "
+          f"check-first; check-first {fixed / check:.2f}× lower than create_chat_completion")
     print(f"uptime at the end: {uptime()}")
     if json_path:
         with open(json_path, "w") as f:

@@ -69,6 +69,10 @@ DEFAULT_N_CTX = 4096
 # does; the same tokens as llama-cpp-python's ``create_chat_completion`` at temperature 0, the same
 # distribution (other draws) above it, and ~30 % less CPU a step (docs/decisions.md, issue 21).
 DECODING = "check-first"
+# Jump-forward over the tokens an answer schema forces (:mod:`._jump`): on by default since issue 21 —
+# the same answers parse, ~1.4x less CPU a step; it fixes the JSON's whitespace, so the tokens (and
+# some answers) differ from decoding without it (docs/decisions.md).
+DEFAULT_JUMP_FORWARD = True
 
 _INSTALL_HINT = "install the 'embedded' extra: pip install 'causalplan[embedded]'"
 
@@ -275,7 +279,7 @@ class EmbeddedBackend(Backend):
         parallel: int | None = None,
         batch_ctx: int | None = None,
         batch_kv: str = "auto",
-        jump_forward: bool = False,
+        jump_forward: bool = DEFAULT_JUMP_FORWARD,
     ):
         _llama_module()  # fail early, with the extra to install, if llama-cpp-python is missing
         self.path = Path(model_path) if model_path is not None else default_model_path()
@@ -425,6 +429,12 @@ class EmbeddedBackend(Backend):
         s = request.settings
         if _has_chat_template(self.llama()):
             return self._generate_decoded(request)
+        return self._generate_chat_completion(request)
+
+    def _generate_chat_completion(self, request: LLMRequest) -> LLMResponse:
+        """llama-cpp-python's own path (a model whose prompts cannot be formatted here; the default before
+        issue 21): the grammar is applied over the whole vocabulary at every token."""
+        s = request.settings
         llm = self.llama(logits_all=s.logprobs)
         kwargs: dict[str, Any] = {
             "messages": [m.model_dump() for m in request.messages],
