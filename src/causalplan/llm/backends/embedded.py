@@ -426,7 +426,6 @@ class EmbeddedBackend(Backend):
         return CandidateScores(tuple(logliks), len(prompt), reused, decoded, latency)
 
     def _generate_sequential(self, request: LLMRequest) -> LLMResponse:
-        s = request.settings
         if _has_chat_template(self.llama()):
             return self._generate_decoded(request)
         return self._generate_chat_completion(request)
