@@ -1,10 +1,11 @@
-"""The embedded backend's default token choices (``DECODING`` = check-first, llm/backends/_decode.py).
+"""The embedded backend's token choices without jump-forward (``DECODING`` = check-first, llm/backends/_decode.py).
 
-Both paths — sequential and the batched engine — choose tokens (without jump-forward, which is on by
-default) with :class:`AnswerDecoder`: a token is drawn without the grammar and checked against it, drawn again from the masked distribution only
+Both paths — sequential and the batched engine — choose tokens with :class:`AnswerDecoder`: a token
+is drawn without the grammar and checked against it, drawn again from the masked distribution only
 when refused. At temperature 0 that is the token ``create_chat_completion`` (the grammar applied over
 the whole vocabulary every step) picks, so the answers must be the same text; above 0 a fixed seed
-must reproduce itself. With the real model (slow: a few requests).
+must reproduce itself. With the real model (slow: a few requests). Jump-forward, on by default, is
+tests/llm/test_jump_forward.py's.
 """
 
 from __future__ import annotations
