@@ -14,6 +14,16 @@ from pg_helpers import PgServer, find_server
 # without it Ray uses the machine's interface address).
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
+# Evaluated prompts the embedded model keeps (llm/backends/_prefix.py) go to a folder of this session,
+# not the user's cache (subprocesses of the tests inherit it).
+if "CAUSALPLAN_KV_STATES" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["CAUSALPLAN_KV_STATES"] = tempfile.mkdtemp(prefix="causalplan-kv-")
+    atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_KV_STATES"], True)
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 BASU2025 = SHARED / "basu2025"

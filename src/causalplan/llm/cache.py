@@ -120,10 +120,14 @@ _COMPANIONS = ("-wal", "-shm", "-journal")
 _T = TypeVar("_T")
 
 
-def default_cache_path() -> Path:
+def cache_dir() -> Path:
+    """The user's cache folder: ``$CAUSALPLAN_CACHE_DIR``, else ``~/.cache/causalplan``."""
     root = os.environ.get(CACHE_DIR_ENV)
-    base = Path(root).expanduser() if root else Path.home() / ".cache" / "causalplan"
-    return base / "llm_cache.sqlite"
+    return Path(root).expanduser() if root else Path.home() / ".cache" / "causalplan"
+
+
+def default_cache_path() -> Path:
+    return cache_dir() / "llm_cache.sqlite"
 
 
 class _Damaged(Exception):

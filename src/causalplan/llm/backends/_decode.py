@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ._jump import AnswerPlan, PlanState
+from ._prefix import PrefixStates
 
 
 @dataclass(frozen=True)
@@ -278,18 +279,25 @@ class AnswerDecoder:
         return str(raw.decode("utf-8", errors="ignore"))
 
 
-def decode_alone(lib: Any, llama: Any, job: Job, grammar_template: Any) -> tuple[AnswerDecoder, int, int]:
-    """Decode ``job`` on ``llama``'s own context (the sequential path with jump-forward): the prefix its
-    KV cache shares with the prompt is kept (``Llama.generate``'s reuse), and ``llama.input_ids`` /
-    ``n_tokens`` are kept in step with the cache. Returns the finished decoder, the prompt tokens
-    reused, and the forward passes run. The caller holds the lock of ``llama``."""
+def decode_alone(
+    lib: Any, llama: Any, job: Job, grammar_template: Any, states: PrefixStates | None = None
+) -> tuple[AnswerDecoder, int, int]:
+    """Decode ``job`` on ``llama``'s own context (the sequential path): the prefix its KV cache shares
+    with the prompt is kept (``Llama.generate``'s reuse), or the prompt's state is loaded from
+    ``states`` (:mod:`._prefix`) when that shares more, and ``llama.input_ids`` / ``n_tokens`` are kept
+    in step with the cache. Returns the finished decoder, the prompt tokens reused, and the forward
+    passes run. The caller holds the lock of ``llama``."""
     from ._llama import common_prefix
+    from ._prefix import MIN_FRESH
 
     ctx = llama._ctx.ctx
     mem = lib.llama_get_memory(ctx)
     prompt = list(job.prompt)
     n_ctx = int(llama.n_ctx())
     keep = min(common_prefix(llama.input_ids[: llama.n_tokens].tolist(), prompt), len(prompt) - 1)
+    if states is not None and len(prompt) - 1 - keep >= MIN_FRESH and states.load(lib, llama, prompt):
+        keep = min(common_prefix(llama.input_ids[: llama.n_tokens].tolist(), prompt), len(prompt) - 1)
+    fresh = len(prompt) - keep
     lib.llama_memory_seq_rm(mem, -1, keep, -1)
     llama.n_tokens = keep
     llama._requires_eval = True  # the logits are no longer those of the held tokens' last
@@ -341,6 +349,8 @@ def decode_alone(lib: Any, llama: Any, job: Job, grammar_template: Any) -> tuple
             out_from = 0 if dec.all_rows else len(todo) - 1
     finally:
         lib.llama_batch_free(batch)
+    if states is not None and fresh >= MIN_FRESH:
+        states.save(lib, llama, prompt)
     return dec, keep, passes
 
 

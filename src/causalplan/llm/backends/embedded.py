@@ -80,6 +80,7 @@ _LOCK = threading.RLock()
 _INSTANCES: dict[tuple[str, int, int, bool, int], Any] = {}
 _GRAMMARS: dict[str, Any] = {}
 _GRAMMAR_SAMPLERS: dict[tuple[int, str], Any] = {}
+_PREFIX_STATES: dict[tuple[Path, str], Any] = {}
 
 
 def default_model_path() -> Path:
@@ -324,6 +325,21 @@ class EmbeddedBackend(Backend):
     def llama(self, logits_all: bool = False) -> Any:
         return get_llama(self.path, self.n_ctx, self.n_threads, logits_all)
 
+    def prefix_states(self) -> Any:
+        """The evaluated prompts this model's sequential path keeps on disk (:mod:`._prefix`; None: turned off)."""
+        from ._prefix import PrefixStates, states_dir
+
+        folder = states_dir()
+        if folder is None:
+            return None
+        llama_cpp = _llama_module()
+        key = f"{self.model_digest}|llama.cpp {getattr(llama_cpp, '__version__', '')}|n_ctx {self.n_ctx}"
+        with _LOCK:
+            found = _PREFIX_STATES.get((folder, key))
+            if found is None:
+                found = _PREFIX_STATES[(folder, key)] = PrefixStates(folder, key)
+            return found
+
     def engine(self, group: int = 1) -> Any:
         """The batched engine (``batch=True``) for a call of ``group`` requests: with ``batch_kv: auto``
         a group (the k samples of a step, sharing one prompt) goes to a unified-cache engine, single
@@ -495,7 +511,7 @@ class EmbeddedBackend(Backend):
                 )
             job = self._job(request, tokens, stop)
             t0 = time.perf_counter()
-            dec, reused, _ = decode_alone(llama_cpp, llm, job, _grammar_sampler(llm, job.grammar))
+            dec, reused, _ = decode_alone(llama_cpp, llm, job, _grammar_sampler(llm, job.grammar), self.prefix_states())
             latency = time.perf_counter() - t0
             text = dec.text()
             dec.close()
