@@ -6,7 +6,10 @@
   rate limits live in the LLM backend wrapper). ``workers=1`` runs the CPU-bound ones in
   this process, which is easiest to debug. Embedded-model planners whose backend batches
   (``batch: true``) run in threads of this process too, as many as the model decodes at once
-  (``parallel``), so one model serves them all (:func:`batched_slots`).
+  (``parallel``), so one model serves them all (:func:`batched_slots`). A worker process that
+  dies (``kill -9``, the OOM killer) breaks its pool: the episodes the pool held are played
+  again in a new one, each up to ``episode_retries`` times; one that is still lost is reported
+  at the end and the rest of the grid is played (as with Ray).
 - :class:`~causalplan.experiments.ray_executor.RayExecutor` — one Ray task per episode
   (``--executor ray``, ``--ray-address``); a crashed worker or a lost node is retried
   (:mod:`causalplan.experiments.ray_executor`).
@@ -45,6 +48,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from typing import Any
 
@@ -307,9 +311,15 @@ class LocalExecutor:
     #: Seconds it gives a terminated worker process before killing it (and a killed one to be reaped).
     KILL_AFTER_S = 1.0
 
-    def __init__(self, workers: int | None = None, llm_concurrency: int = 4):
+    def __init__(self, workers: int | None = None, llm_concurrency: int = 4, retries: int | None = None):
+        from causalplan.run_options import DEFAULT_RUN_OPTIONS
+
         self.workers = max(1, workers or default_workers())
         self.llm_concurrency = max(1, llm_concurrency)
+        # a worker process that dies (kill -9, the OOM killer) breaks its pool: the episodes it held are
+        # played again in a new pool, each up to ``retries`` times (the run option episode_retries)
+        self.retries = DEFAULT_RUN_OPTIONS.episode_retries if retries is None else retries
+        self._tries: dict[str, int] = {}  # episode key -> times its pool broke under it
         self._pools: list[cf.Executor] = []
         self._futures: dict[cf.Future[list[dict[str, Any]]], cf.Executor] = {}  # submitted, not yet collected
 
@@ -350,7 +360,7 @@ class LocalExecutor:
                 if pending:
                     # poll while this process has episodes of its own to play, or the source may have more later
                     timeout = 0 if inline_left else None if source.exhausted or plan.queued() else POLL_S
-                    yield from self._collect(pending, plan, timeout)
+                    yield from self._collect(pending, plan, timeout, source)
                 if inline_left:
                     yield _play_inline(plan)
                 elif not pending and not plan.queued():
@@ -362,21 +372,41 @@ class LocalExecutor:
                 fut.cancel()
 
     def _collect(
-        self, pending: dict[cf.Future[list[dict[str, Any]]], list[EpisodeSpec]], plan: _Schedule, timeout: float | None
+        self, pending: dict[cf.Future[list[dict[str, Any]]], list[EpisodeSpec]], plan: _Schedule, timeout: float | None,
+        source: SpecSource,
     ) -> Iterator[Result]:
         """The episodes of the futures that finish within ``timeout`` (at least one when it is None)."""
         done, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         for fut in done:
             batch = pending.pop(fut)
-            self._futures.pop(fut, None)
-            plan.in_flight[plan.kind_of[batch[0].planner_label]] -= 1
+            pool = self._futures.pop(fut, None)
+            kind = plan.kind_of[batch[0].planner_label]
+            plan.in_flight[kind] -= 1
             try:
                 records = fut.result()
+            except BrokenProcessPool as exc:
+                self._broken(plan, kind, pool, batch, source, exc)
+                continue
             except Exception as exc:
                 raise EpisodeError(batch[0] if len(batch) == 1 else _first_failing(batch), exc) from exc
             for spec, record in zip(batch, records, strict=True):
                 plan.done(spec, record)
                 yield spec, record
+
+    def _broken(self, plan: _Schedule, kind: str, pool: cf.Executor | None, batch: list[EpisodeSpec],
+                source: SpecSource, exc: BaseException) -> None:
+        """A worker process died: which episode it played is not known, so every episode of the broken
+        pool goes back to the front of its queue for a new pool, or, past ``retries`` breaks, is lost
+        (the source lists it; the rest of the grid goes on)."""
+        if pool is not None and plan.pools.get(kind) is pool:
+            plan.pools[kind] = self._pool(kind)  # the broken one is shut down with the others by close()
+        for spec in reversed(batch):
+            tries = self._tries[spec.key] = self._tries.get(spec.key, 0) + 1
+            if tries <= self.retries:
+                plan.queues[spec.planner_label].appendleft(spec)
+            else:
+                source.lost(spec, f"BrokenProcessPool: a worker process died while this episode was in its pool "
+                                  f"({exc}; tried {tries} time{'s' if tries > 1 else ''})")
 
     def close(self) -> None:
         """Shut the pools down, never waiting long on a worker process (see the module docstring): after a
@@ -456,9 +486,9 @@ def make_executor(
     retries: int | None = None,
 ) -> Executor:
     """The executor ``kind`` names (``local`` or ``ray``). ``ray_address``: the Ray cluster to join (else
-    ``RAY_ADDRESS``, else a local instance); ``retries``: the run option ``episode_retries`` (Ray only)."""
+    ``RAY_ADDRESS``, else a local instance); ``retries``: the run option ``episode_retries``."""
     if kind == "local":
-        return LocalExecutor(workers, llm_concurrency)
+        return LocalExecutor(workers, llm_concurrency, retries)
     if kind == "ray":
         from causalplan.experiments.ray_executor import RayExecutor
         from causalplan.run_options import DEFAULT_RUN_OPTIONS
