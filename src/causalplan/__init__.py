@@ -1,19 +1,42 @@
 """causalplan: plan object assembly and troubleshooting with an LLM augmented by a human
-causal model (Frontiers in AI, 2025), compared with POMCP planners (Basu et al., 2025)."""
+causal model (Frontiers in AI, 2025), compared with POMCP planners (Basu et al., 2025).
 
-from causalplan.errors import CausalplanError
-from causalplan.objects import Attribute, CausalModel, ObjectModel, Task, list_objects, load_object
-from causalplan.planners import expected_task_reward, make_planner, planner_names, run_episode
-from causalplan.planners.record import EpisodeRecord
-from causalplan.pomdp import (
-    FactoredBelief,
-    Problem,
-    assembly_problem,
-    make_problems,
-    troubleshooting_problem,
-)
+The public names are loaded when first used (PEP 562): ``import causalplan`` (and so every
+``causalplan.*`` module, the command line's entry point first) costs no import of numpy, the
+objects or the planners; ``from causalplan import load_object`` loads what it names.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from causalplan.errors import CausalplanError
+    from causalplan.objects import Attribute, CausalModel, ObjectModel, Task, list_objects, load_object
+    from causalplan.planners import expected_task_reward, make_planner, planner_names, run_episode
+    from causalplan.planners.record import EpisodeRecord
+    from causalplan.pomdp import (
+        FactoredBelief,
+        Problem,
+        assembly_problem,
+        make_problems,
+        troubleshooting_problem,
+    )
 
 __version__ = "0.1.0"
+
+#: Each public name and the module it is loaded from.
+_PUBLIC: dict[str, str] = {
+    "CausalplanError": "causalplan.errors",
+    **dict.fromkeys(["Attribute", "CausalModel", "ObjectModel", "Task", "list_objects", "load_object"],
+                    "causalplan.objects"),
+    **dict.fromkeys(["expected_task_reward", "make_planner", "planner_names", "run_episode"], "causalplan.planners"),
+    "EpisodeRecord": "causalplan.planners.record",
+    **dict.fromkeys(["FactoredBelief", "Problem", "assembly_problem", "make_problems", "troubleshooting_problem"],
+                    "causalplan.pomdp"),
+}
 
 __all__ = [
     "Attribute",
@@ -35,3 +58,20 @@ __all__ = [
     "run_episode",
     "troubleshooting_problem",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """A public name, imported from its module on first use (and kept); a subpackage (``causalplan.objects``)
+    as an attribute, as it was when this file imported them all."""
+    module = _PUBLIC.get(name)
+    if module is not None:
+        value = getattr(importlib.import_module(module), name)
+        globals()[name] = value
+        return value
+    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

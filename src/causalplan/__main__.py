@@ -1,3 +1,6 @@
-from causalplan.cli import app
+"""``python -m causalplan``: the same entry point as the ``causalplan`` command."""
 
-app()
+from causalplan.cli.entry import main
+
+if __name__ == "__main__":
+    main()

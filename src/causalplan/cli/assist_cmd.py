@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from causalplan.cli.app import app
-from causalplan.cli.working import Working
+from causalplan.cli.application import app
+from causalplan.cli.working import Working, take_early
 from causalplan.errors import ConfigError
 from causalplan.limits import MAX_INT
 from causalplan.objects import EXPERT, Task
@@ -235,8 +235,12 @@ def assist_command(
     ),
 ) -> None:
     """Help a person troubleshoot or assemble a real object: suggest a step, ask whether it worked, store it."""
-    working = Working()
-    if not list_sessions:  # from the first moment: the imports and the planner's model take a while
+    # from the first moment: the imports and the planner's model take a while. The entry point drew the
+    # line before it imported this module (causalplan.cli.entry); it is taken over and goes on ticking.
+    working = take_early() or Working()
+    if list_sessions:
+        working.stop()
+    else:
         working.show("starting the session" if resume is None else f"loading session {resume}")
     try:
         _assist(obj_name, task, planner_name, llm, causal_model, seed, option, store, resume, list_sessions, answers,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from causalplan.cli.app import app
+from causalplan.cli.application import app
 
 _BY = {"model": "model", "object": "object", "task": "task"}
 

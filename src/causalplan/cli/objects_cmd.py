@@ -7,7 +7,7 @@ from rich.console import Console
 from rich.table import Column, Table
 from rich.text import Text
 
-from causalplan.cli.app import app
+from causalplan.cli.application import app
 from causalplan.objects import CATALOGUE, Task, load_object
 from causalplan.planners.closed_form import references
 from causalplan.pomdp.belief import DEFAULT_ALPHA

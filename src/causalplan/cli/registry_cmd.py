@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from causalplan.cli.app import app
+from causalplan.cli.application import app
 
 
 @app.command("planners")

@@ -8,7 +8,7 @@ import typer
 import yaml
 
 from causalplan._yaml import load_yaml_text, yaml_error_message
-from causalplan.cli.app import app
+from causalplan.cli.application import app
 from causalplan.errors import ConfigError, plural
 from causalplan.experiments.episode import provenance
 from causalplan.limits import MAX_EPISODES, MAX_INT

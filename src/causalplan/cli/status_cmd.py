@@ -19,7 +19,7 @@ from typing import Any
 
 import typer
 
-from causalplan.cli.app import app
+from causalplan.cli.application import app
 
 
 @app.command("status")

@@ -3,6 +3,11 @@ planning a step): ``… planning step 2 (asking the LLM) 3.4 s``, redrawn in pla
 
 Only on a terminal: piped output stays the clean transcript. The first frame is drawn at once, so
 the line is there from the first moment, whatever the planner does next.
+
+The command line's entry point (:mod:`causalplan.cli.entry`) draws ``causalplan assist``'s line before it
+imports the rest of the command line (typer, the planners, numpy…), with :func:`start_early`; the assist
+command takes that same line over (:func:`take_early`), so it keeps ticking, with no second line. This
+module imports nothing of causalplan and nothing slow.
 """
 
 from __future__ import annotations
@@ -34,7 +39,10 @@ class Working:
         self._frame = 0
 
     def show(self, what: str) -> None:
-        """Say what is being done now (the clock starts again) and start the line if it is not running."""
+        """Say what is being done now (the clock starts again) and start the line if it is not running.
+        The same ``what`` again while the line runs changes nothing (its clock goes on)."""
+        if self._thread is not None and what == self.what:
+            return
         with self._lock:
             self.what = what
             self._since = time.monotonic()
@@ -88,4 +96,31 @@ class Working:
             self.stop()
 
 
-__all__ = ["Working"]
+#: The line :func:`start_early` drew, until a command takes it over (or it is wiped).
+_early: Working | None = None
+
+
+def start_early(what: str) -> Working:
+    """Draw the working line now (on a terminal), for the command that is still being imported to take over."""
+    global _early
+    wipe_early()
+    _early = Working()
+    _early.show(what)
+    return _early
+
+
+def take_early() -> Working | None:
+    """The line :func:`start_early` drew (None if none): the caller keeps it going and stops it."""
+    global _early
+    working, _early = _early, None
+    return working
+
+
+def wipe_early() -> None:
+    """Wipe the early line if no command took it over (before an error message, at exit)."""
+    working = take_early()
+    if working is not None:
+        working.stop()
+
+
+__all__ = ["Working", "start_early", "take_early", "wipe_early"]

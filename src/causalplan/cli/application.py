@@ -17,12 +17,15 @@ import typer
 from typer._click import exceptions as click_exceptions  # typer >= 0.20 vendors click as typer._click
 from typer.core import TyperGroup
 
+from causalplan.cli.working import wipe_early
 from causalplan.errors import CausalplanError, did_you_mean, one_line
 from causalplan.redact import redact
 
 
 def fail(message: object, status: int = 2) -> None:
-    """Print ``error: message`` on one line to stderr and exit with ``status``."""
+    """Print ``error: message`` on one line to stderr and exit with ``status`` (on a line of its own: a
+    working line the entry point drew is wiped first)."""
+    wipe_early()
     print(f"error: {redact(one_line(message))}", file=sys.stderr)
     sys.exit(status)
 
