@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import html
+import json
 import re
 import threading
 from collections.abc import Sequence
@@ -123,9 +124,10 @@ def test_the_page_answers_at_once_and_shows_a_working_state_until_the_step_is_re
     client = TestClient(create_app(str(store)), base_url="http://127.0.0.1")
     created = client.post("/sessions", data={"object": "wall_lamp", "task": "troubleshooting", "planner": "waiting",
                                              "seed": "0"})
-    assert created.status_code == 200 and 'id="working"' in created.text  # at once, while the planner waits
+    assert ENTERED.wait(30)  # the session is stored; its first step is being planned
+    created = client.get(created.url.path)  # the start's page: now the session's
+    assert created.status_code == 200 and created.url.path == "/sessions/1" and 'id="working"' in created.text
     assert "Planning step 1" in created.text and 'id="suggestion"' not in created.text
-    assert ENTERED.wait(30)
     state = client.get("/sessions/1/state").json()
     assert state["working"] is True and state["what"] == "Planning step 1" and state["elapsed"] >= 0
     again = client.get("/sessions/1")  # a reload while it works: the same job, not a second one
@@ -270,18 +272,18 @@ def test_a_slow_step_does_not_block_other_sessions(store: Path) -> None:
 
     async def scenario() -> tuple[str, str]:
         transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://localhost:8000") as client:
+        async with httpx.AsyncClient(transport=transport, base_url="http://localhost:8000", follow_redirects=True) as client:
             form = {"object": "wall_lamp", "task": "troubleshooting", "seed": "0"}
             slow_created = await client.post("/sessions", data={**form, "planner": "waiting"})
             fast_created = await client.post("/sessions", data={**form, "planner": "greedy"})
-            slow = await client.get(slow_created.headers["location"])  # answered at once: its planner waits
             await asyncio.to_thread(ENTERED.wait, 30)
-            fast = await client.get(fast_created.headers["location"])  # served meanwhile
+            slow = await client.get(slow_created.url.path)  # answered at once: its planner waits
+            fast = await client.get(fast_created.url.path)  # served meanwhile
             for _ in range(3000):  # its step is planned meanwhile, too
                 if 'id="working"' not in fast.text:
                     break
                 await asyncio.sleep(0.02)
-                fast = await client.get(fast_created.headers["location"])
+                fast = await client.get(fast.url.path)
             GATE.set()
             return slow.text, fast.text
 
@@ -330,3 +332,115 @@ def test_serve_on_a_port_in_use_is_a_one_line_error(store: Path) -> None:
     assert f"--host 127.0.0.1 --port {port}: cannot listen there (Address already in use)" in result.output
     result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--files", str(store.parent / "nope")])
     assert result.exit_code == 2 and "--files" in result.output and "not a folder" in result.output
+
+
+# ----- starting a session: at once, in the background ------------------------------------------------------
+BUILD_GATE = threading.Event()
+BUILDING = threading.Event()
+
+
+class SlowToBuild:
+    """Greedy whose construction waits for the test (a planner that takes long to build: a model to load)."""
+
+    name = "slow-to-build"
+
+    def __init__(self, **options: Any) -> None:
+        from causalplan.planners.greedy import GreedyPlanner
+
+        BUILDING.set()
+        assert BUILD_GATE.wait(30), "the build gate was never opened"
+        self.inner = GreedyPlanner(**options)
+
+    def start(self, problem: Problem, rng: np.random.Generator) -> Any:
+        return self.inner.start(problem, rng)
+
+    def settings(self) -> dict[str, Any]:
+        return self.inner.settings()
+
+
+def _form_token(page: str) -> str:
+    m = re.search(r'name="start" value="([^"]+)"', page)
+    assert m, "no start token in the form"
+    return m.group(1)
+
+
+def test_start_answers_at_once_shows_what_it_does_and_a_second_click_is_the_same_start(store: Path) -> None:
+    """Issue 19: the Start POST answered only once the planner was built (1.1–1.7 s; with ``llm:SPEC`` the
+    causal model was elicited inside the request). Now it answers while the planner is still being built."""
+    from causalplan.planners.options import GreedyOptions
+
+    register_planner("slow-to-build", SlowToBuild, options=GreedyOptions)
+    BUILD_GATE.clear()
+    BUILDING.clear()
+    client = TestClient(create_app(str(store)), base_url="http://127.0.0.1")
+    try:
+        token = _form_token(client.get("/").text)
+        assert _form_token(client.get("/").text) != token  # one token a rendering of the form
+        form = {"object": "wall_lamp", "task": "troubleshooting", "planner": "slow-to-build", "seed": "1", "start": token}
+        posted = client.post("/sessions", data=form, follow_redirects=False)
+        assert posted.status_code == 303 and posted.headers["location"] == f"/starts/{token}"
+        assert BUILDING.wait(30) and not BUILD_GATE.is_set()  # answered while the planner is being built
+        page = client.get(f"/starts/{token}")
+        assert page.status_code == 200 and 'id="working"' in page.text and "New session" in page.text
+        assert _text(page.text, "what") == "Loading the slow-to-build planner"
+        state = client.get(f"/starts/{token}/state").json()
+        assert state["working"] is True and state["what"] == "Loading the slow-to-build planner" and state["elapsed"] >= 0
+        again = client.post("/sessions", data=form, follow_redirects=False)  # a double click: the same start
+        assert again.status_code == 303 and again.headers["location"] == f"/starts/{token}"
+        assert 'id="working"' in client.get(f"/starts/{token}").text  # a reload: the same working page
+        assert AssistStore(store).sessions() == []
+    finally:
+        BUILD_GATE.set()
+    page = settled(client, client.get(f"/starts/{token}"))
+    assert page.url.path == "/sessions/1" and _text(page.text, "suggestion") == "Replace the Lightbulb."
+    assert client.get(f"/starts/{token}/state").json() == {"working": False, "next": "/sessions/1"}
+    late = client.post("/sessions", data=form)  # the form sent again after it was done: still one session
+    assert late.url.path == "/sessions/1"
+    assert [r.id for r in AssistStore(store).sessions()] == [1]
+    other = settled(client, client.post("/sessions", data={**form, "planner": "greedy",
+                                                           "start": _form_token(client.get("/").text)}))
+    assert other.url.path == "/sessions/2"  # a new rendering of the form: a new session
+
+
+def test_a_start_that_fails_shows_its_one_line_error_with_the_form(tmp_path: Path, store: Path) -> None:
+    """A causal model that cannot be built (``llm:SPEC`` with an LLM that fails, a file that is gone) fails
+    in the background: the start's page is the form again with the one-line error; a reload shows the same,
+    starting nothing."""
+    empty = tmp_path / "empty.json"
+    empty.write_text("[]", encoding="utf-8")
+    client = TestClient(create_app(str(store), files=[tmp_path]), base_url="http://127.0.0.1")
+    base = {"object": "wall_lamp", "task": "troubleshooting", "planner": "greedy", "seed": "1"}
+    for spec, code, message in [
+        (f"llm:scripted:{empty}", 502, "scripted backend 'empty.json': no answer for step 1"),
+        (f"llm:scripted:{tmp_path / 'gone.json'}", 400, "no such file"),
+    ]:
+        token = _form_token(client.get("/").text)
+        page = settled(client, client.post("/sessions", data={**base, "causal_model": spec, "start": token}))
+        assert page.url.path == f"/starts/{token}" and page.status_code == code, page.text
+        error = _text(page.text, "error")
+        assert message in error and "\n" not in error and "Traceback" not in page.text
+        assert 'id="new-session"' in page.text and f'value="{html.escape(spec)}"' in page.text  # the form, as sent
+        assert _form_token(page.text) != token  # its Start is a new start
+        reload = client.get(f"/starts/{token}")
+        assert reload.status_code == code and _text(reload.text, "error") == error
+        assert client.get(f"/starts/{token}/state").json() == {"working": False, "next": f"/starts/{token}"}
+    assert AssistStore(store).sessions() == []
+    unknown = client.get("/starts/" + "x" * 24)
+    assert unknown.status_code == 404 and 'id="back"' in unknown.text
+    forged = client.post("/sessions", data={**base, "start": "<script>"})
+    assert forged.status_code == 400 and "start token" in _text(forged.text, "error")
+
+
+def test_create_session_says_what_it_does(tmp_path: Path, store: Path) -> None:
+    """What the start's working page shows: building an LLM causal model first, then loading the planner."""
+    from causalplan.assist.start import create_session
+
+    script = tmp_path / "model.json"
+    script.write_text(json.dumps(['{"edges": []}']), encoding="utf-8")
+    said: list[str] = []
+    create_session(AssistStore(store), "wall_lamp", "troubleshooting", "greedy", {}, f"llm:scripted:{script}", 1,
+                   say=said.append)
+    assert said == [f"Building the causal model (asking the LLM scripted:{script})", "Loading the greedy planner"]
+    said.clear()
+    create_session(AssistStore(store), "wall_lamp", "troubleshooting", "greedy", {}, "expert", 1, say=said.append)
+    assert said == ["Loading the greedy planner"]

@@ -1,11 +1,13 @@
 """`causalplan serve` in a real headless Chromium (Selenium with Debian's chromium-driver): a wall-lamp
 session clicked through to success at desktop size (1280 × 800) and one at phone size (390 × 844) with
 the working state, the keys, skip-then-offered-again, the finished page and Back; the document is
-never wider than the window. The screenshots of a step are the README's docs/img/serve.png and
-docs/img/serve-phone.png."""
+never wider than the window. The screenshots of a step are the README's docs/img/serve.png,
+docs/img/serve-phone.png and docs/img/serve-working.png: written there only with
+``CAUSALPLAN_UPDATE_SCREENSHOTS=1`` (a test run leaves the checkout as it was), else to a temporary folder."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import threading
 import time
@@ -34,10 +36,8 @@ from causalplan.planners.options import GreedyOptions  # noqa: E402
 from causalplan.planners.registry import register_planner  # noqa: E402
 from causalplan.pomdp.problem import Problem, StepOutcome  # noqa: E402
 
-IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
-SCREENSHOT = IMG / "serve.png"
-PHONE_SCREENSHOT = IMG / "serve-phone.png"
-WORKING_SCREENSHOT = IMG / "serve-working.png"
+#: The README's screenshots, retaken by ``CAUSALPLAN_UPDATE_SCREENSHOTS=1 pytest tests/assist/test_serve_browser.py``.
+DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 #: The LLM's answers (llm+hcm with the scripted backend: the page shows the case and the LLM's reason).
 ANSWERS = Path(__file__).with_name("wall_lamp_answers.json")
 
@@ -78,6 +78,16 @@ def _which(*names: str) -> str | None:
         if path:
             return path
     return None
+
+
+@pytest.fixture
+def img(tmp_path: Path) -> Path:
+    """Where the screenshots go: docs/img only when asked (``CAUSALPLAN_UPDATE_SCREENSHOTS=1``)."""
+    if os.environ.get("CAUSALPLAN_UPDATE_SCREENSHOTS") == "1":
+        return DOCS_IMG
+    folder = tmp_path / "img"
+    folder.mkdir()
+    return folder
 
 
 @pytest.fixture
@@ -181,6 +191,15 @@ def _start(d: Any, wait: Any, url: str, planner: str, seed: str, llm: str = "") 
     wait.until(_gone(start))
 
 
+def _working_text(d: Any) -> str | None:
+    """The working line's text, if the page shows one (None while the document is being swapped)."""
+    try:
+        text: str | None = d.execute_script("const w = document.getElementById('working'); return w && w.textContent")
+    except WebDriverException:
+        return None
+    return text
+
+
 def _suggestion(d: Any, wait: Any, step: int) -> str:
     """The suggestion of step ``step``, once its page is shown (after the working page, if any)."""
     wait.until(lambda _: d.execute_script(
@@ -189,8 +208,9 @@ def _suggestion(d: Any, wait: Any, step: int) -> str:
     return text
 
 
-def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any) -> None:
+def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any, img: Path) -> None:
     url, store = server
+    screenshot, phone_screenshot = img / "serve.png", img / "serve-phone.png"
     d = browser
     wait = WebDriverWait(d, 60)
     _size(d, 1280, 800, mobile=False)
@@ -220,22 +240,21 @@ def test_a_wall_lamp_session_in_chromium(server: tuple[str, Path], browser: Any)
     assert len(widths) == 8 and widths[0] > 5 * widths[-1] > 0  # 0.9 against 0.1: the bars are drawn
     assert len(d.find_elements(By.CSS_SELECTOR, "#history tbody tr")) == 2
     _no_overflow(d)
-    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-    assert d.save_screenshot(str(SCREENSHOT))
+    assert d.save_screenshot(str(screenshot))
     _size(d, 390, 844, mobile=True)  # the same step on a phone
     wait.until(lambda _: d.execute_script("return window.innerWidth") == 390)
     _no_overflow(d)
-    assert d.save_screenshot(str(PHONE_SCREENSHOT))
+    assert d.save_screenshot(str(phone_screenshot))
     _size(d, 1280, 800, mobile=False)
     click("y")
     result = wait.until(ec.visibility_of_element_located((By.ID, "result")))
     assert result.text == "Solved in 3 steps: the fault was the Lightbulb–Cord joint."
     assert d.find_element(By.ID, "state").get_attribute("data-status") == "solved"
     assert AssistStore(store).session(1).status == "solved"
-    assert SCREENSHOT.stat().st_size < 200_000 and PHONE_SCREENSHOT.stat().st_size < 200_000
+    assert screenshot.stat().st_size < 200_000 and phone_screenshot.stat().st_size < 200_000
 
 
-def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: Any) -> None:
+def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: Any, img: Path) -> None:
     """390 × 844: the working state while the planner works, the keys, a skip offered again once nothing
     more likely is left, the finished page (the summary once, the fault, no bars), Back, and no page wider
     than the phone."""
@@ -247,14 +266,14 @@ def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: An
     GATE.clear()  # the first step waits: the page must say it is working, and keep the time
     try:
         _start(d, wait, url, "gated-greedy", "3")
-        working = wait.until(ec.visibility_of_element_located((By.ID, "working")))
-        assert "Planning step 1" in working.text
+        # the start's working page, then (the session stored) the step's: the same working line
+        wait.until(lambda _: "Planning step 1" in (_working_text(d) or ""))
+        assert d.current_url == url + "/sessions/1"
         first = d.find_element(By.ID, "elapsed").text
         wait.until(lambda _: d.find_element(By.ID, "elapsed").text != first)  # it updates while it works
         _no_overflow(d)
-        IMG.mkdir(parents=True, exist_ok=True)
         _size(d, 390, 300, mobile=True)
-        assert d.save_screenshot(str(WORKING_SCREENSHOT))
+        assert d.save_screenshot(str(img / "serve-working.png"))
         _size(d, 390, 844, mobile=True)
     finally:
         GATE.set()
@@ -291,7 +310,7 @@ def test_a_wall_lamp_session_at_phone_size(server: tuple[str, Path], browser: An
     back = wait.until(ec.visibility_of_element_located((By.ID, "back")))
     assert back.get_attribute("href").rstrip("/") == url
     assert AssistStore(store).session(1).status == "solved"
-    assert WORKING_SCREENSHOT.stat().st_size < 100_000
+    assert (img / "serve-working.png").stat().st_size < 100_000
 
 
 class _Element:

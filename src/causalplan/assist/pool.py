@@ -5,12 +5,20 @@ Each session has a lock (steps run in worker threads, one at a time per session)
 thread, so a request never waits for it — the page shows a working state that polls
 :meth:`SessionPool.job` until the step is ready. A reload or a second click while a job runs finds
 that job; a finished job's error is shown once, then a reload tries again.
+
+Starting a session is a **start job** too (:meth:`SessionPool.start`): building the planner, and
+for ``llm:SPEC`` eliciting the causal model from an LLM, runs in a thread, keyed by the start form's
+token, so the form's POST answers at once and a second click (or a reload of the start's working
+page) finds the same job instead of starting a second session. When the session is stored, its
+first step is planned at once (a planning job). A start that failed keeps its error, so its page
+shows the same one-line message on a reload rather than starting again.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -36,6 +44,23 @@ class Job:
         return time.monotonic() - self.started
 
 
+@dataclass
+class StartJob(Job):
+    """Starting a session from the form: ``what`` changes as it goes (:meth:`say`); then the session's id,
+    or the error (the form's ``fields`` are kept to show the form again with it)."""
+
+    fields: dict[str, str] = field(default_factory=dict)
+    session_id: int | None = None
+
+    def say(self, what: str) -> None:
+        self.what = what
+
+
+#: Start jobs kept (a reload of a start's page finds its session or its error); past this, the oldest
+#: finished ones are forgotten.
+KEPT_STARTS = 256
+
+
 class SessionPool:
     """The sessions being served: loaded on first use, one lock each, one planning job each."""
 
@@ -44,6 +69,7 @@ class SessionPool:
         self._sessions: dict[int, AssistSession] = {}
         self._locks: dict[int, threading.Lock] = {}
         self._jobs: dict[int, Job] = {}
+        self._starts: OrderedDict[str, StartJob] = OrderedDict()
         self._guard = threading.Lock()
 
     def _lock(self, session_id: int) -> threading.Lock:
@@ -103,4 +129,46 @@ class SessionPool:
                 job.done.set()
 
         threading.Thread(target=work, name=f"causalplan-plan-{session_id}", daemon=True).start()
+        return job
+
+    # ----- starting a session in the background -------------------------------------------
+    def start_job(self, token: str) -> StartJob | None:
+        """The start job of the form with ``token`` (running or finished), if there is one."""
+        with self._guard:
+            return self._starts.get(token)
+
+    def start(self, token: str, what: str, fields: dict[str, str],
+              make: Callable[[Callable[[str], None]], AssistSession]) -> StartJob:
+        """Start a session in a thread, ``make(say)`` creating it (``say`` tells what it does now), then
+        plan its first step; or return the job already started with this form ``token`` (a double click)."""
+        with self._guard:
+            job = self._starts.get(token)
+            if job is not None:
+                return job
+            job = self._starts[token] = StartJob(what, fields=dict(fields))
+            finished = [t for t, j in self._starts.items() if j.done.is_set()]
+            for old in finished[: max(0, len(self._starts) - KEPT_STARTS)]:
+                del self._starts[old]
+
+        def work() -> None:
+            try:
+                session = make(job.say)
+                self.add(session)
+                job.session_id = session.id
+            except CausalplanError as exc:  # a bad causal model, a failing LLM, a read-only store
+                job.error = exc
+            except Exception as exc:
+                job.error = CausalplanError(f"starting the session failed: {type(exc).__name__}: {exc}")
+            finally:
+                job.done.set()
+            if job.session_id is None:
+                return
+            try:  # the first step at once (else the session's page starts it, and shows what fails)
+                needs, number = self.run(job.session_id, lambda s: (s.needs_planning, s.step_number))
+                if needs:
+                    self.plan(job.session_id, f"Planning step {number}")
+            except CausalplanError:
+                pass
+
+        threading.Thread(target=work, name=f"causalplan-start-{token[:8]}", daemon=True).start()
         return job

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import secrets
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,7 @@ from causalplan.errors import ConfigError
 from causalplan.llm.elicit import elicited_model
 from causalplan.objects import ObjectModel, Task, load_object
 from causalplan.objects.loader import CATALOGUE
-from causalplan.objects.sources import resolve_causal_model
+from causalplan.objects.sources import parse_causal_model_spec, resolve_causal_model
 from causalplan.planners.base import Planner
 from causalplan.planners.registry import make_planner, planner_info, planners
 from causalplan.planners.run import json_value, policy_belief
@@ -55,9 +56,11 @@ def create_session(
     *,
     object_text: str | None = None,
     object_source: str | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> AssistSession:
     """Start a session: ``obj`` is a catalogue name, a file path or a loaded object (then give
-    ``object_text``, its file's text, unless it is from the catalogue). Checks everything first."""
+    ``object_text``, its file's text, unless it is from the catalogue). Checks everything first.
+    ``say``: told what is being done while it takes a while (the web app's working page shows it)."""
     task = Task(task)
     refuse_oracle(planner)
     options = dict(options or {})
@@ -73,7 +76,12 @@ def create_session(
     if object_text is None and obj.name not in CATALOGUE:
         raise ConfigError(f"object {obj.name!r} is not from the catalogue: give its file's text")
     seed = secrets.randbelow(2**31) if seed is None else int(seed)
+    tell = say or (lambda what: None)
+    spec = parse_causal_model_spec(causal_model)
+    if spec.kind == "llm":
+        tell(f"Building the causal model (asking the LLM {spec.arg})")
     hcm = resolve_causal_model(obj, task, causal_model, seed=seed, elicit=elicited_model)
+    tell(f"Loading the {planner} planner")
     built = make_planner(planner, **options)
     problem = assist_problem(obj, task, hcm)
     policy = built.start(problem, np.random.default_rng(seed))

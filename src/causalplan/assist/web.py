@@ -7,8 +7,15 @@ stepping through copies of it; the working page's polling); no build step. Route
 
 ``GET /``                      start a session (catalogue object or uploaded object file, task,
                                planner, LLM, causal model, seed) and the list of stored sessions
-``POST /sessions``             create one, then redirect to its page (a bad object file: the form
-                               again with the CLI's one-line error)
+``POST /sessions``             start one, answering at once: checks the form (a bad object file, an
+                               unknown object or causal model: the form again with the CLI's one-line
+                               error), then builds the planner (and an ``llm:SPEC`` causal model) in the
+                               background and redirects to the start's working page. The form's ``start``
+                               token makes a second click (or the form sent again) the same start
+``GET /starts/{token}``        the start's working page (what it does, the time so far), polling
+                               ``/state``; once the session is stored, a redirect to it; if it failed,
+                               the form again with the one-line error
+``GET /starts/{token}/state``  JSON: working, on what, for how long; else where to go (``next``)
 ``GET /sessions/{id}``         the suggested action, why, the most likely causes as bars, the details
                                (the paper's terms) in a disclosure, the history, and the buttons Worked /
                                Did not work / Skip (not now) / Undo; while the planner works on the
@@ -40,7 +47,8 @@ the request, never from the server's disk.
 from __future__ import annotations
 
 import re
-from collections.abc import Collection, Sequence
+import secrets
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote, urlsplit
@@ -59,11 +67,11 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from causalplan.assist.loading import clean_objects_dirs, object_from_text
 from causalplan.assist.pool import SessionPool
 from causalplan.assist.session import AssistSession
-from causalplan.assist.start import assist_planners, create_session
+from causalplan.assist.start import assist_planners, create_session, refuse_oracle
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged
 from causalplan.assist.views import NOTICES, answered_twice, session_view
 from causalplan.assist.words import KEYS, STEP_ANSWERS
-from causalplan.errors import CausalplanError, ConfigError, one_line
+from causalplan.errors import BackendError, CausalplanError, ConfigError, TransientBackendError, one_line
 from causalplan.experiments.store import ReadOnlyStoreError
 from causalplan.limits import MAX_YAML_BYTES, short_list, whole_number
 from causalplan.llm.backends.registry import spec_files
@@ -83,6 +91,8 @@ LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 MAX_BODY_BYTES = MAX_YAML_BYTES + 64 * 1024
 #: Content types of the page's forms.
 FORM_TYPES = ("multipart/form-data", "application/x-www-form-urlencoded")
+#: The start form's token (one a rendering of the form: a second click sends the same one).
+START_TOKEN = re.compile(r"[A-Za-z0-9_-]{16,64}")
 
 
 def served_hosts(host: str, allowed: Sequence[str] = ()) -> tuple[str, ...]:
@@ -228,7 +238,7 @@ async def _index(request: Request, error: str | None = None, form: dict[str, str
         planners=assist_planners(), tasks=[str(t) for t in Task], error=error,
         form=form or {"object": "wall_lamp", "task": "troubleshooting", "planner": "llm+hcm", "llm": "",
                       "causal_model": EXPERT, "seed": ""},
-        store=redact(pool.store.url.removeprefix("sqlite:///")),
+        store=redact(pool.store.url.removeprefix("sqlite:///")), start=secrets.token_urlsafe(18),
     )
 
 
@@ -241,6 +251,12 @@ async def create(request: Request) -> Response:
     folders: list[Path] = request.app.state.files
     async with request.form(max_files=1, max_fields=20, max_part_size=MAX_YAML_BYTES + 1) as form:
         fields = {k: str(form.get(k) or "").strip() for k in ("object", "task", "planner", "llm", "causal_model", "seed")}
+        token = str(form.get("start") or "").strip() or secrets.token_urlsafe(18)  # none: a form of before
+        if not START_TOKEN.fullmatch(token):
+            return await _index(request, "the form's start token is not one this page gives; reload the page",
+                                fields, 400)
+        if pool.start_job(token) is not None:  # a second click: the first one's start
+            return RedirectResponse(f"/starts/{token}", status_code=303)
         upload = form.get("object_file")
         text: str | None = None
         filename = ""
@@ -254,27 +270,72 @@ async def create(request: Request) -> Response:
             except UnicodeDecodeError as exc:
                 return await _index(request, f"{filename}: not UTF-8 text (byte {exc.start})", fields, 400)
 
-    def make() -> AssistSession:
+    def check() -> Callable[[Callable[[str], None]], AssistSession]:
+        """Everything quick to check (the form's errors come at once); returns what makes the session."""
         if fields["task"] not in [str(t) for t in Task]:
             raise AssistError(f"unknown task {fields['task']!r}; choose assembly or troubleshooting")
         seed = whole_number(fields["seed"], "seed") if fields["seed"] else None
         options = {"llm": fields["llm"]} if fields["llm"] else {}
         planner = fields["planner"] or "llm+hcm"
+        refuse_oracle(planner)
         causal_model = fields["causal_model"] or EXPERT
         if text is None and fields["object"] not in CATALOGUE:
             raise AssistError(f"unknown object {fields['object'][:64]!r}: choose one of the catalogue or upload an object file")
         obj = object_from_text(text, filename) if text is not None else load_object(fields["object"])
         check_form_files(fields["llm"], causal_model, folders, attached=obj.causal_models.get(Task(fields["task"]), {}),
                          obj=obj.name, task=fields["task"])
-        return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
-                              object_text=text, object_source=filename if text is not None else None)
+        parse_causal_model_spec(causal_model)
+
+        def make(say: Callable[[str], None]) -> AssistSession:  # the slow part: in the background
+            return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
+                                  object_text=text, object_source=filename if text is not None else None, say=say)
+
+        return make
 
     try:
-        session = await run_in_threadpool(make)
+        make = await run_in_threadpool(check)
     except CausalplanError as exc:
         return await _index(request, redact(one_line(exc)), fields, 400)
-    pool.add(session)
-    return RedirectResponse(f"/sessions/{session.id}", status_code=303)
+    pool.start(token, "Starting the session", fields, make)
+    return RedirectResponse(f"/starts/{token}", status_code=303)
+
+
+async def start_page(request: Request) -> Response:
+    """A start's working page; its session once stored; the form again with the error if it failed."""
+    pool: SessionPool = request.app.state.pool
+    token = request.path_params["token"]
+    job = pool.start_job(token)
+    if job is None:
+        return _render("error.html", 404, message="no such start of a session (the server may have been restarted)",
+                       back="/", back_label="Back to the start page")
+    if not job.done.is_set():
+        return _render("working.html", title="New session", what=redact(job.what), elapsed=job.elapsed,
+                       note="The session is being set up (loading the planner; an LLM causal model is asked for "
+                            "first). This page updates by itself; reloading it is safe.")
+    if job.error is not None:
+        return await _index(request, redact(one_line(job.error)), job.fields, _start_failure_code(job.error))
+    return RedirectResponse(f"/sessions/{job.session_id}", status_code=303)
+
+
+def _start_failure_code(exc: CausalplanError) -> int:
+    """400 for what the form asked for, 502 for a failing LLM backend, 503 for a store that refuses writes."""
+    if isinstance(exc, ReadOnlyStoreError):
+        return 503
+    return 502 if isinstance(exc, BackendError | TransientBackendError) else 400
+
+
+async def start_state(request: Request) -> Response:
+    """``{"working": true, "what": …, "elapsed": …}`` while the session is being started, else
+    ``{"working": false, "next": URL}`` (its session, or the start's page with its error)."""
+    pool: SessionPool = request.app.state.pool
+    token = request.path_params["token"]
+    job = pool.start_job(token)
+    if job is not None and not job.done.is_set():
+        return JSONResponse({"working": True, "what": redact(job.what), "elapsed": round(job.elapsed, 1)},
+                            headers={"Cache-Control": "no-store"})
+    session_id = job.session_id if job is not None and job.error is None else None
+    return JSONResponse({"working": False, "next": f"/sessions/{session_id}" if session_id else f"/starts/{token}"},
+                        headers={"Cache-Control": "no-store"})
 
 
 def _store_hint(pool: SessionPool) -> str:
@@ -315,7 +376,9 @@ async def show(request: Request) -> Response:
 
 
 def _working(session_id: int, what: str, elapsed: float) -> HTMLResponse:
-    return _render("working.html", id=session_id, what=what, elapsed=elapsed)
+    return _render("working.html", title=f"Session {session_id}", what=what, elapsed=elapsed,
+                   note="The planner is working on the next step (an LLM call can take a while). "
+                        "This page updates by itself; reloading it is safe.")
 
 
 async def state(request: Request) -> Response:
@@ -400,6 +463,8 @@ def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOST
         Route("/sessions/{id:int}", show, methods=["GET"]),
         Route("/sessions/{id:int}/state", state, methods=["GET"]),
         Route("/sessions/{id:int}/answer", answer, methods=["POST"]),
+        Route("/starts/{token}", start_page, methods=["GET"]),
+        Route("/starts/{token}/state", start_state, methods=["GET"]),
         Route("/healthz", healthz, methods=["GET"]),
     ], exception_handlers={404: not_found, 405: not_found})
     app.state.pool = SessionPool(st)
