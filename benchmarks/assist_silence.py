@@ -1,7 +1,10 @@
 """How long a person waits in silence: `causalplan assist` in a pseudo-terminal (pexpect), the time from
 spawning the process to the first frame of the working line, to the session's header, and to the
 first step on the screen, and (``--answers N``) the longest gap between an answer and the next
-thing on the screen. Prints the load average beside the figures (they move with the machine's load).
+thing on the screen; beside them the bare interpreter's start in the same pseudo-terminal (``python -c
+"print('ready')"``, median of three: what the first frame is compared with in
+tests/assist/test_assist_terminal.py). Prints the load average beside the figures (they move with the
+machine's load).
 
     .venv/bin/python benchmarks/assist_silence.py                       # llm+hcm, the embedded model
     .venv/bin/python benchmarks/assist_silence.py --llm scripted:tests/assist/wall_lamp_answers.json
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -29,6 +33,14 @@ def main() -> None:
     ap.add_argument("--answers", type=int, default=2, help="answers 'n' given after the first step")
     args = ap.parse_args()
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
+    bare = []
+    for _ in range(3):
+        t0 = time.monotonic()
+        probe = pexpect.spawn(sys.executable, ["-c", "print('ready')"], env=env, encoding="utf-8", timeout=120)
+        probe.expect("ready")
+        bare.append(time.monotonic() - t0)
+        probe.expect(pexpect.EOF)
+        probe.close()
     with tempfile.TemporaryDirectory() as tmp:
         cmd = ["-m", "causalplan", "assist", "--object", args.object, "--task", "troubleshooting", "--planner",
                args.planner, "--llm", args.llm, "--seed", "1", "--store", str(Path(tmp) / "a.sqlite")]
@@ -51,6 +63,7 @@ def main() -> None:
         child.sendline("q")
         child.expect(pexpect.EOF)
     print(f"planner {args.planner}, llm {args.llm}, load average {os.getloadavg()[0]:.1f}")
+    print(f"bare interpreter start:           {statistics.median(bare):.3f} s (median of 3)")
     print(f"first frame of the working line: {first_frame:.2f} s after spawning")
     print(f"session header:                   {header:.2f} s")
     print(f"step 1 on the screen:             {step1:.2f} s")

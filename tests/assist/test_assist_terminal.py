@@ -30,6 +30,13 @@ def _spawn(*args: str, **env: str) -> pexpect.spawn:
                          dimensions=(40, 100), timeout=120)
 
 
+def _quit(child: pexpect.spawn) -> None:
+    """Answer ``q`` at the next prompt and wait for the end."""
+    child.expect(r"\[q\]uit > ")
+    child.sendline("q")
+    child.expect(pexpect.EOF)
+
+
 #: The first frame may take this many times as long as the bare interpreter's start, measured just before
 #: on the same machine (so the bound moves with the machine's load), and at least 1 s (issue 19's bound).
 #: At a low load the first frame comes ~0.05 s after the spawn, the bare start takes ~0.02 s; before the
@@ -70,9 +77,7 @@ def test_the_working_line_is_on_the_screen_within_a_second_before_the_slow_impor
         child.expect(r"starting the session … \d+\.\d s")
         first_frame = time.monotonic() - t0
         child.expect("new session 1 in ")
-        child.expect(r"\[q\]uit > ")
-        child.sendline("q")
-        child.expect(pexpect.EOF)
+        _quit(child)
     finally:
         child.close(force=True)
     assert child.exitstatus == 0
@@ -91,9 +96,7 @@ def test_one_line_ticks_on_from_the_entry_point_into_the_command(tmp_path: Path)
     try:
         child.expect(r"\(loading the greedy planner\)")
         before = child.before
-        child.expect(r"\[q\]uit > ")
-        child.sendline("q")
-        child.expect(pexpect.EOF)
+        _quit(child)
     finally:
         child.close(force=True)
     frames = re.findall(r"\r\x1b\[K(.) starting the session … (\d+\.\d) s", before)
@@ -135,9 +138,7 @@ def test_the_working_line_is_shown_from_the_first_moment(tmp_path: Path) -> None
         child.sendline("n")
         child.expect(r"planning step 2 \(llm\+hcm\) … \d+\.\d s")  # between answers too
         child.expect(r"Step 2 · Try this: ")
-        child.expect(r"\[q\]uit > ")
-        child.sendline("q")
-        child.expect(pexpect.EOF)
+        _quit(child)
     finally:
         child.close(force=True)
     assert child.exitstatus == 0
