@@ -108,6 +108,20 @@ def test_eta_weighs_each_planners_remaining_episodes_by_its_measured_time() -> N
     assert eta.seconds_left() == 0.0
 
 
+def test_eta_divides_by_the_worker_count_before_any_overlap_was_seen() -> None:
+    """One slow episode measured, nothing seen overlapping it yet: the executor's two workers still play
+    two at a time (with the overlap alone the estimate was twice the time left: 11 × 2 s)."""
+    eta = EtaEstimate(["greedy"] * 10 + ["pomcp"] * 12, workers=2)
+    for i in range(10):
+        eta.played("greedy", 0.001, finished_at=0.01 * (i + 1))
+    eta.played("pomcp", 2.0, finished_at=2.2)
+    assert eta.parallelism() == 2 and eta.seconds_left() == pytest.approx(11 * 2.0 / 2)
+    assert EtaEstimate(["pomcp"] * 2, workers=4).parallelism() == 4
+    for _ in range(11):
+        eta.played("pomcp", 2.0, finished_at=3.0)
+    assert eta.seconds_left() == 0.0
+
+
 def test_eta_divides_by_the_episodes_seen_running_at_once_and_ignores_a_slow_first_one() -> None:
     eta = EtaEstimate(["pomcp"] * 12)
     eta.played("pomcp", 6.0, finished_at=6.0)  # each worker's first episode compiles code

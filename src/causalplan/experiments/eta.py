@@ -10,7 +10,10 @@ Here the work left is
 (``left_p`` the episodes of planner label p still to play, ``t̃_p`` the median time of p's last
 :data:`WINDOW` measured episodes: a worker's first episode, which compiles code, does not weigh on the
 rest), and the wall time left is W over the parallelism: the most episodes seen running at once among
-the last :data:`WINDOW` measured ones (their intervals [end − elapsed, end]), at most the episodes left.
+the last :data:`WINDOW` measured ones (their intervals [end − elapsed, end]), and at least the executor's
+``workers`` when it says how many it plays at once (the overlap seen is only a lower bound: 1 until two
+measured episodes overlapped, e.g. while one slow episode is the only one measured), at most the
+episodes left.
 While a planner with episodes left has none measured the time left is unknown (None): the episodes
 measured so far say nothing about it, and a guess from them is the "5 s left" the issue saw while the
 slow planner's episodes were still to come.
@@ -31,7 +34,8 @@ MARGIN_S = 0.05
 class EtaEstimate:
     """Seconds left of a run: :meth:`played` for every finished episode, :meth:`seconds_left` for the estimate."""
 
-    def __init__(self, planned: Iterable[str]):
+    def __init__(self, planned: Iterable[str], workers: int | None = None):
+        self.workers = max(1, workers or 1)  # episodes the executor plays at once (None: not known)
         self.left: Counter[str] = Counter(planned)  # planner label -> episodes still to play
         self.times: dict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))  # label -> latest episode seconds
         self.intervals: deque[tuple[float, float]] = deque(maxlen=WINDOW)  # (start, end) of the latest, in run seconds
@@ -54,7 +58,7 @@ class EtaEstimate:
         return sum(k * median(self.times[p]) for p, k in self.left.items() if k > 0)
 
     def parallelism(self) -> int:
-        """The most of the latest measured episodes that ran at once (1 before any)."""
+        """The most of the latest measured episodes that ran at once, at least ``workers`` (1 before any)."""
         # an end sorts before a start at the same time; each start moves MARGIN_S later (at most half the episode):
         # the ends are when the records arrived, later than the episodes ended by a varying delay, and two episodes
         # played one after the other must not look as if they overlapped
@@ -64,7 +68,7 @@ class EtaEstimate:
         for _, step in events:
             running += step
             peak = max(peak, running)
-        return max(peak, 1)
+        return max(peak, self.workers)
 
     def seconds_left(self, wall_s: float | None = None) -> float | None:
         """The wall seconds left (None while unknown). ``wall_s`` is not needed: kept for callers that pass it."""

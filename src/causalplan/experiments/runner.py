@@ -126,7 +126,8 @@ def run_experiment(
     except BaseException:
         source.close()
         raise
-    eta = EtaEstimate(s.planner_label for s in (todo if limit is None else todo[:limit]))
+    eta = EtaEstimate((s.planner_label for s in (todo if limit is None else todo[:limit])),
+                      workers=getattr(ex, "workers", None))
     console = console or Console(stderr=True)
     bar = Progress(
         TextColumn("[bold]{task.description}"),
