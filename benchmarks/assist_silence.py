@@ -4,10 +4,15 @@ first step on the screen, and (``--answers N``) the longest gap between an answe
 thing on the screen; beside them the bare interpreter's start in the same pseudo-terminal (``python -c
 "print('ready')"``, median of three: what the first frame is compared with in
 tests/assist/test_assist_terminal.py). Prints the load average beside the figures (they move with the
-machine's load).
+machine's load). The LLM's response cache is a fresh temporary folder each time.
 
     .venv/bin/python benchmarks/assist_silence.py                       # llm+hcm, the embedded model
     .venv/bin/python benchmarks/assist_silence.py --llm scripted:tests/assist/wall_lamp_answers.json
+    .venv/bin/python benchmarks/assist_silence.py --web [--causal-model llm:smollm2]
+
+``--web``: the browser's Start instead (``causalplan serve``'s app in this process, Starlette's TestClient):
+how long the POST takes to answer, and how long until the first step's page is there (following the
+working pages as a browser would).
 """
 
 from __future__ import annotations
@@ -31,7 +36,14 @@ def main() -> None:
     ap.add_argument("--llm", default="smollm2")
     ap.add_argument("--object", default="wall_lamp")
     ap.add_argument("--answers", type=int, default=2, help="answers 'n' given after the first step")
+    ap.add_argument("--web", action="store_true", help="time the web app's Start instead of the terminal")
+    ap.add_argument("--causal-model", default="expert", help="with --web: the form's causal model")
     args = ap.parse_args()
+    # the LLM's answers are cached: a fresh cache, so a rerun measures the model's work again
+    os.environ["CAUSALPLAN_CACHE_DIR"] = tempfile.mkdtemp(prefix="assist-silence-cache-")
+    if args.web:
+        web(args)
+        return
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")])}
     bare = []
     for _ in range(3):
@@ -69,6 +81,33 @@ def main() -> None:
     print(f"step 1 on the screen:             {step1:.2f} s")
     if gaps:
         print(f"after an answer, the next thing on the screen: at most {max(gaps):.2f} s ({len(gaps)} answers)")
+
+
+def web(args: argparse.Namespace) -> None:
+    sys.path.insert(0, str(SRC))
+    from starlette.testclient import TestClient
+
+    from causalplan.assist.web import create_app
+
+    with tempfile.TemporaryDirectory() as tmp:
+        client = TestClient(create_app(str(Path(tmp) / "a.sqlite")), base_url="http://127.0.0.1")
+        form = {"object": args.object, "task": "troubleshooting", "planner": args.planner, "llm": args.llm,
+                "causal_model": args.causal_model, "seed": "1"}
+        t0 = time.monotonic()
+        page = client.post("/sessions", data=form, follow_redirects=False)
+        answered = time.monotonic() - t0
+        while page.status_code == 303 or 'id="working"' in page.text:
+            if page.status_code == 303:
+                path = page.headers["location"]
+            else:
+                time.sleep(0.05)
+            page = client.get(path, follow_redirects=False)
+        ready = time.monotonic() - t0
+    step = "the first step" if 'id="suggestion"' in page.text else f"a page without a step ({page.status_code})"
+    print(f"web Start, planner {args.planner}, llm {args.llm}, causal model {args.causal_model}, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    print(f"POST /sessions answered:          {answered:.2f} s")
+    print(f"{step} on the page:         {ready:.2f} s")
 
 
 if __name__ == "__main__":
