@@ -34,7 +34,7 @@ def early_line(args: list[str]) -> str | None:
 def main(argv: list[str] | None = None) -> None:
     """Run ``causalplan`` with ``argv`` (default: the command line), exiting with the command's status."""
     args = sys.argv[1:] if argv is None else argv
-    what = early_line(args) if sys.stdout.isatty() else None
+    what = early_line(args) if sys.stdout is not None and sys.stdout.isatty() else None
     if what is not None:
         from causalplan.cli.working import start_early
 
