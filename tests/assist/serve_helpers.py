@@ -20,3 +20,15 @@ def settled(client: Any, page: Any) -> Any:
         else:
             time.sleep(0.02)
     return page
+
+
+def started(client: Any, response: Any) -> Any:
+    """``response`` (a POST /sessions not followed), once the start it redirected to, if any, is finished:
+    the session is created in the background, so the store has it only then."""
+    location = response.headers.get("location", "") if response.status_code == 303 else ""
+    if location.startswith("/starts/"):
+        deadline = time.monotonic() + WAIT_S
+        while client.get(f"{location}/state").json()["working"]:
+            assert time.monotonic() < deadline, "the session was never started"
+            time.sleep(0.02)
+    return response

@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
-from serve_helpers import settled
+from serve_helpers import settled, started
 from starlette.testclient import TestClient
 
 from causalplan.assist import AssistStore
@@ -26,7 +26,7 @@ HUGE = "9" * 30
 
 def _start(client: TestClient, **fields: str):  # type: ignore[no-untyped-def]
     data = {"object": "wall_lamp", "task": "troubleshooting", "planner": "greedy", "seed": "1", **fields}
-    return client.post("/sessions", data=data, follow_redirects=False)
+    return started(client, client.post("/sessions", data=data, follow_redirects=False))
 
 
 @pytest.mark.parametrize("field, value", [

@@ -12,6 +12,7 @@ import pytest
 
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
+from serve_helpers import settled
 from starlette.testclient import TestClient
 
 from causalplan.assist import AssistStore
@@ -49,7 +50,10 @@ def test_rejected_and_accepted_uploads_leave_no_file(temp_root: Path, tmp_path: 
         assert upload(bad).status_code == 400
         assert _files(temp_root) == []  # deleted at once, not at exit
     assert AssistStore(store).sessions() == []
-    assert upload(GOOD).status_code == 303
+    accepted = upload(GOOD)
+    assert accepted.status_code == 303
+    page = settled(client, client.get(accepted.headers["location"]))  # the session is started in the background
+    assert page.url.path == "/sessions/1"
     assert _files(temp_root) == []
     assert len(AssistStore(store).sessions()) == 1
 
