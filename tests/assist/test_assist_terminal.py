@@ -154,3 +154,16 @@ def test_no_working_line_when_the_output_is_piped(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "\x1b" not in proc.stdout and "planning step" not in proc.stdout and "…" not in proc.stdout
     assert re.search(r"Solved in 1 step: the fault was the ", proc.stdout)
+
+
+def test_ctrl_c_while_the_command_line_is_imported_is_one_line(tmp_path: Path) -> None:
+    """The first frame comes before the slow imports (about a second of them, hundreds of times the
+    time a Ctrl-C takes to arrive): Ctrl-C then ends the command with one line and status 130, no traceback."""
+    child = _spawn("assist", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "greedy",
+                   "--store", str(tmp_path / "a.sqlite"))
+    child.expect(r"starting the session … \d+\.\d s")
+    child.sendintr()
+    child.expect(pexpect.EOF)
+    child.close()
+    assert "Traceback" not in child.before and "interrupted" in child.before, repr(child.before)
+    assert child.exitstatus == 130

@@ -35,23 +35,31 @@ def main(argv: list[str] | None = None) -> None:
     """Run ``causalplan`` with ``argv`` (default: the command line), exiting with the command's status."""
     args = sys.argv[1:] if argv is None else argv
     what = early_line(args) if sys.stdout is not None and sys.stdout.isatty() else None
-    if what is not None:
-        from causalplan.cli.working import start_early
-
-        start_early(what)
-        trace = os.environ.get("CAUSALPLAN_FIRST_FRAME_MODULES")
-        if trace:
-            with open(trace, "w", encoding="utf-8") as f:
-                f.write("\n".join(sorted(sys.modules)) + "\n")
     try:
-        from causalplan.cli import app
+        if what is not None:
+            from causalplan.cli.working import start_early
 
+            start_early(what)
+            trace = os.environ.get("CAUSALPLAN_FIRST_FRAME_MODULES")
+            if trace:
+                with open(trace, "w", encoding="utf-8") as f:
+                    f.write("\n".join(sorted(sys.modules)) + "\n")
+        from causalplan.cli import app
+    except KeyboardInterrupt:  # Ctrl-C while the command line is being imported: one line, no traceback
+        _wipe(what)
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
+    try:
         app(args=args)
     finally:
-        if what is not None:
-            from causalplan.cli.working import wipe_early
+        _wipe(what)
 
-            wipe_early()
+
+def _wipe(what: str | None) -> None:
+    if what is not None:
+        from causalplan.cli.working import wipe_early
+
+        wipe_early()
 
 
 __all__ = ["early_line", "main"]
