@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -104,3 +107,26 @@ def stored_count(store: str | Path) -> int:
 
 def lease_count(store: str | Path) -> int:
     return query_store(store, "SELECT count(*) FROM episode_leases")
+
+
+def run_and_kill(cmd: Sequence[str], victim: Callable[[subprocess.Popen[str]], Any], env: dict[str, str] | None = None,
+                 ) -> tuple[subprocess.CompletedProcess[str], int]:
+    """Run ``cmd``; every 50 ms ask ``victim(proc)`` for a process to kill (a ``psutil.Process``, or None
+    not yet) and SIGKILL the first one it names, within 110 s. Returns the run's outcome and the pid killed (0: none)."""
+    proc = subprocess.Popen(list(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    killed = 0
+    try:
+        deadline = time.monotonic() + 110
+        while not killed and proc.poll() is None and time.monotonic() < deadline:
+            target = victim(proc)
+            if target is not None:
+                target.kill()
+                killed = target.pid
+            else:
+                time.sleep(0.05)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=30)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), killed

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from experiment_helpers import first_difference, snapshot, stored_count, write_config
+from experiment_helpers import first_difference, run_and_kill, snapshot, stored_count, write_config
 
 from causalplan.experiments import Store, expand, load_config, run_experiment
 
@@ -32,25 +31,11 @@ def _cli(*args: str) -> list[str]:
 
 def _run_and_kill_a_worker(tmp_path: Path, store: Path, *extra: str) -> tuple[subprocess.CompletedProcess[str], int]:
     """Run the grid with 2 worker processes; once 2 episodes are stored, kill -9 one worker."""
-    proc = subprocess.Popen(_cli(str(_grid(tmp_path)), "--store", str(store), "--workers", "2", "--no-progress", *extra),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    killed = 0
-    try:
-        deadline = time.monotonic() + 110
-        while not killed and proc.poll() is None and time.monotonic() < deadline:
-            workers = [c for c in psutil.Process(proc.pid).children(recursive=True)
-                       if "spawn_main" in " ".join(c.cmdline())]
-            if len(workers) >= 2 and store.exists() and stored_count(store) >= 2:
-                workers[0].kill()
-                killed = workers[0].pid
-            else:
-                time.sleep(0.05)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=30)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), killed
+    def victim(proc: subprocess.Popen[str]) -> psutil.Process | None:
+        workers = [c for c in psutil.Process(proc.pid).children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
+        return workers[0] if len(workers) >= 2 and store.exists() and stored_count(store) >= 2 else None
+
+    return run_and_kill(_cli(str(_grid(tmp_path)), "--store", str(store), "--workers", "2", "--no-progress", *extra), victim)
 
 
 @pytest.mark.slow

@@ -10,11 +10,10 @@ from __future__ import annotations
 import socket
 import subprocess
 import threading
-import time
 from pathlib import Path
 
 import pytest
-from experiment_helpers import first_difference, snapshot, write_config
+from experiment_helpers import first_difference, run_and_kill, snapshot, write_config
 from ray_helpers import cli, env, free_port, private_network_prefix
 
 from causalplan.errors import plural
@@ -115,24 +114,8 @@ def _run_and_kill_a_worker(tmp_path: Path, store: Path, *extra: str) -> tuple[su
     plays an episode, it is killed (SIGKILL). Returns the run's outcome and the pid killed."""
     args = ["experiment", "run", str(_grid(tmp_path)), "--store", str(store), "--executor", "ray", "--no-progress",
             *extra]
-    proc = subprocess.Popen([*_confined(), *cli(*args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env())
-    killed = 0
-    try:
-        deadline = time.monotonic() + 110
-        while not killed and proc.poll() is None and time.monotonic() < deadline:
-            busy = _play_registered_workers()  # a worker shows this title while it plays an episode (else ray::IDLE)
-            if busy:
-                busy[0].kill()
-                killed = busy[0].pid
-            else:
-                time.sleep(0.05)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=30)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), killed
+    # a worker shows the title ray::_play_registered while it plays an episode (else ray::IDLE)
+    return run_and_kill([*_confined(), *cli(*args)], lambda proc: next(iter(_play_registered_workers()), None), env())
 
 
 @pytest.mark.slow
