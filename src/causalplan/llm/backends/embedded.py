@@ -20,6 +20,10 @@ by path.
   sampling and evaluated in one pass with the next free position; only the reasoning string is
   sampled. Both paths decode it with llama.cpp's low-level API (the sequential one on the
   ``Llama``'s own context, keeping its prompt-prefix reuse). Other schemas decode as before.
+- ``weights`` (:mod:`._weights`): ``shipped`` runs the file as it is; ``q8_0`` / ``q4_0`` run its
+  one-time conversion by llama.cpp's quantizer, made in the user cache on first use (content-addressed
+  by the source's digest and the layout). The digest in the identity is then the converted file's,
+  beside ``weights``: the layout name and ``source_digest``.
 - The response cache keys a model by :func:`model_digest` (SHA-256 of the file's size and
   first and last MiB; memoised per path, size and mtime), not by its name: another
   file under the same name never gets this one's cached answers (``identity``).
@@ -269,12 +273,19 @@ class EmbeddedBackend(Backend):
         batch_ctx: int | None = None,
         batch_kv: str = "auto",
         jump_forward: bool = False,
+        weights: str = "shipped",
     ):
         _llama_module()  # fail early, with the extra to install, if llama-cpp-python is missing
-        self.path = Path(model_path) if model_path is not None else default_model_path()
-        if not self.path.is_file():
-            raise BackendError(f"GGUF model file not found: {self.path}")
-        self.model = self.path.name
+        from ._weights import LAYOUTS, SHIPPED
+
+        self.source = Path(model_path) if model_path is not None else default_model_path()
+        if not self.source.is_file():
+            raise BackendError(f"GGUF model file not found: {self.source}")
+        if weights not in LAYOUTS:
+            raise BackendError(f"unknown weight layout {weights!r}; use one of: {', '.join(LAYOUTS)}")
+        self.weights = weights
+        self.model = self.source.name if weights == SHIPPED else f"{self.source.name}:{weights}"
+        self._path: Path | None = self.source if weights == SHIPPED else None
         self.n_ctx = n_ctx
         self.n_threads = n_threads or default_threads()
         self.default_max_tokens = default_max_tokens
@@ -289,15 +300,28 @@ class EmbeddedBackend(Backend):
         return Capabilities(constrained=True, max_tokens=self.default_max_tokens, scoring=True)
 
     @property
+    def path(self) -> Path:
+        """The GGUF file run: the model file, or its conversion to ``weights`` (made on first use, :mod:`._weights`)."""
+        if self._path is None:
+            from ._weights import layout_path
+
+            self._path = layout_path(self.source, self.weights, self.n_threads)
+        return self._path
+
+    @property
     def model_digest(self) -> str:
-        """:func:`model_digest` of the model file (what the response cache keys on, with the name)."""
+        """:func:`model_digest` of the file run (what the response cache keys on, with the name)."""
         return model_digest(self.path)
 
     @property
     def identity(self) -> dict[str, Any]:
-        """Beside name and model, what changes answers: the file's digest and the llama.cpp build."""
+        """Beside name and model, what changes answers: the digest of the file run, the llama.cpp build,
+        and for a converted layout its name and the source file's digest."""
         llama_cpp = _llama_module()
-        out = {"model_digest": self.model_digest, "llama_cpp": str(getattr(llama_cpp, "__version__", ""))}
+        out: dict[str, Any] = {"model_digest": self.model_digest, "llama_cpp": str(getattr(llama_cpp, "__version__", ""))}
+        if self.weights != "shipped":  # a converted layout: what was run is not the shipped file
+            out["weights"] = self.weights
+            out["source_digest"] = model_digest(self.source)
         if self.jump_forward:  # other tokens (fixed whitespace), other answers: never today's cache entries
             out["decoding"] = "jump-forward"
         return out

@@ -33,6 +33,7 @@ from causalplan.errors import BackendError, ConfigError, did_you_mean
 from causalplan.options import FLAG, OPERATIONAL, Options, describe_options, operational_fields, options_text, show
 from causalplan.plugins import Refused, Registry, load_factory
 
+from ._weights import Weights
 from .base import DEFAULT_REQUEST_TIMEOUT_S, LLMBackend, as_backend
 
 log = logging.getLogger("causalplan.llm")
@@ -128,6 +129,11 @@ class EmbeddedOptions(Options):
         description="Jump-forward constrained decoding: the answer is canonical JSON (fixed whitespace), the tokens "
         "its schema forces are appended without sampling and evaluated in one pass with the next free one.",
     )
+    weights: Weights = Field(
+        "shipped",
+        description="Weight layout: the model file as shipped, or converted once by llama.cpp's quantizer into the "
+        "cache folder (q8_0, q4_0: faster batched decoding, slightly other answers; see docs/decisions.md).",
+    )
 
     @field_validator("model_path")
     @classmethod
@@ -198,12 +204,13 @@ def _embedded(
     batch_ctx: int | None,
     batch_kv: str,
     jump_forward: bool = False,
+    weights: str = "shipped",
 ) -> LLMBackend:
     from .embedded import EmbeddedBackend
 
     return EmbeddedBackend(
         model_path, n_ctx=n_ctx, n_threads=n_threads, batch=batch, parallel=parallel, batch_ctx=batch_ctx, batch_kv=batch_kv,
-        jump_forward=jump_forward,
+        jump_forward=jump_forward, weights=weights,
     )
 
 
