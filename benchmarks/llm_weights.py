@@ -1,0 +1,88 @@
+"""Do the weight layouts (backend option ``weights``) answer as the shipped file does? Greedy answers compared.
+
+    .venv/bin/python benchmarks/llm_weights.py [--weights q8_0,q4_0] [--depths 0,2] [--objects wall_lamp,bicycle]
+        [--threads 1]
+
+A fixed set of prompts — every object (or ``--objects``), both tasks (troubleshooting its last fault), after
+``--depths`` earlier steps (the problem's first attributes, each tried without success) — is asked through the
+LLM planner's normal request path (``LLMPlanner("smollm2", temperature=0, cache=False, weights=…)``: the
+planner's answer schema, constrained, greedy) once per layout. It prints, per layout, how many answers name the
+same action as the shipped file's and how many are the same text, with the CPU seconds per answer (this
+process, every thread; prompt evaluation included) and the load (``uptime``): on a shared 2-core machine the wall
+time moves with the load, CPU seconds less so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from causalplan import assembly_problem, list_objects, load_object, troubleshooting_problem
+from causalplan.llm.backends._weights import LAYOUTS
+from causalplan.planners.llm import LLMPlanner
+from causalplan.pomdp.problem import StepKind, StepOutcome
+from llm_kernels import uptime  # benchmarks/ is the script's folder
+
+
+def problems(objects: list[str]) -> list[Any]:
+    out = []
+    for name in objects:
+        obj = load_object(name)
+        out += [assembly_problem(obj), troubleshooting_problem(obj, obj.faults[-1])]
+    return out
+
+
+def answers(layout: str, objects: list[str], depths: list[int], threads: int) -> list[tuple[str, str, str]]:
+    """(prompt label, action, text) of each fixed prompt, greedy, for one layout."""
+    planner = LLMPlanner("smollm2", temperature=0.0, cache=False, weights=layout, n_threads=threads)
+    out = []
+    for problem in problems(objects):
+        for depth in depths:
+            policy = planner.start(problem, np.random.default_rng(0))
+            for attribute in list(problem.attributes)[:depth]:  # earlier steps, tried without success
+                action = problem.action_for(attribute)
+                policy.record(str(action), action, StepOutcome(False, StepKind.NEW, False, False, -1, -1))
+            answer = policy.ask()
+            out.append((f"{problem.object.name}/{problem.task}/{depth}", str(answer.parsed.action), answer.response.text))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--weights", default="q8_0,q4_0", help="layouts compared with the shipped file, comma-separated")
+    ap.add_argument("--depths", default="0,2", help="earlier steps in the prompts, comma-separated")
+    ap.add_argument("--objects", default=",".join(list_objects()))
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+    layouts = [w.strip() for w in args.weights.split(",") if w.strip()]
+    if any(w not in LAYOUTS for w in layouts):
+        print(f"error: --weights {args.weights!r}: use a comma-separated list of {', '.join(LAYOUTS)}", file=sys.stderr)
+        return 2
+    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    depths = [int(d) for d in args.depths.split(",")]
+    print(f"{len(objects) * 2 * len(depths)} prompts; uptime: {uptime()}")
+    results: dict[str, list[tuple[str, str, str]]] = {}
+    for layout in ["shipped", *[w for w in layouts if w != "shipped"]]:
+        wall, cpu = time.perf_counter(), time.process_time()
+        results[layout] = answers(layout, objects, depths, args.threads)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        n = len(results[layout])
+        line = f"{layout}: {cpu / n:.2f} CPU-s per answer ({wall / n:.1f} s wall)"
+        if layout != "shipped":
+            base = results["shipped"]
+            same = sum(a[1] == b[1] for a, b in zip(base, results[layout], strict=True))
+            text = sum(a[2] == b[2] for a, b in zip(base, results[layout], strict=True))
+            line += f"; same action as shipped {same}/{n} ({100 * same / n:.0f} %), same text {text}/{n}"
+            for a, b in zip(base, results[layout], strict=True):
+                if a[1] != b[1]:
+                    line += f"\n    {a[0]}: shipped {a[1]}, {layout} {b[1]}"
+        print(f"{line}; uptime: {uptime()}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
