@@ -1,7 +1,7 @@
 """The embedded model's planning steps three ways: sequential, batched engine, llama.cpp's own server.
 
     .venv/bin/python benchmarks/llm_server_peer.py [--episodes 8] [--steps 3] [--threads 2]
-        [--server PATH] [--only sequential,batched,server] [--json FILE]
+        [--server PATH] [--only sequential,batched,server] [--weights shipped,q8_0] [--json FILE]
 
 The same captured requests — ``--episodes`` planning episodes (wall lamp and flashlight, assembly
 and troubleshooting, in turn) × ``--steps`` steps each, step k's prompt after the episode's first k
@@ -11,6 +11,7 @@ actions failed, schema-constrained answers at temperature 0 — are played throu
   decoding and with ``jump_forward: true``;
 - **batched**: the embedded backend with ``batch: true, parallel: 8``, one thread per episode
   (each plays its steps in order), both decodings;
+- the embedded ways once per ``--weights`` layout (the backend option ``weights``; default the shipped file);
 - **server**: ``llama-server`` (llama.cpp's C++ HTTP server, built by
   ``scripts/build_llama_server.sh`` from the sources llama-cpp-python vendors) started on
   127.0.0.1 with ``--parallel N`` (N = episodes) and the same threads, through the
@@ -41,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from causalplan import assembly_problem, load_object, troubleshooting_problem
+from causalplan.llm.backends._weights import LAYOUTS
 from causalplan.llm.backends.base import GenerationSettings, LLMRequest, LLMResponse
 from causalplan.llm.backends.embedded import EmbeddedBackend, close_engines, default_model_path
 from causalplan.llm.parsing import answer_schema, parse_answer
@@ -125,9 +127,11 @@ def summary(name: str, eps: list[tuple[Any, list[LLMRequest]]], wall: float, cpu
     return row
 
 
-def run_embedded(eps: list[tuple[Any, list[LLMRequest]]], threads: int, batch: bool, jump: bool) -> dict[str, Any]:
+def run_embedded(eps: list[tuple[Any, list[LLMRequest]]], threads: int, batch: bool, jump: bool,
+                 weights: str = "shipped") -> dict[str, Any]:
     close_engines()
-    backend = EmbeddedBackend(n_threads=threads, batch=batch, parallel=len(eps) if batch else None, jump_forward=jump)
+    backend = EmbeddedBackend(n_threads=threads, batch=batch, parallel=len(eps) if batch else None, jump_forward=jump,
+                              weights=weights)
     if batch:
         backend.engine(1)  # made (and its context allocated) before the clock starts
     else:
@@ -140,6 +144,7 @@ def run_embedded(eps: list[tuple[Any, list[LLMRequest]]], threads: int, batch: b
     wall, results = play(eps, backend.generate, threaded=batch)
     cpu = time.process_time() - cpu
     name = f"{'batched engine' if batch else 'sequential'}, {'jump-forward' if jump else 'today'}"
+    name += f", weights {weights}" if weights != "shipped" else ""
     row = summary(name, eps, wall, cpu, results)
     close_engines()
     return row
@@ -230,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--server", default=None, help="the llama-server binary (default: where the build script puts it)")
     ap.add_argument("--only", default="sequential,batched,server")
     ap.add_argument("--n-ctx", type=int, default=4096, help="context cells per sequence")
+    ap.add_argument("--weights", default="shipped", help="weight layouts of the embedded ways, comma-separated")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.steps < 1 or args.threads < 1:
@@ -240,14 +246,18 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"error: --only {','.join(sorted(unknown))}: allowed are sequential, batched, server", file=sys.stderr)
         return 2
+    layouts = args.weights.split(",")
+    if any(w not in LAYOUTS for w in layouts):
+        print(f"error: --weights {args.weights}: allowed are {', '.join(LAYOUTS)}", file=sys.stderr)
+        return 2
     eps = episodes(args.episodes, args.steps)
     print(f"{args.episodes} episodes × {args.steps} steps, constrained, temperature 0, {args.threads} llama.cpp thread(s); "
           f"uptime: {uptime()}", flush=True)
     rows = []
     if "sequential" in ways:
-        rows += [run_embedded(eps, args.threads, False, jump) for jump in (False, True)]
+        rows += [run_embedded(eps, args.threads, False, jump, w) for w in layouts for jump in (False, True)]
     if "batched" in ways:
-        rows += [run_embedded(eps, args.threads, True, jump) for jump in (False, True)]
+        rows += [run_embedded(eps, args.threads, True, jump, w) for w in layouts for jump in (False, True)]
     if "server" in ways:
         binary, why = find_server(args.server)
         if binary is None:

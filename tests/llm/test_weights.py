@@ -85,6 +85,7 @@ def test_a_failed_conversion_is_one_line_and_leaves_no_file(cache_dir, tmp_path)
         _weights.layout_path(bad, "q8_0")
     message = str(info.value)
     assert message.startswith(f"cannot convert {bad} to q8_0: ") and "\n" not in message.strip()
+    assert "failed to load model" in message  # llama.cpp's reason
     assert [p.name for p in cache_dir.iterdir() if not p.name.endswith(".lock")] == []
 
 

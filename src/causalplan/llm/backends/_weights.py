@@ -31,7 +31,9 @@ episode's settings record them.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
+import logging
 import os
 import sys
 import tempfile
@@ -39,7 +41,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Literal, get_args
 
 from causalplan.digest import file_digest
 from causalplan.errors import BackendError
@@ -140,10 +142,11 @@ def convert(source: Path, target: Path, layout: str, source_digest: str, n_threa
         params.ftype = ftype
         params.allow_requantize = True
         params.nthread = max(1, n_threads)
-        with _llama_log() as errors:
+        with _llama_log() as log:
             rc = llama_cpp.llama_model_quantize(str(source).encode(), str(tmp).encode(), params)
         if rc != 0:
-            reason = " ".join(errors).strip() or f"llama_model_quantize returned {rc}"
+            said = [line.strip() for line in log.getvalue().splitlines() if "failed to quantize: " in line]
+            reason = said[-1].split("failed to quantize: ")[-1] if said else f"llama_model_quantize returned {rc}"
             raise BackendError(f"cannot convert {source} to {layout}: {reason}")
         os.chmod(tmp, 0o644)  # mkstemp makes it 0600; the cache folder's other files are readable
         size = tmp.stat().st_size
@@ -180,21 +183,16 @@ def _file_lock(target: Path) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _llama_log() -> Iterator[list[str]]:
-    """llama.cpp's log during a conversion: its error lines collected (for the one-line error), the rest
-    (a line per tensor) dropped; llama-cpp-python's own logger restored afterwards."""
-    import llama_cpp
-    from llama_cpp import _logger
-
-    errors: list[str] = []
-
-    @llama_cpp.llama_log_callback
-    def collect(level: int, text: bytes, user_data: Any) -> None:
-        if level == 3:  # GGML_LOG_LEVEL_ERROR
-            errors.append(text.decode("utf-8", "replace"))
-
-    llama_cpp.llama_log_set(collect, None)
+def _llama_log() -> Iterator[io.StringIO]:
+    """llama.cpp's log during a conversion (a line per tensor, and the reason of a failure), collected instead
+    of shown: llama-cpp-python's log callback prints to ``sys.stderr`` what its logger's level lets through
+    (every level here: it maps llama.cpp's errors to DEBUG in this version)."""
+    logger = logging.getLogger("llama-cpp-python")
+    level = logger.level
+    logger.setLevel(logging.DEBUG)
+    caught = io.StringIO()
     try:
-        yield errors
+        with contextlib.redirect_stderr(caught):
+            yield caught
     finally:
-        llama_cpp.llama_log_set(_logger.llama_log_callback, None)
+        logger.setLevel(level)
