@@ -137,7 +137,7 @@ def test_every_episode_stores_the_digest_of_what_was_run(cache_dir):
 # ----- with the real model --------------------------------------------------------------------------
 #: measured here (2026-12-18, ``benchmarks/llm_weights.py`` on 28 prompts: see docs/decisions.md); the bound
 #: leaves room for one more prompt of the set to move
-Q8_0_AGREEMENT_AT_LEAST = 0.75
+Q8_0_AGREEMENT_AT_LEAST = 7 / 8
 
 
 @pytest.mark.slow
