@@ -89,6 +89,16 @@ def test_a_failed_conversion_is_one_line_and_leaves_no_file(cache_dir, tmp_path)
     assert [p.name for p in cache_dir.iterdir() if not p.name.endswith(".lock")] == []
 
 
+def test_a_cache_folder_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(blocker))
+    with pytest.raises(BackendError, match=r"^cannot create the weights folder .*a_file/weights: "):
+        _weights.layout_path(default_model_path(), "q8_0")
+    with pytest.raises(BackendError, match="unknown weight layout 'q5_k'; use one of: shipped, q8_0, q4_0"):
+        _weights.layout_path(default_model_path(), "q5_k")
+
+
 def test_two_processes_converting_at_once_make_it_once(cache_dir, tmp_path):
     code = ("import sys; from causalplan.llm.backends import _weights, embedded; "
             "print(_weights.layout_path(embedded.default_model_path(), 'q4_0'))")

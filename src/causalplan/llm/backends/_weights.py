@@ -134,7 +134,10 @@ def convert(source: Path, target: Path, layout: str, source_digest: str, n_threa
     for stale in target.parent.glob(f".{target.name}.*.part*"):  # of a killed conversion (this one holds the lock)
         with contextlib.suppress(OSError):
             stale.unlink()
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    except OSError as exc:
+        raise BackendError(f"cannot write in the weights folder {target.parent}: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -174,7 +177,11 @@ def _file_lock(target: Path) -> Iterator[None]:
     except ImportError:  # not POSIX: the rename still keeps a half file from the name
         yield
         return
-    with open(target.with_name(target.name + ".lock"), "a") as f:
+    try:
+        f = open(target.with_name(target.name + ".lock"), "a")
+    except OSError as exc:
+        raise BackendError(f"cannot write in the weights folder {target.parent}: {exc.strerror or exc}") from None
+    with f:
         fcntl.flock(f.fileno(), fcntl.LOCK_EX)
         try:
             yield
