@@ -132,7 +132,7 @@ class EmbeddedOptions(Options):
     weights: Weights = Field(
         "shipped",
         description="Weight layout: the model file as shipped, or converted once by llama.cpp's quantizer into the "
-        "cache folder (q8_0, q4_0: faster batched decoding, slightly other answers; see docs/decisions.md).",
+        "cache folder (q8_0, q4_0: faster prompts and batched decoding, slightly other answers; see docs/decisions.md).",
     )
 
     @field_validator("model_path")
