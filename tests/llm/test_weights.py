@@ -10,6 +10,7 @@ shipped file's on a fixed set of prompts (the rate is printed).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -42,6 +43,7 @@ def test_the_conversion_is_content_addressed_and_made_once(cache_dir, capsys, mo
     record = json.loads(_weights.record_path(path).read_text())
     assert record["layout"] == "q4_0" and record["source_digest"] == model_digest(source)
     assert record["digest"] == model_digest(path) != model_digest(source) and record["size"] == path.stat().st_size
+    assert record["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
     err = capsys.readouterr().err
     assert "converting SmolLM2-135M-Instruct.Q4_1.gguf to q4_0 (once)" in err and "converted to" in err
     assert "blk." not in err  # llama.cpp's line per tensor is not shown
@@ -65,6 +67,11 @@ def test_a_damaged_or_half_made_file_is_made_again(cache_dir, capsys):
     assert _weights.layout_path(source, "q4_0") == path and model_digest(path) == good
     err = capsys.readouterr().err
     assert "is damaged" in err and "converting again" in err and _weights.check(path) is None
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one byte changed in the middle (where the digest does not read), same size
+    path.write_bytes(bytes(data))
+    assert _weights.check(path) == "its content is not the one made"
+    assert _weights.layout_path(source, "q4_0") == path and _weights.check(path) is None and model_digest(path) == good
     _weights.record_path(path).unlink()  # a file without its record: not trusted
     assert _weights.check(path) == "no record of its conversion"
     assert _weights.layout_path(source, "q4_0") == path and _weights.check(path) is None

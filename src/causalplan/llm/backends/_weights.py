@@ -13,14 +13,14 @@ per-block offset, and answers move more (18 of 28). See docs/decisions.md.
 The converted file is **content-addressed**: ``$CAUSALPLAN_CACHE_DIR/weights/`` (else
 ``~/.cache/causalplan/weights/``, the response cache's folder) holds
 ``<source stem>.<16 hex of the source's digest>.<layout>.gguf`` and beside it ``… .gguf.json``, a
-record of what was made (source digest, layout, the result's size and digest, the llama.cpp
-version). It is made once and never again:
+record of what was made (source digest, layout, the result's size, digest and whole-file SHA-256, the
+llama.cpp version). It is made once and never again:
 
 - made in a temporary file of the same folder and renamed into place, under an exclusive lock on
   ``… .gguf.lock`` (two processes converting at once: the second waits, then finds the file made). A
   killed process leaves no half file under the name; its hidden ``.part`` file is removed by the next
   conversion of the same name;
-- a file under the name whose size or digest does not match its record (or without a record) is
+- a file under the name whose size or content does not match its record (or without a record) is
   *damaged*: it is said on one stderr line and made again;
 - a failed conversion is one :class:`~causalplan.errors.BackendError` line (llama.cpp's reason), and
   nothing is left under the name.
@@ -33,6 +33,7 @@ episode's settings record them.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import logging
@@ -103,26 +104,46 @@ def record_path(target: Path) -> Path:
 
 
 def check(target: Path) -> str | None:
-    """None if ``target`` is a complete conversion (its size and digest are those its record says),
-    else what is wrong: ``missing``, or why it is damaged."""
+    """None if ``target`` is a complete conversion (its size, digest and whole-file SHA-256 are those its
+    record says), else what is wrong: ``missing``, or why it is damaged. The whole file is hashed once per
+    process (per path, size and mtime: ~0.3 s for 138 MiB), so a byte changed anywhere is seen, not only
+    in the parts :func:`~causalplan.digest.file_digest` reads."""
     if not target.exists():
         return "missing"
     try:
         record = json.loads(record_path(target).read_text())
-        size, digest = int(record["size"]), str(record["digest"])
+        size, digest, whole = int(record["size"]), str(record["digest"]), str(record["sha256"])
     except FileNotFoundError:
         return "no record of its conversion"
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except KeyError as exc:
+        return f"its record has no {exc}"
+    except (OSError, ValueError, TypeError) as exc:
         return f"unreadable record ({exc})"
     try:
         st = target.stat()
         if st.st_size != size:
             return f"{st.st_size} bytes, {size} made"
-        if f"sha256:{file_digest(target)}" != digest:
-            return "its digest is not the one made"
+        if f"sha256:{file_digest(target)}" != digest or whole_sha256(target) != whole:
+            return "its content is not the one made"
     except OSError as exc:
         return f"unreadable ({exc.strerror or exc})"
     return None
+
+
+_WHOLE: dict[tuple[str, int, int], str] = {}
+
+
+def whole_sha256(path: Path) -> str:
+    """SHA-256 of the whole file (memoised per path, size and mtime); OSError if unreadable."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _WHOLE:
+        h = hashlib.sha256()
+        with path.open("rb") as f:
+            for block in iter(lambda: f.read(2**22), b""):
+                h.update(block)
+        _WHOLE[key] = h.hexdigest()
+    return _WHOLE[key]
 
 
 def convert(source: Path, target: Path, layout: str, source_digest: str, n_threads: int = 1) -> None:
@@ -156,7 +177,8 @@ def convert(source: Path, target: Path, layout: str, source_digest: str, n_threa
         os.chmod(tmp, 0o644)  # mkstemp makes it 0600; the cache folder's other files are readable
         size = tmp.stat().st_size
         record = {"source": source.name, "source_digest": source_digest, "layout": layout, "size": size,
-                  "digest": f"sha256:{file_digest(tmp)}", "llama_cpp": str(getattr(llama_cpp, "__version__", ""))}
+                  "digest": f"sha256:{file_digest(tmp)}", "sha256": whole_sha256(tmp),
+                  "llama_cpp": str(getattr(llama_cpp, "__version__", ""))}
         rec_tmp = record_path(tmp)
         rec_tmp.write_text(json.dumps(record, indent=2) + "\n")
         os.replace(rec_tmp, record_path(target))
