@@ -36,6 +36,23 @@ def basu2025_dir() -> Path:
     return BASU2025
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _models_closed_before_exit() -> Iterator[None]:
+    """The llama.cpp models the tests loaded are freed while llama-cpp-python still can: left to the
+    interpreter's exit, ``Llama.__del__`` runs after its module is torn down and prints a traceback."""
+    yield
+    import gc
+    import sys
+
+    embedded = sys.modules.get("causalplan.llm.backends.embedded")
+    if embedded is not None:
+        embedded.close_engines()
+        for llama in list(embedded._INSTANCES.values()):
+            llama.close()
+        embedded._INSTANCES.clear()
+    gc.collect()
+
+
 @pytest.fixture(autouse=True)
 def _registries_restored() -> Iterator[None]:
     """Planners and backends a test registers (or installs on sys.path) do not outlive it."""

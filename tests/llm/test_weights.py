@@ -127,9 +127,10 @@ def test_the_identity_and_the_cache_key_carry_the_file_run(cache_dir):
     assert converted.parent == cache_dir
     assert q4.backend.identity == {
         "model_digest": model_digest(converted), "llama_cpp": shipped.backend.identity["llama_cpp"],
-        "weights": "q4_0", "source_digest": model_digest(default_model_path()),
+        "weights": "q4_0", "source_digest": model_digest(default_model_path()), "decoding": "jump-forward",
     }
-    assert set(shipped.backend.identity) == {"model_digest", "llama_cpp"}  # shipped: today's identity, today's cache
+    # shipped: no layout in the identity (the file run is the shipped one)
+    assert set(shipped.backend.identity) == {"model_digest", "llama_cpp", "decoding"}
     assert q4.cache_options()["weights"] == "q4_0" and shipped.cache_options()["weights"] == "shipped"
     assert q4.backend.model == "SmolLM2-135M-Instruct.Q4_1.gguf:q4_0"
     from causalplan.llm import LLMRequest, Message, cache_key
