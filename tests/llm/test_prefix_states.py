@@ -117,6 +117,11 @@ def test_turned_off_or_over_budget_nothing_piles_up(llama_cpp, tmp_path, monkeyp
     for i, p in enumerate(old):
         p.write_bytes(b"x" * 1000)
         os.utime(p, (1000 + i, 1000 + i))
+    stale, fresh = folder / ".kv-killed.tmp", folder / ".kv-writing.tmp"  # a writer killed long ago, one writing now
+    stale.write_bytes(b"x")
+    os.utime(stale, (1000, 1000))
+    fresh.write_bytes(b"x")
     monkeypatch.setattr(_prefix, "MAX_BYTES", 2500)
     _prefix._trim(folder, _prefix.MAX_BYTES)
     assert [p.exists() for p in old] == [False, True, True]
+    assert not stale.exists() and fresh.exists()

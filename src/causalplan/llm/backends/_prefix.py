@@ -34,6 +34,7 @@ import hashlib
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -174,6 +175,12 @@ def _trim(folder: Path, max_bytes: int) -> None:
         except OSError:
             continue
         files.append((st.st_mtime, st.st_size, p))
+    for p in folder.glob(".kv-*.tmp"):  # left by a process killed while writing (an hour is long past any write)
+        try:
+            if p.stat().st_mtime < time.time() - 3600:
+                p.unlink()
+        except OSError:
+            continue
     total = sum(size for _, size, _ in files)
     for _, size, p in sorted(files, key=lambda x: x[0]):
         if total <= max_bytes:
