@@ -23,11 +23,11 @@ if [ "${1:-}" = "--inside" ]; then  # the Ray part, in private network and proce
   run() { "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }
   driver() { exec "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }  # as `driver … &`: $! is its pid
   count() { psql "$PGURL" -tAc "SELECT count(*) FROM episodes" 2>/dev/null || echo 0; }
-  until_stored() {  # until N episodes are stored (or driver A ended; at most a minute)
-    for _ in $(seq 300); do
+  until_stored() {  # until N episodes are stored (or driver A ended; at most 1200 polls)
+    for _ in $(seq 1200); do
       [ "$(count)" -ge "$1" ] && return 0
       kill -0 "$A" 2>/dev/null || return 0
-      sleep 0.2
+      sleep 0.05
     done
   }
   driver --executor ray --ray-address 127.0.0.1:6399 >"$WORK/a.out" 2>"$WORK/a.err" &
@@ -83,9 +83,9 @@ objects: [wall_lamp, flashlight]
 tasks: [troubleshooting]
 planners:
   - name: pomcp+hcm
-    options: {simulations: 1000}
+    options: {simulations: 4000}
   - name: greedy
-runs: 2
+runs: 4
 seed: 7
 YAML
 
