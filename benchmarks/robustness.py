@@ -308,23 +308,6 @@ def kill_resume(tmp: Path) -> bool:
     return _report("kill -9 and resume", 1, ["; ".join(failures)] if failures else [], "complete, no duplicates, no orphans")
 
 
-#: A client that asks the fake server once (two attempts) and prints its outcome and its own peak RSS.
-_CLIENT = """
-import json, resource, sys
-from causalplan.llm.backends.base import LLMRequest, Message
-from causalplan.llm.backends.openai_compat import OpenAICompatBackend
-from causalplan.llm.wrappers import RetryingBackend
-backend = RetryingBackend(OpenAICompatBackend("fake", base_url=sys.argv[1], timeout_s=100), attempts=2,
-                          base_delay_s=0.0, step_timeout_s=None)
-try:
-    backend.generate(LLMRequest(messages=(Message(role="user", content="hi"),)))
-    outcome = "answered"
-except Exception as exc:
-    outcome = f"{type(exc).__name__}: {exc}"
-print(json.dumps({"outcome": outcome, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
-"""
-
-
 def third_round(tmp: Path) -> bool:
     """Issue 20: what got through the third probe (names are in the bad object files)."""
     import json
@@ -360,7 +343,7 @@ def third_round(tmp: Path) -> bool:
         total += 1
         with fake.fake_server(mode, bomb_mib=700) as srv:
             started = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-c", _CLIENT, srv.url], capture_output=True, text=True, env=env,
+            proc = subprocess.run([sys.executable, "-c", fake.MEMORY_CLIENT, srv.url], capture_output=True, text=True, env=env,
                                   timeout=600)
             seconds = time.perf_counter() - started
         try:

@@ -95,6 +95,28 @@ LLAMA_CPP_SCHEMA_ERROR = (
 )
 
 
+#: A client (``python -c MEMORY_CLIENT URL``) that asks the server at URL once (two attempts) and prints its
+#: outcome and its own peak RSS as JSON; the HTTP-limit test and benchmarks/robustness.py run it.
+MEMORY_CLIENT = """
+import json, sys
+from causalplan.llm.backends.base import LLMRequest, Message
+from causalplan.llm.backends.openai_compat import OpenAICompatBackend
+from causalplan.llm.wrappers import RetryingBackend
+
+backend = RetryingBackend(OpenAICompatBackend("fake", base_url=sys.argv[1], timeout_s=100), attempts=2,
+                          base_delay_s=0.0, step_timeout_s=None)
+try:
+    backend.generate(LLMRequest(messages=(Message(role="user", content="hi"),)))
+    outcome = "answered"
+except Exception as exc:
+    outcome = f"{type(exc).__name__}: {exc}"
+# VmHWM: this process's own peak (ru_maxrss is inherited across fork and exec on Linux, so a child of a big
+# pytest process would report the parent's peak)
+hwm = next(line for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print(json.dumps({"outcome": outcome, "max_rss_mb": int(hwm.split()[1]) / 1024}))
+"""
+
+
 @functools.cache
 def gzip_bomb(mib: int) -> bytes:
     """One gzip member that unpacks to ``mib`` MiB (a JSON object's start, then spaces), compressed 4 MiB at a

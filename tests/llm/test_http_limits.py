@@ -11,31 +11,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from fake_server import fake_server, gzip_bomb
+from fake_server import MEMORY_CLIENT, fake_server, gzip_bomb
 
 pytest.importorskip("openai")
 
 #: Peak RSS the client may reach (the issue's bound; it took 2.25 GB before the limit).
 MAX_RSS_MB = 300
-
-CLIENT = """
-import json, sys
-from causalplan.llm.backends.base import LLMRequest, Message
-from causalplan.llm.backends.openai_compat import OpenAICompatBackend
-from causalplan.llm.wrappers import RetryingBackend
-
-backend = RetryingBackend(OpenAICompatBackend("fake", base_url=sys.argv[1], timeout_s=100), attempts=2,
-                          base_delay_s=0.0, step_timeout_s=None)
-try:
-    backend.generate(LLMRequest(messages=(Message(role="user", content="hi"),)))
-    outcome = "answered"
-except Exception as exc:
-    outcome = f"{type(exc).__name__}: {exc}"
-# VmHWM: this process's own peak (ru_maxrss is inherited across fork and exec on Linux, so a child of a big
-# pytest process would report the parent's peak)
-hwm = next(line for line in open("/proc/self/status") if line.startswith("VmHWM:"))
-print(json.dumps({"outcome": outcome, "max_rss_mb": int(hwm.split()[1]) / 1024}))
-"""
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -48,7 +29,7 @@ def test_a_huge_decoded_answer_is_a_fault_and_memory_stays_small(mode: str, tmp_
     with fake_server(mode, bomb_mib=700) as srv:
         env = {"PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src"), "PATH": "/usr/bin:/bin",
                "CAUSALPLAN_CACHE_DIR": str(tmp_path)}
-        proc = subprocess.run([sys.executable, "-c", CLIENT, srv.url], capture_output=True, text=True, timeout=120,
+        proc = subprocess.run([sys.executable, "-c", MEMORY_CLIENT, srv.url], capture_output=True, text=True, timeout=120,
                               env=env)
         calls = srv.chat_calls
     assert proc.returncode == 0, proc.stderr
