@@ -45,7 +45,6 @@ ANSWERS = [
     {"reasoning": "r", "next_step": {"action": "Connect", "parts": ["Lamp_body", "Backplate"]}},
     {"reasoning": "r", "next_step": {"action": "Replace", "parts": ["Backplate"]}},
 ]
-VOLATILE_LLM_KEYS = ("latency_s", "cache_hit", "cached_prompt_tokens")
 
 
 def _config(folder: Path) -> Path:
@@ -76,17 +75,9 @@ def _config(folder: Path) -> Path:
     return path
 
 
-def _scrub(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _scrub(v) for k, v in value.items() if k not in VOLATILE_LLM_KEYS}
-    if isinstance(value, list):
-        return [_scrub(v) for v in value]
-    return value
-
-
 def run(out: Path, workers: int) -> None:
     import causalplan
-    from causalplan.experiments import VOLATILE_COLUMNS, Store, load_config, run_experiment
+    from causalplan.experiments import Store, comparable, load_config, run_experiment
 
     package = str(Path(causalplan.__file__).resolve().parent)  # catalogue objects' sources: the same files
 
@@ -102,7 +93,7 @@ def run(out: Path, workers: int) -> None:
             st.close()
         with sqlite3.connect(folder / "cache.sqlite") as db:
             cache = [list(r) for r in db.execute("SELECT key, request FROM responses ORDER BY key")]
-        snapshot = {"episodes": [{k: _scrub(v) for k, v in r.items() if k not in VOLATILE_COLUMNS} for r in rows],
+        snapshot = {"episodes": [comparable(r) for r in rows],
                     "cache": cache}
         text = json.dumps(snapshot, sort_keys=True, indent=0).replace(str(folder), "<tmp>").replace(package, "<package>")
     out.write_text(text, encoding="utf-8")

@@ -10,7 +10,7 @@ from typing import Any
 
 import yaml
 
-from causalplan.experiments import VOLATILE_COLUMNS, Store
+from causalplan.experiments import Store, comparable
 
 REFERENCE_PLANNERS: list[dict[str, Any]] = [
     {"name": "greedy", "label": "greedy+hcm"},
@@ -34,18 +34,6 @@ def write_config(path: Path, **fields: Any) -> Path:
     return path
 
 
-#: Entries of an LLM call's log that depend on timing or on what the worker ran before (KV cache).
-VOLATILE_LLM_KEYS = ("latency_s", "cache_hit", "cached_prompt_tokens")
-
-
-def _scrub(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _scrub(v) for k, v in value.items() if k not in VOLATILE_LLM_KEYS}
-    if isinstance(value, list):
-        return [_scrub(v) for v in value]
-    return value
-
-
 def snapshot(store: str | Path, experiment: str | None = None) -> list[dict[str, Any]]:
     """Every stored episode without what differs between runs (timing, provenance, LLM latency)."""
     st = Store(store, migrate=False)
@@ -53,7 +41,7 @@ def snapshot(store: str | Path, experiment: str | None = None) -> list[dict[str,
         rows = st.episodes(experiment)
     finally:
         st.close()
-    return [{k: _scrub(v) for k, v in r.items() if k not in VOLATILE_COLUMNS} for r in rows]
+    return [comparable(r) for r in rows]
 
 
 def first_difference(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> str:

@@ -17,7 +17,7 @@ from causalplan.experiments.executors import EpisodeError, LocalExecutor, make_e
 from causalplan.experiments.grid import EpisodeSpec, episode_seed, expand
 from causalplan.experiments.ray_executor import RayExecutor
 from causalplan.experiments.runner import RunSummary, run_experiment
-from causalplan.experiments.store import MIGRATIONS, VOLATILE_COLUMNS, Store
+from causalplan.experiments.store import MIGRATIONS, VOLATILE_COLUMNS, Store, comparable
 from causalplan.run_options import RunOptions
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "RunOptions",
     "RunSummary",
     "Store",
+    "comparable",
     "episode_seed",
     "expand",
     "list_presets",

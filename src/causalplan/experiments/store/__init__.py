@@ -68,6 +68,8 @@ from causalplan.experiments.store.schema import (
     LEASES,
     MIGRATIONS_TABLE,
     VOLATILE_COLUMNS,
+    VOLATILE_LLM_KEYS,
+    comparable,
     metadata,
 )
 
@@ -91,6 +93,7 @@ __all__ = [
     "MIGRATIONS",
     "MIGRATIONS_TABLE",
     "VOLATILE_COLUMNS",
+    "VOLATILE_LLM_KEYS",
     "Claim",
     "ElicitationStore",
     "EpisodeStore",
@@ -102,6 +105,7 @@ __all__ = [
     "StoreOptions",
     "StoreUnavailableError",
     "StoredExperiment",
+    "comparable",
     "metadata",
     "now_iso",
     "store_url",

@@ -7,6 +7,8 @@ appended here).
 
 from __future__ import annotations
 
+from typing import Any
+
 import sqlalchemy as sa
 
 metadata = sa.MetaData()
@@ -175,5 +177,21 @@ ELICITATION_JSON_COLUMNS = ("prompts", "raw", "parsed", "metrics", "settings")
 
 #: Columns that differ between two runs of the same config (timing and provenance).
 VOLATILE_COLUMNS = ("id", "elapsed_s", "planner_s", "llm_s", "provenance", "created_at")
+#: Entries of an LLM call's log that depend on timing or on what the worker ran before (KV cache).
+VOLATILE_LLM_KEYS = ("latency_s", "cache_hit", "cached_prompt_tokens")
+
+
+def comparable(row: dict[str, Any]) -> dict[str, Any]:
+    """An episode row without what differs between two runs of the same config (:data:`VOLATILE_COLUMNS`,
+    and :data:`VOLATILE_LLM_KEYS` wherever they stand in its JSON): two runs' rows are equal if they played alike."""
+
+    def scrub(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: scrub(v) for k, v in value.items() if k not in VOLATILE_LLM_KEYS}
+        if isinstance(value, list):
+            return [scrub(v) for v in value]
+        return value
+
+    return {k: scrub(v) for k, v in row.items() if k not in VOLATILE_COLUMNS}
 JSON_COLUMNS = ("trajectory", "planner_settings", "provenance", "initial_belief", "causal_model", "axes")
 
