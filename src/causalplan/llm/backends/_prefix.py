@@ -106,9 +106,6 @@ class PrefixStates:
             pass
         return True
 
-    def has(self, prompt: list[int]) -> bool:
-        return self._path(prompt).is_file()
-
     def save(self, lib: Any, llama: Any, prompt: list[int]) -> None:
         """Keep sequence 0's state (the prompt's cells and what follows them), unless already kept."""
         path = self._path(prompt)
