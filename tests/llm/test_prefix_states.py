@@ -105,6 +105,31 @@ def test_a_damaged_state_is_removed_and_the_prompt_evaluated(llama_cpp, tmp_path
     assert kept.is_file() and kept.stat().st_size > 1_000_000
 
 
+def test_a_state_llama_cpp_refuses_is_removed_and_the_prompt_evaluated(llama_cpp, tmp_path, monkeypatch) -> None:
+    """A whole file of the right size whose state llama.cpp does not take: the context it cleared holds nothing."""
+    from causalplan.llm.backends.embedded import EmbeddedBackend
+
+    monkeypatch.setenv("CAUSALPLAN_KV_STATES", str(tmp_path / "kv"))
+    backend = EmbeddedBackend(n_threads=1)
+    _forget(llama_cpp, backend)
+    want = backend.generate(_request()).text
+    (kept,) = (tmp_path / "kv").glob("*.kv")
+    raw = kept.read_bytes()
+    head = raw.index(b"\n", raw.index(b"\n") + 1) + 1  # the magic line and the JSON header stay
+    kept.write_bytes(raw[:head] + b"\xff" * (len(raw) - head))
+    states = backend.prefix_states()
+    loaded, saved = states.loaded, states.saved
+    monkeypatch.setenv("CAUSALPLAN_KV_STATES", "0")  # another object's prompt, not kept: the context holds only
+    other = EmbeddedBackend(n_threads=1)             # the chat template's first tokens of this prompt
+    light = load_object("flashlight")
+    problem = troubleshooting_problem(light, light.faults[0])
+    other.generate(LLMRequest(messages=build_messages(problem.object, problem.task, []),
+                              settings=GenerationSettings(temperature=0.0, response_schema=answer_schema(problem))))
+    monkeypatch.setenv("CAUSALPLAN_KV_STATES", str(tmp_path / "kv"))
+    assert backend.generate(_request()).text == want
+    assert states.loaded == loaded and states.saved == saved + 1  # refused, removed, evaluated, written whole again
+
+
 def test_turned_off_or_over_budget_nothing_piles_up(llama_cpp, tmp_path, monkeypatch) -> None:
     from causalplan.llm.backends import _prefix
     from causalplan.llm.backends.embedded import EmbeddedBackend

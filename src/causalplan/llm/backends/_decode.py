@@ -31,8 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from causalplan.errors import BackendError
+
 from ._jump import AnswerPlan, PlanState
-from ._prefix import PrefixStates
+from ._llama import common_prefix
+from ._prefix import MIN_FRESH, PrefixStates
 
 
 @dataclass(frozen=True)
@@ -287,16 +290,18 @@ def decode_alone(
     ``states`` (:mod:`._prefix`) when that shares more, and ``llama.input_ids`` / ``n_tokens`` are kept
     in step with the cache. Returns the finished decoder, the prompt tokens reused, and the forward
     passes run. The caller holds the lock of ``llama``."""
-    from ._llama import common_prefix
-    from ._prefix import MIN_FRESH
-
     ctx = llama._ctx.ctx
     mem = lib.llama_get_memory(ctx)
     prompt = list(job.prompt)
     n_ctx = int(llama.n_ctx())
-    keep = min(common_prefix(llama.input_ids[: llama.n_tokens].tolist(), prompt), len(prompt) - 1)
-    if states is not None and len(prompt) - 1 - keep >= MIN_FRESH and states.load(lib, llama, prompt):
-        keep = min(common_prefix(llama.input_ids[: llama.n_tokens].tolist(), prompt), len(prompt) - 1)
+
+    def held() -> int:  # the prompt's tokens the context holds (one less: the last is evaluated for its logits)
+        return min(common_prefix(llama.input_ids[: llama.n_tokens].tolist(), prompt), len(prompt) - 1)
+
+    keep = held()
+    if states is not None and len(prompt) - 1 - keep >= MIN_FRESH:
+        states.load(lib, llama, prompt)
+        keep = held()  # loaded, or refused by llama.cpp (the context was cleared then: nothing is held)
     fresh = len(prompt) - keep
     lib.llama_memory_seq_rm(mem, -1, keep, -1)
     llama.n_tokens = keep
@@ -331,8 +336,6 @@ def decode_alone(
                 batch.n_tokens = len(chunk)
                 ret = lib.llama_decode(ctx, batch)
                 if ret != 0:
-                    from causalplan.errors import BackendError
-
                     raise BackendError(f"llama_decode returned {ret} ({n_ctx} KV cells); pass a larger n_ctx")
                 passes += 1
                 llama.input_ids[llama.n_tokens : llama.n_tokens + len(chunk)] = chunk
