@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import statistics
 import sys
 import time
@@ -25,9 +26,14 @@ def _env(**extra: str) -> dict[str, str]:
             "COLUMNS": "100", "LINES": "40", "TERM": "xterm", **extra}
 
 
+def _default_sigint() -> None:
+    """A suite started as a background job has SIGINT ignored, and a child would inherit it: Ctrl-C as in a terminal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _spawn(*args: str, **env: str) -> pexpect.spawn:
     return pexpect.spawn(sys.executable, ["-m", "causalplan", *args], env=_env(**env), encoding="utf-8",
-                         dimensions=(40, 100), timeout=120)
+                         dimensions=(40, 100), timeout=120, preexec_fn=_default_sigint)
 
 
 def _quit(child: pexpect.spawn) -> None:

@@ -304,6 +304,10 @@ def test_serve_binds_to_loopback_by_default(store: Path, monkeypatch: pytest.Mon
             sock.close()
 
     monkeypatch.setattr(uvicorn.Server, "run", run)
+    from causalplan.cli import assist_cmd
+
+    listen = assist_cmd._listen  # the --host 0.0.0.0 runs below bind loopback: no test listens beyond it
+    monkeypatch.setattr(assist_cmd, "_listen", lambda host, port: listen("127.0.0.1", port))
     result = CliRunner().invoke(cli, ["serve", "--store", str(store), "--port", "0"])
     assert result.exit_code == 0, result.output
     host, port = seen["address"]
