@@ -21,7 +21,7 @@ import typer
 
 from causalplan.cli.application import app
 from causalplan.cli.working import Working, take_early
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, plural
 from causalplan.limits import MAX_INT
 from causalplan.objects import EXPERT, Task
 
@@ -114,7 +114,7 @@ def _confirm_done(session: AssistSession, answers: Answers) -> bool | None:
     if not left:
         return True
     shown = ", ".join(plain_label(k, session.task) for k in left[:4]) + (", …" if len(left) > 4 else "")
-    _echo([f"   The causal model still expects {len(left)} more connection{'s' * (len(left) != 1)} ({shown})."])
+    _echo([f"   The causal model still expects {plural(len(left), 'more connection', 'more connections')} ({shown})."])
     while True:
         line = answers.ask("   Is the object complete all the same? [y]es / [n]o > ")
         if line is None:

@@ -82,7 +82,7 @@ def _watch(st: Any, experiment: str | None, interval: float, count: int | None) 
 
 def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | None = None) -> str:
     """The status of the store's experiments as lines of text."""
-    from causalplan.errors import ConfigError
+    from causalplan.errors import ConfigError, plural
     from causalplan.experiments.progress import grid_line, store_status
     from causalplan.redact import redact
 
@@ -99,16 +99,16 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
         lines.append(f"experiment {s.id} (config {s.config_hash}): {grid_line(s.stored, s.total)}{pct}")
         lines.append("  rate: " + _rate_text(s, now))
         n_leases = sum(h.episodes for h in s.holders)
-        lines.append(f"  leases: {n_leases} held by {len(s.holders)} run{'s' if len(s.holders) != 1 else ''}"
+        lines.append(f"  leases: {n_leases} held by {plural(len(s.holders), 'run')}"
                      + (":" if s.holders else ""))
         for host, holders in s.hosts.items():
             lines.append(f"    {host}")
             for h in holders:
                 stale = " (stale: its episodes go to another run)" if h.stale else ""
-                lines.append(f"      pid {h.pid}: {h.episodes} episode{'s' if h.episodes != 1 else ''}, "
+                lines.append(f"      pid {h.pid}: {plural(h.episodes, 'episode')}, "
                              f"heartbeat {_age(h.heartbeat_age_s)} ago{stale}")
         if s.failures:
-            lines.append(f"  failed: {len(s.failures)} episode{'s' if len(s.failures) != 1 else ''} not stored "
+            lines.append(f"  failed: {plural(len(s.failures), 'episode')} not stored "
                          "(a rerun plays them):")
             for f in s.failures:
                 lines.append(f"    {f.key}: {redact(f.error)} ({f.host}, {f.failed_at[:19].replace('T', ' ')} UTC)")

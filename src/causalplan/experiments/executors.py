@@ -52,7 +52,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from typing import Any
 
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, plural
 from causalplan.experiments.episode import play_spec
 from causalplan.experiments.executor_base import (  # re-exported: the names runs and tests take from here
     POLL_S,
@@ -227,6 +227,7 @@ class _Schedule:
         self.pools: dict[str, cf.Executor] = {}
         self.limits = {"process": 2 * workers, "thread": llm_concurrency, "batch": 1}
         self.in_flight = {"process": 0, "thread": 0, "batch": 0}
+        self.tries: dict[str, int] = {}  # episode key -> times its process pool broke under it (this run)
         self._make_pool = make_pool
         self._turn = 0
 
@@ -319,7 +320,6 @@ class LocalExecutor:
         # a worker process that dies (kill -9, the OOM killer) breaks its pool: the episodes it held are
         # played again in a new pool, each up to ``retries`` times (the run option episode_retries)
         self.retries = DEFAULT_RUN_OPTIONS.episode_retries if retries is None else retries
-        self._tries: dict[str, int] = {}  # episode key -> times its pool broke under it
         self._pools: list[cf.Executor] = []
         self._futures: dict[cf.Future[list[dict[str, Any]]], cf.Executor] = {}  # submitted, not yet collected
 
@@ -401,12 +401,12 @@ class LocalExecutor:
         if pool is not None and plan.pools.get(kind) is pool:
             plan.pools[kind] = self._pool(kind)  # the broken one is shut down with the others by close()
         for spec in reversed(batch):
-            tries = self._tries[spec.key] = self._tries.get(spec.key, 0) + 1
+            tries = plan.tries[spec.key] = plan.tries.get(spec.key, 0) + 1
             if tries <= self.retries:
                 plan.queues[spec.planner_label].appendleft(spec)
             else:
                 source.lost(spec, f"BrokenProcessPool: a worker process died while this episode was in its pool "
-                                  f"({exc}; tried {tries} time{'s' if tries > 1 else ''})")
+                                  f"({exc}; tried {plural(tries, 'time')})")
 
     def close(self) -> None:
         """Shut the pools down, never waiting long on a worker process (see the module docstring): after a

@@ -30,7 +30,7 @@ import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from causalplan.errors import ConfigError
+from causalplan.errors import ConfigError, plural
 from causalplan.experiments.episode import play_spec
 from causalplan.experiments.executor_base import POLL_S, EpisodeError, Result, SpecSource, as_source
 from causalplan.experiments.grid import EpisodeSpec
@@ -178,7 +178,7 @@ class RayExecutor:
         except self.ray.exceptions.RayError as exc:  # a crashed worker, a lost node, a lost object
             first = (str(exc).strip().splitlines() or [""])[0]
             tries = self.retries + 1
-            source.lost(spec, f"{type(exc).__name__}: {first} (tried {tries} time{'s' if tries > 1 else ''})")
+            source.lost(spec, f"{type(exc).__name__}: {first} (tried {plural(tries, 'time')})")
             return None
 
     def close(self) -> None:
