@@ -86,6 +86,7 @@ _INSTANCES: dict[tuple[str, int, int, bool, int], Any] = {}
 _GRAMMARS: dict[str, Any] = {}
 _GRAMMAR_SAMPLERS: dict[tuple[int, str], Any] = {}
 _PREFIX_STATES: dict[tuple[Path, str], Any] = {}
+_UNSET = object()
 
 
 def default_model_path() -> Path:
@@ -295,6 +296,7 @@ class EmbeddedBackend(Backend):
         if weights not in LAYOUTS:
             raise BackendError(f"unknown weight layout {weights!r}; use one of: {', '.join(LAYOUTS)}")
         self.weights = weights
+        self._prefix_states: Any = _UNSET
         self.model = self.source.name if weights == SHIPPED else f"{self.source.name}:{weights}"
         self._path: Path | None = self.source if weights == SHIPPED else None
         self.n_ctx = n_ctx
@@ -349,19 +351,26 @@ class EmbeddedBackend(Backend):
         return get_llama(self.path, self.n_ctx, self.n_threads, logits_all)
 
     def prefix_states(self) -> Any:
-        """The evaluated prompts this model's sequential path keeps on disk (:mod:`._prefix`; None: turned off)."""
+        """The evaluated prompts this model's sequential path keeps on disk (:mod:`._prefix`; None: turned off),
+        found on the first request and kept: ``$CAUSALPLAN_KV_STATES`` is read then."""
+        if self._prefix_states is not _UNSET:
+            return self._prefix_states
         from ._prefix import PrefixStates, states_dir
 
         folder = states_dir()
-        if folder is None:
-            return None
-        llama_cpp = _llama_module()
-        key = f"{self.model_digest}|llama.cpp {getattr(llama_cpp, '__version__', '')}|n_ctx {self.n_ctx}"
-        with _LOCK:
-            found = _PREFIX_STATES.get((folder, key))
-            if found is None:
-                found = _PREFIX_STATES[(folder, key)] = PrefixStates(folder, key)
-            return found
+        found = None
+        if folder is not None:
+            llama_cpp = _llama_module()
+            # the CPU features name the kernels that computed the cells (a cache folder may be shared by machines)
+            system = llama_cpp.llama_print_system_info().decode("utf-8", "replace").strip()
+            key = (f"{self.model_digest}|llama.cpp {getattr(llama_cpp, '__version__', '')}|n_ctx {self.n_ctx}"
+                   f"|{system}")
+            with _LOCK:
+                found = _PREFIX_STATES.get((folder, key))
+                if found is None:
+                    found = _PREFIX_STATES[(folder, key)] = PrefixStates(folder, key)
+        self._prefix_states = found
+        return found
 
     def engine(self, group: int = 1) -> Any:
         """The batched engine (``batch=True``) for a call of ``group`` requests: with ``batch_kv: auto``
