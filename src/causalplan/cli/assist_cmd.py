@@ -237,10 +237,11 @@ def assist_command(
     """Help a person troubleshoot or assemble a real object: suggest a step, ask whether it worked, store it."""
     # from the first moment: the imports and the planner's model take a while. The entry point drew the
     # line before it imported this module (causalplan.cli.entry); it is taken over and goes on ticking.
-    working = take_early() or Working()
+    early = take_early()
+    working = early or Working()
     if list_sessions:
         working.stop()
-    else:
+    elif early is None:  # the entry point's line already says this, in the words it was typed (--resume 03)
         working.show("starting the session" if resume is None else f"loading session {resume}")
     try:
         _assist(obj_name, task, planner_name, llm, causal_model, seed, option, store, resume, list_sessions, answers,
