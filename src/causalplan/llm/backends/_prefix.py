@@ -10,7 +10,7 @@ prompt again:
 
 - **what**: after a request that evaluated at least :data:`MIN_FRESH` prompt tokens, sequence 0's
   state (``llama_state_seq_get_data``: its KV cells, prompt and answer) with the token ids it holds;
-- **key**: SHA-256 over the model's identity (:func:`~.embedded.model_digest`, llama.cpp's version,
+- **key**: SHA-256 over the model's identity (:func:`~._weights.model_digest`, llama.cpp's version,
   the context size, the CPU features llama.cpp reports: a cache folder may be shared by machines)
   and the prompt's token ids — exact prompts only; the ``Llama``'s own prefix reuse does the rest;
 - **loaded** when this prompt's entry is longer than what the context already shares with it; the

@@ -25,7 +25,7 @@ llama.cpp version). It is made once and never again:
 - a failed conversion is one :class:`~causalplan.errors.BackendError` line (llama.cpp's reason), and
   nothing is left under the name.
 
-The digest of what was run (:func:`~.embedded.model_digest` of the converted file) and the layout are
+The digest of what was run (:func:`model_digest` of the converted file) and the layout are
 in the backend's identity, so the response cache never mixes answers of two layouts and every
 episode's settings record them.
 """
@@ -69,6 +69,15 @@ def converted_name(source: Path, source_digest: str, layout: str) -> str:
     return f"{source.stem}.{source_digest.removeprefix('sha256:')[:16]}.{layout}.gguf"
 
 
+def model_digest(path: str | os.PathLike[str]) -> str:
+    """``sha256:`` + :func:`causalplan.digest.file_digest` of a model file (its size and first and last MiB):
+    what the backend identity and the response cache key name a model by."""
+    try:
+        return f"sha256:{file_digest(path)}"
+    except OSError as exc:
+        raise BackendError(f"cannot read the model file {Path(path).resolve()}: {exc.strerror or exc}") from None
+
+
 def layout_path(source: Path, layout: str, n_threads: int = 1, folder: Path | None = None) -> Path:
     """The file to run for ``layout``: ``source`` itself when shipped, else its conversion (made now if
     missing or damaged, see the module docstring)."""
@@ -76,10 +85,7 @@ def layout_path(source: Path, layout: str, n_threads: int = 1, folder: Path | No
         return source
     if layout not in LAYOUTS:
         raise BackendError(f"unknown weight layout {layout!r}; use one of: {', '.join(LAYOUTS)}")
-    try:
-        source_digest = f"sha256:{file_digest(source)}"
-    except OSError as exc:
-        raise BackendError(f"cannot read the model file {source}: {exc.strerror or exc}") from None
+    source_digest = model_digest(source)
     folder = weights_dir() if folder is None else folder
     target = folder / converted_name(source, source_digest, layout)
     with _LOCK:
