@@ -108,6 +108,11 @@ class SessionPool:
             del self._jobs[session_id]
             return job.error
 
+    def plan_next(self, session_id: int) -> Job | None:
+        """Start planning the session's next step if it needs one (None: it does not, e.g. finished)."""
+        needs, number = self.run(session_id, lambda s: (s.needs_planning, s.step_number))
+        return self.plan(session_id, f"Planning step {number}") if needs else None
+
     def plan(self, session_id: int, what: str) -> Job:
         """Start planning the session's next step in a thread (or return the job already running)."""
         with self._guard:
@@ -164,9 +169,7 @@ class SessionPool:
             if job.session_id is None:
                 return
             try:  # the first step at once (else the session's page starts it, and shows what fails)
-                needs, number = self.run(job.session_id, lambda s: (s.needs_planning, s.step_number))
-                if needs:
-                    self.plan(job.session_id, f"Planning step {number}")
+                self.plan_next(job.session_id)
             except CausalplanError:
                 pass
 

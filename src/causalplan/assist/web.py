@@ -238,7 +238,7 @@ async def _index(request: Request, error: str | None = None, form: dict[str, str
         planners=assist_planners(), tasks=[str(t) for t in Task], error=error,
         form=form or {"object": "wall_lamp", "task": "troubleshooting", "planner": "llm+hcm", "llm": "",
                       "causal_model": EXPERT, "seed": ""},
-        store=redact(pool.store.url.removeprefix("sqlite:///")), start=secrets.token_urlsafe(18),
+        store=_store_hint(pool), start=secrets.token_urlsafe(18),
     )
 
 
@@ -355,13 +355,12 @@ async def show(request: Request) -> Response:
     if error is not None:  # shown once; a reload plans again
         return _failed(error, back=f"/sessions/{session_id}")
     try:
-        needs = await run_in_threadpool(pool.run, session_id, lambda s: (s.needs_planning, s.step_number))
+        job = await run_in_threadpool(pool.plan_next, session_id)
     except AssistError as exc:
         return _render("error.html", 404, message=one_line(exc))
     except CausalplanError as exc:
         return _failed(exc)
-    if needs[0]:
-        job = pool.plan(session_id, f"Planning step {needs[1]}")
+    if job is not None:
         return _working(session_id, job.what, job.elapsed)
     store = _store_hint(pool)
     try:
@@ -432,9 +431,7 @@ async def answer(request: Request) -> Response:
     except CausalplanError as exc:
         return _failed(exc, back=page)
     if query is None:
-        needs = await run_in_threadpool(pool.run, session_id, lambda s: (s.needs_planning, s.step_number))
-        if needs[0]:
-            pool.plan(session_id, f"Planning step {needs[1]}")
+        await run_in_threadpool(pool.plan_next, session_id)
     return RedirectResponse(page + (query or ""), status_code=303)
 
 
