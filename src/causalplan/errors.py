@@ -51,11 +51,23 @@ class BackendError(CausalplanError):
 class TransientBackendError(CausalplanError):
     """A backend failure that a retry may fix (rate limit, server error, timeout, lost connection,
     a malformed or empty answer). ``retry_after_s``: how long the server asked us to wait
-    (its ``Retry-After`` header), if it said."""
+    (its ``Retry-After`` header), if it said. ``rate_limited``: the server refused the request
+    for its rate limit (HTTP 429): the endpoint's limiter slows every request to it, not only this one."""
 
-    def __init__(self, message: str, *, retry_after_s: float | None = None):
+    def __init__(self, message: str, *, retry_after_s: float | None = None, rate_limited: bool = False):
         super().__init__(message)
         self.retry_after_s = retry_after_s
+        self.rate_limited = rate_limited
+
+
+class BudgetExhausted(CausalplanError):
+    """The next LLM request would pass the run's budget (``--max-cost``, ``--max-tokens``, ``--max-calls``):
+    none is sent. Requests already in flight finish and are kept; the run stops (exit status
+    :data:`BUDGET_EXIT_STATUS`) and a rerun with a larger budget resumes."""
+
+
+#: The exit status of a run stopped by its budget (not 0, 1 or 2: nothing failed, nothing was wrong with the input).
+BUDGET_EXIT_STATUS = 3
 
 
 class StepTimeoutError(BackendError):

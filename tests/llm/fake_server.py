@@ -29,6 +29,7 @@ trickle-headers    the status line and headers sent that way, then the answer
 logprob-positive   an answer whose token log-probabilities include 2.0 (a "probability" of 7.4)
 logprob-nan        the same with NaN
 usage-nonsense     usage counts of 10^30, −50 and "lots"
+no-usage           a normal answer without ``usage``
 echo-key           an answer whose text holds the request's ``Authorization`` header
 huge-answer        a 2 MB answer (a server that ignores ``max_tokens``)
 gzip-bomb          HTTP 200, ``Content-Encoding: gzip``: 3 MB on the wire that unpack to ``bomb_mib`` MiB (700)
@@ -78,6 +79,7 @@ MODES = (
     "logprob-positive",
     "logprob-nan",
     "usage-nonsense",
+    "no-usage",
     "echo-key",
     "huge-answer",
     "gzip-bomb",
@@ -371,6 +373,10 @@ class _Handler(BaseHTTPRequestHandler):
         elif mode == "usage-nonsense":
             out = fake.completion(body, answer)
             out["usage"] = {"prompt_tokens": 10**30, "completion_tokens": -50, "total_tokens": "lots"}
+            self._send(200, out)
+        elif mode == "no-usage":
+            out = fake.completion(body, answer)
+            del out["usage"]
             self._send(200, out)
         elif mode == "echo-key":
             text = json.dumps({"reasoning": f"you sent {self.headers.get('Authorization', '')}",

@@ -309,11 +309,26 @@ def test_an_impossible_log_probability_is_a_malformed_answer(mode):
     assert answer.token_logprobs and all(x <= 0 for x in answer.token_logprobs)
 
 
-def test_nonsense_token_counts_count_zero():
-    """10^30 prompt tokens overflowed SQLite's INTEGER when stored (a traceback); −50 was stored as is."""
+def test_nonsense_token_counts_are_counted_here_and_marked_estimated():
+    """10^30 prompt tokens overflowed SQLite's INTEGER when stored (a traceback); −50 was stored as is. They are
+    replaced by the tokens counted from the request and the answer (4 characters a token for a model without a
+    known tokenizer), marked as estimated: a spend counted as 0 would let a budget pass unseen."""
+    from causalplan.llm.tokens import ESTIMATE
+
     with fake_server("usage-nonsense") as srv:
         answer = stack(srv.url).generate(REQ)
-    assert (answer.prompt_tokens, answer.completion_tokens) == (0, 0) and answer.text == DEFAULT_ANSWER
+    assert answer.text == DEFAULT_ANSWER and answer.usage_estimated
+    assert answer.prompt_tokens == ESTIMATE.count(REQ.messages) > 0
+    assert answer.completion_tokens == ESTIMATE.count_text(DEFAULT_ANSWER) == round(len(DEFAULT_ANSWER) / 4)
+
+
+def test_a_missing_usage_is_counted_and_marked_estimated():
+    with fake_server("no-usage") as srv:
+        answer = stack(srv.url).generate(REQ)
+    assert answer.usage_estimated and answer.completion_tokens == round(len(DEFAULT_ANSWER) / 4)
+    with fake_server("ok") as srv:
+        answer = stack(srv.url).generate(REQ)
+    assert not answer.usage_estimated
 
 
 def test_an_api_key_the_server_echoes_in_its_answer_is_masked(tmp_path):

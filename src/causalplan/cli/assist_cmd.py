@@ -255,7 +255,7 @@ def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, l
             list_sessions: bool, answers: str | None, explain: bool, working: Working) -> None:
     from causalplan.assist.session import AssistSession
     from causalplan.assist.start import create_session, refuse_oracle
-    from causalplan.cli.run_cmd import parse_options
+    from causalplan.cli.option_args import parse_options
 
     starts = {"--object": obj_name, "--task": task, "--planner": planner_name, "--llm": llm,
               "--causal-model": causal_model, "--seed": seed, "--option": option or None}

@@ -8,7 +8,7 @@ from typing import Any
 import typer
 
 from causalplan.cli.application import app
-from causalplan.cli.run_cmd import backend_flag_options
+from causalplan.cli.option_args import backend_flag_options
 from causalplan.errors import plural
 from causalplan.limits import MAX_INT
 from causalplan.llm.backends.base import DEFAULT_TEMPERATURE

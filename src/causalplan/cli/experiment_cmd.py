@@ -27,7 +27,7 @@ from rich.console import Console
 
 from causalplan.experiments.store.retry import StoreOptions
 from causalplan.options import default_text
-from causalplan.run_options import RunOptions
+from causalplan.run_options import BudgetOptions, RateOptions, RunOptions
 
 experiment_app = typer.Typer(
     name="experiment",
@@ -36,6 +36,10 @@ experiment_app = typer.Typer(
 )
 console = Console(stderr=True)
 _RUN_FIELDS = RunOptions.model_fields  # the flags of the run's operational options take their defaults and help here
+_RATE_FIELDS = RateOptions.model_fields
+_PRICE_HELP = ("The price of a model, USD per 1M input, output and (optionally) cached input tokens, e.g. "
+               "gpt-4o=2.5,10,1.25 (over the shipped table of `causalplan experiment plan`); repeatable.")
+_PRICES_FILE_HELP = "A YAML file of prices: {MODEL: {input: IN, output: OUT, cached_input: CACHED}} (USD per 1M tokens)."
 
 
 def default_store(name: str) -> Path:
@@ -55,9 +59,43 @@ def _store_option_help(name: str) -> str:
     return f"{info.description} Default {default_text(info)}."
 
 
-@experiment_app.command("run")
+def _field_help(model: Any, name: str) -> str:
+    """An option's help from its declaration (:mod:`causalplan.run_options`)."""
+    return str(model.model_fields[name].description)
+
+
+_LLM_HELP = ("The LLM of every LLM planner of the grid (smollm2, PATH.gguf, openai:MODEL, scripted:FILE; "
+             "`causalplan backends`): the experiment becomes NAME@MODEL (its own rows, its own default store).")
+_OPTION_HELP = "With --llm: a further option of the LLM planners (and their backend), key=value; repeatable."
+_NAME_HELP = "The experiment's id in the store (default: the config's name, NAME@MODEL with --llm)."
+_LLM_EPILOG = ("The flags an LLM backend declares are taken too with --llm (openai: --base-url URL, --reasoning-effort "
+               "LEVEL; `causalplan backends` lists every backend's options).")
+
+
+def llm_override(llm: str | None, option: list[str], extra_args: list[str]) -> Any:
+    """The :class:`~causalplan.experiments.config.LLMOverride` of ``--llm SPEC [--base-url URL] [-o key=value]``
+    (None without ``--llm``; ``-o`` or a backend flag without it is a one-line error)."""
+    from causalplan.cli.option_args import backend_flag_options, parse_options
+    from causalplan.errors import ConfigError
+    from causalplan.experiments.config import LLMOverride
+
+    options = parse_options(option)
+    options.update(backend_flag_options(extra_args))
+    if llm is None:
+        if options:
+            raise ConfigError(f"{', '.join(sorted(options))}: LLM options need --llm SPEC (the LLM they are for)")
+        return None
+    return LLMOverride(llm.strip(), options)
+
+
+@experiment_app.command("run", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+                        epilog=_LLM_EPILOG)
 def run_command(
+    ctx: typer.Context,
     config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
+    llm: str | None = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP),
+    option: list[str] = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP),
+    name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
     store: str | None = typer.Option(
         None, "--store", help="SQLite file or SQLAlchemy URL (default: results/NAME.sqlite)."
     ),
@@ -71,7 +109,16 @@ def run_command(
         _RUN_FIELDS["episode_retries"].default, "--episode-retries", help=_RUN_FIELDS["episode_retries"].description
     ),
     workers: int | None = typer.Option(None, "--workers", min=1, help="Worker processes (default: the CPU count)."),
-    llm_concurrency: int = typer.Option(4, "--llm-concurrency", min=1, help="HTTP LLM episodes in flight."),
+    llm_concurrency: int = typer.Option(
+        _RATE_FIELDS["llm_concurrency"].default, "--llm-concurrency", min=1, help=_field_help(RateOptions, "llm_concurrency")
+    ),
+    rpm: float | None = typer.Option(None, "--rpm", metavar="N", help=_field_help(RateOptions, "rpm")),
+    tpm: int | None = typer.Option(None, "--tpm", metavar="N", help=_field_help(RateOptions, "tpm")),
+    max_cost: float | None = typer.Option(None, "--max-cost", metavar="USD", help=_field_help(BudgetOptions, "max_cost")),
+    max_tokens: int | None = typer.Option(None, "--max-tokens", metavar="N", help=_field_help(BudgetOptions, "max_tokens")),
+    max_calls: int | None = typer.Option(None, "--max-calls", metavar="N", help=_field_help(BudgetOptions, "max_calls")),
+    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=_PRICE_HELP),
+    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=_PRICES_FILE_HELP),
     skip_unavailable: bool = typer.Option(
         False, "--skip-unavailable", help="Drop planners whose module is not installed instead of failing."
     ),
@@ -111,7 +158,13 @@ def run_command(
         if value is not None:  # checked by the declaration: one line naming the flag
             values[name] = getattr(StoreOptions.validated(flag, {name: value}), name)
     store_options = StoreOptions(**values)
-    exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models)
+    from causalplan.llm.pricing import price_table
+
+    budget = BudgetOptions.validated("budget", {"max_cost": max_cost, "max_tokens": max_tokens, "max_calls": max_calls})
+    rates = RateOptions.validated("rate limits", {"llm_concurrency": llm_concurrency, "rpm": rpm, "tpm": tpm})
+    prices = price_table(price, prices_file)
+    exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models,
+                      llm=llm_override(llm, option, ctx.args), name=name)
     dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
         console.print(f"[yellow]skipping {plural(dropped, 'unavailable planner')}[/yellow]")
@@ -123,7 +176,8 @@ def run_command(
     try:
         summary = run_experiment(
             exp, st, executor=executor, workers=workers, llm_concurrency=llm_concurrency, progress=not no_progress,
-            console=console, limit=limit, ray_address=ray_address, options=run_options,
+            console=console, limit=limit, ray_address=ray_address, options=run_options, budget=budget, rates=rates,
+            prices=prices,
         )
     except BaseException as exc:
         # a signal wins over what it caused on the way (a worker that died of the group's SIGTERM, say)

@@ -36,9 +36,11 @@ options naming files :mod:`.option_files` (their names are re-exported here).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -65,6 +67,7 @@ __all__ = [
     "GLOBAL_SETTINGS",
     "Experiment",
     "ExperimentConfig",
+    "LLMOverride",
     "PlannerSpec",
     "ResolvedObject",
     "ResolvedPlanner",
@@ -103,16 +106,67 @@ def preset_path(name: str) -> Path:
 
 
 # ----- loading --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LLMOverride:
+    """The LLM of every LLM planner of a grid, set from the command line (``experiment run CONFIG --llm SPEC
+    [--base-url URL] [-o key=value]``): each planner that asks an LLM (its declaration's ``llm``) gets
+    ``llm: spec`` and ``options`` on top of its own planner options; the options its config gave the
+    *previous* backend (``n_ctx`` of the embedded model…) are dropped, since they belong to that backend.
+
+    The override is part of the experiment's identity: it changes the config hash, and the experiment's id
+    becomes ``NAME@MODEL`` (``paper@gpt-4o``; ``~`` and six hex digits of the options' digest after it when
+    ``options`` are given), so its rows never mix with the config's own run in one store and its default
+    store is a file of its own (``results/paper@gpt-4o.sqlite``); ``load_config(name=…)`` names it otherwise.
+    """
+
+    spec: str
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def experiment_id(self, base: str) -> str:
+        info, found = match_spec(self.spec)
+        value = found.get("model") or found.get("model_path") or found.get("file") or self.spec
+        slug = re.sub(r"[^A-Za-z0-9._+-]+", "_", Path(str(value)).name if value != found.get("model") else str(value))
+        slug = slug.strip("_.")[:60] or info.name
+        if self.options:
+            digest = hashlib.sha256(json.dumps(self.options, sort_keys=True, default=str).encode()).hexdigest()[:6]
+            slug = f"{slug}~{digest}"
+        return f"{base}@{slug}"
+
+    def apply(self, raw: dict[str, Any]) -> dict[str, Any]:
+        """``raw`` (a config mapping) with the override applied to its LLM planners, and renamed."""
+        match_spec(self.spec)  # an unknown spec: one line now, naming the spec forms
+        planners = raw.get("planners")
+        out = dict(raw)
+        if isinstance(planners, list):
+            changed = []
+            for entry in planners:
+                name = entry.get("name") if isinstance(entry, dict) else None
+                try:
+                    info = planner_info(name) if isinstance(name, str) else None
+                except CausalplanError:
+                    info = None  # an unknown planner: the validation names it
+                if info is None or not info.llm:
+                    changed.append(entry)
+                    continue
+                own = entry.get("options") if isinstance(entry.get("options"), dict) else {}
+                kept = {k: v for k, v in own.items() if info.declares(k)}  # the old backend's options go
+                changed.append({**entry, "options": {**kept, **self.options, "llm": self.spec}})
+            out["planners"] = changed
+        out["name"] = self.experiment_id(str(raw.get("name") or "experiment"))
+        return out
+
+
 def load_config(
     config: str | Path, *, skip_unavailable: bool = False, data_dir: str | Path | None = None,
-    causal_model: Any = None,
+    causal_model: Any = None, llm: LLMOverride | None = None, name: str | None = None,
 ) -> Experiment:
     """Load and fully validate a config file, or a preset by name (``quick``, ``paper``).
 
     ``skip_unavailable`` drops (with a warning on the returned experiment) planners whose
     module does not exist yet, instead of rejecting the config. ``data_dir`` is the folder of
     Basu et al.'s causal-model files (default ``$CAUSALPLAN_BASU2025_DIR``, else ``../shared/basu2025``);
-    ``causal_model`` replaces the config's ``causal_model:`` (a spec or a list).
+    ``causal_model`` replaces the config's ``causal_model:`` (a spec or a list); ``llm`` sets the LLM of
+    every LLM planner (:class:`LLMOverride`); ``name`` replaces the experiment's id.
     """
     text = str(config)
     path = Path(text)
@@ -123,6 +177,10 @@ def load_config(
     raw.setdefault("name", path.stem)
     if causal_model is not None:
         raw["causal_model"] = causal_model
+    if llm is not None:
+        raw = llm.apply(raw)
+    if name is not None:
+        raw["name"] = name
     return validate_config(raw, source=source, base_dir=path.parent, skip_unavailable=skip_unavailable, data_dir=data_dir)
 
 

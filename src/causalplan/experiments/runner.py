@@ -55,7 +55,8 @@ from causalplan.experiments.executors import Executor, deferred_signals, make_ex
 from causalplan.experiments.grid import EpisodeSpec, expand
 from causalplan.experiments.leasing import one_attempt
 from causalplan.experiments.store import Store, StoreOptions
-from causalplan.run_options import DEFAULT_RUN_OPTIONS, RunOptions
+from causalplan.llm.pricing import PriceTable
+from causalplan.run_options import DEFAULT_BUDGET, DEFAULT_RUN_OPTIONS, BudgetOptions, RateOptions, RunOptions
 
 log = logging.getLogger("causalplan.experiments")
 
@@ -98,6 +99,9 @@ def run_experiment(
     ray_address: str | None = None,
     options: RunOptions = DEFAULT_RUN_OPTIONS,
     store_options: StoreOptions | None = None,
+    budget: BudgetOptions = DEFAULT_BUDGET,
+    rates: RateOptions | None = None,
+    prices: PriceTable | None = None,
 ) -> RunSummary:
     """Play every episode of ``experiment`` not yet in ``store``.
 

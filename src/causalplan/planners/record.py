@@ -60,8 +60,15 @@ class LLMCall(_Model):
     prompt_tokens: int = 0
     completion_tokens: int = 0
     cached_prompt_tokens: int | None = None  # prompt tokens served from a KV/prompt cache
+    reasoning_tokens: int | None = None  # a reasoning model's hidden reasoning, part of completion_tokens
+    usage_estimated: bool = False  # the server reported no usable counts: the tokens are counted (llm/tokens.py)
     latency_s: float = 0.0
-    cache_hit: bool = False  # served by the response cache
+    cache_hit: bool = False  # served by the response cache (or by an identical request in flight): nothing paid
+    cost_usd: float | None = None  # USD paid for this call (0 for a hit or a free backend; None: no price known)
+    attempts: int = 1  # attempts the call took (retries after faults: attempts − 1)
+    rate_limited: int = 0  # attempts the server refused with HTTP 429
+    server_model: str | None = None  # the model the server says answered
+    system_fingerprint: str | None = None  # the server's fingerprint of its configuration, if it sends one
     beta: float  # β used for the case-2 update
     beta_source: BetaSource  # fixed | logprobs | fallback (logprobs asked for, none returned)
     mean_token_probability: float | None = None

@@ -26,6 +26,11 @@ Tables
   ``serve``: a planner playing against a person, no hidden truth) and their answered steps, written
   as they happen (:mod:`causalplan.assist.store`); the report shows them as episodes of kind ``assist``.
 
+- ``llm_spend`` / ``llm_plans``: every LLM request an experiment's runs paid for (tokens as the server
+  reported them, USD at the run's prices; cache hits are not there), written by the process that paid, and
+  the plans (``causalplan experiment plan``) its runs started from (:mod:`.spend`): what a budget counts and
+  what ``status`` and the report show as spent.
+
 - ``elicitations``: the causal models an LLM wrote for an ``llm:SPEC`` value of a grid's causal-model
   axis, one row per (experiment, object, task, spec, seed) — the model in the authors' line format
   and its attribute digest, the prompts, the raw answers, what parsing made of them, and edge
@@ -72,9 +77,10 @@ from causalplan.experiments.store.schema import (
     comparable,
     metadata,
 )
+from causalplan.experiments.store.spend import SpendStore
 
 
-class Store(EpisodeStore, LeaseStore, ElicitationStore):
+class Store(EpisodeStore, LeaseStore, ElicitationStore, SpendStore):
     """Open (creating and migrating as needed) the results store at a path or URL."""
 
     def __enter__(self) -> Store:
@@ -100,6 +106,7 @@ __all__ = [
     "LeaseOwner",
     "LeaseStore",
     "ReadOnlyStoreError",
+    "SpendStore",
     "Store",
     "StoreBase",
     "StoreOptions",

@@ -10,7 +10,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
-from causalplan.experiments.store.schema import assist_v1, elicitations_v1, failures_v1, leases_v1, schema_v1
+from causalplan.experiments.store.schema import assist_v1, elicitations_v1, failures_v1, leases_v1, schema_v1, spend_v1
 
 
 def _m001_initial(conn: Connection) -> None:
@@ -121,6 +121,13 @@ def _m008_episode_failures(conn: Connection) -> None:
     failures_v1(sa.MetaData()).create(conn, checkfirst=True)
 
 
+def _m009_llm_spend(conn: Connection) -> None:
+    """Tables ``llm_spend`` (the LLM requests an experiment's runs paid for) and ``llm_plans`` (the plans they
+    started from): what a budget counts, and what ``status`` and the report show as spent."""
+    for table in spend_v1(sa.MetaData()):
+        table.create(conn, checkfirst=True)
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
@@ -130,5 +137,6 @@ MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m006_episode_axes", _m006_episode_axes),
     ("m007_elicitations", _m007_elicitations),
     ("m008_episode_failures", _m008_episode_failures),  # read and written by causalplan.experiments.store.failures
+    ("m009_llm_spend", _m009_llm_spend),  # read and written by causalplan.experiments.store.spend
 ]
 

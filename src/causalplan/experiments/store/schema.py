@@ -172,13 +172,51 @@ def failures_v1(md: sa.MetaData) -> sa.Table:
 
 FAILURES = failures_v1(metadata)
 
+
+def spend_v1(md: sa.MetaData) -> tuple[sa.Table, sa.Table]:
+    """The tables as migration m009 creates them (frozen; :mod:`causalplan.experiments.store.spend`): every LLM
+    request an experiment's runs paid for (answered requests that were sent, not cache hits), and the plans
+    (``causalplan experiment plan``) its runs started from."""
+    spend = sa.Table(
+        "llm_spend",
+        md,
+        sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+        sa.Column("experiment_id", sa.String(200), nullable=False, index=True),
+        sa.Column("key", sa.String(64), nullable=False),  # the response-cache key of the request
+        sa.Column("backend", sa.String(100), nullable=False),
+        sa.Column("model", sa.String(200), nullable=False),  # as requested
+        sa.Column("server_model", sa.String(200)),  # as the server said it answered
+        sa.Column("prompt_tokens", sa.Integer, nullable=False),
+        sa.Column("cached_prompt_tokens", sa.Integer, nullable=False),
+        sa.Column("completion_tokens", sa.Integer, nullable=False),
+        sa.Column("reasoning_tokens", sa.Integer, nullable=False),
+        sa.Column("cost_usd", sa.Float),  # null: no price known for the model
+        sa.Column("estimated", sa.Boolean, nullable=False),  # the server reported no usable token counts
+        sa.Column("host", sa.String(255), nullable=False),
+        sa.Column("pid", sa.Integer, nullable=False),
+        sa.Column("at", sa.Float, nullable=False),  # seconds since the epoch, the paying host's clock
+    )
+    plans = sa.Table(
+        "llm_plans",
+        md,
+        sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+        sa.Column("experiment_id", sa.String(200), nullable=False, index=True),
+        sa.Column("config_hash", sa.String(64), nullable=False),
+        sa.Column("plan", sa.Text, nullable=False),  # JSON: what `experiment plan --json` prints
+        sa.Column("created_at", sa.String(40), nullable=False),
+    )
+    return spend, plans
+
+
+SPEND, PLANS = spend_v1(metadata)
+
 #: The JSON columns of ``elicitations``.
 ELICITATION_JSON_COLUMNS = ("prompts", "raw", "parsed", "metrics", "settings")
 
 #: Columns that differ between two runs of the same config (timing and provenance).
 VOLATILE_COLUMNS = ("id", "elapsed_s", "planner_s", "llm_s", "provenance", "created_at")
 #: Entries of an LLM call's log that depend on timing or on what the worker ran before (KV cache).
-VOLATILE_LLM_KEYS = ("latency_s", "cache_hit", "cached_prompt_tokens")
+VOLATILE_LLM_KEYS = ("latency_s", "cache_hit", "cached_prompt_tokens", "cost_usd", "attempts", "rate_limited")
 
 
 def comparable(row: dict[str, Any]) -> dict[str, Any]:

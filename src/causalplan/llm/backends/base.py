@@ -88,10 +88,19 @@ class LLMResponse(BaseModel):
     """What a backend returned, with its cost.
 
     ``cached_prompt_tokens``: prompt tokens served from a KV/prompt cache rather than
-    evaluated (None if the backend cannot tell). ``token_logprobs``: natural-log
-    probabilities of the generated tokens, when asked for. ``response_format``: how the
-    answer was constrained (``json_schema``, ``json_object_schema``, ``json_object``, ``none``).
-    ``cache_hit`` is set by the response cache.
+    evaluated (None if the backend cannot tell). ``reasoning_tokens``: the hidden reasoning a
+    reasoning model spent, part of ``completion_tokens`` (None if the server does not say).
+    ``usage_estimated``: the server reported no usable token counts, so they were counted from
+    the request and the answer (:mod:`causalplan.llm.tokens`). ``model`` and ``system_fingerprint``:
+    what the server says answered. ``token_logprobs``: natural-log probabilities of the generated
+    tokens, when asked for. ``response_format``: how the answer was constrained (``json_schema``,
+    ``json_object_schema``, ``json_object``, ``none``).
+
+    Set by the wrappers, not the backend: ``cache_hit`` (the response cache: the answer was stored,
+    or another caller's identical request was answered meanwhile — nothing was paid for it),
+    ``cost_usd`` (the spend meter: USD this request cost; 0 for a hit or a free backend, None with
+    no price known) and ``attempts`` / ``rate_limited`` (the retrier: attempts made, and how many of
+    them the server refused with HTTP 429).
     """
 
     model_config = ConfigDict(frozen=True)
@@ -101,11 +110,17 @@ class LLMResponse(BaseModel):
     prompt_tokens: int = 0
     completion_tokens: int = 0
     cached_prompt_tokens: int | None = None
+    reasoning_tokens: int | None = None
+    usage_estimated: bool = False
+    system_fingerprint: str | None = None
     latency_s: float = 0.0
     token_logprobs: tuple[float, ...] | None = None
     finish_reason: str | None = None
     response_format: str = "none"
     cache_hit: bool = False
+    cost_usd: float | None = None
+    attempts: int = 1
+    rate_limited: int = 0
 
     @property
     def mean_token_probability(self) -> float | None:

@@ -28,7 +28,8 @@
   connection).
 - What a 200 answer carries is checked, not trusted: token log-probabilities must be numbers
   ≤ 0 (−inf is probability 0; else the answer is malformed and retried: β and the belief must stay in
-  [0, 1]); token counts that are not whole numbers 0 … 10^9 count 0 (bookkeeping only); a
+  [0, 1]); a ``usage`` that is missing or holds counts that are not whole numbers 0 … 10^9 is replaced by
+  tokens counted here (:mod:`causalplan.llm.tokens`) and the answer marked ``usage_estimated``; a
   registered secret the server echoes in the text (an API key) is masked before the answer is
   cached, stored or shown; an answer longer than :data:`~causalplan.limits.MAX_ANSWER_CHARS`
   (a server ignoring ``max_tokens``) is cut there and counts as cut at the limit (``length``).
@@ -66,6 +67,7 @@ from .base import (
     Capabilities,
     LLMRequest,
     LLMResponse,
+    Message,
     remaining_s,
 )
 
@@ -84,7 +86,7 @@ _MIN_ATTEMPT_S = 0.05
 _GRACE_S = 0.5
 #: Largest token log-probability accepted (0, with room for float rounding in servers).
 _MAX_LOGPROB = 1e-6
-#: Largest token count taken from a server's ``usage`` (more is nonsense: counted as 0).
+#: Largest token count taken from a server's ``usage`` (more is nonsense: the tokens are counted here instead).
 _MAX_TOKENS_COUNT = 10**9
 
 
@@ -261,11 +263,18 @@ class OpenAICompatBackend(Backend):
         choices = body.get("choices")
         choices = [c for c in choices if isinstance(c, dict)][: len(requests)] if isinstance(choices, list) else []
         usage: dict[str, Any] = body["usage"] if isinstance(body.get("usage"), dict) else {}
-        share = _int(usage.get("completion_tokens")) // max(1, len(choices))
+        completion = _count(usage.get("completion_tokens"))
+        details = usage.get("completion_tokens_details")
+        reasoning = _count(details.get("reasoning_tokens")) if isinstance(details, dict) else None
         out = []
         for i, choice in enumerate(choices):
-            part = {**usage, "completion_tokens": share, "prompt_tokens": _int(usage.get("prompt_tokens")) if i == 0 else 0}
+            part = dict(usage)
+            if completion is not None:  # else each choice's own text is counted (usage_estimated)
+                part["completion_tokens"] = completion // max(1, len(choices))
+            if reasoning is not None:
+                part["completion_tokens_details"] = {"reasoning_tokens": reasoning // max(1, len(choices))}
             if i:
+                part["prompt_tokens"] = 0
                 part.pop("prompt_tokens_details", None)
             one = {**body, "choices": [choice], "usage": part}
             out.append(_response(one, mode, latency / len(choices), first.settings.logprobs, self.model, self.where, kwargs))
@@ -296,7 +305,8 @@ class OpenAICompatBackend(Backend):
                 ) from None
             except openai.RateLimitError as exc:
                 wait = retry_after_s(_headers(exc))
-                raise TransientBackendError(f"{where}: rate limited ({_short(exc)})", retry_after_s=wait) from None
+                raise TransientBackendError(f"{where}: rate limited ({_short(exc)})", retry_after_s=wait,
+                                            rate_limited=True) from None
             except (openai.APITimeoutError, openai.APIConnectionError) as exc:
                 if isinstance(exc.__cause__, _too_large_error()):  # a bomb or a server that does not stop
                     raise _malformed(where, str(exc.__cause__)) from None
@@ -464,6 +474,19 @@ def _response(
     usage: dict[str, Any] = body["usage"] if isinstance(body.get("usage"), dict) else {}
     details: dict[str, Any] = usage["prompt_tokens_details"] if isinstance(usage.get("prompt_tokens_details"), dict) else {}
     cached = details.get("cached_tokens")
+    prompt_tokens, completion_tokens = _count(usage.get("prompt_tokens")), _count(usage.get("completion_tokens"))
+    estimated = prompt_tokens is None or completion_tokens is None
+    if prompt_tokens is None or completion_tokens is None:  # no usage, or not token counts: counted here, marked so
+        from causalplan.llm.tokens import counter_for
+
+        counter = counter_for(model)
+        if prompt_tokens is None:
+            prompt_tokens = counter.count([Message(**m) for m in sent.get("messages", ()) if isinstance(m, dict)])
+        if completion_tokens is None:
+            completion_tokens = counter.count_text(content)
+    out_details = usage.get("completion_tokens_details")
+    reasoning = _count(out_details.get("reasoning_tokens")) if isinstance(out_details, dict) else None
+    fingerprint = body.get("system_fingerprint")
     logprobs = None
     if want_logprobs:
         lp = _get(choice, "logprobs")
@@ -479,9 +502,12 @@ def _response(
     return LLMResponse(
         text=redact_known(content),  # an API key the server echoed is masked (the same text otherwise)
         model=str(body.get("model") or model),
-        prompt_tokens=_int(usage.get("prompt_tokens")),
-        completion_tokens=_int(usage.get("completion_tokens")),
+        prompt_tokens=prompt_tokens,
+        completion_tokens=completion_tokens,
         cached_prompt_tokens=_int(cached) if cached is not None else None,
+        reasoning_tokens=reasoning,
+        usage_estimated=estimated,
+        system_fingerprint=fingerprint[:200] if isinstance(fingerprint, str) and fingerprint else None,
         latency_s=latency,
         token_logprobs=logprobs or None,
         finish_reason=finish,
@@ -489,8 +515,15 @@ def _response(
     )
 
 
-def _int(value: Any) -> int:
-    """A token count the server reports: a whole number 0 … 10^9, else 0 (it is bookkeeping, not a result)."""
+def _count(value: Any) -> int | None:
+    """A token count the server reports: a whole number 0 … 10^9, else None (missing or nonsense: the answer's
+    tokens are then counted here and marked as estimated)."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        return 0
-    return int(value) if 0 <= value <= _MAX_TOKENS_COUNT and value == int(value) else 0
+        return None
+    return int(value) if 0 <= value <= _MAX_TOKENS_COUNT and value == int(value) else None
+
+
+def _int(value: Any) -> int:
+    """:func:`_count`, 0 where it is None."""
+    found = _count(value)
+    return 0 if found is None else found
