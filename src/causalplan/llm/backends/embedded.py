@@ -330,6 +330,12 @@ class EmbeddedBackend(Backend):
         out["decoding"] = "jump-forward" if self.jump_forward else DECODING
         return out
 
+    def count_prompt_tokens(self, messages: Sequence[Message]) -> int:
+        """The prompt tokens of a request with these messages, as this model reads them (its tokenizer and chat
+        template: :func:`chat_tokens`), without evaluating them (``experiment plan``, the spend meter)."""
+        tokens, _ = chat_tokens(self.llama(), [m.model_dump() for m in messages])
+        return len(tokens)
+
     def plan(self, schema: dict[str, Any] | None) -> Any:
         """The jump-forward answer plan of ``schema`` (None: jump_forward off, no schema, or another shape)."""
         if not self.jump_forward or schema is None:
