@@ -100,7 +100,7 @@ def test_cached_backend_hits_and_records(tmp_path):
     assert (b.hits, b.misses, len(cache)) == (1, 1, 1)
     with sqlite3.connect(tmp_path / "c.sqlite") as db:
         assert db.execute("SELECT cache_hit, prompt_tokens FROM calls ORDER BY id").fetchall() == [(0, 10), (1, 10)]
-        assert [r[0] for r in db.execute("SELECT name FROM _migrations")] == ["m001_responses", "m002_calls"]
+        assert [r[0] for r in db.execute("SELECT name FROM _migrations")] == ["m001_responses", "m002_calls", "m003_inflight"]
     ResponseCache(tmp_path / "c.sqlite")  # reopening applies no migration twice
 
 

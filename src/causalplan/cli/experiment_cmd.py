@@ -95,7 +95,7 @@ def run_command(
     config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
     llm: str | None = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP),
     option: list[str] = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP),
-    name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
+    experiment_name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
     store: str | None = typer.Option(
         None, "--store", help="SQLite file or SQLAlchemy URL (default: results/NAME.sqlite)."
     ),
@@ -164,7 +164,7 @@ def run_command(
     rates = RateOptions.validated("rate limits", {"llm_concurrency": llm_concurrency, "rpm": rpm, "tpm": tpm})
     prices = price_table(price, prices_file)
     exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models,
-                      llm=llm_override(llm, option, ctx.args), name=name)
+                      llm=llm_override(llm, option, ctx.args), name=experiment_name)
     dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
         console.print(f"[yellow]skipping {plural(dropped, 'unavailable planner')}[/yellow]")
@@ -195,10 +195,16 @@ def run_command(
     others = f", {summary.by_others} played by another run" if summary.by_others else ""
     print(
         f"{summary.experiment} ({summary.config_hash}): {plural(summary.played, 'episode')} played, {summary.skipped} "
-        f"already stored{others}, {summary.total} in the grid; {summary.tokens:,} LLM token{'' if summary.tokens == 1 else 's'}; "
-        f"{summary.wall_s:.1f} s"
+        f"already stored{others}, {summary.total} in the grid; {spend_text(summary)}{summary.wall_s:.1f} s"
     )
     print(f"results: {redact_password(summary.store)}")  # a store URL's password is never printed
+    if summary.budget_stop is not None:
+        from causalplan.errors import BUDGET_EXIT_STATUS
+
+        left = summary.total - st.count(exp.name)
+        print(f"stopped: {summary.budget_stop}; {plural(left, 'episode')} of {exp.name} left: rerun with a larger "
+              "budget to resume (nothing already answered is asked again)", file=sys.stderr)
+        raise typer.Exit(BUDGET_EXIT_STATUS)
     if summary.failed:
         for key, reason in summary.failed:
             print(f"failed: {key}: {reason}", file=sys.stderr)
@@ -206,6 +212,23 @@ def run_command(
               "rerun the same command to play them", file=sys.stderr)
         raise typer.Exit(1)
     print(f"next: causalplan report {redact_password(target) if '://' in target else target}")
+
+
+def spend_text(summary: Any) -> str:
+    """The end-of-run line's LLM part: what this run paid (tokens, calls, USD) apart from what the response cache
+    served, and the experiment's total on the store; "" for a run without LLM requests."""
+    from causalplan.errors import plural
+    from causalplan.llm.pricing import usd
+
+    paid, total = summary.paid, summary.spend_total
+    if not (paid.calls or summary.cached_calls or total.calls):
+        return ""
+    cost = "" if paid.unpriced and not paid.cost_usd else f", {usd(paid.cost_usd)}"
+    all_cost = "" if total.unpriced and not total.cost_usd else f", {usd(total.cost_usd)}"
+    estimated = f" ({plural(paid.estimated, 'call')} counted: no usage from the server)" if paid.estimated else ""
+    return (f"LLM: paid {paid.tokens:,} tokens in {plural(paid.calls, 'call')}{cost}{estimated}, the cache served "
+            f"{summary.cached_tokens:,} tokens in {plural(summary.cached_calls, 'call')}; the experiment paid "
+            f"{total.tokens:,} tokens{all_cost} in all; ")
 
 
 class _Stop:

@@ -12,9 +12,12 @@ import json
 import platform
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
+from causalplan.errors import BudgetExhausted
+from causalplan.experiments.budget import budget_stop_row, ensure_context
 from causalplan.experiments.grid import EpisodeSpec
 from causalplan.objects import CausalModel, ObjectModel, load_object
 from causalplan.planners.base import Planner
@@ -121,10 +124,16 @@ def _problem(object_ref: str, task: str, fault: str | None, causal_model: str | 
 def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
     """Play one grid episode (an :class:`EpisodeSpec`) with :func:`~causalplan.planners.run.run_episode`
     and return its store row (:meth:`EpisodeRecord.to_row <causalplan.planners.record.EpisodeRecord.to_row>`)
-    with the episode's axis values (column ``axes``)."""
+    with the episode's axis values (column ``axes``); an episode whose next LLM request the budget refused
+    returns :func:`~causalplan.experiments.budget.budget_stop_row` instead."""
+    ensure_context(spec.llm_context)  # this process's LLM meter, budget and rate limits (once per run)
     problem = _problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
     planner, plugins = _planner(spec)
-    result = run_episode(problem, planner, spec.seed)
+    started = time.perf_counter()
+    try:
+        result = run_episode(problem, planner, spec.seed)
+    except BudgetExhausted as exc:  # no result: the runner stops claiming and stores nothing for it
+        return budget_stop_row(spec.key, str(exc), time.perf_counter() - started)
     record = result.model_copy(update={
         "episode_key": spec.key,
         "object": spec.object,

@@ -76,3 +76,23 @@ class EtaEstimate:
         if work is None:
             return None
         return work / min(self.parallelism(), max(sum(self.left.values()), 1))
+
+
+class CostEstimate:
+    """The USD a run's episodes have left to pay, each planner's weighted by its measured cost an episode:
+    Σ_p left_p · c̄_p (c̄_p the mean paid USD of p's episodes played so far, cache hits costing nothing), None
+    while a planner with episodes left has none played (as :class:`EtaEstimate`)."""
+
+    def __init__(self, planned: Iterable[str]):
+        self.left: Counter[str] = Counter(planned)
+        self.costs: dict[str, list[float]] = defaultdict(list)
+
+    def played(self, label: str, cost_usd: float) -> None:
+        if self.left[label] > 0:
+            self.left[label] -= 1
+        self.costs[label].append(max(float(cost_usd), 0.0))
+
+    def cost_left(self) -> float | None:
+        if any(k > 0 and not self.costs[p] for p, k in self.left.items()):
+            return None
+        return sum(k * sum(self.costs[p]) / len(self.costs[p]) for p, k in self.left.items() if k > 0)

@@ -50,6 +50,9 @@ class EpisodeSpec:
     axes: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)  # stored in the ``axes`` column
     chain: str | None = None  # evolving planners: the chain the episode belongs to
     chain_index: int = 0  # the episode's position in its chain (and in the episode order of its object and task)
+    #: the run's LLM meter, budget and rate limits (:class:`~causalplan.experiments.budget.LLMContext`), set by the
+    #: runner for the process that plays the episode; not part of what the episode is
+    llm_context: Any = field(default=None, hash=False, compare=False, repr=False)
 
     def with_model(self, model: Any) -> EpisodeSpec:
         """The same episode with another causal model object (an evolved one: same id)."""

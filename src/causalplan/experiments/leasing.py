@@ -103,6 +103,11 @@ class LeaseSource:
     def wait(self) -> None:
         self._stop.wait(self.POLL_S)
 
+    def stop(self) -> None:
+        """Claim nothing more (the budget is spent): the episodes already handed out finish, those not claimed
+        stay for a rerun."""
+        self._left = 0
+
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
         """``spec`` is stored (its row is ``record``): its lease is released with the next claim (or at :meth:`close`)."""
         self._stored.append(spec.key)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,15 +47,18 @@ from rich.progress import (
 )
 from rich.text import Text
 
+from causalplan.experiments.budget import BUDGET_STOP, LLMContext, check_prices, grid_llms, install_context, uninstall_context
 from causalplan.experiments.chains import make_source  # chains of evolving planners play in order
 from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
-from causalplan.experiments.eta import EtaEstimate
+from causalplan.experiments.eta import CostEstimate, EtaEstimate
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
 from causalplan.experiments.grid import EpisodeSpec, expand
 from causalplan.experiments.leasing import one_attempt
 from causalplan.experiments.store import Store, StoreOptions
-from causalplan.llm.pricing import PriceTable
+from causalplan.llm.meter import Meter, Spend
+from causalplan.llm.pricing import PriceTable, usd
+from causalplan.planners.record import row_usage
 from causalplan.run_options import DEFAULT_BUDGET, DEFAULT_RUN_OPTIONS, BudgetOptions, RateOptions, RunOptions
 
 log = logging.getLogger("causalplan.experiments")
@@ -79,6 +82,17 @@ class RunSummary:
     by_planner: dict[str, int] = field(default_factory=dict)
     #: episodes that could not be played (their worker or node died on every try): (key, reason); a rerun plays them
     failed: list[tuple[str, str]] = field(default_factory=list)
+
+    #: what this run's LLM requests paid (every process of the run; the ledger's difference over the run) and
+    #: what the response cache served without a request (tokens of hits and of identical requests in flight)
+    paid: Spend = field(default_factory=Spend)
+    cached_tokens: int = 0
+    cached_calls: int = 0
+    #: the experiment's spend on its store before and after this run (every run of it)
+    spend_before: Spend = field(default_factory=Spend)
+    spend_total: Spend = field(default_factory=Spend)
+    #: why the run stopped early because of its budget (None: it did not); the episodes left are for a rerun
+    budget_stop: str | None = None
 
     @property
     def tokens(self) -> int:
@@ -114,6 +128,10 @@ def run_experiment(
     """
     exp = experiment if isinstance(experiment, Experiment) else load_config(experiment)
     st = store if isinstance(store, Store) else Store(store, options=store_options)
+    rates = rates if rates is not None else RateOptions.validated("llm_concurrency", {"llm_concurrency": llm_concurrency})
+    prices = prices if prices is not None else PriceTable()
+    llms = grid_llms(exp)
+    check_prices(exp, budget, prices)  # --max-cost with a model of no price: one line, before anything
     st.register(exp)
     stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
     specs = expand(exp)
@@ -123,13 +141,26 @@ def run_experiment(
     started = time.perf_counter()
     if not todo or limit == 0:
         return summary
+    meter: Meter | None = None
+    if llms:  # the LLM requests are metered (and the budget shared) through the store, by every process
+        ctx = LLMContext(st.engine.url.render_as_string(hide_password=False), exp.name, budget, prices, rates)
+        specs = [replace(s, llm_context=ctx) for s in specs]
+        todo = [replace(s, llm_context=ctx) for s in todo]
+        meter = install_context(ctx, store=st)
+        summary.spend_before = summary.spend_total = meter.paid(fresh=True)
     source = make_source(st, exp.name, specs, todo, limit=limit)  # first: it may find the database away
     try:
-        ex = (make_executor(executor, workers, llm_concurrency, ray_address=ray_address, retries=options.episode_retries)
+        # HTTP episodes in flight: twice the requests each endpoint allows, so that episodes waiting for an identical
+        # request or between their requests do not leave a request slot unused
+        ex = (make_executor(executor, workers, 2 * rates.llm_concurrency, ray_address=ray_address,
+                            retries=options.episode_retries)
               if isinstance(executor, str) else executor)
     except BaseException:
         source.close()
+        if meter is not None:
+            uninstall_context()
         raise
+    spend = _SpendLine(summary, meter, (s.planner_label for s in (todo if limit is None else todo[:limit])))
     eta = EtaEstimate((s.planner_label for s in (todo if limit is None else todo[:limit])),
                       workers=getattr(ex, "workers", None))
     console = console or Console(stderr=True)
@@ -141,7 +172,7 @@ def run_experiment(
         TimeElapsedColumn(),
         TextColumn("ETA"),
         _EtaColumn(),
-        TextColumn("{task.fields[tokens]} LLM tokens"),
+        TextColumn("{task.fields[spend]}"),
         console=console,
         disable=not progress or not console.is_terminal,
         refresh_per_second=4,
@@ -163,12 +194,25 @@ def run_experiment(
                 summary.by_others = source.by_others
                 summary.failed = [(spec.key, reason) for spec, reason in source.lost_episodes]
                 summary.wall_s = time.perf_counter() - started
+                if meter is not None:
+                    try:
+                        summary.spend_total = meter.paid(fresh=True)
+                        summary.paid = summary.spend_total - summary.spend_before
+                    except Exception as exc:  # the store is away: the spend of the run is not known
+                        log.warning("could not read the spend of %s: %s", exp.name, exc)
+                    uninstall_context()
 
     try:
         with bar:
-            task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, tokens=0, eta_at=None)
+            task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, spend=spend.text(),
+                                eta_at=None)
             results = ex.run(source)
             for spec, record in results:
+                if BUDGET_STOP in record:  # its next request would pass the budget: no result, and nothing more claimed
+                    if summary.budget_stop is None:
+                        summary.budget_stop = str(record[BUDGET_STOP])
+                        source.stop()
+                    continue
                 # one transaction per episode; a Ctrl-C / SIGTERM waits for it to end (not for a database
                 # that is away: between the attempts of a retried write it stops the run at once)
                 st.add_episodes(exp.name, exp.config_hash, [record], guard=one_attempt)
@@ -180,6 +224,7 @@ def run_experiment(
                 summary.llm_s += float(record["llm_s"])
                 summary.episode_s += float(record["elapsed_s"])
                 summary.by_planner[spec.planner_label] = summary.by_planner.get(spec.planner_label, 0) + 1
+                spend.played(spec.planner_label, record)
                 if on_record is not None:
                     on_record(spec, record)
                 others = source.by_others - summary.by_others
@@ -187,9 +232,9 @@ def run_experiment(
                 now = time.perf_counter()
                 eta.played(spec.planner_label, float(record["elapsed_s"]), now - started)
                 left = eta.seconds_left(now - started)
-                bar.update(task, advance=1 + others, tokens=f"{summary.tokens:,}", eta_at=None if left is None else now + left)
+                bar.update(task, advance=1 + others, spend=spend.text(), eta_at=None if left is None else now + left)
                 if plain is not None:
-                    plain.update(summary.played + summary.by_others, summary.tokens, left)
+                    plain.update(summary.played + summary.by_others, spend.text(), left)
     except BaseException:
         with deferred_signals(redeliver=False):  # already stopping: a second Ctrl-C changes nothing
             cleanup()
@@ -224,8 +269,9 @@ class _PlainProgress:
         self.console, self.name, self.total, self.skipped, self.every_s = console, name, total, skipped, every_s
         self.started = self.last = time.perf_counter()
 
-    def update(self, played: int, tokens: int, seconds_left: float | None = None) -> None:
-        """``seconds_left``: the estimate of :class:`~causalplan.experiments.eta.EtaEstimate` (None: not known yet)."""
+    def update(self, played: int, spend: str, seconds_left: float | None = None) -> None:
+        """``seconds_left``: the estimate of :class:`~causalplan.experiments.eta.EtaEstimate` (None: not known yet);
+        ``spend``: :meth:`_SpendLine.text`."""
         now = time.perf_counter()
         done = self.skipped + played
         if now - self.last < self.every_s and done < self.total:
@@ -234,7 +280,37 @@ class _PlainProgress:
         eta_text = "?" if seconds_left is None else _clock(seconds_left)
         self.console.print(
             f"{self.name}: {done}/{self.total} episodes, elapsed {time.strftime('%H:%M:%S', time.gmtime(now - self.started))}, "
-            f"ETA {eta_text}, {tokens:,} LLM tokens",
+            f"ETA {eta_text}, {spend}",
             highlight=False,
             markup=False,  # the experiment's name is user text
         )
+
+
+class _SpendLine:
+    """What the progress line says of the LLM's cost: tokens paid and USD so far (the experiment's, every run of
+    it on the store: the ledger), the projected total (:class:`~causalplan.experiments.eta.CostEstimate`), and
+    the tokens the response cache served apart (a full replay pays 0 tokens, $0.00)."""
+
+    def __init__(self, summary: RunSummary, meter: Meter | None, planned: Any):
+        self.summary = summary
+        self.meter = meter
+        self.estimate = CostEstimate(planned)
+
+    def played(self, label: str, record: dict[str, Any]) -> None:
+        paid, cached = row_usage(record)
+        self.summary.cached_tokens += cached.tokens
+        self.summary.cached_calls += cached.calls
+        self.estimate.played(label, paid.cost_usd)
+
+    def text(self) -> str:
+        if self.meter is None:
+            return "no LLM"
+        try:
+            total = self.meter.paid()
+        except Exception:  # the store is away: said by the store's own lines
+            return "LLM spend unknown"
+        self.summary.spend_total = total
+        cost = "" if total.unpriced and not total.cost_usd else f", {usd(total.cost_usd)}"
+        left = self.estimate.cost_left()
+        projected = "" if left is None or (total.unpriced and not total.cost_usd) else f" (~{usd(total.cost_usd + left)} in all)"
+        return f"LLM paid {total.tokens:,} tokens{cost}{projected}, cache {self.summary.cached_tokens:,}"

@@ -49,6 +49,7 @@ import hashlib
 import json
 import os
 import re
+import socket
 import sqlite3
 import stat
 import sys
@@ -58,10 +59,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from causalplan.errors import BackendError, ConfigError
+from causalplan.errors import BackendError, ConfigError, TransientBackendError
 from causalplan.limits import short_list
+from causalplan.processes import is_gone, start_ticks
 
-from .backends.base import LLMBackend, LLMRequest, LLMResponse
+from .backends.base import LLMBackend, LLMRequest, LLMResponse, remaining_s
 from .wrappers import Wrapper
 
 #: (name, SQL) pairs, applied once each, in order. Append only.
@@ -98,6 +100,18 @@ MIGRATIONS: list[tuple[str, str]] = [
         )
         """,
     ),
+    (
+        "m003_inflight",
+        """
+        CREATE TABLE inflight (
+            key TEXT PRIMARY KEY,
+            owner TEXT NOT NULL,
+            host TEXT NOT NULL,
+            pid INTEGER NOT NULL,
+            started_at REAL NOT NULL
+        )
+        """,
+    ),
 ]
 
 
@@ -111,6 +125,7 @@ _COLUMNS: dict[str, frozenset[str]] = {
                             "completion_tokens", "latency_s", "created_at"}),
     "calls": frozenset({"id", "key", "cache_hit", "prompt_tokens", "completion_tokens", "cached_prompt_tokens",
                         "latency_s", "at"}),
+    "inflight": frozenset({"key", "owner", "host", "pid", "started_at"}),
 }
 #: SQLite's result codes for a file that is not (or no longer) a sound database.
 _DAMAGE_CODES = ("SQLITE_NOTADB", "SQLITE_CORRUPT")
@@ -195,6 +210,8 @@ class ResponseCache:
         self.path = Path(path).expanduser() if path is not None else default_cache_path()
         self.set_aside = path is None if set_aside is None else set_aside
         self._lock = threading.Lock()
+        self._flights: dict[str, threading.Event] = {}  # keys a thread of this process is sending (lead / land)
+        self._flights_lock = threading.Lock()
         self._opened_id: tuple[int, int] | None = None  # (device, inode) of the file the connection has open
         self._db = self._connect()
 
@@ -415,12 +432,118 @@ class ResponseCache:
 
         self._run("logging a call", log)
 
+    # ----- requests in flight (single flight across threads and processes) --------------------
+    def _claim(self, key: str) -> bool:
+        """Take the flight of ``key`` for this process in the file: True unless another live process holds it."""
+        owner, host, pid = _me()
+
+        def claim(db: sqlite3.Connection) -> bool:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                row = db.execute("SELECT owner, host, pid, started_at FROM inflight WHERE key = ?", (key,)).fetchone()
+                if row is not None and row[0] != owner and not _lost(row):
+                    db.rollback()
+                    return False
+                db.execute("INSERT OR REPLACE INTO inflight VALUES (?, ?, ?, ?, ?)", (key, owner, host, pid, time.time()))
+                db.commit()
+                return True
+            except BaseException:
+                with contextlib.suppress(sqlite3.Error):
+                    db.rollback()
+                raise
+
+        return self._run("noting a request in flight", claim)
+
+    def _flying(self, key: str) -> bool:
+        """Whether another live process has ``key``'s request in flight (and its answer is not stored yet)."""
+        def look(db: sqlite3.Connection) -> bool:
+            if db.execute("SELECT 1 FROM responses WHERE key = ?", (key,)).fetchone():
+                return False
+            row = db.execute("SELECT owner, host, pid, started_at FROM inflight WHERE key = ?", (key,)).fetchone()
+            return row is not None and row[0] != _me()[0] and not _lost(row)
+
+        return self._run("looking at a request in flight", look)
+
+    def lead(self, key: str) -> bool:
+        """Become the one caller that sends ``key``'s request: True when no other thread of this process and no
+        live other process sharing the file is sending it (then :meth:`land` must follow), else False (then
+        :meth:`wait_for` it)."""
+        with self._flights_lock:
+            if key in self._flights:
+                return False
+            self._flights[key] = threading.Event()
+        try:
+            if self._claim(key):
+                return True
+        except BaseException:
+            self._land_here(key)
+            raise
+        self._land_here(key)
+        return False
+
+    def land(self, key: str) -> None:
+        """The request of a key :meth:`lead` gave this caller is answered (and stored) or failed."""
+        owner = _me()[0]
+        try:
+            def release(db: sqlite3.Connection) -> None:
+                with db:
+                    db.execute("DELETE FROM inflight WHERE key = ? AND owner = ?", (key, owner))
+
+            self._run("ending a request in flight", release)
+        finally:
+            self._land_here(key)
+
+    def _land_here(self, key: str) -> None:
+        with self._flights_lock:
+            event = self._flights.pop(key, None)
+        if event is not None:
+            event.set()
+
+    def wait_for(self, key: str, timeout_s: float) -> None:
+        """Wait until ``key``'s answer is stored or nobody sends it any more (its sender failed), at most ``timeout_s``."""
+        end = time.monotonic() + max(timeout_s, 0.0)
+        with self._flights_lock:
+            event = self._flights.get(key)
+        if event is not None:  # another thread of this process sends it
+            event.wait(max(timeout_s, 0.0))
+            return
+        delay = _POLL_S[0]
+        while time.monotonic() < end and self._flying(key):  # another process sends it
+            time.sleep(min(delay, max(end - time.monotonic(), 0.0)))
+            delay = min(_POLL_S[1], delay * 1.5)
+
     def __len__(self) -> int:
         return int(self._run("counting the answers", lambda db: db.execute("SELECT COUNT(*) FROM responses").fetchone()[0]))
 
     def close(self) -> None:
         with self._lock, contextlib.suppress(sqlite3.Error):
             self._db.close()
+
+
+#: A request in flight older than this is taken as lost, whoever sends it (a process on another machine
+#: sharing the file cannot be asked whether it lives): longer than a step's whole time budget.
+MAX_FLIGHT_S = 900.0
+#: How often a caller waiting for another process's identical request looks at the file (first, at most).
+_POLL_S = (0.02, 0.25)
+
+
+def _me() -> tuple[str, str, int]:
+    """This process as the owner of requests in flight: (owner id with the pid's start time, host, pid)."""
+    pid = os.getpid()
+    start = start_ticks(pid)
+    host = socket.gethostname()
+    return f"{host}:{pid}.{start}", host, pid
+
+
+def _lost(row: Any) -> bool:
+    """Whether a request in flight (owner, host, pid, started_at) has no live sender: its process is gone on
+    this machine, or it is older than :data:`MAX_FLIGHT_S`."""
+    owner, host, pid, started_at = row
+    if time.time() - float(started_at) > MAX_FLIGHT_S:
+        return True
+    if host != socket.gethostname():
+        return False
+    return is_gone(int(pid), str(owner).rpartition(".")[2])
 
 
 def _first_line(exc: Exception) -> str:
@@ -447,9 +570,17 @@ class CachedBackend(Wrapper):
 
     ``options``: the backend's declared options the key covers
     (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`; none for a backend object).
-    A hit returns the stored response with ``cache_hit=True`` and ``latency_s`` of the
+    A hit returns the stored response with ``cache_hit=True``, ``cost_usd`` 0 and ``latency_s`` of the
     lookup. An answer with no text is passed on but not stored. (``--no-cache`` does not wrap
     the backend in a cache at all: :func:`wrap_backend`.)
+
+    **Single flight**: identical requests (one key) in flight together are sent once — the llm and llm+hcm
+    episodes of a grid cell ask the same first question at the same moment, so do two workers or two
+    processes sharing the file. The first caller leads (:meth:`ResponseCache.lead`: no other thread of this
+    process and no live process sharing the file sends it); the others wait for its answer
+    (:meth:`ResponseCache.wait_for`, within the step's time budget) and get it from the cache as a hit. A
+    leader that fails leaves the key to the next caller, which leads in its turn. The retries sit above the
+    cache (:func:`~causalplan.llm.resolve.wrap_backend`), so a retry after a fault looks in the cache first.
     """
 
     def __init__(self, inner: LLMBackend, cache: ResponseCache, options: dict[str, Any] | None = None):
@@ -459,6 +590,7 @@ class CachedBackend(Wrapper):
         self.hits = 0
         self.misses = 0
         self._identity: dict[str, Any] | None = None
+        self._counts = threading.Lock()
 
     @property
     def identity(self) -> dict[str, Any]:
@@ -470,43 +602,62 @@ class CachedBackend(Wrapper):
     def key(self, request: LLMRequest) -> str:
         return cache_key(self.name, self.model, request, self.identity, self.options)
 
+    def generate(self, request: LLMRequest) -> LLMResponse:
+        return self._serve([request], lambda asked: [self.inner.generate(asked[0])])[0]
+
     def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
         """The k samples of one step: each from the cache when it holds it (keys differ by sample
         index), the others asked for together (:func:`~causalplan.llm.sampling.generate_many`)."""
         from .sampling import generate_many
 
-        keys = [self.key(r) for r in requests]
-        t0 = time.perf_counter()
-        stored = [self.cache.get(k) for k in keys]
-        lookup = time.perf_counter() - t0
-        missing = [i for i, s in enumerate(stored) if s is None]
-        fresh = dict(zip(missing, generate_many(self.inner, [requests[i] for i in missing]), strict=True))
-        out = []
-        for i, (key, request) in enumerate(zip(keys, requests, strict=True)):
-            hit = stored[i]
-            if hit is not None:
-                self.hits += 1
-                response = hit.model_copy(update={"cache_hit": True, "latency_s": lookup / len(requests)})
-            else:
-                self.misses += 1
-                response = fresh[i]
-                if response.text.strip():
-                    self.cache.put(key, self.name, self.model, request, response)
-            self.cache.log_call(key, response)
-            out.append(response)
-        return out
+        return self._serve(requests, lambda asked: generate_many(self.inner, asked))
 
-    def generate(self, request: LLMRequest) -> LLMResponse:
-        key = self.key(request)
+    def _serve(self, requests: list[LLMRequest], ask: Callable[[list[LLMRequest]], list[LLMResponse]]) -> list[LLMResponse]:
+        keys = [self.key(r) for r in requests]
+        out: dict[int, LLMResponse] = {}
         t0 = time.perf_counter()
-        stored = self.cache.get(key)
-        if stored is not None:
+        while len(out) < len(keys):
+            led: list[int] = []
+            others: list[int] = []
+            for i, key in enumerate(keys):
+                if i in out:
+                    continue
+                stored = self.cache.get(key)
+                if stored is None and self.cache.lead(key):
+                    stored = self.cache.get(key)  # answered by the leader that just landed: not asked again
+                    if stored is None:
+                        led.append(i)
+                        continue
+                    self.cache.land(key)
+                if stored is not None:
+                    out[i] = self._hit(stored, t0, len(keys))
+                    self.cache.log_call(key, out[i])
+                else:
+                    others.append(i)
+            if led:
+                try:
+                    fresh = ask([requests[i] for i in led])
+                    for i, response in zip(led, fresh, strict=True):
+                        with self._counts:
+                            self.misses += 1
+                        if response.text.strip():
+                            self.cache.put(keys[i], self.name, self.model, requests[i], response)
+                        out[i] = response
+                        self.cache.log_call(keys[i], response)
+                finally:
+                    for i in led:
+                        self.cache.land(keys[i])
+            for i in others:  # an identical request another caller is sending: its answer, when it lands
+                left = remaining_s()
+                if left is not None and left <= 0:
+                    raise TransientBackendError("an identical request sent by another episode did not finish within this "
+                                                "step's time budget")
+                self.cache.wait_for(keys[i], MAX_FLIGHT_S if left is None else left)
+        return [out[i] for i in range(len(keys))]
+
+    def _hit(self, stored: LLMResponse, t0: float, n: int) -> LLMResponse:
+        with self._counts:
             self.hits += 1
-            response = stored.model_copy(update={"cache_hit": True, "latency_s": time.perf_counter() - t0})
-        else:
-            self.misses += 1
-            response = self.inner.generate(request)
-            if response.text.strip():
-                self.cache.put(key, self.name, self.model, request, response)
-        self.cache.log_call(key, response)
+        response = stored.model_copy(update={"cache_hit": True, "cost_usd": 0.0,
+                                             "latency_s": (time.perf_counter() - t0) / n})
         return response

@@ -28,7 +28,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -36,7 +36,7 @@ from causalplan.errors import BudgetExhausted, ConfigError
 from causalplan.run_options import DEFAULT_BUDGET, BudgetOptions
 
 from .backends.base import LLMBackend, LLMRequest, LLMResponse
-from .pricing import FREE_BACKENDS, PriceTable, no_price_hint
+from .pricing import FREE_BACKENDS, PriceTable, no_price_hint, usd
 from .tokens import counter_of
 from .wrappers import Wrapper
 
@@ -202,15 +202,16 @@ class Meter:
                 if not self.price_known(backend.name, backend.model):
                     raise ConfigError(f"--max-cost: {no_price_hint(backend.model)}")
                 if cost_now + cost > b.max_cost:
-                    raise self._exhausted(f"${paid.cost_usd:,.4f} of ${b.max_cost:,.2f} spent (the next request: "
-                                          f"~${cost:,.4f})", len(flying))
+                    raise self._exhausted(f"{usd(paid.cost_usd)} of {usd(b.max_cost)} spent (the next request: "
+                                          f"~{usd(cost)})", len(flying))
             self._next += 1
             ticket = Ticket(self._next, tokens, cost)
             self._in_flight[ticket.id] = ticket
         return ticket
 
     def _exhausted(self, what: str, flying: int) -> BudgetExhausted:
-        tail = f"; {flying} request{'s' if flying != 1 else ''} in flight finish" if flying else ""
+        many = flying != 1
+        tail = f" ({flying} request{'s' if many else ''} in flight {'finish' if many else 'finishes'})" if flying else ""
         return BudgetExhausted(f"budget reached: {what}{tail}")
 
     def _cost(self, backend: str, model: str, prompt: int, completion: int, cached: int | None) -> float | None:
@@ -269,12 +270,16 @@ class MeteredBackend(Wrapper):
     """Sends each request through the process's meter (:func:`current_meter`): admitted or refused before it is
     sent, paid when answered. ``key``: the response-cache key of a request (what the ledger records)."""
 
-    def __init__(self, inner: LLMBackend, key: Any = None):
+    def __init__(self, inner: LLMBackend):
         super().__init__(inner)
-        self._key = key
+        self.key_of: Callable[[LLMRequest], str] | None = None  # the cache key (set by wrap_backend with a cache)
 
     def key(self, request: LLMRequest) -> str:
-        return str(self._key(request)) if self._key is not None else ""
+        if self.key_of is not None:
+            return self.key_of(request)
+        from .cache import cache_key
+
+        return cache_key(self.name, self.model, request, self.identity)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
         return self._metered([request], lambda: [self.inner.generate(request)])[0]

@@ -191,6 +191,13 @@ def price_table(prices: list[str] | None = None, prices_file: str | Path | None 
     return table
 
 
+def usd(amount: float) -> str:
+    """An amount as the command lines show it: ``$12.35``, ``$0.0042`` below a cent (``$0.00`` for nothing)."""
+    if 0 < abs(amount) < 0.01:
+        return f"${amount:.4f}"
+    return f"${amount:,.2f}"
+
+
 def cost_of(table: PriceTable, backend: str, model: str, prompt_tokens: int, completion_tokens: int,
             cached_prompt_tokens: int | None = 0) -> float | None:
     """USD of one request to ``backend``/``model`` (0 for a free backend; None: no price known)."""

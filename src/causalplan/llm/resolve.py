@@ -11,6 +11,8 @@ from typing import Any
 from .backends.base import LLMBackend, as_backend
 from .backends.registry import BACKEND_SPECS, DEFAULT_SPEC, ResolvedBackend, resolve_backend, resolve_spec
 from .cache import CachedBackend, open_cache
+from .meter import MeteredBackend
+from .ratelimit import RateLimitedBackend
 from .wrappers import DEFAULT_STEP_TIMEOUT_S, LoggingBackend, LogprobsRequired, RetryingBackend
 
 __all__ = ["BACKEND_SPECS", "DEFAULT_SPEC", "ResolvedBackend", "resolve_backend", "resolve_spec", "spec_of", "wrap_backend"]
@@ -26,19 +28,29 @@ def wrap_backend(
     require_logprobs: bool = False,
     key_options: dict[str, Any] | None = None,
 ) -> LLMBackend:
-    """The standard stack: logging ∘ cache ∘ retries ∘ backend (a cache hit skips the retries).
+    """The standard stack, outermost first: logging ∘ retries ∘ cache ∘ spend meter ∘ endpoint rate limit ∘
+    backend. Each attempt of a retried request looks in the cache first (an identical request another episode
+    sent meanwhile is not paid again) and waits for an identical one in flight; only what reaches the meter
+    is sent and paid (:mod:`causalplan.llm.meter`), within the endpoint's concurrency and rate limits
+    (:mod:`causalplan.llm.ratelimit`: HTTP backends, whose identity names an endpoint).
 
     ``step_timeout_s`` bounds the total time one request may spend across its retries (None: no bound).
     ``require_logprobs`` (``beta: logprobs`` without ``logprobs_fallback``): an answer without usable
-    logprobs is a fault, under the retries (:class:`~causalplan.llm.wrappers.LogprobsRequired`).
+    logprobs is a fault, under the retries and the cache (:class:`~causalplan.llm.wrappers.LogprobsRequired`).
     ``key_options``: the backend's options the cache keys on (:meth:`ResolvedBackend.cache_options`).
     """
     backend = as_backend(backend)
     inner: LLMBackend = LogprobsRequired(backend) if require_logprobs else backend
+    endpoint = backend.identity.get("endpoint")
+    if isinstance(endpoint, str) and endpoint:
+        inner = RateLimitedBackend(inner, endpoint)
+    metered = MeteredBackend(inner)
+    inner = metered
+    if cache:
+        inner = CachedBackend(metered, open_cache(cache_path), key_options)
+        metered.key_of = inner.key  # the ledger records each paid request by its cache key
     if retries > 1 or step_timeout_s is not None:
         inner = RetryingBackend(inner, attempts=retries, step_timeout_s=step_timeout_s)
-    if cache:
-        inner = CachedBackend(inner, open_cache(cache_path), key_options)
     return LoggingBackend(inner)
 
 

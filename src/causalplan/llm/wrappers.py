@@ -84,7 +84,7 @@ class RetryingBackend(Wrapper):
         return min(self.max_delay_s, self.base_delay_s * 2**k)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
-        return self._retried(lambda: self.inner.generate(request))
+        return self._retried(lambda: [self.inner.generate(request)])[0]
 
     def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
         """The k samples of one step (:func:`~causalplan.llm.sampling.generate_many`), retried together."""
@@ -92,15 +92,19 @@ class RetryingBackend(Wrapper):
 
         return self._retried(lambda: generate_many(self.inner, requests))
 
-    def _retried(self, call: Callable[[], _T]) -> _T:
+    def _retried(self, call: Callable[[], list[LLMResponse]]) -> list[LLMResponse]:
+        """``call()``'s answers, each stamped with the attempts made and how many of them the server refused
+        with HTTP 429 (``LLMResponse.attempts``, ``rate_limited``)."""
         start = time.monotonic()
         budget = self.step_timeout_s
         who = f"{self.name}/{self.model}" if self.model else self.name
+        limited = 0
         with step_deadline(budget):
             for k in range(self.attempts):
                 try:
-                    return call()
+                    return [r.model_copy(update={"attempts": k + 1, "rate_limited": limited}) for r in call()]
                 except TransientBackendError as exc:
+                    limited += int(getattr(exc, "rate_limited", False))
                     elapsed = time.monotonic() - start
                     last = redact(exc)
                     if budget is not None and elapsed >= budget - 0.05:

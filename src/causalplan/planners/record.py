@@ -40,6 +40,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from causalplan.llm.meter import Spend
 from causalplan.llm.parsing import FailureClass, failure_class
 from causalplan.pomdp.reward import StepKind, percent
 
@@ -204,6 +205,31 @@ def llm_calls(log: DecisionLog) -> list[LLMCall]:
         return list(samples)
     call = getattr(log, "llm", None)
     return [call] if isinstance(call, LLMCall) else []
+
+
+def row_usage(row: Mapping[str, Any]) -> tuple[Spend, Spend]:
+    """(paid, served by the cache) of an episode's LLM calls, from its row or JSON form (its ``trajectory`` or
+    ``steps`` list, as dicts): calls, tokens and USD. A call that was a cache hit (or waited for an identical
+    request in flight) paid nothing."""
+    steps = row.get("trajectory", row.get("steps"))
+    paid, cached = Spend(), Spend()
+    for step in steps if isinstance(steps, list) else ():
+        info = step.get("info") if isinstance(step, dict) else None
+        if not isinstance(info, dict):
+            continue
+        calls = info.get("samples") or ([info["llm"]] if isinstance(info.get("llm"), dict) else [])
+        for c in calls:
+            if not isinstance(c, dict):
+                continue
+            one = Spend(1, int(c.get("prompt_tokens") or 0), int(c.get("cached_prompt_tokens") or 0),
+                        int(c.get("completion_tokens") or 0), int(c.get("reasoning_tokens") or 0),
+                        float(c.get("cost_usd") or 0.0), int(c.get("cost_usd") is None and not c.get("cache_hit")),
+                        int(bool(c.get("usage_estimated"))))
+            if c.get("cache_hit"):
+                cached = cached + one
+            else:
+                paid = paid + one
+    return paid, cached
 
 
 def step_failure(step: Step) -> FailureClass | None:

@@ -24,26 +24,12 @@ from sqlalchemy.engine import Connection
 
 from causalplan.experiments.store.base import StoreBase
 from causalplan.experiments.store.schema import EPISODES, LEASES
-
-
-def _proc_stat(pid: int) -> list[str] | None:
-    """The fields of ``/proc/PID/stat`` after the command name (state first), or None (no such process, no /proc)."""
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
-            return f.read().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-
-
-def _start_ticks(pid: int) -> str:
-    """When process ``pid`` started (clock ticks since boot, from /proc), or "" where that is unknown."""
-    fields = _proc_stat(pid)
-    return fields[19] if fields is not None and len(fields) > 19 else ""
+from causalplan.processes import is_gone, start_ticks
 
 
 def _token() -> str:
     """A new owner token: random, and this process's start time (a pid reused later is told apart)."""
-    start = _start_ticks(os.getpid())
+    start = start_ticks(os.getpid())
     return uuid.uuid4().hex[:12] + (f".{start}" if start else "")
 
 
@@ -212,32 +198,14 @@ class LeaseStore(StoreBase):
         return self._read(lambda conn: [dict(r) for r in conn.execute(q).mappings()])
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # PermissionError: someone else's live process
-        return True
-    return True
-
-
 def _owner_dead(lease: Any, owner: LeaseOwner) -> bool:
     """Whether the owner of ``lease`` is a process of ``owner``'s host that is gone: no such pid, a
     zombie (killed, not yet reaped: a signal to it still succeeds), or a pid now another process's
     (its start time differs from the one in the lease owner's token)."""
     if lease.host != owner.host:
         return False
-    pid = int(lease.pid)
-    if not _pid_alive(pid):
-        return True
-    fields = _proc_stat(pid)
-    if fields is None:
-        return False  # no /proc: the pid is alive, nothing more is known
-    if fields[0] in ("Z", "X"):
-        return True
     started = str(lease.owner).rsplit(":", 1)[-1].partition(".")[2]
-    return bool(started) and len(fields) > 19 and fields[19] != started
+    return is_gone(int(lease.pid), started)
 
 
 def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> bool:
