@@ -30,6 +30,8 @@ logprob-positive   an answer whose token log-probabilities include 2.0 (a "proba
 logprob-nan        the same with NaN
 usage-nonsense     usage counts of 10^30, −50 and "lots"
 no-usage           a normal answer without ``usage``
+reasoning          a normal answer whose usage holds reasoning tokens, with a ``system_fingerprint``
+reset              the connection closed without an answer (a reset)
 echo-key           an answer whose text holds the request's ``Authorization`` header
 huge-answer        a 2 MB answer (a server that ignores ``max_tokens``)
 gzip-bomb          HTTP 200, ``Content-Encoding: gzip``: 3 MB on the wire that unpack to ``bomb_mib`` MiB (700)
@@ -38,16 +40,30 @@ huge-body          HTTP 200, ``bomb_mib`` MiB sent uncompressed, a MiB at a time
 logprob-strings    an answer whose token log-probabilities are strings (``"-0.1"``)
 =================  ==========================================================================
 
-Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body).
+Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body), and
+every request answered with HTTP 200 is counted by its body (:attr:`FakeServer.answered`: SHA-256 of the body's
+canonical JSON → times answered), so a test can tell whether an identical request was answered twice.
+
+A load like an API's (``ok``, ``ok-logprobs`` and ``reasoning`` answers): ``latency_s=(lo, hi)`` waits a uniform
+time before answering; ``max_concurrent=N`` refuses a request past N in flight with HTTP 429; ``p_429`` refuses
+that fraction of the others at random (seeded by ``seed``); each 429 carries ``Retry-After: <retry_after>`` or,
+with ``retry_after_ms``, ``retry-after-ms``. ``answers`` (a list) answers each request with the entry its
+messages hash to (the same request, the same answer; another history, maybe another action), instead of
+``answer``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import hashlib
 import json
+import random
+import socket
 import threading
 import time
 import zlib
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -80,6 +96,8 @@ MODES = (
     "logprob-nan",
     "usage-nonsense",
     "no-usage",
+    "reasoning",
+    "reset",
     "echo-key",
     "huge-answer",
     "gzip-bomb",
@@ -155,8 +173,24 @@ class FakeServer:
         bomb_mib: int = 700,
         lifetime_s: float = 120.0,
         max_requests: int = 500,
+        latency_s: tuple[float, float] | None = None,
+        max_concurrent: int | None = None,
+        p_429: float = 0.0,
+        retry_after_ms: str | None = None,
+        answers: Sequence[str] | None = None,
+        seed: int = 0,
     ):
         self.script = _expand(modes)
+        self.latency_s = latency_s
+        self.max_concurrent = max_concurrent
+        self.p_429 = p_429
+        self.retry_after_ms = retry_after_ms
+        self.answers = list(answers) if answers else None
+        self._rng = random.Random(seed)
+        self.answered: Counter[str] = Counter()
+        self.in_flight = 0
+        self.peak_concurrent = 0
+        self.refused_429 = 0
         self.answer = answer
         self.retry_after = retry_after
         self.hang_s = hang_s
@@ -226,6 +260,39 @@ class FakeServer:
             if self._chat_calls >= self.max_requests:
                 self.stop()
         return self.script[min(i, len(self.script) - 1)]
+
+    def answer_for(self, body: dict[str, Any]) -> str:
+        """The answer to this request: ``answer``, or the entry of ``answers`` its messages hash to."""
+        if not self.answers:
+            return self.answer
+        digest = hashlib.sha256(json.dumps(body.get("messages"), sort_keys=True).encode()).digest()
+        return self.answers[int.from_bytes(digest[:4], "little") % len(self.answers)]
+
+    def admit(self) -> bool:
+        """A request of the API-like load starts: False when it is refused with a 429 (past ``max_concurrent`` in
+        flight, or one of the ``p_429`` at random); else it counts as in flight until :meth:`done`."""
+        with self._lock:
+            over = self.max_concurrent is not None and self.in_flight >= self.max_concurrent
+            if over or (self.p_429 and self._rng.random() < self.p_429):
+                self.refused_429 += 1
+                return False
+            self.in_flight += 1
+            self.peak_concurrent = max(self.peak_concurrent, self.in_flight)
+            wait = self._rng.uniform(*self.latency_s) if self.latency_s else 0.0
+        if wait:
+            time.sleep(wait)
+        return True
+
+    def done(self, body: dict[str, Any], status: int) -> None:
+        with self._lock:
+            self.in_flight -= 1
+            if status == 200:
+                self.answered[hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()] += 1
+
+    @property
+    def duplicates(self) -> int:
+        """Answers given to a request already answered once (byte-identical bodies)."""
+        return sum(n - 1 for n in self.answered.values())
 
     def completion(self, body: dict[str, Any], text: str | None, *, finish: str = "stop", logprobs: bool = False) -> dict:
         choice: dict[str, Any] = {"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": finish}
@@ -323,11 +390,27 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(404, {"error": {"message": f"no route {self.path}"}})
             return
         mode = fake.next_mode()
-        answer = fake.answer
-        if mode == "ok":
-            self._send(200, fake.completion(body, answer))
-        elif mode == "ok-logprobs":
-            self._send(200, fake.completion(body, answer, logprobs=True))
+        answer = fake.answer_for(body)
+        if mode in ("ok", "ok-logprobs", "reasoning"):
+            if not fake.admit():
+                err = {"error": {"message": "Rate limit reached", "type": "requests", "code": "rate_limit_exceeded"}}
+                wait = {"retry-after-ms": fake.retry_after_ms} if fake.retry_after_ms else {"Retry-After": fake.retry_after}
+                self._send(429, err, headers=wait)
+                return
+            out = fake.completion(body, answer, logprobs=mode == "ok-logprobs")
+            if mode == "reasoning":
+                out["usage"]["completion_tokens"] += 700
+                out["usage"]["completion_tokens_details"] = {"reasoning_tokens": 700}
+                out["usage"]["prompt_tokens_details"] = {"cached_tokens": 32}
+                out["system_fingerprint"] = "fp_fake_1"
+            try:
+                self._send(200, out)
+            finally:
+                fake.done(body, 200)
+        elif mode == "reset":
+            self.close_connection = True
+            with contextlib.suppress(OSError):
+                self.connection.shutdown(socket.SHUT_RDWR)
         elif mode == "empty-choices":
             self._send(200, {**fake.completion(body, answer), "choices": []})
         elif mode == "non-json":

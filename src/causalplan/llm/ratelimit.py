@@ -7,8 +7,10 @@ planner and episode that sends to it (:func:`limiter_for`). Before a request is 
 
 - **in flight**: at most ``window`` requests at once — ``llm_concurrency`` (:class:`~causalplan.run_options.RateOptions`)
   at first; **halved on a 429** (at most once per round of requests: a 429 answering a request sent before the
-  last halving is news already acted on), and **grown back by one** after a run of ``window`` answers without
-  one, never above ``llm_concurrency``;
+  last halving is news already acted on), and **grown back by one** after a run of answers without one, never
+  above ``llm_concurrency``: after each answer up to one less than the window that was refused (it was fine
+  before), after a run of ``window`` answers beyond (probing, one request more a round) — twice as long a run
+  each time a probe was refused in a row (up to 64 rounds), so a server's fixed limit is probed ever more rarely;
 - **Retry-After**: a 429's wait (seconds, milliseconds or an HTTP date:
   :func:`~causalplan.llm.backends.openai_compat.retry_after_s`; capped at
   :data:`~causalplan.llm.wrappers.MAX_RETRY_AFTER_S`) holds every new request to the endpoint, not only the
@@ -23,6 +25,7 @@ endpoint press it twice as hard (each adapts to the 429s it gets).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -35,6 +38,8 @@ from causalplan.run_options import DEFAULT_RATES, RateOptions
 from .backends.base import LLMBackend, LLMRequest, LLMResponse, remaining_s
 from .tokens import counter_of
 from .wrappers import MAX_RETRY_AFTER_S, Wrapper
+
+log = logging.getLogger("causalplan.llm")
 
 #: The window of ``rpm`` and ``tpm``.
 MINUTE_S = 60.0
@@ -54,7 +59,8 @@ class Slot:
 class EndpointLimiter:
     """The limits of one endpoint in this process (see the module docstring)."""
 
-    def __init__(self, rates: RateOptions = DEFAULT_RATES, *, clock: object = time.monotonic):
+    def __init__(self, rates: RateOptions = DEFAULT_RATES, *, clock: object = time.monotonic, name: str = "LLM endpoint"):
+        self.name = name
         self.rates = rates
         self.window = rates.llm_concurrency  # requests allowed in flight now
         self.active = 0
@@ -62,6 +68,8 @@ class EndpointLimiter:
         self.round = 0  # halvings so far
         self.pause_round = 0  # Retry-After holds so far
         self.paused_until = 0.0
+        self.ceiling = rates.llm_concurrency  # below it a window is known to have been fine: regrown fast
+        self.probe_rounds = 1  # rounds of answers before one more request is tried above the ceiling
         self.sent: deque[tuple[float, int]] = deque()  # (when, tokens) of the requests of the last minute
         self.clock = clock
         self._cond = threading.Condition()
@@ -121,16 +129,24 @@ class EndpointLimiter:
                 self.rate_limited += 1
                 self.run = 0
                 if slot.round == self.round:  # the first 429 of this round: halve
-                    self.window = max(1, self.window // 2)
+                    probing = self.window > self.ceiling  # a window above the one known fine was refused
+                    self.probe_rounds = min(64, 2 * self.probe_rounds) if probing else 1
+                    self.ceiling = max(1, self.window - 1)
+                    before, self.window = self.window, max(1, self.window // 2)
                     self.round += 1
                     self.halvings += 1
+                    log.info("%s: rate limited (HTTP 429): %d requests in flight at most, was %d", self.name, self.window,
+                             before)
                 if retry_after_s is not None and slot.pause_round == self.pause_round:
                     wait = max(0.0, min(float(retry_after_s), MAX_RETRY_AFTER_S))
                     self.paused_until = max(self.paused_until, self._now() + wait)
                     self.pause_round += 1
             else:
                 self.run += 1
-                if self.run >= self.window and self.window < self.rates.llm_concurrency:
+                grow_after = 1 if self.window < self.ceiling else self.window * self.probe_rounds
+                if self.run >= grow_after and self.window < self.rates.llm_concurrency:
+                    if self.window > self.ceiling:  # the last probe held a whole run: that window is fine too
+                        self.ceiling, self.probe_rounds = self.window, 1
                     self.window += 1
                     self.run = 0
             self._cond.notify_all()
@@ -154,7 +170,7 @@ def limiter_for(endpoint: str) -> EndpointLimiter:
     with _LOCK:
         found = _LIMITERS.get(endpoint)
         if found is None:
-            found = _LIMITERS[endpoint] = EndpointLimiter(_RATES)
+            found = _LIMITERS[endpoint] = EndpointLimiter(_RATES, name=endpoint)
         return found
 
 

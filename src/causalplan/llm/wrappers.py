@@ -114,7 +114,9 @@ class RetryingBackend(Wrapper):
                     delay = self.delay(k, exc)
                     if budget is not None and elapsed + delay >= budget:
                         raise self._timeout(who, budget, elapsed, k + 1, last, waiting=delay) from None
-                    log.warning("%s: %s; retry %d in %.1f s", who, last, k + 1, delay)
+                    # a 429 is the endpoint's limiter's business (it says so once a round); other faults, each time
+                    log.log(logging.INFO if getattr(exc, "rate_limited", False) else logging.WARNING,
+                            "%s: %s; retry %d in %.1f s", who, last, k + 1, delay)
                     self.sleep(delay)
         raise AssertionError("unreachable")
 
