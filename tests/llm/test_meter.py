@@ -142,7 +142,7 @@ def test_cache_hits_pay_nothing_and_a_token_budget_counts_only_what_is_sent(mete
     for _ in range(5):
         assert backend.generate(_req(0)).cache_hit  # free, and not refused
     assert m.paid().calls == 1 and m.paid().tokens == 120 and inner.calls == 1
-    with pytest.raises(BudgetExhausted, match="120 of .* tokens used"):
+    with pytest.raises(BudgetExhausted, match=r"120 of .* tokens used"):
         backend.generate(_req(1))
     assert inner.calls == 1
     m.budget = BudgetOptions(max_cost=None, max_tokens=120 + prompt + 20, max_calls=None)
