@@ -25,9 +25,10 @@ from typing import Any
 import typer
 from rich.console import Console
 
+from causalplan.cli.option_args import PRICE_HELP, PRICES_FILE_HELP, budget_help, budget_of
 from causalplan.experiments.store.retry import StoreOptions
 from causalplan.options import default_text
-from causalplan.run_options import BudgetOptions, RateOptions, RunOptions
+from causalplan.run_options import RateOptions, RunOptions
 
 experiment_app = typer.Typer(
     name="experiment",
@@ -37,9 +38,6 @@ experiment_app = typer.Typer(
 console = Console(stderr=True)
 _RUN_FIELDS = RunOptions.model_fields  # the flags of the run's operational options take their defaults and help here
 _RATE_FIELDS = RateOptions.model_fields
-_PRICE_HELP = ("The price of a model, USD per 1M input, output and (optionally) cached input tokens, e.g. "
-               "gpt-4o=2.5,10,1.25 (over the shipped table of `causalplan experiment plan`); repeatable.")
-_PRICES_FILE_HELP = "A YAML file of prices: {MODEL: {input: IN, output: OUT, cached_input: CACHED}} (USD per 1M tokens)."
 
 
 def default_store(name: str) -> Path:
@@ -114,11 +112,11 @@ def run_command(
     ),
     rpm: float | None = typer.Option(None, "--rpm", metavar="N", help=_field_help(RateOptions, "rpm")),
     tpm: int | None = typer.Option(None, "--tpm", metavar="N", help=_field_help(RateOptions, "tpm")),
-    max_cost: float | None = typer.Option(None, "--max-cost", metavar="USD", help=_field_help(BudgetOptions, "max_cost")),
-    max_tokens: int | None = typer.Option(None, "--max-tokens", metavar="N", help=_field_help(BudgetOptions, "max_tokens")),
-    max_calls: int | None = typer.Option(None, "--max-calls", metavar="N", help=_field_help(BudgetOptions, "max_calls")),
-    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=_PRICE_HELP),
-    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=_PRICES_FILE_HELP),
+    max_cost: float | None = typer.Option(None, "--max-cost", metavar="USD", help=budget_help("max_cost")),
+    max_tokens: int | None = typer.Option(None, "--max-tokens", metavar="N", help=budget_help("max_tokens")),
+    max_calls: int | None = typer.Option(None, "--max-calls", metavar="N", help=budget_help("max_calls")),
+    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=PRICE_HELP),
+    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=PRICES_FILE_HELP),
     skip_unavailable: bool = typer.Option(
         False, "--skip-unavailable", help="Drop planners whose module is not installed instead of failing."
     ),
@@ -160,7 +158,7 @@ def run_command(
     store_options = StoreOptions(**values)
     from causalplan.llm.pricing import price_table
 
-    budget = BudgetOptions.validated("budget", {"max_cost": max_cost, "max_tokens": max_tokens, "max_calls": max_calls})
+    budget = budget_of(max_cost, max_tokens, max_calls)
     rates = RateOptions.validated("rate limits", {"llm_concurrency": llm_concurrency, "rpm": rpm, "tpm": tpm})
     prices = price_table(price, prices_file)
     exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models,

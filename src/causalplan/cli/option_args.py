@@ -48,3 +48,27 @@ def backend_flag_options(args: list[str]) -> dict[str, Any]:
             value = words.pop(0)
         out[flags[flag][0]] = value
     return out
+
+
+PRICE_HELP = ("The price of a model, USD per 1M input, output and (optionally) cached input tokens, e.g. "
+              "gpt-4o=2.5,10,1.25 (over the shipped table of `causalplan experiment plan`); repeatable.")
+PRICES_FILE_HELP = "A YAML file of prices: {MODEL: {input: IN, output: OUT, cached_input: CACHED}} (USD per 1M tokens)."
+
+
+def budget_help(name: str) -> str:
+    """A budget flag's help, from its declaration (:class:`~causalplan.run_options.BudgetOptions`)."""
+    from causalplan.run_options import BudgetOptions
+
+    return str(BudgetOptions.model_fields[name].description)
+
+
+def budget_of(max_cost: float | None, max_tokens: int | None, max_calls: int | None) -> Any:
+    """``--max-cost``, ``--max-tokens``, ``--max-calls`` as checked :class:`~causalplan.run_options.BudgetOptions`
+    (a negative value: one line naming the flag)."""
+    from causalplan.run_options import BudgetOptions
+
+    values = {"max_cost": max_cost, "max_tokens": max_tokens, "max_calls": max_calls}
+    for name, value in values.items():
+        if value is not None and value < 0:
+            raise ConfigError(f"--{name.replace('_', '-')} {value:g}: must be ≥ 0")
+    return BudgetOptions.validated("budget", values)

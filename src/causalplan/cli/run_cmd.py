@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+from typing import Any
+
 import typer
 
 from causalplan.cli.application import app
-from causalplan.cli.option_args import backend_flag_options, parse_options
-from causalplan.errors import ConfigError, plural
+from causalplan.cli.option_args import PRICE_HELP, PRICES_FILE_HELP, backend_flag_options, budget_help, budget_of, parse_options
+from causalplan.errors import BUDGET_EXIT_STATUS, BudgetExhausted, ConfigError, plural
 from causalplan.experiments.episode import provenance
 from causalplan.limits import MAX_EPISODES, MAX_INT
 from causalplan.llm.backends.base import DEFAULT_TEMPERATURE
 from causalplan.llm.elicit import elicited_model
+from causalplan.llm.meter import MemoryLedger, Meter, Spend, install_meter
+from causalplan.llm.pricing import FREE_BACKENDS, no_price_hint, price_table, usd
 from causalplan.objects import EXPERT, CausalModel, ObjectModel, Task, load_object
 from causalplan.objects.sources import resolve_causal_model as resolve_one_causal_model
 from causalplan.planners import make_planner, run_episode
-from causalplan.planners.record import BeliefReplay, EpisodeRecord, Step
+from causalplan.planners.record import BeliefReplay, EpisodeRecord, Step, row_usage
 from causalplan.planners.registry import plugin_distributions
 from causalplan.pomdp import make_problems
 from causalplan.pomdp.belief import DEFAULT_ALPHA
@@ -100,6 +106,11 @@ def run_command(
     simulations: int | None = typer.Option(None, "--simulations", help="POMCP simulations per step."),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
     as_json: bool = typer.Option(False, "--json", help="One JSON record per episode instead of the trace."),
+    max_cost: float | None = typer.Option(None, "--max-cost", metavar="USD", help=budget_help("max_cost")),
+    max_tokens: int | None = typer.Option(None, "--max-tokens", metavar="N", help=budget_help("max_tokens")),
+    max_calls: int | None = typer.Option(None, "--max-calls", metavar="N", help=budget_help("max_calls")),
+    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=PRICE_HELP),
+    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=PRICES_FILE_HELP),
 ) -> None:
     """Play episodes and print the step-by-step trace and the final reward in both units."""
     backend_flags = backend_flag_options(ctx.args)  # --base-url… : flags the LLM backends declare
@@ -118,17 +129,52 @@ def run_command(
     options.update({key: value for key, value in flags.items() if value is not None})
     if beta is not None:
         options["beta"] = beta  # a number or 'logprobs': the declaration (planners/options.py) checks it
+    budget = budget_of(max_cost, max_tokens, max_calls)
+    prices = price_table(price, prices_file)
     planner = make_planner(planner_name, **options)
     plugins = plugin_distributions(planner_name, options)
+    _check_price(planner, budget, prices)
     hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
     problems = make_problems(obj, task, faults=fault or None, causal_model=hcm)
-    for problem in problems:
-        for i in range(runs):
-            if as_json:
-                result = run_episode(problem, planner, seed + i)
-                print(result.model_copy(update={"provenance": provenance(plugins)}).to_json())
-                continue
-            typer.echo(f"--- {problem.describe()} | planner {planner.name} | seed {seed + i}")
-            trace = Trace()
-            result = run_episode(problem, planner, seed + i, on_step=trace.step, on_start=trace.start)
-            print_summary(result)
+    meter = Meter(MemoryLedger(), budget, prices)
+    install_meter(meter)
+    cached = Spend()
+    try:
+        for problem in problems:
+            for i in range(runs):
+                if as_json:
+                    result = run_episode(problem, planner, seed + i)
+                    print(result.model_copy(update={"provenance": provenance(plugins)}).to_json())
+                else:
+                    typer.echo(f"--- {problem.describe()} | planner {planner.name} | seed {seed + i}")
+                    trace = Trace()
+                    result = run_episode(problem, planner, seed + i, on_step=trace.step, on_start=trace.start)
+                    print_summary(result)
+                cached = cached + row_usage(result.to_dict())[1]
+    except BudgetExhausted as exc:
+        _print_spend(meter.this_process, cached)
+        print(f"stopped: {exc}; the episode in play is not finished (its answers are cached: a rerun with a larger "
+              "budget asks none of them again)", file=sys.stderr)
+        raise typer.Exit(BUDGET_EXIT_STATUS) from None
+    finally:
+        install_meter(None)
+    _print_spend(meter.this_process, cached)
+
+
+def _check_price(planner: Any, budget: Any, prices: Any) -> None:
+    """``--max-cost`` with an LLM whose price is not known: one line before any request."""
+    backend = getattr(planner, "backend", None)
+    if budget.max_cost is None or backend is None:
+        return
+    if backend.name not in FREE_BACKENDS and prices.lookup(backend.model) is None:
+        raise ConfigError(f"--max-cost {budget.max_cost:g}: {no_price_hint(backend.model)}")
+
+
+def _print_spend(paid: Spend, cached: Spend) -> None:
+    """One line on stderr (stdout keeps the trace or the JSON records): what the LLM requests paid, and what the
+    response cache served; nothing for a run without LLM calls."""
+    if not (paid.calls or cached.calls):
+        return
+    cost = "" if paid.unpriced and not paid.cost_usd else f", {usd(paid.cost_usd)}"
+    print(f"LLM: paid {paid.tokens:,} tokens in {plural(paid.calls, 'call')}{cost}; the cache served "
+          f"{cached.tokens:,} tokens in {plural(cached.calls, 'call')}", file=sys.stderr)

@@ -98,6 +98,8 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
         pct = f" ({100 * s.stored / s.total:.0f} %)" if s.total else ""
         lines.append(f"experiment {s.id} (config {s.config_hash}): {grid_line(s.stored, s.total)}{pct}")
         lines.append("  rate: " + _rate_text(s, now))
+        if s.spend is not None and s.spend.calls:
+            lines.append("  LLM: " + _spend_text(s))
         n_leases = sum(h.episodes for h in s.holders)
         lines.append(f"  leases: {n_leases} held by {plural(len(s.holders), 'run')}"
                      + (":" if s.holders else ""))
@@ -113,6 +115,19 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
             for f in s.failures:
                 lines.append(f"    {f.key}: {redact(f.error)} ({f.host}, {f.failed_at[:19].replace('T', ' ')} UTC)")
     return "\n".join(lines) + "\n"
+
+
+def _spend_text(s: Any) -> str:
+    """``paid 12,345 tokens in 40 calls, $0.42 (projected $3.10 for the grid)``: the experiment's requests, every run."""
+    from causalplan.errors import plural
+    from causalplan.llm.pricing import usd
+
+    p = s.spend
+    cost = f", {usd(p.cost_usd)}" if not p.unpriced or p.cost_usd else ""
+    unpriced = f" ({plural(p.unpriced, 'call')} of a model without a price)" if p.unpriced else ""
+    estimated = f" ({plural(p.estimated, 'call')} counted: the server gave no usage)" if p.estimated else ""
+    projected = "" if s.projected_usd is None else f" (projected {usd(s.projected_usd)} for the grid)"
+    return f"paid {p.tokens:,} tokens in {plural(p.calls, 'call')}{cost}{projected}{unpriced}{estimated}"
 
 
 def _rate_text(s: Any, now: datetime) -> str:

@@ -21,7 +21,8 @@ from typing import Any
 
 from causalplan.experiments.store import Store
 from causalplan.experiments.store.failures import failures
-from causalplan.experiments.store.progress import stored_counts, stored_times
+from causalplan.experiments.store.progress import stored_by_planner, stored_counts, stored_times
+from causalplan.llm.meter import Spend
 
 #: The window (seconds) of the rate and the ETA.
 RATE_WINDOW_S = 300.0
@@ -100,6 +101,10 @@ class ExperimentStatus:
     rate_per_min: float | None = None  # over the window (or since the first episode, if later)
     eta_s: float | None = None
     failures: list[Failure] = field(default_factory=list)
+    #: what the experiment's LLM requests paid (every run; None: a store without the table) and the USD the whole
+    #: grid would cost at that rate: paid × the LLM episodes of the grid ÷ those stored (None: unknown yet)
+    spend: Spend | None = None
+    projected_usd: float | None = None
 
     @property
     def complete(self) -> bool:
@@ -131,8 +136,36 @@ def store_status(
         status.holders = _holders([r for r in leases if r["experiment_id"] == e.id], lease_clock, stale_after_s)
         _rate(status, stored_times(store, e.id, since=_iso(now - window_s)), now, window_s, _first(store, e.id))
         status.failures = [Failure(r["episode_key"], r["error"], r["host"], r["failed_at"]) for r in failures(store, e.id)]
+        _spend(store, status, e.config)
         out.append(status)
     return out
+
+
+def _spend(store: Store, status: ExperimentStatus, config: dict[str, Any]) -> None:
+    """The experiment's LLM spend and its projection over the grid's LLM episodes (see :class:`ExperimentStatus`)."""
+    try:
+        status.spend = store.spend(status.id)
+    except Exception:  # a store written before the spend table (read without migrating)
+        return
+    names = {str(p.get("name")) for p in config.get("planners", []) if isinstance(p, dict)}
+    llm_planners = {name for name in names if _asks_llm(name)}
+    if not status.spend.calls or not llm_planners:
+        return
+    stored = sum(n for planner, n in stored_by_planner(store, status.id).items() if planner in llm_planners)
+    total = grid_size({**config, "planners": [p for p in config.get("planners", []) if isinstance(p, dict)
+                                              and str(p.get("name")) in llm_planners]})
+    if stored and total and not status.spend.unpriced:
+        status.projected_usd = status.spend.cost_usd * max(total, stored) / stored
+
+
+def _asks_llm(planner: str) -> bool:
+    from causalplan.errors import CausalplanError
+    from causalplan.planners.registry import planner_info
+
+    try:
+        return bool(planner_info(planner).llm)
+    except (CausalplanError, KeyError, ValueError):
+        return False
 
 
 def _stale_after_s(store: Store) -> float:

@@ -27,3 +27,11 @@ def stored_times(store: StoreBase, experiment_id: str, *, since: str | None, fir
         q = q.limit(1)
     with store.engine.connect() as conn:
         return [str(r[0]) for r in conn.execute(q)]
+
+
+def stored_by_planner(store: StoreBase, experiment_id: str) -> dict[str, int]:
+    """Planner name -> episodes of the experiment stored."""
+    c = EPISODES.c
+    q = sa.select(c.planner, sa.func.count()).where(c.experiment_id == experiment_id).group_by(c.planner)
+    with store.engine.connect() as conn:
+        return {str(r[0]): int(r[1]) for r in conn.execute(q)}
