@@ -184,3 +184,17 @@ def test_two_processes_on_one_store_and_cache_answer_nothing_twice(grid, api, tm
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-800:] for o in outs]
     assert stored_count(store) == 12 and api.duplicates == 0
+
+
+def test_run_stops_at_its_budget_with_exit_status_3(tmp_path):
+    answers = tmp_path / "answers.json"
+    answers.write_text(json.dumps(_answers()[:1] * 10))  # the same wrong answer: the episode needs every step
+    result = CliRunner().invoke(app, ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Lightbulb",
+                                      "--planner", "llm", "--llm", f"scripted:{answers}", "--max-calls", "2"])
+    assert result.exit_code == BUDGET_EXIT_STATUS, result.output
+    lines = result.stderr.strip().splitlines()
+    assert lines[-1].startswith("stopped: budget reached: 2 of 2 calls sent") and "Traceback" not in result.output
+    assert lines[-2] == "LLM: paid 0 tokens in 2 calls, $0.00; the cache served 0 tokens in 0 calls"
+    ok = CliRunner().invoke(app, ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Lightbulb",
+                                  "--planner", "greedy", "--max-cost", "1"])
+    assert ok.exit_code == 0 and "LLM: paid" not in ok.stderr  # no LLM: nothing to say, nothing refused
