@@ -243,3 +243,43 @@ def test_llm_concurrency_bounds_the_requests_at_the_endpoint(tmp_path):
 
 def test_the_estimate_is_labelled():
     assert not ESTIMATE.exact and "estimate" in ESTIMATE.how
+
+
+@pytest.mark.parametrize("header", ["ms", "seconds", "date"])
+def test_a_429_storm_holds_the_whole_endpoint_for_its_retry_after(header, tmp_path):
+    """Every request of a storm is refused until the server's wait is over: the threads wait it out together
+    (one halving, one hold a round) instead of each hammering the server, then all are answered."""
+    import email.utils
+
+    from causalplan.llm.backends.openai_compat import OpenAICompatBackend
+    from fake_server import fake_server
+
+    rl._LIMITERS.clear()
+    kwargs = {"ms": {"retry_after_ms": "800"}, "seconds": {"retry_after": "1"},
+              "date": {"retry_after": email.utils.formatdate(time.time() + 2, usegmt=True)}}[header]
+    with fake_server(["rate-limited"] * 3 + ["ok"], max_requests=10**6, **kwargs) as srv:
+        backend = wrap_backend(OpenAICompatBackend("fake", base_url=srv.url), cache=False, retries=5)
+        t0 = time.monotonic()
+        threads = [threading.Thread(target=backend.generate, args=(_req(i),)) for i in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(60)
+        took = time.monotonic() - t0
+        assert sum(srv.answered.values()) == 6
+        assert srv.chat_calls <= 6 + 3  # the three refused, then every request once
+    assert took >= 0.7  # held for the server's wait (a date: rounded to whole seconds by the header)
+    limiter = rl.limiter_for(next(iter(rl._LIMITERS)))
+    assert limiter.rate_limited == 3 and limiter.halvings == 1
+    rl._LIMITERS.clear()
+
+
+def test_a_reset_connection_is_retried(tmp_path):
+    from causalplan.llm.backends.openai_compat import OpenAICompatBackend
+    from fake_server import fake_server
+
+    with fake_server(["reset", "ok"]) as srv:
+        backend = wrap_backend(OpenAICompatBackend("fake", base_url=srv.url), cache=False, retries=3)
+        backend.inner.base_delay_s = 0.0
+        answer = backend.generate(_req(0))
+        assert srv.chat_calls == 2 and answer.attempts == 2 and answer.rate_limited == 0
