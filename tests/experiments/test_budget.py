@@ -94,8 +94,20 @@ def test_a_call_budget_stops_the_grid_and_a_rerun_resumes_paying_nothing_twice(g
 
 
 def test_the_twins_of_a_cell_send_their_first_request_once(grid, api, tmp_path, monkeypatch):
-    monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(tmp_path / "unused"))
-    exp, summary = _run(grid, api.url, tmp_path)
+    from io import StringIO
+
+    from rich.console import Console
+
+    from causalplan.experiments import episode
+
+    monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(tmp_path / "cache"))
+    episode._PLANNERS.clear()
+    buf = StringIO()
+    exp = load_config(grid, llm=LLMOverride("openai:fake-api", {"base_url": api.url}))
+    summary = run_experiment(exp, tmp_path / "results.sqlite", workers=1, prices=PRICES, progress=True,
+                             console=Console(file=buf, force_terminal=False, width=200))
+    last = buf.getvalue().strip().splitlines()[-1]  # the plain progress line: the spend so far, the cache apart
+    assert f"LLM paid {summary.paid.tokens:,} tokens, $" in last and f"cache {summary.cached_tokens:,}" in last
     cells = 3 * 2  # faults × runs: llm and llm+hcm ask the same first question of each
     assert summary.cached_calls >= cells and api.duplicates == 0
     st = Store(tmp_path / "results.sqlite")
@@ -194,7 +206,7 @@ def test_run_stops_at_its_budget_with_exit_status_3(tmp_path):
     assert result.exit_code == BUDGET_EXIT_STATUS, result.output
     lines = result.stderr.strip().splitlines()
     assert lines[-1].startswith("stopped: budget reached: 2 of 2 calls sent") and "Traceback" not in result.output
-    assert lines[-2] == "LLM: paid 0 tokens in 2 calls, $0.00; the cache served 0 tokens in 0 calls"
+    assert not any(line.startswith("LLM: paid") for line in lines)  # scripted answers have no tokens to speak of
     ok = CliRunner().invoke(app, ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Lightbulb",
                                   "--planner", "greedy", "--max-cost", "1"])
     assert ok.exit_code == 0 and "LLM: paid" not in ok.stderr  # no LLM: nothing to say, nothing refused

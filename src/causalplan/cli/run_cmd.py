@@ -172,8 +172,8 @@ def _check_price(planner: Any, budget: Any, prices: Any) -> None:
 
 def _print_spend(paid: Spend, cached: Spend) -> None:
     """One line on stderr (stdout keeps the trace or the JSON records): what the LLM requests paid, and what the
-    response cache served; nothing for a run without LLM calls."""
-    if not (paid.calls or cached.calls):
+    response cache served; nothing for a run without LLM tokens (no LLM, or scripted answers)."""
+    if not (paid.tokens or cached.tokens or paid.cost_usd):
         return
     cost = "" if paid.unpriced and not paid.cost_usd else f", {usd(paid.cost_usd)}"
     print(f"LLM: paid {paid.tokens:,} tokens in {plural(paid.calls, 'call')}{cost}; the cache served "

@@ -280,7 +280,7 @@ class _PlainProgress:
         eta_text = "?" if seconds_left is None else _clock(seconds_left)
         self.console.print(
             f"{self.name}: {done}/{self.total} episodes, elapsed {time.strftime('%H:%M:%S', time.gmtime(now - self.started))}, "
-            f"ETA {eta_text}, {spend}",
+            f"ETA {eta_text}" + (f", {spend}" if spend else ""),
             highlight=False,
             markup=False,  # the experiment's name is user text
         )
@@ -304,7 +304,7 @@ class _SpendLine:
 
     def text(self) -> str:
         if self.meter is None:
-            return "no LLM"
+            return ""
         try:
             total = self.meter.paid()
         except Exception:  # the store is away: said by the store's own lines
