@@ -154,9 +154,9 @@ def run_command(
     if causal_model:
         models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
     values: dict[str, float] = {}
-    for name, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
+    for key, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
         if value is not None:  # checked by the declaration: one line naming the flag
-            values[name] = getattr(StoreOptions.validated(flag, {name: value}), name)
+            values[key] = getattr(StoreOptions.validated(flag, {key: value}), key)
     store_options = StoreOptions(**values)
     from causalplan.llm.pricing import price_table
 
