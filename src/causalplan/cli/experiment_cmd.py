@@ -291,6 +291,35 @@ def _open_store(store_class: Any, target: str, options: StoreOptions | None = No
         raise ConfigError(f"--store {target}: cannot create the results store there ({exc.strerror or exc})") from None
 
 
+@experiment_app.command("plan", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+                        epilog=_LLM_EPILOG)
+def plan_command(
+    ctx: typer.Context,
+    config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
+    llm: str | None = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP),
+    option: list[str] = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP),
+    name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
+    store: str | None = typer.Option(
+        None, "--store", help="The results store whose episodes are already played (default: results/NAME.sqlite, if it "
+        "exists; none is made)."
+    ),
+    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=_PRICE_HELP),
+    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=_PRICES_FILE_HELP),
+    as_json: bool = typer.Option(False, "--json", help="Print the plan as one JSON object."),
+) -> None:
+    """What CONFIG's LLM planners will ask and may cost, before anything runs: episodes, calls (expected and at most),
+    prompt and completion tokens, the requests the response cache already answers, USD per model. Sends nothing."""
+    from causalplan.experiments import load_config
+    from causalplan.experiments.plan import plan_experiment, plan_json_text
+    from causalplan.llm.pricing import price_table
+
+    prices = price_table(price, prices_file)  # a bad price: one line, before anything is loaded
+    exp = load_config(config, llm=llm_override(llm, option, ctx.args), name=name)
+    target = store or str(default_store(exp.name))
+    plan = plan_experiment(exp, target, prices)
+    print(plan_json_text(plan) if as_json else plan.text())
+
+
 @experiment_app.command("list-presets")
 def list_presets_command() -> None:
     """The experiment presets shipped with causalplan."""

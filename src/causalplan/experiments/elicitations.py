@@ -69,7 +69,7 @@ def model_from_row(obj: ObjectModel, row: dict[str, Any]) -> CausalModel:
     return model
 
 
-def _llm_spec(entry: Any) -> str | None:
+def llm_spec_of(entry: Any) -> str | None:
     """The SPEC of an ``llm:SPEC`` axis entry (still a spec string, or already elicited by the experiment), else None."""
     if isinstance(entry, str):
         from causalplan.objects.sources import parse_causal_model_spec
@@ -92,7 +92,7 @@ def stored_grid_models(experiment: Experiment, store: Store) -> list[dict[str, A
     objects: dict[str, ObjectModel] = {}
     for (name, task), models in experiment.causal_models.items():
         for i, entry in enumerate(models):
-            spec = _llm_spec(entry)
+            spec = llm_spec_of(entry)
             if spec is None:
                 continue
             if name not in objects:

@@ -110,7 +110,7 @@ def _object(object_ref: str) -> ObjectModel:
 
 
 @functools.lru_cache(maxsize=256)
-def _problem(object_ref: str, task: str, fault: str | None, causal_model: str | CausalModel) -> Problem:
+def episode_problem(object_ref: str, task: str, fault: str | None, causal_model: str | CausalModel) -> Problem:
     """Problems are immutable (the environment holds an episode's state), so workers reuse them.
     ``causal_model`` is the model itself (the grid resolves it), or a name the object knows."""
     obj = _object(object_ref)
@@ -122,7 +122,7 @@ def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
     """Play one grid episode (an :class:`EpisodeSpec`) with :func:`~causalplan.planners.run.run_episode`
     and return its store row (:meth:`EpisodeRecord.to_row <causalplan.planners.record.EpisodeRecord.to_row>`)
     with the episode's axis values (column ``axes``)."""
-    problem = _problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
+    problem = episode_problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
     planner, plugins = _planner(spec)
     result = run_episode(problem, planner, spec.seed)
     record = result.model_copy(update={

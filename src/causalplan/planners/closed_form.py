@@ -15,10 +15,15 @@ last one is
 (the expected maximum of j positions drawn without replacement from 1..N is
 j (N + 1) / (j + 1)). Then the paper reward is (P + n) - (E[s] - 1) and the Basu et al.
 reward is A - E[s] (greedy never repeats). For troubleshooting, average over the faults.
+
+The whole distribution of the episode's length is as exact (:func:`steps_distribution`): the last of j
+true attributes among N shuffled positions is at s with probability C(s - 1, j - 1) / C(N, j). With the
+``first`` or ``last`` tie-break the order within a group is fixed, and so is the length.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from causalplan.objects.attribute import Task
@@ -48,6 +53,39 @@ def expected_steps(problem: Problem, prior: str = "hcm", alpha: float = DEFAULT_
     if t == k:
         return expected_max_position(t, h)
     return h + expected_max_position(k - t, m)
+
+
+def steps_distribution(
+    problem: Problem, prior: str = "hcm", alpha: float = DEFAULT_ALPHA, tie_break: str = "random"
+) -> tuple[float, ...]:
+    """P(steps = s) for s = 1 … A of greedy with the given prior (``none``: random play, the random planner)
+    and tie-break (``random``: uniform within a tie group; ``first`` / ``last``: attribute order, forwards or
+    backwards), as the module docstring says. Its mean is :func:`expected_steps` (for a random tie-break)."""
+    n, truth = problem.n_actions, problem.truth
+    out = [0.0] * n
+    if prior == "none" or alpha == 0.5:
+        groups = [list(problem.attributes)]
+    else:
+        first = problem.hcm_attributes()
+        if alpha < 0.5:
+            first = frozenset(problem.attributes) - first
+        groups = [[a for a in problem.attributes if a in first], [a for a in problem.attributes if a not in first]]
+    groups = [g for g in groups if g]
+    if tie_break != "random":  # a fixed order: the length is the position of the last true attribute
+        order = [a for g in groups for a in (g if tie_break == "first" else reversed(g))]
+        out[max(i for i, a in enumerate(order) if a in truth)] = 1.0
+        return tuple(out)
+    offset = 0
+    for i, group in enumerate(groups):
+        j = sum(a in truth for a in group)
+        later = sum(a in truth for g in groups[i + 1:] for a in g)
+        if later:  # the whole group is played before the last true attribute
+            offset += len(group)
+            continue
+        for s in range(max(j, 1), len(group) + 1):
+            out[offset + s - 1] = math.comb(s - 1, j - 1) / math.comb(len(group), j) if j else 0.0
+        break
+    return tuple(out)
 
 
 @dataclass(frozen=True)

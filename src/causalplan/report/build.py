@@ -109,6 +109,7 @@ class _Build:
     avgs: list[AverageSummary] = field(default_factory=list)
     figs: list[tuple[str, Path]] = field(default_factory=list)
     md: str = ""
+    llm_records: list[EpisodeRecord] | None = None  # the LLM episodes with their steps, read once
 
     @property
     def of_sessions(self) -> bool:
@@ -140,7 +141,7 @@ def build_report(
         _main_figures(b)
         _failures(b)
         _scaling(b)
-        axes_page = _axes_and_llm_models(b)
+        axes_page = _axes_and_llm_models(b) + _spend(b)
         logged, note = _decision_log(b, max_log_episodes)
         page = render_page(
             title=f"causalplan experiment {b.exp['id']}",
@@ -305,7 +306,14 @@ def _failures(b: _Build) -> None:
 
 
 def _llm_records(b: _Build) -> list[EpisodeRecord]:
-    """The episodes of LLM planners with their steps, for the failure table (other episodes are not read)."""
+    """The episodes of LLM planners with their steps, for the failure and spend tables (other episodes are not read;
+    read once)."""
+    if b.llm_records is None:
+        b.llm_records = _read_llm_records(b)
+    return b.llm_records
+
+
+def _read_llm_records(b: _Build) -> list[EpisodeRecord]:
     known = registered_planners()
     llm = [e for e in b.episodes if is_llm_row(e, known)]
     if not llm:
@@ -317,6 +325,24 @@ def _llm_records(b: _Build) -> list[EpisodeRecord]:
         except ValidationError:
             continue  # a damaged row: shown as stored in the log, not counted
     return records
+
+
+def _spend(b: _Build) -> str:
+    """LLM requests, tokens and USD per planner × model, and the plan's estimate beside what was paid
+    (:mod:`causalplan.report.spend`): ``spend.csv``, a Markdown section; returns the HTML section."""
+    from causalplan.report.spend import plan_note, plan_rows, spend_html, spend_markdown, spend_rows
+
+    rows = spend_rows(_llm_records(b))
+    plan, paid = (None, {}) if b.of_sessions else (b.st.latest_plan(b.exp["id"]), b.st.spend_by_model(b.exp["id"]))
+    planned = plan_rows(plan, paid) if plan or paid else []
+    if rows:
+        write_csv(b.out / "spend.csv", [r.as_dict() for r in rows])
+        b.result.files.append(b.out / "spend.csv")
+    md = spend_markdown(rows, planned, plan_note(plan))
+    if md:
+        b.md += md
+        _write_md(b)
+    return spend_html(rows, planned, plan_note(plan))
 
 
 def _scaling(b: _Build) -> None:

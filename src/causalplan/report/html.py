@@ -370,3 +370,7 @@ def axes_html(figures: Sequence[tuple[str, Path]], models: Sequence[dict[str, An
     parts += [f'<p class="muted">{esc(n)}</p>' for n in notes]
     return "".join(parts) + "</section>"
 
+
+
+#: A table of ``rows`` under ``columns`` (key, title), for the report sections written in their own modules.
+table_html = _table

@@ -306,3 +306,23 @@ def remaining_s() -> float | None:
     """Seconds left of the current step's budget (None outside :func:`step_deadline`)."""
     end = _DEADLINE.get()
     return None if end is None else end - time.monotonic()
+
+
+_PLANNING_ONLY: ContextVar[bool] = ContextVar("causalplan_planning_only", default=False)
+
+
+@contextlib.contextmanager
+def planning_only() -> Iterator[None]:
+    """Backends built in this context are never asked anything (``causalplan experiment plan`` builds the
+    planners to read their requests and cache keys, then answers them from the response cache only): a
+    backend that needs a credential only to send (an API key) is built without one."""
+    token = _PLANNING_ONLY.set(True)
+    try:
+        yield
+    finally:
+        _PLANNING_ONLY.reset(token)
+
+
+def is_planning_only() -> bool:
+    """Whether backends are being built for :func:`planning_only`."""
+    return _PLANNING_ONLY.get()

@@ -2,7 +2,8 @@
 (vLLM, Ollama, ``python -m llama_cpp.server``).
 
 - Key from ``api_key`` or ``$OPENAI_API_KEY``; base URL from ``base_url`` or
-  ``$OPENAI_BASE_URL``. A local base URL without a key gets a placeholder key.
+  ``$OPENAI_BASE_URL``. A local base URL without a key gets a placeholder key. A backend built only to plan
+  (:func:`~.base.planning_only`: ``experiment plan`` sends nothing) needs no key and has no client.
 - ``reasoning_effort`` (o-series): sent as is. For a reasoning model (``reasoning_effort``
   given, or a model named ``o1``/``o3``/``o4``…/``gpt-5``…) temperature and logprobs are not
   sent (those models reject them; β from logprobs then falls back to 0.7 with a warning),
@@ -68,6 +69,7 @@ from .base import (
     LLMRequest,
     LLMResponse,
     Message,
+    is_planning_only,
     remaining_s,
 )
 
@@ -149,6 +151,17 @@ def _short(text: str, n: int = 120) -> str:
     return redact(text if len(text) <= n else text[: n - 1] + "…")
 
 
+class _NoClient:
+    """The client of a backend built only to plan (:func:`~.base.planning_only`): any use is an error, so a plan
+    cannot send a request even by mistake."""
+
+    def __init__(self, where: str):
+        self._where = where
+
+    def __getattr__(self, name: str) -> Any:
+        raise BackendError(f"openai backend {self._where}: built only to plan (experiment plan), it sends nothing")
+
+
 class OpenAICompatBackend(Backend):
     """Chat completions over HTTP with the ``openai`` SDK."""
 
@@ -174,6 +187,8 @@ class OpenAICompatBackend(Backend):
         self.top_logprobs = top_logprobs
         self.timeout_s = float(timeout_s)
         self._mode_index = 0
+        if client is None and is_planning_only():  # a plan sends nothing: no key, no SDK, no client
+            client = _NoClient(self.where)
         if client is None:
             openai = _openai()
             key = api_key or os.environ.get("OPENAI_API_KEY")
