@@ -63,9 +63,11 @@ from causalplan.redact import redact_url
 
 #: Visible answer tokens a call is assumed to take when no stored episode measured them, by the prompt's reasoning
 #: mode (planner option ``reasoning``): the paper's answer explains itself in a sentence or three before the JSON
-#: action (the embedded SmolLM2 wrote ~125 free and ~55 constrained tokens here); ``short`` asks for at most 40
-#: characters of reason, ``none`` for the action alone.
+#: action; ``short`` asks for at most 40 characters of reason, ``none`` for the action alone. Constrained answers
+#: (a JSON schema, ``reasoning_max_chars``) are shorter: the embedded SmolLM2 wrote ~125 tokens free and ~55
+#: constrained on the paper's prompt here.
 ASSUMED_ANSWER_TOKENS = {"full": 100, "short": 40, "none": 25}
+ASSUMED_CONSTRAINED_ANSWER_TOKENS = {"full": 55, "short": 35, "none": 20}
 #: Hidden reasoning tokens a call of a reasoning model is assumed to spend when none were measured, by its
 #: reasoning effort (none given: the provider's default, medium). A guess for a one-step choice like this one, not
 #: a measurement: play a few episodes (``experiment run … --limit N``) and plan again for a measured figure.
@@ -518,7 +520,10 @@ def _plan_planner(p: Any, todo: list[EpisodeSpec], measured: _Measured, prices: 
             notes.append(f"the model's tokenizer cannot be read ({one_line(exc)}): prompt tokens estimated")
 
     stats = measured.calls.get(p.label) or _CallStats()
-    answer = float(ASSUMED_ANSWER_TOKENS.get(mode, ASSUMED_ANSWER_TOKENS["full"]))
+    constrained = bool(getattr(planner, "constrained", False))
+    assumed = ASSUMED_CONSTRAINED_ANSWER_TOKENS if constrained else ASSUMED_ANSWER_TOKENS
+    answer = float(assumed.get(mode, assumed["full"]))
+    answers = f"the {mode!r} reasoning prompt{', constrained' if constrained else ''}"
     per_reasoning = float(ASSUMED_REASONING_TOKENS.get(str(effort or DEFAULT_EFFORT), ASSUMED_REASONING_TOKENS[DEFAULT_EFFORT]))
     measured_completion, measured_reasoning = stats.completion_per_call(), stats.reasoning_per_call()
     if measured_completion is not None:
@@ -526,10 +531,10 @@ def _plan_planner(p: Any, todo: list[EpisodeSpec], measured: _Measured, prices: 
         completion_how = f"measured: {per_completion:,.0f} a call over {stats.calls:,} stored calls"
     elif reasoning:
         per_completion = answer + per_reasoning
-        completion_how = f"assumed: {answer:.0f} answer tokens a call (the {mode!r} reasoning prompt) + the expected reasoning"
+        completion_how = f"assumed: {answer:.0f} answer tokens a call ({answers}) + the expected reasoning"
     else:
         per_completion = answer
-        completion_how = f"assumed: {answer:.0f} a call (the {mode!r} reasoning prompt)"
+        completion_how = f"assumed: {answer:.0f} a call ({answers})"
     if limit:
         per_completion = min(per_completion, float(limit))
     if not reasoning:
@@ -591,9 +596,10 @@ def _plan_planner(p: Any, todo: list[EpisodeSpec], measured: _Measured, prices: 
         cost = Cost(price.cost(round(figures.prompt_tokens_paid_expected), round(figures.completion_tokens_paid_expected),
                                round(provider_cached)),
                     price.cost(figures.prompt_tokens_paid_worst, figures.completion_tokens_paid_worst, 0))
-    if price is not None and cached_fraction is None:
+    discount = price is not None and price.cached_input is not None and price.cached_input < price.input
+    if discount and cached_fraction is None:
         notes.append("no provider prompt cache counted (cached input tokens bill lower: the expected cost is an upper figure)")
-    elif cached_fraction is not None and price is not None:
+    elif discount and cached_fraction is not None:
         notes.append(f"the provider's prompt cache served {100 * cached_fraction:.0f} % of the stored calls' paid prompt "
                      "tokens: counted at the cached input price")
     return PlannerPlan(
@@ -713,13 +719,13 @@ def _text(plan: Plan) -> str:
                   f"{p.samples} sample{'s' if p.samples != 1 else ''} a step"]
         lines.append(f"  calls: {_n(f.calls_expected)} expected, {_n(f.calls_worst)} at most (the step limit); "
                      f"{f.calls_cached:,} answered by the response cache ({f.episodes_cached:,} whole episodes), "
-                     f"{_n(f.calls_paid_expected)} to pay")
+                     f"{_n(f.calls_paid_expected)} to send")
         lines.append(f"    expected: {p.calls_how}")
         lines.append(f"    cache: {p.cache_how}")
         counted = "counted with" if p.tokens_exact else "counted by"
-        lines.append(f"  prompt tokens to pay: {_n(f.prompt_tokens_paid_expected)} expected, {_n(f.prompt_tokens_paid_worst)} "
+        lines.append(f"  prompt tokens sent: {_n(f.prompt_tokens_paid_expected)} expected, {_n(f.prompt_tokens_paid_worst)} "
                      f"at most ({counted} {p.tokens_how}); {f.prompt_tokens_cached:,} served by the response cache")
-        lines.append(f"  completion tokens to pay: {_n(f.completion_tokens_paid_expected)} expected, "
+        lines.append(f"  completion tokens: {_n(f.completion_tokens_paid_expected)} expected, "
                      f"{_n(f.completion_tokens_paid_worst)} at most ({p.answer_limit_tokens:,} a call); {p.completion_how}")
         if p.reasoning_model:
             lines.append(f"  reasoning tokens (part of the completion): allowance {p.answer_limit_tokens:,} a call "
@@ -730,7 +736,7 @@ def _text(plan: Plan) -> str:
         lines.append("")
         for m in plan.models:
             f = m.figures
-            lines.append(f"{m.backend} {m.model} ({', '.join(m.planners)}): {_n(f.calls_paid_expected)} calls to pay "
+            lines.append(f"{m.backend} {m.model} ({', '.join(m.planners)}): {_n(f.calls_paid_expected)} calls to send "
                          f"({_n(f.calls_paid_worst)} at most), {_n(f.prompt_tokens_paid_expected)} prompt + "
                          f"{_n(f.completion_tokens_paid_expected)} completion tokens expected; {_cost_text(m.cost)}")
         t = plan.total
@@ -738,7 +744,7 @@ def _text(plan: Plan) -> str:
         expected = _money(_priced(plan, "expected"))
         worst = _money(_priced(plan, "worst"))
         lines.append(f"total: {_n(t.calls_expected)} calls expected ({t.calls_cached:,} from the cache, "
-                     f"{_n(t.calls_paid_expected)} to pay, {_n(t.calls_paid_worst)} at most); "
+                     f"{_n(t.calls_paid_expected)} to send, {_n(t.calls_paid_worst)} at most); "
                      f"{expected} expected, {worst} at most{unpriced}")
     else:
         lines += ["", "no LLM planner in the grid: nothing to pay"]
