@@ -252,3 +252,37 @@ def test_a_bad_prices_file_and_options_without_llm_are_one_line(tmp_path: Path) 
     one_error(runner.invoke(app, ["experiment", "plan", str(config), "-o", "temperature=1"]), "need --llm")
     one_error(runner.invoke(app, ["experiment", "plan", str(config), "--llm", "nonsense:x"]), "unknown LLM spec")
 
+
+
+def test_samples_multiply_the_calls_and_share_the_prompt(tmp_path: Path) -> None:
+    one = _config(tmp_path, [{"name": "llm", "options": {"llm": "openai:gpt-4o"}}], faults={"wall_lamp": ["Cord"]})
+    p1 = _planner(plan_experiment(load_config(one)), "llm")
+    three = _config(tmp_path, [{"name": "llm", "options": {"llm": "openai:gpt-4o", "samples": 3, "selection": "vote"}}],
+                    faults={"wall_lamp": ["Cord"]})
+    p3 = _planner(plan_experiment(load_config(three)), "llm")
+    assert p3.samples == 3
+    assert p3.figures.calls_worst == 3 * 10 and p3.figures.calls_expected == pytest.approx(3 * 5.5)
+    assert p3.figures.prompt_tokens_paid_worst == p1.figures.prompt_tokens_paid_worst  # one n = 3 request a step
+    assert p3.figures.completion_tokens_paid_worst == 3 * p1.figures.completion_tokens_paid_worst
+
+
+def test_a_folder_is_not_a_store(tmp_path: Path) -> None:
+    config = _config(tmp_path, [{"name": "llm", "options": {"llm": "openai:gpt-4o"}}])
+    one_error(runner.invoke(app, ["experiment", "plan", str(config), "--store", str(tmp_path)]), "not a results store")
+
+
+def test_planning_elicits_nothing_and_leaves_the_experiment_as_it_was(tmp_path: Path) -> None:
+    (tmp_path / "m.json").write_text(json.dumps(["Cord"]), encoding="utf-8")
+    path = tmp_path / "axis.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": "axis", "objects": ["wall_lamp"], "tasks": ["troubleshooting"], "runs": 1,
+        "causal_model": ["expert", f"llm:scripted:{tmp_path / 'm.json'}"],
+        "planners": [{"name": "llm+hcm", "options": {"llm": "openai:gpt-4o"}},
+                     {"name": "llm+hcm", "label": "evolving", "options": {"llm": "openai:gpt-4o", "evolve": True}}],
+    }), encoding="utf-8")
+    exp = load_config(path)
+    plan = plan_experiment(exp)
+    assert all(isinstance(m, str) for m in exp.causal_models[("wall_lamp", "troubleshooting")][1:])  # not elicited
+    assert any("is not elicited yet" in n for n in plan.notes)
+    assert _planner(plan, "llm+hcm").figures.episodes == 2 * 3  # both models of the axis, every fault
+    assert "not replayed" in _planner(plan, "evolving").cache_how

@@ -72,6 +72,15 @@ _LLM_EPILOG = ("The flags an LLM backend declares are taken too with --llm (open
                "LEVEL; `causalplan backends` lists every backend's options).")
 
 
+# the arguments `experiment run` and `experiment plan` share, declared once
+_CONFIG_ARGUMENT = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help())
+_LLM_OPTION = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP)
+_OPTION_OPTION = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP)
+_NAME_OPTION = typer.Option(None, "--name", help=_NAME_HELP)
+_PRICE_OPTION = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=_PRICE_HELP)
+_PRICES_OPTION = typer.Option(None, "--prices", metavar="FILE", help=_PRICES_FILE_HELP)
+
+
 def llm_override(llm: str | None, option: list[str], extra_args: list[str]) -> Any:
     """The :class:`~causalplan.experiments.config.LLMOverride` of ``--llm SPEC [--base-url URL] [-o key=value]``
     (None without ``--llm``; ``-o`` or a backend flag without it is a one-line error)."""
@@ -92,10 +101,10 @@ def llm_override(llm: str | None, option: list[str], extra_args: list[str]) -> A
                         epilog=_LLM_EPILOG)
 def run_command(
     ctx: typer.Context,
-    config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
-    llm: str | None = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP),
-    option: list[str] = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP),
-    name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
+    config: str = _CONFIG_ARGUMENT,
+    llm: str | None = _LLM_OPTION,
+    option: list[str] = _OPTION_OPTION,
+    name: str | None = _NAME_OPTION,
     store: str | None = typer.Option(
         None, "--store", help="SQLite file or SQLAlchemy URL (default: results/NAME.sqlite)."
     ),
@@ -117,8 +126,8 @@ def run_command(
     max_cost: float | None = typer.Option(None, "--max-cost", metavar="USD", help=_field_help(BudgetOptions, "max_cost")),
     max_tokens: int | None = typer.Option(None, "--max-tokens", metavar="N", help=_field_help(BudgetOptions, "max_tokens")),
     max_calls: int | None = typer.Option(None, "--max-calls", metavar="N", help=_field_help(BudgetOptions, "max_calls")),
-    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=_PRICE_HELP),
-    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=_PRICES_FILE_HELP),
+    price: list[str] = _PRICE_OPTION,
+    prices_file: Path | None = _PRICES_OPTION,
     skip_unavailable: bool = typer.Option(
         False, "--skip-unavailable", help="Drop planners whose module is not installed instead of failing."
     ),
@@ -295,16 +304,16 @@ def _open_store(store_class: Any, target: str, options: StoreOptions | None = No
                         epilog=_LLM_EPILOG)
 def plan_command(
     ctx: typer.Context,
-    config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
-    llm: str | None = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP),
-    option: list[str] = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP),
-    name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
+    config: str = _CONFIG_ARGUMENT,
+    llm: str | None = _LLM_OPTION,
+    option: list[str] = _OPTION_OPTION,
+    name: str | None = _NAME_OPTION,
     store: str | None = typer.Option(
         None, "--store", help="The results store whose episodes are already played (default: results/NAME.sqlite, if it "
         "exists; none is made)."
     ),
-    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=_PRICE_HELP),
-    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=_PRICES_FILE_HELP),
+    price: list[str] = _PRICE_OPTION,
+    prices_file: Path | None = _PRICES_OPTION,
     as_json: bool = typer.Option(False, "--json", help="Print the plan as one JSON object."),
 ) -> None:
     """What CONFIG's LLM planners will ask and may cost, before anything runs: episodes, calls (expected and at most),

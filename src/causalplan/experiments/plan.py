@@ -41,7 +41,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from causalplan.errors import CausalplanError, one_line
+from causalplan.errors import CausalplanError, ConfigError, one_line
 from causalplan.experiments.config import Experiment
 from causalplan.experiments.episode import episode_problem
 from causalplan.experiments.grid import EpisodeSpec, expand
@@ -294,6 +294,8 @@ def _open(store: Store | str | Path | None) -> Store | None:
         return store
     text = str(store)
     if "://" not in text and not Path(text).is_file():
+        if Path(text).exists():
+            raise ConfigError(f"--store {text}: not a results store (a folder or another kind of file)")
         return None  # no store yet: nothing stored (and none is made)
     return Store(text)
 
@@ -717,7 +719,8 @@ def _text(plan: Plan) -> str:
         f = p.figures
         lines += ["", f"{p.planner} ({p.backend} {p.model}): {f.episodes:,} episodes to play, "
                   f"{p.samples} sample{'s' if p.samples != 1 else ''} a step"]
-        lines.append(f"  calls: {_n(f.calls_expected)} expected, {_n(f.calls_worst)} at most (the step limit); "
+        limit = "the step limit" + (f" × {p.samples} samples" if p.samples != 1 else "")
+        lines.append(f"  calls: {_n(f.calls_expected)} expected, {_n(f.calls_worst)} at most ({limit}); "
                      f"{f.calls_cached:,} answered by the response cache ({f.episodes_cached:,} whole episodes), "
                      f"{_n(f.calls_paid_expected)} to send")
         lines.append(f"    expected: {p.calls_how}")
