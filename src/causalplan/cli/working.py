@@ -64,7 +64,8 @@ class Working:
         if thread is None:
             return
         self._stop.set()
-        thread.join(2)
+        if thread.ident is not None:  # a Ctrl-C can land between making the thread and its start
+            thread.join(2)
         with self._lock:
             self.stream.write("\r\x1b[K")
             self.stream.flush()
