@@ -112,6 +112,8 @@ def test_the_twins_of_a_cell_send_their_first_request_once(grid, api, tmp_path, 
     assert summary.cached_calls >= cells and api.duplicates == 0
     st = Store(tmp_path / "results.sqlite")
     assert st.spend(exp.name).calls == sum(api.answered.values()) == summary.paid.calls
+    plan = st.latest_plan(exp.name)  # what the run started from, for the report's planned-and-paid table
+    assert plan is not None and plan["episodes_total"] == 12 and plan["requests_sent"] == 0
     assert summary.paid.cost_usd == pytest.approx(st.spend(exp.name).cost_usd) and summary.paid.cost_usd > 0
     rows = st.records(exp.name)
     calls = [c for r in rows for s in r.steps for c in [s.info.llm]]  # type: ignore[union-attr]

@@ -70,6 +70,15 @@ _LLM_EPILOG = ("The flags an LLM backend declares are taken too with --llm (open
                "LEVEL; `causalplan backends` lists every backend's options).")
 
 
+# the arguments `experiment run` and `experiment plan` share, declared once
+_CONFIG_ARGUMENT = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help())
+_LLM_OPTION = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP)
+_OPTION_OPTION = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP)
+_NAME_OPTION = typer.Option(None, "--name", help=_NAME_HELP)
+_PRICE_OPTION = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=PRICE_HELP)
+_PRICES_OPTION = typer.Option(None, "--prices", metavar="FILE", help=PRICES_FILE_HELP)
+
+
 def llm_override(llm: str | None, option: list[str], extra_args: list[str]) -> Any:
     """The :class:`~causalplan.experiments.config.LLMOverride` of ``--llm SPEC [--base-url URL] [-o key=value]``
     (None without ``--llm``; ``-o`` or a backend flag without it is a one-line error)."""
@@ -90,10 +99,10 @@ def llm_override(llm: str | None, option: list[str], extra_args: list[str]) -> A
                         epilog=_LLM_EPILOG)
 def run_command(
     ctx: typer.Context,
-    config: str = typer.Argument(..., metavar="CONFIG|PRESET", help=_presets_help()),
-    llm: str | None = typer.Option(None, "--llm", metavar="SPEC", help=_LLM_HELP),
-    option: list[str] = typer.Option([], "--option", "-o", metavar="KEY=VALUE", help=_OPTION_HELP),
-    experiment_name: str | None = typer.Option(None, "--name", help=_NAME_HELP),
+    config: str = _CONFIG_ARGUMENT,
+    llm: str | None = _LLM_OPTION,
+    option: list[str] = _OPTION_OPTION,
+    name: str | None = _NAME_OPTION,
     store: str | None = typer.Option(
         None, "--store", help="SQLite file or SQLAlchemy URL (default: results/NAME.sqlite)."
     ),
@@ -115,8 +124,8 @@ def run_command(
     max_cost: float | None = typer.Option(None, "--max-cost", metavar="USD", help=budget_help("max_cost")),
     max_tokens: int | None = typer.Option(None, "--max-tokens", metavar="N", help=budget_help("max_tokens")),
     max_calls: int | None = typer.Option(None, "--max-calls", metavar="N", help=budget_help("max_calls")),
-    price: list[str] = typer.Option([], "--price", metavar="MODEL=IN,OUT[,CACHED]", help=PRICE_HELP),
-    prices_file: Path | None = typer.Option(None, "--prices", metavar="FILE", help=PRICES_FILE_HELP),
+    price: list[str] = _PRICE_OPTION,
+    prices_file: Path | None = _PRICES_OPTION,
     skip_unavailable: bool = typer.Option(
         False, "--skip-unavailable", help="Drop planners whose module is not installed instead of failing."
     ),
@@ -152,9 +161,9 @@ def run_command(
     if causal_model:
         models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
     values: dict[str, float] = {}
-    for name, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
+    for key, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
         if value is not None:  # checked by the declaration: one line naming the flag
-            values[name] = getattr(StoreOptions.validated(flag, {name: value}), name)
+            values[key] = getattr(StoreOptions.validated(flag, {key: value}), key)
     store_options = StoreOptions(**values)
     from causalplan.llm.pricing import price_table
 
@@ -162,7 +171,7 @@ def run_command(
     rates = RateOptions.validated("rate limits", {"llm_concurrency": llm_concurrency, "rpm": rpm, "tpm": tpm})
     prices = price_table(price, prices_file)
     exp = load_config(config, skip_unavailable=skip_unavailable, data_dir=data_dir, causal_model=models,
-                      llm=llm_override(llm, option, ctx.args), name=experiment_name)
+                      llm=llm_override(llm, option, ctx.args), name=name)
     dropped = len(exp.config.planners) - len({p.base_label or p.label for p in exp.planners})
     if dropped:
         console.print(f"[yellow]skipping {plural(dropped, 'unavailable planner')}[/yellow]")
@@ -310,6 +319,35 @@ def _open_store(store_class: Any, target: str, options: StoreOptions | None = No
         return store_class(target, options=options)
     except OSError as exc:  # the folder cannot be created, or the file cannot be opened
         raise ConfigError(f"--store {target}: cannot create the results store there ({exc.strerror or exc})") from None
+
+
+@experiment_app.command("plan", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+                        epilog=_LLM_EPILOG)
+def plan_command(
+    ctx: typer.Context,
+    config: str = _CONFIG_ARGUMENT,
+    llm: str | None = _LLM_OPTION,
+    option: list[str] = _OPTION_OPTION,
+    name: str | None = _NAME_OPTION,
+    store: str | None = typer.Option(
+        None, "--store", help="The results store whose episodes are already played (default: results/NAME.sqlite, if it "
+        "exists; none is made)."
+    ),
+    price: list[str] = _PRICE_OPTION,
+    prices_file: Path | None = _PRICES_OPTION,
+    as_json: bool = typer.Option(False, "--json", help="Print the plan as one JSON object."),
+) -> None:
+    """What CONFIG's LLM planners will ask and may cost, before anything runs: episodes, calls (expected and at most),
+    prompt and completion tokens, the requests the response cache already answers, USD per model. Sends nothing."""
+    from causalplan.experiments import load_config
+    from causalplan.experiments.plan import plan_experiment, plan_json_text
+    from causalplan.llm.pricing import price_table
+
+    prices = price_table(price, prices_file)  # a bad price: one line, before anything is loaded
+    exp = load_config(config, llm=llm_override(llm, option, ctx.args), name=name)
+    target = store or str(default_store(exp.name))
+    plan = plan_experiment(exp, target, prices)
+    print(plan_json_text(plan) if as_json else plan.text())
 
 
 @experiment_app.command("list-presets")

@@ -113,7 +113,7 @@ def _object(object_ref: str) -> ObjectModel:
 
 
 @functools.lru_cache(maxsize=256)
-def _problem(object_ref: str, task: str, fault: str | None, causal_model: str | CausalModel) -> Problem:
+def episode_problem(object_ref: str, task: str, fault: str | None, causal_model: str | CausalModel) -> Problem:
     """Problems are immutable (the environment holds an episode's state), so workers reuse them.
     ``causal_model`` is the model itself (the grid resolves it), or a name the object knows."""
     obj = _object(object_ref)
@@ -127,7 +127,7 @@ def play_spec(spec: EpisodeSpec) -> dict[str, Any]:
     with the episode's axis values (column ``axes``); an episode whose next LLM request the budget refused
     returns :func:`~causalplan.experiments.budget.budget_stop_row` instead."""
     ensure_context(spec.llm_context)  # this process's LLM meter, budget and rate limits (once per run)
-    problem = _problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
+    problem = episode_problem(spec.object_ref, spec.task, spec.fault, spec.hcm if spec.hcm is not None else spec.causal_model)
     planner, plugins = _planner(spec)
     started = time.perf_counter()
     try:

@@ -134,6 +134,8 @@ def run_experiment(
     check_prices(exp, budget, prices)  # --max-cost with a model of no price: one line, before anything
     st.register(exp)
     stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
+    if any(not llm.free for llm in llms):  # a paid API: the plan this run starts from, for the report's "planned and paid"
+        _store_plan(exp, st, prices)
     specs = expand(exp)
     finished = st.finished_keys(exp.name)
     todo = [s for s in specs if s.key not in finished]
@@ -242,6 +244,17 @@ def run_experiment(
     with deferred_signals():
         cleanup()
     return summary
+
+
+def _store_plan(exp: Experiment, st: Store, prices: PriceTable) -> None:
+    """Store what ``causalplan experiment plan`` says of the grid now (sending nothing); a plan that cannot be made
+    is a warning, never a reason not to run."""
+    from causalplan.experiments.plan import plan_experiment
+
+    try:
+        st.add_plan(exp.name, exp.config_hash, plan_experiment(exp, st, prices).to_json())
+    except Exception as exc:
+        log.warning("could not store the plan of %s: %s: %s", exp.name, type(exc).__name__, exc)
 
 
 def _clock(seconds: float) -> str:
