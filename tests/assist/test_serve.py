@@ -78,10 +78,12 @@ def test_a_whole_wall_lamp_session_to_success(client: TestClient, store: Path) -
     assert _text(page.text, "suggestion") == "Replace the Lightbulb."
     assert "Why: The causal model rates it the most likely cause left" in page.text
     assert "It has the highest belief left (0.90)." in _text(page.text, "explain")  # the paper's terms: in the details
-    bars = re.findall(r'class="bar"><span class="label" title="([^"]+)"', page.text)
-    assert len(bars) == 8 and bars[0] in {"Lightbulb–Cord joint", "Lightbulb", "Cord"}
+    bars = re.findall(r'class="bar"><span class="label">([^<]+)</span>', page.text)
+    assert len(bars) == 8 and bars[:3] == ["Lightbulb", "Lightbulb–Cord joint", "Cord"]  # the step's cause leads its tie
     values = [int(v) for v in re.findall(r'<span class="value">(\d+) %</span>', page.text)]
-    assert values[:3] == [27, 26, 26] and sum(values) <= 100  # the 10 fault locations, normalised to 100 %
+    assert values[:3] == [26, 26, 26] and sum(values) <= 100  # the 10 fault locations, normalised; a tie is a tie
+    widths = [float(w) for w in re.findall(r'class="fill" style="display:block;width:(\d+)%"', page.text)]
+    assert widths == values  # each bar is drawn to its share of 100 %, not scaled to the top cause
     for button in ("Worked", "Did not work", "Skip (not now)"):
         assert f">{button}<kbd>" in page.text
     assert ">Undo<kbd>" not in page.text  # nothing to undo yet
@@ -161,8 +163,12 @@ def test_a_causal_model_typo_gets_the_clis_error(client: TestClient) -> None:
     page = _start(client, causal_model="expret")
     assert page.status_code == 400
     message = _text(page.text, "error")
-    assert message.startswith("wall_lamp: no troubleshooting causal model named 'expret'; use one of expert, none")
+    assert message.startswith("wall_lamp: no troubleshooting causal model named 'expret' (did you mean 'expert'?); "
+                              "use one of expert, none")  # the start page gave no "did you mean"
     assert "reads no file" not in message
+    cli_line = CliRunner().invoke(cli, ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--planner",
+                                        "greedy", "--causal-model", "expret"]).output
+    assert cli_line.strip() == f"error: {message}"  # the CLI's own line, word for word
 
 
 def test_assembly_done_asks_to_confirm_while_connections_are_expected(client: TestClient, store: Path) -> None:

@@ -1,17 +1,19 @@
 """What a session says about a step: who chose it and why, in plain words by default (who chose it,
-the LLM's reason only when it argues for the action shown, words made from the causal model), and in
-the paper's terms (case, belief, the raw answer) on request (``--explain``, the web page's details)."""
+the LLM's reason only when it argues for the action shown, words made from the causal model, why this
+one of equally likely causes; :mod:`causalplan.assist.why` for the longer "why"), and in the paper's
+terms (case, belief, the raw answer) on request (``--explain``, ``m`` after a "why", the web page's
+details)."""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from causalplan.assist.record import AUTO, SOLVED, UNSOLVED, offered_again
-from causalplan.assist.words import KEYS, likely_line, model_words, names_action, plain_action, plain_label, whole_sentences
-from causalplan.llm.parsing import parse_answer
+from causalplan.assist.record import AUTO, SOLVED, UNSOLVED
+from causalplan.assist.why import fitting_reason, llm_reason, suggested, tie_line, who
+from causalplan.assist.words import KEYS, likely_line, plain_action, plain_label
 from causalplan.objects import Task
 from causalplan.planners.base import Decision
-from causalplan.planners.record import GreedyLog, HybridLog, LLMCall, LLMLog, POMCPLog, Step, llm_calls
+from causalplan.planners.record import GreedyLog, HybridLog, LLMLog, POMCPLog, Step, llm_calls
 from causalplan.pomdp.actions import Action
 from causalplan.pomdp.reward import StepKind
 
@@ -22,90 +24,26 @@ if TYPE_CHECKING:
 ANSWER_WORDS = {"y": "worked", "n": "did not work", "s": "skipped", "d": "done", AUTO: "wasted (not asked)"}
 
 
-def _suggested(session: AssistSession, call: LLMCall) -> str:
-    """The LLM's suggestion in plain words, quoted (``"Replace the Backplate"``), or as it named it."""
-    parsed = parse_answer(call.raw, session.problem, set())
-    if isinstance(parsed.action, Action):
-        return f'"{plain_action(parsed.action).rstrip(".")}"'
-    return call.named or call.parsed_action
-
-
-def _llm_reason(session: AssistSession, call: LLMCall) -> str | None:
-    if call.reasoning:
-        return call.reasoning.strip() or None
-    parsed = parse_answer(call.raw, session.problem, set())
-    return parsed.reasoning.strip() if parsed.reasoning else None
-
-
-def _fitting_reason(session: AssistSession, decision: Decision) -> str | None:
-    """The LLM's reason, if it argues for the action shown: the LLM named that action, and its reason
-    (to its last whole sentence) names the action's parts and no other."""
-    action = decision.action
-    info = decision.info
-    if not isinstance(action, Action) or not isinstance(info, LLMLog | HybridLog):
-        return None
-    for call in [info.llm, *info.samples]:
-        if call.parsed_action != str(action):
-            continue
-        text = whole_sentences(_llm_reason(session, call) or "")
-        if text and names_action(text, session.obj, action):
-            return text
-    return None
-
-
-def _who(session: AssistSession, decision: Decision) -> str:
-    """Who chose the step, and why, in words made from the causal model."""
-    info = decision.info
-    attr = decision.action.attribute
-    because = model_words(session.obj, session.task, session.hcm, attr) if attr is not None else ""
-    thing = "cause" if session.task is Task.TROUBLESHOOTING else "connection"
-    if offered_again(info):
-        return "You skipped this step earlier; nothing more likely is left, so it is offered again."
-    if isinstance(info, HybridLog):
-        suggested = _suggested(session, info.llm)
-        if info.case == 3:
-            return f"The LLM suggested it, and the causal model agrees: {because}."
-        if info.case == 2:
-            if info.llm.parsed_action == str(decision.action):
-                return f"The LLM suggested it; the causal model had not named it, but now rates it most likely: {because}."
-            return (f"The LLM suggested {suggested}; the causal model weighed that in and still rates this step "
-                    f"the most likely: {because}.")
-        what = "was tried already" if info.llm.failure == "repeat" else "was not a step it can take"
-        return f"The LLM's suggestion ({suggested}) {what}, so the causal model chose this step: {because}."
-    if isinstance(info, LLMLog):
-        if info.llm.parsed_action == str(decision.action):
-            return "The LLM suggested it."
-        suggested = _suggested(session, info.llm)
-        what = "which was tried already" if info.llm.failure == "repeat" else "which is not a step it can take"
-        if info.final_action == str(decision.action):  # selection hcm: no valid new answer, greedy on B
-            return f"The LLM suggested {suggested}, {what}; the causal model chose this step: {because}."
-        return (f"The LLM suggested {suggested}, {what}. Nothing is done on your behalf: instead, the causal "
-                f"model's most likely untried step: {because}.")
-    if isinstance(info, GreedyLog):
-        return f"The causal model rates it the most likely {thing} left: {because}."
-    if isinstance(info, POMCPLog):
-        if info.random:
-            return "A look-ahead search (POMCP) found nothing to go on and picked an untried step at random."
-        return f"A look-ahead search over the causal model (POMCP) expects this step to pay off soonest: {because}."
-    if session.row.planner == "random":
-        return "Chosen at random among the steps not tried yet."
-    return f"The {session.row.planner} planner chose it."
-
-
 def reason_lines(session: AssistSession, decision: Decision | None, *, explain: bool = False,
                  likely: bool = True) -> list[str]:
     """Why ``decision`` is suggested: who chose it and why, the LLM's reason when it fits the action,
-    the most likely causes (unless ``likely=False``: the web page draws them); ``explain``: the
+    the causes tied with it and why it comes first, the most likely causes (unless ``likely=False``: the web
+    page draws them); ``explain``: the
     paper's terms instead (:func:`technical_lines`)."""
     if decision is None:
         return []
     if explain:
         return technical_lines(session, decision, belief=likely)
-    lines = [f"Why: {_who(session, decision)}"]
-    fits = _fitting_reason(session, decision)
+    lines = [f"Why: {who(session, decision)}"]
+    fits = fitting_reason(session, decision)
     if fits:
         lines.append(f'The LLM\'s reason: "{fits}"')
-    chances = likely_line(session.task, session.chances()) if likely else None
+    tie = tie_line(session, decision)
+    if tie:
+        lines.append(tie)
+    attr = decision.action.attribute
+    chances = likely_line(session.task, session.chances(), first=attr.label if attr is not None else None,
+                          marks=session.skip_marks()) if likely else None
     if chances:
         lines.append(chances)
     return lines
@@ -117,19 +55,19 @@ def technical_lines(session: AssistSession, decision: Decision, *, belief: bool 
     info = decision.info
     lines: list[str] = []
     if isinstance(info, HybridLog):
-        suggested = _suggested(session, info.llm)
+        words, _ = suggested(session, info.llm)
         if info.case == 3:
-            lines.append(f"The LLM suggested {suggested}, and the causal model agrees (case 3).")
+            lines.append(f"The LLM suggested {words}, and the causal model agrees (case 3).")
         elif info.case == 2 and info.update is not None:
             u = info.update
-            lines.append(f"The LLM suggested {suggested}, which the causal model does not mark (case 2): its belief "
+            lines.append(f"The LLM suggested {words}, which the causal model does not mark (case 2): its belief "
                          f"rose from {u.before:.2f} to {u.after:.2f}, and the attribute of highest belief is suggested.")
         else:
-            what = (f"suggested {suggested}, which was tried already" if info.llm.failure == "repeat"
+            what = (f"suggested {words}, which was tried already" if info.llm.failure == "repeat"
                     else f"gave no usable action ({str(info.llm.failure).replace('-', ' ')})")
             lines.append(f"The LLM {what} (case 1): the attribute of highest belief is suggested.")
     elif isinstance(info, LLMLog):
-        lines.append(f"The LLM suggested {_suggested(session, info.llm)} ({info.llm.failure}); executed: "
+        lines.append(f"The LLM suggested {suggested(session, info.llm)[0]} ({info.llm.failure}); executed: "
                      f"{decision.action}.")
     elif isinstance(info, GreedyLog):
         lines.append(f"It has the highest belief left ({info.belief:.2f}).")
@@ -140,9 +78,9 @@ def technical_lines(session: AssistSession, decision: Decision, *, belief: bool 
             value = f"{info.value:.2f}" if info.value is not None else "?"
             lines.append(f"POMCP's best action: value {value} after {info.visits} visits ({info.particles} particles).")
     else:
-        lines.append(_who(session, decision))
+        lines.append(who(session, decision))
     for call in llm_calls(info):
-        why = _llm_reason(session, call)
+        why = llm_reason(session, call)
         if why:
             lines.append(f"The LLM's reason (for {call.parsed_action}): {why}")
     top = session.top_belief() if belief else []
@@ -156,9 +94,13 @@ def explain_lines(session: AssistSession, decision: Decision | None) -> list[str
     lines = technical_lines(session, decision) if decision is not None else []
     belief = session.belief
     if belief is not None:
-        lines.append("The whole belief (the chance that each attribute is "
-                     + ("the fault" if session.task is Task.TROUBLESHOOTING else "a true connection")
-                     + "; for troubleshooting, exactly one is):")
+        if session.task is Task.TROUBLESHOOTING:
+            lines.append("The whole belief B (the paper's: each untried attribute's own value — α for one the causal "
+                         "model marks, 1 − α otherwise, then updated — not a chance: they need not add up to 1; the "
+                         "percentages of the most likely causes are these values scaled to add up to 100):")
+        else:
+            lines.append("The whole belief B (the paper's: each untried connection's own probability of being one "
+                         "of the object's connections; the percentages shown are these values):")
         lines += [f"  {k:<40} {v:.3f}" for k, v in sorted(belief.as_dict().items(), key=lambda kv: -kv[1])]
     if decision is not None:
         for call in llm_calls(decision.info):

@@ -32,9 +32,11 @@ T = TypeVar("T")
 
 @dataclass
 class Job:
-    """Planning one session's next step."""
+    """Planning one session's next step; ``answered``: what the working page keeps on screen meanwhile
+    (the step just answered and the answer: :func:`causalplan.assist.views.answered_lines`)."""
 
     what: str
+    answered: tuple[str, ...] = ()
     started: float = field(default_factory=time.monotonic)
     done: threading.Event = field(default_factory=threading.Event)
     error: CausalplanError | None = None
@@ -108,18 +110,18 @@ class SessionPool:
             del self._jobs[session_id]
             return job.error
 
-    def plan_next(self, session_id: int) -> Job | None:
+    def plan_next(self, session_id: int, answered: tuple[str, ...] = ()) -> Job | None:
         """Start planning the session's next step if it needs one (None: it does not, e.g. finished)."""
         needs, number = self.run(session_id, lambda s: (s.needs_planning, s.step_number))
-        return self.plan(session_id, f"Planning step {number}") if needs else None
+        return self.plan(session_id, f"Planning step {number}", answered) if needs else None
 
-    def plan(self, session_id: int, what: str) -> Job:
+    def plan(self, session_id: int, what: str, answered: tuple[str, ...] = ()) -> Job:
         """Start planning the session's next step in a thread (or return the job already running)."""
         with self._guard:
             job = self._jobs.get(session_id)
             if job is not None and not job.done.is_set():
                 return job
-            job = self._jobs[session_id] = Job(what)
+            job = self._jobs[session_id] = Job(what, answered)
 
         def work() -> None:
             try:

@@ -18,7 +18,9 @@ and no fault; the environment is replaced by the person, who answers each sugges
     nothing; it is stored as a step of kind ``skip``. It is **offered again** once nothing more
     likely is left (every untried attribute's belief is below the one it had when skipped; for a
     planner without a belief, when nothing untried is left), before the session may end unsolved.
-    Skipped again, it stays skipped; the summary lists what was skipped.
+    Skipped again, it is **set aside**: not offered a third time, but not ruled out either — the likely
+    causes keep listing it (at its belief when first skipped, marked), so the others' shares do not jump
+    as if it had been ruled out; the summary lists what was skipped.
 ``u`` (undo)
     the last answer is taken back: the steps are replayed from the store into a fresh policy
     (the same seed; LLM answers come from the stored steps, so no model is asked again), and
@@ -60,7 +62,8 @@ from causalplan.assist.record import (
 )
 from causalplan.assist.replay import ReplayBackend
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged, StoredStep
-from causalplan.assist.words import KEYS, STEP_ANSWERS, TOP, parse_key, plain_action, question
+from causalplan.assist.why import why_lines
+from causalplan.assist.words import KEYS, SET_ASIDE, SKIPPED, STEP_ANSWERS, TOP, parse_key, plain_action, question
 from causalplan.objects import Attribute, Task
 from causalplan.planners.base import Decision, Planner, Policy
 from causalplan.planners.record import DecisionLog, EpisodeRecord, ExtraLog, LLMCall, Step, llm_calls
@@ -113,6 +116,7 @@ class AssistSession:
         self.found: list[str] = []
         self.skipped: list[str] = []  # every skip, in order (one skipped twice is listed once)
         self.deferred: dict[str, float] = {}  # skipped, to be offered again: label -> its belief when skipped
+        self.set_aside: dict[str, float] = {}  # skipped twice (not offered again, not ruled out): label -> belief
         self.steps: list[StoredStep] = []
         self.n_answered = 0  # steps that count (not skips)
         self.pending: Decision | None = None
@@ -192,12 +196,17 @@ class AssistSession:
     def chances(self) -> list[tuple[str, float]]:
         """The attributes not ruled out and how likely each is: the untried ones (the planner's belief;
         for a planner without one, the causal model's prior), in attribute order, then the skipped ones
-        to be offered again (their belief when skipped: a skip rules nothing out)."""
+        — to be offered again, then set aside — at their belief when skipped: a skip rules nothing out."""
         belief = self.belief
         if belief is None:
             alpha = float(self.row.planner_settings.get("alpha", 0.9) or 0.9)
             belief = FactoredBelief.from_hcm(self.untried(), self.hcm.attributes, alpha)
-        return list(belief.as_dict().items()) + list(self.deferred.items())
+        return list(belief.as_dict().items()) + list(self.deferred.items()) + list(self.set_aside.items())
+
+    def skip_marks(self) -> dict[str, str]:
+        """The word shown after a skipped cause in the likely causes: ``skipped for now`` (offered again
+        later) or ``skipped twice`` (set aside: not offered again)."""
+        return {**{k: SKIPPED for k in self.deferred}, **{k: SET_ASIDE for k in self.set_aside}}
 
     def top_belief(self, n: int = TOP) -> list[tuple[str, float]]:
         """The ``n`` attributes of highest belief now (none for planners without a factored belief)."""
@@ -220,7 +229,8 @@ class AssistSession:
                              ExtraLog(values={"assist": OFFERED_AGAIN, "skipped": again.label}))
             if expect is None or str(offer.action) == expect:
                 return offer
-            self.deferred.clear()  # stored before skips were offered again: they stay skipped, as then
+            self.set_aside.update(self.deferred)  # stored before skips were offered again: they stay skipped, as then
+            self.deferred.clear()
         decision = self.policy.decide([x.step for x in self.steps])
         if legacy or self.env.kind_of(decision.action) == StepKind.NEW:
             return decision
@@ -269,8 +279,8 @@ class AssistSession:
             if attr is None or kind != StepKind.NEW:
                 raise AssistError("only an action not tried yet can be skipped")
             reward = basu = 0
-            if again:
-                self.deferred.pop(attr.label, None)  # skipped twice: it stays skipped
+            if again:  # skipped twice: set aside (not offered again, still listed)
+                self.set_aside[attr.label] = self.deferred.pop(attr.label, 0.0)
             else:
                 self.deferred[attr.label] = dict(self.chances()).get(attr.label, 0.0)  # before it leaves B
                 self.env.tried.add(attr)
@@ -376,8 +386,12 @@ class AssistSession:
         """Why ``decision`` (the pending one) is suggested: plain lines (:mod:`causalplan.assist.explain`)."""
         return words_of.reason_lines(self, decision or self.pending, explain=explain, likely=likely)
 
+    def why(self, decision: Decision | None = None) -> list[str]:
+        """The plain answer to "why this step?" (``w``, the web page's "Why this step?"; :mod:`causalplan.assist.why`)."""
+        return why_lines(self, decision or self.pending)
+
     def explain(self, decision: Decision | None = None) -> list[str]:
-        """The longer explanation (``why``, ``--explain``, the web page's details)."""
+        """The step in the planner's own terms (``m`` after a why, ``--explain``, the web page's details)."""
         return words_of.explain_lines(self, decision or self.pending)
 
     def summary(self, *, explain: bool = False) -> str:

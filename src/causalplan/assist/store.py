@@ -25,6 +25,7 @@ from causalplan.errors import CausalplanError
 from causalplan.experiments.store import ASSIST_SESSIONS, ASSIST_STEPS, Store
 from causalplan.limits import MAX_INT
 from causalplan.planners.record import Step
+from causalplan.redact import redact
 
 
 class AssistError(CausalplanError):
@@ -92,6 +93,19 @@ class AssistStore:
         self.store = store if isinstance(store, Store) else Store(store)
         self.url = self.store.url
 
+    @property
+    def option(self) -> str:
+        """`` --store PATH`` to name this store on the command line (its file, or its URL with the password
+        masked), or ``""`` for the default store: what a hint's command needs to find the same sessions."""
+        where = self.url.removeprefix("sqlite:///")
+        if where != self.url:
+            try:
+                if Path(where).resolve() == default_store_path().resolve():
+                    return ""
+            except OSError:
+                pass
+        return f" --store {redact(where)}"
+
     # ----- reading ----------------------------------------------------------------------
     def session(self, session_id: int) -> SessionRow:
         with self.store.engine.connect() as conn:
@@ -108,7 +122,7 @@ class AssistStore:
         if 0 <= session_id <= MAX_INT:  # a larger id is no row (and an OverflowError in sqlite3)
             row = conn.execute(sa.select(ASSIST_SESSIONS).where(ASSIST_SESSIONS.c.id == session_id)).mappings().first()
         if row is None:
-            raise AssistError(f"no session {session_id} in {self.url}; `causalplan assist --list` shows them")
+            raise AssistError(f"no session {session_id} in {self.url}; `causalplan assist --list{self.option}` shows them")
         return SessionRow.from_db(row)
 
     def revision(self, session_id: int) -> int | None:

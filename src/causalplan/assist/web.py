@@ -65,13 +65,14 @@ from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from causalplan.assist.loading import clean_objects_dirs, object_from_text
-from causalplan.assist.pool import SessionPool
+from causalplan.assist.pool import Job, SessionPool
+from causalplan.assist.record import offered_again
 from causalplan.assist.session import AssistSession
 from causalplan.assist.start import assist_planners, create_session, refuse_oracle
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged
-from causalplan.assist.views import NOTICES, answered_twice, session_view
+from causalplan.assist.views import NOTICES, answered_lines, answered_twice, session_view
 from causalplan.assist.words import KEYS, STEP_ANSWERS
-from causalplan.errors import BackendError, CausalplanError, ConfigError, TransientBackendError, one_line
+from causalplan.errors import BackendError, CausalplanError, ConfigError, TransientBackendError, did_you_mean, one_line
 from causalplan.experiments.store import ReadOnlyStoreError
 from causalplan.limits import MAX_YAML_BYTES, short_list, whole_number
 from causalplan.llm.backends.registry import spec_files
@@ -91,6 +92,9 @@ LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 MAX_BODY_BYTES = MAX_YAML_BYTES + 64 * 1024
 #: Content types of the page's forms.
 FORM_TYPES = ("multipart/form-data", "application/x-www-form-urlencoded")
+#: The start form's fields as a person first sees them (the researcher settings folded away at these values).
+START_FORM = {"object": "wall_lamp", "task": "troubleshooting", "planner": "llm+hcm", "llm": "", "causal_model": EXPERT,
+              "seed": ""}
 #: The start form's token (one a rendering of the form: a second click sends the same one).
 START_TOKEN = re.compile(r"[A-Za-z0-9_-]{16,64}")
 
@@ -175,8 +179,8 @@ def check_form_files(llm: str, causal_model: str, folders: Sequence[Path], attac
         elif parsed.kind in ("file", "name") and spec not in attached:
             if not looks_like_path(spec) and not re.search(r":\d+$", spec):  # a name, whether a file has it or not
                 raise ConfigError(
-                    f"{obj}: no {task} causal model named {spec!r}; use one of {', '.join(CAUSAL_MODEL_SPECS)}"
-                    f" (attached to {obj}: {short_list(attached) or 'none'})"
+                    f"{obj}: no {task} causal model named {spec!r}{did_you_mean(spec, [*CAUSAL_MODEL_SPECS, *attached])}; "
+                    f"use one of {', '.join(CAUSAL_MODEL_SPECS)} (attached to {obj}: {short_list(attached) or 'none'})"
                 )
             named.append(("causal_model", parsed.arg if parsed.kind == "file" else re.sub(r":\d+$", "", parsed.arg)))
     roots = [f.expanduser().resolve() for f in folders]
@@ -214,8 +218,9 @@ def _not_a_form() -> HTMLResponse:
     return _render("error.html", 415, message=f"send the page's form ({' or '.join(FORM_TYPES)})")
 
 
-def _catalogue() -> list[tuple[str, str]]:
-    return [(name, load_object(name).display_name) for name in CATALOGUE]
+def _catalogue() -> list[tuple[str, str, str]]:
+    """The catalogue as the start page offers it: name, display name, the troubleshooting problem in its words."""
+    return [(name, obj.display_name, obj.problem) for name in CATALOGUE for obj in [load_object(name)]]
 
 
 def _same_origin(request: Request) -> bool:
@@ -233,11 +238,13 @@ async def _index(request: Request, error: str | None = None, form: dict[str, str
                  code: int = 200) -> Response:
     pool: SessionPool = request.app.state.pool
     rows = await run_in_threadpool(pool.store.sessions)
+    catalogue = await run_in_threadpool(_catalogue)
+    form = form or dict(START_FORM)
+    problems = {name: problem for name, _, problem in catalogue}
+    settings = [k for k in ("planner", "llm", "causal_model", "seed") if form.get(k, "") not in ("", START_FORM[k])]
     return _render(
-        "index.html", code, sessions=rows, catalogue=await run_in_threadpool(_catalogue),
-        planners=assist_planners(), tasks=[str(t) for t in Task], error=error,
-        form=form or {"object": "wall_lamp", "task": "troubleshooting", "planner": "llm+hcm", "llm": "",
-                      "causal_model": EXPERT, "seed": ""},
+        "index.html", code, sessions=rows, catalogue=catalogue, problem=problems.get(form.get("object", ""), ""),
+        planners=assist_planners(), error=error, form=form, settings_open=bool(settings),
         store=_store_hint(pool), start=secrets.token_urlsafe(18),
     )
 
@@ -276,7 +283,7 @@ async def create(request: Request) -> Response:
             raise AssistError(f"unknown task {fields['task']!r}; choose assembly or troubleshooting")
         seed = whole_number(fields["seed"], "seed") if fields["seed"] else None
         options = {"llm": fields["llm"]} if fields["llm"] else {}
-        planner = fields["planner"] or "llm+hcm"
+        planner = fields["planner"] or START_FORM["planner"]
         refuse_oracle(planner)
         causal_model = fields["causal_model"] or EXPERT
         if text is None and fields["object"] not in CATALOGUE:
@@ -310,11 +317,22 @@ async def start_page(request: Request) -> Response:
                        back="/", back_label="Back to the start page")
     if not job.done.is_set():
         return _render("working.html", title="New session", what=redact(job.what), elapsed=job.elapsed,
-                       note="The session is being set up (loading the planner; an LLM causal model is asked for "
-                            "first). This page updates by itself; reloading it is safe.")
+                       note=_start_note(job.fields), answered=())
     if job.error is not None:
         return await _index(request, redact(one_line(job.error)), job.fields, _start_failure_code(job.error))
     return RedirectResponse(f"/sessions/{job.session_id}", status_code=303)
+
+
+def _start_note(fields: dict[str, str]) -> str:
+    """What the start's working page says is being done: the planner loaded, and an ``llm:`` causal
+    model asked for first only when the form asked for one."""
+    try:
+        elicited = parse_causal_model_spec(fields.get("causal_model") or EXPERT).kind == "llm"
+    except CausalplanError:
+        elicited = False
+    doing = ("an LLM is asked for the causal model, then the planner is loaded" if elicited
+             else "the planner is loaded")
+    return f"The session is being set up ({doing}). This page updates by itself; reloading it is safe."
 
 
 def _start_failure_code(exc: CausalplanError) -> int:
@@ -350,7 +368,7 @@ async def show(request: Request) -> Response:
     confirm = request.query_params.get("confirm") == "d"
     job = pool.job(session_id)
     if job is not None and not job.done.is_set():
-        return _working(session_id, job.what, job.elapsed)
+        return _working(session_id, job)
     error = pool.collect(session_id)
     if error is not None:  # shown once; a reload plans again
         return _failed(error, back=f"/sessions/{session_id}")
@@ -361,7 +379,7 @@ async def show(request: Request) -> Response:
     except CausalplanError as exc:
         return _failed(exc)
     if job is not None:
-        return _working(session_id, job.what, job.elapsed)
+        return _working(session_id, job)
     store = _store_hint(pool)
     try:
         view = await run_in_threadpool(pool.run, session_id, lambda s: session_view(s, store, notice, confirm))
@@ -374,8 +392,11 @@ async def show(request: Request) -> Response:
     return _render("session.html", **view)
 
 
-def _working(session_id: int, what: str, elapsed: float) -> HTMLResponse:
-    return _render("working.html", title=f"Session {session_id}", what=what, elapsed=elapsed,
+def _working(session_id: int, job: Job) -> HTMLResponse:
+    """The working page of a session's step: the step just answered and the answer stay on screen, with
+    the live line of the planner's work."""
+    return _render("working.html", title=f"Session {session_id}", what=job.what, elapsed=job.elapsed,
+                   answered=job.answered,
                    note="The planner is working on the next step (an LLM call can take a while). "
                         "This page updates by itself; reloading it is safe.")
 
@@ -412,16 +433,17 @@ async def answer(request: Request) -> Response:
         return _render("error.html", 400, message=f"{one_line(exc)}; reload the session's page")
     page = f"/sessions/{session_id}"
 
-    def act(s: AssistSession) -> str | None:
+    def act(s: AssistSession) -> tuple[str | None, tuple[str, ...]]:
         if answered_twice(s, key, step_text):
-            return "?notice=twice"  # a double click, or the form sent again: the first one counted
+            return "?notice=twice", ()  # a double click, or the form sent again: the first one counted
         if key == "d" and s.task is Task.ASSEMBLY and not confirmed and s.revision == revision and s.expected_left():
-            return "?confirm=d"  # the causal model expects more connections: ask first
+            return "?confirm=d", ()  # the causal model expects more connections: ask first
+        again = s.pending is not None and offered_again(s.pending.info)
         s.answer(key, revision=revision)
-        return None
+        return None, tuple(answered_lines(s, key, again))
 
     try:
-        query = await run_in_threadpool(pool.run, session_id, act)
+        query, answered = await run_in_threadpool(pool.run, session_id, act)
     except SessionChanged:
         return RedirectResponse(f"{page}?notice=changed", status_code=303)
     except AssistError as exc:
@@ -431,7 +453,7 @@ async def answer(request: Request) -> Response:
     except CausalplanError as exc:
         return _failed(exc, back=page)
     if query is None:
-        await run_in_threadpool(pool.plan_next, session_id)
+        await run_in_threadpool(pool.plan_next, session_id, answered)
     return RedirectResponse(page + (query or ""), status_code=303)
 
 

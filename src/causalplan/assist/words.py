@@ -14,24 +14,43 @@ from collections.abc import Iterable, Sequence
 
 from causalplan.objects import Attribute, CausalModel, ObjectModel, Task
 from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, Action, InvalidAction
+from causalplan.pomdp.belief import TIE_TOLERANCE
 
 #: What a person may answer, by key (the words are accepted too).
-KEYS = {"y": "yes", "n": "no", "s": "skip", "d": "done", "u": "undo", "w": "why", "q": "quit"}
+KEYS = {"y": "yes", "n": "no", "s": "skip", "d": "done", "u": "undo", "w": "why", "m": "more", "q": "quit"}
+#: What each key does, for the hint after a line that is not an answer.
+KEY_WORDS = {"y": "it worked", "n": "it did not", "d": "it worked and the object is complete",
+             "s": "skip: not now, or you cannot tell (offered again later)", "u": "undo the last answer",
+             "w": "why this step", "m": "more: the planner's own terms and numbers", "q": "quit (the session is kept)"}
 #: Answers that are steps (stored); the rest are commands.
 STEP_ANSWERS = ("y", "n", "s", "d")
+#: What a person says who cannot tell whether a step worked: read as ``s`` (skip: not now).
+UNSURE = ("i don't know", "don't know", "dont know", "i dont know", "do not know", "i do not know", "not sure",
+          "i'm not sure", "im not sure", "unsure", "can't tell", "cant tell", "cannot tell", "i can't tell",
+          "no idea", "dunno", "idk", "not now", "later")
+#: Other words for a key (``details`` for ``m``).
+SYNONYMS = {"details": "m", **{phrase: "s" for phrase in UNSURE}}
 #: How many causes (or connections) a step lists.
 TOP = 6
+#: The mark of a cause skipped twice (set aside: listed last, never offered again), and of one skipped once.
+SET_ASIDE, SKIPPED = "skipped twice", "skipped for now"
 #: Between a cause and its percentage: a line is never wrapped inside "Cord 48 %".
 NBSP = "\u00a0"
 
 
 def parse_key(text: str | None) -> str | None:
-    """The answer key of a typed line (``y``, ``Yes``, `` n ``...), or None if it is not one."""
-    word = (text or "").strip().lower()
+    """The answer key of a typed line (``y``, ``Yes``, `` n ``, ``I don't know`` → ``s``...), or None if
+    it is not one."""
+    word = " ".join((text or "").strip().lower().replace("\u2019", "'").split()).rstrip(".!")
     for key, name in KEYS.items():
         if word in (key, name, f"[{key}]"):
             return key
-    return None
+    return SYNONYMS.get(word)
+
+
+def keys_hint(allowed: Sequence[str]) -> str:
+    """``y = it worked, n = it did not, s = skip: not now, or you cannot tell (…), …`` for the keys ``allowed``."""
+    return ", ".join(f"{k} = {KEY_WORDS[k]}" for k in allowed)
 
 
 def part_words(part: str) -> str:
@@ -66,43 +85,91 @@ def plain_label(label: str, task: Task | str) -> str:
 
 def question(task: Task | str) -> str:
     done = " / [d]one (it worked and the object is complete)" if Task(task) is Task.ASSEMBLY else ""
-    return f"did it work? [y]es{done} / [n]o / [s]kip (not now) / [u]ndo / [w]hy / [q]uit"
+    return f"did it work? [y]es{done} / [n]o / [s]kip (not now, or can't tell) / [u]ndo / [w]hy / [q]uit"
+
+
+def tied(a: float, b: float) -> bool:
+    """Whether two beliefs are tied (within the planners' tie tolerance)."""
+    return abs(a - b) <= TIE_TOLERANCE
 
 
 def percentages(values: Sequence[tuple[str, float]]) -> list[tuple[str, int]]:
-    """``values`` normalised to whole percentages that add up to 100 (largest remainder)."""
+    """``values`` normalised to whole percentages (largest remainder), **tied values getting the same
+    number**: the units left after rounding down go to whole groups of tied values, largest remainder
+    first, while a group fits in what is left — so the numbers add up to 100 or a little less (three
+    causes tied at a third each are 33 % each, not 34, 33, 33: a tie is shown as a tie)."""
     total = sum(max(v, 0.0) for _, v in values)
     if total <= 0:
         return [(k, 0) for k, _ in values]
+    groups: list[list[int]] = []
+    for i, (_, v) in enumerate(values):
+        for group in groups:
+            if tied(values[group[0]][1], v):
+                group.append(i)
+                break
+        else:
+            groups.append([i])
     exact = [100.0 * max(v, 0.0) / total for _, v in values]
     whole = [int(x) for x in exact]
-    order = sorted(range(len(exact)), key=lambda i: (-(exact[i] - whole[i]), i))
-    for i in order[: 100 - sum(whole)]:
-        whole[i] += 1
+    left = 100 - sum(whole)
+    for group in sorted(groups, key=lambda g: (-(exact[g[0]] - whole[g[0]]), g[0])):
+        if exact[group[0]] - whole[group[0]] > 1e-9 and len(group) <= left:
+            for i in group:
+                whole[i] += 1
+            left -= len(group)
     return [(k, w) for (k, _), w in zip(values, whole, strict=True)]
 
 
-def likely_line(task: Task | str, chances: Sequence[tuple[str, float]], top: int = TOP) -> str | None:
-    """``Most likely causes: Cord 33 %, Lightbulb 33 %, …`` — troubleshooting: the fault locations
-    left, normalised to 100 % (exactly one is the fault); assembly: each connection's own chance."""
+def ranked(chances: Sequence[tuple[str, float]], first: str | None = None) -> list[tuple[str, float]]:
+    """``chances`` most likely first; among tied ones, ``first`` (the step shown) first, then their order."""
+    order = {k: i for i, (k, _) in enumerate(chances)}
+    top = max((v for k, v in chances if k == first), default=None)
+    return sorted(chances, key=lambda kv: (-(top if top is not None and tied(kv[1], top) else kv[1]),
+                                           kv[0] != first, order[kv[0]]))
+
+
+def shares(task: Task | str, chances: Sequence[tuple[str, float]], first: str | None = None) -> list[tuple[str, int]]:
+    """What the person reads for each cause (connection), most likely first: troubleshooting, the fault
+    locations left as shares of 100 (:func:`percentages`: exactly one of them is the fault); assembly,
+    each connection's own belief in %. The one set of numbers the step's view, "why" and the web page show."""
+    order = ranked(chances, first)
+    if Task(task) is Task.TROUBLESHOOTING:
+        return percentages(order)
+    return [(k, round(100 * v)) for k, v in order]
+
+
+def likely_line(task: Task | str, chances: Sequence[tuple[str, float]], top: int = TOP, *, first: str | None = None,
+                marks: dict[str, str] | None = None) -> str | None:
+    """``Most likely causes: Cord 33 %, Lightbulb 33 %, …`` (:func:`shares`; ``first``: the step's cause,
+    first among those tied with it; ``marks``: a word after a cause, ``(skipped for now)``)."""
     if not chances:
         return None
-    ranked = sorted(chances, key=lambda kv: -kv[1])
-    if Task(task) is Task.TROUBLESHOOTING:
-        shown = percentages(ranked)[:top]
-        rest = len(ranked) - len(shown)
-        tail = f", {rest} more" if rest > 0 else ""
-        return "Most likely causes: " + ", ".join(f"{plain_label(k, task)}{NBSP}{p}{NBSP}%" for k, p in shown) + tail
-    shown_a = ranked[:top]
-    return "Most likely to connect: " + ", ".join(f"{plain_label(k, task)}{NBSP}{round(100 * v)}{NBSP}%"
-                                                  for k, v in shown_a)
+    marks = marks or {}
+    shown = aside_last(shares(task, chances, first), marks)
+    kept = [(k, p) for k, p in shown if marks.get(k) != SET_ASIDE]
+
+    def one(k: str, p: int) -> str:
+        mark = f" ({marks[k]})" if k in marks else ""
+        return f"{plain_label(k, task)}{NBSP}{p}{NBSP}%{mark}"
+
+    listed = kept[:top] + [(k, p) for k, p in shown if marks.get(k) == SET_ASIDE]
+    rest = len(shown) - len(listed)
+    tail = f", {rest} more" if rest > 0 else ""
+    head = "Most likely causes: " if Task(task) is Task.TROUBLESHOOTING else "Most likely to connect: "
+    return head + ", ".join(one(k, p) for k, p in listed) + tail
+
+
+def aside_last(shown: list[tuple[str, int]], marks: dict[str, str]) -> list[tuple[str, int]]:
+    """The causes set aside (skipped twice: :data:`SET_ASIDE`) after the others, with their numbers: the
+    person put them aside, so the step shown leads the list, and they are never dropped as if ruled out."""
+    return [kv for kv in shown if marks.get(kv[0]) != SET_ASIDE] + [kv for kv in shown if marks.get(kv[0]) == SET_ASIDE]
 
 
 def model_words(obj: ObjectModel, task: Task | str, hcm: CausalModel, attribute: Attribute) -> str:
     """Why the causal model points at ``attribute``, in words made from the object file:
     ``the Cord supplies electricity; a fault there explains "no light is being produced"``."""
     task = Task(task)
-    what = [f"the {part_words(p)} {_verb_phrase(obj.part_functions.get(p, ''))}".rstrip() for p in attribute.parts]
+    what = [f"the {part_words(p)} {verb_phrase(obj.part_functions.get(p, ''))}".rstrip() for p in attribute.parts]
     listed = attribute in hcm.attributes
     if task is Task.TROUBLESHOOTING:
         problem = obj.problem.strip().rstrip(".").lower()
@@ -116,7 +183,7 @@ def model_words(obj: ObjectModel, task: Task | str, hcm: CausalModel, attribute:
     return f"{' and '.join(what)}; the causal model does not expect this connection, but the ones it expects were tried"
 
 
-def _verb_phrase(function: str) -> str:
+def verb_phrase(function: str) -> str:
     """A part's function as a verb phrase: ``Supply electricity`` → ``supplies electricity``."""
     text = function.strip().rstrip(".")
     if not text:

@@ -131,11 +131,11 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
 
     ``working``: the live line shown while the planner works (one that is already running, e.g.
     since the session was being loaded, is taken over); ``explain``: the paper's terms."""
+    from causalplan.assist.record import offered_again
     from causalplan.assist.store import AssistError, SessionChanged
-    from causalplan.assist.words import parse_key, plain_action, question, wrap
+    from causalplan.assist.words import keys_hint, parse_key, plain_action, question, wrap
 
     working = working or Working()
-    resume = f"causalplan assist --resume {session.id}{store_hint}"
     working.stop()
     # the embedded backend loads its model on the first call (a remote server has it loaded)
     uses_llm = getattr(getattr(session.planner, "backend", None), "name", "") == "embedded"
@@ -159,7 +159,7 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                 continue
             if decision is None:
                 _echo([session.summary(explain=explain)])
-                prompt = "the session is over: [u]ndo the last answer / [w]hy / [q]uit > "
+                prompt = "the session is over: [u]ndo the last answer / [w]hy (the steps) / [q]uit > "
             else:
                 typer.echo("")
                 _echo([f"Step {session.step_number} · Try this: {plain_action(decision.action)}"])
@@ -168,31 +168,38 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
             while True:
                 line = answers.ask(prompt)
                 if line is None:
-                    typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                    typer.echo(stored_line(session, store_hint))
                     return 0
                 key = parse_key(line)
-                allowed = ("u", "w", "q") if decision is None else ("y", "n", "s", "u", "w", "q") + (
+                allowed = ("u", "w", "m", "q") if decision is None else ("y", "n", "s", "u", "w", "m", "q") + (
                     ("d",) if session.task is Task.ASSEMBLY else ())
                 if key not in allowed:
-                    shown = line.strip()[:40] or "an empty line"
-                    typer.echo(f"   {shown!r} is not an answer here; type one of {', '.join(allowed)}"
-                               if line.strip() else f"   (an empty line) type one of {', '.join(allowed)}")
+                    shown = line.strip()[:40]
+                    order = [k for k in ("y", "d", "n", "s", "u", "w", "q") if k in allowed]
+                    _echo([f"   {shown!r} is not an answer here; type {keys_hint(order)}" if shown
+                           else f"   (an empty line) type {keys_hint(order)}"])
                     continue
                 if key == "q":
-                    typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                    typer.echo(stored_line(session, store_hint))
                     return 0
-                if key == "w":
-                    lines = session.explain() if decision is not None else ["history:", *_history(session, True)]
+                if key in ("w", "m"):
+                    if decision is None:
+                        lines = ["history:", *_history(session, key == "m")]
+                    else:
+                        lines = session.why() if key == "w" else session.explain()
                     _echo([f"   {x}" for x in lines])
+                    if key == "w" and decision is not None:
+                        typer.echo("   (type m for more: the planner's own terms and numbers)")
                     continue
                 if key == "d" and session.task is Task.ASSEMBLY:
                     sure = _confirm_done(session, answers)
                     if sure is None:
-                        typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                        typer.echo(stored_line(session, store_hint))
                         return 0
                     if not sure:
                         typer.echo("   not done: answer the step with y (it connected) or n")
                         continue
+                again = decision is not None and offered_again(decision.info)
                 try:
                     session.answer(key)
                 except AssistError as exc:  # nothing to undo; changed by another process (reloaded)
@@ -201,14 +208,30 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                     if key == "u":
                         typer.echo("   undone: the last answer was taken back")
                     elif key == "s":
-                        _echo(["   skipped for now: it is offered again when nothing more likely is left"])
+                        _echo([f"   {skip_words(again)}"])
                 break
     except KeyboardInterrupt:
         working.stop()
-        typer.echo(f"\ninterrupted: session {session.id} is stored ({session.status}); continue with: {resume}")
+        typer.echo(f"\ninterrupted: {stored_line(session, store_hint)}")
         return 130
     finally:
         working.stop()
+
+
+def stored_line(session: AssistSession, store_hint: str) -> str:
+    """What the terminal says when it leaves a session: how to continue it, or — finished — how to look at it again."""
+    command = f"causalplan assist --resume {session.id}{store_hint}"
+    if session.status == "ongoing":
+        return f"session {session.id} is stored ({session.status}); continue with: {command}"
+    return f"session {session.id} is finished ({session.status}) and stored; to look at it again: {command}"
+
+
+def skip_words(again: bool) -> str:
+    """What a skip did: the first one sets the step aside for now; a second one (the step offered again) for good."""
+    if again:
+        return ("skipped again: it is set aside — not offered again, not ruled out either (it stays in the list of "
+                "causes, marked); [u]ndo takes the skip back")
+    return "skipped for now: it is offered again when nothing more likely is left"
 
 
 @app.command("assist")
