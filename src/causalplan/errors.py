@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import difflib
 import re
-from collections.abc import Collection, Iterable
+from collections.abc import Collection, Iterable, Mapping
 
 
 def one_line(message: object) -> str:
@@ -67,12 +67,42 @@ def plural(n: int, word: str, many: str | None = None) -> str:
     return f"{n} {word if n == 1 else many or word + 's'}"
 
 
-def did_you_mean(value: object, choices: Iterable[object]) -> str:
+def did_you_mean(value: object, choices: Iterable[object], spellings: Mapping[str, str] | None = None) -> str:
     """`` (did you mean 'greedy'?)`` for the choice closest to a mistyped ``value`` (difflib's ratio ≥ 0.75,
-    case ignored), or ``""`` when none is close: what every "unknown NAME" message adds."""
+    case ignored), or ``""`` when none is close: what every "unknown NAME" message adds.
+
+    ``spellings``: other names of a choice (an alias, a display name: ``wall lamp`` → ``wall_lamp``), which
+    are matched like the names. Failing a close match, a ``value`` of 3 letters or more that is a whole
+    word of a name or spelling (``lamp``), or 4 or more inside one (``Bulb`` in ``Lightbulb``), suggests
+    the choices it names — those of the fewest words, at most three (``'wall_lamp', 'desk_lamp' or
+    'kerosene_lamp'``)."""
     names = {str(c).lower(): str(c) for c in choices}
-    close = difflib.get_close_matches(str(value).lower()[:200], list(names), n=1, cutoff=0.75)
-    return f" (did you mean {names[close[0]]!r}?)" if close else ""
+    for other, choice in (spellings or {}).items():
+        names.setdefault(other.lower(), choice)
+    text = str(value).lower()[:200]
+    close = difflib.get_close_matches(text, list(names), n=1, cutoff=0.75)
+    if close:
+        return f" (did you mean {names[close[0]]!r}?)"
+    typed = _words(text)
+    if len(typed) != 1 or len(typed[0]) < 3:
+        return ""
+    word = typed[0]
+    found: dict[str, int] = {}
+    for name, choice in names.items():
+        parts = _words(name)
+        if word in parts or (len(word) >= 4 and any(word in part for part in parts)):
+            found[choice] = min(found.get(choice, len(parts)), len(parts))
+    if not found:
+        return ""
+    fewest = min(found.values())
+    best = [c for c, n in found.items() if n == fewest][:3]
+    listed = " or ".join(repr(c) for c in best) if len(best) < 3 else f"{best[0]!r}, {best[1]!r} or {best[2]!r}"
+    return f" (did you mean {listed}?)"
+
+
+def _words(text: str) -> list[str]:
+    """The words of a name: ``Lamp_body-Cord`` → ``lamp``, ``body``, ``cord``."""
+    return [w for w in re.split(r"[\s_\-–,|+]+", text.lower()) if w]
 
 
 def check_choice(what: str, value: object, choices: Collection[str]) -> None:

@@ -84,8 +84,8 @@ def test_n_on_every_bar_and_cell(report: Path) -> None:
 def test_captions_say_what_the_error_bars_are_and_every_figure_has_alt_text(report: Path, llm_report: Path) -> None:
     for out in (report, llm_report):
         page = (out / "report.html").read_text(encoding="utf-8")
-        figures = re.findall(r'<figure class="plot[^"]*" id="([^"]+)"><svg ([^>]*)><title>([^<]*)</title>.*?'
-                             r"<figcaption>([^<]*)</figcaption>", page, re.S)
+        figures = re.findall(r'<figure class="plot[^"]*" id="([^"]+)"[^>]*><div class="figscroll"><svg ([^>]*)>'
+                             r"<title>([^<]*)</title>.*?<figcaption>([^<]*)</figcaption>", page, re.S)
         assert len(figures) == page.count("<figure"), "a figure without role, label and title"
         for ident, attrs, title, caption in figures:
             assert 'role="img"' in attrs and f'aria-label="{caption}"' in attrs and title == caption, ident
@@ -100,6 +100,9 @@ def test_intervals_stay_inside_the_possible_range_and_are_marked_when_cut(llm_re
     lowest = -100.0  # troubleshooting: every one of the P + n allowed steps wasted
     cells = _csv(llm_report / "cells.csv")
     for row in cells + _csv(llm_report / "averages.csv"):
+        if row["ci_missing"]:  # no interval where there is none (the two episodes scored the same)
+            assert row["ci_low"] == row["ci_high"] == "" and row["ci_missing"] == "no spread", row
+            continue
         assert lowest <= float(row["ci_low"]) <= float(row["reward_pct"]) <= float(row["ci_high"]) <= 100.0, row
     cut = [r for r in cells if r["ci_clipped"]]
     assert cut and {r["ci_clipped"] for r in cut} <= {"low", "high", "low+high"}
@@ -107,7 +110,7 @@ def test_intervals_stay_inside_the_possible_range_and_are_marked_when_cut(llm_re
     assert llm["ci_clipped"] == "low+high" and (llm["ci_low"], llm["ci_high"]) == ("-100.0", "100.0")
     md = (llm_report / "report.md").read_text(encoding="utf-8")
     assert "[-100.0†, 100.0†]" in md and "is cut to it" in md
-    assert "-100.0†</td>" in (llm_report / "report.html").read_text(encoding="utf-8")
+    assert "[-100.0†, 100.0†]</td>" in (llm_report / "report.html").read_text(encoding="utf-8")  # one CI column
 
 
 @pytest.mark.parametrize("task", list(Task))

@@ -34,8 +34,9 @@ def test_mean_ci() -> None:
     assert ci.mean == 2.5
     assert ci.half_width == pytest.approx(3.1824 * math.sqrt(5 / 3) / 2, abs=1e-3)
     assert math.isnan(mean_ci([5.0]).low) and mean_ci([5.0]).mean == 5.0
-    same = mean_ci([7.0, 7.0, 7.0])
-    assert same.low == same.high == 7.0
+    assert mean_ci([5.0]).missing == "n too small"
+    same = mean_ci([7.0, 7.0, 7.0])  # no spread: no interval (it was the zero-width [7.0, 7.0])
+    assert math.isnan(same.low) and math.isnan(same.high) and same.missing == "no spread" and same.mean == 7.0
 
 
 def _brute_force_p(diffs: list[float]) -> float:

@@ -386,9 +386,9 @@ class AssistSession:
         """Why ``decision`` (the pending one) is suggested: plain lines (:mod:`causalplan.assist.explain`)."""
         return words_of.reason_lines(self, decision or self.pending, explain=explain, likely=likely)
 
-    def why(self, decision: Decision | None = None) -> list[str]:
+    def why(self, decision: Decision | None = None, *, repeat: bool = True) -> list[str]:
         """The plain answer to "why this step?" (``w``, the web page's "Why this step?"; :mod:`causalplan.assist.why`)."""
-        return why_lines(self, decision or self.pending)
+        return why_lines(self, decision or self.pending, repeat=repeat)
 
     def explain(self, decision: Decision | None = None) -> list[str]:
         """The step in the planner's own terms (``m`` after a why, ``--explain``, the web page's details)."""

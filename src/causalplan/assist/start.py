@@ -57,10 +57,12 @@ def create_session(
     object_text: str | None = None,
     object_source: str | None = None,
     say: Callable[[str], None] | None = None,
+    data_dir: str | Path | None = None,
 ) -> AssistSession:
     """Start a session: ``obj`` is a catalogue name, a file path or a loaded object (then give
     ``object_text``, its file's text, unless it is from the catalogue). Checks everything first.
-    ``say``: told what is being done while it takes a while (the web app's working page shows it)."""
+    ``say``: told what is being done while it takes a while (the web app's working page shows it);
+    ``data_dir``: the folder of Basu et al.'s causal-model files (``crowd#K`` and the like; ``--data-dir``)."""
     task = Task(task)
     refuse_oracle(planner)
     options = dict(options or {})
@@ -80,7 +82,7 @@ def create_session(
     spec = parse_causal_model_spec(causal_model)
     if spec.kind == "llm":
         tell(f"Building the causal model (asking the LLM {spec.arg})")
-    hcm = resolve_causal_model(obj, task, causal_model, seed=seed, elicit=elicited_model)
+    hcm = resolve_causal_model(obj, task, causal_model, seed=seed, elicit=elicited_model, data_dir=data_dir)
     tell(f"Loading the {planner} planner")
     built = make_planner(planner, **options)
     problem = assist_problem(obj, task, hcm)

@@ -54,7 +54,7 @@ def session_view(session: AssistSession, store: str, notice: str | None = None, 
         "action": str(decision.action) if decision is not None else None,
         "question": question(session.task),
         "reason": session.reason(likely=False) if decision is not None else [],
-        "why": session.why() if decision is not None else [],
+        "why": session.why(repeat=False) if decision is not None else [],
         "details": session.explain() if decision is not None else [],
         "bars": bars,  # (label, % — also the bar's width, of 100 —, "skipped for now" / "skipped twice" / "")
         "history": session.history(),

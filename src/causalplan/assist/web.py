@@ -295,7 +295,8 @@ async def create(request: Request) -> Response:
 
         def make(say: Callable[[str], None]) -> AssistSession:  # the slow part: in the background
             return create_session(pool.store, obj, fields["task"], planner, options, causal_model, seed,
-                                  object_text=text, object_source=filename if text is not None else None, say=say)
+                                  object_text=text, object_source=filename if text is not None else None, say=say,
+                                  data_dir=request.app.state.data_dir)
 
         return make
 
@@ -469,11 +470,12 @@ async def healthz(request: Request) -> Response:
 
 
 def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOSTS,
-               files: Sequence[str | Path] = ()) -> Starlette:
+               files: Sequence[str | Path] = (), data_dir: str | Path | None = None) -> Starlette:
     """The web app serving the sessions of ``store`` (an :class:`AssistStore`, a path or a URL).
 
     ``hosts``: the Host header names served (:func:`served_hosts`; ``"*"``: any). ``files``: folders
-    whose files the form may name (LLM specs, causal models); none by default."""
+    whose files the form may name (LLM specs, causal models); none by default. ``data_dir``: the folder
+    of Basu et al.'s causal-model files (``serve --data-dir``)."""
     st = store if isinstance(store, AssistStore) else AssistStore(store)
     clean_objects_dirs()  # uploads' temporary folders left by servers that were killed
     app = Starlette(middleware=[Middleware(_Guard, hosts=tuple(hosts))], routes=[
@@ -488,4 +490,5 @@ def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOST
     ], exception_handlers={404: not_found, 405: not_found})
     app.state.pool = SessionPool(st)
     app.state.files = [Path(f) for f in files]
+    app.state.data_dir = data_dir
     return app

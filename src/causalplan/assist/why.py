@@ -302,12 +302,13 @@ def tie_line(session: AssistSession, decision: Decision) -> str | None:
             f"{tie_reason(session, decision)}.")
 
 
-def why_lines(session: AssistSession, decision: Decision | None) -> list[str]:
-    """The plain answer to "why this step?" (see the module's docstring)."""
+def why_lines(session: AssistSession, decision: Decision | None, *, repeat: bool = True) -> list[str]:
+    """The plain answer to "why this step?" (see the module's docstring). ``repeat=False``: without what
+    the step's view shows already beside it (the web page's "Why:" line and bars)."""
     if decision is None:
         return []
     attr = decision.action.attribute
-    lines = [f"Why: {who(session, decision)}"]
+    lines = [f"Why: {who(session, decision)}"] if repeat else []
     if attr is not None:
         does = _what_it_does(session, attr)
         if does:
@@ -316,11 +317,11 @@ def why_lines(session: AssistSession, decision: Decision | None) -> list[str]:
     lines += _answers(session)
     share = dict(shares(session.task, session.chances(), attr.label if attr is not None else None))
     lines += _llm_lines(session, decision, share)
-    tie = tie_line(session, decision)
+    tie = tie_line(session, decision) if repeat else None
     if tie:
         lines.append(tie)
     likely = likely_line(session.task, session.chances(), first=attr.label if attr is not None else None,
-                         marks=session.skip_marks())
+                         marks=session.skip_marks()) if repeat else None
     if likely:
         lines.append(likely)
     return lines

@@ -31,7 +31,19 @@ def fail(message: object, status: int = 2) -> None:
 
 
 class CausalplanGroup(TyperGroup):
-    """The command group whose ``main`` turns bad input into one line on stderr and exit status 2."""
+    """The command group whose ``main`` turns bad input into one line on stderr and exit status 2, and
+    whose ``--help`` lists each command with its whole summary (the first sentence of its help, wrapped),
+    not cut at the terminal's width with "..." as click does."""
+
+    def format_commands(self, ctx: Any, formatter: Any) -> None:
+        rows = []
+        for name in self.list_commands(ctx):
+            cmd = self.get_command(ctx, name)
+            if cmd is not None and not cmd.hidden:
+                rows.append((name, summary_line(cmd.short_help or cmd.help or "")))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
         kwargs["standalone_mode"] = False
@@ -53,6 +65,14 @@ class CausalplanGroup(TyperGroup):
                 raise
             fail(_os_error(exc))
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def summary_line(text: str) -> str:
+    """A command's summary for a listing: the first paragraph of its help, up to the end of its first
+    sentence (``Help a person troubleshoot or assemble a real object: suggest a step, …, store it.``)."""
+    first = " ".join(text.strip().split("\n\n", 1)[0].split())
+    m = re.search(r"(?<=[.!?])\s", first)
+    return first[: m.start()] if m else first
 
 
 #: typer's message for a value that is not one of an Enum's or Literal's choices (``--task``).
@@ -84,7 +104,13 @@ def _os_error(exc: OSError) -> str:
 
 
 class CausalplanApp(typer.Typer):
-    """A Typer app that turns :class:`CausalplanError` into a one-line message and exit status 2."""
+    """A Typer app that turns :class:`CausalplanError` into a one-line message and exit status 2; its
+    command groups (``causalplan experiment``) list their commands' whole summaries too."""
+
+    def add_typer(self, typer_instance: typer.Typer, **kwargs: Any) -> None:
+        if not kwargs.get("cls"):
+            kwargs["cls"] = CausalplanGroup
+        super().add_typer(typer_instance, **kwargs)
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         try:

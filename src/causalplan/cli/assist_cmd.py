@@ -30,6 +30,9 @@ if TYPE_CHECKING:
     from causalplan.assist.store import AssistStore
 
 DEFAULT_PLANNER = "llm+hcm"
+#: The help of ``--data-dir`` (assist and serve): where ``--causal-model crowd#K`` and the like are read.
+DATA_DIR_HELP = ("Folder of Basu et al.'s causal-model files, for crowd, crowd#K, aggregate… "
+                 "(default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).")
 
 
 def _missing_file(store: str) -> bool:
@@ -248,6 +251,7 @@ def assist_command(
     seed: int | None = typer.Option(
         None, "--seed", min=0, max=MAX_INT, help="The session's seed (default: a random one, stored)."
     ),
+    data_dir: str | None = typer.Option(None, "--data-dir", metavar="DIR", help=DATA_DIR_HELP),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
     store: str | None = typer.Option(None, "--store", help="Results store (default $XDG_DATA_HOME/causalplan/assist.sqlite)."),
     resume: int | None = typer.Option(None, "--resume", metavar="ID", min=1, max=MAX_INT, help="Continue stored session ID."),
@@ -268,20 +272,20 @@ def assist_command(
         working.show("starting the session" if resume is None else f"loading session {resume}")
     try:
         _assist(obj_name, task, planner_name, llm, causal_model, seed, option, store, resume, list_sessions, answers,
-                explain, working)
+                explain, working, data_dir)
     finally:
         working.stop()
 
 
 def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, llm: str | None,
             causal_model: str | None, seed: int | None, option: list[str], store: str | None, resume: int | None,
-            list_sessions: bool, answers: str | None, explain: bool, working: Working) -> None:
+            list_sessions: bool, answers: str | None, explain: bool, working: Working, data_dir: str | None = None) -> None:
     from causalplan.assist.session import AssistSession
     from causalplan.assist.start import create_session, refuse_oracle
     from causalplan.cli.run_cmd import parse_options
 
     starts = {"--object": obj_name, "--task": task, "--planner": planner_name, "--llm": llm,
-              "--causal-model": causal_model, "--seed": seed, "--option": option or None}
+              "--causal-model": causal_model, "--seed": seed, "--option": option or None, "--data-dir": data_dir}
     given = [flag for flag, value in starts.items() if value is not None]
     if answers is not None:
         check_answers(answers)
@@ -309,7 +313,7 @@ def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, l
         if llm is not None:
             options["llm"] = llm
         working.show(f"starting the session (loading the {planner} planner)")
-        session = create_session(st, obj_name, task, planner, options, causal_model or EXPERT, seed)
+        session = create_session(st, obj_name, task, planner, options, causal_model or EXPERT, seed, data_dir=data_dir)
         working.stop()
         typer.echo(f"new session {session.id} in {st.url.removeprefix('sqlite:///')}")
     status = play(session, Answers(answers), hint, explain=explain, working=working)
@@ -338,6 +342,7 @@ def serve_command(
         help="A folder whose files the form may name (scripted:FILE, a GGUF, a causal-model file); repeatable. "
              "Default: none (objects are uploaded).",
     ),
+    data_dir: str | None = typer.Option(None, "--data-dir", metavar="DIR", help=DATA_DIR_HELP),
     allow_host: list[str] = typer.Option(
         [], "--allow-host", metavar="NAME",
         help="A host name browsers may use for this server (besides the loopback names and --host); repeatable. "
@@ -370,7 +375,7 @@ def serve_command(
         print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
     shown = f"[{host}]" if ":" in host else host
     print(f"causalplan serve: sessions in {st.url}; open http://{shown}:{bound}/", file=sys.stderr)
-    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders)
+    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders, data_dir=data_dir)
     uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
 
 

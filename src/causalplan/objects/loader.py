@@ -72,6 +72,11 @@ def _load_cached(key: str, mtime_ns: int) -> ObjectModel:
     return load_object_file(key)
 
 
+def _display_names() -> dict[str, str]:
+    """The catalogue's display names (``wall lamp``) → its names, for "did you mean"."""
+    return {load_object(name).display_name: name for name in CATALOGUE}
+
+
 def catalogue_name(text: str) -> str | None:
     """The catalogue name a person means: in any case, with spaces or hyphens for underscores — the
     display name ``causalplan objects`` prints (``Wall lamp`` → ``wall_lamp``); None if it names none."""
@@ -91,6 +96,7 @@ def load_object(name_or_path: str | Path) -> ObjectModel:
             raise UnknownObjectError(f"{repr(key) if has_control_chars(key) else key}: no such object file")
         return _load_cached(str(path.resolve()), path.stat().st_mtime_ns)
     raise UnknownObjectError(
-        f"unknown object {key[:MAX_NAME_CHARS]!r}{did_you_mean(key.replace(' ', '_'), CATALOGUE)}; choose one of "
+        f"unknown object {key[:MAX_NAME_CHARS]!r}{did_you_mean(key.replace(' ', '_'), CATALOGUE, _display_names())}; "
+        "choose one of "
         f"{short_list(CATALOGUE)} or give the path of an object file"
     )

@@ -41,6 +41,14 @@ class TroubleshootingProblem(Problem):
         return (INSPECT, REPLACE)
 
 
+def _spellings(obj: ObjectModel) -> dict[str, str]:
+    """Other names of the fault locations, for "did you mean": a part's aliases and its name with spaces."""
+    labels = {f.label for f in obj.faults}
+    out = {alias: part for alias, part in obj.aliases.items() if part in labels}
+    out.update({part.replace("_", " "): part for part in obj.parts if part in labels})
+    return out
+
+
 def troubleshooting_problem(
     obj: ObjectModel, fault: Attribute | str, causal_model: CausalModel | str = EXPERT
 ) -> TroubleshootingProblem:
@@ -51,8 +59,9 @@ def troubleshooting_problem(
     except UnknownPartError:
         fault_attr = None
     if fault_attr is None or fault_attr not in obj.faults:
+        hint = did_you_mean(label, (f.label for f in obj.faults), _spellings(obj))
         raise FaultError(
-            f"{obj.name}: {label!r} is not a fault location{did_you_mean(label, (f.label for f in obj.faults))}; "
+            f"{obj.name}: {label!r} is not a fault location{hint}; "
             f"choose one of {short_list(f.label for f in obj.faults)}"
         )
     hcm = obj.causal_model(Task.TROUBLESHOOTING, causal_model) if isinstance(causal_model, str) else causal_model

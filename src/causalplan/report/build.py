@@ -32,7 +32,7 @@ from causalplan.redact import redact_url
 from causalplan.report import figures
 from causalplan.report.elicitations import llm_f1, llm_models_report
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
-from causalplan.report.html import axes_html, render_page
+from causalplan.report.html import REWARD_DOCS, axes_html, render_page
 from causalplan.report.scaling import scaling_points, scaling_rows
 from causalplan.report.source import damaged_rows, open_store, pick_experiment, readable
 from causalplan.report.tables import (
@@ -90,6 +90,16 @@ ASSIST_EXPERIMENT = "assist"
 #: import the assistant (it sits above the report): ``causalplan report`` passes
 #: :func:`causalplan.assist.session.session_rows` over the store's assist tables.
 SessionRows = Callable[[Store], list[dict[str, Any]]]
+#: The status a session row's provenance carries while the person has not finished it.
+ONGOING_SESSION = "ongoing"
+
+
+def finished_sessions(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], int]:
+    """The sessions a person finished (solved, or nothing left to suggest), and how many are left out: an
+    ongoing one — started and left, maybe never answered — is no episode, and would count as a 0 %
+    unsolved one."""
+    done = [r for r in rows if (r.get("provenance") or {}).get("status") != ONGOING_SESSION]
+    return done, len(rows) - len(done)
 
 
 @dataclass
@@ -103,6 +113,7 @@ class _Build:
     sessions: list[dict[str, Any]]  # the assistant's sessions, when they are the episodes shown
     out: Path
     result: ReportResult
+    left_out: int = 0  # the assistant's unfinished sessions, not counted
     planners: list[str] = field(default_factory=list)
     tasks: list[str] = field(default_factory=list)
     cells: list[CellSummary] = field(default_factory=list)
@@ -157,6 +168,7 @@ def build_report(
             failures=b.result.failures,
             axes_section=axes_page,
             grid_total=_grid_total(b),
+            left_out=_left_out_words(b),
         )
         b.result.html.write_text(page, encoding="utf-8")
         b.result.files.append(b.result.html)
@@ -170,14 +182,19 @@ def _open(store: Store | str | Path, out: str | Path, experiment: str | None, re
         # the assistant's sessions (causalplan assist / serve) are the pseudo-experiment "assist": the
         # default when the store holds no experiment, else chosen with --experiment assist
         wanted = read_sessions is not None and experiment in (None, ASSIST_EXPERIMENT)
-        sessions = read_sessions(st) if read_sessions is not None and wanted else []
+        every = read_sessions(st) if read_sessions is not None and wanted else []
+        sessions, left_out = finished_sessions(every)
         exp: dict[str, Any]
-        if sessions and (experiment == ASSIST_EXPERIMENT or not st.experiments()):
+        if every and (experiment == ASSIST_EXPERIMENT or not st.experiments()):
             exp, episodes = {"id": ASSIST_EXPERIMENT, "config_hash": "-", "planners": []}, sessions
         else:
             exp = pick_experiment(st, experiment)
             episodes = st.episodes(exp["id"], with_trajectory=False)
+            sessions, left_out = [], 0
     if not episodes:
+        if left_out:
+            raise ConfigError(f"the assistant's sessions in {st.url}: none is finished yet ({left_out} unfinished, "
+                              "which the report leaves out)")
         raise ConfigError(f"experiment {exp['id']!r} in {st.url} has no stored episodes yet")
     out = Path(out)
     try:
@@ -186,11 +203,20 @@ def _open(store: Store | str | Path, out: str | Path, experiment: str | None, re
         (out / ".causalplan-write-check").unlink()
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot write the report there ({exc.strerror or exc})") from None
-    b = _Build(st, exp, episodes, sessions, out, ReportResult(out=out, html=out / "report.html"))
+    b = _Build(st, exp, episodes, sessions, out, ReportResult(out=out, html=out / "report.html"), left_out)
     stored_planners = [p["label"] for p in exp.get("planners", [])]
     b.planners = stored_planners + sorted({e["planner_label"] for e in episodes} - set(stored_planners))
     b.tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in episodes)]
     return b
+
+
+def _left_out_words(b: _Build) -> str:
+    """``2 unfinished sessions are left out …`` (the assistant's sessions), or ``""``."""
+    if not b.left_out:
+        return ""
+    many = "s are" if b.left_out != 1 else " is"
+    return (f"{b.left_out} unfinished session{many} left out (started and not finished: not an episode); "
+            f"{len(b.episodes)} finished counted.")
 
 
 def _grid_total(b: _Build) -> int | None:
@@ -220,7 +246,8 @@ def _write_tables(b: _Build) -> None:
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
     b.md = (
         f"# Experiment {md_cell(b.exp['id'])} (config {md_cell(b.exp.get('config_hash'))})\n\n"
-        f"{grid_line(len(b.episodes), _grid_total(b))}. Reward is the paper's reward as % of the maximum achievable.\n\n"
+        f"{grid_line(len(b.episodes), _grid_total(b))}. Reward is the paper's reward as % of the maximum achievable "
+        f"(the project's {REWARD_DOCS}).{(' ' + _left_out_words(b)) if b.left_out else ''}\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
     )
@@ -244,9 +271,12 @@ def _main_figures(b: _Build) -> None:
                  " No reference lines: an object of this task is not in the catalogue nor a loadable file.")
         clipped = " † marks an interval cut to the possible range." if any(
             a.ci_clipped for a in b.avgs if a.task == task) else ""
+        missing = " No error bar where there is none: an object with one episode, or no spread." if any(
+            a.missing for a in b.avgs if a.task == task) else ""
         b.figs.append((f"{task}: average reward % over objects (cf. the paper's Fig. {num_a}). Error bars: 95 % interval "
-                       "of the mean over objects, m ± 1.96·√(Σ se²)/K (se: each object's standard error over its "
-                       f"episodes), cut to the possible range.{clipped}{lines} n: objects and episodes per bar.", paths[1]))
+                       "of the mean over objects, the t interval of √(Σ se²)/K with Welch–Satterthwaite degrees of "
+                       "freedom (se: each object's standard error over its episodes; one object: its own t interval), "
+                       f"cut to the possible range.{clipped}{missing}{lines} n: objects and episodes per bar.", paths[1]))
         b.result.files += paths
         paths = figures.heatmap(b.cells, task, b.planners, b.out)
         b.figs.append((f"{task}: mean reward % per object and planner (cf. Fig. {num_h}); n: episodes per cell "

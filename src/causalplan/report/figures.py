@@ -22,6 +22,25 @@ from causalplan.report.tables import AverageSummary, AxisPoint, CellSummary, Cha
 
 FIGURE_NUMBER = {("average", "assembly"): 4, ("heatmap", "assembly"): 5,
                  ("average", "troubleshooting"): 6, ("heatmap", "troubleshooting"): 7}
+#: The smallest text of a figure, in points (the HTML page keeps it at least 9 CSS px wide on any screen:
+#: :func:`causalplan.report.html.figure_html`).
+SMALL = 8
+
+
+def text_colour(rgba: Any) -> str:
+    """Black or white, whichever contrasts more with a cell of colour ``rgba`` (WCAG contrast ratio of
+    the relative luminances): the heat maps' values stay legible on dark cells."""
+    lum = relative_luminance(rgba)
+    return "black" if (lum + 0.05) / 0.05 >= 1.05 / (lum + 0.05) else "white"
+
+
+def relative_luminance(rgba: Any) -> float:
+    """WCAG 2 relative luminance of an sRGB colour with channels in [0, 1]."""
+    def lin(c: float) -> float:
+        return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+
+    r, g, b = (float(x) for x in rgba[:3])
+    return 0.2126 * lin(r) + 0.7152 * lin(g) + 0.0722 * lin(b)
 
 
 def _save(fig: plt.Figure, out: Path, stem: str) -> list[Path]:
@@ -61,18 +80,23 @@ def average_bar_chart(
     fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(labels) + 1.5), 4.2))
     colors = plt.get_cmap("tab10")(np.arange(len(labels)) % 10)
     ticks = [f"{p}\nn={rows[p].objects} obj, {rows[p].episodes} ep" for p in labels]
-    bars = ax.bar(ticks, means, yerr=[err_low, err_high], capsize=4, color=colors, edgecolor="black", linewidth=0.5,
-                  error_kw={"elinewidth": 1, "capthick": 1})
+    bars = ax.bar(ticks, means, color=colors, edgecolor="black", linewidth=0.5)
+    with_ci = [i for i, p in enumerate(labels) if not math.isnan(rows[p].low)]  # no cap where there is no interval
+    if with_ci:
+        ax.errorbar([bars[i].get_x() + bars[i].get_width() / 2 for i in with_ci], means[with_ci],
+                    yerr=[err_low[with_ci], err_high[with_ci]], fmt="none", ecolor="black", capsize=4, elinewidth=1,
+                    capthick=1)
     for bar, p, m, up in zip(bars, labels, means, err_high, strict=True):
         mark = "†" if rows[p].ci_clipped else ""
-        ax.annotate(f"{m:.1f}{mark}", (bar.get_x() + bar.get_width() / 2, max(m + up, 0)), ha="center", va="bottom",
-                    xytext=(0, 4), textcoords="offset points", fontsize=8,
+        note = f"\nno CI: {rows[p].missing}" if rows[p].missing else ""
+        ax.annotate(f"{m:.1f}{mark}{note}", (bar.get_x() + bar.get_width() / 2, max(m + up, 0)), ha="center",
+                    va="bottom", xytext=(0, 4), textcoords="offset points", fontsize=SMALL,
                     bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.85})
     if references is not None:
         greedy, rand = references
         ax.axhline(greedy, color="#1b7837", linestyle="--", linewidth=1.1, label=f"{GREEDY_REFERENCE} {greedy:.1f}")
         ax.axhline(rand, color="#555555", linestyle=":", linewidth=1.3, label=f"{RANDOM_REFERENCE} {rand:.1f}")
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        ax.legend(fontsize=SMALL, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     n_obj = max((rows[p].objects for p in labels), default=0)
     num = FIGURE_NUMBER.get(("average", task), "")
     ax.set_title(f"{task.capitalize()}: average reward over {n_obj} object{'s' if n_obj != 1 else ''} (cf. Fig. {num})",
@@ -83,8 +107,9 @@ def average_bar_chart(
     bottom = float(np.min(means - err_low)) if len(means) else 0.0
     if references is not None:
         bottom = min(bottom, *references)
-    ax.set_ylim(min(0.0, bottom - 8), max(112.0, top + 14))  # room for the labels above the error caps
-    ax.tick_params(axis="x", labelsize=8)
+    room = 24 if any(rows[p].missing for p in labels) else 14  # the labels above the caps: one line or two
+    ax.set_ylim(min(0.0, bottom - 8), max(100.0 + room - 2, top + room))  # room for the labels above the error caps
+    ax.tick_params(axis="x", labelsize=SMALL)
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, out, f"fig_average_{task}")
 
@@ -107,7 +132,9 @@ def heatmap(cells: Sequence[CellSummary], task: str, planners: Sequence[str], ou
     for i in range(len(objs)):
         for j in range(len(cols)):
             v = grid[i, j]
-            ax.text(j, i, "–" if math.isnan(v) else f"{v:.1f}\nn={counts[i, j]}", ha="center", va="center", fontsize=7)
+            colour = "black" if math.isnan(v) else text_colour(im.cmap(im.norm(v)))
+            ax.text(j, i, "–" if math.isnan(v) else f"{v:.1f}\nn={counts[i, j]}", ha="center", va="center",
+                    fontsize=SMALL + 1, color=colour)
     num = FIGURE_NUMBER.get(("heatmap", task), "")
     ax.set_title(f"{task.capitalize()}: reward (% of maximum) per object (cf. Fig. {num})", fontsize=10)
     fig.colorbar(im, ax=ax, label="reward %", shrink=0.9)
@@ -128,8 +155,9 @@ def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failure
     ax.set_xlim(0, 100)
     ax.set_xlabel("share of answers (%)")
     ax.set_title("What the LLM's answers were (failure class of the answer each step acted on)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # beside the bars, clear of the axis label
-    ax.tick_params(axis="y", labelsize=7)
+    # beside the bars, clear of the axis label
+    ax.legend(fontsize=SMALL, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.tick_params(axis="y", labelsize=SMALL)
     return _save(fig, out, stem)
 
 
@@ -150,8 +178,9 @@ def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[
                 continue
             ks = [p.k for p in pts]
             mean = np.array([p.reward.mean for p in pts])
-            low = np.array([0.0 if math.isnan(p.reward.low) else p.reward.mean - p.reward.low for p in pts])
-            high = np.array([0.0 if math.isnan(p.reward.high) else p.reward.high - p.reward.mean for p in pts])
+            # no interval: NaN error (matplotlib draws no bar and no cap there, not a flat one)
+            low = np.array([math.nan if math.isnan(p.reward.low) else p.reward.mean - p.reward.low for p in pts])
+            high = np.array([math.nan if math.isnan(p.reward.high) else p.reward.high - p.reward.mean for p in pts])
             style = "-" if planner == "llm+hcm" else "--"
             ax_r.errorbar(ks, mean, yerr=[low, high], fmt="o" + style, color=colors(j % 10), capsize=3, markersize=3,
                           linewidth=1, label=f"{planner} {rule}")
@@ -160,14 +189,14 @@ def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[
             ax.set_xscale("log", base=2)
             ax.set_xticks([1, 2, 4, 8], ["1", "2", "4", "8"])
             ax.grid(alpha=0.3)
-        ax_r.set_ylabel(f"{obj}\nreward %", fontsize=8)
-        ax_t.set_ylabel("LLM tokens / step", fontsize=8)
+        ax_r.set_ylabel(f"{obj}\nreward %", fontsize=SMALL)
+        ax_t.set_ylabel("LLM tokens / step", fontsize=SMALL)
     axes[-1][0].set_xlabel("k (answers per step)")
     axes[-1][1].set_xlabel("k (answers per step)")
     axes[0][0].set_title(f"{task.capitalize()}: reward vs k per selection rule", fontsize=10)
     axes[0][1].set_title("cost: LLM tokens per step", fontsize=10)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, ncol=4, fontsize=7, loc="lower center", bbox_to_anchor=(0.5, -0.02), frameon=False)
+    fig.legend(handles, labels, ncol=4, fontsize=SMALL, loc="lower center", bbox_to_anchor=(0.5, -0.02), frameon=False)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, out, f"fig_scaling_{task}")
 
@@ -185,8 +214,8 @@ def participants_boxplot(summaries: Sequence[ModelSummary], task: str, out: Path
             if "expert" in s.others:
                 ax.plot([i + 0.38], [s.others["expert"].mean], marker="D", color="tab:red", linestyle="none",
                         label="expert model" if i == 0 else None)
-        ax.set_xticks(range(len(rows)), labels, fontsize=7)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.set_xticks(range(len(rows)), labels, fontsize=SMALL)
+        ax.legend(fontsize=SMALL, loc="lower right")
     ax.set_ylabel("reward (% of maximum), per participant")
     ax.set_title(f"{task.capitalize()}: one box per object and planner over the crowd's causal models", fontsize=10)
     ax.grid(axis="y", alpha=0.3)
@@ -212,7 +241,7 @@ def alpha_lines(points: Sequence[AxisPoint], task: str, out: Path) -> list[Path]
     ax.set_ylabel("reward (% of maximum)")
     ax.set_title(f"{task.capitalize()}: reward vs α (95 % CI bands)", fontsize=10)
     ax.set_ylim(top=110)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.legend(fontsize=SMALL, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     return _save(fig, out, f"fig_alpha_{task}")
 
@@ -244,7 +273,9 @@ def alpha_beta_heatmap(
     for i in range(len(alphas)):
         for j in range(len(betas)):
             v = grid[i, j]
-            ax.text(j, i, "–" if math.isnan(v) else f"{v:.0f}\nn={counts[i, j]}", ha="center", va="center", fontsize=7)
+            colour = "black" if math.isnan(v) else text_colour(im.cmap(im.norm(v)))
+            ax.text(j, i, "–" if math.isnan(v) else f"{v:.0f}\nn={counts[i, j]}", ha="center", va="center",
+                    fontsize=SMALL, color=colour)
     ax.set_xlabel("β")
     ax.set_ylabel("α")
     title = f"{task.capitalize()}: {planner} reward % over α × β"
@@ -275,6 +306,6 @@ def evolve_lines(points: Sequence[ChainPoint], task: str, out: Path) -> list[Pat
     ax.set_ylabel("reward (% of maximum)")
     ax.set_title(f"{task.capitalize()}: reward vs episode, evolving vs fixed causal models", fontsize=10)
     ax.set_ylim(top=110)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.legend(fontsize=SMALL, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     return _save(fig, out, f"fig_evolve_{task}")

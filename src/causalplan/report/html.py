@@ -17,7 +17,20 @@ from pathlib import Path
 from typing import Any
 
 from causalplan.report.failures import FAILURE_CLASSES, FAILURE_COLOURS
-from causalplan.report.tables import CLIPPED_MARK, CLIPPED_NOTE, TASK_ORDER, object_order
+from causalplan.report.stats import MIN_PAIRS
+from causalplan.report.tables import (
+    CLIPPED_NOTE,
+    FEW_MARK,
+    FEW_NOTE,
+    TASK_ORDER,
+    ci_text,
+    object_order,
+    p_text,
+    relative_text,
+)
+
+#: Where the project's docs define the reward the report shows (the page a reader can look up).
+REWARD_DOCS = "docs/design.md#paper-reward"
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2rem auto;max-width:1200px;
@@ -28,8 +41,15 @@ table{border-collapse:collapse;margin:.6rem 0;font-size:.85rem}
 th,td{border:1px solid #ccc;padding:.2rem .5rem;text-align:left;vertical-align:top}
 th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
 figure{display:inline-block;margin:.5rem 1rem .5rem 0;vertical-align:top;max-width:100%}
-figure svg{max-width:100%;height:auto}
+.figscroll{max-width:100%;overflow-x:auto}figure svg{display:block}
 figcaption{font-size:.8rem;color:#555;max-width:40rem}
+@media (max-width:640px){body{margin:1rem auto}figure{margin:.5rem 0}
+.stack table.data{border:0;width:100%}.stack table.data thead{display:none}
+.stack table.data tr{display:block;border:1px solid #ccc;border-radius:4px;margin:.5rem 0;padding:.15rem .5rem}
+.stack table.data td{display:block;border:0;border-bottom:1px solid #eee;padding:.2rem 0;text-align:right;overflow:hidden}
+.stack table.data td:last-child{border-bottom:0}
+.stack table.data td::before{content:attr(data-label);float:left;font-weight:600;text-align:left;margin-right:.8rem;
+color:#444}}
 details.episode{margin:.15rem 0;border:1px solid #e2e2e2;border-radius:4px;padding:.15rem .5rem}
 details.episode>summary{cursor:pointer;font-family:ui-monospace,Menlo,Consolas,monospace;font-size:.82rem}
 .ok{color:#17803d}.bad{color:#b42318}.muted{color:#777}
@@ -70,6 +90,12 @@ function cpFilter(){
   document.getElementById('f-count').textContent=shown+' shown';
 }
 window.addEventListener('load',()=>{
+  // on a narrow screen each row of a table.data is a block of "column: value" lines (the CSS's .stack)
+  document.querySelectorAll('table.data').forEach(t=>{
+    const titles=[...t.querySelectorAll('thead th')].map(th=>th.textContent);
+    t.querySelectorAll('tbody tr').forEach(tr=>[...tr.children].forEach((td,i)=>{td.dataset.label=titles[i]||'';}));
+  });
+  document.body.classList.add('stack');
   let rendered=0;
   document.querySelectorAll('figure.plot svg').forEach(s=>{
     const b=s.getBoundingClientRect(); if(b.width>50&&b.height>50&&s.querySelectorAll('path,use,rect').length>5) rendered++;
@@ -120,34 +146,80 @@ def inline_svg(path: Path, label: str = "") -> str:
     return f'<svg role="img" aria-label="{esc(label)}"{svg[4:end]}><title>{esc(label)}</title>{svg[end + 1:]}'
 
 
+#: The smallest text of a figure on the page, in CSS px, at any screen width: a figure is drawn no
+#: narrower than that allows (its box scrolls sideways on a narrow screen instead of shrinking its text).
+MIN_TEXT_PX = 9.0
+
+
+def figure_widths(svg: str) -> tuple[float, float]:
+    """The natural width of a matplotlib SVG in CSS px, and the narrowest it may be drawn with its
+    smallest text at least :data:`MIN_TEXT_PX` (its ``font-size`` in user units of the viewBox)."""
+    size = re.search(r'<svg[^>]*\bwidth="([\d.]+)pt"[^>]*viewBox="[\d.\s-]*?\s([\d.]+)\s[\d.]+"', svg)
+    if size is None:
+        return 0.0, 0.0
+    natural, box = float(size[1]) * 4 / 3, float(size[2])
+    fonts = [float(f) for f in re.findall(r"font-size:\s*([\d.]+)px", svg)]
+    if not fonts or box <= 0:
+        return natural, 0.0
+    return natural, box * MIN_TEXT_PX / min(fonts)
+
+
 def figure_html(caption: str, path: Path, css_class: str = "plot") -> str:
-    """A figure: the inline SVG (its caption as the text alternative) and the caption."""
+    """A figure: the inline SVG (its caption as the text alternative) and the caption. It shrinks with the
+    page down to the width that keeps its smallest text at :data:`MIN_TEXT_PX`; narrower screens scroll it
+    sideways in its own box (the page itself never gets wider than the screen)."""
     ident = esc(Path(str(path)).stem)
-    return f'<figure class="{css_class}" id="{ident}">{inline_svg(path, caption)}<figcaption>{esc(caption)}</figcaption></figure>'
+    svg = inline_svg(path, caption)
+    natural, narrowest = figure_widths(svg)
+    size = ""
+    if natural > 0:
+        svg = svg.replace("<svg ", f'<svg style="width:100%;height:auto;min-width:{min(natural, narrowest):.0f}px" ', 1)
+        size = f' style="width:min(100%, {natural:.0f}px)"'
+    return (f'<figure class="{css_class}" id="{ident}"{size}><div class="figscroll">{svg}</div>'
+            f"<figcaption>{esc(caption)}</figcaption></figure>")
 
 
 
 
-def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -> str:
-    """A table in a container that scrolls sideways when it is wider than the page; an interval cut to the
-    possible range (``ci_clipped``) is marked † and explained under the table."""
+def _cell(row: dict[str, Any], key: str) -> str:
+    """One cell of a report table. Pseudo-columns: ``ci`` (the 95 % interval ``[low, high]``, † where cut,
+    or why there is none), ``diff_ci`` (a comparison's bootstrap interval); ``p_value`` is marked ‡ when it
+    comes from too few pairs; ``relative_improvement_pct`` says why it is missing."""
+    if key == "ci":
+        return f'<td class="num">{esc(ci_text(row))}</td>'
+    if key == "diff_ci":
+        if row.get("diff_ci_low") is None or row.get("diff_ci_high") is None:
+            return f'<td class="num">{"– (too few pairs)" if "too few pairs" in str(row.get("notes")) else "–"}</td>'
+        return f'<td class="num">[{num(row["diff_ci_low"], ".1f")}, {num(row["diff_ci_high"], ".1f")}]</td>'
+    if key == "p_value" and _is_number(row.get(key)):
+        return f'<td class="num">{esc(p_text(row))}</td>'
+    if key == "relative_improvement_pct" and (row.get(key) is None or _is_number(row.get(key))):
+        return f'<td class="num">{esc(relative_text(row))}</td>'
+    v = row.get(key)
+    if isinstance(v, float):
+        return f'<td class="num">{num(v, ".1f")}</td>'
+    if isinstance(v, int) and not isinstance(v, bool):
+        return f'<td class="num">{num(v)}</td>'
+    return f"<td>{'–' if v is None else esc(v)}</td>"
+
+
+def _table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]], ident: str = "") -> str:
+    """A table in a container that scrolls sideways when it is wider than the page (on a narrow screen
+    each row is a block of ``column: value`` lines instead: the page's script copies each column's title
+    to its cells' ``data-label``); an interval cut to the
+    possible range (``ci_clipped``) is marked † and explained under the table, a p value from too few
+    pairs ‡."""
     head = "".join(f"<th>{esc(title)}</th>" for _, title in columns)
     body = []
     for r in rows:
-        tds = []
-        for key, _ in columns:
-            v = r.get(key)
-            if isinstance(v, float) and key in ("ci_low", "ci_high") and _cut(r, key):
-                tds.append(f'<td class="num">{num(v, ".1f")}{CLIPPED_MARK}</td>')
-            elif isinstance(v, float):
-                tds.append(f'<td class="num">{num(v, ".3g" if key == "p_value" else ".1f")}</td>')
-            elif isinstance(v, int) and not isinstance(v, bool):
-                tds.append(f'<td class="num">{num(v)}</td>')
-            else:
-                tds.append(f"<td>{'–' if v is None else esc(v)}</td>")
+        tds = [_cell(r, key) for key, _ in columns]
         body.append("<tr>" + "".join(tds) + "</tr>")
-    note = f'<p class="muted">{esc(CLIPPED_NOTE)}</p>' if any(_cut(r, "ci_low") or _cut(r, "ci_high") for r in rows) else ""
-    return f"<div class=\"scroll\"><table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>{note}"
+    notes = [CLIPPED_NOTE] if any(_cut(r, "ci_low") or _cut(r, "ci_high") for r in rows) else []
+    notes += [FEW_NOTE] if any("p_value" == k for k, _ in columns) and any(FEW_MARK in p_text(r) for r in rows) else []
+    note = "".join(f'<p class="muted">{esc(n)}</p>' for n in notes)
+    table_id = f' id="{esc(ident)}"' if ident else ""
+    return (f'<div class="scroll"><table class="data"{table_id}><thead><tr>{head}</tr></thead>'
+            f"<tbody>{''.join(body)}</tbody></table></div>{note}")
 
 
 def _cut(row: dict[str, Any], key: str) -> bool:
@@ -261,7 +333,7 @@ def _failures_section(rows: Sequence[dict[str, Any]]) -> str:
         '<h2 id="failures">What the LLM got wrong</h2><p class="muted">Share (%) of each failure class among the '
         "answers the steps acted on, with Wilson 95 % intervals; steps to the first valid new answer and the longest "
         "run of repeats are episode means; tokens per useful step are all LLM tokens over the valid new answers.</p>"
-        f'<div class="scroll"><table id="failure-table"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody>'
+        f'<div class="scroll"><table class="data" id="failure-table"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody>'
         "</table></div>"
     )
 
@@ -287,23 +359,23 @@ def render_page(
     failures: Sequence[dict[str, Any]] = (),
     axes_section: str = "",
     grid_total: int | None = None,
+    left_out: str = "",
 ) -> str:
     counted = f"{num(n_episodes)} stored episodes" if grid_total is None else f"{num(n_episodes)} of {num(grid_total)} episodes"
     if grid_total is not None and n_episodes < grid_total:  # a report built mid-run says so at the top
         counted = (f"<strong>{counted}; partial</strong> (the grid is not finished: every figure and test is of the "
                    "episodes stored so far)")
     figs = "".join(figure_html(cap, p) for cap, p in figures)
+    left_out = f" <strong>{esc(left_out)}</strong>" if left_out else ""
     comp_cols = [("treatment", "treatment"), ("baseline", "baseline"), ("task", "task"), ("pairs", "pairs"),
                  ("treatment_pct", "treatment %"), ("baseline_pct", "baseline %"), ("mean_diff_pp", "Δ (pp)"),
-                 ("diff_ci_low", "Δ 95 % CI low"), ("diff_ci_high", "Δ 95 % CI high"),
-                 ("relative_improvement_pct", "improvement %"), ("wins", "wins"), ("ties", "ties"),
-                 ("losses", "losses"), ("p_value", "p"), ("test", "test")]
+                 ("diff_ci", "Δ 95 % CI (pp)"), ("relative_improvement_pct", "relative change"), ("wins", "wins"),
+                 ("ties", "ties"), ("losses", "losses"), ("p_value", "p"), ("test", "test"), ("notes", "notes")]
     avg_cols = [("task", "task"), ("planner", "planner"), ("objects", "objects"), ("episodes", "episodes"),
-                ("reward_pct", "reward %"),
-                ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high")]
+                ("reward_pct", "reward %"), ("ci", "95 % CI")]
     cell_cols = [("task", "task"), ("object", "object"), ("planner", "planner"), ("episodes", "episodes"),
-                 ("reward_pct", "reward %"), ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high"),
-                 ("basu_reward_pct", "Basu reward %"), ("success_rate", "solved share"), ("mean_steps", "steps"),
+                 ("reward_pct", "reward %"), ("ci", "95 % CI"), ("basu_reward_pct", "Basu reward %"),
+                 ("success_rate", "solved share"), ("mean_steps", "steps"),
                  ("llm_tokens_per_episode", "LLM tokens / episode")]
     objects = object_order(sorted({e["object"] for e in logged}))
     tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in logged)]
@@ -315,7 +387,7 @@ def render_page(
     )
     no_pair = "<p class='muted'>No treatment/baseline pair in this experiment.</p>"
     legend = FAILURE_LEGEND if failures else ""
-    comps = _table(comparisons, comp_cols) if comparisons else no_pair
+    comps = _table(comparisons, comp_cols, "comparisons") if comparisons else no_pair
     prov = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in provenance.items())  # in a .scroll
     cfg = esc(json.dumps(experiment, indent=2, sort_keys=True))
     page = f"""<!DOCTYPE html>
@@ -324,15 +396,20 @@ def render_page(
 <body>
 <h1>{esc(title)}</h1>
 <p>{counted} · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
-reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built from the results store only.</p>
+reward = the paper's reward as % of the maximum achievable (the project's <code>{REWARD_DOCS}</code>). Built from the
+results store only.{left_out}</p>
 <h2 id="figures">Figures</h2>{figs}
 {axes_section}
 <h2 id="headline">Headline comparison (paired over matching object, task, fault and run)</h2>{comps}
 <p class="muted">Δ is the mean paired difference in percentage points with a percentile-bootstrap 95 % interval
-(10,000 resamples, fixed seed); the improvement is that of the mean over objects, relative to the baseline,
-as the paper reports it; p is a two-sided Wilcoxon signed-rank test.</p>
-<h2 id="averages">Average over objects</h2>{_table(averages, avg_cols)}
-<h2 id="cells">Per planner, object and task</h2>{_table(cells, cell_cols)}
+(10,000 resamples, fixed seed; given from {MIN_PAIRS} pairs on); the relative change is that of the mean over
+objects, relative to the baseline's, as the paper reports it — given only over a positive baseline; p is a
+two-sided Wilcoxon signed-rank test (‡: too few pairs for it to reach 0.05).</p>
+<h2 id="averages">Average over objects</h2>{_table(averages, avg_cols, "averages-table")}
+<p class="muted">95 % CI: the t interval of the mean over these objects from the spread of each object's episodes
+(Welch–Satterthwaite degrees of freedom; the same interval as the object's own row when there is one object).
+None where an object has one episode (n too small) or no object's episodes differ (no spread).</p>
+<h2 id="cells">Per planner, object and task</h2>{_table(cells, cell_cols, "cells-table")}
 {_failures_section(failures)}
 <section id="log-section"><h2 id="log">Decision log</h2><p class="muted">{esc(log_note)}</p>{legend}{filters}
 <div id="episodes">{"".join(_episode(e) for e in logged)}</div></section>
@@ -350,7 +427,7 @@ MODEL_COLUMNS = [("task", "task"), ("object", "object"), ("planner", "planner"),
                  ("aggregate", "aggregate %"), ("ensemble", "ensemble %"), ("chatgpt", "ChatGPT %"),
                  ("llm", "LLM-made %"), ("none", "none %")]
 AXIS_COLUMNS = [("task", "task"), ("planner", "planner"), ("alpha", "α"), ("beta", "β"), ("episodes", "episodes"),
-                ("reward_pct", "reward %"), ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high")]
+                ("reward_pct", "reward %"), ("ci", "95 % CI")]
 
 
 def axes_html(figures: Sequence[tuple[str, Path]], models: Sequence[dict[str, Any]], best: Sequence[dict[str, Any]],

@@ -1,7 +1,11 @@
 """Small statistics for the report, in numpy only (no scipy).
 
-- :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n;
-  :func:`clip_ci` cuts it to the values' possible range (the report marks a cut interval).
+- :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n; none (NaN
+  bounds) from fewer than two values or from values that do not vary (:attr:`MeanCI.missing` says
+  which); :func:`clip_ci` cuts it to the values' possible range (the report marks a cut interval).
+- :func:`mean_of_means_ci` — the mean of K means with the same kind of interval: the t interval of
+  their sum of squared standard errors with Welch–Satterthwaite degrees of freedom (for K = 1 it *is*
+  the one mean's interval: one definition of a cell's interval wherever the cell is shown).
 - :func:`wilson_ci` — Wilson score 95 % interval of a proportion (failure-class rates).
 - :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference.
 - :func:`wilcoxon_signed_rank` — two-sided Wilcoxon signed-rank test of paired differences
@@ -87,6 +91,10 @@ def t_ppf(q: float, df: float) -> float:
     return 0.5 * (lo + hi)
 
 
+#: Why a mean has no interval (:attr:`MeanCI.missing`): one value, or values that do not vary.
+TOO_FEW, NO_SPREAD = "n too small", "no spread"
+
+
 @dataclass(frozen=True)
 class MeanCI:
     n: int
@@ -94,6 +102,7 @@ class MeanCI:
     low: float
     high: float
     se: float
+    missing: str = ""  # why there is no interval: TOO_FEW, NO_SPREAD ("" when there is one)
 
     @property
     def half_width(self) -> float:
@@ -101,17 +110,44 @@ class MeanCI:
 
 
 def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
-    """Mean and the t interval m ± t · s/√n (NaN bounds for fewer than two values)."""
+    """Mean and the t interval m ± t(0.5 + level/2, n − 1) · s/√n. No interval (NaN bounds, ``missing``
+    saying why) from fewer than two values, nor from values that do not vary: a zero-width interval
+    from a sample ([65.0, 65.0]) claims a certainty the sample cannot give."""
     x = np.asarray(values, dtype=float)
     n = int(x.size)
     if n == 0:
-        return MeanCI(0, math.nan, math.nan, math.nan, math.nan)
+        return MeanCI(0, math.nan, math.nan, math.nan, math.nan, TOO_FEW)
     m = float(x.mean())
     if n < 2:
-        return MeanCI(n, m, math.nan, math.nan, math.nan)
+        return MeanCI(n, m, math.nan, math.nan, math.nan, TOO_FEW)
     se = float(x.std(ddof=1)) / math.sqrt(n)
+    if se <= 1e-12 * max(1.0, abs(m)):
+        return MeanCI(n, m, math.nan, math.nan, 0.0, NO_SPREAD)
     half = t_ppf(0.5 + level / 2.0, n - 1) * se
     return MeanCI(n, m, m - half, m + half, se)
+
+
+def mean_of_means_ci(cis: Sequence[MeanCI], level: float = 0.95) -> MeanCI:
+    """The mean M = Σ m_k / K of K means and its t interval M ± t(0.5 + level/2, ν) · SE with
+    SE = √(Σ se_k²) / K and ν = (Σ se_k²)² / Σ (se_k⁴ / (n_k − 1)) (Welch–Satterthwaite): the interval
+    of the average over *these* K groups from the spread inside each (the groups are fixed, as the
+    objects of a benchmark are; the spread between them is not in it). For K = 1 it is
+    :func:`mean_ci`'s interval. None when a group has too few values, or none of them varies.
+    ``n`` is the total number of values."""
+    k = len(cis)
+    total = sum(c.n for c in cis)
+    if k == 0:
+        return MeanCI(0, math.nan, math.nan, math.nan, math.nan, TOO_FEW)
+    m = float(np.mean([c.mean for c in cis]))
+    if any(c.n < 2 for c in cis):
+        return MeanCI(total, m, math.nan, math.nan, math.nan, TOO_FEW)
+    var = [c.se * c.se for c in cis]
+    if sum(var) <= 0:
+        return MeanCI(total, m, math.nan, math.nan, 0.0, NO_SPREAD)
+    df = sum(var) ** 2 / sum(v * v / (c.n - 1) for v, c in zip(var, cis, strict=True))
+    se = math.sqrt(sum(var)) / k
+    half = t_ppf(0.5 + level / 2.0, df) * se
+    return MeanCI(total, m, m - half, m + half, se)
 
 
 def clip_ci(ci: MeanCI, low: float, high: float) -> tuple[MeanCI, str]:
@@ -155,12 +191,20 @@ def _normal_ppf(q: float) -> float:
     return 0.5 * (lo + hi)
 
 
+#: The fewest pairs a paired comparison gives an interval and a test for without a warning: with n
+#: non-zero differences the exact two-sided signed-rank p is at least 2 / 2ⁿ, so below 6 pairs (5:
+#: 0.0625) it cannot reach 0.05; and a percentile bootstrap of fewer pairs covers far less than 95 %.
+MIN_PAIRS = 6
+
+
 def paired_bootstrap_ci(
-    diffs: Sequence[float], level: float = 0.95, resamples: int = 10_000, seed: int = 0
+    diffs: Sequence[float], level: float = 0.95, resamples: int = 10_000, seed: int = 0,
+    min_pairs: int = 2,
 ) -> tuple[float, float]:
-    """Percentile bootstrap interval of mean(diffs), from a seeded generator."""
+    """Percentile bootstrap interval of mean(diffs), from a seeded generator (NaN bounds below
+    ``min_pairs`` differences: the report asks for :data:`MIN_PAIRS`)."""
     d = np.asarray(diffs, dtype=float)
-    if d.size < 2:
+    if d.size < max(2, min_pairs):
         return (math.nan, math.nan)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, d.size, size=(resamples, d.size))

@@ -3,7 +3,15 @@
 Reward % is the paper's reward as a percentage of the maximum (DESIGN §3). A cell is
 (planner, object, task); troubleshooting cells pool every fault location and run, as the
 paper averages over fault locations. The average over objects gives every object the same
-weight (Figs. 4 and 6); its interval is m ± 1.96 · √(Σ se²)/K over the K object means.
+weight (Figs. 4 and 6); its interval is the t interval of the mean of the K object means from the
+spread inside each object (Welch–Satterthwaite degrees of freedom: :func:`~causalplan.report.stats.mean_of_means_ci`),
+so an average over one object has exactly its cell's interval. Where there is no interval — one
+episode, or episodes that all scored the same — none is printed or drawn, and the tables say why
+(``ci_missing``: ``n too small``, ``no spread``).
+
+A paired comparison gives its bootstrap interval only from :data:`~causalplan.report.stats.MIN_PAIRS`
+pairs on, and marks its signed-rank test below that; its relative improvement is given only over a
+positive baseline (a change "relative" to −80 % is no improvement of anything).
 
 An interval never leaves the possible range of reward %: [-100 · A / max, 100] for a cell (A steps
 all wasted; :func:`~causalplan.pomdp.reward.lowest_reward_pct`), the mean of its objects' ranges for an
@@ -25,7 +33,15 @@ import numpy as np
 
 from causalplan.objects import CATALOGUE
 from causalplan.pomdp.reward import lowest_reward_pct
-from causalplan.report.stats import MeanCI, clip_ci, clipped_bounds, mean_ci, paired_bootstrap_ci, wilcoxon_signed_rank
+from causalplan.report.stats import (
+    MIN_PAIRS,
+    MeanCI,
+    clip_ci,
+    mean_ci,
+    mean_of_means_ci,
+    paired_bootstrap_ci,
+    wilcoxon_signed_rank,
+)
 
 TASK_ORDER = ("assembly", "troubleshooting")
 
@@ -54,6 +70,7 @@ class AverageSummary:
     objects: int
     episodes: int = 0
     ci_clipped: str = ""  # which bounds were cut to the possible range: low, high, low+high
+    missing: str = ""  # why there is no interval (stats.TOO_FEW, stats.NO_SPREAD), "" when there is one
 
 
 @dataclass(frozen=True)
@@ -67,12 +84,13 @@ class Comparison:
     diff_mean: float  # percentage points, mean of paired differences
     diff_low: float
     diff_high: float
-    relative_pct: float  # improvement of the object-averaged means over the baseline's, in %
+    relative_pct: float  # improvement of the object-averaged means over the baseline's, in % (NaN: baseline ≤ 0)
     wins: int
     ties: int
     losses: int
     p_value: float
     test: str
+    notes: str = ""  # what the row cannot say: too few pairs, a baseline ≤ 0
 
 
 def object_order(names: Sequence[str]) -> list[str]:
@@ -119,17 +137,9 @@ def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
         groups[(c.planner, c.task)].append(c)
     out = []
     for (planner, task), cs in groups.items():
-        m = float(np.mean([c.reward.mean for c in cs]))
-        ses = [c.reward.se for c in cs]
-        clipped = ""
-        if any(math.isnan(s) for s in ses):
-            low = high = math.nan
-        else:
-            half = 1.96 * math.sqrt(sum(s * s for s in ses)) / len(cs)
-            lowest = float(np.mean([c.lowest for c in cs]))
-            low, high = max(m - half, lowest), min(m + half, 100.0)
-            clipped = clipped_bounds(m - half < lowest, m + half > 100.0)
-        out.append(AverageSummary(planner, task, m, low, high, len(cs), sum(c.reward.n for c in cs), clipped))
+        lowest = float(np.mean([c.lowest for c in cs]))
+        ci, clipped = clip_ci(mean_of_means_ci([c.reward for c in cs]), lowest, 100.0)
+        out.append(AverageSummary(planner, task, ci.mean, ci.low, ci.high, len(cs), ci.n, clipped, ci.missing))
     return out
 
 
@@ -206,7 +216,7 @@ def compare(
         if not rows:
             continue
         diffs = [a - b for _, a, b in rows]
-        low, high = paired_bootstrap_ci(diffs, seed=seed)
+        low, high = paired_bootstrap_ci(diffs, seed=seed, min_pairs=MIN_PAIRS)
         test = wilcoxon_signed_rank(diffs)
         # the paper's "improvement over the baseline": of the means over objects
         per_obj: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
@@ -214,12 +224,19 @@ def compare(
             per_obj[(k[0], k[1])].append((x, y))
         t_mean = float(np.mean([np.mean([a for a, _ in v]) for v in per_obj.values()]))
         b_mean = float(np.mean([np.mean([b for _, b in v]) for v in per_obj.values()]))
-        rel = 100.0 * (t_mean - b_mean) / abs(b_mean) if abs(b_mean) > 1e-12 else math.nan
+        rel = 100.0 * (t_mean - b_mean) / b_mean if b_mean > 1e-12 else math.nan
+        notes = []
+        if len(rows) < MIN_PAIRS:
+            notes.append(f"too few pairs ({len(rows)} < {MIN_PAIRS}): no interval")
+        if 0 < test.n < MIN_PAIRS:
+            notes.append(f"too few non-zero differences ({test.n} < {MIN_PAIRS}): p cannot be below 0.05")
+        if not b_mean > 1e-12:
+            notes.append(f"baseline {b_mean:.1f} % ≤ 0: no relative change (see Δ in pp)")
         out.append(
             Comparison(
                 treatment, baseline, task, len(rows), t_mean, b_mean, float(np.mean(diffs)), low, high, rel,
                 sum(d > 1e-12 for d in diffs), sum(abs(d) <= 1e-12 for d in diffs), sum(d < -1e-12 for d in diffs),
-                test.p_value, f"Wilcoxon signed-rank ({test.method})",
+                test.p_value, f"Wilcoxon signed-rank ({test.method})", "; ".join(notes),
             )
         )
     return out
@@ -245,6 +262,7 @@ def cell_rows(cells: Sequence[CellSummary], planners: Sequence[str]) -> list[dic
             "ci_low": None if math.isnan(c.reward.low) else round(c.reward.low, 3),
             "ci_high": None if math.isnan(c.reward.high) else round(c.reward.high, 3),
             "ci_clipped": c.ci_clipped,
+            "ci_missing": c.reward.missing,
             "basu_reward_pct": round(c.basu_reward_pct, 3),
             "success_rate": round(c.success, 4),
             "mean_steps": round(c.steps, 3),
@@ -296,12 +314,14 @@ CLIPPED_NOTE = "† the 95 % interval ran outside the possible range of reward %
 
 
 def ci_text(row: Mapping[str, Any], low: str = "ci_low", high: str = "ci_high") -> str:
-    """``[low, high]`` of a table row (``–`` without one), marked † when it was cut to the possible range."""
+    """``[low, high]`` of a table row, marked † when it was cut to the possible range; without one, why
+    (``– (n too small)``, ``– (no spread)``)."""
     if row.get(low) is None or row.get(high) is None:
-        return "–"
+        return f"– ({row['ci_missing']})" if row.get("ci_missing") else "–"
     cut = str(row.get("ci_clipped") or "")
     lo, hi = (CLIPPED_MARK if "low" in cut else ""), (CLIPPED_MARK if "high" in cut else "")
-    return f"[{row[low]:.1f}{lo}, {row[high]:.1f}{hi}]"
+    a, b = (f"{row[k]:.1f}" if _number(row[k]) else str(row[k]) for k in (low, high))  # a crafted store's text as is
+    return f"[{a}{lo}, {b}{hi}]"
 
 
 def cells_markdown(rows: Sequence[dict[str, Any]]) -> str:
@@ -324,7 +344,8 @@ def average_rows(avgs: Sequence[AverageSummary], planners: Sequence[str]) -> lis
         {"task": a.task, "planner": a.planner, "objects": a.objects, "episodes": a.episodes,
          "reward_pct": round(a.mean, 3),
          "ci_low": None if math.isnan(a.low) else round(a.low, 3),
-         "ci_high": None if math.isnan(a.high) else round(a.high, 3), "ci_clipped": a.ci_clipped}
+         "ci_high": None if math.isnan(a.high) else round(a.high, 3), "ci_clipped": a.ci_clipped,
+         "ci_missing": a.missing}
         for a in ordered
     ]
 
@@ -337,24 +358,50 @@ def comparison_rows(comps: Sequence[Comparison]) -> list[dict[str, Any]]:
          "diff_ci_low": None if math.isnan(c.diff_low) else round(c.diff_low, 3),
          "diff_ci_high": None if math.isnan(c.diff_high) else round(c.diff_high, 3),
          "relative_improvement_pct": None if math.isnan(c.relative_pct) else round(c.relative_pct, 2),
-         "wins": c.wins, "ties": c.ties, "losses": c.losses, "p_value": c.p_value, "test": c.test}
+         "wins": c.wins, "ties": c.ties, "losses": c.losses, "p_value": c.p_value, "test": c.test, "notes": c.notes}
         for c in comps
     ]
+
+
+#: The mark of a p value from too few pairs (:data:`~causalplan.report.stats.MIN_PAIRS`), and its note.
+FEW_MARK = "‡"
+FEW_NOTE = (f"‡ fewer than {MIN_PAIRS} pairs (non-zero differences): the signed-rank test cannot give p < 0.05, "
+            "and no bootstrap interval is given.")
+
+
+def p_text(row: Mapping[str, Any]) -> str:
+    """A comparison's p value, marked ‡ when it comes from too few pairs (a value that is no number, as stored)."""
+    few = "non-zero differences" in str(row.get("notes") or "")
+    p = row.get("p_value")
+    return f"{p:.3g}{FEW_MARK if few else ''}" if _number(p) else str(p)
+
+
+def relative_text(row: Mapping[str, Any]) -> str:
+    """``+38.7 %``, or why there is none (a baseline ≤ 0)."""
+    value = row.get("relative_improvement_pct")
+    if value is None:
+        return "– (baseline ≤ 0)"
+    return f"{value:+.1f} %" if _number(value) else str(value)
+
+
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
 
 
 def comparisons_markdown(rows: Sequence[dict[str, Any]]) -> str:
     body = [
         [f"{r['treatment']} vs {r['baseline']}", r["task"], r["pairs"], _fmt(r["treatment_pct"]),
          _fmt(r["baseline_pct"]), _fmt(r["mean_diff_pp"]),
-         "–" if r["diff_ci_low"] is None else f"[{r['diff_ci_low']:.1f}, {r['diff_ci_high']:.1f}]",
-         "–" if r["relative_improvement_pct"] is None else f"{r['relative_improvement_pct']:+.1f} %",
-         f"{r['wins']}/{r['ties']}/{r['losses']}", f"{r['p_value']:.3g}"]
+         ("– (too few pairs)" if r["pairs"] < MIN_PAIRS else "–") if r["diff_ci_low"] is None
+         else f"[{r['diff_ci_low']:.1f}, {r['diff_ci_high']:.1f}]",
+         relative_text(r), f"{r['wins']}/{r['ties']}/{r['losses']}", p_text(r)]
         for r in rows
     ]
-    return markdown_table(
+    table = markdown_table(
         ["comparison", "task", "pairs", "treatment %", "baseline %", "Δ (pp)", "95 % CI of Δ (bootstrap)",
-         "improvement", "wins/ties/losses", "p (Wilcoxon)"], body
+         "relative change (positive baseline only)", "wins/ties/losses", "p (Wilcoxon)"], body
     )
+    return table + (f"\n{FEW_NOTE}\n" if any(FEW_MARK in p_text(r) for r in rows) else "")
 
 
 # ----- grid axes (issue 10): causal models, α × β, evolving models ----------------------------
