@@ -1,9 +1,18 @@
-"""Helpers of the web app's tests: wait out the working page (the planner works in the background)."""
+"""Helpers of the web app's tests: wait out the working page (the planner works in the background), the
+app served on a free port, and a planner whose steps (or start) wait for the test."""
 
 from __future__ import annotations
 
+import threading
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
+
+from causalplan.planners.base import Decision
+from causalplan.planners.greedy import GreedyPlanner
+from causalplan.pomdp.problem import Problem, StepOutcome
 
 #: Seconds a test waits for a planned step (a scripted planner takes milliseconds; this is for a busy machine).
 WAIT_S = 60
@@ -32,3 +41,66 @@ def started(client: Any, response: Any) -> Any:
             assert time.monotonic() < deadline, "the session was never started"
             time.sleep(0.02)
     return response
+
+
+# ----- a real server, and a planner whose steps (or start) wait for the test ------------------------------
+
+@contextmanager
+def serving(store: Path, **app_options: Any) -> Iterator[str]:
+    """``causalplan serve``'s app on 127.0.0.1, on a free port, in a thread: its URL."""
+    import uvicorn
+
+    from causalplan.assist.web import create_app
+
+    config = uvicorn.Config(create_app(str(store), **app_options), host="127.0.0.1", port=0, log_level="warning",
+                            lifespan="off")
+    srv = uvicorn.Server(config)
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not srv.started:
+        assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{srv.servers[0].sockets[0].getsockname()[1]}"
+    finally:
+        srv.should_exit = True
+        thread.join(10)
+
+
+#: Open: the gated planner plans at once; cleared, its next step waits (a slow LLM call the test controls).
+GATE = threading.Event()
+GATE.set()
+#: Open: the gated planner starts at once; cleared, starting a session with it waits (a slow start).
+START_GATE = threading.Event()
+START_GATE.set()
+
+
+class _GatedPolicy:
+    def __init__(self, inner: Any):
+        self.inner = inner
+        self.belief = inner.belief
+
+    def decide(self, history: Sequence[Any]) -> Decision:
+        assert GATE.wait(60), "the gate was never opened"
+        decision: Decision = self.inner.decide(history)
+        return decision
+
+    def observe(self, decision: Decision, outcome: StepOutcome) -> None:
+        self.inner.observe(decision, outcome)
+
+
+class GatedGreedy:
+    """Greedy, whose steps wait while :data:`GATE` is closed (and its start while :data:`START_GATE` is)."""
+
+    name = "gated-greedy"
+
+    def __init__(self, **options: Any) -> None:
+        self.inner = GreedyPlanner(**options)
+
+    def start(self, problem: Problem, rng: Any) -> _GatedPolicy:
+        assert START_GATE.wait(60), "the start gate was never opened"
+        return _GatedPolicy(self.inner.start(problem, rng))
+
+    def settings(self) -> dict[str, Any]:
+        return self.inner.settings()

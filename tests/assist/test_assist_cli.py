@@ -33,9 +33,14 @@ def test_scripted_answers_solve_a_session(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
     code, out = _assist(store, *NEW, "--answers", "n,n,y")
     assert code == 0, out
-    assert "Step 1 · Try this: Replace the Lightbulb." in out and "did it work? [y]es / [n]o / [s]kip (not now)" in out
+    assert "Step 1 · Try this: Replace the Lightbulb." in out
+    assert "did it work? [y]es / [n]o / [s]kip (not now, or can't tell)" in out
     assert "Why: The causal model rates it the most likely cause left: the Lightbulb generates light" in out
-    assert "Most likely causes: Lightbulb–Cord joint\u00a027\u00a0%, Lightbulb\u00a026\u00a0%" in out  # 3 × 0.9 + 7 × 0.1
+    # 3 × 0.9 + 7 × 0.1: three tied causes, the same number each (it ranked the joint's 27 % above the Lightbulb's 26 %
+    # while the step said "Replace the Lightbulb"); the step's cause first, and why it comes first
+    assert "Most likely causes: Lightbulb\u00a026\u00a0%, Lightbulb–Cord joint\u00a026\u00a0%, Cord\u00a026\u00a0%" in out
+    assert ("Equally likely causes: the Lightbulb, the Lightbulb–Cord joint and the Cord (26 % each); this one comes "
+            "first because the planner picks one of equally likely causes at random") in " ".join(out.split())
     assert "Solved in 3 steps: the fault was the Lightbulb–Cord joint." in out
     assert "Reward" not in out and "starting the session" not in out  # no working line when piped
     row = AssistStore(store).sessions()[0]
@@ -87,8 +92,10 @@ def test_stdin_garbage_and_empty_lines_lose_nothing(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
     code, out = _assist(store, *NEW, input="x\n\nmaybe\nn\n???\nq\n")
     assert code == 0, out
-    assert "'x' is not an answer here; type one of y, n, s, u, w, q" in out
-    assert "(an empty line) type one of" in out and "'maybe' is not an answer" in out
+    flat = " ".join(out.split())
+    assert ("'x' is not an answer here; type y = it worked, n = it did not, s = skip: not now, or you cannot tell "
+            "(offered again later), u = undo the last answer, w = why this step, q = quit (the session is kept)") in flat
+    assert "(an empty line) type y = it worked" in flat and "'maybe' is not an answer" in flat
     assert "session 1 is stored (ongoing); continue with: causalplan assist --resume 1" in out
     assert [s.answer for s in AssistStore(store).steps(1)] == ["n"]
 
@@ -118,7 +125,8 @@ def test_undo_and_skip_from_the_terminal(tmp_path: Path) -> None:
     assert code == 0, out
     assert "   nothing to undo" in out and out.count("undone: the last answer was taken back") == 1
     assert "undone: the last answer was taken back" in out
-    assert "Skipped (not done yet): Lightbulb" in out  # w after the skip
+    flat = " ".join(out.split())
+    assert "Skipped for now: the Lightbulb (step 1) — not ruled out; offered again once" in flat  # w after the skip
     steps = AssistStore(store).steps(1)
     assert [s.answer for s in steps] == ["s", "y"]
     assert [s.step.reward for s in steps] == [0, BONUS]  # a skip costs nothing; solved in one step
@@ -161,7 +169,7 @@ def test_bad_invocations_are_one_line_errors(tmp_path: Path) -> None:
         (["assist", "--list", "--seed", "3"], "--list lists the stored sessions: give it alone"),
         (["assist", "--list", "--answers", "y"], "--list lists the stored sessions: give it alone"),
         (["assist", "--object", "nope", "--task", "troubleshooting", "--planner", "greedy"], "unknown object 'nope'"),
-        ([*NEW, "--answers", "n,x,y"], "--answers: 'x' (answer 2) is not an answer; use y, n, s, d, u, w, q"),
+        ([*NEW, "--answers", "n,x,y"], "--answers: 'x' (answer 2) is not an answer; use y, n, s, d, u, w, m, q"),
     ]:
         code, out = _assist(store, *args)
         assert code == 2, (args, out)
@@ -224,11 +232,13 @@ def test_default_store_is_in_the_data_folder(tmp_path: Path, monkeypatch: pytest
 def test_the_report_shows_sessions_like_episodes(tmp_path: Path) -> None:
     store = tmp_path / "a.sqlite"
     _assist(store, *NEW, "--answers", "n,n,y")
-    _assist(store, *NEW, "--answers", "n,s,q")
+    _assist(store, *NEW, "--answers", "n,s,y")
+    _assist(store, *NEW, "--answers", "n,s,q")  # not finished: left out (it counted as an unsolved episode)
     result = build_report(store, tmp_path / "report", sessions=assist_sessions)  # what `causalplan report` passes
     html = result.html.read_text(encoding="utf-8")
     assert html.count('<details class="episode"') == 2
-    assert "session 1 (solved)" in html and "session 2 (ongoing)" in html
+    assert "session 1 (solved)" in html and "session 2 (solved)" in html and "session 3" not in html
+    assert "1 unfinished session is left out" in html
     assert ">skip<" in html  # the skipped step's kind
     cells = (tmp_path / "report" / "cells.csv").read_text(encoding="utf-8")
     assert "greedy" in cells and "wall_lamp" in cells

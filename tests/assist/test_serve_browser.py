@@ -8,10 +8,7 @@ docs/img/serve-phone.png and docs/img/serve-working.png: written there only with
 from __future__ import annotations
 
 import os
-import shutil
-import threading
-import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,20 +18,16 @@ pytest.importorskip("starlette")
 uvicorn = pytest.importorskip("uvicorn")
 webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install selenium)")
 from selenium.common.exceptions import StaleElementReferenceException, WebDriverException  # noqa: E402
-from selenium.webdriver.chrome.options import Options  # noqa: E402
-from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support import expected_conditions as ec  # noqa: E402
 from selenium.webdriver.support.select import Select  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+from serve_helpers import GATE, GatedGreedy, serving  # noqa: E402
 
+from browser_helpers import chromium, loaded, no_overflow  # noqa: E402
 from causalplan.assist import AssistStore  # noqa: E402
-from causalplan.assist.web import create_app  # noqa: E402
-from causalplan.planners.base import Decision  # noqa: E402
-from causalplan.planners.greedy import GreedyPlanner  # noqa: E402
 from causalplan.planners.options import GreedyOptions  # noqa: E402
 from causalplan.planners.registry import register_planner  # noqa: E402
-from causalplan.pomdp.problem import Problem, StepOutcome  # noqa: E402
 
 #: The README's screenshots, retaken by ``CAUSALPLAN_UPDATE_SCREENSHOTS=1 pytest tests/assist/test_serve_browser.py``.
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
@@ -64,22 +57,6 @@ def _gone(element: Any) -> Any:
     return predicate
 
 
-def _loaded(driver: Any) -> bool:
-    """A wait condition: the current document has finished loading (a script run during the swap may fail)."""
-    try:
-        return bool(driver.execute_script("return document.readyState") == "complete")
-    except WebDriverException:
-        return False
-
-
-def _which(*names: str) -> str | None:
-    for name in names:
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
-
-
 @pytest.fixture
 def img(tmp_path: Path) -> Path:
     """Where the screenshots go: docs/img only when asked (``CAUSALPLAN_UPDATE_SCREENSHOTS=1``)."""
@@ -94,53 +71,8 @@ def img(tmp_path: Path) -> Path:
 def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     """The app on 127.0.0.1, on a free port, in a thread."""
     store = tmp_path / "assist.sqlite"
-    app = create_app(str(store), files=[ANSWERS.parent])  # the form names the scripted answers file
-    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="off")
-    srv = uvicorn.Server(config)
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not srv.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
-        time.sleep(0.05)
-    port = srv.servers[0].sockets[0].getsockname()[1]
-    yield f"http://127.0.0.1:{port}", store
-    srv.should_exit = True
-    thread.join(10)
-
-
-#: Open: the gated planner plans at once; cleared, its next step waits (a slow LLM call the test controls).
-GATE = threading.Event()
-GATE.set()
-
-
-class _GatedPolicy:
-    def __init__(self, inner: Any):
-        self.inner = inner
-        self.belief = inner.belief
-
-    def decide(self, history: Sequence[Any]) -> Decision:
-        assert GATE.wait(60), "the gate was never opened"
-        decision: Decision = self.inner.decide(history)
-        return decision
-
-    def observe(self, decision: Decision, outcome: StepOutcome) -> None:
-        self.inner.observe(decision, outcome)
-
-
-class GatedGreedy:
-    """Greedy, whose steps wait while :data:`GATE` is closed."""
-
-    name = "gated-greedy"
-
-    def __init__(self, **options: Any) -> None:
-        self.inner = GreedyPlanner(**options)
-
-    def start(self, problem: Problem, rng: Any) -> _GatedPolicy:
-        return _GatedPolicy(self.inner.start(problem, rng))
-
-    def settings(self) -> dict[str, Any]:
-        return self.inner.settings()
+    with serving(store, files=[ANSWERS.parent]) as url:  # the form names the scripted answers file
+        yield url, store
 
 
 def _size(driver: Any, width: int, height: int, mobile: bool) -> None:
@@ -149,37 +81,23 @@ def _size(driver: Any, width: int, height: int, mobile: bool) -> None:
                            {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": mobile})
 
 
-def _no_overflow(driver: Any) -> None:
-    """The document is no wider than the window (no horizontal scrolling)."""
-    width, inner = driver.execute_script("return [document.documentElement.scrollWidth, window.innerWidth]")
-    assert width <= inner, f"the page is {width} px wide in a {inner} px window ({driver.current_url})"
+_no_overflow = no_overflow
+_loaded = loaded
 
 
 @pytest.fixture
 def browser(tmp_path: Path) -> Iterator[Any]:
-    chromium = _which("chromium", "chromium-browser", "/usr/bin/chromium")
-    driver_path = _which("chromedriver", "/usr/bin/chromedriver")
-    if chromium is None or driver_path is None:
-        pytest.skip("chromium and chromium-driver are not installed (apt-get install chromium chromium-driver)")
-    options = Options()
-    options.binary_location = chromium
-    options.page_load_strategy = "none"  # clicks return at once; the test waits for what it needs (robust on a busy machine)
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
-                "--window-size=1280,800", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"):
-        options.add_argument(arg)
-    driver = webdriver.Chrome(service=Service(driver_path), options=options)
-    driver.set_page_load_timeout(60)
-    try:
+    with chromium(tmp_path / "profile") as driver:
         yield driver
-    finally:
-        driver.quit()
 
 
 def _start(d: Any, wait: Any, url: str, planner: str, seed: str, llm: str = "") -> None:
+    """What a person picks (the object, what is wrong), then the researcher settings, one click away."""
     d.get(url + "/")
     wait.until(ec.element_to_be_clickable((By.ID, "start")))
     Select(d.find_element(By.ID, "object")).select_by_value("wall_lamp")
-    Select(d.find_element(By.ID, "task")).select_by_value("troubleshooting")
+    d.find_element(By.ID, "task-troubleshooting").click()
+    d.find_element(By.CSS_SELECTOR, "#settings summary").click()
     Select(d.find_element(By.ID, "planner")).select_by_value(planner)
     if llm:
         d.find_element(By.ID, "llm").send_keys(llm)

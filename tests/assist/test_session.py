@@ -226,12 +226,22 @@ def test_unknown_session(store: AssistStore) -> None:
 def test_likely_causes_are_percentages_of_what_is_left() -> None:
     from causalplan.assist.words import likely_line, percentages
 
-    assert percentages([("a", 0.9), ("b", 0.9), ("c", 0.9)]) == [("a", 34), ("b", 33), ("c", 33)]
+    # a tie is a tie: equal beliefs get equal numbers (34, 33, 33 ranked one of three tied causes first)
+    assert percentages([("a", 0.9), ("b", 0.9), ("c", 0.9)]) == [("a", 33), ("b", 33), ("c", 33)]
     assert sum(p for _, p in percentages([(str(i), 0.1 + i / 7) for i in range(7)])) == 100
+    # 3 × 0.9 + 7 × 0.1 (the wall lamp's first step): 26.5 % and 2.9 % exactly
+    wall = percentages([(str(i), 0.9 if i < 3 else 0.1) for i in range(10)])
+    assert [p for _, p in wall] == [26] * 3 + [3] * 7
     line = likely_line("troubleshooting", [("Cord", 0.9), ("Lightbulb", 0.1), ("Cord-Lightbulb", 0.9)])
-    assert line is not None and "Cord\u00a048\u00a0%" in line  # never wrapped between a cause and its share
+    assert line is not None and "Cord\u00a047\u00a0%" in line  # never wrapped between a cause and its share
     line = line.replace("\u00a0", " ")
-    assert line == "Most likely causes: Cord 48 %, Cord–Lightbulb joint 47 %, Lightbulb 5 %"  # they add up to 100
+    assert line == "Most likely causes: Cord 47 %, Cord–Lightbulb joint 47 %, Lightbulb 6 %"  # 47.4 / 47.4 / 5.3
+    # a larger value never shows a smaller number: 10.6 × 3 and 10.5 with 2 units left give 10 each, not 10, 10, 10, 11
+    assert [p for _, p in percentages([("a", 10.6), ("b", 10.6), ("c", 10.6), ("d", 10.5), ("e", 57.7)])][:4] == [10] * 4
+    line = likely_line("troubleshooting", [("Cord", 0.9), ("Lightbulb", 0.1), ("Cord-Lightbulb", 0.9)],
+                       first="Cord-Lightbulb", marks={"Lightbulb": "skipped for now"})
+    assert line is not None and line.replace("\u00a0", " ") == (
+        "Most likely causes: Cord–Lightbulb joint 47 %, Cord 47 %, Lightbulb 6 % (skipped for now)")
     assert likely_line("assembly", [("Cord-Plug", 0.9)]) == "Most likely to connect: Cord and Plug\u00a090\u00a0%"
 
 

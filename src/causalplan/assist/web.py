@@ -318,13 +318,13 @@ async def start_page(request: Request) -> Response:
                        back="/", back_label="Back to the start page")
     if not job.done.is_set():
         return _render("working.html", title="New session", what=redact(job.what), elapsed=job.elapsed,
-                       note=_start_note(job.fields), answered=())
+                       note=start_note(job.fields), answered=())
     if job.error is not None:
         return await _index(request, redact(one_line(job.error)), job.fields, _start_failure_code(job.error))
     return RedirectResponse(f"/sessions/{job.session_id}", status_code=303)
 
 
-def _start_note(fields: dict[str, str]) -> str:
+def start_note(fields: dict[str, str]) -> str:
     """What the start's working page says is being done: the planner loaded, and an ``llm:`` causal
     model asked for first only when the form asked for one."""
     try:

@@ -296,8 +296,11 @@ def tie_line(session: AssistSession, decision: Decision) -> str | None:
     if not others:
         return None
     share = dict(shares(session.task, list(chances.items()), attr.label))
-    names = _and([_the(k, session.task) for k in [attr.label, *others]])
     word = "causes" if session.task is Task.TROUBLESHOOTING else "connections"
+    if len(others) > 3:  # a long tie: how many, not every name
+        names = f"{_the(attr.label, session.task)} and {len(others)} other {word}"
+    else:
+        names = _and([_the(k, session.task) for k in [attr.label, *others]])
     return (f"Equally likely {word}: {names} ({share[attr.label]} % each); this one comes first because "
             f"{tie_reason(session, decision)}.")
 

@@ -96,8 +96,9 @@ def tied(a: float, b: float) -> bool:
 def percentages(values: Sequence[tuple[str, float]]) -> list[tuple[str, int]]:
     """``values`` normalised to whole percentages (largest remainder), **tied values getting the same
     number**: the units left after rounding down go to whole groups of tied values, largest remainder
-    first, while a group fits in what is left — so the numbers add up to 100 or a little less (three
-    causes tied at a third each are 33 % each, not 34, 33, 33: a tie is shown as a tie)."""
+    first, a group only if it fits in what is left and no group with the same rounded-down number was
+    passed over (a larger value never shows a smaller number) — so the numbers add up to 100 or a little
+    less (three causes tied at a third each are 33 % each, not 34, 33, 33: a tie is shown as a tie)."""
     total = sum(max(v, 0.0) for _, v in values)
     if total <= 0:
         return [(k, 0) for k, _ in values]
@@ -112,11 +113,16 @@ def percentages(values: Sequence[tuple[str, float]]) -> list[tuple[str, int]]:
     exact = [100.0 * max(v, 0.0) / total for _, v in values]
     whole = [int(x) for x in exact]
     left = 100 - sum(whole)
+    passed: set[int] = set()  # the rounded-down numbers of groups passed over
     for group in sorted(groups, key=lambda g: (-(exact[g[0]] - whole[g[0]]), g[0])):
-        if exact[group[0]] - whole[group[0]] > 1e-9 and len(group) <= left:
-            for i in group:
-                whole[i] += 1
-            left -= len(group)
+        if exact[group[0]] - whole[group[0]] <= 1e-9:
+            break
+        if len(group) > left or whole[group[0]] in passed:
+            passed.add(whole[group[0]])
+            continue
+        for i in group:
+            whole[i] += 1
+        left -= len(group)
     return [(k, w) for (k, _), w in zip(values, whole, strict=True)]
 
 
