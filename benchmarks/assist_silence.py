@@ -10,20 +10,24 @@ machine's load). The LLM's response cache is a fresh temporary folder each time.
     .venv/bin/python benchmarks/assist_silence.py --llm scripted:tests/assist/wall_lamp_answers.json
     .venv/bin/python benchmarks/assist_silence.py --web [--causal-model llm:smollm2]
 
-``--web``: the browser's Start instead (``causalplan serve``'s app in this process, Starlette's TestClient):
-how long the POST takes to answer, and how long until the first step's page is there (following the
-working pages as a browser would).
+``--web``: the browser instead (``causalplan serve``'s app in this process, Starlette's TestClient): how
+long Start's POST takes to answer, how long until the first step's page is there (following the working
+pages as a browser would), then for each of ``--answers`` answers how long until a page is there, whether
+that page keeps the step just answered on screen while the next one is planned, and how long until the
+next step's page.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import pexpect
 
@@ -96,18 +100,42 @@ def web(args: argparse.Namespace) -> None:
         t0 = time.monotonic()
         page = client.post("/sessions", data=form, follow_redirects=False)
         answered = time.monotonic() - t0
-        while page.status_code == 303 or 'id="working"' in page.text:
-            if page.status_code == 303:
-                path = page.headers["location"]
-            else:
-                time.sleep(0.05)
-            page = client.get(path, follow_redirects=False)
+        page, path = _follow(client, page)
         ready = time.monotonic() - t0
-    step = "the first step" if 'id="suggestion"' in page.text else f"a page without a step ({page.status_code})"
+        answers = []
+        for _ in range(args.answers):
+            if 'id="suggestion"' not in page.text:
+                break
+            revision = re.search(r'name="revision" value="(\d+)"', page.text)
+            number = re.search(r'name="step" value="(\d+)"', page.text)
+            assert revision and number
+            t1 = time.monotonic()
+            sent = client.post(f"{path}/answer", data={"answer": "n", "revision": revision[1], "step": number[1]},
+                               follow_redirects=False)
+            first = client.get(sent.headers["location"], follow_redirects=False)
+            shown = time.monotonic() - t1
+            kept = 'id="answered"' in first.text or 'id="suggestion"' in first.text
+            page, path = _follow(client, first, sent.headers["location"])
+            answers.append((shown, kept, time.monotonic() - t1))
+    step = "the first step" if 'id="suggestion"' in page.text or answers else f"a page without a step ({page.status_code})"
     print(f"web Start, planner {args.planner}, llm {args.llm}, causal model {args.causal_model}, "
           f"load average {os.getloadavg()[0]:.1f}")
     print(f"POST /sessions answered:          {answered:.2f} s")
     print(f"{step} on the page:         {ready:.2f} s")
+    for k, (shown, kept, next_step) in enumerate(answers, start=1):
+        print(f"answer {k}: a page after {shown:.2f} s (the answered step on it: {'yes' if kept else 'no'}); "
+              f"the next step after {next_step:.2f} s")
+
+
+def _follow(client: Any, page: Any, path: str = "") -> tuple[Any, str]:
+    """Follow redirects and working pages as a browser would: the page with a step (or an end), and its path."""
+    while page.status_code == 303 or 'id="working"' in page.text:
+        if page.status_code == 303:
+            path = page.headers["location"]
+        else:
+            time.sleep(0.05)
+        page = client.get(path, follow_redirects=False)
+    return page, path.split("?")[0]
 
 
 if __name__ == "__main__":

@@ -104,3 +104,13 @@ class GatedGreedy:
 
     def settings(self) -> dict[str, Any]:
         return self.inner.settings()
+
+
+@contextmanager
+def held(gate: threading.Event) -> Iterator[None]:
+    """``gate`` closed while the block runs (the planner's step, or its start, waits), open again after it."""
+    gate.clear()
+    try:
+        yield
+    finally:
+        gate.set()

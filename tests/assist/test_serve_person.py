@@ -22,7 +22,7 @@ from selenium.webdriver.common.by import By
 from selenium.webdriver.support import expected_conditions as ec
 from selenium.webdriver.support.select import Select
 from selenium.webdriver.support.ui import WebDriverWait
-from serve_helpers import GATE, START_GATE, GatedGreedy, serving
+from serve_helpers import GATE, START_GATE, GatedGreedy, held, serving
 
 from browser_helpers import SCREENS, artefacts, chromium, loaded, no_overflow, screen, whole_page_shot
 from causalplan.assist import AssistStore, create_session
@@ -100,14 +100,25 @@ def _open_step(d: Any, wait: Any, where: str, url: str, n: int) -> str:
     return _step(d, wait, n)
 
 
+def _start_page(d: Any, where: str, url: str, planner: str | None = None) -> Any:
+    """The start page on screen ``where`` (with ``planner``: the researcher settings opened, it chosen); a wait."""
+    wait = WebDriverWait(d, 60)
+    screen(d, where)
+    d.get(url + "/")
+    wait.until(ec.element_to_be_clickable((By.ID, "start")))
+    if planner is not None:
+        d.find_element(By.CSS_SELECTOR, "#settings summary").click()
+        Select(d.find_element(By.ID, "planner")).select_by_value(planner)
+        d.find_element(By.ID, "seed").send_keys("1")
+    return wait
+
+
 @pytest.mark.parametrize("where", list(SCREENS))
 def test_the_start_page_asks_what_it_is_and_what_is_wrong(where: str, site: tuple[str, Path], browser: Any) -> None:
     """It was a researcher's form (planner, `openai:MODEL`, crowd#K, seed, store path) first."""
     url, _ = site
-    d, wait = browser, WebDriverWait(browser, 60)
-    screen(d, where)
-    d.get(url + "/")
-    wait.until(ec.element_to_be_clickable((By.ID, "start")))
+    d = browser
+    _start_page(d, where, url)
     names = [o.text for o in Select(d.find_element(By.ID, "object")).options]
     assert "wall lamp" in names and not [n for n in names if "_" in n or "(" in n], names
     assert _text(d, "problem") == "No light is being produced"
@@ -125,12 +136,8 @@ def test_the_start_page_asks_what_it_is_and_what_is_wrong(where: str, site: tupl
 @pytest.mark.parametrize("where", list(SCREENS))
 def test_a_mistyped_causal_model_gets_did_you_mean(where: str, site: tuple[str, Path], browser: Any) -> None:
     url, _ = site
-    d, wait = browser, WebDriverWait(browser, 60)
-    screen(d, where)
-    d.get(url + "/")
-    wait.until(ec.element_to_be_clickable((By.ID, "start"))).is_displayed()
-    d.find_element(By.CSS_SELECTOR, "#settings summary").click()
-    Select(d.find_element(By.ID, "planner")).select_by_value("greedy")
+    d = browser
+    wait = _start_page(d, where, url, "greedy")
     box = d.find_element(By.ID, "causal_model")
     box.clear()
     box.send_keys("expret")
@@ -146,22 +153,15 @@ def test_a_mistyped_causal_model_gets_did_you_mean(where: str, site: tuple[str, 
 def test_the_starts_working_page_says_only_what_is_done(where: str, site: tuple[str, Path], browser: Any) -> None:
     """It said "an LLM causal model is asked for first" for the expert causal model."""
     url, _ = site
-    d, wait = browser, WebDriverWait(browser, 60)
-    screen(d, where)
-    d.get(url + "/")
-    wait.until(ec.element_to_be_clickable((By.ID, "start")))
-    d.find_element(By.CSS_SELECTOR, "#settings summary").click()
-    Select(d.find_element(By.ID, "planner")).select_by_value("gated-greedy")
-    START_GATE.clear()  # the start waits: its working page is on the screen
-    try:
+    d = browser
+    wait = _start_page(d, where, url, "gated-greedy")
+    with held(START_GATE):  # the start waits: its working page is on the screen
         d.find_element(By.ID, "start").click()
         wait.until(lambda _: "/starts/" in d.current_url and _text(d, "working"))
         working = _text(d, "state")
         assert "the planner is loaded" in working and "LLM" not in working, working
         no_overflow(d)
         assert d.save_screenshot(str(artefacts(f"serve-starting-{where}") / "starting.png"))
-    finally:
-        START_GATE.set()
     assert _step(d, wait, 1) == "Replace the Lightbulb."
 
 
@@ -199,16 +199,13 @@ def test_the_answer_stays_on_screen_while_the_next_step_is_planned(where: str, s
     _played(store, "", planner="gated-greedy")
     d, wait = browser, WebDriverWait(browser, 60)
     assert _open_step(d, wait, where, url, 1) == "Replace the Lightbulb."
-    GATE.clear()
-    try:
+    with held(GATE):  # the next step waits: the working page is on the screen
         _answer(d, wait, "n")
         wait.until(lambda _: _text(d, "working"))
         assert _text(d, "answered") == "Step 1: Replace the Lightbulb. Your answer: did not work"
         assert "Planning step 2" in _text(d, "working") and re.search(r"\d+\.\d s", _text(d, "working"))
         no_overflow(d)
         assert d.save_screenshot(str(artefacts(f"serve-planning-{where}") / "planning-step-2.png"))
-    finally:
-        GATE.set()
     assert _step(d, wait, 2) == "Replace the Cord."
 
 
