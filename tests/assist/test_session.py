@@ -342,7 +342,7 @@ def test_no_hidden_steps_a_repeat_or_nonsense_is_replaced_by_the_models_choice(s
     session.answer("n")
     third = session.suggest()
     assert third is not None and third.action.attribute is not None and third.action.attribute not in session.env.tried
-    assert "which is not a step it can take" in " ".join(session.reason())
+    assert "The LLM's answer named no step it can take. Nothing is done on your behalf" in " ".join(session.reason())
     assert [s.answer for s in session.steps] == ["n", "n"]  # nothing answered on the person's behalf
     assert [s.step.kind for s in session.steps] == [StepKind.NEW, StepKind.NEW]
     assert session.reward == -2 and session.n_answered == 2
@@ -402,3 +402,28 @@ def test_a_session_is_read_as_of_one_moment(store: AssistStore, monkeypatch: pyt
     row, steps = store.load(session.id)
     assert row.steps == len(steps) == 2
     assert AssistSession(store, session.id).n_answered == 2
+
+
+def test_why_says_why_an_llm_suggestion_was_not_followed_in_plain_words(store: AssistStore, tmp_path: Path) -> None:
+    """`w` for the llm planner's repeat and for an answer naming a part the lamp does not have: what the LLM
+    suggested, why it was not followed, and what each answer ruled out — no "case", "repeat", `Replace(...)`."""
+    spec = _scripted(tmp_path, [
+        _answer("Replace", ["Lightbulb"], "The bulb may be burnt out."),
+        _answer("Replace", ["Lightbulb"], "The bulb again."),  # a repeat
+        _answer("Replace", ["Switch"], "The switch may be broken."),  # the wall lamp has no switch
+    ])
+    session = create_session(store, "wall_lamp", "troubleshooting", "llm", {"llm": spec}, seed=1)
+    session.suggest()
+    session.answer("n")
+    session.suggest()
+    why = " ".join(session.why())
+    assert ('The LLM suggested "Replace the Lightbulb", which you tried at step 1 already, so it was not followed: '
+            "nothing is done on your behalf, and the most likely cause left is suggested instead.") in why
+    assert "Ruled out by your answers: the Lightbulb (step 1: replacing it did not help)." in why
+    session.answer("n")
+    session.suggest()
+    why = " ".join(session.why())
+    assert "could not be followed: it names a part the wall lamp does not have" in why
+    assert 'The LLM\'s reason for its suggestion: "The switch may be broken."' in why
+    for jargon in ("case", "belief", "repeat", "hallucinated", "Replace(", "attribute"):
+        assert jargon not in why, (jargon, why)

@@ -10,6 +10,7 @@ The paper's terms (case, belief, the raw answer) stay behind the explicit "more"
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING
 
 from causalplan.assist.record import AUTO, offered_again
@@ -34,6 +35,8 @@ from causalplan.pomdp.actions import INSPECT, Action
 if TYPE_CHECKING:
     from causalplan.assist.session import AssistSession
 
+#: How the words call an LLM answer that named no action at all.
+NO_STEP = "no step"
 #: Why an LLM answer could not be followed, by its class.
 FAILURE_WORDS = {
     FailureClass.REPEAT: "it was tried already",
@@ -55,7 +58,13 @@ def _the(label: str, task: Task) -> str:
 
 
 def _and(items: list[str]) -> str:
-    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+    """``a``, ``a and b``, ``a, b and c``; items that have "and" in them (``the Cord and the Plug``) are
+    separated by semicolons."""
+    if len(items) == 1:
+        return items[0]
+    if any(" and " in item for item in items):
+        return "; ".join(items)
+    return ", ".join(items[:-1]) + " and " + items[-1]
 
 
 def _what_it_does(session: AssistSession, attr: Attribute) -> str | None:
@@ -139,7 +148,11 @@ def suggested(session: AssistSession, call: LLMCall) -> tuple[str, Action | None
     parsed = parse_answer(call.raw, session.problem, set())
     if isinstance(parsed.action, Action):
         return f'"{plain_action(parsed.action).rstrip(".")}"', parsed.action
-    return (call.named or call.parsed_action), None
+    named = re.fullmatch(r"\s*(\w+)\((.*)\)\s*", call.named or "")  # an action the object cannot take: Replace(Switch)
+    if named:
+        parts = tuple(p.strip() for p in named[2].split(",") if p.strip())
+        return f'"{plain_action(Action(named[1], parts)).rstrip(".")}"', None
+    return NO_STEP, None
 
 
 def llm_reason(session: AssistSession, call: LLMCall) -> str | None:
@@ -184,16 +197,18 @@ def who(session: AssistSession, decision: Decision) -> str:
             return (f"The LLM suggested {words}; the causal model weighed that in and still rates this step "
                     f"the most likely: {because}.")
         what = "was tried already" if info.llm.failure == "repeat" else "was not a step it can take"
+        if words == NO_STEP:
+            return f"The LLM's answer named no step it can take, so the causal model chose this step: {because}."
         return f"The LLM's suggestion ({words}) {what}, so the causal model chose this step: {because}."
     if isinstance(info, LLMLog):
         if info.llm.parsed_action == str(decision.action):
             return "The LLM suggested it."
         words, _ = suggested(session, info.llm)
         what = "which was tried already" if info.llm.failure == "repeat" else "which is not a step it can take"
+        said = "The LLM's answer named no step it can take" if words == NO_STEP else f"The LLM suggested {words}, {what}"
         if info.final_action == str(decision.action):  # selection hcm: no valid new answer, greedy on B
-            return f"The LLM suggested {words}, {what}; the causal model chose this step: {because}."
-        return (f"The LLM suggested {words}, {what}. Nothing is done on your behalf: instead, the causal "
-                f"model's most likely untried step: {because}.")
+            return f"{said}; the causal model chose this step: {because}."
+        return f"{said}. Nothing is done on your behalf: instead, the causal model's most likely untried step: {because}."
     if isinstance(info, GreedyLog):
         return f"The causal model rates it the most likely {thing} left: {because}."
     if isinstance(info, POMCPLog):
@@ -268,13 +283,14 @@ def tie_reason(session: AssistSession, decision: Decision) -> str:
         return "the LLM suggested it"
     replaced = isinstance(info, LLMLog) and info.final_action != str(decision.action)
     rule = str(session.row.planner_settings.get("tie_break", "first" if replaced else ""))
+    word = "causes" if session.task is Task.TROUBLESHOOTING else "connections"
     if isinstance(info, POMCPLog):
         return "a look-ahead search expects it to pay off soonest" if not info.random else "it was picked at random"
     if isinstance(info, GreedyLog | HybridLog) or replaced:
         if rule == "random":
-            return "the planner picks one of equally likely causes at random (from the session's seed)"
+            return f"the planner picks one of equally likely {word} at random (from the session's seed)"
         if rule == "last":
-            return "it comes last in the object file's order, and the planner takes the last of equally likely causes"
+            return f"it comes last in the object file's order, and the planner takes the last of equally likely {word}"
         return "it comes first in the object file's order"
     if session.row.planner == "random":
         return "the planner picks at random"
