@@ -5,8 +5,10 @@ escaped) and a few lines of plain JavaScript (keys y/n/s/d/u, buttons disabled w
 sent, answers sent with ``fetch`` and the page *replaced*, so Back leaves the session instead of
 stepping through copies of it; the working page's polling); no build step. Routes:
 
-``GET /``                      start a session (catalogue object or uploaded object file, task,
-                               planner, LLM, causal model, seed) and the list of stored sessions
+``GET /``                      start a session — what it is (a catalogue object, or an uploaded object
+                               file) and what is wrong (its problem, or "assemble it"); planner, LLM,
+                               causal model and seed folded under "Settings for researchers" — and
+                               the list of stored sessions (every cell of a row links to it)
 ``POST /sessions``             start one, answering at once: checks the form (a bad object file, an
                                unknown object or causal model: the form again with the CLI's one-line
                                error), then builds the planner (and an ``llm:SPEC`` causal model) in the
@@ -16,10 +18,12 @@ stepping through copies of it; the working page's polling); no build step. Route
                                ``/state``; once the session is stored, a redirect to it; if it failed,
                                the form again with the one-line error
 ``GET /starts/{token}/state``  JSON: working, on what, for how long; else where to go (``next``)
-``GET /sessions/{id}``         the suggested action, why, the most likely causes as bars, the details
-                               (the paper's terms) in a disclosure, the history, and the buttons Worked /
+``GET /sessions/{id}``         the suggested action, why, the most likely causes as bars (each to its
+                               share of 100 %), "Why this step?" in plain words and the details (the
+                               paper's terms) in disclosures, the history, and the buttons Worked /
                                Did not work / Skip (not now) / Undo; while the planner works on the
-                               step, a working page instead (:mod:`causalplan.assist.pool`)
+                               step, a working page instead, which keeps the step just answered and
+                               the answer on screen (:mod:`causalplan.assist.pool`)
 ``GET /sessions/{id}/state``   JSON: is the planner working on it, on what, for how long
 ``POST /sessions/{id}/answer`` ``answer`` = y | n | s | d | u, the page's ``revision`` and ``step``;
                                answers at once (the next step is planned in the background). The same
@@ -71,7 +75,7 @@ from causalplan.assist.session import AssistSession
 from causalplan.assist.start import assist_planners, create_session, refuse_oracle
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged
 from causalplan.assist.views import NOTICES, answered_lines, answered_twice, session_view
-from causalplan.assist.words import KEYS, STEP_ANSWERS
+from causalplan.assist.words import STEP_ANSWERS
 from causalplan.errors import BackendError, CausalplanError, ConfigError, TransientBackendError, did_you_mean, one_line
 from causalplan.experiments.store import ReadOnlyStoreError
 from causalplan.limits import MAX_YAML_BYTES, short_list, whole_number
@@ -426,7 +430,7 @@ async def answer(request: Request) -> Response:
         confirmed = str(form.get("confirm") or "") == "yes"
         step_text = str(form.get("step") or "")
     if key not in (*STEP_ANSWERS, "u"):
-        allowed = ", ".join(k for k in KEYS if k not in "wq")
+        allowed = ", ".join((*STEP_ANSWERS, "u"))
         return _render("error.html", 400, message=f"{key[:20]!r} is not an answer; use one of {allowed}")
     try:  # the page's revision: an answer is for the suggestion that page showed, so it is required
         revision = whole_number(revision_text, "the form's revision")

@@ -1,8 +1,9 @@
 """The assistant's plain words: actions, answers, likely causes and reasons made from the causal model.
 
-What a person reads by default says "Try this", "most likely causes" and percentages; the words of
-the paper ("case", "attribute", "belief") are kept for ``--explain`` (terminal) and the web page's
-details disclosure (:mod:`causalplan.assist.explain`).
+What a person reads by default says "Try this", "most likely causes" and percentages — one set of
+numbers (:func:`shares`) wherever they are shown, tied causes with the same number; the words of the
+paper ("case", "attribute", "belief") are kept for ``m`` after a "why", ``--explain`` (terminal) and the
+web page's details disclosure (:mod:`causalplan.assist.explain`).
 """
 
 from __future__ import annotations
