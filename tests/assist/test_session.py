@@ -226,12 +226,22 @@ def test_unknown_session(store: AssistStore) -> None:
 def test_likely_causes_are_percentages_of_what_is_left() -> None:
     from causalplan.assist.words import likely_line, percentages
 
-    assert percentages([("a", 0.9), ("b", 0.9), ("c", 0.9)]) == [("a", 34), ("b", 33), ("c", 33)]
+    # a tie is a tie: equal beliefs get equal numbers (34, 33, 33 ranked one of three tied causes first)
+    assert percentages([("a", 0.9), ("b", 0.9), ("c", 0.9)]) == [("a", 33), ("b", 33), ("c", 33)]
     assert sum(p for _, p in percentages([(str(i), 0.1 + i / 7) for i in range(7)])) == 100
+    # 3 × 0.9 + 7 × 0.1 (the wall lamp's first step): 26.5 % and 2.9 % exactly
+    wall = percentages([(str(i), 0.9 if i < 3 else 0.1) for i in range(10)])
+    assert [p for _, p in wall] == [26] * 3 + [3] * 7
     line = likely_line("troubleshooting", [("Cord", 0.9), ("Lightbulb", 0.1), ("Cord-Lightbulb", 0.9)])
-    assert line is not None and "Cord\u00a048\u00a0%" in line  # never wrapped between a cause and its share
+    assert line is not None and "Cord\u00a047\u00a0%" in line  # never wrapped between a cause and its share
     line = line.replace("\u00a0", " ")
-    assert line == "Most likely causes: Cord 48 %, Cord–Lightbulb joint 47 %, Lightbulb 5 %"  # they add up to 100
+    assert line == "Most likely causes: Cord 47 %, Cord–Lightbulb joint 47 %, Lightbulb 6 %"  # 47.4 / 47.4 / 5.3
+    # a larger value never shows a smaller number: 10.6 × 3 and 10.5 with 2 units left give 10 each, not 10, 10, 10, 11
+    assert [p for _, p in percentages([("a", 10.6), ("b", 10.6), ("c", 10.6), ("d", 10.5), ("e", 57.7)])][:4] == [10] * 4
+    line = likely_line("troubleshooting", [("Cord", 0.9), ("Lightbulb", 0.1), ("Cord-Lightbulb", 0.9)],
+                       first="Cord-Lightbulb", marks={"Lightbulb": "skipped for now"})
+    assert line is not None and line.replace("\u00a0", " ") == (
+        "Most likely causes: Cord–Lightbulb joint 47 %, Cord 47 %, Lightbulb 6 % (skipped for now)")
     assert likely_line("assembly", [("Cord-Plug", 0.9)]) == "Most likely to connect: Cord and Plug\u00a090\u00a0%"
 
 
@@ -332,7 +342,7 @@ def test_no_hidden_steps_a_repeat_or_nonsense_is_replaced_by_the_models_choice(s
     session.answer("n")
     third = session.suggest()
     assert third is not None and third.action.attribute is not None and third.action.attribute not in session.env.tried
-    assert "which is not a step it can take" in " ".join(session.reason())
+    assert "The LLM's answer named no step it can take. Nothing is done on your behalf" in " ".join(session.reason())
     assert [s.answer for s in session.steps] == ["n", "n"]  # nothing answered on the person's behalf
     assert [s.step.kind for s in session.steps] == [StepKind.NEW, StepKind.NEW]
     assert session.reward == -2 and session.n_answered == 2
@@ -392,3 +402,28 @@ def test_a_session_is_read_as_of_one_moment(store: AssistStore, monkeypatch: pyt
     row, steps = store.load(session.id)
     assert row.steps == len(steps) == 2
     assert AssistSession(store, session.id).n_answered == 2
+
+
+def test_why_says_why_an_llm_suggestion_was_not_followed_in_plain_words(store: AssistStore, tmp_path: Path) -> None:
+    """`w` for the llm planner's repeat and for an answer naming a part the lamp does not have: what the LLM
+    suggested, why it was not followed, and what each answer ruled out — no "case", "repeat", `Replace(...)`."""
+    spec = _scripted(tmp_path, [
+        _answer("Replace", ["Lightbulb"], "The bulb may be burnt out."),
+        _answer("Replace", ["Lightbulb"], "The bulb again."),  # a repeat
+        _answer("Replace", ["Switch"], "The switch may be broken."),  # the wall lamp has no switch
+    ])
+    session = create_session(store, "wall_lamp", "troubleshooting", "llm", {"llm": spec}, seed=1)
+    session.suggest()
+    session.answer("n")
+    session.suggest()
+    why = " ".join(session.why())
+    assert ('The LLM suggested "Replace the Lightbulb", which you tried at step 1 already, so it was not followed: '
+            "nothing is done on your behalf, and the most likely cause left is suggested instead.") in why
+    assert "Ruled out by your answers: the Lightbulb (step 1: replacing it did not help)." in why
+    session.answer("n")
+    session.suggest()
+    why = " ".join(session.why())
+    assert "could not be followed: it names a part the wall lamp does not have" in why
+    assert 'The LLM\'s reason for its suggestion: "The switch may be broken."' in why
+    for jargon in ("case", "belief", "repeat", "hallucinated", "Replace(", "attribute"):
+        assert jargon not in why, (jargon, why)

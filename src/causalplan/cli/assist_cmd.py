@@ -30,6 +30,9 @@ if TYPE_CHECKING:
     from causalplan.assist.store import AssistStore
 
 DEFAULT_PLANNER = "llm+hcm"
+#: The help of ``--data-dir`` (assist and serve): where ``--causal-model crowd#K`` and the like are read.
+DATA_DIR_HELP = ("Folder of Basu et al.'s causal-model files, for crowd, crowd#K, aggregate… "
+                 "(default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).")
 
 
 def _missing_file(store: str) -> bool:
@@ -131,11 +134,11 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
 
     ``working``: the live line shown while the planner works (one that is already running, e.g.
     since the session was being loaded, is taken over); ``explain``: the paper's terms."""
+    from causalplan.assist.record import offered_again
     from causalplan.assist.store import AssistError, SessionChanged
-    from causalplan.assist.words import parse_key, plain_action, question, wrap
+    from causalplan.assist.words import keys_hint, parse_key, plain_action, question, wrap
 
     working = working or Working()
-    resume = f"causalplan assist --resume {session.id}{store_hint}"
     working.stop()
     # the embedded backend loads its model on the first call (a remote server has it loaded)
     uses_llm = getattr(getattr(session.planner, "backend", None), "name", "") == "embedded"
@@ -159,7 +162,7 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                 continue
             if decision is None:
                 _echo([session.summary(explain=explain)])
-                prompt = "the session is over: [u]ndo the last answer / [w]hy / [q]uit > "
+                prompt = "the session is over: [u]ndo the last answer / [w]hy (the steps) / [q]uit > "
             else:
                 typer.echo("")
                 _echo([f"Step {session.step_number} · Try this: {plain_action(decision.action)}"])
@@ -168,31 +171,38 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
             while True:
                 line = answers.ask(prompt)
                 if line is None:
-                    typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                    typer.echo(stored_line(session, store_hint))
                     return 0
                 key = parse_key(line)
-                allowed = ("u", "w", "q") if decision is None else ("y", "n", "s", "u", "w", "q") + (
+                allowed = ("u", "w", "m", "q") if decision is None else ("y", "n", "s", "u", "w", "m", "q") + (
                     ("d",) if session.task is Task.ASSEMBLY else ())
                 if key not in allowed:
-                    shown = line.strip()[:40] or "an empty line"
-                    typer.echo(f"   {shown!r} is not an answer here; type one of {', '.join(allowed)}"
-                               if line.strip() else f"   (an empty line) type one of {', '.join(allowed)}")
+                    shown = line.strip()[:40]
+                    order = [k for k in ("y", "d", "n", "s", "u", "w", "q") if k in allowed]
+                    _echo([f"   {shown!r} is not an answer here; type {keys_hint(order)}" if shown
+                           else f"   (an empty line) type {keys_hint(order)}"])
                     continue
                 if key == "q":
-                    typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                    typer.echo(stored_line(session, store_hint))
                     return 0
-                if key == "w":
-                    lines = session.explain() if decision is not None else ["history:", *_history(session, True)]
+                if key in ("w", "m"):
+                    if decision is None:
+                        lines = ["history:", *_history(session, key == "m")]
+                    else:
+                        lines = session.why() if key == "w" else session.explain()
                     _echo([f"   {x}" for x in lines])
+                    if key == "w" and decision is not None:
+                        typer.echo("   (type m for more: the planner's own terms and numbers)")
                     continue
                 if key == "d" and session.task is Task.ASSEMBLY:
                     sure = _confirm_done(session, answers)
                     if sure is None:
-                        typer.echo(f"session {session.id} is stored ({session.status}); continue with: {resume}")
+                        typer.echo(stored_line(session, store_hint))
                         return 0
                     if not sure:
                         typer.echo("   not done: answer the step with y (it connected) or n")
                         continue
+                again = decision is not None and offered_again(decision.info)
                 try:
                     session.answer(key)
                 except AssistError as exc:  # nothing to undo; changed by another process (reloaded)
@@ -201,14 +211,30 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                     if key == "u":
                         typer.echo("   undone: the last answer was taken back")
                     elif key == "s":
-                        _echo(["   skipped for now: it is offered again when nothing more likely is left"])
+                        _echo([f"   {skip_words(again)}"])
                 break
     except KeyboardInterrupt:
         working.stop()
-        typer.echo(f"\ninterrupted: session {session.id} is stored ({session.status}); continue with: {resume}")
+        typer.echo(f"\ninterrupted: {stored_line(session, store_hint)}")
         return 130
     finally:
         working.stop()
+
+
+def stored_line(session: AssistSession, store_hint: str) -> str:
+    """What the terminal says when it leaves a session: how to continue it, or — finished — how to look at it again."""
+    command = f"causalplan assist --resume {session.id}{store_hint}"
+    if session.status == "ongoing":
+        return f"session {session.id} is stored ({session.status}); continue with: {command}"
+    return f"session {session.id} is finished ({session.status}) and stored; to look at it again: {command}"
+
+
+def skip_words(again: bool) -> str:
+    """What a skip did: the first one sets the step aside for now; a second one (the step offered again) for good."""
+    if again:
+        return ("skipped again: it is set aside — not offered again, not ruled out either (it stays in the list of "
+                "causes, marked); [u]ndo takes the skip back")
+    return "skipped for now: it is offered again when nothing more likely is left"
 
 
 @app.command("assist")
@@ -225,6 +251,7 @@ def assist_command(
     seed: int | None = typer.Option(
         None, "--seed", min=0, max=MAX_INT, help="The session's seed (default: a random one, stored)."
     ),
+    data_dir: str | None = typer.Option(None, "--data-dir", metavar="DIR", help=DATA_DIR_HELP),
     option: list[str] = typer.Option([], "--option", "-o", help="Further planner option key=value; repeatable."),
     store: str | None = typer.Option(None, "--store", help="Results store (default $XDG_DATA_HOME/causalplan/assist.sqlite)."),
     resume: int | None = typer.Option(None, "--resume", metavar="ID", min=1, max=MAX_INT, help="Continue stored session ID."),
@@ -245,20 +272,20 @@ def assist_command(
         working.show("starting the session" if resume is None else f"loading session {resume}")
     try:
         _assist(obj_name, task, planner_name, llm, causal_model, seed, option, store, resume, list_sessions, answers,
-                explain, working)
+                explain, working, data_dir)
     finally:
         working.stop()
 
 
 def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, llm: str | None,
             causal_model: str | None, seed: int | None, option: list[str], store: str | None, resume: int | None,
-            list_sessions: bool, answers: str | None, explain: bool, working: Working) -> None:
+            list_sessions: bool, answers: str | None, explain: bool, working: Working, data_dir: str | None = None) -> None:
     from causalplan.assist.session import AssistSession
     from causalplan.assist.start import create_session, refuse_oracle
     from causalplan.cli.option_args import parse_options
 
     starts = {"--object": obj_name, "--task": task, "--planner": planner_name, "--llm": llm,
-              "--causal-model": causal_model, "--seed": seed, "--option": option or None}
+              "--causal-model": causal_model, "--seed": seed, "--option": option or None, "--data-dir": data_dir}
     given = [flag for flag, value in starts.items() if value is not None]
     if answers is not None:
         check_answers(answers)
@@ -286,7 +313,7 @@ def _assist(obj_name: str | None, task: Task | None, planner_name: str | None, l
         if llm is not None:
             options["llm"] = llm
         working.show(f"starting the session (loading the {planner} planner)")
-        session = create_session(st, obj_name, task, planner, options, causal_model or EXPERT, seed)
+        session = create_session(st, obj_name, task, planner, options, causal_model or EXPERT, seed, data_dir=data_dir)
         working.stop()
         typer.echo(f"new session {session.id} in {st.url.removeprefix('sqlite:///')}")
     status = play(session, Answers(answers), hint, explain=explain, working=working)
@@ -315,6 +342,7 @@ def serve_command(
         help="A folder whose files the form may name (scripted:FILE, a GGUF, a causal-model file); repeatable. "
              "Default: none (objects are uploaded).",
     ),
+    data_dir: str | None = typer.Option(None, "--data-dir", metavar="DIR", help=DATA_DIR_HELP),
     allow_host: list[str] = typer.Option(
         [], "--allow-host", metavar="NAME",
         help="A host name browsers may use for this server (besides the loopback names and --host); repeatable. "
@@ -347,7 +375,7 @@ def serve_command(
         print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
     shown = f"[{host}]" if ":" in host else host
     print(f"causalplan serve: sessions in {st.url}; open http://{shown}:{bound}/", file=sys.stderr)
-    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders)
+    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders, data_dir=data_dir)
     uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
 
 
