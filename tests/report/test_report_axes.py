@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -36,7 +37,7 @@ def test_axis_figures_exist_when_the_store_has_the_axes(tmp_path: Path) -> None:
     for stem in ("fig_participants_assembly", "fig_alpha_troubleshooting", "fig_evolve_troubleshooting",
                  "fig_alpha_beta_assembly", "fig_alpha_beta_troubleshooting"):
         assert (tmp_path / "out" / f"{stem}.svg").is_file()
-        assert f'<figure class="plot axis" id="{stem}"><svg' in html
+        assert re.search(rf'<figure class="plot axis" id="{stem}"[^>]*><div class="figscroll"><svg', html), stem
     assert 'id="causal-models"' in html and "crowd mean %" in html
     table = (tmp_path / "out" / "causal_models.csv").read_text(encoding="utf-8").splitlines()
     assert table[0].startswith("task,object,planner,expert,crowd_participants,crowd_mean,crowd_se")
