@@ -13,8 +13,10 @@ The layers, lowest first (docs/decisions.md, "Layers"):
 6. ``report`` (reads the store); 7. ``assist`` (the assistant, an application over the store and the planners);
 8. ``cli``; 9. ``__main__`` and the package's own ``__init__`` (the public facade), on top.
 
-No two files import each other, directly or in a circle (inside a package too; counting the imports that
-run: an annotation's back-reference under ``if TYPE_CHECKING:`` is no circle).
+No two files import each other, directly or in a circle (inside a package too; an import for annotations
+only, under ``if TYPE_CHECKING:``, counts as well: a reader of either file must read the other first). A file
+that needs only a few attributes of a higher one's object names them in a ``Protocol`` of its own (e.g.
+``assist/explain.py``'s ``SessionView``).
 
 Bare ``import causalplan`` (for ``__version__`` and ``__file__``) is no layer's import: the package is loaded
 before any of its modules. A service a lower layer needs from a higher one is passed in (e.g. the
@@ -67,25 +69,13 @@ def unit(module: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
-def _type_checking_only(tree: ast.AST) -> set[int]:
-    """ids of the nodes under ``if TYPE_CHECKING:`` (imports for annotations only, never run)."""
-    out: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            out |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
-    return out
-
-
-def imports(module: str, path: Path, *, runtime: bool = False) -> list[tuple[str, int]]:
-    """(imported module, line) for every import of ``module``'s file, wherever it stands (``runtime``:
-    leaving out those under ``if TYPE_CHECKING:``)."""
+def imports(module: str, path: Path) -> list[tuple[str, int]]:
+    """(imported module, line) for every import of ``module``'s file, wherever it stands (under
+    ``if TYPE_CHECKING:`` too)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
-    skip = _type_checking_only(tree) if runtime else set()
     found: list[tuple[str, int]] = []
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.Import):
             found += [(a.name, node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -144,19 +134,14 @@ def test_the_walk_sees_imports_inside_functions_and_entry_points(tmp_path: Path)
     found = {t for t, _ in imports("causalplan.llm.probe", path)}
     assert {"causalplan.planners.options", "causalplan.planners.registry", "causalplan.experiments.runner",
             "causalplan.report.build"} <= found
-    assert "causalplan.report.build" not in {t for t, _ in imports("causalplan.llm.probe", path, runtime=True)}
 
 
 # ----- no circle between files ------------------------------------------------------------------
-#: Import circles in files others are changing right now; each is checked by its own xfail test below.
-KNOWN_CYCLES: dict[frozenset[str], str] = {}  # none left (chains ↔ runner went with experiments/leasing.py)
-
-
 @functools.cache
 def import_cycles() -> list[frozenset[str]]:
     """The sets of modules that import each other in a circle (strongly connected, more than one module),
-    counting the imports that run (a back-reference for annotations under TYPE_CHECKING is no circle)."""
-    graph = {m: sorted({t for t, _ in imports(m, p, runtime=True) if t in MODULES and t != m}) for m, p in MODULES.items()}
+    counting every import (one for annotations under TYPE_CHECKING too)."""
+    graph = {m: sorted({t for t, _ in imports(m, p) if t in MODULES and t != m}) for m, p in MODULES.items()}
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -192,7 +177,7 @@ def import_cycles() -> list[frozenset[str]]:
 
 def test_no_import_circle_between_files() -> None:
     """Inside a package too: e.g. pomdp/problem.py imports none of the task modules that build on it."""
-    bad = [sorted(c) for c in import_cycles() if not any(c <= known for known in KNOWN_CYCLES)]
+    bad = [sorted(c) for c in import_cycles()]
     assert not bad, "modules importing each other in a circle:\n" + "\n".join(f"  {' ↔ '.join(c)}" for c in bad)
 
 
@@ -222,3 +207,54 @@ def test_no_module_imports_another_modules_private_names() -> None:
         f"  {m} → {t} (line {line})" for m, t, line in bad
     )
 
+
+
+# ----- a package's names never hide its subpackages ---------------------------------------------------
+def _bound_names(tree: ast.Module) -> list[tuple[str, int, ast.stmt]]:
+    """(name, line, statement) for each name a module's top level binds."""
+    out: list[tuple[str, int, ast.stmt]] = []
+    for node in tree.body:
+        if isinstance(node, ast.ImportFrom):
+            out += [(a.asname or a.name, node.lineno, node) for a in node.names]
+        elif isinstance(node, ast.FunctionDef | ast.ClassDef):
+            out.append((node.name, node.lineno, node))
+        elif isinstance(node, ast.Assign):
+            out += [(t.id, node.lineno, node) for t in node.targets if isinstance(t, ast.Name)]
+    return out
+
+
+def shadowed_submodules() -> list[tuple[str, str, int]]:
+    """(package, name, line): a package's ``__init__`` binds a name that is also one of its submodules to
+    something else, so ``import package.name.sub as x`` and ``package.name.attr`` fail."""
+    out = []
+    for module, path in MODULES.items():
+        if path.name != "__init__.py":
+            continue
+        for name, line, node in _bound_names(ast.parse(path.read_text(encoding="utf-8"))):
+            sub = f"{module}.{name}"
+            if sub not in MODULES:
+                continue
+            if isinstance(node, ast.ImportFrom) and not node.level and node.module == module:
+                continue  # ``from package import sub``: the submodule itself
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module is None:
+                continue  # ``from . import sub``
+            out.append((module, name, line))
+    return out
+
+
+def test_no_package_hides_a_subpackage_behind_a_name() -> None:
+    """``causalplan.llm`` once exported a function ``backends`` that hid the subpackage ``llm.backends``."""
+    bad = shadowed_submodules()
+    assert not bad, "names that hide a submodule:\n" + "\n".join(f"  {p}.{n} (line {line})" for p, n, line in bad)
+
+
+def test_the_backends_subpackage_imports_as_written() -> None:
+    import subprocess
+    import sys
+
+    code = ("import causalplan.llm.backends.base as base, causalplan.llm.backends.registry as reg, causalplan.llm; "
+            "assert causalplan.llm.backends.registry.BACKENDS is reg.BACKENDS; "
+            "assert causalplan.llm.backends.base is base; print(sorted(reg.BACKENDS.entries())[:1])")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "['embedded']"

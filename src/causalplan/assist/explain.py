@@ -4,7 +4,7 @@ the paper's terms (case, belief, the raw answer) on request (``--explain``, the 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from causalplan.assist.record import AUTO, SOLVED, UNSOLVED, offered_again
 from causalplan.assist.words import KEYS, likely_line, model_words, names_action, plain_action, plain_label, whole_sentences
@@ -16,13 +16,41 @@ from causalplan.pomdp.actions import Action
 from causalplan.pomdp.reward import StepKind
 
 if TYPE_CHECKING:
-    from causalplan.assist.session import AssistSession
+    from causalplan.assist.store import SessionRow, StoredStep
+    from causalplan.objects import CausalModel, ObjectModel
+    from causalplan.planners.record import EpisodeRecord
+    from causalplan.pomdp.belief import FactoredBelief
+    from causalplan.pomdp.problem import Problem
+
+
+class SessionView(Protocol):
+    """What the words read of a session (an :class:`~causalplan.assist.session.AssistSession`): named here,
+    so this module needs nothing of the session's and the session imports it alone."""
+
+    row: SessionRow
+    obj: ObjectModel
+    task: Task
+    hcm: CausalModel
+    problem: Problem
+    found: list[str]
+    skipped: list[str]
+    steps: list[StoredStep]
+    n_answered: int
+
+    @property
+    def status(self) -> str: ...
+    @property
+    def belief(self) -> FactoredBelief | None: ...
+    def chances(self) -> list[tuple[str, float]]: ...
+    def top_belief(self, n: int = ...) -> list[tuple[str, float]]: ...
+    def expected_left(self) -> list[str]: ...
+    def record(self) -> EpisodeRecord: ...
 
 #: How the history shows each answer.
 ANSWER_WORDS = {"y": "worked", "n": "did not work", "s": "skipped", "d": "done", AUTO: "wasted (not asked)"}
 
 
-def _suggested(session: AssistSession, call: LLMCall) -> str:
+def _suggested(session: SessionView, call: LLMCall) -> str:
     """The LLM's suggestion in plain words, quoted (``"Replace the Backplate"``), or as it named it."""
     parsed = parse_answer(call.raw, session.problem, set())
     if isinstance(parsed.action, Action):
@@ -30,14 +58,14 @@ def _suggested(session: AssistSession, call: LLMCall) -> str:
     return call.named or call.parsed_action
 
 
-def _llm_reason(session: AssistSession, call: LLMCall) -> str | None:
+def _llm_reason(session: SessionView, call: LLMCall) -> str | None:
     if call.reasoning:
         return call.reasoning.strip() or None
     parsed = parse_answer(call.raw, session.problem, set())
     return parsed.reasoning.strip() if parsed.reasoning else None
 
 
-def _fitting_reason(session: AssistSession, decision: Decision) -> str | None:
+def _fitting_reason(session: SessionView, decision: Decision) -> str | None:
     """The LLM's reason, if it argues for the action shown: the LLM named that action, and its reason
     (to its last whole sentence) names the action's parts and no other."""
     action = decision.action
@@ -53,7 +81,7 @@ def _fitting_reason(session: AssistSession, decision: Decision) -> str | None:
     return None
 
 
-def _who(session: AssistSession, decision: Decision) -> str:
+def _who(session: SessionView, decision: Decision) -> str:
     """Who chose the step, and why, in words made from the causal model."""
     info = decision.info
     attr = decision.action.attribute
@@ -92,7 +120,7 @@ def _who(session: AssistSession, decision: Decision) -> str:
     return f"The {session.row.planner} planner chose it."
 
 
-def reason_lines(session: AssistSession, decision: Decision | None, *, explain: bool = False,
+def reason_lines(session: SessionView, decision: Decision | None, *, explain: bool = False,
                  likely: bool = True) -> list[str]:
     """Why ``decision`` is suggested: who chose it and why, the LLM's reason when it fits the action,
     the most likely causes (unless ``likely=False``: the web page draws them); ``explain``: the
@@ -111,7 +139,7 @@ def reason_lines(session: AssistSession, decision: Decision | None, *, explain: 
     return lines
 
 
-def technical_lines(session: AssistSession, decision: Decision, *, belief: bool = True) -> list[str]:
+def technical_lines(session: SessionView, decision: Decision, *, belief: bool = True) -> list[str]:
     """The step in the paper's terms: the hybrid's case and belief update, greedy's belief, POMCP's
     value, each LLM reason as given, and the belief of the top attributes."""
     info = decision.info
@@ -151,7 +179,7 @@ def technical_lines(session: AssistSession, decision: Decision, *, belief: bool 
     return lines
 
 
-def explain_lines(session: AssistSession, decision: Decision | None) -> list[str]:
+def explain_lines(session: SessionView, decision: Decision | None) -> list[str]:
     """The longer explanation (``why``): the step in the paper's terms, the whole belief, the LLM's raw answer."""
     lines = technical_lines(session, decision) if decision is not None else []
     belief = session.belief
@@ -172,7 +200,7 @@ def explain_lines(session: AssistSession, decision: Decision | None) -> list[str
     return lines
 
 
-def still_skipped(session: AssistSession) -> list[str]:
+def still_skipped(session: SessionView) -> list[str]:
     """The labels skipped and not answered since (in the order they were skipped)."""
     last: dict[str, str] = {}
     for s in session.steps:
@@ -185,7 +213,7 @@ def _steps_words(n: int) -> str:
     return f"{n} step{'s' * (n != 1)}"
 
 
-def summary(session: AssistSession, *, explain: bool = False) -> str:
+def summary(session: SessionView, *, explain: bool = False) -> str:
     """``Solved in 3 steps: the fault was the Cord.`` (what was skipped or left, too); ``explain``
     adds the paper's reward."""
     n = session.n_answered
@@ -214,7 +242,7 @@ def summary(session: AssistSession, *, explain: bool = False) -> str:
     return head
 
 
-def history(session: AssistSession) -> list[tuple[int, str, str, int]]:
+def history(session: SessionView) -> list[tuple[int, str, str, int]]:
     """Each stored step: its number, the action in plain words, the answer in words, its reward."""
     out = []
     for s in session.steps:
@@ -223,7 +251,7 @@ def history(session: AssistSession) -> list[tuple[int, str, str, int]]:
     return out
 
 
-def _action(session: AssistSession, step: Step) -> Action | str:
+def _action(session: SessionView, step: Step) -> Action | str:
     if step.attribute is None or step.kind == StepKind.INVALID:
         return step.action
     return session.problem.action_for(session.obj.parse_attribute(step.attribute))

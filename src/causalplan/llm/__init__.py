@@ -2,6 +2,9 @@
 
 Depends only on the core types (objects, pomdp). The planners ``llm`` and ``llm+hcm`` live
 in :mod:`causalplan.planners.llm` and :mod:`causalplan.planners.hybrid`.
+
+``causalplan.llm.backends`` is the subpackage of the backends (``import causalplan.llm.backends.base``); the
+registered backends are :data:`BACKENDS` (``BACKENDS.entries()``: every one, by name).
 """
 
 from causalplan.errors import TransientBackendError
@@ -17,10 +20,10 @@ from causalplan.llm.backends.base import (
     as_backend,
 )
 from causalplan.llm.backends.registry import (
+    BACKENDS,
     BackendInfo,
     ResolvedBackend,
     SpecForm,
-    backends,
     match_spec,
     register_backend,
     resolve_spec,
@@ -33,6 +36,7 @@ from causalplan.llm.resolve import BACKEND_SPECS, DEFAULT_SPEC, resolve_backend,
 from causalplan.llm.wrappers import LoggingBackend, RetryingBackend
 
 __all__ = [
+    "BACKENDS",
     "BACKEND_SPECS",
     "DEFAULT_SPEC",
     "Backend",
@@ -56,7 +60,6 @@ __all__ = [
     "TransientBackendError",
     "answer_schema",
     "as_backend",
-    "backends",
     "build_messages",
     "cache_key",
     "default_cache_path",

@@ -1,7 +1,7 @@
 name: quick
 description: |
-  The paper's grid cut down to finish within 10 minutes on a 2-core laptop with the embedded model:
-  wall lamp and flashlight, both tasks, the first 2 fault locations, 1 run, POMCP at 1,024 simulations per step.
+  The paper's grid cut down to about a minute on 2 cores with the embedded model (benchmarks/quick_grid.py
+  prints the time): wall lamp and flashlight, both tasks, the first 2 fault locations, 1 run, POMCP at 1,024 simulations per step.
 objects: [wall_lamp, flashlight]
 tasks: [assembly, troubleshooting]
 planners:
