@@ -18,7 +18,11 @@ if [ "${1:-}" = "--inside" ]; then  # the Ray part, in private network and proce
   ip link set lo up
   RAY_BIN="$(dirname "$PY")/ray"
   [ -x "$RAY_BIN" ] || RAY_BIN="$PY -m ray.scripts.scripts"
-  $RAY_BIN start --head --port 6399 --num-cpus 2 --include-dashboard=false --disable-usage-stats >"$WORK/ray.log" 2>&1
+  # Ray >= 2.61 starts a head with token authentication only: a token of this demo, read by the head and both drivers
+  export RAY_AUTH_TOKEN_PATH="$WORK/ray-token"
+  "$PY" -c 'import secrets; print(secrets.token_hex(32))' >"$RAY_AUTH_TOKEN_PATH"
+  $RAY_BIN start --head --port 6399 --num-cpus 2 --include-dashboard=false --disable-usage-stats >"$WORK/ray.log" 2>&1 \
+    || { echo "error: ray start failed:" >&2; tail -5 "$WORK/ray.log" >&2; exit 1; }
   echo "demo: Ray head on 127.0.0.1:6399 (private network namespace: only lo)"
   run() { "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }
   driver() { exec "$PY" -m causalplan experiment run "$WORK/grid.yaml" --store "$URL" --no-progress "$@"; }  # as `driver … &`: $! is its pid
