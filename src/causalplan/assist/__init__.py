@@ -1,5 +1,5 @@
 """The assistant: a planner helping a person troubleshoot or assemble a real object, step by step
-(``causalplan assist`` in the terminal, ``causalplan serve`` in the browser; issue 12).
+(``causalplan assist`` in the terminal, ``causalplan serve`` in the browser).
 
 Sessions live in a results store (:mod:`causalplan.assist.store`); the rules of a session — what the
 answers mean, the rewards, undo and skip — are in :mod:`causalplan.assist.session`.

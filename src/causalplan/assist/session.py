@@ -72,7 +72,7 @@ from causalplan.pomdp.reward import StepKind, basu_step_reward, paper_step_rewar
 
 _LOG = TypeAdapter(DecisionLog)
 
-__all__ = [  # the names other modules took from here before the split (issue 18: modules under ~400 lines)
+__all__ = [  # the names other modules took from here before it was split into modules of one job each
     "AUTO", "KEYS", "OFFERED_AGAIN", "ONGOING", "SOLVED", "STEP_ANSWERS", "TOP", "UNSOLVED", "AssistSession",
     "ReplayBackend", "assist_problem", "object_from_text", "parse_key", "plain_action", "question",
     "session_record", "session_rows",

@@ -1,4 +1,4 @@
-"""`causalplan failures STORE [--by model|object|task]`: what the LLM got wrong, counted (issue 11 §1).
+"""`causalplan failures STORE [--by model|object|task]`: what the LLM got wrong, counted.
 
 The same table as the report's "What the LLM got wrong" (:mod:`causalplan.report.failures`):
 the rate of each failure class with its Wilson 95 % interval, the steps to the first valid new

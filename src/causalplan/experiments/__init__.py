@@ -1,4 +1,4 @@
-"""Experiments: configs, the episode grid, executors, the runner and the results store (DESIGN §7).
+"""Experiments: configs, the episode grid, executors, the runner and the results store (docs/design.md#grid).
 
     from causalplan.experiments import load_config, run_experiment
     summary = run_experiment(load_config("quick"), "results/quick.sqlite")

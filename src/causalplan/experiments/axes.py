@@ -1,4 +1,4 @@
-"""Grid axes beyond object × task × fault × run: the causal model, α and β (issue 10).
+"""Grid axes beyond object × task × fault × run: the causal model, α and β.
 
 ``causal_model:`` takes one spec, a list, or a mapping ``{task: spec or list}``
 (:mod:`causalplan.objects.sources` lists the specs: expert, none, crowd, crowd:N, crowd#K,

@@ -1,4 +1,4 @@
-"""Experiment configs: a validated YAML description of a grid of episodes (DESIGN §7).
+"""Experiment configs: a validated YAML description of a grid of episodes (docs/design.md#grid).
 
 An experiment is data: the config names the objects, tasks, planners (with their options),
 α, β, the simulation budget, runs per cell, the fault locations and the seed. Everything is

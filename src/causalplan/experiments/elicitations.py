@@ -1,4 +1,4 @@
-"""Causal models written by an LLM as a grid axis value (issue 10 §3): elicited once, stored, reused.
+"""Causal models written by an LLM as a grid axis value: elicited once, stored, reused.
 
 A causal-model value ``llm:SPEC`` is elicited from the backend SPEC
 (:func:`causalplan.llm.elicit.elicit_with_spec`: one sample, the config's seed) once per

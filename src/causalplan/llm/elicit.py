@@ -1,4 +1,4 @@
-"""Causal models written by an LLM (issue 10 §3): prompt, constrained answer, lenient parse, metrics.
+"""Causal models written by an LLM: prompt, constrained answer, lenient parse, metrics.
 
 The LLM gets the object's parts, part functions and (troubleshooting) the problem, in the style
 of the planning prompts (:mod:`causalplan.llm.prompts`), and is asked for the causal model:

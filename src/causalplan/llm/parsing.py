@@ -1,7 +1,7 @@
 """The LLM's answer: its JSON schema (for constrained decoding) and a lenient parser.
 
 The answer asked for is ``{"reasoning": "...", "next_step": {"action": ..., "parts": [...]}}``
-(DESIGN §6). :func:`parse_answer` accepts it inside prose or code fences, with part names in
+(docs/design.md#prompts). :func:`parse_answer` accepts it inside prose or code fences, with part names in
 any case or by alias, a ``next_step`` given as ``"Replace(Cord)"``, or ``parts`` as one
 string — but it never guesses an action the answer does not name: anything else becomes a
 typed :class:`~causalplan.pomdp.actions.InvalidAction`. It never raises.

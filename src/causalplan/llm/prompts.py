@@ -4,7 +4,7 @@ A prompt is two chat messages. The system message is the static text — [Task D
 [ACTION options:], [Output rules and instructions:] — and the user message holds Parts, Part
 functions, Problem (troubleshooting), Status and History, with the history last. Successive
 prompts of an episode therefore share everything up to the newest history entry, which a
-local model's KV cache reuses (DESIGN §6).
+local model's KV cache reuses (docs/design.md#prompts).
 
 History entries read::
 

@@ -1,4 +1,4 @@
-"""Several answers to one prompt (planner option ``samples: k``, issue 11 §2).
+"""Several answers to one prompt (planner option ``samples: k``).
 
 The k requests of a step differ only in their sample index (and the seed derived from it), so
 each sample has its own response-cache entry. :func:`generate_many` hands them to the backend's
@@ -45,7 +45,7 @@ def same_prompt(requests: Sequence[LLMRequest]) -> bool:
     )
 
 
-# ----- the whole action distribution (planner option ``policy: score``, issue 11 §3) -------------
+# ----- the whole action distribution (planner option ``policy: score``) ------------------------
 def candidate_text(verb: str, parts: Sequence[str]) -> str:
     """The answer text a candidate action is scored as (the ``reasoning: none`` answer format)."""
     return json.dumps({"next_step": {"action": verb, "parts": list(parts)}})

@@ -46,7 +46,7 @@ def format_step(step: Step, belief: StepBelief | None = None) -> str:
         cost.append("cache hit" if llm.cache_hit else f"{float(llm.latency_s or 0):.2f} s")
         lines.append(f"next step suggested by LLM: {llm.parsed_action} [{llm.failure}; {', '.join(cost)}]")
         samples = getattr(info, "samples", None)
-        if samples:  # samples: k > 1 (issue 11 §2); absent from the paper's single-answer log
+        if samples:  # samples: k > 1; absent from the paper's single-answer log
             named = "; ".join(f"{c.parsed_action} [{c.failure}]" for c in samples)
             lines.append(f"{len(samples)} answers, selection {getattr(info, 'selection', None)}: {named}")
     hybrid = info if isinstance(info, HybridLog) else None
@@ -91,7 +91,7 @@ def log_mapping(step: Step, belief: StepBelief | None = None) -> dict[str, Any]:
         data = {"llm": data["llm"], "case": info.case, "updated": info.updated, "final_action": info.final_action}
         if belief is not None:
             data = {"belief_before": belief.before, "belief_after": belief.after, **data}
-    if isinstance(info, LLMLog | HybridLog):  # issue 11: k answers, the rule, p_LLM — only when there are any
+    if isinstance(info, LLMLog | HybridLog):  # k answers, the rule, p_LLM — only when there are any
         for key in ("samples", "selection", "distribution"):
             data.pop(key, None)
         if info.selection is not None:

@@ -1,4 +1,4 @@
-"""Greedy on the factored belief (DESIGN §5): act on the attribute of highest belief.
+"""Greedy on the factored belief (docs/design.md#belief): act on the attribute of highest belief.
 
 With the HCM prior (α for attributes in the causal model, 1 - α otherwise) and only
 filtering as update, this is the paper's Greedy_π(B(h, HCM)) played on its own. For

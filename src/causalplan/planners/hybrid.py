@@ -1,4 +1,4 @@
-"""The hybrid planner ``llm+hcm`` (paper §3.3, DESIGN §5): the LLM's suggestion weighed by a
+"""The hybrid planner ``llm+hcm`` (paper §3.3, docs/design.md#hybrid): the LLM's suggestion weighed by a
 human causal model (HCM) through a factored belief.
 
 B starts as the HCM prior: B(att) = α if att ∈ HCM, else 1 − α. Each step LLM_a ← LLM and
@@ -13,7 +13,7 @@ Final_a is executed; B is filtered (att of Final_a leaves it); the next prompt's
 shows Final_a and its observation. β is fixed (0.7) or the mean token probability of the
 answer (``beta="logprobs"``).
 
-Issue 11 options (off by default): ``samples: k`` answers, of which ``selection`` picks the one the
+Inference-time options (off by default): ``samples: k`` answers, of which ``selection`` picks the one the
 cases apply to (``hcm`` has already made every answer's case-2 update: the chosen one's is the
 log's ``update``, the others ``more_updates``); ``policy: score`` takes p_LLM's argmax as the
 suggestion, or with ``selection: product`` acts on argmax B · p_LLM^τ (:meth:`HybridPolicy._decide_scored`).
@@ -60,7 +60,7 @@ class HybridPolicy(LLMPolicyBase):
         if p.scorer is not None:
             return self._decide_scored()
         answers = self.ask_all()
-        # selection (issue 11 §2) picks the answer the cases apply to; hcm has already made the
+        # selection picks the answer the cases apply to; hcm has already made the
         # case-2 update of every answer (the chosen one's is logged as ``update``, the rest as more_updates)
         chosen = select_answer(answers, p.selection, belief=self.belief if p.selection == "hcm" else None, hcm=self.hcm)
         answer = answers[chosen.index if chosen.index is not None else 0]

@@ -1,4 +1,4 @@
-"""The LLM planner ``llm`` (paper §3.2, DESIGN §5): the LLM is the policy.
+"""The LLM planner ``llm`` (paper §3.2, docs/design.md#llm): the LLM is the policy.
 
 Each step the LLM gets the prompt of Figure 1 / Fig. 8 (:mod:`causalplan.llm.prompts`) and
 returns one action, which is executed as is. A repeat, a part not in the object, the wrong
@@ -106,7 +106,7 @@ def select_answer(
     belief: FactoredBelief | None = None,
     hcm: Collection[Attribute] = (),
 ) -> Selected:
-    """Option ``selection`` over a step's answers (issue 11 §2). Valid = a valid action not tried before.
+    """Option ``selection`` over a step's answers. Valid = a valid action not tried before.
 
     - ``first``: the first answer (the ``samples: 1`` behaviour).
     - ``vote``: the action most valid answers name (ties: the higher mean token probability of
@@ -195,10 +195,10 @@ class LLMPlannerBase:
         self.logprobs_fallback: bool = o.logprobs_fallback
         self.backend: LLMBackend = wrap_backend(
             raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s,
-            require_logprobs=o.beta == LOGPROBS and not o.logprobs_fallback,  # issue 20 §4: no silent β = 0.7
+            require_logprobs=o.beta == LOGPROBS and not o.logprobs_fallback,  # β from logprobs never falls back to 0.7 unasked
             key_options=resolved.cache_options(),
         )
-        # policy score (issue 11 §3) asks the backend itself (scores are neither cached nor retried)
+        # policy score asks the backend itself (scores are neither cached nor retried)
         self.scorer: Any = raw.score_candidates if o.policy == "score" else None
         if o.policy == "score" and not raw.capabilities.scoring:
             raise ConfigError(
@@ -240,7 +240,7 @@ class LLMPlannerBase:
             "reasoning": self.reasoning,
             "backend_options": redact_json(self.backend_options),  # no credentials (a base_url with user:pass@)
             "backend_identity": self.backend.identity,
-            # issue 11 §2–3, only when set (the paper's behaviour keeps the settings it had)
+            # samples, selection and policy score, only when set (the paper's behaviour keeps the settings it had)
             **{k: v for k, v in (("samples", self.samples), ("selection", self.selection), ("mask", self.mask),
                                  ("policy", self.policy), ("tau", self.tau)) if v != _OFF[k]},
             **({"logprobs_fallback": True} if self.logprobs_fallback else {}),

@@ -35,7 +35,7 @@ LOGPROBS = "logprobs"
 #: POMCP simulations per real step (Basu et al. 2025).
 DEFAULT_SIMULATIONS = 16384
 
-#: How one of a step's k answers is chosen (planner option ``selection``, issue 11 §2).
+#: How one of a step's k answers is chosen (planner option ``selection``).
 Selection = Literal["first", "vote", "hcm", "logprob", "product"]
 
 
@@ -184,7 +184,7 @@ class LLMOptions(GenerationOptions, TieBreakOption, AlphaOption, BetaOption, LLM
         "full",
         description="The answer's reasoning: full (the paper's), short (a few words, ≤ 40 characters) or none (the action only).",
     )
-    # issue 11 §2–3: inference-time scaling and the LLM's whole action distribution (off by default)
+    # inference-time scaling and the LLM's whole action distribution (off by default)
     samples: int = Field(1, ge=1, le=64, description="k: answers drawn per step (one request where the backend allows it).")
     selection: Selection = Field(
         "first",

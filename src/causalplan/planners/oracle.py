@@ -1,4 +1,4 @@
-"""Knows the hidden truth: acts only on true attributes (DESIGN §5). Scores the maximum."""
+"""Knows the hidden truth: acts only on true attributes (docs/design.md#references). Scores the maximum."""
 
 from __future__ import annotations
 

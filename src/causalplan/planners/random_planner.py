@@ -1,4 +1,4 @@
-"""Uniform over the actions not yet tried (DESIGN §5): the no-knowledge reference."""
+"""Uniform over the actions not yet tried (docs/design.md#references): the no-knowledge reference."""
 
 from __future__ import annotations
 

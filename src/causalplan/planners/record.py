@@ -109,7 +109,7 @@ class BeliefChange(_Model):
 
     update: BeliefUpdate | None = None
     filtered: str | None = None  # the attribute acted on, which leaves B after the step
-    # selection hcm over k answers (issue 11 §2): the other answers' updates, applied before ``update``
+    # selection hcm over k answers: the other answers' updates, applied before ``update``
     more_updates: list[BeliefUpdate] = Field(default_factory=list)
 
 

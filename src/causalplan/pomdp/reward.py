@@ -1,4 +1,4 @@
-"""The two reward functions, computed from the same trajectory (DESIGN §3).
+"""The two reward functions, computed from the same trajectory (docs/design.md#rewards).
 
 **Paper reward** (§3.1.1.6, §3.1.2.6): -1 for each step that does not reach the terminal
 state; the step that reaches it gives +(P + n) instead. An episode finished in s steps

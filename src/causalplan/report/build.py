@@ -289,7 +289,7 @@ def _load(name: str, files: list[str]) -> ObjectModel | None:
 
 
 def _failures(b: _Build) -> None:
-    """Issue 11 §1: the failure class of every LLM answer, counted (the steps are read for LLM episodes only)."""
+    """The failure class of every LLM answer, counted (the steps are read for LLM episodes only)."""
     fail = summarize_failures(_llm_records(b))
     fail_rows = failure_rows(fail)
     if fail_rows:
@@ -298,7 +298,7 @@ def _failures(b: _Build) -> None:
         b.figs.append(("What the LLM's answers were: failure class per planner, LLM, object and task", paths[1]))
         b.result.files += [b.out / "failures.csv", *paths]
         b.md += f"\n## What the LLM got wrong\n\n{markdown_table(*failure_table(fail))}"
-        if fallbacks := sum(r.beta_fallbacks for r in fail):  # issue 20 §4: never shown as β from logprobs
+        if fallbacks := sum(r.beta_fallbacks for r in fail):  # β fell back to 0.7: never shown as β from logprobs
             b.md += f"\nβ was the fallback 0.7, not the answer's logprobs, on {fallbacks} step(s) (logprobs_fallback).\n"
         _write_md(b)
     b.result.failures = fail_rows
@@ -320,7 +320,7 @@ def _llm_records(b: _Build) -> list[EpisodeRecord]:
 
 
 def _scaling(b: _Build) -> None:
-    """Issue 11 §2: reward and tokens per step against k (samples) per selection rule, when k varies."""
+    """Inference-time scaling: reward and tokens per step against k (samples) per selection rule, when k varies."""
     scale = scaling_points(b.episodes)
     if not scale:
         return
@@ -335,7 +335,7 @@ def _scaling(b: _Build) -> None:
 
 
 def _axes_and_llm_models(b: _Build) -> str:
-    """Issue 10: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store
+    """The grid axes: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store
     has); §3: LLM-made causal models — edge F1 etc. against the expert model beside the reward each gives.
     Returns the HTML section; the Markdown goes to ``report.md``."""
     llm_page, llm_md, b.result.llm_models, llm_files = llm_models_report(b.st, b.exp["id"], b.episodes, b.planners, b.out)
@@ -384,7 +384,7 @@ def _axes_report(
     episodes: list[dict[str, Any]], tasks: list[str], out: Path, result: ReportResult,
     f1: dict[tuple[str, str], float] | None = None,
 ) -> tuple[str, str]:
-    """Figures and tables of the grid axes the store has (issue 10), as an HTML section and Markdown:
+    """Figures and tables of the grid axes the store has, as an HTML section and Markdown:
     per causal model (the crowd's distribution beside the expert's), reward vs α, α × β for llm+hcm,
     reward vs episode for evolving models. Nothing for an axis the store lacks."""
     from causalplan.report.tables import axis_points, chain_points, has_axis, model_summaries, model_table_rows

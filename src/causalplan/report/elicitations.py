@@ -1,4 +1,4 @@
-"""The report's table of LLM-made causal models (issue 10 §3): model quality beside the reward it gives.
+"""The report's table of LLM-made causal models: model quality beside the reward it gives.
 
 For every object and task with a stored elicitation (the store's ``elicitations`` table,
 :mod:`causalplan.experiments.elicitations`) and every planner that played with the elicited

@@ -1,4 +1,4 @@
-"""What the LLM got wrong, counted (issue 11 §1): failure-class rates and per-episode measures.
+"""What the LLM got wrong, counted: failure-class rates and per-episode measures.
 
 Each step of an LLM planner (``llm``, ``llm+hcm``) acted on one answer, whose class
 (:class:`~causalplan.llm.parsing.FailureClass`) was fixed when it was parsed and is stored with

@@ -115,7 +115,7 @@ def heatmap(cells: Sequence[CellSummary], task: str, planners: Sequence[str], ou
 
 
 def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failures") -> list[Path]:
-    """Issue 11 §1: per group (planner × LLM × object × task), the share of each failure class, stacked;
+    """Failure classes: per group (planner × LLM × object × task), the share of each failure class, stacked;
     n = the group's answers."""
     labels = [" · ".join(r.group.values()) + f" (n={r.answers})" for r in rows]  # the names as the table writes them
     fig, ax = plt.subplots(figsize=(7.5, max(2.2, 0.32 * len(rows) + 1.6)))
@@ -135,7 +135,7 @@ def failure_bars(rows: Sequence[FailureRow], out: Path, stem: str = "fig_failure
 
 
 def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[Path]:
-    """Issue 11 §2: per object (rows), reward % (mean ± 95 % CI) and LLM tokens per step against k,
+    """Inference-time scaling: per object (rows), reward % (mean ± 95 % CI) and LLM tokens per step against k,
     one line per planner × selection rule (k on a log₂ axis: 1, 2, 4, 8)."""
     rows = [p for p in points if p.task == task]
     objs = object_order(sorted({p.object for p in rows}))
@@ -172,7 +172,7 @@ def scaling_chart(points: Sequence[ScalingPoint], task: str, out: Path) -> list[
     return _save(fig, out, f"fig_scaling_{task}")
 
 
-# ----- grid axes (issue 10) ------------------------------------------------------------------------
+# ----- grid axes ------------------------------------------------------------------------------------
 def participants_boxplot(summaries: Sequence[ModelSummary], task: str, out: Path) -> list[Path]:
     """Per object and planner: the distribution of the crowd participants' mean reward (box), the expert's (◆)."""
     rows = [s for s in summaries if s.task == task and s.participants]

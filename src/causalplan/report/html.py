@@ -236,7 +236,7 @@ def _episode(e: dict[str, Any]) -> str:
 
 
 def _failures_section(rows: Sequence[dict[str, Any]]) -> str:
-    """Issue 11 §1: the rate of each failure class per planner × LLM × object × task, with Wilson 95 % CIs."""
+    """The rate of each failure class per planner × LLM × object × task, with Wilson 95 % CIs."""
     if not rows:
         return ""
     group = [k for k in ("planner", "llm", "object", "task") if k in rows[0]]
@@ -324,7 +324,8 @@ def render_page(
 <body>
 <h1>{esc(title)}</h1>
 <p>{counted} · config hash <code>{esc(experiment.get("config_hash"))}</code> ·
-reward = the paper's reward as % of the maximum achievable (DESIGN §3). Built from the results store only.</p>
+reward = the paper's reward as % of the maximum achievable (design, <code>docs/design.md#paper-reward</code>).
+Built from the results store only.</p>
 <h2 id="figures">Figures</h2>{figs}
 {axes_section}
 <h2 id="headline">Headline comparison (paired over matching object, task, fault and run)</h2>{comps}

@@ -1,4 +1,4 @@
-"""Inference-time scaling (issue 11 §2): reward and tokens per step against k, per selection rule.
+"""Inference-time scaling: reward and tokens per step against k, per selection rule.
 
 An LLM planner episode's k (option ``samples``) and rule (``selection``) are read from its stored
 settings (absent: 1 and ``first``, the paper's step). At k = 1 the rules ``first``, ``vote`` and

@@ -1,6 +1,6 @@
 """Summaries of stored episodes: per-cell means with 95 % intervals and the paired headline.
 
-Reward % is the paper's reward as a percentage of the maximum (DESIGN §3). A cell is
+Reward % is the paper's reward as a percentage of the maximum (docs/design.md#paper-reward). A cell is
 (planner, object, task); troubleshooting cells pool every fault location and run, as the
 paper averages over fault locations. The average over objects gives every object the same
 weight (Figs. 4 and 6); its interval is m ± 1.96 · √(Σ se²)/K over the K object means.
@@ -357,7 +357,7 @@ def comparisons_markdown(rows: Sequence[dict[str, Any]]) -> str:
     )
 
 
-# ----- grid axes (issue 10): causal models, α × β, evolving models ----------------------------
+# ----- grid axes: causal models, α × β, evolving models ----------------------------
 #: Causal-model kinds as the report's tables name them, in column order.
 MODEL_KINDS = ("expert", "crowd", "aggregate", "ensemble", "chatgpt", "llm", "none", "file", "other")
 

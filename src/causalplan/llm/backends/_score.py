@@ -1,4 +1,4 @@
-"""Scoring candidate answers in one batched pass (planner option ``policy: score``, issue 11 §3).
+"""Scoring candidate answers in one batched pass (planner option ``policy: score``).
 
 The log-likelihood of each candidate text as the answer to a prompt, Σ_t log p(c_t | prompt, c_<t),
 for every candidate at once, with llama.cpp's low-level API (as :mod:`._batch` uses it):

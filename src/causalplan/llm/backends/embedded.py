@@ -71,9 +71,9 @@ DEFAULT_N_CTX = 4096
 # The token choices of both paths (:mod:`._decode`): a token is drawn without the grammar and checked
 # against it, drawn again from the masked distribution only when refused — as llama.cpp's own server
 # does; the same tokens as llama-cpp-python's ``create_chat_completion`` at temperature 0, the same
-# distribution (other draws) above it, and ~30 % less CPU a step (docs/decisions.md, issue 21).
+# distribution (other draws) above it, and ~30 % less CPU a step (docs/decisions.md).
 DECODING = "check-first"
-# Jump-forward over the tokens an answer schema forces (:mod:`._jump`): on by default since issue 21 —
+# Jump-forward over the tokens an answer schema forces (:mod:`._jump`): on by default —
 # the same answers parse, ~1.4x less CPU a step; it fixes the JSON's whitespace, so the tokens (and
 # some answers) differ from decoding without it (docs/decisions.md).
 DEFAULT_JUMP_FORWARD = True
@@ -443,7 +443,7 @@ class EmbeddedBackend(Backend):
             ) from None
 
     def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> CandidateScores:
-        """Planner option ``policy: score`` (issue 11 §3): the log-likelihood of each text as the
+        """Planner option ``policy: score``: the log-likelihood of each text as the
         assistant's answer to ``messages`` — Σ_t log p(token_t | prompt, earlier tokens) — as a
         :class:`~causalplan.llm.backends.base.CandidateScores`, all candidates in one batched pass that
         shares the prompt's KV cells (:mod:`._score`; the prompt's prefix held from the previous call is reused).
@@ -470,8 +470,8 @@ class EmbeddedBackend(Backend):
         return self._generate_chat_completion(request)
 
     def _generate_chat_completion(self, request: LLMRequest) -> LLMResponse:
-        """llama-cpp-python's own path (a model whose prompts cannot be formatted here; the default before
-        issue 21): the grammar is applied over the whole vocabulary at every token."""
+        """llama-cpp-python's own path (a model whose prompts cannot be formatted here; once the default
+        path): the grammar is applied over the whole vocabulary at every token."""
         s = request.settings
         llm = self.llama(logits_all=s.logprobs)
         kwargs: dict[str, Any] = {

@@ -1,4 +1,4 @@
-"""POMCP baselines of Basu et al. (2025) with a numba-compiled search (DESIGN §5a).
+"""POMCP baselines of Basu et al. (2025) with a numba-compiled search (docs/design.md#pomcp).
 
 ``pomcp`` plans from the uninformative prior, ``pomcp+hcm`` from the α prior of the
 problem's causal model. Needs numba (``pip install 'causalplan[pomcp]'``).

@@ -1,4 +1,4 @@
-"""The compiled POMCP search (Silver & Veness, 2010) as Basu et al. (2025) ran it (DESIGN §5a).
+"""The compiled POMCP search (Silver & Veness, 2010) as Basu et al. (2025) ran it (docs/design.md#pomcp).
 
 Everything here works on compact arrays so numba can compile it (``@njit(cache=True)``):
 

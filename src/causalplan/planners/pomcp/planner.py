@@ -24,7 +24,7 @@ Modes
     does not see one of them fixed, and no observation before the end is a success: no
     transform is rejected); for assembly it observes success. One published version of
     their assembly code checks failures too (``check="all"``); checking successes only
-    (DESIGN §5a) matches their assembly numbers a little better.
+    (docs/design.md#pomcp-modes) matches their assembly numbers a little better.
     ``corrected``: the search observes success for both tasks, transforms redraw one
     untried attribute from the prior and are checked against every observation.
 
