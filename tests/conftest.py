@@ -17,12 +17,14 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 # Evaluated prompts the embedded model keeps (llm/backends/_prefix.py) go to a folder of this session,
 # not the user's cache (subprocesses of the tests inherit it).
 if "CAUSALPLAN_KV_STATES" not in os.environ:
-    import atexit
-    import shutil
-    import tempfile
-
     os.environ["CAUSALPLAN_KV_STATES"] = tempfile.mkdtemp(prefix="causalplan-kv-")
     atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_KV_STATES"], True)
+
+# Data sets a test fetches (causalplan data get) go to a folder of this session, never the user's data folder;
+# the readers then find the authors' files beside the checkout (../shared/basu2025), as before.
+if "CAUSALPLAN_DATA_DIR" not in os.environ:
+    os.environ["CAUSALPLAN_DATA_DIR"] = tempfile.mkdtemp(prefix="causalplan-data-")
+    atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_DATA_DIR"], True)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
