@@ -1,14 +1,20 @@
-"""Shared fixtures. The authors' data is read from ../shared/basu2025 (never copied here)."""
+"""Shared fixtures. The authors' data is read from ../shared/basu2025, or from what `causalplan data get basu2025`
+fetched (never copied here)."""
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from authors_data import authors_data
 from pg_helpers import PgServer, find_server
+from skip_summary import pytest_terminal_summary  # noqa: F401  (the closing lines: one per group of skipped tests)
 
 # A Ray instance started by a test binds to loopback only (Ray reads this when imported;
 # without it Ray uses the machine's interface address).
@@ -20,21 +26,21 @@ if "CAUSALPLAN_KV_STATES" not in os.environ:
     os.environ["CAUSALPLAN_KV_STATES"] = tempfile.mkdtemp(prefix="causalplan-kv-")
     atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_KV_STATES"], True)
 
-# Data sets a test fetches (causalplan data get) go to a folder of this session, never the user's data folder;
-# the readers then find the authors' files beside the checkout (../shared/basu2025), as before.
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+
+
+BASU2025 = authors_data(SHARED)
+# Data sets a test fetches (causalplan data get) go to a folder of this session, never the user's data folder.
 if "CAUSALPLAN_DATA_DIR" not in os.environ:
     os.environ["CAUSALPLAN_DATA_DIR"] = tempfile.mkdtemp(prefix="causalplan-data-")
     atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_DATA_DIR"], True)
-
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
-BASU2025 = SHARED / "basu2025"
 
 
 @pytest.fixture(scope="session")
 def basu2025_dir() -> Path:
     if not BASU2025.is_dir():
-        pytest.skip(f"the authors' data is not beside the project ({BASU2025})")
+        pytest.skip(f"the authors' data is not here (not beside the project: {BASU2025}, not fetched)")
     return BASU2025
 
 

@@ -6,10 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from authors_data import authors_data
 from causalplan.errors import ObjectFileError
 from causalplan.objects import Task, basu2025_files, load_object, read_causal_models
 
-_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "basu2025"
+_DATA = authors_data(Path(__file__).resolve().parents[2].parent / "shared")
 FILES = basu2025_files(_DATA) if (_DATA / "README.md").is_file() else ()
 
 

@@ -196,7 +196,8 @@ def test_the_data_folder_comes_from_the_argument_the_env_or_beside_the_checkout(
     basu2025_dir: Path, monkeypatch, tmp_path: Path
 ) -> None:
     monkeypatch.delenv(DATA_DIR_ENV, raising=False)
-    assert data_dir() == basu2025_dir.resolve()
+    monkeypatch.setenv("CAUSALPLAN_DATA_DIR", str(basu2025_dir.parent))  # beside the checkout, or fetched there
+    assert data_dir().resolve() == basu2025_dir.resolve()
     copy = tmp_path / "data"
     (copy / "assembly").mkdir(parents=True)
     (copy / "README.md").write_text(

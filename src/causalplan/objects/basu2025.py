@@ -9,8 +9,9 @@ is reported with its file and line and, by ``on_bad_model``, rejected (``error``
 or skipped (``skip``, logged as a warning) — never silently changed.
 
 **Data folder.** The authors' files are not part of the package (their repositories carry no
-licence). They are read from a folder: the ``data_dir`` argument, else ``$CAUSALPLAN_BASU2025_DIR``,
-else ``../shared/basu2025`` beside the checkout or beside the working directory. Its
+licence); ``causalplan data get basu2025`` fetches them (:mod:`causalplan.objects.datasets`). They are read
+from a folder: the ``data_dir`` argument, else ``$CAUSALPLAN_BASU2025_DIR``, else the folder the fetch put
+them in, else ``../shared/basu2025`` beside the checkout or beside the working directory. Its
 ``README.md`` manifest (a table ``| file | object | task | kind | models |``) maps each file to
 its object, task and kind; ``{Wall,Desk,Flash,Kero}`` in a file name expands in order to the
 objects of the row (``the four lamps``), ``{…}`` repeats the previous row's alternatives.
@@ -31,6 +32,7 @@ from causalplan.errors import ConfigError, ObjectFileError, check_choice
 from causalplan.limits import short_list
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
+from causalplan.objects.datasets import fetched_dir
 from causalplan.objects.object_model import ObjectModel
 from causalplan.options import show
 
@@ -150,19 +152,25 @@ def write_causal_models(
 
 # ----- the data folder and its manifest -------------------------------------------------------
 def _default_dirs() -> list[Path]:
+    """Where the files are looked for without an argument or $CAUSALPLAN_BASU2025_DIR: the folder
+    ``causalplan data get basu2025`` fetches into, then ``../shared/basu2025`` beside the checkout or beside
+    the working directory."""
     repo = Path(__file__).resolve().parents[3]  # src/causalplan/objects/basu2025.py -> the checkout
-    return [(repo.parent / "shared" / "basu2025").resolve(), (Path.cwd().parent / "shared" / "basu2025").resolve()]
+    return [fetched_dir("basu2025"), (repo.parent / "shared" / "basu2025").resolve(),
+            (Path.cwd().parent / "shared" / "basu2025").resolve()]
 
 
 def data_dir(path: str | Path | None = None) -> Path:
-    """The folder of the authors' files: ``path``, else ``$CAUSALPLAN_BASU2025_DIR``, else ``../shared/basu2025``."""
+    """The folder of the authors' files: ``path``, else ``$CAUSALPLAN_BASU2025_DIR``, else the folder
+    ``causalplan data get basu2025`` fetched, else ``../shared/basu2025``."""
     if path is not None or os.environ.get(DATA_DIR_ENV):
         chosen = Path(path if path is not None else os.environ[DATA_DIR_ENV]).expanduser()
         origin = "the data folder" if path is not None else f"${DATA_DIR_ENV}"
         if not (chosen / "README.md").is_file():
             raise ConfigError(
                 f"{origin} {chosen} holds no basu2025 manifest (README.md); the published causal models come "
-                f"from {SOURCE}: put their files and manifest there, or set {DATA_DIR_ENV} / --data-dir"
+                f"from {SOURCE}: run `causalplan data get basu2025`, or put their files and manifest there, or "
+                f"set {DATA_DIR_ENV} / --data-dir"
             )
         return chosen
     candidates = list(dict.fromkeys(_default_dirs()))
@@ -170,9 +178,10 @@ def data_dir(path: str | Path | None = None) -> Path:
         if (candidate / "README.md").is_file():
             return candidate
     raise ConfigError(
-        f"the published causal models of Basu et al. (2025) are not found (looked in "
-        f"{', '.join(map(str, candidates))}); they come from {SOURCE} and are not shipped with causalplan: "
-        f"put them with their manifest README.md in a folder and set {DATA_DIR_ENV} (or --data-dir)"
+        f"the published causal models of Basu et al. (2025) are not here (looked in "
+        f"{', '.join(map(str, candidates))}): run `causalplan data get basu2025` (it fetches them from {SOURCE} "
+        f"at pinned commits), or put them with their manifest README.md in a folder and set {DATA_DIR_ENV} "
+        f"(or --data-dir)"
     )
 
 
