@@ -1,5 +1,5 @@
 """Command-line interface: ``causalplan objects | show | references | planners | backends | run | elicit | experiment |
-report | failures | status | assist | serve``.
+report | failures | status | assist | serve | data | doctor``.
 
 ``causalplan.cli.app`` (the typer app with every command) is built on first use: importing a module of the
 command line (the entry point, :mod:`causalplan.cli.working`) imports neither typer nor the commands.
@@ -16,6 +16,7 @@ if TYPE_CHECKING:
 def _app() -> Any:
     """The typer app, with every command module imported (each registers its commands on it)."""
     from causalplan.cli import assist_cmd as _assist_cmd  # noqa: F401
+    from causalplan.cli import doctor_cmd as _doctor_cmd  # noqa: F401
     from causalplan.cli import elicit_cmd as _elicit_cmd  # noqa: F401
     from causalplan.cli import failures_cmd as _failures_cmd  # noqa: F401
     from causalplan.cli import objects_cmd as _objects_cmd  # noqa: F401  (registers commands)
@@ -23,10 +24,14 @@ def _app() -> Any:
     from causalplan.cli import run_cmd as _run_cmd  # noqa: F401
     from causalplan.cli import status_cmd as _status_cmd  # noqa: F401
     from causalplan.cli.application import app
+    from causalplan.cli.data_cmd import register as _register_data
     from causalplan.cli.experiment_cmd import register as _register_experiment
 
-    if "experiment" not in {group.name for group in app.registered_groups}:
+    groups = {group.name for group in app.registered_groups}
+    if "experiment" not in groups:
         _register_experiment(app)
+    if "data" not in groups:
+        _register_data(app)
     return app
 
 
