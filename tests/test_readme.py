@@ -1,4 +1,4 @@
-"""The README's library example runs (so it cannot rot) and its commands name what exists."""
+"""The README's library example runs (so it cannot rot), its two commands are what CI runs, and it stays short."""
 
 from __future__ import annotations
 
@@ -26,8 +26,19 @@ def test_readme_opens_with_setup_and_test_commands() -> None:
     assert "scripts/test.sh" in ci
 
 
-def test_readme_says_how_to_get_chromium_and_ci_installs_it() -> None:
+def test_the_test_command_and_ci_install_the_same_system_parts() -> None:
+    """Command 2 = CI: scripts/test.sh and .ci/run both run scripts/system_deps.sh, which installs PostgreSQL's
+    server and Chromium with chromedriver; the README names the script and what it installs."""
     head = README.read_text().split("## Library example")[0]
-    assert "apt-get install chromium" in head
+    assert "scripts/system_deps.sh" in head and "apt-get install postgresql chromium chromium-driver" in head
+    test_sh = (README.parent / "scripts" / "test.sh").read_text()
     ci = (README.parent / ".ci" / "run").read_text()
-    assert "apt-get install" in ci and "chromium" in ci
+    deps = (README.parent / "scripts" / "system_deps.sh").read_text()
+    for script in (test_sh, ci):
+        assert re.search(r"^bash scripts/system_deps\.sh$", script, flags=re.M), script
+    assert re.search(r"^bash scripts/test\.sh$", ci, flags=re.M)
+    assert "missing+=(postgresql)" in deps and "missing+=(chromium chromium-driver)" in deps and "apt-get install" in deps
+
+
+def test_readme_fits_on_two_screens() -> None:
+    assert len(README.read_text().splitlines()) <= 80

@@ -234,9 +234,9 @@ def test_the_report_shows_sessions_like_episodes(tmp_path: Path) -> None:
     assert "greedy" in cells and "wall_lamp" in cells
 
 
-def test_the_readme_lamp_loads_and_is_the_test_lamp(tmp_path: Path) -> None:
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
-    section = readme.split("## Assistant", 1)[1].split("\n## ", 1)[0]
+def test_the_tutorial_lamp_loads_and_is_the_test_lamp(tmp_path: Path) -> None:
+    page = (Path(__file__).resolve().parents[2] / "docs" / "tutorials" / "own-object.md").read_text(encoding="utf-8")
+    section = page.split("## The assistant", 1)[1]
     (block,) = re.findall(r"```yaml\n(.*?)```", section, flags=re.S)
     assert block == Path(__file__).with_name("my_lamp.yaml").read_text(encoding="utf-8")
     path = tmp_path / "my_lamp.yaml"

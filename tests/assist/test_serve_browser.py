@@ -1,7 +1,7 @@
 """`causalplan serve` in a real headless Chromium (Selenium with Debian's chromium-driver): a wall-lamp
 session clicked through to success at desktop size (1280 × 800) and one at phone size (390 × 844) with
 the working state, the keys, skip-then-offered-again, the finished page and Back; the document is
-never wider than the window. The screenshots of a step are the README's docs/img/serve.png,
+never wider than the window. The screenshots of a step are the docs' docs/img/serve.png,
 docs/img/serve-phone.png and docs/img/serve-working.png: written there only with
 ``CAUSALPLAN_UPDATE_SCREENSHOTS=1`` (a test run leaves the checkout as it was), else to a temporary folder."""
 
@@ -36,7 +36,7 @@ from causalplan.planners.options import GreedyOptions  # noqa: E402
 from causalplan.planners.registry import register_planner  # noqa: E402
 from causalplan.pomdp.problem import Problem, StepOutcome  # noqa: E402
 
-#: The README's screenshots, retaken by ``CAUSALPLAN_UPDATE_SCREENSHOTS=1 pytest tests/assist/test_serve_browser.py``.
+#: The docs' screenshots, retaken by ``CAUSALPLAN_UPDATE_SCREENSHOTS=1 pytest tests/assist/test_serve_browser.py``.
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 #: The LLM's answers (llm+hcm with the scripted backend: the page shows the case and the LLM's reason).
 ANSWERS = Path(__file__).with_name("wall_lamp_answers.json")

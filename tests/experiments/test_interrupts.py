@@ -256,7 +256,7 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path: Path, target: str) -> None:
 
 
 def test_a_run_started_with_sigint_ignored_keeps_it_ignored(tmp_path: Path) -> None:
-    """README "Failure behaviour": whoever starts a run with SIGINT ignored (nohup, a background job) keeps it
+    """docs/how-to/failure-behaviour.md: whoever starts a run with SIGINT ignored (nohup, a background job) keeps it
     so — a Ctrl-C to the run, sent mid-grid, changes nothing: the run plays the whole grid and exits 0."""
     def ctrl_c(proc: subprocess.Popen[bytes]) -> None:
         os.killpg(proc.pid, signal.SIGINT)

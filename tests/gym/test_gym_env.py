@@ -310,11 +310,10 @@ def test_gymnasium_is_imported_only_by_causalplan_gym_and_a_missing_one_names_th
     assert "pip install 'causalplan[gym]'" in proc.stderr
 
 
-def test_the_readme_gymnasium_example_runs(capsys):
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-    section = readme.split("## Gymnasium\n", 1)[1].split("\n## ", 1)[0]
+def test_the_docs_gymnasium_example_runs(capsys):
+    section = (Path(__file__).resolve().parents[2] / "docs" / "how-to" / "gymnasium.md").read_text()
     (code,) = re.findall(r"<<'EOF'\n(.*?)\nEOF\n", section, flags=re.S)
-    exec(compile(code, "README.md (Gymnasium)", "exec"), {})
+    exec(compile(code, "docs/how-to/gymnasium.md", "exec"), {})
     out = capsys.readouterr().out.splitlines()
     assert "step 1/78 (running)" in out
     fault, n_steps, reward, basu = out[-1].split()

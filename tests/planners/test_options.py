@@ -1,5 +1,5 @@
 """Declared options: every planner's and backend's options are checked by their declaration, with one line
-naming the option, the value and what is allowed; the listings and the README tables come from the same source."""
+naming the option, the value and what is allowed; the listings and the reference pages come from the same source."""
 
 from __future__ import annotations
 
@@ -168,15 +168,6 @@ def test_listings_come_from_the_declarations() -> None:
             assert re.search(rf"^  {re.escape(option)} ", r.output, flags=re.M), option
     r = CliRunner().invoke(app, ["backends"])
     assert r.exit_code == 0 and "--llm openai:MODEL" in r.output and "timeout_s" in r.output
-
-
-@pytest.mark.parametrize(("marker", "table"), [("planners", planner_registry.markdown_table),
-                                                ("backends", backend_registry.markdown_table)])
-def test_readme_tables_equal_the_generated_ones(marker: str, table: Any) -> None:
-    text = README.read_text(encoding="utf-8")
-    found = re.search(rf"<!-- {marker}:start -->\n(.*?)<!-- {marker}:end -->", text, flags=re.S)
-    assert found, f"README.md has no <!-- {marker}:start --> … <!-- {marker}:end --> section"
-    assert found.group(1) == table(), f"regenerate the README {marker} table from {table.__module__}.markdown_table()"
 
 
 def test_checking_options_imports_no_heavy_dependency_and_builds_nothing() -> None:

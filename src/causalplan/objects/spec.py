@@ -1,4 +1,4 @@
-"""The object file format (DESIGN §2), validated with pydantic.
+"""The object file format (docs/design.md#object-file), validated with pydantic.
 
 One YAML file per object::
 
@@ -150,7 +150,7 @@ class AssemblySpec(BaseModel):
 
     connections: PairList = Field(description="Ground-truth connections (pairs).")
     causal_model: PairList = Field(description="Expert causal model (pairs).")
-    causal_models: ModelDict = Field(default_factory=dict)
+    causal_models: ModelDict = Field(default_factory=dict, description="Further causal models by name (pairs each).")
 
     @field_validator("causal_models", mode="before")
     @classmethod
@@ -164,7 +164,7 @@ class TroubleshootingSpec(BaseModel):
     problem: Text = Field(description="The observable malfunction.")
     faults: EntryList = Field(description="Possible fault locations (parts or pairs).")
     causal_model: EntryList = Field(description="Expert causal model, trimmed at the malfunction.")
-    causal_models: ModelDict = Field(default_factory=dict)
+    causal_models: ModelDict = Field(default_factory=dict, description="Further causal models by name (parts or pairs each).")
 
     @field_validator("causal_models", mode="before")
     @classmethod
@@ -177,10 +177,11 @@ class ObjectFile(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(pattern=r"^[A-Za-z0-9_\-]+$", max_length=MAX_NAME_CHARS)
-    display_name: Name | None = None
+    name: str = Field(pattern=r"^[A-Za-z0-9_\-]+$", max_length=MAX_NAME_CHARS,
+                      description="The object's id: letters, digits, _ and -.")
+    display_name: Name | None = Field(None, description="The name shown to a person (default: the id, _ as spaces).")
     function: Text = Field(description="Function of the whole object.")
-    parts: dict[PartName, PartSpec] = Field(max_length=MAX_PARTS)
+    parts: dict[PartName, PartSpec] = Field(max_length=MAX_PARTS, description="Each part by name, with its function and aliases.")
 
     @field_validator("parts", mode="before")
     @classmethod

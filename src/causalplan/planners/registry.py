@@ -159,8 +159,8 @@ def text_listing(names: list[str] | None = None) -> str:
 
 
 def markdown_table() -> str:
-    """The README's planner tables: the built-in planners (whatever else is installed), then every
-    option with the planners that take it."""
+    """The planner tables of the reference page (reference/planners.md): the built-in planners (whatever else
+    is installed), then every option with the planners that take it."""
     known = {p.name: p for p in BUILTIN}
     lines = ["| planner | what it is | uses | options |", "|---|---|---|---|"]
     for name, info in known.items():

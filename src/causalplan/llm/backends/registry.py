@@ -231,7 +231,8 @@ def text_listing(names: list[str] | None = None) -> str:
 
 
 def markdown_table() -> str:
-    """The README's backend table: the built-in backends' spec forms, what each is, its options."""
+    """The backend table of the reference page (reference/backends.md): the built-in backends' spec forms,
+    what each is, its options."""
     lines = ["| spec | backend | options (default) |", "|---|---|---|"]
     for info in BUILTIN:
         forms = ", ".join(f"`{f.form}`" for f in info.forms)
