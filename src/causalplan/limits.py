@@ -1,4 +1,4 @@
-"""Size limits on input, in one place (README "Failure behaviour"; the object-file format in objects/spec.py).
+"""Size limits on input, in one place (docs/how-to/failure-behaviour.md; the object-file format in objects/spec.py).
 
 Every limit is checked before the expensive work it protects (parsing, expanding a grid,
 rendering), and its error is one short line.

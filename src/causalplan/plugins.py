@@ -300,7 +300,7 @@ def registries_restored() -> Iterator[None]:
 @contextlib.contextmanager
 def builtins_only() -> Iterator[None]:
     """Within this block, every registry holds its built-in entries only (tests of the built-ins'
-    listings and README tables, which must not depend on what else is installed)."""
+    listings and the docs' reference tables, which must not depend on what else is installed)."""
     with registries_restored():
         for r in _ALL:
             r._installed, r._runtime, r._problems, r._aliases = {}, {}, {}, {}

@@ -41,7 +41,7 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
 
 
 def check_run_numbers(seed: int, runs: int, locations: int) -> None:
-    """The limits of ``assist --seed`` and of a grid (README "Failure behaviour"): every seed used
+    """The limits of ``assist --seed`` and of a grid (docs/how-to/failure-behaviour.md): every seed used
     (``seed`` … ``seed + runs − 1``) at most 2^63 − 1, at most 10^6 episodes, checked before any is played."""
     if seed + runs - 1 > MAX_INT:
         raise ConfigError(f"--seed {seed:,} with --runs {runs:,}: the last run's seed passes {MAX_INT:,} (2^63 − 1)")
