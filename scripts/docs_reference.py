@@ -73,30 +73,34 @@ def cli_page() -> str:
 
 
 # ----- planners and backends ------------------------------------------------------------------------
+def _registry_page(title: str, intro: str, table: str, command: str, listing: str) -> str:
+    """A registry's page: what it is, its Markdown table, and the listing its command prints."""
+    return "\n".join([f"# {title}", "", intro, "", table, f"## As `{command}` lists them", "", "```text", listing.rstrip(),
+                      "```", ""])
+
+
 def planners_page() -> str:
     from causalplan.planners import registry
 
-    listing = "\n".join(registry.text_listing([p.name for p in registry.BUILTIN]).splitlines())
-    return "\n".join([
-        "# Planners", "",
-        "The built-in planners and their options, from their declarations (`causalplan.planners.builtin`). Set an",
-        "option with a flag (`--alpha`), `-o key=value`, `options:` in an experiment config, or",
-        "`make_planner(name, **options)`; plugins add planners ([the plugins tutorial](../plugins.md)).", "",
-        registry.markdown_table(), "## As `causalplan planners` lists them", "", "```text", listing.rstrip(), "```", "",
-    ])
+    return _registry_page(
+        "Planners",
+        "The built-in planners and their options, from their declarations (`causalplan.planners.builtin`). Set an "
+        "option with a flag (`--alpha`), `-o key=value`, `options:` in an experiment config, or "
+        "`make_planner(name, **options)`; plugins add planners ([the plugins tutorial](../plugins.md)).",
+        registry.markdown_table(), "causalplan planners", registry.text_listing([p.name for p in registry.BUILTIN]),
+    )
 
 
 def backends_page() -> str:
     from causalplan.llm.backends import registry
 
-    listing = registry.text_listing([b.name for b in registry.BUILTIN])
-    return "\n".join([
-        "# LLM backends", "",
-        "The built-in LLM backends (`--llm SPEC`, the planner option `llm`), the spec forms each answers to and its",
-        "options, from their declarations (`causalplan.llm.backends.builtin`). Set a backend option with",
-        "`-o key=value` or its flag.", "",
-        registry.markdown_table(), "## As `causalplan backends` lists them", "", "```text", listing.rstrip(), "```", "",
-    ])
+    return _registry_page(
+        "LLM backends",
+        "The built-in LLM backends (`--llm SPEC`, the planner option `llm`), the spec forms each answers to and its "
+        "options, from their declarations (`causalplan.llm.backends.builtin`). Set a backend option with "
+        "`-o key=value` or its flag.",
+        registry.markdown_table(), "causalplan backends", registry.text_listing([b.name for b in registry.BUILTIN]),
+    )
 
 
 # ----- schemas --------------------------------------------------------------------------------------

@@ -11,10 +11,11 @@ from causalplan.errors import ObjectFileError
 from causalplan.objects import Task, basu2025_files, load_object, read_causal_models
 
 _DATA = authors_data(Path(__file__).resolve().parents[2].parent / "shared")
-FILES = basu2025_files(_DATA) if (_DATA / "README.md").is_file() else ()
+FILES = basu2025_files(_DATA) if (_DATA / "README.md").is_file() else [
+    pytest.param(None, marks=pytest.mark.skip(reason=f"the authors' data is not here ({_DATA}, not fetched)"))]
 
 
-@pytest.mark.parametrize("entry", FILES, ids=lambda e: e.path)
+@pytest.mark.parametrize("entry", FILES, ids=lambda e: getattr(e, "path", "no-data"))
 def test_every_file_loads_with_its_participant_count(basu2025_dir: Path, entry) -> None:
     """One model per line; the manifest counts the non-empty ones (flashlight assembly: 100 lines,
     line 84 blank, 99 models) — a blank line is a participant with an empty model."""

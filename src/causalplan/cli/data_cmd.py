@@ -40,6 +40,7 @@ def get_command(
     force: bool = typer.Option(False, "--force", help="Fetch again even if the data set is there and intact."),
 ) -> None:
     """Fetch a data set into the user data folder ($CAUSALPLAN_DATA_DIR), every file checked by its SHA-256."""
+    from rich.console import Console
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
     from causalplan.objects.datasets import dataset, fetch, fetched_dir, is_fetched, verify
@@ -49,8 +50,7 @@ def get_command(
         typer.echo(f"{name}: already here, every file intact: {fetched_dir(name)}")
         return
     columns = (TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TextColumn("{task.fields[file]}"))
-    with Progress(*columns, transient=True, disable=not sys.stderr.isatty(),
-                  console=None) as bar:
+    with Progress(*columns, transient=True, disable=not sys.stderr.isatty(), console=Console(stderr=True)) as bar:
         task = bar.add_task(f"fetching {name}", total=ds.size, file="")
         folder = fetch(name, base_url=base_url, force=force,
                        progress=lambda f: bar.update(task, advance=f.bytes, file=f.file))
