@@ -100,10 +100,19 @@ def _confined() -> tuple[str, ...]:
     return prefix
 
 
-def _play_registered_workers() -> list[psutil.Process]:
+def _play_registered_workers(root_pid: int) -> list[psutil.Process]:
+    """The Ray workers of this run that play an episode: among the run's own descendants only (its private pid
+    namespace re-parents them to the run), never another run's on the same machine."""
     found = []
-    for p in psutil.process_iter(["cmdline"]):
-        cmdline = p.info.get("cmdline") or []
+    try:
+        processes = psutil.Process(root_pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    for p in processes:
+        try:
+            cmdline = p.cmdline()
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
         if cmdline and cmdline[0].startswith("ray::_play_registered"):
             found.append(p)
     return found
@@ -115,7 +124,7 @@ def _run_and_kill_a_worker(tmp_path: Path, store: Path, *extra: str) -> tuple[su
     args = ["experiment", "run", str(_grid(tmp_path)), "--store", str(store), "--executor", "ray", "--no-progress",
             *extra]
     # a worker shows the title ray::_play_registered while it plays an episode (else ray::IDLE)
-    return run_and_kill([*_confined(), *cli(*args)], lambda proc: next(iter(_play_registered_workers()), None), env())
+    return run_and_kill([*_confined(), *cli(*args)], lambda proc: next(iter(_play_registered_workers(proc.pid)), None), env())
 
 
 @pytest.mark.slow
