@@ -1,12 +1,16 @@
-"""Shared fixtures. The authors' data is read from ../shared/basu2025 (never copied here)."""
+"""Shared fixtures. The authors' data is read from ../shared/basu2025, or from what `causalplan data get basu2025`
+fetched (never copied here)."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from collections.abc import Iterator
@@ -14,7 +18,9 @@ from pathlib import Path
 
 import pytest
 
+from authors_data import authors_data
 from pg_helpers import PgServer, find_server
+from skip_summary import pytest_terminal_summary  # noqa: F401  (the closing lines: one per group of skipped tests)
 
 # A Ray instance started by a test binds to loopback only (Ray reads this when imported;
 # without it Ray uses the machine's interface address).
@@ -23,22 +29,24 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 # Evaluated prompts the embedded model keeps (llm/backends/_prefix.py) go to a folder of this session,
 # not the user's cache (subprocesses of the tests inherit it).
 if "CAUSALPLAN_KV_STATES" not in os.environ:
-    import atexit
-    import shutil
-    import tempfile
-
     os.environ["CAUSALPLAN_KV_STATES"] = tempfile.mkdtemp(prefix="causalplan-kv-")
     atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_KV_STATES"], True)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
-BASU2025 = SHARED / "basu2025"
+
+
+BASU2025 = authors_data(SHARED)
+# Data sets a test fetches (causalplan data get) go to a folder of this session, never the user's data folder.
+if "CAUSALPLAN_DATA_DIR" not in os.environ:
+    os.environ["CAUSALPLAN_DATA_DIR"] = tempfile.mkdtemp(prefix="causalplan-data-")
+    atexit.register(shutil.rmtree, os.environ["CAUSALPLAN_DATA_DIR"], True)
 
 
 @pytest.fixture(scope="session")
 def basu2025_dir() -> Path:
     if not BASU2025.is_dir():
-        pytest.skip(f"the authors' data is not beside the project ({BASU2025})")
+        pytest.skip(f"the authors' data is not here (not beside the project: {BASU2025}, not fetched)")
     return BASU2025
 
 

@@ -18,13 +18,13 @@ from causalplan.pomdp.actions import Action
 from causalplan.pomdp.reward import StepKind
 
 if TYPE_CHECKING:
-    from causalplan.assist.session import AssistSession
+    from causalplan.assist.session_view import SessionView
 
 #: How the history shows each answer.
 ANSWER_WORDS = {"y": "worked", "n": "did not work", "s": "skipped", "d": "done", AUTO: "wasted (not asked)"}
 
 
-def reason_lines(session: AssistSession, decision: Decision | None, *, explain: bool = False,
+def reason_lines(session: SessionView, decision: Decision | None, *, explain: bool = False,
                  likely: bool = True) -> list[str]:
     """Why ``decision`` is suggested: who chose it and why, the LLM's reason when it fits the action,
     the causes tied with it and why it comes first, the most likely causes (unless ``likely=False``: the web
@@ -49,7 +49,7 @@ def reason_lines(session: AssistSession, decision: Decision | None, *, explain: 
     return lines
 
 
-def technical_lines(session: AssistSession, decision: Decision, *, belief: bool = True) -> list[str]:
+def technical_lines(session: SessionView, decision: Decision, *, belief: bool = True) -> list[str]:
     """The step in the paper's terms: the hybrid's case and belief update, greedy's belief, POMCP's
     value, each LLM reason as given, and the belief of the top attributes."""
     info = decision.info
@@ -89,7 +89,7 @@ def technical_lines(session: AssistSession, decision: Decision, *, belief: bool 
     return lines
 
 
-def explain_lines(session: AssistSession, decision: Decision | None) -> list[str]:
+def explain_lines(session: SessionView, decision: Decision | None) -> list[str]:
     """The longer explanation (``why``): the step in the paper's terms, the whole belief, the LLM's raw answer."""
     lines = technical_lines(session, decision) if decision is not None else []
     belief = session.belief
@@ -114,7 +114,7 @@ def explain_lines(session: AssistSession, decision: Decision | None) -> list[str
     return lines
 
 
-def still_skipped(session: AssistSession) -> list[str]:
+def still_skipped(session: SessionView) -> list[str]:
     """The labels skipped and not answered since (in the order they were skipped)."""
     last: dict[str, str] = {}
     for s in session.steps:
@@ -127,7 +127,7 @@ def _steps_words(n: int) -> str:
     return f"{n} step{'s' * (n != 1)}"
 
 
-def summary(session: AssistSession, *, explain: bool = False) -> str:
+def summary(session: SessionView, *, explain: bool = False) -> str:
     """``Solved in 3 steps: the fault was the Cord.`` (what was skipped or left, too); ``explain``
     adds the paper's reward."""
     n = session.n_answered
@@ -156,7 +156,7 @@ def summary(session: AssistSession, *, explain: bool = False) -> str:
     return head
 
 
-def history(session: AssistSession) -> list[tuple[int, str, str, int]]:
+def history(session: SessionView) -> list[tuple[int, str, str, int]]:
     """Each stored step: its number, the action in plain words, the answer in words, its reward."""
     out = []
     for s in session.steps:
@@ -165,7 +165,7 @@ def history(session: AssistSession) -> list[tuple[int, str, str, int]]:
     return out
 
 
-def _action(session: AssistSession, step: Step) -> Action | str:
+def _action(session: SessionView, step: Step) -> Action | str:
     if step.attribute is None or step.kind == StepKind.INVALID:
         return step.action
     return session.problem.action_for(session.obj.parse_attribute(step.attribute))

@@ -33,7 +33,7 @@ from causalplan.planners.record import GreedyLog, HybridLog, LLMCall, LLMLog, PO
 from causalplan.pomdp.actions import INSPECT, Action
 
 if TYPE_CHECKING:
-    from causalplan.assist.session import AssistSession
+    from causalplan.assist.session_view import SessionView
 
 #: How the words call an LLM answer that named no action at all.
 NO_STEP = "no step"
@@ -67,7 +67,7 @@ def _and(items: list[str]) -> str:
     return ", ".join(items[:-1]) + " and " + items[-1]
 
 
-def _what_it_does(session: AssistSession, attr: Attribute) -> str | None:
+def _what_it_does(session: SessionView, attr: Attribute) -> str | None:
     """``What it does: the Cord supplies electricity.`` from the object file's part functions."""
     said = [f"the {part_words(p)} {verb_phrase(session.obj.part_functions.get(p, ''))}" for p in attr.parts
             if session.obj.part_functions.get(p, "").strip()]
@@ -80,7 +80,7 @@ def _what_it_does(session: AssistSession, attr: Attribute) -> str | None:
     return f"What {'they do' if attr.is_pair else 'it does'}: {_and(said)}{where}."
 
 
-def _chain(session: AssistSession, attr: Attribute) -> str:
+def _chain(session: SessionView, attr: Attribute) -> str:
     """How the step's cause would explain the problem, and what the causal model names."""
     obj, task = session.obj, session.task
     named = [a.label for a in obj.attributes(task) if a in session.hcm.attributes]
@@ -105,7 +105,7 @@ def _chain(session: AssistSession, attr: Attribute) -> str:
     return f"{head} {model.capitalize()} does not expect this connection, but it could still be one."
 
 
-def _answers(session: AssistSession) -> list[str]:
+def _answers(session: SessionView) -> list[str]:
     """What each answer so far ruled out, found or set aside, by step."""
     task = session.task
     last: dict[str, tuple[str, int, str]] = {}
@@ -142,7 +142,7 @@ def _answers(session: AssistSession) -> list[str]:
     return lines
 
 
-def suggested(session: AssistSession, call: LLMCall) -> tuple[str, Action | None]:
+def suggested(session: SessionView, call: LLMCall) -> tuple[str, Action | None]:
     """The LLM's suggestion in plain words, quoted (``"Replace the Backplate"``), or as it named it;
     and as an action (None when it named none the object has)."""
     parsed = parse_answer(call.raw, session.problem, set())
@@ -155,7 +155,7 @@ def suggested(session: AssistSession, call: LLMCall) -> tuple[str, Action | None
     return NO_STEP, None
 
 
-def llm_reason(session: AssistSession, call: LLMCall) -> str | None:
+def llm_reason(session: SessionView, call: LLMCall) -> str | None:
     """The LLM's reason as it gave it (stripped), or None."""
     if call.reasoning:
         return call.reasoning.strip() or None
@@ -163,7 +163,7 @@ def llm_reason(session: AssistSession, call: LLMCall) -> str | None:
     return parsed.reasoning.strip() if parsed.reasoning else None
 
 
-def fitting_reason(session: AssistSession, decision: Decision) -> str | None:
+def fitting_reason(session: SessionView, decision: Decision) -> str | None:
     """The LLM's reason, if it argues for the action shown: the LLM named that action, and its reason
     (to its last whole sentence) names the action's parts and no other."""
     action = decision.action
@@ -179,7 +179,7 @@ def fitting_reason(session: AssistSession, decision: Decision) -> str | None:
     return None
 
 
-def who(session: AssistSession, decision: Decision) -> str:
+def who(session: SessionView, decision: Decision) -> str:
     """Who chose the step, and why, in words made from the causal model (the step view's "Why:")."""
     info = decision.info
     attr = decision.action.attribute
@@ -220,14 +220,14 @@ def who(session: AssistSession, decision: Decision) -> str:
     return f"The {session.row.planner} planner chose it."
 
 
-def _tried_at(session: AssistSession, action: Action) -> int | None:
+def _tried_at(session: SessionView, action: Action) -> int | None:
     for s in session.steps:
         if s.step.action == str(action) and s.answer != "s":
             return s.step.step
     return None
 
 
-def _llm_lines(session: AssistSession, decision: Decision, share: dict[str, int]) -> list[str]:
+def _llm_lines(session: SessionView, decision: Decision, share: dict[str, int]) -> list[str]:
     """What the LLM suggested, and why it was or was not followed."""
     info = decision.info
     if not isinstance(info, LLMLog | HybridLog):
@@ -275,7 +275,7 @@ def _llm_lines(session: AssistSession, decision: Decision, share: dict[str, int]
     return lines
 
 
-def tie_reason(session: AssistSession, decision: Decision) -> str:
+def tie_reason(session: SessionView, decision: Decision) -> str:
     """Why this step comes first among causes as likely as it: who or what broke the tie."""
     info = decision.info
     followed = isinstance(info, LLMLog | HybridLog) and info.llm.parsed_action == str(decision.action)
@@ -297,7 +297,7 @@ def tie_reason(session: AssistSession, decision: Decision) -> str:
     return f"the {session.row.planner} planner chose it"
 
 
-def tie_line(session: AssistSession, decision: Decision) -> str | None:
+def tie_line(session: SessionView, decision: Decision) -> str | None:
     """``Equally likely: the Lightbulb, the Cord … (26 % each); this one comes first because …`` when
     other causes are as likely as the step's (None otherwise)."""
     attr = decision.action.attribute
@@ -321,7 +321,7 @@ def tie_line(session: AssistSession, decision: Decision) -> str | None:
             f"{tie_reason(session, decision)}.")
 
 
-def why_lines(session: AssistSession, decision: Decision | None, *, repeat: bool = True) -> list[str]:
+def why_lines(session: SessionView, decision: Decision | None, *, repeat: bool = True) -> list[str]:
     """The plain answer to "why this step?" (see the module's docstring). ``repeat=False``: without what
     the step's view shows already beside it (the web page's "Why:" line and bars)."""
     if decision is None:

@@ -308,7 +308,7 @@ def _episode(e: dict[str, Any]) -> str:
 
 
 def _failures_section(rows: Sequence[dict[str, Any]]) -> str:
-    """Issue 11 §1: the rate of each failure class per planner × LLM × object × task, with Wilson 95 % CIs."""
+    """The rate of each failure class per planner × LLM × object × task, with Wilson 95 % CIs."""
     if not rows:
         return ""
     group = [k for k in ("planner", "llm", "object", "task") if k in rows[0]]
