@@ -194,7 +194,8 @@ def test_every_table_value_is_on_the_screen(where: str, reader_report: Path, bro
         assert not off, off[:5]
         assert all(c[1] for c in cells if c[5]), [c for c in cells if not c[1]][:3]
     else:
-        assert not [c for c in off if c[0] != "failure-table" or not c[6]], off[:5]
+        # the headline and the cells fit; a wider table (the failure classes, the LLM spend) scrolls in its own box
+        assert not [c for c in off if c[0] in ("comparisons", "averages-table", "cells-table") or not c[6]], off[:5]
     whole_page_shot(browser, where, artefacts(f"report-tables-{where}") / "report.png", limit=9000)
 
 

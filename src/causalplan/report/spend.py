@@ -171,10 +171,10 @@ def spend_html(rows: Sequence[SpendRow], plan: Sequence[dict[str, Any]], note: s
     parts = ['<section id="spend-section"><h2 id="spend">LLM requests and spend</h2>']
     if rows:
         dicts = [{k: _cell(k, v) if v is not None else None for k, v in r.as_dict().items()} for r in rows]
-        parts.append(table_html(dicts, SPEND_COLUMNS))
+        parts.append(table_html(dicts, SPEND_COLUMNS, "spend-table"))
         parts.append('<p class="muted">Paid: requests sent (not answered by the response cache); USD from the prices '
                      "the run was given; a solved episode reached its goal.</p>")
     if plan:
         parts.append(f'<h3 id="plan-vs-spent">Planned and paid</h3><p class="muted">{esc(note)}</p>')
-        parts.append(table_html(plan, PLAN_COLUMNS))
+        parts.append(table_html(plan, PLAN_COLUMNS, "plan-table"))
     return "".join(parts) + "</section>"
