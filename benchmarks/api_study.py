@@ -163,10 +163,14 @@ def main() -> None:
     print(f"  paid {r['paid_calls']} calls, {r['paid_tokens']:,} tokens, ${r['paid_cost_usd']:.4f}; the cache served "
           f"{r['cache_served_calls']} calls")
     plan = out.get("plan")
-    if plan is None:
-        print("plan: not available (causalplan.experiments.plan not installed)")
+    total = plan.get("total") if isinstance(plan, dict) else None
+    if not isinstance(total, dict):
+        print(f"plan: not available ({plan})")
     else:
-        print(f"plan: {json.dumps(plan)[:600]}")
+        print(f"plan (before the run): calls {total['calls_paid_expected']:,} expected, {total['calls_paid_worst']:,} at most "
+              f"(paid: {r['paid_calls']:,}); tokens {total['prompt_tokens_paid_expected'] + total['completion_tokens_paid_expected']:,} "
+              f"expected (paid: {r['paid_tokens']:,}); USD {total['cost_usd_expected']:.4f} expected, "
+              f"{total['cost_usd_worst']:.4f} at most (paid: {r['paid_cost_usd']:.4f})")
     if "budget" in out:
         b = out["budget"]
         print(f"budget run: ${b['spent_usd']:.4f} spent of ${b['budget_usd']:.4f} (overshoot ${b['overshoot_usd']:.4f}, "
