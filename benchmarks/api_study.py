@@ -167,8 +167,9 @@ def main() -> None:
     if not isinstance(total, dict):
         print(f"plan: not available ({plan})")
     else:
+        tokens = total["prompt_tokens_paid_expected"] + total["completion_tokens_paid_expected"]
         print(f"plan (before the run): calls {total['calls_paid_expected']:,} expected, {total['calls_paid_worst']:,} at most "
-              f"(paid: {r['paid_calls']:,}); tokens {total['prompt_tokens_paid_expected'] + total['completion_tokens_paid_expected']:,} "
+              f"(paid: {r['paid_calls']:,}); tokens {tokens:,} "
               f"expected (paid: {r['paid_tokens']:,}); USD {total['cost_usd_expected']:.4f} expected, "
               f"{total['cost_usd_worst']:.4f} at most (paid: {r['paid_cost_usd']:.4f})")
     if "budget" in out:
