@@ -113,7 +113,7 @@ def main() -> None:
         rates = RateOptions(llm_concurrency=args.llm_concurrency, rpm=None, tpm=None)
         srv = FakeServer("ok", latency_s=(1.0, 2.0), max_concurrent=args.max_concurrent, p_429=args.p429,
                          retry_after=args.retry_after, retry_after_ms=args.retry_after_ms, answers=answers(),
-                         lifetime_s=3600, max_requests=10**7, seed=1).start()
+                         lifetime_s=3600, max_requests=10**7, seed=1, realistic_usage=True).start()
         try:
             run = play(config, srv.url, folder / "run", rates, BudgetOptions())
             s = run["summary"]
@@ -136,7 +136,7 @@ def main() -> None:
             budget = BudgetOptions(max_cost=args.budget_fraction * cost, max_tokens=None, max_calls=None)
             srv = FakeServer("ok", latency_s=(1.0, 2.0), max_concurrent=args.max_concurrent, p_429=args.p429,
                              retry_after=args.retry_after, retry_after_ms=args.retry_after_ms, answers=answers(),
-                             lifetime_s=3600, max_requests=10**7, seed=2).start()
+                             lifetime_s=3600, max_requests=10**7, seed=2, realistic_usage=True).start()
             try:
                 run = play(config, srv.url, folder / "budget", rates, budget)
             finally:

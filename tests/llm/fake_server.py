@@ -179,6 +179,7 @@ class FakeServer:
         retry_after_ms: str | None = None,
         answers: Sequence[str] | None = None,
         seed: int = 0,
+        realistic_usage: bool = False,
     ):
         self.script = _expand(modes)
         self.latency_s = latency_s
@@ -186,6 +187,7 @@ class FakeServer:
         self.p_429 = p_429
         self.retry_after_ms = retry_after_ms
         self.answers = list(answers) if answers else None
+        self.realistic_usage = realistic_usage
         self._rng = random.Random(seed)
         self.answered: Counter[str] = Counter()
         self.in_flight = 0
@@ -261,6 +263,14 @@ class FakeServer:
                 self.stop()
         return self.script[min(i, len(self.script) - 1)]
 
+    def prompt_tokens(self, body: dict[str, Any]) -> int:
+        """The prompt tokens the server reports: 42, or with ``realistic_usage`` about 4 characters a token of the
+        messages (what an API would bill, near enough for a budget to be tested against)."""
+        if not self.realistic_usage:
+            return 42
+        messages = body.get("messages") if isinstance(body.get("messages"), list) else []
+        return max(1, sum(len(str(m.get("content", ""))) for m in messages if isinstance(m, dict)) // 4)
+
     def answer_for(self, body: dict[str, Any]) -> str:
         """The answer to this request: ``answer``, or the entry of ``answers`` its messages hash to."""
         if not self.answers:
@@ -307,7 +317,8 @@ class FakeServer:
             "created": int(time.time()),
             "model": str(body.get("model", "fake")),
             "choices": [{**choice, "index": i} for i in range(n)],
-            "usage": {"prompt_tokens": 42, "completion_tokens": n * max(1, len((text or "").split())), "total_tokens": 50},
+            "usage": {"prompt_tokens": self.prompt_tokens(body), "completion_tokens": n * max(1, len((text or "").split())),
+                      "total_tokens": 50},
         }
 
 

@@ -85,18 +85,67 @@ def test_the_call_budget_is_never_passed(meter):
 
 
 def test_requests_in_flight_count_against_the_budget(meter):
-    """Two requests at once with room for one: the second is refused while the first is in flight (it would
-    have passed the budget had both been sent)."""
+    """Two requests at once with room for one: the second waits for the first to land (it may fail, and then cost
+    nothing), then is refused — it would have passed the budget had both been sent."""
     meter(max_calls=1)
     inner = Counting(delay_s=0.5)
     backend = MeteredBackend(inner)
     t = threading.Thread(target=backend.generate, args=(_req(0),))
     t.start()
     time.sleep(0.1)
-    with pytest.raises(BudgetExhausted, match=r"0 of 1 calls sent \(1 request in flight finishes\)"):
+    t0 = time.monotonic()
+    with pytest.raises(BudgetExhausted, match=r"1 of 1 calls sent$"):
         backend.generate(_req(1))
+    assert time.monotonic() - t0 >= 0.3  # it waited for the first to land
     t.join()
     assert inner.calls == 1
+
+
+def test_a_request_waiting_on_one_in_flight_goes_when_that_one_fails(meter):
+    m = meter(max_calls=1)
+
+    class FailsFirst(Counting):
+        def generate(self, request):
+            self.calls += 1
+            time.sleep(0.4)
+            if self.calls == 1:
+                raise TransientBackendError("overloaded")
+            return LLMResponse(text="answer", prompt_tokens=100, completion_tokens=20)
+
+    inner = FailsFirst()
+    backend = MeteredBackend(inner)
+    errors: list = []
+    t = threading.Thread(target=lambda: errors.append(pytest.raises(TransientBackendError, backend.generate, _req(0))))
+    t.start()
+    time.sleep(0.1)
+    assert not backend.generate(_req(1)).cache_hit  # admitted once the first failed (unpaid)
+    t.join()
+    assert inner.calls == 2 and m.paid().calls == 1
+
+
+def test_the_cost_budget_is_not_stopped_by_the_answer_limits_of_requests_in_flight(meter):
+    """Eight requests at once, each reserved at its whole answer limit (nothing paid yet to take a mean from): the
+    reservations pass the budget, the answers are short. They wait for the first to land and go: the run spends
+    the budget instead of stopping at a fraction of it."""
+    m = meter(max_cost=0.004)
+    m.prices = PriceTable()
+    inner = Counting(delay_s=0.3, completion=5)
+    backend = MeteredBackend(inner)
+    threads = [threading.Thread(target=lambda i=i: _quiet(backend.generate, _req(i))) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    paid = m.paid()
+    # each: (60 · 2.5 + 40 · 1.25 + 5 · 10) / 10^6 = $0.00025; reserved at first: prompt + 50 answer tokens ≈ $0.0008
+    assert paid.calls == 8 and paid.cost_usd <= 0.004 and inner.calls == 8
+
+
+def _quiet(fn, *args):
+    try:
+        fn(*args)
+    except BudgetExhausted:
+        pass
 
 
 def test_the_cost_budget_counts_prompt_and_expected_completion(meter):

@@ -14,9 +14,11 @@ the experiment on that store shares it: :class:`causalplan.experiments.budget.St
 
 against each limit: calls count 1 a request; tokens and USD count the request's prompt tokens (counted
 before sending, :mod:`causalplan.llm.tokens`) plus its expected completion — the mean completion of the
-requests paid so far, or the request's whole answer limit before any was paid. A request that would pass
-a limit raises :class:`~causalplan.errors.BudgetExhausted` and is not sent; so the budget is passed by at
-most what the requests already in flight (in every process) cost beyond their estimates.
+requests paid so far, or the request's whole answer limit before any was paid. A request that would pass a
+limit on what is paid alone raises :class:`~causalplan.errors.BudgetExhausted` and is not sent; one that
+would pass it only with what the requests in flight were expected to cost waits for them to land (they often
+cost less) and is looked at again. So the budget is passed by at most what the requests already in flight
+(in every process) cost beyond their estimates.
 
 One meter per process (:func:`install_meter`, :func:`current_meter`); without one installed, a meter with no
 limits and a memory ledger counts what this process paid.
@@ -35,7 +37,7 @@ from typing import Any, Protocol
 from causalplan.errors import BudgetExhausted, ConfigError
 from causalplan.run_options import DEFAULT_BUDGET, BudgetOptions
 
-from .backends.base import LLMBackend, LLMRequest, LLMResponse
+from .backends.base import LLMBackend, LLMRequest, LLMResponse, remaining_s
 from .pricing import FREE_BACKENDS, PriceTable, no_price_hint, usd
 from .tokens import counter_of
 from .wrappers import Wrapper
@@ -149,6 +151,7 @@ class Meter:
         self.prices = prices if prices is not None else PriceTable()
         self.refresh_s = refresh_s
         self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)  # a request in flight landed (admit waits for it)
         self._in_flight: dict[int, Ticket] = {}
         self._next = 0
         self._seen: Spend | None = None  # the ledger's total when last read
@@ -179,35 +182,46 @@ class Meter:
 
     # ----- admitting and settling --------------------------------------------------------
     def admit(self, backend: LLMBackend, requests: Sequence[LLMRequest]) -> Ticket:
-        """Admit the request(s) of one exchange (``n = k`` samples are one exchange) or raise :class:`BudgetExhausted`."""
+        """Admit the request(s) of one exchange (``n = k`` samples are one exchange) or raise :class:`BudgetExhausted`.
+
+        A request that would pass a limit only because of what the requests in flight were expected to cost waits
+        for them to land (they may cost less: an answer shorter than its limit) and is looked at again; one that
+        would pass it on what is paid alone is refused at once."""
         prompt = counter_of(backend).count(requests[0].messages) if requests else 0
         answer_limit = max((r.settings.max_tokens or backend.capabilities.max_tokens for r in requests), default=0)
-        paid = self.paid()
-        mean = paid.completion_tokens / paid.calls if paid.calls else None
-        completion = len(requests) * (round(mean) if mean is not None else answer_limit)
-        tokens = prompt + completion
-        cost = self._cost(backend.name, backend.model, prompt, completion, 0) or 0.0
+        if self.budget.max_cost is not None and not self.price_known(backend.name, backend.model):
+            raise ConfigError(f"--max-cost: {no_price_hint(backend.model)}")
+        fresh = False
+        while True:
+            paid = self.paid(fresh=fresh)
+            mean = paid.completion_tokens / paid.calls if paid.calls else None
+            completion = len(requests) * (round(mean) if mean is not None else answer_limit)
+            tokens = prompt + completion
+            cost = self._cost(backend.name, backend.model, prompt, completion, 0) or 0.0
+            with self._cond:
+                flying = list(self._in_flight.values())
+                reason = self._over(paid, flying, tokens, cost)
+                if reason is None:
+                    self._next += 1
+                    ticket = Ticket(self._next, tokens, cost)
+                    self._in_flight[ticket.id] = ticket
+                    return ticket
+                left = remaining_s()
+                if not flying or self._over(paid, [], tokens, cost) is not None or (left is not None and left <= 0):
+                    raise self._exhausted(reason, len(flying))
+                self._cond.wait(min(1.0, left) if left is not None else 1.0)  # until one lands, then again
+            fresh = True
+
+    def _over(self, paid: Spend, flying: Sequence[Ticket], tokens: int, cost: float) -> str | None:
+        """What a request of ``tokens`` / ``cost`` would pass with ``paid`` and ``flying`` (None: nothing)."""
         b = self.budget
-        with self._lock:
-            flying = list(self._in_flight.values())
-            calls_now = paid.calls + len(flying)
-            tokens_now = paid.tokens + sum(t.tokens for t in flying)
-            cost_now = paid.cost_usd + sum(t.cost_usd for t in flying)
-            if b.max_calls is not None and calls_now + 1 > b.max_calls:
-                raise self._exhausted(f"{paid.calls:,} of {b.max_calls:,} calls sent", len(flying))
-            if b.max_tokens is not None and tokens_now + tokens > b.max_tokens:
-                raise self._exhausted(f"{paid.tokens:,} of {b.max_tokens:,} tokens used (the next request: ~{tokens:,})",
-                                      len(flying))
-            if b.max_cost is not None:
-                if not self.price_known(backend.name, backend.model):
-                    raise ConfigError(f"--max-cost: {no_price_hint(backend.model)}")
-                if cost_now + cost > b.max_cost:
-                    raise self._exhausted(f"{usd(paid.cost_usd)} of {usd(b.max_cost)} spent (the next request: "
-                                          f"~{usd(cost)})", len(flying))
-            self._next += 1
-            ticket = Ticket(self._next, tokens, cost)
-            self._in_flight[ticket.id] = ticket
-        return ticket
+        if b.max_calls is not None and paid.calls + len(flying) + 1 > b.max_calls:
+            return f"{paid.calls:,} of {b.max_calls:,} calls sent"
+        if b.max_tokens is not None and paid.tokens + sum(t.tokens for t in flying) + tokens > b.max_tokens:
+            return f"{paid.tokens:,} of {b.max_tokens:,} tokens used (the next request: ~{tokens:,})"
+        if b.max_cost is not None and paid.cost_usd + sum(t.cost_usd for t in flying) + cost > b.max_cost:
+            return f"{usd(paid.cost_usd)} of {usd(b.max_cost)} spent (the next request: ~{usd(cost)})"
+        return None
 
     def _exhausted(self, what: str, flying: int) -> BudgetExhausted:
         many = flying != 1
@@ -221,9 +235,10 @@ class Meter:
         return None if price is None else price.cost(prompt, completion, cached)
 
     def drop(self, ticket: Ticket) -> None:
-        """The admitted request was not answered (a fault): nothing was paid for it."""
-        with self._lock:
+        """The admitted request was not answered (a fault), or it is paid and recorded: it is no longer in flight."""
+        with self._cond:
             self._in_flight.pop(ticket.id, None)
+            self._cond.notify_all()
 
     def settle(self, ticket: Ticket, backend: LLMBackend, keys: Sequence[str],
                responses: Sequence[LLMResponse]) -> list[LLMResponse]:
