@@ -88,6 +88,42 @@ def test_cache_key_covers_every_field():
     other = REQ.model_copy(update={"settings": GenerationSettings(temperature=0.0)})
     assert cache_key("embedded", "m", other) != base
     assert cache_key("embedded", "m", LLMRequest(messages=(Message(role="user", content="ho"),))) != base
+    # the backend's identity (its server, its model file) and its declared options are in the key, apart
+    # from each other; empty ones leave the key as it was (the answers of a backend without any still hit)
+    assert cache_key("embedded", "m", REQ, {}, {}) == cache_key("embedded", "m", REQ, None, None) == base
+    keys = {
+        cache_key("embedded", "m", REQ, {"endpoint": "http://a:80"}),
+        cache_key("embedded", "m", REQ, {"endpoint": "http://b:80"}),
+        cache_key("embedded", "m", REQ, None, {"endpoint": "http://a:80"}),
+        cache_key("embedded", "m", REQ, None, {"n_ctx": 4096}),
+        cache_key("embedded", "m", REQ, None, {"n_ctx": 8192}),
+        cache_key("embedded", "m", REQ, {"endpoint": "http://a:80"}, {"n_ctx": 4096}),
+        base,
+    }
+    assert len(keys) == 7
+
+
+def test_cached_backend_keys_on_its_identity_and_options(tmp_path):
+    """What the cache wrapper looks up is the key over the inner backend's identity and the options it was given:
+    two servers, or two values of a declared option, never share an answer."""
+    cache = ResponseCache(tmp_path / "c.sqlite")
+
+    class Served(ScriptedBackend):
+        def __init__(self, text, endpoint):
+            super().__init__([text] * 3, model="m")
+            self.endpoint = endpoint
+
+        @property
+        def identity(self):
+            return {"endpoint": self.endpoint}
+
+    a = CachedBackend(Served("from a", "http://a:80"), cache, options={"n_ctx": 4096})
+    b = CachedBackend(Served("from b", "http://b:80"), cache, options={"n_ctx": 4096})
+    c = CachedBackend(Served("from c", "http://a:80"), cache, options={"n_ctx": 8192})
+    assert a.key(REQ) == cache_key("scripted", "m", REQ, {"endpoint": "http://a:80"}, {"n_ctx": 4096})
+    assert [x.generate(REQ).text for x in (a, b, c, a)] == ["from a", "from b", "from c", "from a"]
+    assert [x.generate(REQ).cache_hit for x in (a, b, c)] == [True, True, True]
+    assert len(cache) == 3
 
 
 def test_cached_backend_hits_and_records(tmp_path):

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from causalplan.objects import Task, load_object
 from causalplan.pomdp import FactoredBelief
+from causalplan.pomdp.belief import TIE_BREAKERS
 
 WALL = load_object("wall_lamp")
 ATTRS = WALL.attributes(Task.TROUBLESHOOTING)
@@ -34,6 +35,19 @@ def test_greedy_ties_are_seeded_not_ordered() -> None:
     assert picks == {"Cord", "Lightbulb", "Lightbulb-Cord"}
     same = [b.greedy(np.random.default_rng(7)) for _ in range(5)]
     assert len(set(same)) == 1
+
+
+def test_first_and_last_tie_breaks_take_the_ends_in_attribute_order() -> None:
+    """The tied attributes of the wall lamp's expert prior, in attribute order (pairs first, then parts):
+    Lightbulb-Cord, Lightbulb, Cord. ``first`` takes Lightbulb-Cord, ``last`` Cord, whatever the seed."""
+    b = FactoredBelief.from_hcm(ATTRS, HCM, 0.9)
+    assert [a.label for a in b.best()] == ["Lightbulb-Cord", "Lightbulb", "Cord"]
+    for seed in range(5):
+        assert b.greedy(np.random.default_rng(seed), TIE_BREAKERS["first"]).label == "Lightbulb-Cord"
+        assert b.greedy(np.random.default_rng(seed), TIE_BREAKERS["last"]).label == "Cord"
+    b.filter(WALL.attribute("Cord"))  # two left tied: the ends move with the belief
+    assert b.greedy(np.random.default_rng(0), TIE_BREAKERS["last"]).label == "Lightbulb"
+    assert b.greedy(np.random.default_rng(0), TIE_BREAKERS["first"]).label == "Lightbulb-Cord"
 
 
 @settings(max_examples=200, deadline=None)
