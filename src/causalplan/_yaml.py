@@ -141,6 +141,54 @@ def read_text_file(path: Path, error: type[CausalplanError], *, max_bytes: int |
         ) from None
 
 
+#: Bytes read at a time by :func:`read_text_line`.
+_CHUNK = 64 * 1024
+#: The characters :meth:`str.splitlines` ends a line at.
+_LINE_ENDS = frozenset("\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029")
+
+
+def read_text_line(
+    path: Path, error: type[CausalplanError], line: int, *, max_bytes: int, encoding: str = "utf-8"
+) -> tuple[str | None, int]:
+    """Line ``line`` (from 1) of ``path``, read as it comes: the file is read up to that line only, and holds at
+    most one line in memory. Returns (the line, or None when the file has fewer; the lines counted — all of them
+    when the line is not there). Lines end as :meth:`str.splitlines` ends them. The rules of
+    :func:`read_text_file`: a regular file, UTF-8 (``encoding``), at most ``max_bytes`` read, else ``error``."""
+    import codecs
+
+    source = str(path)
+    decoder = codecs.getincrementaldecoder(encoding)()
+    count, offset, pending = 0, 0, ""
+    try:
+        if not stat.S_ISREG(path.stat().st_mode):
+            raise error(f"{source}: not a regular file (a directory, device or pipe); give a file")
+        with path.open("rb") as f:
+            while True:
+                data = f.read(_CHUNK)
+                if offset + len(data) > max_bytes:
+                    raise error(f"{source}: line {line} is past the first {max_bytes / 2**20:g} MiB of the file "
+                                "(the limit for an input file)")
+                try:
+                    pending += decoder.decode(data, final=not data)
+                except UnicodeDecodeError as exc:  # exc.object: the bytes the decoder held back, and this read
+                    at = offset + len(data) - len(exc.object) + exc.start
+                    raise error(f"{source}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {at}); "
+                                "save the file as UTF-8") from None
+                offset += len(data)
+                pieces = pending.splitlines(keepends=True)
+                pending = ""
+                if data and pieces and (pieces[-1][-1] not in _LINE_ENDS or pieces[-1].endswith("\r")):
+                    pending = pieces.pop()  # no line end yet, or a CR whose LF may come next: read on
+                for piece in pieces:
+                    count += 1
+                    if count == line:
+                        return piece.splitlines()[0], count
+                if not data:
+                    return None, count
+    except (OSError, RuntimeError) as exc:
+        raise error(f"{source}: cannot read the file ({getattr(exc, 'strerror', None) or exc})") from None
+
+
 def read_yaml_mapping(path: Path, error: type[CausalplanError], expected: str) -> dict[str, Any]:
     """The YAML mapping in ``path``; unreadable, invalid or non-mapping content raises ``error``.
 

@@ -27,6 +27,8 @@ import threading
 from typing import Any
 from urllib.parse import SplitResult, parse_qsl, urlencode, urlsplit, urlunsplit
 
+from causalplan.untrusted import printable
+
 MASK = "***"
 
 _SECRET_NAMES = (
@@ -189,14 +191,15 @@ def _is_secret_key(key: str) -> bool:
 
 
 class RedactingFilter(logging.Filter):
-    """Redacts the message of every record it sees (installed by :func:`install_log_filter`)."""
+    """Redacts the message of every record it sees (installed by :func:`install_log_filter`), and shows its
+    control characters escaped (:func:`~causalplan.untrusted.printable`: a log line may quote a server)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
         try:
             message = record.getMessage()
         except Exception:  # a broken format string: leave it to logging
             return True
-        clean = redact(message)
+        clean = printable(redact(message))
         if clean != message:
             record.msg, record.args = clean, None
         return True

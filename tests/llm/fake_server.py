@@ -38,7 +38,12 @@ gzip-bomb          HTTP 200, ``Content-Encoding: gzip``: 3 MB on the wire that u
 gzip-bomb-500      the same bomb as the body of an HTTP 500 (an error answer is read too)
 huge-body          HTTP 200, ``bomb_mib`` MiB sent uncompressed, a MiB at a time (a server that never stops)
 logprob-strings    an answer whose token log-probabilities are strings (``"-0.1"``)
+deep-json          HTTP 200 whose JSON body nests ``depth`` lists (100,000) inside each other
+deep-json-500      the same nesting as the body of an HTTP 500
 =================  ==========================================================================
+
+``error_message`` replaces the message of the ``server-error`` and ``rate-limited`` answers (a server that
+sends terminal control sequences in its errors, say).
 
 Every request is recorded in :attr:`FakeServer.requests` (path, headers with lower-case names, JSON body), and
 every request answered with HTTP 200 is counted by its body (:attr:`FakeServer.answered`: SHA-256 of the body's
@@ -104,6 +109,8 @@ MODES = (
     "gzip-bomb-500",
     "huge-body",
     "logprob-strings",
+    "deep-json",
+    "deep-json-500",
 )
 
 _ALIASES = {"500-then-ok": ["server-error", "ok"]}
@@ -179,8 +186,12 @@ class FakeServer:
         retry_after_ms: str | None = None,
         answers: Sequence[str] | None = None,
         seed: int = 0,
+        depth: int = 100_000,
+        error_message: str | None = None,
     ):
         self.script = _expand(modes)
+        self.depth = depth
+        self.error_message = error_message
         self.latency_s = latency_s
         self.max_concurrent = max_concurrent
         self.p_429 = p_429
@@ -429,10 +440,11 @@ class _Handler(BaseHTTPRequestHandler):
         elif mode == "truncated":
             self._send(200, fake.completion(body, answer[: max(1, len(answer) // 3)], finish="length"))
         elif mode == "rate-limited":
-            err = {"error": {"message": "Rate limit reached", "type": "requests", "code": "rate_limit_exceeded"}}
+            message = fake.error_message or "Rate limit reached"
+            err = {"error": {"message": message, "type": "requests", "code": "rate_limit_exceeded"}}
             self._send(429, err, headers={"Retry-After": fake.retry_after})
         elif mode == "server-error":
-            self._send(500, {"error": {"message": "internal error", "type": "server_error"}})
+            self._send(500, {"error": {"message": fake.error_message or "internal error", "type": "server_error"}})
         elif mode == "hang":
             time.sleep(fake.hang_s)
             self._send(200, fake.completion(body, answer))
@@ -476,6 +488,9 @@ class _Handler(BaseHTTPRequestHandler):
             for token in out["choices"][0]["logprobs"]["content"]:
                 token["logprob"] = str(token["logprob"])
             self._send(200, out)
+        elif mode in ("deep-json", "deep-json-500"):
+            nested = '{"choices": ' + "[" * fake.depth + "]" * fake.depth + "}"
+            self._send(200 if mode == "deep-json" else 500, nested)
         else:  # pragma: no cover - _expand rejects unknown modes
             self._send(500, {"error": {"message": f"bad mode {mode}"}})
 

@@ -128,8 +128,74 @@ def test_a_planner_label_follows_the_rule(tmp_path: Path) -> None:
     assert [p.label for p in load_config(config(['"Cafe\\u0301"'])).planners] == ["Caf\u00e9"]
 
 
+@pytest.mark.parametrize("a, b, what", [
+    ("Cord", '"\u0421ord"', "U+0421 CYRILLIC CAPITAL LETTER ES"),  # Сord
+    ("Backplate", '"\u0412ackplate"', "U+0412 CYRILLIC CAPITAL LETTER VE"),  # Вackplate
+    ("Lightbulb", "Lightbu1b", "U+0031 DIGIT ONE"),
+    ("Socket", '"S\u043ecket"', "U+043E CYRILLIC SMALL LETTER O"),  # Sоcket
+    ("O_ring", "0_ring", "U+0030 DIGIT ZERO"),
+    ("Arm", "Arrn", "U+006E LATIN SMALL LETTER N"),  # rn looks like m
+])
+def test_two_parts_that_look_alike_are_refused_in_one_line_naming_both(tmp_path: Path, a: str, b: str, what: str) -> None:
+    with pytest.raises(ObjectFileError) as err:
+        load_object_file(lamp(tmp_path, a=a, b=b))
+    message = str(err.value)
+    shown_b = b.strip('"')
+    assert f"{shown_b!r} looks like {a!r} ({what}), a name of part {a!r}" in message, message
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize("a, b", [
+    ("Cord", '"\uff23\uff4f\uff52\uff44"'),  # Ｃｏｒｄ, fullwidth: NFKC makes it Cord
+    ("Cord", '"\u1d9c\u1d52rd"'),  # ᶜᵒrd, modifier letters
+    ("file", '"\ufb01le"'),  # the ﬁ ligature
+])
+def test_two_parts_that_are_one_name_under_nfkc_are_refused(tmp_path: Path, a: str, b: str) -> None:
+    with pytest.raises(ObjectFileError, match=r"is also used by|looks like") as err:
+        load_object_file(lamp(tmp_path, a=a, b=b))
+    assert repr(a) in str(err.value)
+
+
+def test_look_alikes_across_aliases_and_causal_models(tmp_path: Path) -> None:
+    with pytest.raises(ObjectFileError, match=r"parts.Bulb: name or alias 'Bulb' looks like 'Buӏb' \(U\+006C LATIN SMALL "
+                       r"LETTER L\), a name of part 'Socket'"):
+        load_object_file(lamp(tmp_path, aliases='"Bu\u04cfb"'))  # Socket's alias Buӏb (Cyrillic palochka) looks like Bulb
+    obj = load_object_file(lamp(tmp_path, aliases='"S\u043ecket"'))  # a look-alike of its own part: one part, harmless
+    assert obj.resolve_part("S\u043ecket") == "Socket" and obj.find_part("S\u043ecket".upper()) == "Socket"
+    models = '\n  causal_models: {Mine: [[Socket, Bulb]], "M\\u0456ne": [[Socket, Bulb]]}'  # Mіne, Ukrainian і
+    with pytest.raises(ObjectFileError, match=r"causal_models: 'Mіne' looks like 'Mine' \(U\+0456 CYRILLIC SMALL LETTER "
+                       r"BYELORUSSIAN-UKRAINIAN I\)"):
+        load_object_file(lamp(tmp_path, models=models))
+
+
+def test_look_alike_planner_labels_are_refused(tmp_path: Path) -> None:
+    from causalplan.experiments import load_config
+
+    path = tmp_path / "c.yaml"
+    path.write_text('name: c\nobjects: [wall_lamp]\ntasks: [troubleshooting]\nruns: 1\nplanners:\n'
+                    '  - {name: greedy, label: LLM}\n  - {name: random, label: "LL\\u039c"}\n')  # Greek capital Mu
+    with pytest.raises(ConfigError, match=r"planners\[1\]: 'LLΜ' looks like 'LLM' \(U\+039C GREEK CAPITAL LETTER MU\)"):
+        load_config(path)
+
+
+def test_the_look_alike_keys() -> None:
+    from causalplan.limits import look_alike_keys, name_key
+
+    assert name_key("Ｃｏｒｄ") == name_key("cord") == "cord"
+    assert look_alike_keys("Cord") & look_alike_keys("\u0421ord")
+    assert look_alike_keys("Backplate") & look_alike_keys("\u0412ackplate")  # as written: В is B, в is not b
+    assert not look_alike_keys("Lamp_body") & look_alike_keys("Lamp body")  # what the loose part finder matches
+    assert not look_alike_keys("Cord") & look_alike_keys("Card")
+
+
 def test_the_catalogue_still_loads() -> None:
     assert load_object("wall_lamp").resolve_part("LAMPBODY") == "Lamp_body"
+    from causalplan.objects import list_objects
+    from causalplan.objects.sources import resolve_causal_models
+
+    for name in list_objects():  # every shipped object, and its attached models, loads under the look-alike rule
+        obj = load_object(name)
+        assert all(resolve_causal_models(obj, task, model) for task in obj.causal_models for model in obj.causal_models[task])
 
 
 # ----- the command line: one line, exit 2, for every command that reads the object ---------------------------

@@ -20,13 +20,15 @@ from typer.core import TyperGroup
 from causalplan.cli.working import wipe_early
 from causalplan.errors import CausalplanError, did_you_mean, one_line
 from causalplan.redact import redact
+from causalplan.untrusted import printable
 
 
 def fail(message: object, status: int = 2) -> None:
     """Print ``error: message`` on one line to stderr and exit with ``status`` (on a line of its own: a
-    working line the entry point drew is wiped first)."""
+    working line the entry point drew is wiped first). The message may quote a server or a file: secrets are
+    masked and control characters shown escaped (:func:`~causalplan.untrusted.printable`)."""
     wipe_early()
-    print(f"error: {redact(one_line(message))}", file=sys.stderr)
+    print(f"error: {printable(redact(one_line(message)))}", file=sys.stderr)
     sys.exit(status)
 
 

@@ -24,6 +24,7 @@ from causalplan.cli.working import Working, take_early
 from causalplan.errors import ConfigError, plural
 from causalplan.limits import MAX_INT
 from causalplan.objects import EXPERT, Task
+from causalplan.untrusted import printable
 
 if TYPE_CHECKING:
     from causalplan.assist.session import AssistSession
@@ -103,7 +104,7 @@ def _echo(lines: list[str]) -> None:
     from causalplan.assist.words import wrap
 
     for line in wrap(lines):
-        typer.echo(line)
+        typer.echo(printable(line, lines=True))  # the LLM's answer and reasons are a server's text
 
 
 def _confirm_done(session: AssistSession, answers: Answers) -> bool | None:
@@ -196,7 +197,7 @@ def play(session: AssistSession, answers: Answers, store_hint: str, *, explain: 
                 try:
                     session.answer(key)
                 except AssistError as exc:  # nothing to undo; changed by another process (reloaded)
-                    typer.echo(f"   {exc}")
+                    typer.echo(f"   {printable(exc)}")
                 else:
                     if key == "u":
                         typer.echo("   undone: the last answer was taken back")

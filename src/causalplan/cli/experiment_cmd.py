@@ -139,7 +139,8 @@ def run_command(
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.errors import plural
     from causalplan.experiments import Store, load_config, run_experiment
-    from causalplan.redact import redact_password
+    from causalplan.redact import redact, redact_password
+    from causalplan.untrusted import printable
 
     if executor not in ("local", "ray"):
         raise typer.BadParameter("use 'local' or 'ray'", param_hint="--executor")
@@ -205,7 +206,7 @@ def run_command(
         raise typer.Exit(BUDGET_EXIT_STATUS)
     if summary.failed:
         for key, reason in summary.failed:
-            print(f"failed: {key}: {reason}", file=sys.stderr)
+            print(f"failed: {key}: {printable(redact(reason))}", file=sys.stderr)  # a worker's or server's words
         print(f"error: {len(summary.failed)} episodes of {exp.name} failed (the rest of the grid is stored); "
               "rerun the same command to play them", file=sys.stderr)
         raise typer.Exit(1)

@@ -85,6 +85,7 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
     from causalplan.errors import ConfigError, plural
     from causalplan.experiments.progress import grid_line, store_status
     from causalplan.redact import redact
+    from causalplan.untrusted import printable
 
     statuses = store_status(st, experiment) if statuses is None else statuses
     now = datetime.now(UTC)
@@ -114,7 +115,8 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
                          "(a rerun plays them):")
             for f in s.failures:
                 lines.append(f"    {f.key}: {redact(f.error)} ({f.host}, {f.failed_at[:19].replace('T', ' ')} UTC)")
-    return "\n".join(lines) + "\n"
+    # what the store holds was written by any run (a host name, a worker's or a server's error): shown escaped
+    return "\n".join(printable(line) for line in lines) + "\n"
 
 
 def _spend_text(s: Any) -> str:

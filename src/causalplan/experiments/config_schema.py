@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from causalplan.limits import MAX_INT, MAX_NAME_CHARS, check_name, has_control_chars, name_key, short_list
+from causalplan.limits import MAX_INT, MAX_NAME_CHARS, NameSet, check_name, has_control_chars, short_list
 from causalplan.objects import Task
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
 
@@ -92,12 +92,13 @@ class ExperimentConfig(BaseModel):
     @model_validator(mode="after")
     def _unique(self) -> ExperimentConfig:
         labels = [p.display for p in self.planners]
-        keys = [name_key(label) for label in labels]  # "LLM" and "llm" would be one column of the report
+        seen = NameSet()  # "LLM" and "llm" would be one column of the report; "LLM" and "LLΜ" (Greek Mu) look alike
         for i, label in enumerate(labels):
-            if keys.index(keys[i]) != i:
-                raise ValueError(
-                    f"planners[{i}]: two planners are called {label!r}; give each a distinct `label`"
-                )
+            if (clash := seen.clash(label, str(i))) is not None:
+                why = clash[2]
+                what = f"two planners are called {label!r}" if why == "is the same name" else f"{label!r} {why}"
+                raise ValueError(f"planners[{i}]: {what}; give each a distinct `label`")
+            seen.add(label, str(i))
         if len(set(self.tasks)) != len(self.tasks):
             raise ValueError("tasks: a task is listed twice")
         if len(set(self.objects)) != len(self.objects):

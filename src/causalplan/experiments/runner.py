@@ -60,6 +60,7 @@ from causalplan.llm.meter import Meter, Spend
 from causalplan.llm.pricing import PriceTable, usd
 from causalplan.planners.record import row_usage
 from causalplan.run_options import DEFAULT_BUDGET, DEFAULT_RUN_OPTIONS, BudgetOptions, RateOptions, RunOptions
+from causalplan.untrusted import printable
 
 log = logging.getLogger("causalplan.experiments")
 
@@ -279,7 +280,8 @@ class _PlainProgress:
         self.last = now
         eta_text = "?" if seconds_left is None else _clock(seconds_left)
         self.console.print(
-            f"{self.name}: {done}/{self.total} episodes, elapsed {time.strftime('%H:%M:%S', time.gmtime(now - self.started))}, "
+            f"{printable(self.name)}: {done}/{self.total} episodes, "
+            f"elapsed {time.strftime('%H:%M:%S', time.gmtime(now - self.started))}, "
             f"ETA {eta_text}, {spend}",
             highlight=False,
             markup=False,  # the experiment's name is user text

@@ -22,6 +22,7 @@ from causalplan.objects.attribute import Attribute
 from causalplan.objects.object_model import ObjectModel
 from causalplan.pomdp.actions import CONNECT, INSPECT, REPLACE, VERBS, AnyAction, InvalidAction
 from causalplan.pomdp.problem import Problem
+from causalplan.untrusted import valid_text
 
 
 class FailureClass(StrEnum):
@@ -191,7 +192,15 @@ _CALL = re.compile(r"([A-Za-z][A-Za-z_]{2,60})\s*\(([^()]{1,200})\)")
 
 
 def json_candidates(text: str) -> Iterator[Any]:
-    """Values decoded from the text, the whole text first, then code fences, then each ``{...}``."""
+    """Values decoded from the text, the whole text first, then code fences, then each ``{...}``; their strings
+    valid Unicode (:func:`_valid_strings`)."""
+    for value in _decoded(text):
+        valid = _valid_strings(value, text)
+        if valid is not None:
+            yield valid
+
+
+def _decoded(text: str) -> Iterator[Any]:
     stripped = text.strip()
     for chunk in [stripped, *_FENCE.findall(text)]:
         try:
@@ -212,6 +221,18 @@ def json_candidates(text: str) -> Iterator[Any]:
             yield ast.literal_eval(text[start : end + 1])
         except (ValueError, SyntaxError, MemoryError, RecursionError, TypeError):
             pass
+
+
+def _valid_strings(value: Any, text: str) -> Any:
+    """``value`` with each lone surrogate in its strings made U+FFFD (:func:`~causalplan.untrusted.valid_text`):
+    an answer's ``"\\ud800"`` decodes to one, which would end in the next prompt, the store and the trace, none
+    of which can encode it. None: a value that cannot be made so (not JSON-like), dropped."""
+    if "\\u" not in text and "\\U" not in text:  # no escape, no surrogate (the answer's text itself is valid)
+        return value
+    try:
+        return json.loads(valid_text(json.dumps(value, ensure_ascii=False)))
+    except (TypeError, ValueError, RecursionError):
+        return None
 
 
 def _find_step(value: Any) -> tuple[Any, str | None] | None:

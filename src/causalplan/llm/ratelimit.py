@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 from causalplan.errors import TransientBackendError
 from causalplan.run_options import DEFAULT_RATES, RateOptions
+from causalplan.untrusted import printable
 
 from .backends.base import LLMBackend, LLMRequest, LLMResponse, remaining_s
 from .tokens import counter_of
@@ -135,8 +136,8 @@ class EndpointLimiter:
                     before, self.window = self.window, max(1, self.window // 2)
                     self.round += 1
                     self.halvings += 1
-                    log.info("%s: rate limited (HTTP 429): %d requests in flight at most, was %d", self.name, self.window,
-                             before)
+                    log.info("%s: rate limited (HTTP 429): %d requests in flight at most, was %d", printable(self.name),
+                             self.window, before)
                 if retry_after_s is not None and slot.pause_round == self.pause_round:
                     wait = max(0.0, min(float(retry_after_s), MAX_RETRY_AFTER_S))
                     self.paused_until = max(self.paused_until, self._now() + wait)

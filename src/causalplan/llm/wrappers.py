@@ -9,6 +9,7 @@ from typing import Any, TypeVar
 
 from causalplan.errors import BackendError, StepTimeoutError, TransientBackendError
 from causalplan.redact import install_log_filter, redact
+from causalplan.untrusted import printable
 
 from .backends.base import Backend, CandidateScores, Capabilities, LLMBackend, LLMRequest, LLMResponse, Message, step_deadline
 
@@ -116,7 +117,7 @@ class RetryingBackend(Wrapper):
                         raise self._timeout(who, budget, elapsed, k + 1, last, waiting=delay) from None
                     # a 429 is the endpoint's limiter's business (it says so once a round); other faults, each time
                     log.log(logging.INFO if getattr(exc, "rate_limited", False) else logging.WARNING,
-                            "%s: %s; retry %d in %.1f s", who, last, k + 1, delay)
+                            "%s: %s; retry %d in %.1f s", printable(who), printable(last), k + 1, delay)
                     self.sleep(delay)
         raise AssertionError("unreachable")
 

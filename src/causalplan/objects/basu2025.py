@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path, PurePosixPath
 
-from causalplan._yaml import read_text_file, write_text_atomic
+from causalplan._yaml import read_text_file, read_text_line, write_text_atomic
 from causalplan.errors import ConfigError, ObjectFileError, check_choice
-from causalplan.limits import short_list
+from causalplan.limits import MAX_MODELS_FILE_BYTES, MAX_MODELS_FILE_LINES, short_list
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 from causalplan.objects.object_model import ObjectModel
@@ -89,7 +89,15 @@ def format_line(model: CausalModel | frozenset[Attribute], obj: ObjectModel) -> 
 
 
 def _read_text(path: Path) -> list[str]:
-    return read_text_file(path, ObjectFileError, encoding="utf-8-sig").splitlines()
+    """The lines of a whole file of models: at most :data:`~causalplan.limits.MAX_MODELS_FILE_BYTES` and
+    :data:`~causalplan.limits.MAX_MODELS_FILE_LINES` (a blank line is a model too)."""
+    lines = read_text_file(path, ObjectFileError, max_bytes=MAX_MODELS_FILE_BYTES, encoding="utf-8-sig").splitlines()
+    if len(lines) > MAX_MODELS_FILE_LINES:
+        raise ObjectFileError(
+            f"{path}: {len(lines):,} lines, more than the {MAX_MODELS_FILE_LINES:,} models a causal-model file may hold "
+            "(one model a line; a blank line is the empty model)"
+        )
+    return lines
 
 
 def _model(line: str, i: int, path: Path, base: str, obj: ObjectModel, task: Task) -> CausalModel:
@@ -131,12 +139,15 @@ def read_causal_models(
 def read_causal_model(
     path: str | Path, obj: ObjectModel, task: Task | str, line: int, name: str | None = None
 ) -> CausalModel:
-    """The model on one line (counted from 1) of a basu2025-format file; other lines are not parsed."""
+    """The model on one line (counted from 1) of a basu2025-format file; other lines are not parsed, and the
+    file is read only up to that line (:func:`~causalplan._yaml.read_text_line`)."""
     path, task = Path(path), Task(task)
-    lines = _read_text(path)
-    if not 1 <= line <= len(lines):
-        raise ConfigError(f"{path}: no line {line}; the file has {len(lines)} line{'s' * (len(lines) != 1)}")
-    return _model(lines[line - 1], line, path, name or path.stem, obj, task)
+    if not 1 <= line <= MAX_MODELS_FILE_LINES:
+        raise ConfigError(f"{path}: no line {line}; a causal-model file has at most {MAX_MODELS_FILE_LINES:,} lines")
+    text, count = read_text_line(path, ObjectFileError, line, max_bytes=MAX_MODELS_FILE_BYTES, encoding="utf-8-sig")
+    if text is None:
+        raise ConfigError(f"{path}: no line {line}; the file has {count} line{'s' * (count != 1)}")
+    return _model(text, line, path, name or path.stem, obj, task)
 
 
 def write_causal_models(

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 from causalplan.errors import ObjectFileError, UnknownPartError
-from causalplan.limits import MAX_NAME_CHARS, MAX_PARTS, check_name, name_key, short_list, shown_name
+from causalplan.limits import MAX_NAME_CHARS, MAX_PARTS, NameSet, check_name, name_key, short_list, shown_name
 from causalplan.objects.attribute import Attribute, Task
 from causalplan.objects.causal_model import CausalModel
 
@@ -138,15 +138,17 @@ def build_object(
 
     listed = [(named(f"parts.{shown_name(p)}", p), f, [named(f"parts.{shown_name(p)}.aliases", a) for a in al])
               for p, (f, al) in parts.items()]
-    model_keys: dict[str, str] = {}
     for task_models in (assembly_models, troubleshooting_models):
-        model_keys.clear()
+        model_names = NameSet()
         for model_name in task_models:
             named("causal_models", model_name)
-            if (k := name_key(model_name)) in model_keys:
-                raise fail("causal_models", f"{model_keys[k]!r} and {model_name!r} are the same name")
-            model_keys[k] = model_name
+            if (clash := model_names.clash(model_name, model_name)) is not None:
+                other, _, why = clash
+                what = f"{other!r} and {model_name!r} are the same name" if why == "is the same name" else f"{model_name!r} {why}"
+                raise fail("causal_models", f"{what}; give one of them another name")
+            model_names.add(model_name, model_name)
     aliases: dict[str, str] = {}
+    names = NameSet()  # one namespace: every part's name and aliases (a look-alike of its own part's is harmless)
     for part, _, part_aliases in listed:
         for alias in [part, *part_aliases]:
             key = name_key(alias)
@@ -154,6 +156,11 @@ def build_object(
                 raise fail(f"parts.{shown_name(part)}", f"name or alias {alias!r} is also used by {aliases[key]!r}")
             if key in aliases and alias == part:
                 raise fail(f"parts.{shown_name(part)}", f"duplicate part {part!r}")
+            if (clash := names.clash(alias, part)) is not None:
+                other, owner, why = clash
+                raise fail(f"parts.{shown_name(part)}", f"name or alias {alias!r} {why}, a name of part {owner!r}; "
+                           "names that look the same cannot tell parts apart: rename one of them")
+            names.add(alias, part)
             aliases[key] = part
     parts = {p: (f, al) for p, f, al in listed}
     proto = ObjectModel(

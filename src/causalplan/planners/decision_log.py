@@ -12,6 +12,7 @@ from typing import Any
 
 from causalplan.planners.record import EpisodeRecord, ExtraLog, HybridLog, LLMLog, POMCPLog, Step, StepBelief, iter_beliefs
 from causalplan.pomdp.reward import StepKind
+from causalplan.untrusted import printable
 
 _CASE_LINES = {
     1: "suggested action invalid (already tried or not an action of this object). Returning action with highest belief",
@@ -38,16 +39,16 @@ def format_step(step: Step, belief: StepBelief | None = None) -> str:
     lines = [f"STEP {step.step}:"]
     llm = info.llm if isinstance(info, LLMLog | HybridLog) else None
     if llm is not None:
-        lines.append(llm.raw.strip() or "(empty answer)")
+        lines.append(printable(llm.raw.strip(), lines=True) or "(empty answer)")  # the server's text: escaped
         cost = [f"{llm.prompt_tokens} prompt tokens"]
         if llm.cached_prompt_tokens is not None:
             cost.append(f"{llm.cached_prompt_tokens} from KV cache")
         cost.append(f"{llm.completion_tokens} completion tokens")
         cost.append("cache hit" if llm.cache_hit else f"{float(llm.latency_s or 0):.2f} s")
-        lines.append(f"next step suggested by LLM: {llm.parsed_action} [{llm.failure}; {', '.join(cost)}]")
+        lines.append(f"next step suggested by LLM: {printable(llm.parsed_action)} [{llm.failure}; {', '.join(cost)}]")
         samples = getattr(info, "samples", None)
         if samples:  # samples: k > 1 (issue 11 §2); absent from the paper's single-answer log
-            named = "; ".join(f"{c.parsed_action} [{c.failure}]" for c in samples)
+            named = "; ".join(f"{printable(c.parsed_action)} [{c.failure}]" for c in samples)
             lines.append(f"{len(samples)} answers, selection {getattr(info, 'selection', None)}: {named}")
     hybrid = info if isinstance(info, HybridLog) else None
     after = belief.after if belief is not None else {}

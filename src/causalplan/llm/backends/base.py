@@ -23,9 +23,10 @@ from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol, runtime_checkable
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from causalplan.errors import BackendError, ConfigError
+from causalplan.untrusted import valid_text
 
 #: The answer token limit a backend applies when the planner option ``max_tokens`` is None.
 DEFAULT_MAX_TOKENS = 160
@@ -121,6 +122,13 @@ class LLMResponse(BaseModel):
     cost_usd: float | None = None
     attempts: int = 1
     rate_limited: int = 0
+
+    @field_validator("text", "model", "system_fingerprint", "finish_reason")
+    @classmethod
+    def _valid_text(cls, value: str | None) -> str | None:
+        """Whatever the backend, its text is valid Unicode (a lone surrogate becomes U+FFFD): it can be cached,
+        stored and printed."""
+        return valid_text(value) if isinstance(value, str) else value
 
     @property
     def mean_token_probability(self) -> float | None:

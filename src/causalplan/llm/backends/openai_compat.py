@@ -58,6 +58,7 @@ from typing import Any
 from causalplan.errors import BackendError, TransientBackendError
 from causalplan.limits import MAX_ANSWER_CHARS, MAX_RESPONSE_BYTES
 from causalplan.redact import install_log_filter, normalise_endpoint, redact, redact_known, redact_url, register_secret
+from causalplan.untrusted import valid_text
 
 from .base import (
     DEFAULT_MAX_TOKENS,
@@ -144,8 +145,8 @@ def retry_after_s(headers: Mapping[str, str] | None, now: float | None = None) -
     return max(0.0, when.timestamp() - (time.time() if now is None else now))
 
 
-def _short(text: str, n: int = 120) -> str:
-    text = " ".join(str(text).split())
+def _short(text: object, n: int = 120) -> str:
+    text = " ".join(valid_text(str(text)).split())
     return redact(text if len(text) <= n else text[: n - 1] + "…")
 
 
@@ -431,12 +432,14 @@ def _decode(raw: Any, text: str | BaseException, where: str) -> dict[str, Any]:
         raise _malformed(where, f"a {content_type} body instead of JSON: {_short(text, 80)!r}")
     try:
         body = json.loads(text)
+        if not isinstance(body, dict):
+            raise _malformed(where, f"a JSON {type(body).__name__} instead of an object")
+        if "error" in body and not body.get("choices"):
+            raise _malformed(where, f"an error in an HTTP 200 body: {_short(json.dumps(body['error']), 160)}")
     except ValueError:
         raise _malformed(where, f"a body that is not JSON: {_short(text, 80)!r}") from None
-    if not isinstance(body, dict):
-        raise _malformed(where, f"a JSON {type(body).__name__} instead of an object")
-    if "error" in body and not body.get("choices"):
-        raise _malformed(where, f"an error in an HTTP 200 body: {_short(json.dumps(body['error']), 160)}")
+    except RecursionError:  # the decoder recurses per level: 100,000 brackets are a malformed body, not a crash
+        raise _malformed(where, "JSON nested too deeply (lists or objects inside each other)") from None
     return body
 
 
@@ -459,6 +462,7 @@ def _response(
     finish = str(finish) if finish is not None else None
     if content is not None and not isinstance(content, str):
         raise _malformed(where, f"the message content is a {type(content).__name__}, not text")
+    content = valid_text(content) if content else content  # a lone surrogate ("\\ud800") cannot be encoded
     if not content or not content.strip():
         what = "null" if content is None else "empty"
         if finish == "length":
@@ -501,13 +505,13 @@ def _response(
                 raise _malformed(where, f"a token log-probability of {bad!r} (a log-probability is a number ≤ 0)")
     return LLMResponse(
         text=redact_known(content),  # an API key the server echoed is masked (the same text otherwise)
-        model=str(body.get("model") or model),
+        model=valid_text(str(body.get("model") or model)),
         prompt_tokens=prompt_tokens,
         completion_tokens=completion_tokens,
         cached_prompt_tokens=_int(cached) if cached is not None else None,
         reasoning_tokens=reasoning,
         usage_estimated=estimated,
-        system_fingerprint=fingerprint[:200] if isinstance(fingerprint, str) and fingerprint else None,
+        system_fingerprint=valid_text(fingerprint[:200]) if isinstance(fingerprint, str) and fingerprint else None,
         latency_s=latency,
         token_logprobs=logprobs or None,
         finish_reason=finish,

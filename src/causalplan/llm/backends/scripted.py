@@ -32,6 +32,7 @@ from typing import Any
 
 from causalplan._yaml import read_text_file
 from causalplan.errors import BackendError
+from causalplan.limits import MAX_SCRIPT_BYTES
 
 from .base import Backend, LLMRequest, LLMResponse
 
@@ -114,8 +115,8 @@ class ScriptedBackend(Backend):
     def from_file(cls, path: str | Path) -> ScriptedBackend:
         """A per-episode script, or a replay by episode for several stored records (module docstring)."""
         path = Path(path)
-        # a regular file only (a FIFO would block, /dev/zero never ends), UTF-8
-        text = read_text_file(path, BackendError)
+        # a regular file only (a FIFO would block, /dev/zero never ends), UTF-8, at most MAX_SCRIPT_BYTES
+        text = read_text_file(path, BackendError, max_bytes=MAX_SCRIPT_BYTES)
         try:
             try:
                 value: Any = json.loads(text)
