@@ -40,8 +40,9 @@ _QUERY_SECRET = re.compile(rf"(?i)^(?:{_SECRET_NAMES})$")
 _TEXT_SECRET_NAMES = "|".join(n for n in _SECRET_NAMES.split("|") if n not in ("key", "sig"))
 
 _PATTERNS: list[tuple[re.Pattern[str], str]] = [
-    # user:pass@ (or a lone token@) in any URL
-    (re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://)[^/\s@'\"<>]+@"), rf"\1{MASK}@"),
+    # user:pass@ (or a lone token@) in any URL; a results store's ``user:***@`` (already masked, its user name
+    # kept: redact_password) is left as it is, so a store is shown one way in every line
+    (re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://)(?![^/\s@'\"<>:]*:\*\*\*@)[^/\s@'\"<>]+@"), rf"\1{MASK}@"),
     # Authorization: <scheme> <value>, api-key: <value> (header lines and JSON-ish "authorization": "...")
     (
         re.compile(r"(?i)((?:proxy-)?authorization|x-api-key|api-key|openai-api-key)(['\"]?\s*[:=]\s*['\"]?)((?:bearer|basic|token)\s+)?[^\s'\",;}]+"),
@@ -113,9 +114,9 @@ def redact_url(url: str | None) -> str | None:
     parts = _url_parts(url)
     if not isinstance(parts, SplitResult):
         return parts
-    netloc = parts.netloc.rsplit("@", 1)[-1]
-    if "@" in parts.netloc:
-        netloc = f"{MASK}@{netloc}"
+    userinfo, _, netloc = parts.netloc.rpartition("@")
+    if userinfo:  # masked whole (a user name may be a key), unless it is a store's, already masked (user:***)
+        netloc = f"{userinfo if userinfo.endswith(':' + MASK) else MASK}@{netloc}"
     query = parts.query
     if query:
         pairs = parse_qsl(query, keep_blank_values=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -142,3 +143,73 @@ def test_a_report_of_a_partial_grid_says_so_at_the_top(tmp_path: Path) -> None:
     build_report(path, tmp_path / "full")
     full = (tmp_path / "full" / "report.md").read_text(encoding="utf-8")
     assert f"{total} of {total} episodes." in full and "partial" not in full
+
+
+def test_a_dead_runs_leases_on_this_host_are_shown_gone_and_no_eta_without_a_live_run(tmp_path: Path) -> None:
+    """A run killed on this host leaves leases whose heartbeat is fresh: status says its process is gone (as the
+    next run will take them at once), not "heartbeat 7 s ago" as if it played on, and with no live run there is no
+    rate to foresee an end by: no ETA."""
+    path, _ = _partial(tmp_path)
+    st = Store(path)
+    todo = sorted(set(s.key for s in expand(load_config(tmp_path / "c.yaml"))) - st.finished_keys("grid"))
+    script = ("import json, sys; from causalplan.experiments import Store; from causalplan.experiments.store import "
+              "LeaseOwner; o = LeaseOwner(); Store(sys.argv[1]).claim('grid', json.loads(sys.argv[2]), o, n=4); "
+              "print(o.pid)")
+    dead = subprocess.run([sys.executable, "-c", script, str(path), json.dumps(todo[:4])], capture_output=True,
+                          text=True, timeout=60, env=_env())
+    assert dead.returncode == 0, dead.stderr
+    [status] = store_status(st, stale_after_s=60)
+    [holder] = status.holders
+    assert holder.gone and not holder.stale and not holder.alive and holder.heartbeat_age_s < 60
+    assert not status.playing and status.eta_s is None
+    proc = subprocess.run(_cli("status", str(path)), capture_output=True, text=True, timeout=60, env=_env())
+    assert proc.returncode == 0, proc.stderr
+    assert f"pid {dead.stdout.strip()}: 4 episodes, heartbeat" in proc.stdout
+    assert "(its process is gone: its episodes go to another run)" in proc.stdout
+    assert "rate: no run is playing the grid now (per minute, oldest first: " in proc.stdout
+    assert "no ETA: rerun the command to resume" in proc.stdout and " ETA " not in proc.stdout.replace("no ETA", "")
+    # a live run of this host (this very process): its leases are not gone, and an ETA is foreseen again
+    st.claim("grid", todo[4:6], LeaseOwner(), n=2, stale_after_s=60)
+    [status] = store_status(st, stale_after_s=60)
+    assert status.playing and status.eta_s is not None and status.eta_s > 0
+    st.close()
+
+
+def test_watch_waits_for_an_experiment_not_registered_yet(tmp_path: Path) -> None:
+    """`status --watch --experiment X` started before X's runs: it waits for X, saying so once, then watches it to
+    the end (it was exit status 2, "no experiment X")."""
+    path = tmp_path / "s.sqlite"
+    Store(path).close()  # the store exists; the experiment is not in it yet
+    config = write_config(tmp_path / "c.yaml", name="later", runs=1, objects=["wall_lamp"])
+    proc = subprocess.Popen(_cli("status", str(path), "--watch", "--experiment", "later", "--interval", "0.5"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        assert first.startswith(f"waiting for experiment later to appear in the store sqlite:///{path}"), first
+        run_experiment(load_config(config), path, workers=1, progress=False)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "waiting for experiment" not in out  # said once
+    assert "experiment later" in out and "the grid is complete" in out
+
+
+def test_a_run_that_cannot_start_its_executor_registers_nothing(tmp_path: Path) -> None:
+    """A bad Ray address: the run fails before playing anything, and leaves no experiment at 0 % in the store
+    (a `status --watch` on it never ended)."""
+    pytest.importorskip("ray")
+    config = write_config(tmp_path / "c.yaml", name="noray", runs=1, objects=["wall_lamp"])
+    path = tmp_path / "s.sqlite"
+    proc = subprocess.run(_cli("experiment", "run", str(config), "--store", str(path), "--executor", "ray",
+                               "--ray-address", "127.0.0.1:1", "--no-progress"),
+                          capture_output=True, text=True, timeout=120, env=_env())
+    assert proc.returncode == 2 and "--ray-address 127.0.0.1:1: no Ray cluster answers there" in proc.stderr, proc.stderr
+    st = Store(path)
+    assert st.experiments() == []
+    st.close()
+    watch = subprocess.run(_cli("status", str(path), "--watch", "--interval", "0.5"),  # nothing to wait for: it ends
+                           capture_output=True, text=True, timeout=60, env=_env())
+    assert watch.returncode == 0 and watch.stdout.count("no experiment yet") == 1, watch.stdout + watch.stderr

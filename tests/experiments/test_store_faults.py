@@ -76,7 +76,12 @@ def test_a_server_restarted_mid_run_is_waited_out(tmp_path: Path, pg_server: PgS
     finally:
         pg_server.ensure_running()
     assert proc.returncode == 0, err
-    assert "Traceback" not in err and err.strip() == "", err
+    assert "Traceback" not in err, err
+    # said once that it waits, for what and until when, and once that the store is back — nothing else
+    masked = pg_url.replace(pg_server.password, "***").split("?")[0]
+    waiting, back = err.strip().splitlines()
+    assert waiting.startswith(f"waiting for the results store {masked}") and "trying again until " in waiting, err
+    assert back.startswith(f"the results store {masked}") and " is back after " in back, err
     assert f"{total} episodes played, 0 already stored, {total} in the grid" in out  # it went on where it was
     assert query_store(pg_url, "SELECT count(DISTINCT episode_key) FROM episodes") == stored_count(pg_url) == total
     assert lease_count(pg_url) == 0
@@ -100,9 +105,13 @@ def test_an_outage_past_the_budget_is_one_line_and_a_rerun_completes(
         pg_server.ensure_running()
     assert proc.returncode == 2, (out, err)
     lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("error: the results store postgresql+psycopg://***@/"), lines[0]
-    assert "cannot be reached" in lines[0] and "rerun" in lines[0]
+    assert len(lines) == 2, err  # the wait said once, then one error line
+    waiting, error = lines
+    assert waiting.startswith("waiting for the results store postgresql+psycopg://postgres:***@/"), waiting
+    assert "2 s from now, then the run stops" in waiting, waiting
+    # one mask in every line: the store's user name kept, its password ***; no SQLAlchemy boilerplate
+    assert error.startswith("error: the results store postgresql+psycopg://postgres:***@/"), error
+    assert "cannot be reached" in error and "rerun" in error and "Background on this error" not in error
     assert pg_server.password not in err + out
     stored = stored_count(pg_url)
     assert 0 < stored < total, f"the run was not cut mid-grid ({stored} of {total})"
@@ -120,6 +129,7 @@ def test_a_store_never_reached_is_an_error_at_once(tmp_path: Path, pg_server: Pg
     with pytest.raises(ConfigError, match=r"cannot prepare the results store postgresql\+psycopg://postgres:\*\*\*@") as err:
         Store(pg_url.replace(pg_server.password, "wrong-password"))
     assert "wrong-password" not in str(err.value) and pg_server.password not in str(err.value)
+    assert "Background on this error" not in str(err.value) and "\n" not in str(err.value)
     with pytest.raises(ConfigError, match="cannot prepare the results store"):
         Store(pg_url.replace(f"host={pg_server.socket_dir}", f"host={tmp_path}"))  # no server there
     assert time.monotonic() - started < WAIT_S  # not the 300 s budget (a bound for a hang, not a speed)

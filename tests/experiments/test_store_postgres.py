@@ -100,7 +100,7 @@ def test_a_store_password_is_never_printed_logged_stored_or_reported(
     assert code == 0, err
     texts["report"] = out + err
     html = (tmp_path / "report" / "report.html").read_text(encoding="utf-8")
-    assert "postgresql+psycopg://***@/" in html  # the provenance names the store, masked
+    assert "postgresql+psycopg://postgres:***@/" in html  # the provenance names the store, masked as every line does
     texts.update({f"report/{p.name}": p.read_text(encoding="utf-8", errors="replace")
                   for p in (tmp_path / "report").iterdir() if p.is_file()})
     code, out, err = _cli("failures", pg_url)

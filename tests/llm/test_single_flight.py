@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -21,6 +20,7 @@ from causalplan.llm.backends.base import Backend
 from causalplan.llm.backends.openai_compat import OpenAICompatBackend
 from causalplan.llm.cache import CachedBackend
 from causalplan.llm.resolve import wrap_backend
+from causalplan.processes import host_id
 
 REQ = LLMRequest(messages=(Message(role="user", content="which part first?"),))
 HERE = Path(__file__).resolve().parent
@@ -116,7 +116,7 @@ def test_a_request_left_in_flight_by_a_dead_process_is_not_waited_for(tmp_path):
     pid = int(dead.stdout)
     with sqlite3.connect(tmp_path / "c.sqlite") as db:
         db.execute("INSERT INTO inflight VALUES (?, ?, ?, ?, ?)",
-                   (key, f"{socket.gethostname()}:{pid}.1", socket.gethostname(), pid, time.time()))
+                   (key, f"{host_id()}:{pid}.1", host_id(), pid, time.time()))
     inner = Slow(delay_s=0.0)
     t0 = time.monotonic()
     assert CachedBackend(inner, cache).generate(REQ).text == "answer 1"

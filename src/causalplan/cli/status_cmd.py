@@ -6,7 +6,11 @@ failed and are still not stored, with their errors (:mod:`causalplan.experiments
 store only: run it from any machine that can reach it, while runs play the grid.
 
 ``--watch`` prints it again every ``--interval`` seconds until every grid is complete and no lease is held,
-or ``--count`` times; Ctrl-C ends it (exit status 130, nothing printed).
+or ``--count`` times; Ctrl-C ends it (exit status 130, nothing printed). With ``--experiment NAME`` it waits,
+saying so once, for an experiment its runs have not registered yet (they may still be starting).
+
+A run whose process is gone (it ran on this host identity: :func:`causalplan.processes.host_id`) is shown so,
+not with its last heartbeat as if it played on; with no live run holding a lease, no rate or ETA is shown.
 """
 
 from __future__ import annotations
@@ -47,9 +51,15 @@ def _open(store: str) -> Any:
 
     if "://" not in store and not Path(store).is_file():
         raise ConfigError(f"{store}: no such results store" + (" (it is a folder)" if Path(store).is_dir() else ""))
+    from causalplan.experiments.store import NewerStoreError
+
     st = Store(store, migrate=False)
     try:
+        st.check_version()  # a store a newer causalplan wrote: one line, nothing read
         st.experiments()
+    except NewerStoreError:
+        st.close()
+        raise
     except Exception as exc:  # not a store, a damaged file, a server that does not answer
         st.close()
         from causalplan.errors import one_line
@@ -62,11 +72,23 @@ def _open(store: str) -> Any:
 
 def _watch(st: Any, experiment: str | None, interval: float, count: int | None) -> None:
     from causalplan.experiments.progress import store_status
+    from causalplan.untrusted import printable
 
     shown = 0
+    said_waiting = False
     try:
         while True:
             statuses = store_status(st, experiment)
+            if experiment is not None and not statuses:  # its runs are still starting: wait for it, said once
+                if not said_waiting:
+                    typer.echo(f"waiting for experiment {printable(experiment)!s} to appear in the store {st.url} "
+                               "(its runs may still be starting; Ctrl-C ends the watch)")
+                    said_waiting = True
+                shown += 1
+                if count is not None and shown >= count:
+                    return
+                time.sleep(interval)
+                continue
             text = status_text(st, experiment, statuses)
             if sys.stdout.isatty():
                 text = "\x1b[H\x1b[2J" + text  # redraw in place
@@ -84,6 +106,7 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
     """The status of the store's experiments as lines of text."""
     from causalplan.errors import ConfigError, plural
     from causalplan.experiments.progress import grid_line, store_status
+    from causalplan.processes import host_name
     from causalplan.redact import redact
     from causalplan.untrusted import printable
 
@@ -104,19 +127,34 @@ def status_text(st: Any, experiment: str | None = None, statuses: list[Any] | No
         n_leases = sum(h.episodes for h in s.holders)
         lines.append(f"  leases: {n_leases} held by {plural(len(s.holders), 'run')}"
                      + (":" if s.holders else ""))
+        shown_hosts = _host_names(s.hosts)
         for host, holders in s.hosts.items():
-            lines.append(f"    {host}")
+            lines.append(f"    {shown_hosts[host]}")
             for h in holders:
-                stale = " (stale: its episodes go to another run)" if h.stale else ""
+                if h.gone:
+                    state = " (its process is gone: its episodes go to another run)"
+                else:
+                    state = " (stale: its episodes go to another run)" if h.stale else ""
                 lines.append(f"      pid {h.pid}: {plural(h.episodes, 'episode')}, "
-                             f"heartbeat {_age(h.heartbeat_age_s)} ago{stale}")
+                             f"heartbeat {_age(h.heartbeat_age_s)} ago{state}")
         if s.failures:
             lines.append(f"  failed: {plural(len(s.failures), 'episode')} not stored "
                          "(a rerun plays them):")
             for f in s.failures:
-                lines.append(f"    {f.key}: {redact(f.error)} ({f.host}, {f.failed_at[:19].replace('T', ' ')} UTC)")
+                lines.append(f"    {f.key}: {redact(f.error)} ({host_name(f.host)}, {f.failed_at[:19].replace('T', ' ')} UTC)")
     # what the store holds was written by any run (a host name, a worker's or a server's error): shown escaped
     return "\n".join(printable(line) for line in lines) + "\n"
+
+
+def _host_names(hosts: dict[str, Any]) -> dict[str, str]:
+    """How each lease host is shown: its host name, with its identity's digest where two hosts share the name
+    (machines cloned from one image, containers of one name: :func:`causalplan.processes.host_id`)."""
+    from collections import Counter
+
+    from causalplan.processes import HOST_ID_SEP, host_name
+
+    count = Counter(host_name(h) for h in hosts)
+    return {h: h.replace(HOST_ID_SEP, " #", 1) if count[host_name(h)] > 1 else host_name(h) for h in hosts}
 
 
 def _spend_text(s: Any) -> str:
@@ -134,6 +172,9 @@ def _spend_text(s: Any) -> str:
 
 def _rate_text(s: Any, now: datetime) -> str:
     minutes = " ".join(str(n) for n in s.per_minute)
+    if not s.complete and not s.playing:  # a rate then foresees nothing: no run is there to keep it
+        stored = "no episode stored yet" if s.rate_per_min is None else f"per minute, oldest first: {minutes}"
+        return f"no run is playing the grid now ({stored}); no ETA: rerun the command to resume"
     if s.rate_per_min is None:
         return "no episode stored yet"
     rate = f"{s.rate_per_min:.1f} episodes/min over the last {len(s.per_minute)} min (per minute, oldest first: {minutes})"

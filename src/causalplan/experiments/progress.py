@@ -21,6 +21,7 @@ from typing import Any
 
 from causalplan.experiments.store import Store
 from causalplan.experiments.store.failures import failures
+from causalplan.experiments.store.leases import owner_gone
 from causalplan.experiments.store.progress import stored_by_planner, stored_counts, stored_times
 from causalplan.llm.meter import Spend
 
@@ -72,7 +73,9 @@ def grid_line(stored: int, total: int | None) -> str:
 
 @dataclass
 class Holder:
-    """A run holding leases: its host and pid, how many episodes, and its heartbeat's age."""
+    """A run holding leases: its host (identity: :func:`~causalplan.processes.host_id`) and pid, how many
+    episodes, its heartbeat's age, stale or not, and ``gone``: it ran on this very host (machine, boot, pid
+    namespace) and its process is gone — its leases are taken over at once, whatever their heartbeat says."""
 
     host: str
     pid: int
@@ -80,6 +83,12 @@ class Holder:
     episodes: int
     heartbeat_age_s: float
     stale: bool
+    gone: bool = False
+
+    @property
+    def alive(self) -> bool:
+        """Whether the run may still be playing: neither stale nor gone."""
+        return not (self.stale or self.gone)
 
 
 @dataclass
@@ -109,6 +118,11 @@ class ExperimentStatus:
     @property
     def complete(self) -> bool:
         return self.total is not None and self.stored >= self.total
+
+    @property
+    def playing(self) -> bool:
+        """Whether a live run holds a lease of the grid (:attr:`Holder.alive`): without one, no rate or ETA holds."""
+        return any(h.alive for h in self.holders)
 
     @property
     def hosts(self) -> dict[str, list[Holder]]:
@@ -194,7 +208,9 @@ def _holders(rows: list[dict[str, Any]], now: float, stale_after_s: float) -> li
     holders = []
     for owner, group in by.items():
         age = now - max(float(r["heartbeat_at"]) for r in group)
-        holders.append(Holder(group[0]["host"], int(group[0]["pid"]), owner, len(group), max(0.0, age), age > stale_after_s))
+        host, pid = str(group[0]["host"]), int(group[0]["pid"])
+        holders.append(Holder(host, pid, owner, len(group), max(0.0, age), age > stale_after_s,
+                              gone=owner_gone(host, pid, owner)))
     return sorted(holders, key=lambda h: (h.host, h.pid, h.owner))
 
 
@@ -215,7 +231,7 @@ def _rate(status: ExperimentStatus, times: list[str], now: float, window_s: floa
     left = None if status.total is None else max(0, status.total - status.stored)
     if left == 0:
         status.eta_s = 0.0
-    elif left is not None and status.rate_per_min > 0:
+    elif left is not None and status.rate_per_min > 0 and status.playing:  # no live run: no end to foresee
         status.eta_s = 60.0 * left / status.rate_per_min
 
 

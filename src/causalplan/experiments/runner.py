@@ -133,33 +133,37 @@ def run_experiment(
     prices = prices if prices is not None else PriceTable()
     llms = grid_llms(exp)
     check_prices(exp, budget, prices)  # --max-cost with a model of no price: one line, before anything
-    st.register(exp)
-    stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
-    specs = expand(exp)
-    finished = st.finished_keys(exp.name)
-    todo = [s for s in specs if s.key not in finished]
-    summary = RunSummary(exp.name, exp.config_hash, st.url, len(specs), len(specs) - len(todo), 0)
-    started = time.perf_counter()
-    if not todo or limit == 0:
-        return summary
+    # the executor before the store is written: a run that cannot start one (a Ray address that does not answer)
+    # leaves no experiment registered at 0 % for `status --watch` to wait on. HTTP episodes in flight: twice the
+    # requests each endpoint allows, so that episodes waiting for an identical request or between their requests
+    # do not leave a request slot unused
+    ex = (make_executor(executor, workers, 2 * rates.llm_concurrency, ray_address=ray_address,
+                        retries=options.episode_retries)
+          if isinstance(executor, str) else executor)
     meter: Meter | None = None
-    if llms:  # the LLM requests are metered (and the budget shared) through the store, by every process
-        ctx = LLMContext(st.engine.url.render_as_string(hide_password=False), exp.name, budget, prices, rates)
-        specs = [replace(s, llm_context=ctx) for s in specs]
-        todo = [replace(s, llm_context=ctx) for s in todo]
-        meter = install_context(ctx, store=st)
-        summary.spend_before = summary.spend_total = meter.paid(fresh=True)
-    source = make_source(st, exp.name, specs, todo, limit=limit)  # first: it may find the database away
     try:
-        # HTTP episodes in flight: twice the requests each endpoint allows, so that episodes waiting for an identical
-        # request or between their requests do not leave a request slot unused
-        ex = (make_executor(executor, workers, 2 * rates.llm_concurrency, ray_address=ray_address,
-                            retries=options.episode_retries)
-              if isinstance(executor, str) else executor)
+        st.register(exp)
+        stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
+        specs = expand(exp)
+        finished = st.finished_keys(exp.name)
+        todo = [s for s in specs if s.key not in finished]
+        summary = RunSummary(exp.name, exp.config_hash, st.url, len(specs), len(specs) - len(todo), 0)
+        started = time.perf_counter()
+        if not todo or limit == 0:
+            ex.close()
+            return summary
+        if llms:  # the LLM requests are metered (and the budget shared) through the store, by every process
+            ctx = LLMContext(st.engine.url.render_as_string(hide_password=False), exp.name, budget, prices, rates)
+            specs = [replace(s, llm_context=ctx) for s in specs]
+            todo = [replace(s, llm_context=ctx) for s in todo]
+            meter = install_context(ctx, store=st)
+            summary.spend_before = summary.spend_total = meter.paid(fresh=True)
+        source = make_source(st, exp.name, specs, todo, limit=limit)  # it may find the database away
     except BaseException:
-        source.close()
-        if meter is not None:
-            uninstall_context()
+        with deferred_signals(redeliver=False):
+            ex.close()
+            if meter is not None:
+                uninstall_context()
         raise
     spend = _SpendLine(summary, meter, (s.planner_label for s in (todo if limit is None else todo[:limit])))
     eta = EtaEstimate((s.planner_label for s in (todo if limit is None else todo[:limit])),

@@ -49,7 +49,6 @@ import hashlib
 import json
 import os
 import re
-import socket
 import sqlite3
 import stat
 import sys
@@ -61,7 +60,7 @@ from typing import Any, TypeVar
 
 from causalplan.errors import BackendError, ConfigError, TransientBackendError
 from causalplan.limits import short_list
-from causalplan.processes import is_gone, start_ticks
+from causalplan.processes import host_id, is_gone, same_host, start_ticks
 
 from .backends.base import LLMBackend, LLMRequest, LLMResponse, remaining_s
 from .wrappers import Wrapper
@@ -528,20 +527,21 @@ _POLL_S = (0.02, 0.25)
 
 
 def _me() -> tuple[str, str, int]:
-    """This process as the owner of requests in flight: (owner id with the pid's start time, host, pid)."""
+    """This process as the owner of requests in flight: (owner id with the pid's start time, host identity
+    (:func:`~causalplan.processes.host_id`), pid)."""
     pid = os.getpid()
     start = start_ticks(pid)
-    host = socket.gethostname()
+    host = host_id()
     return f"{host}:{pid}.{start}", host, pid
 
 
 def _lost(row: Any) -> bool:
     """Whether a request in flight (owner, host, pid, started_at) has no live sender: its process is gone on
-    this machine, or it is older than :data:`MAX_FLIGHT_S`."""
+    this machine (its host identity: machine, boot and pid namespace), or it is older than :data:`MAX_FLIGHT_S`."""
     owner, host, pid, started_at = row
     if time.time() - float(started_at) > MAX_FLIGHT_S:
         return True
-    if host != socket.gethostname():
+    if not same_host(str(host)):
         return False
     return is_gone(int(pid), str(owner).rpartition(".")[2])
 

@@ -56,12 +56,12 @@ the assistant's tables are read and written by :mod:`causalplan.assist.store`.
 
 from __future__ import annotations
 
-from causalplan.experiments.store.base import ReadOnlyStoreError, StoreBase, now_iso, store_url
+from causalplan.experiments.store.base import NewerStoreError, ReadOnlyStoreError, StoreBase, now_iso, store_url
 from causalplan.experiments.store.elicitations import ElicitationStore
 from causalplan.experiments.store.episodes import EpisodeStore, StoredExperiment
 from causalplan.experiments.store.leases import Claim, LeaseOwner, LeaseStore
 from causalplan.experiments.store.migrations import MIGRATIONS
-from causalplan.experiments.store.retry import StoreOptions, StoreUnavailableError
+from causalplan.experiments.store.retry import StoreFullError, StoreOptions, StoreUnavailableError
 from causalplan.experiments.store.schema import (
     ASSIST_SESSIONS,
     ASSIST_STEPS,
@@ -105,10 +105,12 @@ __all__ = [
     "EpisodeStore",
     "LeaseOwner",
     "LeaseStore",
+    "NewerStoreError",
     "ReadOnlyStoreError",
     "SpendStore",
     "Store",
     "StoreBase",
+    "StoreFullError",
     "StoreOptions",
     "StoreUnavailableError",
     "StoredExperiment",

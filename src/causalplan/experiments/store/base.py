@@ -22,15 +22,18 @@ from sqlalchemy.exc import OperationalError, SQLAlchemyError
 
 from causalplan.errors import ConfigError
 from causalplan.experiments.store.migrations import MIGRATIONS
-from causalplan.experiments.store.retry import Retrier, StoreOptions
+from causalplan.experiments.store.retry import Retrier, StoreOptions, db_error_text
 from causalplan.experiments.store.schema import MIGRATIONS_TABLE
 from causalplan.limits import short_list
-from causalplan.redact import install_log_filter, redact, redact_password, redact_url, register_secret
+from causalplan.redact import install_log_filter, redact_password, register_secret
 
 T = TypeVar("T")
 
 #: Seconds to wait for a PostgreSQL server to accept a connection (a URL may set its own ``connect_timeout``).
 CONNECT_TIMEOUT_S = 10
+#: Seconds SQLite itself waits for another connection's write lock (its busy timeout); past them the store's
+#: retrier waits on, within its budget, and says it is waiting (a lock held by another process is said, not silent).
+SQLITE_BUSY_TIMEOUT_S = 5.0
 
 
 def now_iso() -> str:
@@ -55,6 +58,10 @@ class ReadOnlyStoreError(ConfigError):
     """The store opened but a write to it was refused (nothing was changed)."""
 
 
+class NewerStoreError(ConfigError):
+    """The store was written by a newer causalplan (a migration this version does not know): not used."""
+
+
 class StoreBase:
     """Open (creating and migrating as needed) the results store at a path or URL. ``options``: the
     retry budget and the lease stale time (:class:`~causalplan.experiments.store.retry.StoreOptions`)."""
@@ -75,7 +82,7 @@ class StoreBase:
                 kwargs["connect_args"] = {"connect_timeout": CONNECT_TIMEOUT_S}
             self.engine: Engine = sa.create_engine(url, future=True, **kwargs)
         except (SQLAlchemyError, ImportError, ValueError) as exc:
-            raise ConfigError(f"cannot open the results store {redact_url(str(store))}: {redact(exc)}") from None
+            raise ConfigError(f"cannot open the results store {redact_password(str(store))}: {db_error_text(exc)}") from None
         if self.engine.dialect.name == "sqlite":
             sa.event.listen(self.engine, "connect", _sqlite_pragmas)
             sa.event.listen(self.engine, "begin", _sqlite_begin)
@@ -161,6 +168,7 @@ class StoreBase:
                     f"{short_list(sorted(tables))} and no migrations table); give a new file or a results store"
                 )
             MIGRATIONS_TABLE.create(conn, checkfirst=True)
+            self._refuse_newer(conn)
 
         def apply(name: str, fn: Callable[[Connection], None]) -> Callable[[Connection], None]:
             def op(conn: Connection) -> None:
@@ -179,8 +187,31 @@ class StoreBase:
                 if name == upto:
                     break
         except SQLAlchemyError as exc:
-            raise ConfigError(f"cannot prepare the results store {self.url}: {redact(exc)}") from None
+            raise ConfigError(f"cannot prepare the results store {self.url}: {db_error_text(exc)}") from None
         return done
+
+    def check_version(self) -> None:
+        """Refuse a store a newer causalplan wrote (:meth:`_refuse_newer`) without writing to it: what a reader
+        that does not migrate (``status``) checks before it reads."""
+        def check(conn: Connection) -> None:
+            if sa.inspect(conn).has_table(MIGRATIONS_TABLE.name):
+                self._refuse_newer(conn)
+        self._read(check)
+
+    def _refuse_newer(self, conn: Connection) -> None:
+        """A store whose applied migrations include one this version does not know was written by a newer
+        causalplan: its tables may have columns renamed or meaning changed, so nothing here reads or writes it
+        (one line, before any work: a run would play its episodes and fail to store them)."""
+        known = {name for name, _ in MIGRATIONS}
+        unknown = sorted({r[0] for r in conn.execute(sa.select(MIGRATIONS_TABLE.c.name))} - known)
+        if unknown:
+            import causalplan
+
+            raise NewerStoreError(
+                f"the results store {self.url} was written by a newer causalplan (migration"
+                f"{'s' * (len(unknown) > 1)} {short_list(unknown)}, unknown to causalplan {causalplan.__version__}, "
+                "which knows up to " f"{MIGRATIONS[-1][0]}); upgrade causalplan to use it, or give another --store"
+            )
 
     def close(self) -> None:
         self.engine.dispose()
@@ -194,7 +225,8 @@ class StoreBase:
 
 def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
     cur = dbapi_conn.cursor()
-    cur.execute("PRAGMA busy_timeout=30000")  # first: switching to WAL needs a lock another starter may hold
+    # first: switching to WAL needs a lock another starter may hold. Past it the store's retrier waits, saying so
+    cur.execute(f"PRAGMA busy_timeout={int(SQLITE_BUSY_TIMEOUT_S * 1000)}")
     tables = {r[0] for r in cur.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     # another program's database is left as it is (Store.migrate refuses it); a new file or a store goes to WAL.
     # SQLite may answer SQLITE_BUSY to the journal-mode switch without calling the busy handler when

@@ -8,12 +8,14 @@ Lease times (``claimed_at``, ``heartbeat_at``) are the database's clock (:meth:`
 never a host's: machines whose clocks disagree agree on a lease's age. An owner is dead on this host
 when its pid is gone, a zombie, or now another process (its start time, in the owner's id, differs);
 a run starting takes over such leases at once (:meth:`LeaseStore.drop_dead_leases`), and those on
-episodes already stored, wherever they are in the grid."""
+episodes already stored, wherever they are in the grid. "This host" is the host identity of
+:func:`causalplan.processes.host_id` — host name, machine id, boot id and pid namespace — not the host name
+alone: a run on a machine cloned from the same image, or in a container of its own pid namespace with the host's
+name, has pids of its own, and its leases go stale by their heartbeats only."""
 
 from __future__ import annotations
 
 import os
-import socket
 import uuid
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -24,7 +26,7 @@ from sqlalchemy.engine import Connection
 
 from causalplan.experiments.store.base import StoreBase
 from causalplan.experiments.store.schema import EPISODES, LEASES
-from causalplan.processes import is_gone, start_ticks
+from causalplan.processes import host_id, is_gone, same_host, start_ticks
 
 
 def _token() -> str:
@@ -38,7 +40,7 @@ class LeaseOwner:
     """Who holds a lease: this process (``token`` tells two runs of one process apart, and holds the
     process's start time where the system tells it)."""
 
-    host: str = field(default_factory=socket.gethostname)
+    host: str = field(default_factory=host_id)
     pid: int = field(default_factory=os.getpid)
     token: str = field(default_factory=_token)
 
@@ -201,11 +203,20 @@ class LeaseStore(StoreBase):
 def _owner_dead(lease: Any, owner: LeaseOwner) -> bool:
     """Whether the owner of ``lease`` is a process of ``owner``'s host that is gone: no such pid, a
     zombie (killed, not yet reaped: a signal to it still succeeds), or a pid now another process's
-    (its start time differs from the one in the lease owner's token)."""
+    (its start time differs from the one in the lease owner's token). Only a lease of this very host
+    identity (:func:`~causalplan.processes.same_host`) is judged by its pid."""
     if lease.host != owner.host:
         return False
-    started = str(lease.owner).rsplit(":", 1)[-1].partition(".")[2]
-    return is_gone(int(lease.pid), started)
+    return owner_gone(str(lease.host), int(lease.pid), str(lease.owner))
+
+
+def owner_gone(host: str, pid: int, owner_id: str) -> bool:
+    """Whether the lease owner ``owner_id`` (of ``host`` and ``pid``) is known to be gone: it ran on this host
+    identity and its process is gone (what ``status`` shows, and what a run takes over at once)."""
+    if not same_host(host):
+        return False
+    started = owner_id.rsplit(":", 1)[-1].partition(".")[2]
+    return is_gone(pid, started)
 
 
 def _stale(lease: Any, now: float, stale_after_s: float, owner: LeaseOwner) -> bool:

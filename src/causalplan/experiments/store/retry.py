@@ -6,7 +6,13 @@ SQLSTATE 57P01), starting up, out of connection slots, a serialization failure o
 timeout, SQLite's "database is locked" — the operation is run again from its start on a fresh
 connection (the engine pre-pings pooled connections, and the pool is emptied after a failure), with
 backoff, until it succeeds or the budget (:attr:`StoreOptions.retry_s`, 300 s by default) is spent.
-Then :class:`StoreUnavailableError`: one line naming the store, its password masked.
+Then :class:`StoreUnavailableError`: one line naming the store, its password masked. A wait is said once, on
+the ``causalplan.experiments`` logger at WARNING (shown on stderr): that the run is waiting, for what and
+until when it waits, and once the store answers again, that it is back and after how long.
+
+A full disk (SQLite's "database or disk is full", PostgreSQL's SQLSTATE 53100) is not waited for:
+:class:`StoreFullError`, one line naming the store and saying what is kept — everything stored before, the
+store consistent (each episode is one transaction, and the one that failed is rolled back).
 
 Retrying is safe because each operation is idempotent as a whole: an episode already stored is
 skipped, a lease this run holds is renewed, a migration or registration re-checks what is there.
@@ -21,9 +27,12 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import re
+import threading
 import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
+from datetime import datetime
 from typing import Any, TypeVar
 
 from pydantic import Field
@@ -63,6 +72,39 @@ class StoreOptions(Options):
 
 class StoreUnavailableError(CausalplanError):
     """The results store could not be reached within the retry budget (nothing stored is lost)."""
+
+
+class StoreFullError(StoreUnavailableError):
+    """The results store's disk (or database) is full: nothing more can be written; what is stored is kept."""
+
+
+#: SQLAlchemy's pointer to its web pages, which it appends to each message: not for a one-line error.
+_BACKGROUND = re.compile(r"\s*\(Background on this error at: [^)]*\)")
+
+
+def db_error_text(exc: BaseException, limit: int = 200) -> str:
+    """What the database said, on one line: the driver's own message where there is one (not SQLAlchemy's
+    statement and parameters, nor its "Background on this error at: …" link), secrets masked, cut at ``limit``."""
+    orig = getattr(exc, "orig", None)
+    text = _BACKGROUND.sub("", one_line(orig if orig is not None else exc))
+    return redact(text)[:limit]
+
+
+#: SQLite's result code of a full disk or database (SQLITE_FULL).
+_SQLITE_FULL = 13
+
+
+def disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` says the store's disk (or database) is full: SQLite's SQLITE_FULL ("database or disk is
+    full"), PostgreSQL's SQLSTATE 53100, or the system's "No space left on device"."""
+    orig = getattr(exc, "orig", None)
+    if orig is None:
+        return False
+    state = getattr(orig, "sqlstate", None) or getattr(orig, "pgcode", None)
+    if state == "53100" or getattr(orig, "sqlite_errorcode", None) == _SQLITE_FULL:
+        return True
+    text = str(orig).lower()
+    return "database or disk is full" in text or "no space left on device" in text
 
 
 #: SQLSTATEs that pass: the server restarting or busy, a transaction that lost a race.
@@ -128,6 +170,24 @@ class Retrier:
         self.reset = reset
         self.connected = False  # the database answered once: a connection failure from now on is a fault
         self.down = False  # the budget ran out: later operations try once (a run stopping releases what it can)
+        self._waiting_since: float | None = None  # monotonic: when the wait being said began (None: none)
+        self._said = threading.Lock()  # the heartbeat's thread and the run's share a store
+
+    def _waiting(self, reason: str) -> None:
+        """Say once, for the whole outage, that the run waits: for what and until when (this operation's budget)."""
+        with self._said:
+            if self._waiting_since is not None:
+                return
+            self._waiting_since = time.monotonic()
+        until = datetime.fromtimestamp(time.time() + self.budget_s).strftime("%H:%M:%S")
+        log.warning("waiting for the results store %s (%s): trying again until %s, %g s from now, then the run "
+                    "stops", self.name, reason, until, self.budget_s)
+
+    def _back(self) -> None:
+        with self._said:
+            since, self._waiting_since = self._waiting_since, None
+        if since is not None:
+            log.warning("the results store %s is back after %.1f s", self.name, time.monotonic() - since)
 
     def __call__(
         self, op: Callable[[], T], *, retry: bool = True, guard: Callable[[], AbstractContextManager[Any]] | None = None,
@@ -142,6 +202,12 @@ class Retrier:
                 with guard() if guard is not None else contextlib.nullcontext():
                     result = op()
             except DBAPIError as exc:
+                if disk_full(exc):
+                    raise StoreFullError(
+                        f"the results store {self.name} is full ({db_error_text(exc)}): nothing more can be written; "
+                        "everything stored before is kept and the store is consistent: free space on its disk, then "
+                        "rerun the same command to resume"
+                    ) from None
                 reason = transient(exc, connected=self.connected)
                 if reason is None:
                     raise
@@ -150,7 +216,8 @@ class Retrier:
                 now = time.monotonic()
                 if started is None:
                     started = now
-                    log.info("the results store %s failed (%s): retrying for up to %g s", self.name, reason, self.budget_s)
+                    if retry and not self.down and self.budget_s > 0:
+                        self._waiting(reason)
                 waited = now - started
                 if not retry or self.down or waited >= self.budget_s:
                     if retry and not self.down:
@@ -161,12 +228,12 @@ class Retrier:
                 continue
             self.connected = True
             self.down = False
-            if started is not None:
-                log.info("the results store %s is back after %.1f s", self.name, time.monotonic() - started)
+            if retry:  # a lone attempt (a heartbeat) that got through proves little: the run's own work says it
+                self._back()
             return result
 
     def _message(self, reason: str, exc: DBAPIError, waited: float) -> str:
-        detail = redact(one_line(exc.orig))[:200]
+        detail = db_error_text(exc)
         waited_text = f" for {waited:.0f} s" if waited > 0 else ""
         return (f"the results store {self.name} cannot be reached{waited_text} ({reason}: {detail}); nothing stored "
                 "is lost: rerun the same command to resume once the database is back")
