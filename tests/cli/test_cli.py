@@ -70,7 +70,8 @@ def test_run_json_says_what_produced_the_record(tmp_path: Path) -> None:
                "--llm", f"scripted:{_fig8_answers(tmp_path)}", "--beta", "0.6", "--alpha", "0.8", "--temperature", "0.2",
                "--json")
     assert r.exit_code == 0, r.output
-    (line,) = r.output.splitlines()
+    (line,) = r.stdout.splitlines()  # stderr has the spend line
+    assert r.stderr.startswith("LLM: paid 0 tokens in 1 call")  # a scripted backend: free
     row = json.loads(line)
     settings = row["planner_settings"]
     assert (settings["backend"], settings["beta"], settings["alpha"], settings["temperature"]) == ("scripted", 0.6, 0.8, 0.2)
@@ -90,7 +91,7 @@ def test_run_trace_prints_each_step_once(tmp_path: Path) -> None:
     r = invoke("run", "--object", "wall_lamp", "--task", "troubleshooting", "--planner", "llm+hcm", "--fault", "Lightbulb",
                "--llm", f"scripted:{answers}", "-o", "tie_break=last")
     assert r.exit_code == 0, r.output
-    lines = r.output.splitlines()
+    lines = r.stdout.splitlines()  # the trace; the spend line is on stderr
     assert [line for line in lines if line.startswith("STEP")] == ["STEP 1:", "STEP 2:"]
     assert sum("Replace(Cord)" in line for line in lines) == 1  # "Final action taken: Replace(Cord)", not again
     assert [line for line in lines if line.startswith("reward so far")] == ["reward so far -1", "reward so far 9"]

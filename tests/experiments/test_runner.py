@@ -79,5 +79,5 @@ def test_progress_reports_done_total_eta_and_tokens(tmp_path: Path, terminal: bo
     run_experiment(exp, tmp_path / "s.sqlite", workers=2, progress=True, console=console)
     out = buf.getvalue()
     plain = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", out)
-    assert "44/44 episodes" in plain and "0 LLM tokens" in plain and "ETA" in plain
+    assert "44/44 episodes" in plain and "no LLM" in plain and "ETA" in plain
     assert ("\x1b[" in out) is terminal  # a live bar on a terminal, plain lines in a log

@@ -135,7 +135,8 @@ def test_a_damaged_default_cache_is_set_aside_with_one_warning(
     result = CliRunner().invoke(app, _run_args(tmp_path))
     assert result.exit_code == 0, (result.stdout, result.stderr)
     assert "Traceback" not in result.output
-    warnings = [line for line in result.stderr.splitlines() if line.strip()]
+    # beside run's spend line ("LLM: paid …"), one warning
+    warnings = [line for line in result.stderr.splitlines() if line.strip() and not line.startswith("LLM: paid ")]
     assert len(warnings) == 1 and warnings[0].startswith("warning: "), result.stderr
     assert str(path) in warnings[0] and "set aside as llm_cache.sqlite.damaged-" in warnings[0]
     (aside,) = [p for p in folder.iterdir() if ".damaged-" in p.name and not p.name.endswith(("-wal", "-shm"))]
@@ -148,7 +149,8 @@ def test_a_sound_default_cache_is_kept(tmp_path: Path, monkeypatch: pytest.Monke
     monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(folder))
     _healthy_cache(folder / "llm_cache.sqlite", entries=3)
     result = CliRunner().invoke(app, _run_args(tmp_path))
-    assert result.exit_code == 0 and not result.stderr.strip(), result.stderr
+    assert result.exit_code == 0 and result.stderr.startswith("LLM: paid "), result.stderr  # the spend line only
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert len(ResponseCache(folder / "llm_cache.sqlite", set_aside=False)) == 4
     assert not [p for p in folder.iterdir() if ".damaged-" in p.name]
 

@@ -251,8 +251,9 @@ def test_a_429_storm_holds_the_whole_endpoint_for_its_retry_after(header, tmp_pa
     (one halving, one hold a round) instead of each hammering the server, then all are answered."""
     import email.utils
 
-    from causalplan.llm.backends.openai_compat import OpenAICompatBackend
     from fake_server import fake_server
+
+    from causalplan.llm.backends.openai_compat import OpenAICompatBackend
 
     rl._LIMITERS.clear()
     kwargs = {"ms": {"retry_after_ms": "800"}, "seconds": {"retry_after": "1"},
@@ -275,8 +276,9 @@ def test_a_429_storm_holds_the_whole_endpoint_for_its_retry_after(header, tmp_pa
 
 
 def test_a_reset_connection_is_retried(tmp_path):
-    from causalplan.llm.backends.openai_compat import OpenAICompatBackend
     from fake_server import fake_server
+
+    from causalplan.llm.backends.openai_compat import OpenAICompatBackend
 
     with fake_server(["reset", "ok"]) as srv:
         backend = wrap_backend(OpenAICompatBackend("fake", base_url=srv.url), cache=False, retries=3)
