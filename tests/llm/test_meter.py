@@ -115,12 +115,19 @@ def test_a_request_waiting_on_one_in_flight_goes_when_that_one_fails(meter):
     inner = FailsFirst()
     backend = MeteredBackend(inner)
     errors: list = []
-    t = threading.Thread(target=lambda: errors.append(pytest.raises(TransientBackendError, backend.generate, _req(0))))
+
+    def first() -> None:
+        try:
+            backend.generate(_req(0))
+        except TransientBackendError as exc:
+            errors.append(exc)
+
+    t = threading.Thread(target=first)
     t.start()
     time.sleep(0.1)
     assert not backend.generate(_req(1)).cache_hit  # admitted once the first failed (unpaid)
     t.join()
-    assert inner.calls == 2 and m.paid().calls == 1
+    assert inner.calls == 2 and m.paid().calls == 1 and len(errors) == 1
 
 
 def test_the_cost_budget_is_not_stopped_by_the_answer_limits_of_requests_in_flight(meter):
