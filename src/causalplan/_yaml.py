@@ -42,13 +42,16 @@ class StrictLoader(yaml.SafeLoader):
 
     _depth = 0
 
-    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
+    def compose_node(self, parent: Node | None, index: Any) -> Node:
+        # Typed through Any: types-PyYAML before 6.0.12.20261223 says the parent returns ``Node | None``,
+        # later ones ``Node`` (it always returns a node); either stub accepts this override.
         self._depth += 1
         try:
             if self._depth > MAX_YAML_DEPTH:
                 mark = self.peek_event().start_mark
                 raise InputLimitError(f"nested more than {MAX_YAML_DEPTH} levels deep", mark.line + 1)
-            return super().compose_node(parent, index)
+            node: Any = super().compose_node(parent, index)
+            return node
         finally:
             self._depth -= 1
 
