@@ -1,17 +1,15 @@
-"""The embedded model's planning steps three ways: sequential, batched engine, llama.cpp's own server.
+"""The embedded model's planning steps against llama.cpp's own server, on the same requests.
 
     .venv/bin/python benchmarks/llm_server_peer.py [--episodes 8] [--steps 3] [--threads 2]
-        [--server PATH] [--only sequential,batched,server] [--weights shipped,q8_0] [--json FILE]
+        [--server PATH] [--only sequential,server] [--weights shipped,q8_0] [--json FILE]
 
 The same captured requests — ``--episodes`` planning episodes (wall lamp and flashlight, assembly
 and troubleshooting, in turn) × ``--steps`` steps each, step k's prompt after the episode's first k
 actions failed, schema-constrained answers at temperature 0 — are played through
 
-- **sequential**: the embedded backend with ``batch: false``, one request after another, today's
-  decoding and with ``jump_forward: true``;
-- **batched**: the embedded backend with ``batch: true, parallel: 8``, one thread per episode
-  (each plays its steps in order), both decodings;
-- the embedded ways once per ``--weights`` layout (the backend option ``weights``; default the shipped file);
+- **sequential**: the embedded backend, one request after another (what a worker process of the
+  local executor does), with ``jump_forward: false`` and with the default ``jump_forward: true``,
+  once per ``--weights`` layout (the backend option ``weights``; default the shipped file);
 - **server**: ``llama-server`` (llama.cpp's C++ HTTP server, built by
   ``scripts/build_llama_server.sh`` from the sources llama-cpp-python vendors) started on
   127.0.0.1 with ``--parallel N`` (N = episodes) and the same threads, through the
@@ -19,9 +17,15 @@ actions failed, schema-constrained answers at temperature 0 — are played throu
   not there.
 
 Printed per way: wall seconds, steps/s, completion tokens/s, and CPU seconds per step — of this
-process for the embedded ways, of the server process plus this one for the server. Answers are
-checked to parse; how many name a valid action is printed. The machine's load (``uptime``) is
-printed before and after: on a shared machine wall figures move with it, CPU seconds less so.
+process for the embedded ways, of the server process plus this one for the server — and at the end
+each way's steps/s and CPU-s/step as ratios to the default way (sequential, jump-forward, the first
+layout), all from this one run. Answers are checked to parse; how many name a valid action is
+printed. The machine's load (``uptime``) is printed before and after: on a shared machine wall
+figures move with it, CPU seconds less so.
+
+The embedded backend had a batched engine (``batch: true``) until it was removed; its last figures
+on these requests, and why batching cannot win on this CPU (``batch_ceiling.py``), are in
+docs/decisions.md.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from typing import Any
 from causalplan import assembly_problem, load_object, troubleshooting_problem
 from causalplan.llm.backends._weights import LAYOUTS
 from causalplan.llm.backends.base import GenerationSettings, LLMRequest, LLMResponse
-from causalplan.llm.backends.embedded import EmbeddedBackend, close_engines, default_model_path
+from causalplan.llm.backends.embedded import EmbeddedBackend, default_model_path
 from causalplan.llm.parsing import answer_schema, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 
@@ -127,26 +131,21 @@ def summary(name: str, eps: list[tuple[Any, list[LLMRequest]]], wall: float, cpu
     return row
 
 
-def run_embedded(eps: list[tuple[Any, list[LLMRequest]]], threads: int, batch: bool, jump: bool,
-                 weights: str = "shipped") -> dict[str, Any]:
-    close_engines()
-    backend = EmbeddedBackend(n_threads=threads, batch=batch, parallel=len(eps) if batch else None, jump_forward=jump,
-                              weights=weights)
-    if batch:
-        backend.engine(1)  # made (and its context allocated) before the clock starts
-    else:
-        llama = backend.llama()
-        llama.reset()
-        import llama_cpp
+def run_embedded(eps: list[tuple[Any, list[LLMRequest]]], threads: int, jump: bool, weights: str = "shipped"
+                 ) -> dict[str, Any]:
+    import llama_cpp
 
-        llama_cpp.llama_memory_clear(llama_cpp.llama_get_memory(llama._ctx.ctx), True)
+    backend = EmbeddedBackend(n_threads=threads, jump_forward=jump, weights=weights)
+    llama = backend.llama()  # loaded before the clock starts, its cache emptied
+    llama.reset()
+    llama_cpp.llama_memory_clear(llama_cpp.llama_get_memory(llama._ctx.ctx), True)
     cpu = time.process_time()
-    wall, results = play(eps, backend.generate, threaded=batch)
+    wall, results = play(eps, backend.generate, threaded=False)
     cpu = time.process_time() - cpu
-    name = f"{'batched engine' if batch else 'sequential'}, {'jump-forward' if jump else 'today'}"
+    name = f"sequential, {'jump-forward' if jump else 'jump_forward false'}"
     name += f", weights {weights}" if weights != "shipped" else ""
     row = summary(name, eps, wall, cpu, results)
-    close_engines()
+    row["load_after"] = os.getloadavg()[0]
     return row
 
 
@@ -233,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2, help="llama.cpp threads, the same for every way")
     ap.add_argument("--server", default=None, help="the llama-server binary (default: where the build script puts it)")
-    ap.add_argument("--only", default="sequential,batched,server")
+    ap.add_argument("--only", default="sequential,server")
     ap.add_argument("--n-ctx", type=int, default=4096, help="context cells per sequence")
     ap.add_argument("--weights", default="shipped", help="weight layouts of the embedded ways, comma-separated")
     ap.add_argument("--json", default=None)
@@ -242,9 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --episodes, --steps and --threads must be at least 1", file=sys.stderr)
         return 2
     ways = set(args.only.split(","))
-    unknown = ways - {"sequential", "batched", "server"}
+    unknown = ways - {"sequential", "server"}
     if unknown:
-        print(f"error: --only {','.join(sorted(unknown))}: allowed are sequential, batched, server", file=sys.stderr)
+        extra = " (the batched engine was removed: docs/decisions.md)" if "batched" in unknown else ""
+        print(f"error: --only {','.join(sorted(unknown))}: allowed are sequential, server{extra}", file=sys.stderr)
         return 2
     layouts = args.weights.split(",")
     if any(w not in LAYOUTS for w in layouts):
@@ -255,9 +255,7 @@ def main(argv: list[str] | None = None) -> int:
           f"uptime: {uptime()}", flush=True)
     rows = []
     if "sequential" in ways:
-        rows += [run_embedded(eps, args.threads, False, jump, w) for w in layouts for jump in (False, True)]
-    if "batched" in ways:
-        rows += [run_embedded(eps, args.threads, True, jump, w) for w in layouts for jump in (False, True)]
+        rows += [run_embedded(eps, args.threads, jump, w) for w in layouts for jump in (True, False)]
     if "server" in ways:
         binary, why = find_server(args.server)
         if binary is None:
@@ -267,9 +265,12 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(run_server(eps, args.threads, binary, args.n_ctx))
     done = [r for r in rows if "skipped" not in r]
     if done:
-        best = max(done, key=lambda r: r["steps_per_s"])
-        print(f"fastest end to end: {best['way']} ({best['steps_per_s']:.3f} steps/s); "
-              + "; ".join(f"{r['way']} {r['steps_per_s'] / best['steps_per_s']:.2f}×" for r in done if r is not best))
+        base = done[0]  # the default way when sequential ran (jump-forward, the first layout)
+        print(f"against {base['way']} ({base['steps_per_s']:.3f} steps/s, {base['cpu_s_per_step']:.2f} CPU-s/step), "
+              "steps/s and CPU-s/step:")
+        for r in done[1:]:
+            print(f"  {r['way']:<40} {r['steps_per_s'] / base['steps_per_s']:5.2f}× steps/s  "
+                  f"{r['cpu_s_per_step'] / base['cpu_s_per_step']:5.2f}× CPU-s/step")
     print(f"uptime at the end: {uptime()}")
     if args.json:
         with open(args.json, "w") as f:

@@ -46,7 +46,6 @@ def _models_closed_before_exit() -> Iterator[None]:
 
     embedded = sys.modules.get("causalplan.llm.backends.embedded")
     if embedded is not None:
-        embedded.close_engines()
         for llama in list(embedded._INSTANCES.values()):
             llama.close()
         embedded._INSTANCES.clear()

@@ -17,10 +17,10 @@ from __future__ import annotations
 import types
 import typing
 from collections.abc import Mapping
-from typing import Any, Literal, Self
+from typing import Any, ClassVar, Literal, Self
 
 import annotated_types
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic.fields import FieldInfo
 
 from causalplan.errors import ConfigError
@@ -52,6 +52,22 @@ class Options(BaseModel):
     :data:`~causalplan.limits.MAX_INT` (2^63 − 1: what SQLite stores and numba's int64 holds)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, arbitrary_types_allowed=True)
+
+    #: Options taken out of the declaration: name -> (the value every run now has, what to do instead).
+    #: Given at that value, one is accepted and dropped (a config that wrote it keeps its hash and its
+    #: store); at any other value it is refused in one line with the advice. The response cache keys on
+    #: it at that value (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`).
+    retired: ClassVar[Mapping[str, tuple[Any, str]]] = {}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, values: Any) -> Any:
+        if not cls.retired or not isinstance(values, Mapping) or not any(k in cls.retired for k in values):
+            return values
+        for name, value in values.items():
+            if name in cls.retired and not _same(value, cls.retired[name][0]):
+                raise ValueError(f"option {name}={show(value)} is no longer taken: {cls.retired[name][1]}")
+        return {k: v for k, v in values.items() if k not in cls.retired}
 
     @classmethod
     def validated(cls, owner: str, values: Mapping[str, Any]) -> Self:
@@ -110,6 +126,11 @@ class OpenOptions(Options):
     factory's signature (:func:`causalplan.plugins.signature_options`); nothing is ever validated by it."""
 
     model_config = ConfigDict(extra="allow")
+
+
+def _same(value: Any, kept: Any) -> bool:
+    """Whether ``value`` is ``kept`` of the same kind (``0`` is not ``false``)."""
+    return type(value) is type(kept) and value == kept
 
 
 def show(value: Any) -> str:

@@ -1,15 +1,13 @@
-"""The ``reasoning`` option (full | short | none) and the batched path's plumbing, without a model."""
+"""The ``reasoning`` option (full | short | none), and where LLM planners run, without a model."""
 
 from __future__ import annotations
 
 import json
-from types import SimpleNamespace
 
 import pytest
 
 from causalplan import load_object, troubleshooting_problem
 from causalplan.errors import ConfigError
-from causalplan.experiments.executors import batched_slots
 from causalplan.llm.backends.registry import concurrency_of
 from causalplan.llm.backends.scripted import ScriptedBackend
 from causalplan.llm.parsing import REASONING_MAX_CHARS, SHORT_REASONING_MAX_CHARS, FailureClass, answer_schema, parse_answer
@@ -71,21 +69,7 @@ def test_planner_sends_the_mode_it_was_given(problem) -> None:
         LLMPlanner(llm=ScriptedBackend([answer]), reasoning="brief")
 
 
-def test_batched_embedded_planners_run_in_threads_of_one_process() -> None:
+def test_embedded_planners_run_in_processes_and_http_ones_in_threads() -> None:
     assert concurrency_of("smollm2") == "process"
-    assert concurrency_of("smollm2", {"batch": True}) == "thread"
     assert concurrency_of("openai:gpt-4o") == "thread"
-    info = planner_info("llm")
-    assert info.runs_in({"llm": "smollm2"}) == "process"
-    assert info.runs_in({"llm": "smollm2", "batch": True}) == "thread"
-    with pytest.raises(ConfigError, match="parallel"):
-        info.validate({"llm": "smollm2", "batch": True, "parallel": 0})
-
-
-def test_executor_keeps_as_many_batched_episodes_in_flight_as_the_model_decodes() -> None:
-    spec = SimpleNamespace(concurrency="thread", options={"llm": "smollm2", "batch": True, "parallel": 3})
-    assert batched_slots(spec) == 3  # type: ignore[arg-type]
-    assert batched_slots(SimpleNamespace(concurrency="thread", options={"llm": "openai:x"})) is None  # type: ignore[arg-type]
-    assert batched_slots(SimpleNamespace(concurrency="process", options={"batch": False})) is None  # type: ignore[arg-type]
-    default = batched_slots(SimpleNamespace(concurrency="thread", options={"batch": True}))  # type: ignore[arg-type]
-    assert default is not None and 4 <= default <= 16
+    assert planner_info("llm").runs_in({"llm": "smollm2"}) == "process"

@@ -163,7 +163,6 @@ def test_q8_0_answers_agree_with_the_shipped_files(tmp_path, monkeypatch):
     import numpy as np
 
     from causalplan import assembly_problem, load_object, troubleshooting_problem
-    from causalplan.llm.backends.embedded import close_engines
     from causalplan.planners.llm import LLMPlanner
     from causalplan.pomdp.problem import StepKind, StepOutcome
 
@@ -187,7 +186,6 @@ def test_q8_0_answers_agree_with_the_shipped_files(tmp_path, monkeypatch):
         return out
 
     shipped, q8 = greedy("shipped"), greedy("q8_0")
-    close_engines()
     same = sum(a == b for a, b in zip(shipped, q8, strict=True))
     print(f"\nq8_0 vs shipped Q4_1, greedy through the planner: same action in {same}/{len(q8)} prompts "
           f"({100 * same / len(q8):.0f} %)")

@@ -164,8 +164,8 @@ def test_embedded_scoring_refuses_a_prompt_past_n_ctx():
 
 
 def test_scoring_contexts_are_never_used_or_closed_by_two_threads_at_once(monkeypatch):
-    """With ``batch: true`` episodes are threads that share one scoring context per model; a call that
-    needs a larger context closes the old one. A fake context records what overlaps: nothing may."""
+    """Threads (an assistant's sessions, a planner used from threads) share one scoring context per model;
+    a call that needs a larger context closes the old one. A fake context records what overlaps: nothing may."""
     import threading
     import time
 

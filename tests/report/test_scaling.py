@@ -30,7 +30,7 @@ def test_a_scripted_scaling_grid_runs_resumes_and_is_reported(tmp_path):
     answers = tmp_path / "answers.json"
     answers.write_text(json.dumps([ANSWER] * 12), encoding="utf-8")
     for p in raw["planners"]:
-        p["options"] = {k: v for k, v in p["options"].items() if k not in ("llm", "batch")} | {"llm": f"scripted:{answers}"}
+        p["options"] = {k: v for k, v in p["options"].items() if k != "llm"} | {"llm": f"scripted:{answers}"}
     raw["planners"] = [p for p in raw["planners"] if p["name"] == "llm" and p["options"]["samples"] in (1, 2)]
     raw.update(objects=["wall_lamp"], tasks=["troubleshooting"], runs=1, faults=1, comparisons=None)
     config = tmp_path / "scaling.yaml"

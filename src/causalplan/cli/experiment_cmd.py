@@ -6,8 +6,8 @@
 
 Ctrl-C (SIGINT) or SIGTERM stops a run: the stored episodes stay, the workers end, the leases are
 released, one line says how many episodes are stored, and the exit status is 130 (143 for SIGTERM).
-Further signals change nothing (that takes seconds at most), unless threads of HTTP or batched LLM
-episodes are still finishing their episode as the process exits: then one ends it at once.
+Further signals change nothing (that takes seconds at most), unless threads of HTTP LLM episodes
+are still finishing their episode as the process exits: then one ends it at once.
 """
 
 from __future__ import annotations

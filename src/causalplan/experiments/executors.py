@@ -4,9 +4,7 @@
   worker processes; LLM planners that call an HTTP endpoint in a bounded pool of threads, so
   several requests are in flight without flooding the endpoint (retries with backoff on
   rate limits live in the LLM backend wrapper). ``workers=1`` runs the CPU-bound ones in
-  this process, which is easiest to debug. Embedded-model planners whose backend batches
-  (``batch: true``) run in threads of this process too, as many as the model decodes at once
-  (``parallel``), so one model serves them all (:func:`batched_slots`). A worker process that
+  this process, which is easiest to debug. A worker process that
   dies (``kill -9``, the OOM killer) breaks its pool: the episodes the pool held are played
   again in a new one, each up to ``episode_retries`` times; one that is still lost is reported
   at the end and the rest of the grid is played (as with Ray).
@@ -67,7 +65,7 @@ from causalplan.experiments.grid import EpisodeSpec
 from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
 
 __all__ = ["POLL_S", "EpisodeError", "Executor", "ListSource", "LocalExecutor", "Result", "SpecSource", "as_source",
-           "batched_slots", "default_workers", "deferred_signals", "make_executor", "play_chunk"]
+           "default_workers", "deferred_signals", "make_executor", "play_chunk"]
 
 
 def default_workers() -> int:
@@ -219,14 +217,14 @@ class _Schedule:
     label's episodes, sized from that label's mean episode time (one for threads and for slow planners).
     Enough is pulled to fill every free slot with a full chunk."""
 
-    def __init__(self, workers: int, llm_concurrency: int, make_pool: Callable[[str, int | None], cf.Executor]):
+    def __init__(self, workers: int, llm_concurrency: int, make_pool: Callable[[str], cf.Executor]):
         self.inline = workers == 1
         self.queues: dict[str, deque[EpisodeSpec]] = {}
-        self.kind_of: dict[str, str] = {}  # label -> process | thread | batch
+        self.kind_of: dict[str, str] = {}  # label -> process | thread
         self.chunks: dict[str, _ChunkSize] = {}
         self.pools: dict[str, cf.Executor] = {}
-        self.limits = {"process": 2 * workers, "thread": llm_concurrency, "batch": 1}
-        self.in_flight = {"process": 0, "thread": 0, "batch": 0}
+        self.limits = {"process": 2 * workers, "thread": llm_concurrency}
+        self.in_flight = {"process": 0, "thread": 0}
         self.tries: dict[str, int] = {}  # episode key -> times its process pool broke under it (this run)
         self._make_pool = make_pool
         self._turn = 0
@@ -261,13 +259,10 @@ class _Schedule:
     def _new_label(self, spec: EpisodeSpec) -> None:
         label = spec.planner_label
         self.queues[label] = deque()
-        slots = batched_slots(spec)
-        kind = self.kind_of[label] = "batch" if slots else "thread" if spec.concurrency == "thread" else "process"
+        kind = self.kind_of[label] = "thread" if spec.concurrency == "thread" else "process"
         self.chunks[label] = _ChunkSize()
-        if slots:
-            self.limits["batch"] = max(self.limits["batch"], slots)
         if kind not in self.pools and not (kind == "process" and self.inline):
-            self.pools[kind] = self._make_pool(kind, self.limits[kind] if kind == "batch" else None)
+            self.pools[kind] = self._make_pool(kind)
 
     def next_label(self, kind: str) -> str | None:
         labels = [label for label, q in self.queues.items() if q and self.kind_of[label] == kind]
@@ -335,9 +330,9 @@ class LocalExecutor:
             self._futures[fut] = pool
         return fut
 
-    def _pool(self, kind: str, size: int | None = None) -> cf.Executor:
-        if kind in ("thread", "batch"):
-            pool: cf.Executor = cf.ThreadPoolExecutor(size or self.llm_concurrency, thread_name_prefix=f"causalplan-llm-{kind}")
+    def _pool(self, kind: str) -> cf.Executor:
+        if kind == "thread":
+            pool: cf.Executor = cf.ThreadPoolExecutor(self.llm_concurrency, thread_name_prefix="causalplan-llm-thread")
         else:
             # spawn, not fork: workers may start native threads (llama.cpp, numba) of their own.
             pool = cf.ProcessPoolExecutor(
@@ -412,7 +407,7 @@ class LocalExecutor:
         """Shut the pools down, never waiting long on a worker process (see the module docstring): after a
         finished run they are idle and exit at once; after a run stopped early (an error, an interrupt) the
         episodes still running are not wanted, and their workers are terminated. Episodes running in
-        threads (HTTP or batched LLM planners) cannot be stopped: a busy thread pool is not waited on
+        threads (HTTP LLM planners) cannot be stopped: a busy thread pool is not waited on
         (queued episodes are cancelled; the running ones end on their own)."""
         pools, self._pools = self._pools, []
         busy = {pool for fut, pool in self._futures.items() if not fut.done()}
@@ -459,16 +454,6 @@ def _stop_process_pool(pool: cf.ProcessPoolExecutor, grace_s: float, kill_after_
             # the rest of the message, until the pipe's last writer (this process's end) is closed
             writer.close()
             manager.join(kill_after_s)
-
-
-def batched_slots(spec: EpisodeSpec) -> int | None:
-    """Episodes of an embedded LLM planner whose backend batches (option ``batch``) all feed one
-    model in this process, from threads: as many in flight as it decodes at once (``parallel``)."""
-    if spec.concurrency != "thread" or not spec.options.get("batch"):
-        return None
-    from causalplan.llm.backends.embedded import default_parallel
-
-    return int(spec.options.get("parallel") or default_parallel())
 
 
 def _first_failing(batch: Sequence[EpisodeSpec]) -> EpisodeSpec:

@@ -3,10 +3,10 @@
 The k requests of a step differ only in their sample index (and the seed derived from it), so
 each sample has its own response-cache entry. :func:`generate_many` hands them to the backend's
 ``generate_many(requests)`` — the wrappers pass it on (the cache asks only for the samples it does
-not hold), the OpenAI-compatible backend sends one request with ``n = k``, the embedded model decodes
-them as batched sequences sharing the prompt's KV cache (``batch: true``; without it, in turn), and
+not hold), the OpenAI-compatible backend sends one request with ``n = k``, and
 :class:`~causalplan.llm.backends.base.Backend`'s default asks for them one after the other (k calls,
-each with its own sample index).
+each with its own sample index) — the embedded model's way: every sample after the first finds the
+prompt in its KV cache and decodes only its answer.
 
 Scoring (``policy: score``): a backend whose capabilities declare ``scoring`` (the embedded model)
 gives the log-likelihood of every candidate action's answer text (``score_candidates(messages, texts)

@@ -269,7 +269,7 @@ class LLMPolicyBase:
 
     def ask_all(self) -> list[LLMAnswer]:
         """The step's k answers (option ``samples``), asked for together (:func:`~causalplan.llm.sampling.generate_many`:
-        one ``n = k`` request, batched sequences on the embedded model, else k calls). Sample i has the
+        one ``n = k`` request where the backend allows it, else k calls). Sample i has the
         sample index ``episode index + i`` (its own cache entry; sample 0 is the ``samples: 1`` request)."""
         k = self.planner.samples
         if k == 1:

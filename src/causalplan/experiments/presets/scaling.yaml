@@ -8,88 +8,88 @@ tasks: [assembly, troubleshooting]
 planners:
   - name: llm
     label: llm k=1
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 1, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 1, selection: first}
   - name: llm
     label: llm k=1 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 1, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 1, selection: hcm}
   - name: llm
     label: llm k=2 first
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: first}
   - name: llm
     label: llm k=2 vote
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: vote}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: vote}
   - name: llm
     label: llm k=2 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: hcm}
   - name: llm
     label: llm k=2 logprob
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: logprob}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: logprob}
   - name: llm
     label: llm k=4 first
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: first}
   - name: llm
     label: llm k=4 vote
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: vote}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: vote}
   - name: llm
     label: llm k=4 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: hcm}
   - name: llm
     label: llm k=4 logprob
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: logprob}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: logprob}
   - name: llm
     label: llm k=8 first
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: first}
   - name: llm
     label: llm k=8 vote
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: vote}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: vote}
   - name: llm
     label: llm k=8 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: hcm}
   - name: llm
     label: llm k=8 logprob
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: logprob}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: logprob}
   - name: llm+hcm
     label: llm+hcm k=1
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 1, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 1, selection: first}
   - name: llm+hcm
     label: llm+hcm k=1 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 1, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 1, selection: hcm}
   - name: llm+hcm
     label: llm+hcm k=2 first
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: first}
   - name: llm+hcm
     label: llm+hcm k=2 vote
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: vote}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: vote}
   - name: llm+hcm
     label: llm+hcm k=2 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: hcm}
   - name: llm+hcm
     label: llm+hcm k=2 logprob
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 2, selection: logprob}
+    options: {llm: smollm2, temperature: 0.7, samples: 2, selection: logprob}
   - name: llm+hcm
     label: llm+hcm k=4 first
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: first}
   - name: llm+hcm
     label: llm+hcm k=4 vote
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: vote}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: vote}
   - name: llm+hcm
     label: llm+hcm k=4 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: hcm}
   - name: llm+hcm
     label: llm+hcm k=4 logprob
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 4, selection: logprob}
+    options: {llm: smollm2, temperature: 0.7, samples: 4, selection: logprob}
   - name: llm+hcm
     label: llm+hcm k=8 first
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: first}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: first}
   - name: llm+hcm
     label: llm+hcm k=8 vote
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: vote}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: vote}
   - name: llm+hcm
     label: llm+hcm k=8 hcm
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: hcm}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: hcm}
   - name: llm+hcm
     label: llm+hcm k=8 logprob
-    options: {llm: smollm2, batch: true, temperature: 0.7, samples: 8, selection: logprob}
+    options: {llm: smollm2, temperature: 0.7, samples: 8, selection: logprob}
 alpha: 0.9
 beta: 0.7
 runs: 2

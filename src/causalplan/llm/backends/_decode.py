@@ -1,4 +1,4 @@
-"""One answer's token choices over llama.cpp's logits, shared by the batched engine and the sequential path.
+"""One answer's token choices over llama.cpp's logits (the embedded backend's decoding, :func:`decode_alone`).
 
 An :class:`AnswerDecoder` is fed the logits rows a forward pass produced for its sequence and says
 which tokens to evaluate next:

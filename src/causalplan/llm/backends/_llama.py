@@ -1,7 +1,7 @@
 """What the embedded paths share over llama.cpp's low-level API: a context, and prompt-prefix length.
 
-Used by the batched engine (:mod:`._batch`), candidate scoring (:mod:`._score`) and the
-sequential path's KV-cache accounting (:mod:`.embedded`); ``llama_cpp`` is imported only when a
+Used by candidate scoring (:mod:`._score`), the sequential path's KV-cache accounting
+(:mod:`.embedded`, :mod:`._decode`) and the kernel benchmarks; ``llama_cpp`` is imported only when a
 context is made.
 """
 

@@ -1,7 +1,7 @@
 """Scoring candidate answers in one batched pass (planner option ``policy: score``, issue 11 §3).
 
 The log-likelihood of each candidate text as the answer to a prompt, Σ_t log p(c_t | prompt, c_<t),
-for every candidate at once, with llama.cpp's low-level API (as :mod:`._batch` uses it):
+for every candidate at once, with llama.cpp's low-level API:
 
 - one context of its own with a unified KV cache and one sequence per candidate (+ sequence 0);
 - sequence 0 holds the prompt but its last token; what it shares with the previous call's prompt
@@ -16,8 +16,9 @@ for every candidate at once, with llama.cpp's low-level API (as :mod:`._batch` u
   ``n_batch`` per forward pass, so the weights are read once per pass for all of them;
 - afterwards the candidates' sequences are dropped; sequence 0 stays for the next call.
 
-Every forward pass has many outputs, so the kernels are those of a batch (llama.cpp computes a
-single-output batch with other kernels, whose logits differ by up to ~0.6: see :mod:`._batch`).
+Every forward pass has many outputs, so the kernels are those of a batch: llama.cpp computes a
+single-output pass with other kernels, and a candidate's score differs from scoring it alone by that
+rounding (logits off by up to ~0.6, ≤ 0.35 nats seen on a score).
 """
 
 from __future__ import annotations

@@ -178,7 +178,7 @@ class LLMBackend(Protocol):
         ...
 
     def generate_many(self, requests: list[LLMRequest]) -> list[LLMResponse]:
-        """The answers to the k samples of one step, in order (one ``n = k`` request, batched sequences…)."""
+        """The answers to the k samples of one step, in order (one ``n = k`` request, or one call each…)."""
         ...
 
     def score_candidates(self, messages: Sequence[Message], texts: Sequence[str]) -> CandidateScores:
