@@ -24,7 +24,7 @@ nav:
       - PostgreSQL stores: how-to/stores.md
       - The authors' data and this machine: how-to/data-and-doctor.md
       - Gymnasium: how-to/gymnasium.md
-      - Throughput of the embedded model: how-to/throughput.md
+      - Speed of the embedded model: how-to/throughput.md
       - Failure behaviour: how-to/failure-behaviour.md
       - Benchmarks: how-to/benchmarks.md
   - Reference:

@@ -70,8 +70,8 @@ def test_run_json_says_what_produced_the_record(tmp_path: Path) -> None:
                "--llm", f"scripted:{_fig8_answers(tmp_path)}", "--beta", "0.6", "--alpha", "0.8", "--temperature", "0.2",
                "--json")
     assert r.exit_code == 0, r.output
-    (line,) = r.stdout.splitlines()  # stderr has the spend line
-    assert r.stderr.startswith("LLM: paid 0 tokens in 1 call")  # a scripted backend: free
+    (line,) = r.stdout.splitlines()  # stdout: the record alone
+    assert "LLM: paid" not in r.stderr  # scripted answers carry no tokens: no spend line
     row = json.loads(line)
     settings = row["planner_settings"]
     assert (settings["backend"], settings["beta"], settings["alpha"], settings["temperature"]) == ("scripted", 0.6, 0.8, 0.2)

@@ -41,7 +41,7 @@ class BackendInfo:
     ``factory`` is a callable or ``"module:callable"`` taking the validated options as
     keywords and returning an :class:`~causalplan.llm.backends.base.LLMBackend`.
     ``concurrency``: how the local executor runs a planner using it (``thread`` for HTTP), or a
-    callable of the validated options that says it (the embedded backend: ``thread`` with ``batch``).
+    callable of the validated options that says it.
     ``files``: the options that name an input file (a config resolves them against its folder and
     its hash covers their content).
     """

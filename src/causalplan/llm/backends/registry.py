@@ -147,7 +147,8 @@ class ResolvedBackend:
         of its content instead of its path (another file under the same name is another key)."""
         if self.options is None or self.info is None:
             return {}
-        out: dict[str, Any] = {}
+        # a retired option at the value every run now has: the keys of earlier runs' answers stay the same
+        out: dict[str, Any] = {name: value for name, (value, _) in type(self.options).retired.items()}
         for name in sorted(set(type(self.options).model_fields) - operational_fields(type(self.options))):
             value = getattr(self.options, name)
             if name in self.info.files and isinstance(value, str):
