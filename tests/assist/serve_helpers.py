@@ -47,13 +47,22 @@ def started(client: Any, response: Any) -> Any:
 
 @contextmanager
 def serving(store: Path, **app_options: Any) -> Iterator[str]:
-    """``causalplan serve``'s app on 127.0.0.1, on a free port, in a thread: its URL."""
+    """``causalplan serve``'s app (and its HTTP server's configuration: the limits, the request deadlines)
+    on 127.0.0.1, on a free port, in a thread: its URL."""
+    with server(store, **app_options) as (url, _):
+        yield url
+
+
+@contextmanager
+def server(store: Path, **app_options: Any) -> Iterator[tuple[str, Any]]:
+    """:func:`serving`'s URL and its ``uvicorn.Server`` (its connections and requests: ``server_state``)."""
     import uvicorn
 
+    from causalplan.assist.serving import ServeLimits, server_config
     from causalplan.assist.web import create_app
 
-    config = uvicorn.Config(create_app(str(store), **app_options), host="127.0.0.1", port=0, log_level="warning",
-                            lifespan="off")
+    limits = app_options.setdefault("limits", ServeLimits())
+    config = server_config(create_app(str(store), **app_options), limits, host="127.0.0.1", port=0, lifespan="off")
     srv = uvicorn.Server(config)
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()
@@ -62,7 +71,7 @@ def serving(store: Path, **app_options: Any) -> Iterator[str]:
         assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
         time.sleep(0.05)
     try:
-        yield f"http://127.0.0.1:{srv.servers[0].sockets[0].getsockname()[1]}"
+        yield f"http://127.0.0.1:{srv.servers[0].sockets[0].getsockname()[1]}", srv
     finally:
         srv.should_exit = True
         thread.join(10)

@@ -35,8 +35,12 @@ stepping through copies of it; the working page's polling); no build step. Route
 Sessions are the store's (:mod:`causalplan.assist.store`), so one started with ``causalplan
 assist`` continues here and the other way round: each request reloads a session another process
 wrote meanwhile (its revision changed), and an answer given on an outdated page is refused (the
-page is shown as it is now). Planner steps — possibly slow LLM calls — run in a background thread
-per session, under one lock per session, so requests and other sessions are served meanwhile.
+page is shown as it is now). Planner steps — possibly slow LLM calls — and starts run in the
+background, under one lock per session, so requests and other sessions are served meanwhile: on a
+fixed number of threads with a bounded queue (full: 503 with ``Retry-After``), with a bounded number
+of starts going at once per client address (429), the sessions kept in memory only while they are
+used (:mod:`causalplan.assist.pool`). A session id longer than any is a 404 like any unknown one; a
+client that leaves in the middle of its request is let go without a line in the log.
 
 What a page on another site could do is refused: a POST from another ``Origin`` (403), and a
 request naming another host than those served (400: a DNS-rebinding page names its own host;
@@ -60,17 +64,19 @@ from urllib.parse import quote, urlsplit
 import jinja2
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
+from starlette.convertors import Convertor, register_url_convertor
 from starlette.datastructures import Headers, UploadFile
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
-from starlette.requests import Request
+from starlette.requests import ClientDisconnect, Request
 from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response
 from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from causalplan.assist.loading import clean_objects_dirs, object_from_text
-from causalplan.assist.pool import Job, SessionPool
+from causalplan.assist.pool import Busy, Job, SessionPool
 from causalplan.assist.record import offered_again
+from causalplan.assist.serving import ServeLimits
 from causalplan.assist.session import AssistSession
 from causalplan.assist.start import assist_planners, create_session, refuse_oracle
 from causalplan.assist.store import AssistError, AssistStore, SessionChanged
@@ -78,7 +84,7 @@ from causalplan.assist.views import NOTICES, answered_lines, answered_twice, ses
 from causalplan.assist.words import STEP_ANSWERS
 from causalplan.errors import BackendError, CausalplanError, ConfigError, TransientBackendError, did_you_mean, one_line
 from causalplan.experiments.store import ReadOnlyStoreError
-from causalplan.limits import MAX_YAML_BYTES, short_list, whole_number
+from causalplan.limits import MAX_INT, MAX_YAML_BYTES, short_list, whole_number
 from causalplan.llm.backends.registry import spec_files
 from causalplan.objects import EXPERT, Task, load_object
 from causalplan.objects.loader import CATALOGUE
@@ -103,6 +109,24 @@ START_FORM = {"object": "wall_lamp", "task": "troubleshooting", "planner": "llm+
 START_TOKEN = re.compile(r"[A-Za-z0-9_-]{16,64}")
 
 
+class SessionIdConvertor(Convertor[int]):
+    """A session id in a path (``/sessions/{id:session}``): the number its digits name or, longer than any
+    id can be, one past the largest id (no session has it). Starlette's ``int`` convertor called ``int()``
+    on any number of digits, and Python refuses 4,301 or more: a 500 with a traceback."""
+
+    regex = "[0-9]+"
+
+    def convert(self, value: str) -> int:
+        digits = value.lstrip("0") or "0"
+        return int(digits) if len(digits) <= len(str(MAX_INT)) else MAX_INT + 1
+
+    def to_string(self, value: int) -> str:
+        return str(value)
+
+
+register_url_convertor("session", SessionIdConvertor())
+
+
 def served_hosts(host: str, allowed: Sequence[str] = ()) -> tuple[str, ...]:
     """The Host header names :func:`create_app` accepts when bound to ``host``: the loopback names,
     ``host`` itself and the ``allowed`` names (``serve --allow-host``); bound to every interface
@@ -122,43 +146,66 @@ def _host_name(header: str) -> str:
 
 
 class _Guard:
-    """Refuses, before any route runs, a request naming a host not served (DNS rebinding) and a body
-    declared larger than :data:`MAX_BODY_BYTES` (before it is read, not after it was spooled)."""
+    """Refuses, before any route runs, a request naming a host not served (DNS rebinding), a request with
+    a body past those handled at once (503 with ``Retry-After``: :attr:`ServeLimits.bodies`; pages and
+    their state are not counted, so a person can still read while slow uploads wait) and a body declared
+    larger than :data:`MAX_BODY_BYTES` (before it is read, not after it was spooled). A client that goes
+    away while its body is read is let go without a word: there is no one to answer, and a traceback
+    each would let a client fill the log."""
 
-    def __init__(self, app: ASGIApp, hosts: Sequence[str]):
+    def __init__(self, app: ASGIApp, hosts: Sequence[str], limits: ServeLimits):
         self.app = app
         self.hosts = {h.lower() for h in hosts}
+        self.limits = limits
+        self.handling = 0  # requests with a body being handled (one event loop: no lock)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http":
-            headers = Headers(scope=scope)
-            host = _host_name(headers.get("host", ""))
-            if "*" not in self.hosts and host not in self.hosts:
-                served = ", ".join(sorted(self.hosts))
-                await PlainTextResponse(f"host {host[:80]!r} is not served here (serving {served})",
-                                        status_code=400)(scope, receive, send)
-                return
-            length = headers.get("content-length", "")
-            too_large = PlainTextResponse(f"request larger than {MAX_BODY_BYTES:,} bytes", status_code=413)
-            if length.isascii() and length.isdigit() and int(length) > MAX_BODY_BYTES:
-                await too_large(scope, receive, send)
-                return
-            seen = 0
-
-            async def counted() -> Any:  # a chunked body has no Content-Length: count what arrives
-                nonlocal seen
-                message = await receive()
-                seen += len(message.get("body", b"")) if message.get("type") == "http.request" else 0
-                if seen > MAX_BODY_BYTES:
-                    raise _TooLarge
-                return message
-
-            try:
-                await self.app(scope, counted, send)
-            except _TooLarge:
-                await too_large(scope, receive, send)
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
             return
-        await self.app(scope, receive, send)
+        if scope["method"] in ("GET", "HEAD"):
+            await self._guarded(scope, receive, send)
+            return
+        if self.handling >= self.limits.bodies:
+            wait = str(self.limits.retry_after_s)
+            await PlainTextResponse(f"the server is busy ({self.handling} requests at once); try again in {wait} s",
+                                    status_code=503, headers={"Retry-After": wait})(scope, receive, send)
+            return
+        self.handling += 1
+        try:
+            await self._guarded(scope, receive, send)
+        finally:
+            self.handling -= 1
+
+    async def _guarded(self, scope: Scope, receive: Receive, send: Send) -> None:
+        headers = Headers(scope=scope)
+        host = _host_name(headers.get("host", ""))
+        if "*" not in self.hosts and host not in self.hosts:
+            served = ", ".join(sorted(self.hosts))
+            await PlainTextResponse(f"host {host[:80]!r} is not served here (serving {served})",
+                                    status_code=400)(scope, receive, send)
+            return
+        length = headers.get("content-length", "")
+        too_large = PlainTextResponse(f"request larger than {MAX_BODY_BYTES:,} bytes", status_code=413)
+        if length.isascii() and length.isdigit() and int(length) > MAX_BODY_BYTES:
+            await too_large(scope, receive, send)
+            return
+        seen = 0
+
+        async def counted() -> Any:  # a chunked body has no Content-Length: count what arrives
+            nonlocal seen
+            message = await receive()
+            seen += len(message.get("body", b"")) if message.get("type") == "http.request" else 0
+            if seen > MAX_BODY_BYTES:
+                raise _TooLarge
+            return message
+
+        try:
+            await self.app(scope, counted, send)
+        except _TooLarge:
+            await too_large(scope, receive, send)
+        except ClientDisconnect:
+            pass
 
 
 class _TooLarge(Exception):
@@ -212,6 +259,29 @@ def _failed(exc: CausalplanError, back: str | None = None) -> HTMLResponse:
     backend failed (502: the message names it) — the session is as it was."""
     code = 503 if isinstance(exc, ReadOnlyStoreError) else 502
     return _render("error.html", code, message=redact(one_line(exc)), **({"back": back} if back else {}))
+
+
+def _busy(exc: Busy, back: str | None = None) -> HTMLResponse:
+    """Work the server cannot take now (:class:`~causalplan.assist.pool.Busy`): 503 or 429 with
+    ``Retry-After``; the page loads itself again then (what was answered is stored)."""
+    page = _render("error.html", exc.status, message=str(exc), refresh=exc.retry_after, **({"back": back} if back else {}))
+    page.headers["Retry-After"] = str(exc.retry_after)
+    return page
+
+
+def _client(request: Request) -> str:
+    """The client's address (its starts at once are bounded); behind a proxy every client is the proxy."""
+    return request.client.host if request.client else ""
+
+
+def _past_any_id(request: Request) -> HTMLResponse | None:
+    """The 404 of a session id larger than any (:class:`SessionIdConvertor`), naming it shortened; else None."""
+    if request.path_params["id"] <= MAX_INT:
+        return None
+    digits = request.url.path.split("/")[2]
+    shown = digits if len(digits) <= 24 else f"{digits[:20]}… ({len(digits):,} digits)"
+    return _render("error.html", 404, message=f"no session {shown}: session ids go up to {MAX_INT:,}", back="/",
+                   back_label="Back to the start page")
 
 
 def _is_form(request: Request) -> bool:
@@ -308,7 +378,12 @@ async def create(request: Request) -> Response:
         make = await run_in_threadpool(check)
     except CausalplanError as exc:
         return await _index(request, redact(one_line(exc)), fields, 400)
-    pool.start(token, "Starting the session", fields, make)
+    try:
+        pool.start(token, "Starting the session", fields, make, client=_client(request))
+    except Busy as exc:
+        page = await _index(request, str(exc), fields, exc.status)
+        page.headers["Retry-After"] = str(exc.retry_after)
+        return page
     return RedirectResponse(f"/starts/{token}", status_code=303)
 
 
@@ -321,7 +396,7 @@ async def start_page(request: Request) -> Response:
         return _render("error.html", 404, message="no such start of a session (the server may have been restarted)",
                        back="/", back_label="Back to the start page")
     if not job.done.is_set():
-        return _render("working.html", title="New session", what=redact(job.what), elapsed=job.elapsed,
+        return _render("working.html", title="New session", what=redact(job.shown), elapsed=job.elapsed,
                        note=start_note(job.fields), answered=())
     if job.error is not None:
         return await _index(request, redact(one_line(job.error)), job.fields, _start_failure_code(job.error))
@@ -354,7 +429,7 @@ async def start_state(request: Request) -> Response:
     token = request.path_params["token"]
     job = pool.start_job(token)
     if job is not None and not job.done.is_set():
-        return JSONResponse({"working": True, "what": redact(job.what), "elapsed": round(job.elapsed, 1)},
+        return JSONResponse({"working": True, "what": redact(job.shown), "elapsed": round(job.elapsed, 1)},
                             headers={"Cache-Control": "no-store"})
     session_id = job.session_id if job is not None and job.error is None else None
     return JSONResponse({"working": False, "next": f"/sessions/{session_id}" if session_id else f"/starts/{token}"},
@@ -368,7 +443,9 @@ def _store_hint(pool: SessionPool) -> str:
 async def show(request: Request) -> Response:
     """The session's step — or, while the planner works on it, a working page that polls ``/state``."""
     pool: SessionPool = request.app.state.pool
-    session_id = int(request.path_params["id"])
+    if (unknown := _past_any_id(request)) is not None:
+        return unknown
+    session_id: int = request.path_params["id"]
     notice = NOTICES.get(request.query_params.get("notice", ""))
     confirm = request.query_params.get("confirm") == "d"
     job = pool.job(session_id)
@@ -379,6 +456,8 @@ async def show(request: Request) -> Response:
         return _failed(error, back=f"/sessions/{session_id}")
     try:
         job = await run_in_threadpool(pool.plan_next, session_id)
+    except Busy as exc:
+        return _busy(exc)
     except AssistError as exc:
         return _render("error.html", 404, message=one_line(exc))
     except CausalplanError as exc:
@@ -400,7 +479,7 @@ async def show(request: Request) -> Response:
 def _working(session_id: int, job: Job) -> HTMLResponse:
     """The working page of a session's step: the step just answered and the answer stay on screen, with
     the live line of the planner's work."""
-    return _render("working.html", title=f"Session {session_id}", what=job.what, elapsed=job.elapsed,
+    return _render("working.html", title=f"Session {session_id}", what=job.shown, elapsed=job.elapsed,
                    answered=job.answered,
                    note="The planner is working on the next step (an LLM call can take a while). "
                         "This page updates by itself; reloading it is safe.")
@@ -410,9 +489,9 @@ async def state(request: Request) -> Response:
     """``{"working": true, "what": "Planning step 2", "elapsed": 3.2}`` while the planner works, else
     ``{"working": false}`` (the working page then loads the step)."""
     pool: SessionPool = request.app.state.pool
-    job = pool.job(int(request.path_params["id"]))
+    job = pool.job(request.path_params["id"])
     if job is not None and not job.done.is_set():
-        return JSONResponse({"working": True, "what": job.what, "elapsed": round(job.elapsed, 1)},
+        return JSONResponse({"working": True, "what": job.shown, "elapsed": round(job.elapsed, 1)},
                             headers={"Cache-Control": "no-store"})
     return JSONResponse({"working": False}, headers={"Cache-Control": "no-store"})
 
@@ -423,7 +502,9 @@ async def answer(request: Request) -> Response:
     if not _is_form(request):
         return _not_a_form()
     pool: SessionPool = request.app.state.pool
-    session_id = int(request.path_params["id"])
+    if (unknown := _past_any_id(request)) is not None:
+        return unknown
+    session_id: int = request.path_params["id"]
     async with request.form(max_files=0, max_fields=8) as form:
         key = str(form.get("answer") or "")
         revision_text = str(form.get("revision") or "")
@@ -458,7 +539,10 @@ async def answer(request: Request) -> Response:
     except CausalplanError as exc:
         return _failed(exc, back=page)
     if query is None:
-        await run_in_threadpool(pool.plan_next, session_id, answered)
+        try:
+            await run_in_threadpool(pool.plan_next, session_id, answered)
+        except Busy:  # the answer is stored; the session's page says the server is busy and tries again
+            pass
     return RedirectResponse(page + (query or ""), status_code=303)
 
 
@@ -474,25 +558,28 @@ async def healthz(request: Request) -> Response:
 
 
 def create_app(store: AssistStore | str, *, hosts: Sequence[str] = LOOPBACK_HOSTS,
-               files: Sequence[str | Path] = (), data_dir: str | Path | None = None) -> Starlette:
+               files: Sequence[str | Path] = (), data_dir: str | Path | None = None,
+               limits: ServeLimits | None = None) -> Starlette:
     """The web app serving the sessions of ``store`` (an :class:`AssistStore`, a path or a URL).
 
     ``hosts``: the Host header names served (:func:`served_hosts`; ``"*"``: any). ``files``: folders
     whose files the form may name (LLM specs, causal models); none by default. ``data_dir``: the folder
-    of Basu et al.'s causal-model files (``serve --data-dir``)."""
+    of Basu et al.'s causal-model files (``serve --data-dir``). ``limits``: the work, the starts of a
+    client and the sessions kept in memory (:class:`~causalplan.assist.serving.ServeLimits`)."""
     st = store if isinstance(store, AssistStore) else AssistStore(store)
     clean_objects_dirs()  # uploads' temporary folders left by servers that were killed
-    app = Starlette(middleware=[Middleware(_Guard, hosts=tuple(hosts))], routes=[
+    limits = limits or ServeLimits()
+    app = Starlette(middleware=[Middleware(_Guard, hosts=tuple(hosts), limits=limits)], routes=[
         Route("/", index, methods=["GET"]),
         Route("/sessions", create, methods=["POST"]),
-        Route("/sessions/{id:int}", show, methods=["GET"]),
-        Route("/sessions/{id:int}/state", state, methods=["GET"]),
-        Route("/sessions/{id:int}/answer", answer, methods=["POST"]),
+        Route("/sessions/{id:session}", show, methods=["GET"]),
+        Route("/sessions/{id:session}/state", state, methods=["GET"]),
+        Route("/sessions/{id:session}/answer", answer, methods=["POST"]),
         Route("/starts/{token}", start_page, methods=["GET"]),
         Route("/starts/{token}/state", start_state, methods=["GET"]),
         Route("/healthz", healthz, methods=["GET"]),
     ], exception_handlers={404: not_found, 405: not_found})
-    app.state.pool = SessionPool(st)
+    app.state.pool = SessionPool(st, limits)
     app.state.files = [Path(f) for f in files]
     app.state.data_dir = data_dir
     return app

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
+from causalplan.assist.serving import ServeLimits
 from causalplan.cli.application import app
 from causalplan.cli.working import Working, take_early
 from causalplan.errors import ConfigError, plural
@@ -30,6 +31,8 @@ if TYPE_CHECKING:
     from causalplan.assist.store import AssistStore
 
 DEFAULT_PLANNER = "llm+hcm"
+#: The defaults of ``serve``'s limits (their declaration: :class:`causalplan.assist.serving.ServeLimits`).
+_LIMITS = ServeLimits()
 #: The help of ``--data-dir`` (assist and serve): where ``--causal-model crowd#K`` and the like are read.
 DATA_DIR_HELP = ("Folder of Basu et al.'s causal-model files, for crowd, crowd#K, aggregate… "
                  "(default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).")
@@ -348,11 +351,23 @@ def serve_command(
         help="A host name browsers may use for this server (besides the loopback names and --host); repeatable. "
              "With --host 0.0.0.0 and none given, any name (a DNS-rebinding page too).",
     ),
+    jobs: int = typer.Option(_LIMITS.jobs, "--jobs", min=1, max=256,
+                             help="Planner work at once (starting a session, planning a step): its threads."),
+    queue: int = typer.Option(_LIMITS.queue, "--queue", min=0, max=100_000,
+                              help="Planner work waiting beyond --jobs; more is refused (503, Retry-After)."),
+    starts_per_client: int = typer.Option(
+        _LIMITS.starts_per_client, "--starts-per-client", min=1, max=100_000,
+        help="Starts of one client address going at once; one more is refused (429, Retry-After)."),
+    keep_sessions: int = typer.Option(_LIMITS.keep_sessions, "--keep-sessions", min=1, max=100_000,
+                                      help="Sessions kept in memory (the least recently used leave it first)."),
+    idle_s: float = typer.Option(_LIMITS.idle_s, "--idle-s", min=0, max=86_400,
+                                 help="Seconds after which an unused session leaves memory (it is in the store)."),
 ) -> None:
     """A local web app for the assistant's sessions (the same store as `causalplan assist`)."""
     try:
         import uvicorn
 
+        from causalplan.assist.serving import ServeLimits, server_config
         from causalplan.assist.web import create_app, served_hosts
     except ImportError as exc:
         raise ConfigError(f"causalplan serve needs the 'serve' extra: pip install 'causalplan[serve]' ({exc})") from None
@@ -375,8 +390,10 @@ def serve_command(
         print(f"warning: serving on {host}: anyone who can reach it can read and answer the sessions", file=sys.stderr)
     shown = f"[{host}]" if ":" in host else host
     print(f"causalplan serve: sessions in {st.url}; open http://{shown}:{bound}/", file=sys.stderr)
-    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders, data_dir=data_dir)
-    uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
+    limits = ServeLimits(jobs=jobs, queue=queue, starts_per_client=starts_per_client, keep_sessions=keep_sessions,
+                         idle_s=idle_s)
+    app = create_app(st, hosts=served_hosts(host, allow_host), files=folders, data_dir=data_dir, limits=limits)
+    uvicorn.Server(server_config(app, limits)).run(sockets=[sock])
 
 
 def _listen(host: str, port: int) -> socket.socket:
