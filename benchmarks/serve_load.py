@@ -23,6 +23,8 @@ its threads and resident memory read from ``/proc/PID/status`` every 50 ms, its 
     .venv/bin/python benchmarks/serve_load.py --server-args="--idle-s 5"  # options of causalplan serve
     .venv/bin/python benchmarks/serve_load.py --only slowloris,drops
     .venv/bin/python benchmarks/serve_load.py --only starts,idle --llm-latency 2
+    .venv/bin/python benchmarks/serve_load.py --only starts,idle --llm-latency 2 --in-flight 64 \
+        --server-args="--idle-s 10 --queue 1000 --starts-per-client 1000"     # every start taken
 
 Prints the load average beside the figures (the seconds move with the machine's load); exit status 0
 (it measures; the tests assert behaviour).
@@ -113,12 +115,14 @@ def _client_address(k: int) -> str:
     return f"127.0.{k // 200}.{k % 200 + 2}"
 
 
-async def _one_start(client: httpx.AsyncClient, form: dict[str, str], done: list[float], t0: float) -> tuple[int, bool]:
+async def _one_start(client: httpx.AsyncClient, form: dict[str, str], done: list[float], t0: float,
+                     door: asyncio.Semaphore) -> tuple[int | str, bool]:
     token = secrets.token_urlsafe(18)
     try:
-        posted = await client.post("/sessions", data={**form, "start": token}, follow_redirects=False)
-    except httpx.HTTPError:
-        return -1, False
+        async with door:
+            posted = await client.post("/sessions", data={**form, "start": token}, follow_redirects=False)
+    except httpx.HTTPError as exc:  # no answer: the error's name
+        return type(exc).__name__, False
     retry = "retry-after" in posted.headers
     if posted.status_code != 303:
         return posted.status_code, retry
@@ -146,9 +150,10 @@ async def _one_start(client: httpx.AsyncClient, form: dict[str, str], done: list
     return 303, retry
 
 
-def starts(port: int, n: int, clients: int, watch: Watch, form: dict[str, str]) -> None:
-    async def run() -> tuple[list[tuple[int, bool]], list[float]]:
+def starts(port: int, n: int, clients: int, watch: Watch, form: dict[str, str], in_flight: int) -> None:
+    async def run() -> tuple[list[tuple[int | str, bool]], list[float]]:
         done: list[float] = []
+        door = asyncio.Semaphore(in_flight)
         pools = []
         tasks = []
         t0 = time.monotonic()
@@ -157,7 +162,7 @@ def starts(port: int, n: int, clients: int, watch: Watch, form: dict[str, str]) 
                                                  limits=httpx.Limits(max_connections=n, max_keepalive_connections=n))
             pools.append(httpx.AsyncClient(transport=transport, base_url=f"http://127.0.0.1:{port}", timeout=600))
         for k in range(n):
-            tasks.append(_one_start(pools[k % clients], {**form, "seed": str(k)}, done, t0))
+            tasks.append(_one_start(pools[k % clients], {**form, "seed": str(k)}, done, t0, door))
         results = await asyncio.gather(*tasks)
         for p in pools:
             await p.aclose()
@@ -169,10 +174,14 @@ def starts(port: int, n: int, clients: int, watch: Watch, form: dict[str, str]) 
     seconds = time.monotonic() - t0
     codes = Counter(code for code, _ in results)
     retry = Counter(code for code, r in results if r)
-    print(f"starts: {n} at once ({form['planner']}{' ' + form['llm'] if form.get('llm') else ''}) from {clients} "
+    at_once = "at once" if in_flight >= n else f"{in_flight} POSTs at a time"
+    print(f"starts: {n} {at_once} ({form['planner']}{' ' + form['llm'] if form.get('llm') else ''}) from {clients} "
           f"client address(es) in {seconds:.1f} s")
-    for code, count in sorted(codes.items()):
-        print(f"  HTTP {code}: {count}" + (f" ({retry[code]} with Retry-After)" if code != 303 else ""))
+    for code, count in sorted(codes.items(), key=str):
+        if isinstance(code, str):
+            print(f"  no answer ({code}): {count}")
+        else:
+            print(f"  HTTP {code}: {count}" + (f" ({retry[code]} with Retry-After)" if code != 303 else ""))
     if done:
         print(f"  accepted starts' first steps: the last after {max(done):.1f} s (median {statistics.median(done):.1f} s)")
     threads, rss = watch.now()
@@ -302,6 +311,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--starts", type=int, default=500)
     ap.add_argument("--clients", type=int, default=50, help="client addresses the starts come from")
+    ap.add_argument("--in-flight", type=int, default=None, help="Start POSTs sent at a time (default: all at once)")
     ap.add_argument("--idle", type=float, default=20.0, help="seconds to wait after the starts")
     ap.add_argument("--slow", type=int, default=2000, help="slowloris connections (headers; a quarter more: bodies)")
     ap.add_argument("--hold", type=float, default=40.0, help="seconds the slowloris connections are kept trying")
@@ -329,7 +339,7 @@ def main() -> None:
             print(f"load average {os.getloadavg()[0]:.1f}; server pid {proc.pid} on port {port}: {threads} threads, "
                   f"RSS {rss:.0f} MB at start")
             if "starts" in only:
-                starts(port, args.starts, args.clients, watch, form)
+                starts(port, args.starts, args.clients, watch, form, args.in_flight or args.starts)
             if "idle" in only:
                 idle(args.idle, port, watch)
             if "slowloris" in only:

@@ -19,7 +19,7 @@ CITATION = re.compile(
     r"(?-i:DESIGN(?:\.md)?\s*§|DESIGN\.md)"  # the specification behind the issues, not in this repository
     r"|\bissues?\s*#?\d+"  # issue 21, issues 18, 21, issue #7
     r"|\b(?:before|since|after|as of)\s+#\d+"  # since #21
-    r"|\bh\d{2}[a-z]?\b",  # a helper's branch (h17b, h19c)
+    r"|\bh(?!11\b)\d{2}[a-z]?\b",  # a helper's branch (h17b, h19c); not h11, the HTTP library uvicorn runs on
     re.IGNORECASE,
 )
 
@@ -42,8 +42,8 @@ def citations(text: str) -> list[tuple[int, str]]:
 
 def test_the_pattern_finds_what_it_must_and_nothing_else() -> None:
     found = [c for _, c in citations("as before issue 21 (DESIGN §5a); issues 18, 21; Issue 11 §2; since #21; h19c\n"
-                                     "DESIGN.md says; see docs/design.md#hybrid; a 2-issue fix; shape (h, w); h1 html")]
-    assert found == ["issue 21", "DESIGN §", "issues 18", "Issue 11", "since #21", "h19c", "DESIGN.md"]
+                                     "DESIGN.md says; see docs/design.md#hybrid; a 2-issue fix; shape (h, w); h1 html; import h11; h11a")]
+    assert found == ["issue 21", "DESIGN §", "issues 18", "Issue 11", "since #21", "h19c", "DESIGN.md", "h11a"]
 
 
 def test_no_file_cites_an_issue_or_the_design_spec() -> None:

@@ -172,10 +172,15 @@ def test_the_workers_run_the_work_on_at_most_size_threads(store: Path) -> None:
 
 
 # ----- sessions leave memory ----------------------------------------------------------------------------------
-def test_sessions_leave_memory_when_idle_or_past_the_number_kept_and_come_back_from_the_store(store: Path) -> None:
+def test_sessions_leave_memory_when_idle_or_past_the_number_kept_and_come_back_from_the_store(
+        store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every session served stayed in memory (589 MB for 500, never given back)."""
+    from causalplan.assist import pool as pool_module
     from causalplan.assist.pool import SessionPool
     from causalplan.assist.serving import ServeLimits
+
+    given_back: list[int] = []
+    monkeypatch.setattr(pool_module, "give_back_memory", lambda: given_back.append(1))
 
     st = AssistStore(store)
     ids = []
@@ -185,7 +190,7 @@ def test_sessions_leave_memory_when_idle_or_past_the_number_kept_and_come_back_f
         session.answer("n")
         ids.append(session.id)
     now = [0.0]
-    pool = SessionPool(st, ServeLimits(keep_sessions=2, idle_s=60), clock=lambda: now[0])
+    pool = SessionPool(st, ServeLimits(keep_sessions=2, idle_s=60), clock=lambda: now[0], timer=False)
     before = [pool.run(i, lambda s: (s.history(), str(s.suggest().action))) for i in ids]  # type: ignore[union-attr]
     first = weakref.ref(pool.run(ids[0], lambda s: s))
     pool.run(ids[1], lambda s: None)
@@ -196,11 +201,28 @@ def test_sessions_leave_memory_when_idle_or_past_the_number_kept_and_come_back_f
     now[0] = 61.0
     pool.run(ids[2], lambda s: None)  # in use now; the other one has been idle for 61 s
     assert pool.in_memory() == ids[2:]
+    assert given_back == []  # the heap is handed back by the sweep, not in a request
     now[0] = 122.0
     pool.sweep()  # the timer's sweep: no request needed
-    assert pool.in_memory() == []
+    assert pool.in_memory() == [] and given_back == [1]  # once for every session that left since the last time
+    pool.sweep()
+    assert given_back == [1]  # nothing left since: nothing to give back
     after = [pool.run(i, lambda s: (s.history(), str(s.suggest().action))) for i in ids]  # type: ignore[union-attr]
     assert after == before  # replayed from the store: the same history, the same suggestion
+
+
+def test_idle_sessions_leave_memory_without_a_request_to_notice(store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from causalplan.assist import pool as pool_module
+    from causalplan.assist.pool import SessionPool
+    from causalplan.assist.serving import ServeLimits
+
+    given_back: list[int] = []
+    monkeypatch.setattr(pool_module, "give_back_memory", lambda: given_back.append(1))
+    st = AssistStore(store)
+    session = create_session(st, "wall_lamp", "troubleshooting", "greedy", seed=1)
+    pool = SessionPool(st, ServeLimits(idle_s=0.2))
+    pool.add(session)
+    _wait_for(lambda: not pool.in_memory() and given_back, "the idle session stayed in memory")
 
 
 # ----- requests sent slowly -----------------------------------------------------------------------------------

@@ -27,9 +27,9 @@ import gc
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from causalplan.assist.serving import ServeLimits
 from causalplan.assist.session import AssistSession
@@ -37,6 +37,7 @@ from causalplan.assist.store import AssistStore, SessionChanged
 from causalplan.errors import CausalplanError
 
 T = TypeVar("T")
+K = TypeVar("K")
 
 #: What a job's working page says while it waits for a free thread.
 WAITING = "Waiting for the planner: the server is busy with other sessions"
@@ -172,11 +173,13 @@ class _Held:
 
 class SessionPool:
     """The sessions being served: loaded on first use, one lock each, one planning job each, the work on
-    :class:`Workers`; the sessions unused for ``limits.idle_s`` (or past ``limits.keep_sessions``) leave memory."""
+    :class:`Workers`; the sessions unused for ``limits.idle_s`` (or past ``limits.keep_sessions``) leave memory.
+    ``clock`` and ``timer`` (False: no timer calls :meth:`sweep`) are for tests."""
 
     def __init__(self, store: AssistStore, limits: ServeLimits | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, timer: bool = True):
         self.store = store
+        self._timer = timer
         self.limits = limits or ServeLimits()
         self.workers = Workers(self.limits.jobs, self.limits.queue, self.limits.retry_after_s,
                                name=f"causalplan-work-{id(self):x}")
@@ -225,7 +228,7 @@ class SessionPool:
         """Under the guard: the timer of :meth:`sweep` (none is set): when the least recently used session
         nobody uses is due to leave, or, sessions having left, soon (at most one :func:`give_back_memory`
         in :data:`GIVE_BACK_EVERY_S`); none while no session is held."""
-        if self._sweeper is not None or not (self._held or self._left):
+        if self._sweeper is not None or not (self._held or self._left) or not self._timer:
             return
         now = self._clock()
         unused = [held.used for held in self._held.values() if not held.users]
@@ -306,16 +309,19 @@ class SessionPool:
     def plan(self, session_id: int, what: str, answered: tuple[str, ...] = ()) -> Job:
         """Plan the session's next step in the background (or return the job already running); :class:`Busy`."""
         job, work = self._planning(session_id, what, answered)
-        if work is None:
-            return job
+        if work is not None:
+            self._submit(work, self._jobs, session_id, job)
+        return job
+
+    def _submit(self, work: Callable[[], None], jobs: MutableMapping[K, Any], key: K, job: Job) -> None:
+        """Hand ``work`` to the workers; refused (:class:`Busy`, raised on), its job ``jobs[key]`` is forgotten."""
         try:
             self.workers.submit(work)
         except Busy:
             with self._guard:
-                if self._jobs.get(session_id) is job:
-                    del self._jobs[session_id]
+                if jobs.get(key) is job:
+                    del jobs[key]
             raise
-        return job
 
     def _planning(self, session_id: int, what: str,
                   answered: tuple[str, ...] = ()) -> tuple[Job, Callable[[], None] | None]:
@@ -387,11 +393,5 @@ class SessionPool:
             if first_step is not None:
                 first_step()
 
-        try:
-            self.workers.submit(work)
-        except Busy:
-            with self._guard:
-                if self._starts.get(token) is job:
-                    del self._starts[token]
-            raise
+        self._submit(work, self._starts, token, job)
         return job

@@ -351,16 +351,16 @@ def serve_command(
         help="A host name browsers may use for this server (besides the loopback names and --host); repeatable. "
              "With --host 0.0.0.0 and none given, any name (a DNS-rebinding page too).",
     ),
-    jobs: int = typer.Option(_LIMITS.jobs, "--jobs", min=1, max=256,
+    jobs: int = typer.Option(_LIMITS.jobs, "--jobs", min=1, max=256, metavar="N",
                              help="Planner work at once (starting a session, planning a step): its threads."),
-    queue: int = typer.Option(_LIMITS.queue, "--queue", min=0, max=100_000,
+    queue: int = typer.Option(_LIMITS.queue, "--queue", min=0, max=100_000, metavar="N",
                               help="Planner work waiting beyond --jobs; more is refused (503, Retry-After)."),
     starts_per_client: int = typer.Option(
-        _LIMITS.starts_per_client, "--starts-per-client", min=1, max=100_000,
+        _LIMITS.starts_per_client, "--starts-per-client", min=1, max=100_000, metavar="N",
         help="Starts of one client address going at once; one more is refused (429, Retry-After)."),
-    keep_sessions: int = typer.Option(_LIMITS.keep_sessions, "--keep-sessions", min=1, max=100_000,
+    keep_sessions: int = typer.Option(_LIMITS.keep_sessions, "--keep-sessions", min=1, max=100_000, metavar="N",
                                       help="Sessions kept in memory (the least recently used leave it first)."),
-    idle_s: float = typer.Option(_LIMITS.idle_s, "--idle-s", min=0, max=86_400,
+    idle_s: float = typer.Option(_LIMITS.idle_s, "--idle-s", min=0, max=86_400, metavar="SECONDS",
                                  help="Seconds after which an unused session leaves memory (it is in the store)."),
 ) -> None:
     """A local web app for the assistant's sessions (the same store as `causalplan assist`)."""
