@@ -11,10 +11,19 @@ package metadata (on every machine that runs episodes they must be installed).
 **One name rule**: an entry is known by its declared name, whatever its entry point is called
 (an entry point ``misnamed = pkg:PLANNER`` whose ``PLANNER.name`` is ``thompson`` is the planner
 ``thompson``; ``misnamed`` is unknown, and the error says which name it declares). An installed
-entry named like a built-in, or like another installed one, is not used: :meth:`Registry.problems`
-says so in one line each, ``causalplan planners`` / ``backends`` print them, and the first lookup
-of that name logs the line. A registration at run time replaces an entry of its name (it is an
-explicit call).
+entry named like a built-in is not used by that name (the built-in is): :meth:`Registry.problems`
+says so in one line, ``causalplan planners`` / ``backends`` print it, and the first lookup of that
+name logs it. **Two installed entries declaring one name** are both refused by that name: a lookup of
+it is an error naming both distributions — never "the distribution whose name sorts first", which
+would let installing an unrelated package swap a plugin in silently. A registration at run time
+replaces an entry of its name (it is an explicit call).
+
+**Qualified names**: every installed entry is also known as ``DIST:NAME`` (:func:`qualified_name`:
+its distribution's normalised name, a colon, its declared name; ``cp-tools:thompson``), which chooses
+it whatever else is installed; an entry chosen so is renamed to it (what is stored says which plugin
+played). Entries that are not used by their plain name (a clash, a built-in's name) are listed under
+their qualified names only. A colon in a planner name or a spec is a qualifier only when what precedes
+it is a distribution that provides entries of this registry (:meth:`Registry.split_qualified`).
 
 A planner entry point may name a bare factory instead of a declaration: its options are then the
 keyword parameters of its signature (:func:`signature_options`), checked like declared ones; a
@@ -29,12 +38,14 @@ episodes store them in their provenance (``plugins``).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import importlib
 import importlib.metadata
 import importlib.util
 import inspect
 import logging
+import re
 import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any, Generic, Protocol, TypeVar
@@ -50,6 +61,19 @@ log = logging.getLogger("causalplan")
 PLUGINS_DOC = "docs/plugins.md"
 
 Distribution = tuple[str, str]
+
+#: What separates a distribution from a declared name in a qualified name (``cp-tools:thompson``).
+QUALIFIER = ":"
+
+
+def canonical_distribution(name: str) -> str:
+    """A distribution's name as pip compares it (PEP 503: lower case, runs of ``-_.`` as one ``-``)."""
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def qualified_name(dist: str, name: str) -> str:
+    """``DIST:NAME``: the entry ``name`` of distribution ``dist``, whatever else is installed."""
+    return f"{canonical_distribution(dist)}{QUALIFIER}{name}"
 
 
 class Entry(Protocol):
@@ -160,28 +184,73 @@ class Registry(Generic[E]):
         self._problems: dict[str, str] = {}  # name -> the line that says why an installed entry is not used
         self._aliases: dict[str, str] = {}  # entry-point name -> the declared name, where they differ
         self._warned: set[str] = set()
+        # DIST:NAME -> the installed entries of that qualified name (two: a distribution declaring a name twice)
+        self._qualified: dict[str, list[E]] = {}
+        self._shadowed: dict[str, E] = {}  # DIST:NAME -> the entry, renamed, of those not used by their plain name
+        self._clashes: dict[str, list[E]] = {}  # a name two installed entries declare -> those entries
         _ALL.append(self)
 
     # ----- reading -------------------------------------------------------------------------------
     def entries(self) -> dict[str, E]:
-        """Every entry by name: built in, installed, then registered at run time (which replace)."""
-        return {**self.builtin, **self._load(), **self._runtime}
+        """Every entry by name: built in, installed, those not used by their plain name under their qualified
+        names, then registered at run time (which replace)."""
+        installed = self._load()
+        return {**self.builtin, **installed, **self._shadowed, **self._runtime}
 
     def get(self, name: str) -> E | None:
-        """The entry ``name`` (None: unknown); the first lookup of a name with a problem logs its line."""
+        """The entry ``name`` or, for a qualified name (``DIST:NAME``), that distribution's entry renamed to it
+        (None: unknown, or declared by two plugins); the first lookup of a name whose plugin is not used (a
+        built-in's name) logs the line that says so."""
         found = self.entries().get(name)
-        if name in self._problems and name not in self._warned:
+        if found is None:
+            found = self._qualified_entry(name)
+        if found is not None and name in self._problems and name not in self._warned:
             self._warned.add(name)
             log.warning("%s", self._problems[name])
         return found
 
     def unknown(self, name: str) -> str:
-        """The one line for an unknown name: the names known, and the declared name of an entry point so called."""
+        """The one line for a name :meth:`get` does not find: for a name two plugins declare, the line naming both;
+        else the names known, and the declared name of an entry point so called."""
+        if name in self._clashes and name not in self._runtime:
+            return self._problems[name]
         alias = self._aliases.get(name)
         hint = f" (the entry point {name!r} declares the {self.kind} {alias!r})" if alias else ""
         problem = f" ({self._problems[name]})" if name in self._problems else ""
         known = self.entries()
         return f"unknown {self.kind} {name!r}{hint}{problem}{did_you_mean(name, known)}; choose one of {', '.join(known)}"
+
+    def split_qualified(self, text: str) -> tuple[str, str] | None:
+        """(distribution, rest) when ``text`` starts with ``DIST:`` for a distribution that provides entries here
+        (normalised, :func:`canonical_distribution`), else None."""
+        dist, sep, rest = text.partition(QUALIFIER)
+        if not sep:
+            return None
+        self._load()
+        dist = canonical_distribution(dist.strip())
+        prefix = dist + QUALIFIER
+        return (dist, rest) if any(q.startswith(prefix) for q in self._qualified) else None
+
+    def of_distribution(self, dist: str) -> list[E]:
+        """The installed entries of distribution ``dist``, each renamed to its qualified name (one declared twice
+        there is left out: it has no name of its own)."""
+        self._load()
+        prefix = canonical_distribution(dist) + QUALIFIER
+        return [dataclasses.replace(typing.cast(Any, found[0]), name=q)
+                for q, found in self._qualified.items() if q.startswith(prefix) and len(found) == 1]
+
+    def clashes(self) -> dict[str, list[E]]:
+        """The names two (or more) installed entries declare, with those entries (none is used by that name)."""
+        self._load()
+        return {name: found for name, found in self._clashes.items() if name not in self._runtime}
+
+    def _qualified_entry(self, name: str) -> E | None:
+        split = self.split_qualified(name)
+        if split is None:
+            return None
+        key = qualified_name(split[0], split[1].strip())
+        found = self._qualified.get(key, [])
+        return typing.cast(E, dataclasses.replace(typing.cast(Any, found[0]), name=key)) if len(found) == 1 else None
 
     def problems(self) -> list[str]:
         """One line per installed entry that is not used (a clash of names, a failed import, a refused factory)."""
@@ -189,11 +258,16 @@ class Registry(Generic[E]):
         return list(self._problems.values())
 
     def distribution(self, name: str) -> Distribution | None:
-        """The distribution (name, version) that provides entry ``name`` (None: a built-in, or not found)."""
+        """The distribution (name, version) that provides entry ``name``, a qualified name too (None: a built-in,
+        or not found)."""
         if name in self._runtime:
             return module_distribution(self._runtime[name].factory)
         self._load()
-        return self._dists.get(name)
+        found = self._dists.get(name)
+        if found is None and name not in self.builtin:
+            split = self.split_qualified(name)
+            found = self._dists.get(qualified_name(split[0], split[1].strip())) if split is not None else None
+        return found
 
     def notes(self, name: str) -> list[str]:
         """The listing's lines about entry ``name``: the distribution that provides it, what is missing to run it."""
@@ -231,6 +305,8 @@ class Registry(Generic[E]):
         if self._installed is not None:
             return self._installed
         self._installed, self._problems, self._aliases, self._dists = {}, {}, {}, {}
+        self._qualified, self._shadowed, self._clashes = {}, {}, {}
+        offers: dict[str, list[tuple[E, Distribution | None, str]]] = {}  # declared name -> (entry, dist, entry point)
         eps = sorted(importlib.metadata.entry_points(group=self.group),
                      key=lambda ep: ((ep.dist.name if ep.dist else ""), ep.name))
         for ep in eps:
@@ -246,15 +322,40 @@ class Registry(Generic[E]):
                 continue
             if entry.name != ep.name:
                 self._aliases[ep.name] = entry.name
-            other = "a built-in" if entry.name in self.builtin else "another plugin" if entry.name in self._installed else None
-            if other is not None:
-                self._refuse(entry.name, f"{self.kind} plugin {where} is named {entry.name!r} like {other}; "
-                                         f"it is not used (rename it in its declaration)")
-                continue
-            self._installed[entry.name] = entry
+            offers.setdefault(entry.name, []).append((entry, dist, f"{ep.name} = {ep.value}"))
             if dist is not None:
-                self._dists[entry.name] = dist
+                key = qualified_name(dist[0], entry.name)
+                self._qualified.setdefault(key, []).append(entry)
+                self._dists[key] = dist
+        for name, found in offers.items():
+            if name in self.builtin:
+                for _, dist, point in found:
+                    where, other = (f"{point} of {dist[0]} {dist[1]}", f", or choose it as {qualified_name(dist[0], name)}"
+                                    ) if dist is not None else (point, "")
+                    self._refuse(name, f"{self.kind} plugin {where} is named {name!r} like a built-in; it is not used "
+                                       f"by that name (rename it in its declaration{other})")
+            elif len(found) > 1:
+                self._clashes[name] = [entry for entry, _, _ in found]
+                self._refuse(name, self._clash_line(name, found))
+            else:
+                entry, dist, _ = found[0]
+                self._installed[name] = entry
+                if dist is not None:
+                    self._dists[name] = dist
+        for key, found in self._qualified.items():
+            if key.partition(QUALIFIER)[2] not in self._installed and len(found) == 1:
+                self._shadowed[key] = typing.cast(E, dataclasses.replace(typing.cast(Any, found[0]), name=key))
         return self._installed
+
+    def _clash_line(self, name: str, found: list[tuple[E, Distribution | None, str]]) -> str:
+        """The one line for a name several installed entries declare: each of them, and the two ways out."""
+        each = " and ".join(f"{dist[0]} {dist[1]} ({point})" if dist is not None else point for _, dist, point in found)
+        choices = sorted({qualified_name(d[0], name) for _, d, _ in found
+                          if d is not None and len(self._qualified.get(qualified_name(d[0], name), [])) == 1})
+        choose = f", or choose one by its qualified name: {' or '.join(choices)}" if choices else ""
+        neither = "neither is" if len(found) == 2 else "none is"
+        return (f"{len(found)} plugins declare the {self.kind} {name!r}: {each}; {neither} used by that name (installing "
+                f"a package never swaps a plugin silently): uninstall one{choose}")
 
     def _refuse(self, name: str, line: str) -> None:
         self._problems[name] = line if name not in self._problems else f"{self._problems[name]}; {line}"
@@ -287,14 +388,15 @@ def _packages_distributions() -> Mapping[str, list[str]]:
 @contextlib.contextmanager
 def registries_restored() -> Iterator[None]:
     """Within this block, run-time registrations and re-read entry points do not outlive it (tests)."""
-    saved = [(r, dict(r._runtime), r._installed, dict(r._problems), dict(r._aliases), dict(r._dists), set(r._warned))
-             for r in _ALL]
+    saved = [(r, dict(r._runtime), r._installed, dict(r._problems), dict(r._aliases), dict(r._dists), set(r._warned),
+              dict(r._qualified), dict(r._shadowed), dict(r._clashes)) for r in _ALL]
     try:
         yield
     finally:
-        for r, runtime, installed, problems, aliases, dists, warned in saved:
+        for r, runtime, installed, problems, aliases, dists, warned, qualified, shadowed, clashes in saved:
             r._runtime, r._installed, r._problems, r._aliases, r._dists, r._warned = (
                 runtime, installed, problems, aliases, dists, warned)
+            r._qualified, r._shadowed, r._clashes = qualified, shadowed, clashes
 
 
 @contextlib.contextmanager
@@ -304,4 +406,5 @@ def builtins_only() -> Iterator[None]:
     with registries_restored():
         for r in _ALL:
             r._installed, r._runtime, r._problems, r._aliases = {}, {}, {}, {}
+            r._qualified, r._shadowed, r._clashes, r._dists = {}, {}, {}, {}
         yield

@@ -49,7 +49,7 @@ from pydantic import ValidationError
 
 from causalplan._yaml import load_yaml_text, read_yaml_mapping
 from causalplan.digest import file_digest
-from causalplan.errors import CausalplanError, ConfigError, did_you_mean
+from causalplan.errors import CausalplanError, ConfigError, UnknownPlannerError, did_you_mean
 from causalplan.experiments.axes import SYMBOL, causal_model_specs, sweep_values, variant_label
 from causalplan.experiments.config_schema import ExperimentConfig, PlannerSpec
 from causalplan.experiments.experiment import Experiment, ResolvedObject, ResolvedPlanner
@@ -61,7 +61,6 @@ from causalplan.objects.sources import parse_causal_model_spec, resolve_causal_m
 from causalplan.options import Options
 from causalplan.planners.options import AlphaOption, BetaOption, POMCPOptions
 from causalplan.planners.registry import planner_info
-from causalplan.planners.registry import planners as registered_planners
 
 __all__ = [
     "GLOBAL_SETTINGS",
@@ -342,11 +341,10 @@ def _planners(
     planners: list[ResolvedPlanner] = []
     for i, spec in enumerate(cfg.planners):
         where = f"planners[{i}] ({spec.display})"
-        registered = registered_planners()
-        if spec.name not in registered:
-            raise fail(where, f"unknown planner {spec.name!r}{did_you_mean(spec.name, registered)}; "
-                       f"choose one of {', '.join(registered)}")
-        info = planner_info(spec.name)
+        try:
+            info = planner_info(spec.name)  # a qualified name too; two plugins of this name: the line naming both
+        except UnknownPlannerError as exc:
+            raise fail(where, str(exc)) from None
         options, hashed = resolve_option_files(info, dict(spec.options), base_dir)
         for key in GLOBAL_SETTINGS:
             if info.declares(key) and key not in options:

@@ -102,7 +102,7 @@ def plugin_distributions(name: str, options: Mapping[str, Any]) -> list[dict[str
     dist = REGISTRY.distribution(name)
     if dist is not None:
         found.add(dist)
-    info = REGISTRY.entries().get(name)
+    info = REGISTRY.get(name)
     spec = info.llm_spec(options) if info is not None else None
     if spec is not None:
         dist = BACKENDS.distribution(match_spec(spec)[0].name)
@@ -150,8 +150,9 @@ def text_listing(names: list[str] | None = None) -> str:
     """What ``causalplan planners`` prints: each planner, what it is, and its options; where it comes from
     when a plugin provides it, and what is missing when it cannot run here."""
     out = []
-    for name, info in planners().items():
-        if names and name not in names:
+    chosen = {n: REGISTRY.get(n) for n in names} if names else planners()
+    for name, info in chosen.items():
+        if info is None:
             continue
         out += [f"{name} — {info.description or info.factory}", f"  {_traits(info)}"]
         out += [*REGISTRY.notes(name), *_options_lines(info), ""]

@@ -26,7 +26,7 @@ from typing import Any, Literal
 from causalplan.digest import file_digest
 from causalplan.errors import ConfigError, did_you_mean
 from causalplan.options import FLAG, Options, describe_options, operational_fields, options_text, show
-from causalplan.plugins import Refused, Registry
+from causalplan.plugins import QUALIFIER, Refused, Registry
 
 from .base import LLMBackend, as_backend
 
@@ -79,23 +79,45 @@ def spec_forms() -> list[str]:
 BACKEND_SPECS = tuple(f.form for b in BUILTIN for f in b.forms)
 
 
-def _best_form(spec: str) -> tuple[BackendInfo, SpecForm, dict[str, str]]:
+def _best_form(spec: str) -> tuple[BackendInfo, SpecForm, dict[str, str], str]:
+    """The backend and form a spec names, the options the form sets and the text it matched. ``DIST:SPEC`` (a
+    distribution that provides backends) matches SPEC against that distribution's backends only, the backend
+    renamed to its qualified name; a spec that a backend two plugins declare would match best is refused with
+    the line naming both (neither is used)."""
     text = spec.strip()
-    best: tuple[int, BackendInfo, SpecForm, dict[str, str]] | None = None
-    for info in backends().values():
+    qualified = BACKENDS.split_qualified(text)
+    if qualified is not None:
+        rest = qualified[1].strip()
+        found = _best_of([(info, None) for info in BACKENDS.of_distribution(qualified[0])], rest)
+        if found is not None:
+            return found[1], found[2], found[3], rest
+    pool: list[tuple[BackendInfo, str | None]] = [
+        (info, None) for name, info in backends().items() if BACKENDS.split_qualified(name) is None]
+    pool += [(info, name) for name, clashing in BACKENDS.clashes().items() for info in clashing]
+    best = _best_of(pool, text)
+    if best is None:
+        raise ConfigError(f"unknown LLM spec {spec!r}{did_you_mean(spec, spec_forms())}; use one of: {', '.join(spec_forms())}")
+    if best[4] is not None:
+        raise ConfigError(f"LLM spec {spec!r}: {BACKENDS.unknown(best[4])}")
+    BACKENDS.get(best[1].name)  # a plugin of this name that is not used: said once, at use
+    return best[1], best[2], best[3], text
+
+
+def _best_of(pool: list[tuple[BackendInfo, str | None]], text: str
+             ) -> tuple[int, BackendInfo, SpecForm, dict[str, str], str | None] | None:
+    """The form of ``pool`` with the longest literal part that matches ``text`` (and the name it clashes on)."""
+    best: tuple[int, BackendInfo, SpecForm, dict[str, str], str | None] | None = None
+    for info, clash in pool:
         for form in info.forms:
             found = form.match(text)
             if found is not None and (best is None or form.literal_length > best[0]):
-                best = (form.literal_length, info, form, found)
-    if best is None:
-        raise ConfigError(f"unknown LLM spec {spec!r}{did_you_mean(spec, spec_forms())}; use one of: {', '.join(spec_forms())}")
-    BACKENDS.get(best[1].name)  # a plugin of this name that is not used: said once, at use
-    return best[1], best[2], best[3]
+                best = (form.literal_length, info, form, found, clash)
+    return best
 
 
 def match_spec(spec: str) -> tuple[BackendInfo, dict[str, str]]:
     """The backend a spec names and the options the spec sets; ConfigError if none matches."""
-    info, _, found = _best_form(spec)
+    info, _, found, _ = _best_form(spec)
     return info, found
 
 
@@ -107,14 +129,15 @@ def spec_files(spec: str) -> dict[str, str]:
 
 def with_spec_files(spec: str, change: Callable[[str], str]) -> str:
     """``spec`` with each file it names (:func:`spec_files`) replaced by ``change(path)``."""
-    info, form, _ = _best_form(spec)
+    info, form, _, matched = _best_form(spec)
     text = spec.strip()
+    head, text = text[: len(text) - len(matched)], matched  # DIST: of a qualified spec, kept as it is
     m = re.fullmatch(form.regex, text, flags=re.IGNORECASE | re.DOTALL)
     assert m is not None
     spans = sorted((m.span(k), v) for k, v in m.groupdict().items() if v is not None and k in info.files)
     for (start, end), value in reversed(spans):
         text = text[:start] + change(value) + text[end:]
-    return text
+    return head + text
 
 
 def backend_options(spec: str, options: Mapping[str, Any], owner: str = "") -> tuple[BackendInfo, Options]:
@@ -213,19 +236,21 @@ def backend_flags() -> dict[str, tuple[str, str]]:
 # ----- listings ---------------------------------------------------------------------------------
 def text_listing(names: list[str] | None = None) -> str:
     """What ``causalplan backends`` prints: each backend, its spec forms, and its options."""
-    known = backends()
+    chosen: dict[str, BackendInfo] = {}
     for name in names or []:
-        if BACKENDS.get(name) is None:
+        found = BACKENDS.get(name)
+        if found is None:
             raise ConfigError(BACKENDS.unknown(name))
+        chosen[name] = found
     out = []
-    for name, info in known.items():
-        if names and name not in names:
-            continue
+    for name, info in (chosen or backends()).items():
         runs = (
             "in a thread (HTTP)" if info.concurrency == "thread"
             else "in threads of one process with batch, else in a process" if callable(info.concurrency) else "in a process"
         )
-        out += [f"{name} — {info.description}", f"  --llm {' | '.join(f.form for f in info.forms)}; runs {runs}"]
+        qualified = BACKENDS.split_qualified(name)
+        head = f"{qualified[0]}{QUALIFIER}" if qualified is not None else ""  # a qualified name: DIST:SPEC
+        out += [f"{name} — {info.description}", f"  --llm {' | '.join(head + f.form for f in info.forms)}; runs {runs}"]
         out += [*BACKENDS.notes(name), *options_text(info.options), ""]
     return "\n".join(out)
 
