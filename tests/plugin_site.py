@@ -7,6 +7,7 @@ writes its ``*.dist-info`` into ``site``; the caller puts ``site`` and the packa
 
 from __future__ import annotations
 
+import json
 import tomllib
 from pathlib import Path
 
@@ -14,11 +15,16 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "plugins"
 
 
-def add_dist(site: Path, name: str, version: str, entry_points: dict[str, dict[str, str]]) -> Path:
-    """A ``NAME-VERSION.dist-info`` in ``site`` declaring ``entry_points`` ({group: {name: "module:attr"}})."""
+def add_dist(site: Path, name: str, version: str, entry_points: dict[str, dict[str, str]], *,
+             editable: bool = False) -> Path:
+    """A ``NAME-VERSION.dist-info`` in ``site`` declaring ``entry_points`` ({group: {name: "module:attr"}});
+    ``editable``: with the ``direct_url.json`` that ``pip install -e`` writes (PEP 610)."""
     dist = site / f"{name.replace('-', '_')}-{version}.dist-info"
     dist.mkdir(parents=True, exist_ok=True)
     (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n", encoding="utf-8")
+    if editable:
+        (dist / "direct_url.json").write_text(json.dumps({"url": site.as_uri(), "dir_info": {"editable": True}}),
+                                              encoding="utf-8")
     lines = []
     for group, eps in entry_points.items():
         lines.append(f"[{group}]")

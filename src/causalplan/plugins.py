@@ -32,7 +32,9 @@ to declare them.
 
 Distributions: each installed entry keeps the distribution (name, version) that declared it, and
 :meth:`Registry.distribution` finds the one of a run-time registration from its factory's module;
-episodes store them in their provenance (``plugins``).
+episodes store them in their provenance (``plugins``), and the response cache keys a plugin backend's
+answers on them (:func:`plugin_key`: a new version of the plugin is asked again, never served the old
+version's answers).
 """
 
 from __future__ import annotations
@@ -40,18 +42,22 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
 import inspect
+import json
 import logging
 import re
 import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
 
 from pydantic import Field, create_model
 
+from causalplan.digest import file_digest
 from causalplan.errors import ConfigError, did_you_mean
 from causalplan.options import Options
 
@@ -236,8 +242,7 @@ class Registry(Generic[E]):
         there is left out: it has no name of its own)."""
         self._load()
         prefix = canonical_distribution(dist) + QUALIFIER
-        return [dataclasses.replace(typing.cast(Any, found[0]), name=q)
-                for q, found in self._qualified.items() if q.startswith(prefix) and len(found) == 1]
+        return [_renamed(same[0], q) for q, same in self._qualified.items() if q.startswith(prefix) and len(same) == 1]
 
     def clashes(self) -> dict[str, list[E]]:
         """The names two (or more) installed entries declare, with those entries (none is used by that name)."""
@@ -250,7 +255,7 @@ class Registry(Generic[E]):
             return None
         key = qualified_name(split[0], split[1].strip())
         found = self._qualified.get(key, [])
-        return typing.cast(E, dataclasses.replace(typing.cast(Any, found[0]), name=key)) if len(found) == 1 else None
+        return _renamed(found[0], key) if len(found) == 1 else None
 
     def problems(self) -> list[str]:
         """One line per installed entry that is not used (a clash of names, a failed import, a refused factory)."""
@@ -297,8 +302,9 @@ class Registry(Generic[E]):
 
     # ----- installed plugins ---------------------------------------------------------------------
     def rescan(self) -> None:
-        """Read the entry points again (a test that put a plugin on ``sys.path``)."""
+        """Read the entry points again (a test that put a plugin on ``sys.path``, or changed its version)."""
         self._installed = None
+        importlib.invalidate_caches()  # importlib.metadata keeps the listing of each folder of sys.path
         _packages_distributions.cache_clear()
 
     def _load(self) -> dict[str, E]:
@@ -342,9 +348,9 @@ class Registry(Generic[E]):
                 self._installed[name] = entry
                 if dist is not None:
                     self._dists[name] = dist
-        for key, found in self._qualified.items():
-            if key.partition(QUALIFIER)[2] not in self._installed and len(found) == 1:
-                self._shadowed[key] = typing.cast(E, dataclasses.replace(typing.cast(Any, found[0]), name=key))
+        for key, same in self._qualified.items():
+            if key.partition(QUALIFIER)[2] not in self._installed and len(same) == 1:
+                self._shadowed[key] = _renamed(same[0], key)
         return self._installed
 
     def _clash_line(self, name: str, found: list[tuple[E, Distribution | None, str]]) -> str:
@@ -365,6 +371,11 @@ class Registry(Generic[E]):
 _ALL: list[Registry[Any]] = []
 
 
+def _renamed(entry: E, name: str) -> E:
+    """A declaration (a frozen dataclass) under another name: a plugin chosen by its qualified name."""
+    return typing.cast(E, dataclasses.replace(typing.cast(Any, entry), name=name))
+
+
 def module_distribution(factory: str | Callable[..., Any]) -> Distribution | None:
     """The installed distribution (name, version) whose top-level package holds ``factory``'s module."""
     module = factory.partition(":")[0] if isinstance(factory, str) else getattr(factory, "__module__", "") or ""
@@ -383,6 +394,59 @@ def module_distribution(factory: str | Callable[..., Any]) -> Distribution | Non
 @functools.cache
 def _packages_distributions() -> Mapping[str, list[str]]:
     return importlib.metadata.packages_distributions()
+
+
+#: Python files of an editable plugin's package the source digest reads at most (a plugin is a small package).
+MAX_SOURCE_FILES = 2000
+
+
+def plugin_key(dist: Distribution, factory: str | Callable[..., Any]) -> dict[str, str]:
+    """What the response cache keys a plugin backend's answers on: its distribution's name and version and, for an
+    editable install (``pip install -e``, whose code changes without a new version), ``source_sha256``, a digest
+    of the Python files of its factory's top-level package. Built-in backends have none (their keys never change)."""
+    out = {"name": dist[0], "version": dist[1]}
+    if _editable(dist[0]):
+        module = factory.partition(":")[0] if isinstance(factory, str) else getattr(factory, "__module__", "") or ""
+        digest = _package_digest(module.partition(".")[0])
+        if digest is not None:
+            out["source_sha256"] = digest
+    return out
+
+
+def _editable(dist: str) -> bool:
+    """Whether distribution ``dist`` was installed editable (its ``direct_url.json``, PEP 610, says so)."""
+    try:
+        text = importlib.metadata.distribution(dist).read_text("direct_url.json")
+        info = json.loads(text) if text else None
+    except (importlib.metadata.PackageNotFoundError, ValueError, OSError):
+        return False
+    dir_info = info.get("dir_info") if isinstance(info, dict) else None
+    return isinstance(dir_info, dict) and dir_info.get("editable") is True
+
+
+def _package_digest(top: str) -> str | None:
+    """SHA-256 over the relative paths and contents of the ``.py`` files of package (or module) ``top``."""
+    try:
+        spec = importlib.util.find_spec(top) if top else None
+    except (ImportError, ValueError):
+        return None
+    if spec is None:
+        return None
+    roots = [Path(p) for p in spec.submodule_search_locations or ()]
+    if roots:
+        files = sorted({(str(f.relative_to(root)), f) for root in roots for f in root.rglob("*.py")
+                        if "__pycache__" not in f.parts})[:MAX_SOURCE_FILES]
+    elif spec.origin and spec.origin.endswith(".py"):
+        files = [(Path(spec.origin).name, Path(spec.origin))]
+    else:
+        return None
+    h = hashlib.sha256()
+    for rel, path in files:
+        try:
+            h.update(f"{rel}\0{file_digest(path)}\n".encode())
+        except OSError:
+            continue
+    return h.hexdigest()
 
 
 @contextlib.contextmanager

@@ -94,3 +94,35 @@ def test_a_two_worker_grid_plays_both_and_a_changed_backend_option_misses_the_ca
     run_experiment(load_config(_grid(tmp_path, "c", 0.8)), tmp_path / "c.sqlite", workers=1, progress=False)
     third = _llm_calls(_records(tmp_path / "c.sqlite"))
     assert third and all(c.cache_hit for c in third) and [c.beta for c in third] == pytest.approx([0.8] * len(third))
+
+
+def test_a_study_resumed_after_its_backend_plugin_was_upgraded_asks_again_and_the_report_says_so(
+        tmp_path: Path, examples: None) -> None:
+    import shutil
+    import sqlite3
+
+    from causalplan.experiments import episode
+    from causalplan.report import build_report
+    from plugin_site import add_dist
+
+    store = tmp_path / "u.sqlite"
+    config = load_config(_grid(tmp_path, "u", 0.8))
+    run_experiment(config, store, workers=1, progress=False)
+    with sqlite3.connect(store) as con:  # as if the run had stopped after its first episode
+        kept = con.execute("SELECT min(episode_key) FROM episodes").fetchone()[0]
+        con.execute("DELETE FROM episodes WHERE episode_key != ?", (kept,))
+    con.close()
+    site = tmp_path / "site"
+    shutil.rmtree(site / "causalplan_table-0.1.0.dist-info")  # pip install -U causalplan-table
+    add_dist(site, "causalplan-table", "0.2.0", {"causalplan.llm_backends": {"table": "causalplan_table:BACKEND"}})
+    BACKENDS.rescan()
+    episode._PLANNERS.clear()  # a resumed run is a new process: nothing built by the first run is left
+    summary = run_experiment(config, store, workers=1, progress=False)
+    assert summary.played == 2
+    records = _records(store)
+    versions = {r.episode_key: r.provenance["plugins"][0]["version"] for r in records if r.provenance}
+    assert sorted(versions.values()) == ["0.1.0", "0.2.0", "0.2.0"] and versions[kept] == "0.1.0"
+    upgraded = [r for r in records if r.episode_key != kept]
+    assert not any(c.cache_hit for c in _llm_calls(upgraded))  # 0.1.0's answers are not served to 0.2.0
+    page = build_report(store, tmp_path / "report").html.read_text(encoding="utf-8")
+    assert "the episodes used several versions of a plugin (causalplan-table 0.1.0, 0.2.0)" in page

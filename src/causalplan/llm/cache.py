@@ -1,7 +1,10 @@
 """SQLite response cache: a rerun with the same seed is free and identical (STYLE: lmms-eval, inspect_ai).
 
-The key is a SHA-256 over backend name, model, the backend's declared options, its identity,
-messages, generation settings and sample index (:func:`cache_key`). The options are every option
+The key is a SHA-256 over backend name, model, the backend's declared options, its identity, the
+plugin that provides it, messages, generation settings and sample index (:func:`cache_key`). The
+plugin is its distribution's name and version (:func:`~causalplan.plugins.plugin_key`; for an editable
+install also a digest of its code), so a plugin's new version is never served its old version's
+answers; a built-in backend has none, and its keys are those of earlier versions. The options are every option
 the backend's declaration lists that is not operational (:data:`~causalplan.options.OPERATIONAL`:
 timeouts), a file option by its content's digest
 (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`): a plugin backend need do
@@ -55,7 +58,7 @@ import stat
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -177,11 +180,14 @@ def cache_key(
     request: LLMRequest,
     identity: dict[str, Any] | None = None,
     options: dict[str, Any] | None = None,
+    plugin: Mapping[str, str] | None = None,
 ) -> str:
-    """SHA-256 of the canonical JSON of (backend, model, options, identity, messages, settings, sample index).
+    """SHA-256 of the canonical JSON of (backend, model, options, identity, plugin, messages, settings, sample index).
 
-    ``options`` (the backend's declared options that are not operational) and ``identity`` (its
-    endpoint, model-file digest...) are left out of the JSON when empty. ``request.step`` is not part
+    ``options`` (the backend's declared options that are not operational), ``identity`` (its
+    endpoint, model-file digest...) and ``plugin`` (the distribution of a backend a plugin provides:
+    :meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_plugin`) are left out of the JSON when
+    empty — a built-in backend's key is what it was before any of them. ``request.step`` is not part
     of the key: the messages determine it.
     """
     payload: dict[str, Any] = {
@@ -195,6 +201,8 @@ def cache_key(
         payload["identity"] = identity
     if options:
         payload["options"] = options
+    if plugin:
+        payload["plugin"] = dict(plugin)
     return hashlib.sha256(json.dumps(payload, sort_keys=True, ensure_ascii=False).encode()).hexdigest()
 
 
@@ -569,7 +577,9 @@ class CachedBackend(Wrapper):
     """Serves a request from the cache when it can, otherwise asks ``inner`` and stores the answer.
 
     ``options``: the backend's declared options the key covers
-    (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`; none for a backend object).
+    (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`; none for a backend object);
+    ``plugin``: the plugin that provides the backend (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_plugin`;
+    none for a built-in).
     A hit returns the stored response with ``cache_hit=True``, ``cost_usd`` 0 and ``latency_s`` of the
     lookup. An answer with no text is passed on but not stored. (``--no-cache`` does not wrap
     the backend in a cache at all: :func:`wrap_backend`.)
@@ -583,10 +593,12 @@ class CachedBackend(Wrapper):
     cache (:func:`~causalplan.llm.resolve.wrap_backend`), so a retry after a fault looks in the cache first.
     """
 
-    def __init__(self, inner: LLMBackend, cache: ResponseCache, options: dict[str, Any] | None = None):
+    def __init__(self, inner: LLMBackend, cache: ResponseCache, options: dict[str, Any] | None = None,
+                 plugin: Mapping[str, str] | None = None):
         super().__init__(inner)
         self.cache = cache
         self.options = dict(options or {})
+        self.plugin = dict(plugin or {})
         self.hits = 0
         self.misses = 0
         self._identity: dict[str, Any] | None = None
@@ -600,7 +612,7 @@ class CachedBackend(Wrapper):
         return self._identity
 
     def key(self, request: LLMRequest) -> str:
-        return cache_key(self.name, self.model, request, self.identity, self.options)
+        return cache_key(self.name, self.model, request, self.identity, self.options, self.plugin)
 
     def generate(self, request: LLMRequest) -> LLMResponse:
         return self._serve([request], lambda asked: [self.inner.generate(asked[0])])[0]

@@ -446,7 +446,8 @@ def elicit_with_spec(
     resolved = _llm.resolve_spec(spec, **backend_opts)
     raw = resolved.backend
     use_cache = (raw.name != "scripted") if cache is None else cache
-    backend = _llm.wrap_backend(raw, cache=use_cache, cache_path=cache_path, key_options=resolved.cache_options())
+    backend = _llm.wrap_backend(raw, cache=use_cache, cache_path=cache_path, key_options=resolved.cache_options(),
+                                key_plugin=resolved.cache_plugin())
     label = spec if isinstance(spec, str) else None
     return elicit_causal_model(obj, task, backend, samples, seed, llm=label, **options)
 

@@ -27,6 +27,7 @@ def wrap_backend(
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
     require_logprobs: bool = False,
     key_options: dict[str, Any] | None = None,
+    key_plugin: dict[str, str] | None = None,
 ) -> LLMBackend:
     """The standard stack, outermost first: logging ∘ retries ∘ cache ∘ spend meter ∘ endpoint rate limit ∘
     backend. Each attempt of a retried request looks in the cache first (an identical request another episode
@@ -37,7 +38,8 @@ def wrap_backend(
     ``step_timeout_s`` bounds the total time one request may spend across its retries (None: no bound).
     ``require_logprobs`` (``beta: logprobs`` without ``logprobs_fallback``): an answer without usable
     logprobs is a fault, under the retries and the cache (:class:`~causalplan.llm.wrappers.LogprobsRequired`).
-    ``key_options``: the backend's options the cache keys on (:meth:`ResolvedBackend.cache_options`).
+    ``key_options``: the backend's options the cache keys on (:meth:`ResolvedBackend.cache_options`);
+    ``key_plugin``: the plugin that provides it, which the cache keys on too (:meth:`ResolvedBackend.cache_plugin`).
     """
     backend = as_backend(backend)
     inner: LLMBackend = LogprobsRequired(backend) if require_logprobs else backend
@@ -47,7 +49,7 @@ def wrap_backend(
     metered = MeteredBackend(inner)
     inner = metered
     if cache:
-        inner = CachedBackend(metered, open_cache(cache_path), key_options)
+        inner = CachedBackend(metered, open_cache(cache_path), key_options, key_plugin)
         metered.key_of = inner.key  # the ledger records each paid request by its cache key
     if retries > 1 or step_timeout_s is not None:
         inner = RetryingBackend(inner, attempts=retries, step_timeout_s=step_timeout_s)

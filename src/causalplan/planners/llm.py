@@ -203,7 +203,7 @@ class LLMPlannerBase:
         self.backend: LLMBackend = wrap_backend(
             raw, cache=self.cache, cache_path=o.cache_path, retries=o.retries, step_timeout_s=o.step_timeout_s,
             require_logprobs=o.beta == LOGPROBS and not o.logprobs_fallback,  # β from logprobs never falls back to 0.7 unasked
-            key_options=resolved.cache_options(),
+            key_options=resolved.cache_options(), key_plugin=resolved.cache_plugin(),
         )
         # policy score asks the backend itself (scores are neither cached nor retried)
         self.scorer: Any = raw.score_candidates if o.policy == "score" else None

@@ -422,14 +422,26 @@ def _decision_log(b: _Build, max_log_episodes: int) -> tuple[list[dict[str, Any]
 
 
 def _provenance(b: _Build) -> dict[str, Any]:
-    """The first episode's provenance (a warning when the episodes come from several source versions), the store and
-    when the experiment was created."""
+    """The first episode's provenance (a warning when the episodes come from several source versions, or used several
+    versions of one plugin), the store and when the experiment was created."""
     episodes, st = b.episodes, b.st
     provenance = dict(episodes[0]["provenance"])
     versions = {(e["provenance"].get("git_commit"), e["provenance"].get("source_sha256")) for e in episodes}
+    warnings = []
     if len(versions) > 1:
-        provenance["warning"] = (f"the episodes come from {len(versions)} different source versions "
-                                 "(git commit, source hash); this table shows the first episode's")
+        warnings.append(f"the episodes come from {len(versions)} different source versions "
+                        "(git commit, source hash); this table shows the first episode's")
+    plugins: dict[str, set[str]] = {}
+    for e in episodes:
+        for dist in e["provenance"].get("plugins") or []:
+            if isinstance(dist, dict):
+                plugins.setdefault(str(dist.get("name")), set()).add(str(dist.get("version")))
+    mixed = {name: sorted(v) for name, v in sorted(plugins.items()) if len(v) > 1}
+    if mixed:  # a study resumed after a plugin was upgraded: its config hash is the same, its episodes are not
+        warnings.append("the episodes used several versions of a plugin (" +
+                        "; ".join(f"{name} {', '.join(v)}" for name, v in mixed.items()) + ")")
+    if warnings:
+        provenance["warning"] = "; ".join(warnings)
     provenance["store"] = redact_url(st.url)  # never the password of a store URL
     stored = st.experiment(b.exp["id"])
     provenance["experiment created"] = stored.created_at if stored else ""

@@ -26,7 +26,7 @@ from typing import Any, Literal
 from causalplan.digest import file_digest
 from causalplan.errors import ConfigError, did_you_mean
 from causalplan.options import FLAG, Options, describe_options, operational_fields, options_text, show
-from causalplan.plugins import QUALIFIER, Refused, Registry
+from causalplan.plugins import QUALIFIER, Refused, Registry, plugin_key
 
 from .base import LLMBackend, as_backend
 
@@ -180,6 +180,13 @@ class ResolvedBackend:
                     raise ConfigError(f"LLM backend {self.info.name}: option {name}: cannot read {value} ({exc})") from None
             out[name] = _jsonable(value)
         return out
+
+
+    def cache_plugin(self) -> dict[str, str] | None:
+        """The plugin that provides the backend, as the response cache keys on it (:func:`~causalplan.plugins.plugin_key`:
+        its distribution's name and version); None for a built-in backend or a backend object."""
+        dist = BACKENDS.distribution(self.info.name) if self.info is not None else None
+        return plugin_key(dist, self.info.factory) if dist is not None and self.info is not None else None
 
 
 def _jsonable(value: Any) -> Any:
