@@ -73,13 +73,13 @@ class Options(BaseModel):
         return out
 
 
-def _kinds(annotation: Any) -> set[Any]:
+def option_kinds(annotation: Any) -> set[Any]:
     """The plain types an annotation accepts (``int | None`` → {int, None}; a Literal → its values' types)."""
     origin = typing.get_origin(annotation)
     if origin is typing.Annotated:
-        return _kinds(typing.get_args(annotation)[0])
+        return option_kinds(typing.get_args(annotation)[0])
     if origin in (typing.Union, types.UnionType):
-        return set().union(*(_kinds(a) for a in typing.get_args(annotation)))
+        return set().union(*(option_kinds(a) for a in typing.get_args(annotation)))
     if origin is Literal:
         return {type(v) for v in typing.get_args(annotation)}
     return {annotation}
@@ -88,7 +88,7 @@ def _kinds(annotation: Any) -> set[Any]:
 def kind_error(annotation: Any, value: Any) -> str | None:
     """Why ``value`` is not of the kind the option declares (None: it is, or pydantic decides), as the
     end of "must be …": pydantic's lax mode would turn ``true`` into 1, ``1`` into true, ``"2"`` into 2."""
-    kinds = _kinds(annotation)
+    kinds = option_kinds(annotation)
     if value is None or Any in kinds or str in kinds:
         return None
     numeric = kinds & {int, float}
@@ -173,12 +173,18 @@ def _describe(annotation: Any, metadata: list[Any]) -> str:
     return getattr(annotation, "__name__", str(annotation))
 
 
-def _range(metadata: list[Any]) -> str:
+def option_bounds(metadata: list[Any]) -> dict[str, Any]:
+    """The range a field's metadata sets: ``{"ge": 0, "le": 1}`` (any of ``ge``, ``gt``, ``le``, ``lt``)."""
     bounds: dict[str, Any] = {}
     for m in metadata:
         for kind in ("ge", "gt", "le", "lt"):
             if isinstance(m, getattr(annotated_types, kind.capitalize())):
                 bounds[kind] = getattr(m, kind)
+    return bounds
+
+
+def _range(metadata: list[Any]) -> str:
+    bounds = option_bounds(metadata)
     low = ("ge", bounds["ge"]) if "ge" in bounds else ("gt", bounds["gt"]) if "gt" in bounds else None
     high = ("le", bounds["le"]) if "le" in bounds else ("lt", bounds["lt"]) if "lt" in bounds else None
     if low and high and low[0] == "ge" and high[0] == "le":

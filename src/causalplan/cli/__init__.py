@@ -1,5 +1,5 @@
-"""Command-line interface: ``causalplan objects | show | references | planners | backends | run | elicit | experiment |
-report | failures | status | assist | serve | data | doctor``.
+"""Command-line interface: ``causalplan objects | show | references | planners | backends | plugins | run | elicit |
+experiment | report | failures | status | assist | serve | data | doctor``.
 
 ``causalplan.cli.app`` (the typer app with every command) is built on first use: importing a module of the
 command line (the entry point, :mod:`causalplan.cli.working`) imports neither typer nor the commands.
@@ -26,12 +26,15 @@ def _app() -> Any:
     from causalplan.cli.application import app
     from causalplan.cli.data_cmd import register as _register_data
     from causalplan.cli.experiment_cmd import register as _register_experiment
+    from causalplan.cli.plugins_cmd import register as _register_plugins
 
     groups = {group.name for group in app.registered_groups}
     if "experiment" not in groups:
         _register_experiment(app)
     if "data" not in groups:
         _register_data(app)
+    if "plugins" not in groups:
+        _register_plugins(app)
     return app
 
 
