@@ -174,3 +174,20 @@ def test_references_piped_shows_full_names() -> None:
     row = next(line for line in r.output.splitlines() if "wall_lamp" in line and "troubleshooting" in line)
     assert [c.strip() for c in row.strip("│ ").split("│")] == ["wall_lamp", "troubleshooting", "10", "9.00", "90.0", "5.50",
                                                               "55.0", "9", "8.00", "4.50"]
+
+
+def test_run_reads_crowd_models_from_data_dir(basu2025_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``run --data-dir DIR`` is where ``crowd#K`` is read (the missing-data line tells a user to give it): an empty
+    folder is that one line, exit 2; the authors' folder plays crowd#3 — whatever the environment says."""
+    monkeypatch.setenv("CAUSALPLAN_BASU2025_DIR", str(tmp_path / "not-here"))
+    args = ("run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Cord", "--causal-model", "crowd#3",
+            "--json")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = invoke(*args, "--data-dir", str(empty))
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    (line,) = [line for line in r.output.splitlines() if line.strip()]
+    assert str(empty) in line and "--data-dir" in line
+    r = invoke(*args, "--data-dir", str(basu2025_dir))
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["causal_model"]["name"] == "crowd#3"

@@ -21,6 +21,7 @@ import typer
 
 from causalplan.assist.serving import ServeLimits
 from causalplan.cli.application import app
+from causalplan.cli.option_args import DATA_DIR_HELP
 from causalplan.cli.working import Working, take_early
 from causalplan.errors import ConfigError, plural
 from causalplan.limits import MAX_INT
@@ -34,9 +35,6 @@ if TYPE_CHECKING:
 DEFAULT_PLANNER = "llm+hcm"
 #: The defaults of ``serve``'s limits (their declaration: :class:`causalplan.assist.serving.ServeLimits`).
 _LIMITS = ServeLimits()
-#: The help of ``--data-dir`` (assist and serve): where ``--causal-model crowd#K`` and the like are read.
-DATA_DIR_HELP = ("Folder of Basu et al.'s causal-model files, for crowd, crowd#K, aggregate… "
-                 "(default $CAUSALPLAN_BASU2025_DIR, else ../shared/basu2025).")
 
 
 def _missing_file(store: str) -> bool:

@@ -50,6 +50,9 @@ def backend_flag_options(args: list[str]) -> dict[str, Any]:
     return out
 
 
+#: The help of ``--data-dir`` (run, assist, serve): where ``--causal-model crowd#K`` and the like are read.
+DATA_DIR_HELP = ("Folder of Basu et al.'s causal-model files, for crowd, crowd#K, aggregate… (default "
+                 "$CAUSALPLAN_BASU2025_DIR, else what 'causalplan data get' fetched, else ../shared/basu2025).")
 PRICE_HELP = ("The price of a model, USD per 1M input, output and (optionally) cached input tokens, e.g. "
               "gpt-4o=2.5,10,1.25 (over the shipped table of `causalplan experiment plan`); repeatable.")
 PRICES_FILE_HELP = "A YAML file of prices: {MODEL: {input: IN, output: OUT, cached_input: CACHED}} (USD per 1M tokens)."

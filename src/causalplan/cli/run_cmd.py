@@ -9,7 +9,15 @@ from typing import Any
 import typer
 
 from causalplan.cli.application import app
-from causalplan.cli.option_args import PRICE_HELP, PRICES_FILE_HELP, backend_flag_options, budget_help, budget_of, parse_options
+from causalplan.cli.option_args import (
+    DATA_DIR_HELP,
+    PRICE_HELP,
+    PRICES_FILE_HELP,
+    backend_flag_options,
+    budget_help,
+    budget_of,
+    parse_options,
+)
 from causalplan.errors import BUDGET_EXIT_STATUS, BudgetExhausted, ConfigError, plural
 from causalplan.experiments.episode import provenance
 from causalplan.limits import MAX_EPISODES, MAX_INT
@@ -38,14 +46,16 @@ def check_run_numbers(seed: int, runs: int, locations: int) -> None:
         )
 
 
-def resolve_causal_model(obj: ObjectModel, task: Task, spec: str, seed: int | None = None) -> CausalModel:
+def resolve_causal_model(
+    obj: ObjectModel, task: Task, spec: str, seed: int | None = None, data_dir: str | None = None
+) -> CausalModel:
     """The one HCM a ``--causal-model`` spec names (:mod:`causalplan.objects.sources`: expert, none, crowd#K,
     aggregate, ensemble, chatgpt, llm:SPEC, FILE:LINE, an attached name; ``crowd:N`` draws from ``seed``).
 
     A spec naming several models (``crowd``, ``crowd:N`` with N > 1, a whole FILE) is refused with a
     message: ``run`` plays one model; the experiment grid plays each of many.
     """
-    return resolve_one_causal_model(obj, task, spec, seed=seed, elicit=elicited_model)
+    return resolve_one_causal_model(obj, task, spec, seed=seed, elicit=elicited_model, data_dir=data_dir)
 
 
 class Trace:
@@ -95,6 +105,7 @@ def run_command(
     seed: int = typer.Option(0, "--seed", min=0, max=MAX_INT, help="Seed of the first run; run i uses seed + i."),
     runs: int = typer.Option(1, "--runs", min=1, max=MAX_EPISODES, help="Runs per fault location."),
     causal_model: str = typer.Option(EXPERT, "--causal-model", help="expert, none, crowd#K, aggregate, llm:SPEC, FILE:LINE…"),
+    data_dir: str | None = typer.Option(None, "--data-dir", metavar="DIR", help=DATA_DIR_HELP),
     alpha: float | None = typer.Option(None, "--alpha", help=f"α, confidence in the causal model (default {DEFAULT_ALPHA})."),
     prior: str | None = typer.Option(None, "--prior", help="greedy: hcm or none."),
     llm: str | None = typer.Option(None, "--llm", help="LLM backend: smollm2, PATH.gguf, openai:MODEL, scripted:FILE."),
@@ -134,7 +145,7 @@ def run_command(
     planner = make_planner(planner_name, **options)
     plugins = plugin_distributions(planner_name, options)
     _check_price(planner, budget, prices)
-    hcm = resolve_causal_model(obj, task, causal_model, seed=seed)
+    hcm = resolve_causal_model(obj, task, causal_model, seed=seed, data_dir=data_dir)
     problems = make_problems(obj, task, faults=fault or None, causal_model=hcm)
     meter = Meter(MemoryLedger(), budget, prices)
     install_meter(meter)
