@@ -1,4 +1,4 @@
-"""How far off the progress ETA of `causalplan experiment run` is on a mixed grid (issue 19 §8).
+"""How far off the progress ETA of `causalplan experiment run` is on a mixed grid.
 
 A grid of greedy, random and oracle (under a millisecond an episode) and pomcp (SIMULATIONS
 simulations a step: about a second an episode on a busy machine) on the wall lamp and flashlight,

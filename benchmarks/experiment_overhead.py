@@ -5,7 +5,7 @@
    the share of wall time spent outside planning (1 − Σ planner_s / (wall × workers)), for
    a bare loop (run_episode only, no store), the in-process executor with the SQLite store
    (--workers 1) and the process pool (--workers 2).
-2. A 100-participant grid (issue 10): pomcp+hcm (16,384 simulations, as Basu et al.) from the expert model and each of
+2. A 100-participant grid: pomcp+hcm (16,384 simulations, as Basu et al.) from the expert model and each of
    the 100 crowd participants' models of the wall lamp, both tasks (every fault), 1 run: 404 episodes.
    Prints the framework's CPU time per episode (run_experiment's CPU minus the bare episodes', on
    greedy) as a share of pomcp+hcm's CPU time per episode, which should stay within 5 %.

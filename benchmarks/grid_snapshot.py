@@ -1,5 +1,5 @@
 """Play a small grid of every non-LLM planner and the scripted LLM planners, and write what the store
-holds as JSON — to compare two versions of the code episode by episode (issue 18: behaviour unchanged).
+holds as JSON — to compare two versions of the code episode by episode (a refactoring must leave behaviour unchanged).
 
 The grid: wall lamp, flashlight and desk lamp, both tasks, every fault, 3 runs; greedy (HCM and no prior),
 random, oracle, pomcp and pomcp+hcm (256 simulations), llm and llm+hcm on ten scripted answers (valid,
@@ -14,7 +14,7 @@ and the temporary folder's paths are written as ``<package>`` and ``<tmp>``.
     python benchmarks/grid_snapshot.py diff before.json after.json [--renamed]
 
 ``diff`` prints how many episodes and fields agree and the first differences. ``--renamed`` first maps
-the words issue 18 renamed in new records (an LLM call's ``status`` is gone, its ``failure`` kept; an
+the words renamed in new records (an LLM call's ``status`` is gone, its ``failure`` kept; an
 invalid action's reason ``unknown_part`` → ``hallucinated-part``, ``wrong_arity`` → ``wrong-arity``,
 ``wrong_verb`` → ``wrong-verb``, an empty answer's ``unparseable`` → ``empty``), so what is left is
 every other difference.
@@ -104,7 +104,7 @@ _RENAMED = {"unknown_part": "hallucinated-part", "wrong_arity": "wrong-arity", "
 
 
 def _renamed(value: Any) -> Any:
-    """Issue 18's renames applied to an older snapshot (see the module docstring)."""
+    """The renames applied to an older snapshot (see the module docstring)."""
     if isinstance(value, dict):
         out = {k: _renamed(v) for k, v in value.items() if k != "status" or "failure" not in value}
         if "failure" in value and value["failure"] == "empty":  # an empty answer's invalid action says so now

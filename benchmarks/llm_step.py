@@ -21,7 +21,7 @@ How the KV-cache share is measured (two independent ways, both printed):
 
 ``--compare`` replays the same requests (bicycle assembly, step k's prompt after the first k actions
 failed, constrained, temperature 0) through llama-cpp-python's ``create_chat_completion`` with its
-default batch threads (every core: what main ran before issue 21), the same with
+default batch threads (every core: what the code ran before jump-forward), the same with
 ``n_threads_batch = n_threads``, check-first decoding (``jump_forward: false``) and jump-forward (the
 default), in alternating rounds, each from a cleared KV cache
 whose first request is not timed; it prints CPU and wall seconds per step, completion tokens and
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--free", action="store_true", help="free answers (no JSON-schema constraint)")
     ap.add_argument("--no-jump-forward", action="store_true", help="the backend option jump_forward: false")
     ap.add_argument("--compare", action="store_true",
-                    help="replay the same requests: main before issue 21, create_chat_completion, check-first, jump-forward")
+                    help="replay the same requests: the earlier decoding, create_chat_completion, check-first, jump-forward")
     ap.add_argument("--rounds", type=int, default=2, help="with --compare: rounds of each way, alternating")
     ap.add_argument("--model", default="smollm2", help="smollm2 or a path to a .gguf file")
     ap.add_argument("--json", default=None, help="also write the rows and summary to this file")
@@ -181,20 +181,20 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
     from causalplan.llm.prompts import HistoryEntry, build_messages
 
     class ChatCompletion(embedded.EmbeddedBackend):
-        """Before issue 21: llama-cpp-python's ``create_chat_completion`` (grammar over the whole vocabulary)."""
+        """The earlier decoding: llama-cpp-python's ``create_chat_completion`` (grammar over the whole vocabulary)."""
 
         def _generate_sequential(self, request):  # type: ignore[no-untyped-def]
             return self._generate_chat_completion(request)
 
     class MainThreads(ChatCompletion):
-        """Main before issue 21: also the ``Llama`` loaded with llama-cpp-python's default batch threads (every core)."""
+        """As before jump-forward: also the ``Llama`` loaded with llama-cpp-python's default batch threads (every core)."""
 
         def llama(self, logits_all: bool = False):  # type: ignore[no-untyped-def]
             return embedded.get_llama(self.path, self.n_ctx, self.n_threads, logits_all, n_threads_batch=os.cpu_count())
 
     path = None if model == "smollm2" else model
     ways = {
-        "main before issue 21 (batch threads = all cores)": MainThreads(path, n_threads=threads, jump_forward=False),
+        "before jump-forward (batch threads = all cores)": MainThreads(path, n_threads=threads, jump_forward=False),
         "create_chat_completion, batch threads fixed": ChatCompletion(path, n_threads=threads, jump_forward=False),
         "check-first (jump_forward: false)": embedded.EmbeddedBackend(path, n_threads=threads, jump_forward=False),
         "jump-forward (the default)": embedded.EmbeddedBackend(path, n_threads=threads, jump_forward=True),
@@ -246,7 +246,7 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
         print(f"{name:<52} {m['cpu']:>10.2f} {m['wall']:>7.2f} {m['tokens']:>6.1f} {shown_passes:>6}  "
               f"{sum(s['ok'])}/{len(s['ok'])}")
     main, fixed, check, jump = (summary[n]["cpu"] for n in names)
-    print(f"CPU time per step: jump-forward {main / jump:.2f}× lower than main before issue 21 (target ≥ 1.5×), "
+    print(f"CPU time per step: jump-forward {main / jump:.2f}× lower than the decoding before jump-forward (target ≥ 1.5×), "
           f"{fixed / jump:.2f}× lower than create_chat_completion with the thread fix, {check / jump:.2f}× lower than "
           f"check-first; check-first {fixed / check:.2f}× lower than create_chat_completion")
     print(f"uptime at the end: {uptime()}")
@@ -257,7 +257,7 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
 
 
 def score_cost(model: str, steps: int, seed: int, threads: int | None) -> dict:
-    """Issue 11 §3: the cost of ``policy: score`` — the log-likelihood of every untried action's answer
+    """The cost of ``policy: score`` — the log-likelihood of every untried action's answer
     text (bicycle troubleshooting: 66 inspections + 12 replacements) — per step, beside sampling."""
     import numpy as np
 

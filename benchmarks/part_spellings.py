@@ -1,6 +1,6 @@
 """How the planning-answer parser resolves part names: every catalogue part and alias in ~60 spellings
 (spaces, hyphens, underscores, case, quotes, one letter short or long), written as JSON — to compare two
-versions of the parser (issue 18: the ``re.sub`` spelling of a name was removed as dead code).
+versions of the parser (written when the ``re.sub`` spelling of a name was removed as dead code).
 
     git worktree add ../causalplan-old REV                       # the other version, beside this checkout
     PYTHONPATH=../causalplan-old/src python benchmarks/part_spellings.py before.json

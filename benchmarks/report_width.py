@@ -1,7 +1,7 @@
-"""How wide the HTML report is in a 1,280 px browser window (issue 19 §9: no horizontal overflow).
+"""How wide the HTML report is in a 1,280 px browser window (the target: no horizontal overflow).
 
 Stores a small grid with scripted LLM planners (every failure class: the failure table and LLM
-decision logs of the issue's 1,641 px page) and greedy, builds the report, and has headless Chromium
+decision logs that once made the page 1,641 px wide) and greedy, builds the report, and has headless Chromium
 report the document's scroll width at --window-size=1280,800 (a viewport of 1,265 px beside a
 scrollbar). A width above the viewport is horizontal overflow.
 

@@ -1,4 +1,4 @@
-"""Issue 9's probe set, run as a hostile user would, with counts.
+"""A probe set of bad input, run as a hostile user would, with counts.
 
 1. bad object files (tests/fixtures/bad_objects/): ``causalplan show FILE`` must exit 2 with one
    line on stderr naming the file and containing the expected fragment;
@@ -14,7 +14,7 @@
    episode played twice;
 7. ``kill -9`` of a run (twice), then a resume: every episode stored once, the workers gone, the
    SQLite file intact;
-8. issue 20's findings: ``run``'s seeds and episode counts and an in-memory ``experiment run`` store (one
+8. a third round: ``run``'s seeds and episode counts and an in-memory ``experiment run`` store (one
    line each); answers that unpack to 700 MiB (gzip bomb, as a 200 and as a 500, and uncompressed) given
    up at 16 MiB with the client's peak RSS printed; ``beta: logprobs`` against a server without usable
    logprobs (one line naming ``logprobs_fallback``; with it, records whose β is ``fallback``); an upload
@@ -309,7 +309,7 @@ def kill_resume(tmp: Path) -> bool:
 
 
 def third_round(tmp: Path) -> bool:
-    """Issue 20: what got through the third probe (names are in the bad object files)."""
+    """The third round of probes: what got through the first two (names are in the bad object files)."""
     import json
 
     from causalplan.limits import MAX_INT
@@ -410,7 +410,7 @@ def third_round(tmp: Path) -> bool:
     print(f"  label {label!r} in cells.csv / averages.csv: {len(raw)} cell(s), {'all' if neutral else 'NOT all'} prefixed with '")
     if not raw or not neutral:
         failures.append(f"csv: {raw}")
-    return _report("issue 20 probes", total, failures, "held")
+    return _report("third-round probes", total, failures, "held")
 
 
 def main() -> int:

@@ -38,7 +38,7 @@ SCRIPT = [{"reasoning": "scripted", "next_step": {"action": verb, "parts": parts
     ("Replace", ["Lamp_body"]), ("Connect", ["Lamp_body", "Lightbulb"]), ("Replace", ["Backplate"]),
 )] * 8
 STEP_KEYS = ("action", "observation", "kind", "reward", "basu_reward")
-# `status` (the parser's old word) is gone from new records since issue 18 §4: `failure` is the one class, compared here
+# `status` (the parser's old word) is gone from new records: `failure` is the one class, compared here
 LLM_KEYS = ("raw", "parsed_action", "beta", "failure")
 
 

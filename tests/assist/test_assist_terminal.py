@@ -44,7 +44,7 @@ def _quit(child: pexpect.spawn) -> None:
 
 
 #: The first frame may take this many times as long as the bare interpreter's start, measured just before
-#: on the same machine (so the bound moves with the machine's load), and at least 1 s (issue 19's bound).
+#: on the same machine (so the bound moves with the machine's load), and at least 1 s (the target: the working line within 1 s).
 #: At a low load the first frame comes ~0.05 s after the spawn, the bare start takes ~0.02 s; before the
 #: entry point drew the line ahead of the imports, it came after the whole package was imported (0.8 s
 #: at load 0.5, 3–5 s at load 16: 40–100 bare starts).
@@ -71,7 +71,7 @@ def _bare_start() -> float:
 
 
 def test_the_working_line_is_on_the_screen_within_a_second_before_the_slow_imports(tmp_path: Path) -> None:
-    """Issue 19's "Done when": the working line within 1 s of `causalplan assist` starting. The bound is
+    """The target: the working line within 1 s of `causalplan assist` starting. The bound is
     max(1 s, BARE_STARTS × the bare interpreter's start now), so a loaded machine does not fail it; and the
     frame was drawn before any slow module was imported (the entry point records ``sys.modules`` then)."""
     modules = tmp_path / "first_frame_modules.txt"

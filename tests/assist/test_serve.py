@@ -375,7 +375,7 @@ def _form_token(page: str) -> str:
 
 
 def test_start_answers_at_once_shows_what_it_does_and_a_second_click_is_the_same_start(store: Path) -> None:
-    """Issue 19: the Start POST answered only once the planner was built (1.1–1.7 s; with ``llm:SPEC`` the
+    """Before, the Start POST answered only once the planner was built (1.1–1.7 s; with ``llm:SPEC`` the
     causal model was elicited inside the request). Now it answers while the planner is still being built."""
     from causalplan.planners.options import GreedyOptions
 

@@ -80,7 +80,7 @@ def test_skip_removes_the_attribute_without_a_reward(store: AssistStore) -> None
 
 
 def test_a_skipped_step_is_offered_again_once_nothing_more_likely_is_left(store: AssistStore) -> None:
-    """Skip means "not now": the real fault skipped first (issue 19: it was lost for good, and the session
+    """Skip means "not now": the real fault skipped first (before, it was lost for good, and the session
     ended "not solved" after 9 steps) comes back after the other likely causes, and solves it."""
     session = create_session(store, "wall_lamp", "troubleshooting", "greedy", seed=3)
     first = session.suggest()
@@ -250,7 +250,7 @@ def test_an_llm_reason_fits_an_action_only_when_it_names_its_parts() -> None:
 
     cord = Action(REPLACE, ("Cord",))
     assert names_action("The cord may be damaged.", WALL, cord)
-    assert not names_action("The lightbulb has a faulty filament.", WALL, cord)  # issue 19's mismatch
+    assert not names_action("The lightbulb has a faulty filament.", WALL, cord)  # names the bulb, not the cord
     assert not names_action("The cord and the lightbulb meet.", WALL, cord)  # argues for another step
     assert names_action("A burnt-out bulb is common.", WALL, Action(REPLACE, ("Lightbulb",)))
     assert not names_action("No light is being produced.", WALL, Action(REPLACE, ("Lightbulb",)))  # the problem, restated
@@ -322,7 +322,7 @@ def test_hybrid_explains_and_undo_asks_no_llm(store: AssistStore, tmp_path: Path
 
 def test_no_hidden_steps_a_repeat_or_nonsense_is_replaced_by_the_models_choice(store: AssistStore,
                                                                                tmp_path: Path) -> None:
-    """Issue 19: the llm planner's repeats were scored as "wasted (not asked)" steps behind the person's back
+    """Before, the llm planner's repeats were scored as "wasted (not asked)" steps behind the person's back
     and the session ended after 2 questions. Now each is replaced by the causal model's most likely untried
     step, shown and asked, and the reason says so."""
     spec = _scripted(tmp_path, [

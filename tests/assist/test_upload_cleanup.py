@@ -1,4 +1,4 @@
-"""Uploaded object files leave nothing on disk (issue 20 §5): a rejected upload (HTTP 400) is deleted at
+"""Uploaded object files leave nothing on disk: a rejected upload (HTTP 400) is deleted at
 once, an accepted one once it is loaded, so the web app's temporary folder holds at most the uploads being
 read; the folders that servers killed earlier left behind are removed when an app starts."""
 

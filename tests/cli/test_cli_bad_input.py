@@ -1,6 +1,6 @@
 """Bad command lines: every vector exits with status 2 and one line on stderr, never a traceback.
 
-The probe set of issue 9 §10–§14 on the command line (typer's CliRunner runs the same error
+Malformed and hostile input on the command line (typer's CliRunner runs the same error
 boundary as the ``causalplan`` script: ``CausalplanGroup.main``); a few go through a real
 subprocess as well.
 """

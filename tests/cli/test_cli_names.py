@@ -1,4 +1,4 @@
-"""Issue 19 §8: the command line for a person — did you mean, names as people write them, --version,
+"""The command line for a person — did you mean, names as people write them, --version,
 narrow terminals, presets described and listed, plurals, an ETA that weighs each planner's episodes."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`run`'s numbers are checked like `assist`'s and a grid's (issue 20 §6): seeds up to 2^63 − 1 (every run's
+"""`run`'s numbers are checked like `assist`'s and a grid's: seeds up to 2^63 − 1 (every run's
 seed, seed + i), at most 10^6 episodes; and `experiment run` refuses an in-memory SQLite store, which would
 be thrown away at the end. Each is one line, exit 2, before any episode is played."""
 

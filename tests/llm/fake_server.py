@@ -321,7 +321,7 @@ class FakeServer:
             tokens = (text or "").split(" ")
             content = [{"token": t, "logprob": -0.1 * (i % 3), "top_logprobs": []} for i, t in enumerate(tokens)]
             choice["logprobs"] = {"content": content}
-        n = body.get("n") if isinstance(body.get("n"), int) and body.get("n", 1) > 1 else 1  # n choices (issue 11 §2)
+        n = body.get("n") if isinstance(body.get("n"), int) and body.get("n", 1) > 1 else 1  # n choices, for k samples a step
         return {
             "id": "chatcmpl-fake",
             "object": "chat.completion",

@@ -42,7 +42,7 @@ def test_the_decoding_is_named_in_the_identity(backend) -> None:
     from causalplan.llm.backends.registry import resolve_backend
 
     assert DECODING == "check-first" and backend.identity["decoding"] == DECODING
-    # jump-forward is the default (issue 21), the same from the class and from a spec's options
+    # jump-forward is the default, the same from the class and from a spec's options
     assert EmbeddedBackend().identity["decoding"] == "jump-forward"
     assert resolve_backend("smollm2").identity["decoding"] == "jump-forward"
     assert resolve_backend("smollm2", jump_forward=False).identity["decoding"] == DECODING

@@ -1,5 +1,5 @@
-"""The OpenAI-compatible backend against a fake server (tests/llm/fake_server.py): every fault of
-issue 9 §1–5 — malformed 200s, null/empty content, the answer-length limit, Retry-After and the
+"""The OpenAI-compatible backend against a fake server (tests/llm/fake_server.py): the faults it
+must survive — malformed 200s, null/empty content, the answer-length limit, Retry-After and the
 step budget, the response cache's key — through the real SDK and the real HTTP stack. Fast."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Every HTTP answer is read with a limit on the bytes decoded (issue 20 §3): a 3 MB gzip body that unpacks
+"""Every HTTP answer is read with a limit on the bytes decoded: a 3 MB gzip body that unpacks
 to 700 MiB, the same bomb as an HTTP 500, and a 700 MiB uncompressed body are each given up at
 ``MAX_RESPONSE_BYTES`` (16 MiB) as a malformed response — retried, then one clear error — and the client's
 memory stays small. The client runs in a child process, which reports its own peak RSS (``VmHWM``)."""

@@ -1,4 +1,4 @@
-"""The response cache keys a GGUF model by a digest of the file, not by its name (issue 9 §5).
+"""The response cache keys a GGUF model by a digest of the file, not by its name.
 
 Fast: the digest reads 2 MiB, and a file of random bytes fails to load at once.
 """

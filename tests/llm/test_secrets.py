@@ -1,4 +1,4 @@
-"""Secrets never leave the process (issue 9 §6): causalplan.redact, and a grid run against the fake
+"""Secrets never leave the process: causalplan.redact, and a grid run against the fake
 server with an API key and a ``user:pass@`` base URL, after which the store, the cache, the logs,
 stderr and a built report hold neither."""
 

@@ -1,6 +1,6 @@
 """Bad object files: each is one ObjectFileError line naming the file (tests/fixtures/bad_objects/).
 
-The fixture folder holds the probe set of issue 9 §10, §11 and §14; ``expected.tsv`` lists each
+The fixture folder holds hand-written bad object files; ``expected.tsv`` lists each
 file with a fragment of the error it must give. Large inputs are generated here instead.
 """
 

@@ -26,7 +26,7 @@ troubleshooting:
   causal_model: [Cord, Lightbulb, [Cord, Lightbulb]]
 """
 
-# (object, parts, true connections, faults) from DESIGN §2
+# (object, parts, true connections, faults) of the built-in objects
 SIZES = {
     "wall_lamp": (4, 3, 3),
     "desk_lamp": (6, 5, 7),

@@ -1,5 +1,5 @@
-"""Names (parts, aliases, objects' causal models, planner labels) follow one rule (issue 20 §1–2,
-``causalplan.limits.check_name``): refused with one line when they hold a lone surrogate, a bidirectional
+"""Names (parts, aliases, objects' causal models, planner labels) follow one rule
+(``causalplan.limits.check_name``): refused with one line when they hold a lone surrogate, a bidirectional
 control, a zero-width or other format character, a private-use or unassigned code point; kept in Unicode
 NFC; two names that are the same after NFC and case folding are one name (refused twice). The same rule
 holds in the library, the CLI (show, run, experiment run, assist), a config's labels and the web upload."""

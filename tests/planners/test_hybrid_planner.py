@@ -1,4 +1,4 @@
-"""The hybrid planner llm+hcm (DESIGN §5) through the scripted backend: Fig. 8 and the three cases."""
+"""The hybrid planner llm+hcm (docs/design.md#hybrid) through the scripted backend: Fig. 8 and the three cases."""
 
 from __future__ import annotations
 
@@ -133,7 +133,7 @@ def test_beta_falls_back_when_no_logprobs(lamp):
     backend = ScriptedBackend(FIG8_ANSWERS)
     result = run_episode(
         troubleshooting_problem(lamp, "Lightbulb"),
-        HybridPlanner(llm=backend, beta="logprobs", tie_break="last", logprobs_fallback=True),  # else a fault (issue 20)
+        HybridPlanner(llm=backend, beta="logprobs", tie_break="last", logprobs_fallback=True),  # else a fault
         seed=0,
     )
     assert result.steps[0].info.llm.beta_source == "fallback"

@@ -1,4 +1,4 @@
-"""``beta: logprobs`` (issue 20 §4): a step whose answer has no usable token log-probabilities (none sent, or
+"""``beta: logprobs``: a step whose answer has no usable token log-probabilities (none sent, or
 strings) is a fault — retried, never cached or scored, then one error naming ``logprobs_fallback`` — unless
 that option allows the fallback β = 0.7; a fallback step is stored as ``fallback`` (never ``logprobs``) and
 counted in the report."""

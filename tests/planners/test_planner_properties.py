@@ -1,4 +1,4 @@
-"""Laws every planner obeys on any object (issue 8 §5): random object files, both tasks.
+"""Laws every planner obeys on any object: random object files, both tasks.
 
 For random objects (3–7 parts, random ground truth and causal models) written as YAML and loaded
 with ``load_object``, every planner that needs no model — greedy on both priors, random, oracle,

@@ -1,4 +1,4 @@
-"""Issue 11 §3: ``mask: tried`` and ``policy: score`` (p_LLM over every untried action; ``selection: product``)."""
+"""``mask: tried`` and ``policy: score`` (p_LLM over every untried action; ``selection: product``)."""
 
 from __future__ import annotations
 

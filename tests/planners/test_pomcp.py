@@ -1,4 +1,4 @@
-"""POMCP (DESIGN §5a): exact values on a tiny object, determinism, particle consistency, quality."""
+"""POMCP (docs/design.md#pomcp): exact values on a tiny object, determinism, particle consistency, quality."""
 
 from __future__ import annotations
 
@@ -187,7 +187,7 @@ def test_corrected_particles_agree_with_every_observation(seed):
 @pytest.mark.parametrize("seed", [1, 2])
 def test_faithful_particles_agree_with_successful_observations(seed):
     problem = make_problems(load_object("desk_lamp"), "assembly")[0]
-    # DESIGN §5a: transforms are checked against successes only
+    # faithful mode (docs/design.md#pomcp-modes): transforms are checked against successes only
     added = play_and_check(problem, pomcp_planner(simulations=1024), seed, False)
     assert added > 0
 

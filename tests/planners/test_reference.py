@@ -34,7 +34,7 @@ def test_greedy_hcm_over_all_bicycle_faults_is_71_of_78(seed: int) -> None:
 
 def test_closed_form_matches_the_design_references() -> None:
     desk = load_object("desk_lamp")
-    assert expected_task_reward(desk, Task.TROUBLESHOOTING).basu_reward == 17  # DESIGN §8: greedy 17 of 20
+    assert expected_task_reward(desk, Task.TROUBLESHOOTING).basu_reward == 17  # greedy 17 of 20
     assert expected_task_reward(desk, Task.TROUBLESHOOTING, prior="none").basu_reward == 10  # random 10
     assert expected_task_reward(load_object("wall_lamp"), Task.TROUBLESHOOTING).reward_pct == pytest.approx(90.0)
 

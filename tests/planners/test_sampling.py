@@ -1,4 +1,4 @@
-"""Issue 11 §2: k answers per step (option ``samples``) and the selection rules first / vote / hcm / logprob."""
+"""Option ``samples`` (k answers per step) and the selection rules first / vote / hcm / logprob."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Hand-worked episodes scored in both reward units (DESIGN §3)."""
+"""Hand-worked episodes scored in both reward units (docs/design.md#rewards)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""CSV cells are neutralised after leading whitespace (issue 20 §7): a spreadsheet trims it, so a label
+"""CSV cells are neutralised after leading whitespace: a spreadsheet trims it, so a label
 `` =HYPERLINK("http://y")`` is a formula too and gets the leading ``'`` in cells.csv and averages.csv."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 11 §1: every LLM answer gets a failure class at parse time; the classes are counted."""
+"""Every LLM answer gets a failure class at parse time; the classes are counted."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The report's grid-axes section (issue 10): drawn when the store has the axes, absent otherwise."""
+"""The report's grid-axes section: drawn when the store has the axes, absent otherwise."""
 
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def test_the_headline_pairs_each_causal_model_with_the_baseline_episode() -> Non
 
 
 def test_llm_made_models_show_their_f1_beside_the_reward(report_store: Path, tmp_path: Path) -> None:
-    """Issue 10 §3: with a stored elicitation the report has the quality table (edge F1 vs the expert's) beside reward."""
+    """With a stored elicitation the report has the quality table (edge F1 vs the expert's) beside reward."""
     import re
 
     from causalplan.experiments import Store

@@ -1,4 +1,4 @@
-"""Values from the store never reach the report as markup or formulas (issue 9 §15, §16).
+"""Values from the store never reach the report as markup or formulas.
 
 SQLite keeps whatever was written into an INTEGER or REAL column, so a crafted store can hold
 ``<script>`` in ``seed``, ``reward`` or a step number: the HTML page escapes every value whatever

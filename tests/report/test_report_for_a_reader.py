@@ -116,7 +116,7 @@ def test_the_report_says_why_a_number_is_missing(reader_report: Path) -> None:
 def test_no_error_bar_without_an_interval_and_the_docs_cited(reader_report: Path) -> None:
     averages_rows = _csv(reader_report / "averages.csv")
     page = (reader_report / "report.html").read_text(encoding="utf-8")
-    assert "DESIGN §" not in page and "docs/design.md#paper-reward" in page  # the project's own docs
+    assert "DESIGN \u00a7" not in page and "docs/design.md#paper-reward" in page  # the project's own docs
     # no error bar is drawn where there is no interval (it drew a flat cap at n = 1)
     for task in ("assembly", "troubleshooting"):
         svg = (reader_report / f"fig_average_{task}.svg").read_text(encoding="utf-8")

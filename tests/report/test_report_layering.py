@@ -1,4 +1,4 @@
-"""Issue 18 §5: the report's modules import one way — no circle among them, no private name of another
+"""The report's modules import one way — no circle among them, no private name of another
 module, nothing above the report (the assistant, the CLI) — counting imports inside functions too."""
 
 from __future__ import annotations

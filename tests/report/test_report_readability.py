@@ -1,4 +1,4 @@
-"""Issue 19 §9: figures a reader can trust — reference lines, n on every bar and cell, captions that say
+"""Figures a reader can trust — reference lines, n on every bar and cell, captions that say
 what the error bars are, intervals inside the possible range, alt text, the tables' labels."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 11 §2: the preset ``scaling`` and the report's reward-vs-k figure, with a scripted backend."""
+"""The preset ``scaling`` and the report's reward-vs-k figure, with a scripted backend."""
 
 from __future__ import annotations
 
