@@ -54,7 +54,7 @@ def test_cli_app_is_the_typer_app_whichever_module_came_first() -> None:
                   "from causalplan.cli import app\nimport causalplan.cli as cli\n"
                   "print(type(app).__name__, cli.app is app, sorted(c.name for c in app.registered_commands)[:3],"
                   " [g.name for g in app.registered_groups])")
-    assert out.split()[:2] == ["CausalplanApp", "True"] and "'assist'" in out and "['experiment', 'data']" in out
+    assert out.split()[:2] == ["CausalplanApp", "True"] and "'assist'" in out and "['experiment', 'data', 'plugins']" in out
 
 
 def test_the_console_script_is_the_entry_point() -> None:
