@@ -12,8 +12,13 @@ and ``ray.init`` itself gets the rest of that time (with Ray's GCS connect timeo
 do not come before that line).
 
 Faults. A task whose worker process crashed (``kill -9``, out of memory) or whose node was lost is
-played again by Ray, up to ``retries`` times (the run option ``episode_retries``); an episode is claimed
-and seeded, so a retry gives the same record. One that still fails is *lost*: the source is told
+played again, up to ``retries`` times (the run option ``episode_retries``), each time after a longer wait
+(:data:`RETRY_DELAY`); an episode is claimed and seeded, so a retry gives the same record. The executor
+replays it itself (the tasks have Ray's ``max_retries=0``): Ray's own retries come at once, and while Ray has
+not yet noticed that a node is gone (its health check takes about 15 s) it keeps sending the retries there, so
+every episode of a lost node burnt its tries within a few seconds. An episode waiting for its replay holds its
+place among those in flight, so a lost node does not let the rest of the grid be sent after it. One that still
+fails is *lost*: the source is told
 (:meth:`~causalplan.experiments.executors.SpecSource.lost`; the runner records it in the store and reports
 it at the end) and the rest of the grid is played. An error the episode itself raised (a planner's bug, a
 backend that gave up) is not retried: it stops the run as with the local executor
@@ -22,12 +27,14 @@ backend that gave up) is not retried: it stops the run as with the local executo
 
 from __future__ import annotations
 
+import heapq
 import logging
 import os
 import socket
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from causalplan.errors import ConfigError, plural
@@ -41,6 +48,28 @@ from causalplan.run_options import DEFAULT_RUN_OPTIONS
 CONNECT_TIMEOUT_S = 15.0
 #: Seconds the TCP check of an address may take (of :data:`CONNECT_TIMEOUT_S`).
 PROBE_TIMEOUT_S = 5.0
+
+log = logging.getLogger("causalplan.experiments")
+
+
+@dataclass(frozen=True)
+class RetryDelay:
+    """How long an episode whose worker or node died waits before it is played again: ``first_s`` before
+    the first replay, ``factor`` times longer before each next one, never more than ``max_s``."""
+
+    first_s: float
+    factor: float
+    max_s: float
+
+    def before(self, replay: int) -> float:
+        """Seconds before replay number ``replay`` (1 is the first)."""
+        return min(self.max_s, self.first_s * self.factor ** (replay - 1))
+
+
+#: The wait before each replay of an episode whose worker process or node died: 5 s, then 10, 20, 40, at
+#: most 60. With the default two replays an episode's last try comes 15 s after its first failed, past the
+#: time Ray takes to declare a silent node dead (its health check: 5 misses 3 s apart) and stop sending work there.
+RETRY_DELAY = RetryDelay(first_s=5.0, factor=2.0, max_s=60.0)
 
 
 def _play_registered(spec: EpisodeSpec, registrations: Registrations | None) -> dict[str, Any]:
@@ -138,9 +167,9 @@ class RayExecutor:
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.in_flight = max(1, 2 * (workers or cpus))
         self.retries = retries
-        # max_retries: Ray plays a task again when its worker died or its node was lost (not when it raised)
-        self._remote = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False)(_play_registered)
-        self._remote_io = ray.remote(num_cpus=0.25, max_retries=retries, retry_exceptions=False)(_play_registered)
+        # max_retries=0: this executor replays a task whose worker died or whose node was lost, after RETRY_DELAY
+        self._remote = ray.remote(num_cpus=1, max_retries=0, retry_exceptions=False)(_play_registered)
+        self._remote_io = ray.remote(num_cpus=0.25, max_retries=0, retry_exceptions=False)(_play_registered)
         # this process's run-time planner/backend registrations go with every task (one object in Ray's store)
         registrations = runtime_registrations()
         self._registrations: Any = ray.put(registrations) if any(registrations) else None
@@ -148,28 +177,49 @@ class RayExecutor:
     def run(self, specs: Sequence[EpisodeSpec] | SpecSource) -> Iterator[Result]:
         ray = self.ray
         source = as_source(specs)
-        pending: dict[Any, EpisodeSpec] = {}
+        pending: dict[Any, tuple[EpisodeSpec, int]] = {}  # a task in flight: its episode, the replays before it
+        waiting: list[tuple[float, int, EpisodeSpec, int]] = []  # a heap of replays due: (when, order, episode, replay)
+        order = 0
         try:
-            while not source.exhausted or pending:
-                if len(pending) < self.in_flight and not source.exhausted:
-                    for spec in source.take(self.in_flight - len(pending)):
-                        fn = self._remote_io if spec.concurrency == "thread" else self._remote
-                        pending[fn.remote(spec, self._registrations)] = spec
+            while not source.exhausted or pending or waiting:
+                now = time.monotonic()
+                while waiting and waiting[0][0] <= now:
+                    _, _, spec, replay = heapq.heappop(waiting)
+                    pending[self._submit(spec)] = (spec, replay)
+                room = self.in_flight - len(pending) - len(waiting)  # a replay due later keeps its place
+                if room > 0 and not source.exhausted:
+                    for spec in source.take(room):
+                        pending[self._submit(spec)] = (spec, 0)
                 if not pending:
-                    source.wait()
+                    if waiting:
+                        time.sleep(max(0.0, waiting[0][0] - time.monotonic()))
+                    else:
+                        source.wait()
                     continue
-                done, _ = ray.wait(list(pending), num_returns=1, timeout=None if source.exhausted else POLL_S)
+                timeout = None if source.exhausted else POLL_S
+                if waiting:  # until the next replay is due at the latest
+                    due = max(0.0, waiting[0][0] - now)
+                    timeout = due if timeout is None else min(timeout, due)
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
                 for ref in done:
-                    spec = pending.pop(ref)
-                    record = self._result(ref, spec, source)
-                    if record is not None:
+                    spec, replay = pending.pop(ref)
+                    record = self._result(ref, spec, replay, source)
+                    if record is None and replay < self.retries:  # died: played again after a longer wait
+                        order += 1
+                        heapq.heappush(waiting, (time.monotonic() + RETRY_DELAY.before(replay + 1), order, spec,
+                                                 replay + 1))
+                    elif record is not None:
                         yield spec, record
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
 
-    def _result(self, ref: Any, spec: EpisodeSpec, source: SpecSource) -> dict[str, Any] | None:
-        """The task's record; None when it is lost (its worker or node died on every try: the source is told)."""
+    def _submit(self, spec: EpisodeSpec) -> Any:
+        fn = self._remote_io if spec.concurrency == "thread" else self._remote
+        return fn.remote(spec, self._registrations)
+
+    def _result(self, ref: Any, spec: EpisodeSpec, replay: int, source: SpecSource) -> dict[str, Any] | None:
+        """The task's record; None when its worker or node died (told to the source as lost on the last try)."""
         try:
             record: dict[str, Any] = self.ray.get(ref)
             return record
@@ -177,8 +227,12 @@ class RayExecutor:
             raise EpisodeError(spec, getattr(exc, "cause", None) or exc) from exc
         except self.ray.exceptions.RayError as exc:  # a crashed worker, a lost node, a lost object
             first = (str(exc).strip().splitlines() or [""])[0]
-            tries = self.retries + 1
-            source.lost(spec, f"{type(exc).__name__}: {first} (tried {plural(tries, 'time')})")
+            reason = f"{type(exc).__name__}: {first}"
+            if replay < self.retries:
+                log.warning("episode %s: its worker or node died (%s); played again in %.0f s (try %d of %d)",
+                            spec.key, reason, RETRY_DELAY.before(replay + 1), replay + 2, self.retries + 1)
+            else:
+                source.lost(spec, f"{reason} (tried {plural(replay + 1, 'time')})")
             return None
 
     def close(self) -> None:
