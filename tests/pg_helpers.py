@@ -9,6 +9,10 @@ Debian's package creates, through ``runuser``.
 :func:`find_server` says why no server can be started (no binaries, no user to run them), or
 returns a :class:`PgServer` that :meth:`PgServer.start` brings up. Tests get a fresh database each
 (:meth:`PgServer.create_database`), and the fault tests stop and restart the server.
+
+The two-host test runs a server inside a network namespace of its own (``prefix``: the command that enters
+it) that also listens on that namespace's private address (``listen``, on PostgreSQL's port 5432; :meth:`PgServer.allow_network`
+lets its clients in with a password); the unix socket is there in every case.
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ class PgServer:
     def __init__(self, bindir: Path, run_as: str | None):
         self.bindir = bindir
         self.run_as = run_as  # the system user the server runs as (None: this one)
+        self.prefix: tuple[str, ...] = ()  # a command that runs pg_ctl elsewhere (a network namespace)
+        self.listen = ""  # TCP addresses (listen_addresses): none
         self.password = "pw-" + secrets.token_hex(8)
         self.root = Path(tempfile.mkdtemp(prefix="cp-pg-", dir="/tmp"))  # short: a socket path has ~100 bytes
         self.data = self.root / "data"
@@ -60,6 +66,7 @@ class PgServer:
         cmd = [str(self.bindir / args[0]), *args[1:]]
         if self.run_as is not None:
             cmd = ["runuser", "-u", self.run_as, "--", *cmd]
+        cmd = [*self.prefix, *cmd]
         result = subprocess.run(cmd, capture_output=True, text=True, timeout=PG_CTL_TIMEOUT_S + 20, cwd=self.root)
         if check and result.returncode != 0:
             raise RuntimeError(f"{' '.join(args[:2])} failed ({result.returncode}): {result.stderr[-2000:]}"
@@ -84,13 +91,18 @@ class PgServer:
 
     def start(self) -> None:
         options = (
-            "-c listen_addresses='' "  # no TCP socket at all: the unix socket below only
+            f"-c listen_addresses='{self.listen}' "  # by default no TCP socket at all: the unix socket below only
             f"-c unix_socket_directories={self.socket_dir} -c unix_socket_permissions=0777 "
             "-c fsync=off -c synchronous_commit=off -c full_page_writes=off -c max_connections=200 "
             "-c shared_buffers=16MB"
         )
         self._run("pg_ctl", "-D", str(self.data), "-l", str(self.log), "-w", "-t", str(PG_CTL_TIMEOUT_S), "-o", options,
                   "start")
+
+    def allow_network(self, cidr: str) -> None:
+        """Let clients from ``cidr`` in over TCP, with the password (before :meth:`start`)."""
+        with (self.data / "pg_hba.conf").open("a", encoding="utf-8") as hba:
+            hba.write(f"host all all {cidr} scram-sha-256\n")
 
     def stop(self, mode: str = "fast") -> None:
         """Stop the server (``fast``: clients see AdminShutdown; ``immediate``: no checkpoint)."""
