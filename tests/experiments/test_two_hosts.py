@@ -43,6 +43,11 @@ psutil = pytest.importorskip("psutil")
 
 #: Ports on host A, as in docs/cluster.md.
 GCS_PORT, PG_PORT = 6379, 5432
+#: Ray's other ports on every node, fixed as docs/cluster.md says so that a firewall can open exactly these.
+NODE_PORTS = {"--node-manager-port": 6380, "--object-manager-port": 6381, "--runtime-env-agent-port": 6382,
+              "--dashboard-agent-grpc-port": 6383, "--dashboard-agent-listen-port": 6384, "--metrics-export-port": 6385}
+#: The ports of the worker processes (and the driver) of a node: one each.
+WORKER_PORTS = range(10002, 10100)
 #: Seconds a Ray node may take to start: it tells a hang from a slow machine, never a speed.
 START_TIMEOUT_S = 180
 #: POMCP episodes long enough (a few tenths of a second) that host B dies while it plays one.
@@ -82,7 +87,9 @@ def _ray_start(host: Host, folder: Path, environment: dict[str, str], *args: str
     ray_cmd = [str(ray)] if ray.exists() else [sys.executable, "-m", "ray.scripts.scripts"]
     cmd = [*host.enter(), shutil.which("unshare") or "unshare", "-p", "-f", "--kill-child", "--mount-proc",
            *ray_cmd, "start", "--block", "--node-ip-address", host.address, "--num-cpus", "1",
-           "--disable-usage-stats", "--temp-dir", str(folder), *args]
+           "--disable-usage-stats", "--temp-dir", str(folder), "--min-worker-port", str(WORKER_PORTS.start),
+           "--max-worker-port", str(WORKER_PORTS.stop - 1), *(x for item in NODE_PORTS.items() for x in map(str, item)),
+           *args]
     log = folder.with_suffix(".log")
     with log.open("wb") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=environment)
@@ -173,11 +180,14 @@ def _driver(cluster: Cluster, store: str) -> tuple[list[str], dict[str, str]]:
 
 def _check_confined(cluster: Cluster, started: list[Any]) -> None:
     """Every server listens on its namespace's private address or loopback (a wildcard there means those two,
-    the namespace's only addresses), and none of the processes started here listens in the machine's namespace."""
-    for host in (cluster.a, cluster.b):
+    the namespace's only addresses), on a port docs/cluster.md says to open (or on loopback), and none of the
+    processes started here listens in the machine's namespace."""
+    for host, own in ((cluster.a, {GCS_PORT, PG_PORT}), (cluster.b, set())):
         assert addresses(host) == {"127.0.0.1/8", "::1/128", f"{host.address}/30"}, (host, addresses(host))
         for address, port, process in listening(host):
             assert address in (host.address, "127.0.0.1", "::1", "*", "0.0.0.0", "::"), (host.netns, address, port, process)
+            if address not in ("127.0.0.1", "::1"):
+                assert port in own | set(NODE_PORTS.values()) or port in WORKER_PORTS, (host.netns, address, port, process)
     a_ports = {port for _, port, _ in listening(cluster.a)}
     assert {GCS_PORT, PG_PORT} <= a_ports, a_ports
     assert (cluster.a.address, PG_PORT) in {(addr, port) for addr, port, _ in listening(cluster.a)}
