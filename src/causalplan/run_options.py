@@ -19,7 +19,8 @@ class RunOptions(Options):
     episode_retries: int = Field(
         2, ge=0, le=100,
         description="Times an episode is played again when its worker process crashed or its node was lost "
-        "(Ray executor); an episode that still fails is reported at the end and the rest of the grid is played.",
+        "(Ray executor: each time after a longer wait); an episode that still fails is reported at the end and the "
+        "rest of the grid is played.",
         json_schema_extra={OPERATIONAL: True},
     )
 

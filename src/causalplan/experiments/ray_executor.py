@@ -14,9 +14,9 @@ do not come before that line).
 Faults. A task whose worker process crashed (``kill -9``, out of memory) or whose node was lost is
 played again, up to ``retries`` times (the run option ``episode_retries``), each time after a longer wait
 (:data:`RETRY_DELAY`); an episode is claimed and seeded, so a retry gives the same record. The executor
-replays it itself (the tasks have Ray's ``max_retries=0``): Ray's own retries come at once, and while Ray has
-not yet noticed that a node is gone (its health check takes about 15 s) it keeps sending the retries there, so
-every episode of a lost node burnt its tries within a few seconds. An episode waiting for its replay holds its
+replays it itself (the tasks have Ray's ``max_retries=0``): Ray's own retries come at once, so a node that is
+lost but not yet declared dead (Ray's health check takes about 15 s) could fail every try of its episodes within
+seconds (a lost node once made 190 episodes fail that way at once). An episode waiting for its replay holds its
 place among those in flight, so a lost node does not let the rest of the grid be sent after it. One that still
 fails is *lost*: the source is told
 (:meth:`~causalplan.experiments.executors.SpecSource.lost`; the runner records it in the store and reports
