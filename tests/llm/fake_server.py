@@ -189,8 +189,10 @@ class FakeServer:
         realistic_usage: bool = False,
         depth: int = 100_000,
         error_message: str | None = None,
+        gather: int = 0,
     ):
         self.script = _expand(modes)
+        self.gather = gather  # the first ``gather`` requests are answered only once that many have arrived
         self.depth = depth
         self.error_message = error_message
         self.latency_s = latency_s
@@ -213,6 +215,7 @@ class FakeServer:
         self.max_requests = max_requests
         self.requests: list[dict[str, Any]] = []
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
         self._chat_calls = 0
         self._httpd: ThreadingHTTPServer | None = None
         self._stopped = threading.Event()
@@ -272,6 +275,9 @@ class FakeServer:
             self._chat_calls += 1
             if self._chat_calls >= self.max_requests:
                 self.stop()
+            self._arrived.notify_all()
+            if i < self.gather:  # a storm's requests all in flight before the first is answered, however slow the client
+                self._arrived.wait_for(lambda: self._chat_calls >= self.gather, timeout=30)
         return self.script[min(i, len(self.script) - 1)]
 
     def prompt_tokens(self, body: dict[str, Any]) -> int:

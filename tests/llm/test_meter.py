@@ -101,6 +101,37 @@ def test_requests_in_flight_count_against_the_budget(meter):
     assert inner.calls == 1
 
 
+def test_a_request_that_lands_while_another_is_admitted_is_counted_once(meter):
+    """The budget's race: a request in flight is paid and leaves the requests in flight while another request is being
+    admitted — between the admission's reading of the ledger and its count of what is in flight. It must be counted
+    in one of the two (it was in neither, and a grid with ``--max-calls 7`` paid 8 calls)."""
+    m = meter(max_calls=1)
+    backend = Counting()
+    first = m.admit(backend, [_req(0)])  # in flight: the budget's one call
+    read, landed = threading.Event(), threading.Event()
+
+    class Slow(MemoryLedger):
+        def paid(self):
+            total = super().paid()  # what is paid now: nothing
+            read.set()  # the first lands now, if it can
+            landed.wait(0.5)  # (it cannot while this admission holds the ledger: the wait runs out)
+            return total
+
+    m.ledger = Slow()
+
+    def land() -> None:
+        read.wait(5)
+        m.settle(first, backend, ["k0"], [LLMResponse(text="a", prompt_tokens=100, completion_tokens=20)])
+        landed.set()
+
+    t = threading.Thread(target=land)
+    t.start()
+    with pytest.raises(BudgetExhausted, match=r"1 of 1 calls sent"):
+        m.admit(backend, [_req(1)])
+    t.join()
+    assert m.paid(fresh=True).calls == 1 and m.in_flight()[0] == 0
+
+
 def test_a_request_waiting_on_one_in_flight_goes_when_that_one_fails(meter):
     m = meter(max_calls=1)
 
@@ -314,7 +345,10 @@ def test_a_429_storm_holds_the_whole_endpoint_for_its_retry_after(header, tmp_pa
     rl._LIMITERS.clear()
     kwargs = {"ms": {"retry_after_ms": "800"}, "seconds": {"retry_after": "1"},
               "date": {"retry_after": email.utils.formatdate(time.time() + 2, usegmt=True)}}[header]
-    with fake_server(["rate-limited"] * 3 + ["ok"], max_requests=10**6, **kwargs) as srv:
+    # gather: the window's requests (the default 4 of the six) are all sent before the first 429 comes back — one
+    # round, on a machine of any load
+    window = rl.RateOptions().llm_concurrency
+    with fake_server(["rate-limited"] * 3 + ["ok"], max_requests=10**6, gather=window, **kwargs) as srv:
         backend = wrap_backend(OpenAICompatBackend("fake", base_url=srv.url), cache=False, retries=5)
         t0 = time.monotonic()
         threads = [threading.Thread(target=backend.generate, args=(_req(i),)) for i in range(6)]

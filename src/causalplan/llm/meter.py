@@ -152,6 +152,11 @@ class Meter:
         self.refresh_s = refresh_s
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)  # a request in flight landed (admit waits for it)
+        # Held while the ledger is read and a request admitted, and while a paid request is recorded and leaves the
+        # requests in flight: a request that lands between an admission's reading of what is paid and its count of
+        # what is in flight would be in neither, and a call budget let one call too many through (taken before
+        # ``_lock``, never after).
+        self._ledger_lock = threading.RLock()
         self._in_flight: dict[int, Ticket] = {}
         self._next = 0
         self._seen: Spend | None = None  # the ledger's total when last read
@@ -162,14 +167,15 @@ class Meter:
     # ----- reading -----------------------------------------------------------------------
     def paid(self, *, fresh: bool = False) -> Spend:
         """What the ledger holds (read again when older than ``refresh_s``, or ``fresh``), this process's latest included."""
-        now = time.monotonic()
-        if fresh or self._seen is None or now - self._seen_at >= self.refresh_s:
-            total = self.ledger.paid()
+        with self._ledger_lock:  # no request recorded between the ledger's read and ``_since``'s reset
+            now = time.monotonic()
+            if fresh or self._seen is None or now - self._seen_at >= self.refresh_s:
+                total = self.ledger.paid()
+                with self._lock:
+                    self._seen, self._seen_at, self._since = total, now, Spend()
             with self._lock:
-                self._seen, self._seen_at, self._since = total, now, Spend()
-        with self._lock:
-            assert self._seen is not None
-            return self._seen + self._since
+                assert self._seen is not None
+                return self._seen + self._since
 
     def in_flight(self) -> tuple[int, int, float]:
         """(requests, expected tokens, expected USD) admitted and not yet answered in this process."""
@@ -193,23 +199,27 @@ class Meter:
             raise ConfigError(f"--max-cost: {no_price_hint(backend.model)}")
         fresh = False
         while True:
-            paid = self.paid(fresh=fresh)
-            mean = paid.completion_tokens / paid.calls if paid.calls else None
-            completion = len(requests) * (round(mean) if mean is not None else answer_limit)
-            tokens = prompt + completion
-            cost = self._cost(backend.name, backend.model, prompt, completion, 0) or 0.0
-            with self._cond:
-                flying = list(self._in_flight.values())
-                reason = self._over(paid, flying, tokens, cost)
-                if reason is None:
-                    self._next += 1
-                    ticket = Ticket(self._next, tokens, cost)
-                    self._in_flight[ticket.id] = ticket
-                    return ticket
-                left = remaining_s()
-                if not flying or self._over(paid, [], tokens, cost) is not None or (left is not None and left <= 0):
-                    raise self._exhausted(reason, len(flying))
-                self._cond.wait(min(1.0, left) if left is not None else 1.0)  # until one lands, then again
+            with self._ledger_lock:  # what is paid and what is in flight, seen at one moment
+                paid = self.paid(fresh=fresh)
+                mean = paid.completion_tokens / paid.calls if paid.calls else None
+                completion = len(requests) * (round(mean) if mean is not None else answer_limit)
+                tokens = prompt + completion
+                cost = self._cost(backend.name, backend.model, prompt, completion, 0) or 0.0
+                with self._cond:
+                    flying = list(self._in_flight.values())
+                    reason = self._over(paid, flying, tokens, cost)
+                    if reason is None:
+                        self._next += 1
+                        ticket = Ticket(self._next, tokens, cost)
+                        self._in_flight[ticket.id] = ticket
+                        return ticket
+                    left = remaining_s()
+                    if not flying or self._over(paid, [], tokens, cost) is not None or (left is not None and left <= 0):
+                        raise self._exhausted(reason, len(flying))
+                    waiting_for = set(self._in_flight)
+            with self._cond:  # until one of those in flight lands, then again
+                if waiting_for <= set(self._in_flight):
+                    self._cond.wait(min(1.0, left) if left is not None else 1.0)
             fresh = True
 
     def _over(self, paid: Spend, flying: Sequence[Ticket], tokens: int, cost: float) -> str | None:
@@ -243,7 +253,12 @@ class Meter:
     def settle(self, ticket: Ticket, backend: LLMBackend, keys: Sequence[str],
                responses: Sequence[LLMResponse]) -> list[LLMResponse]:
         """The admitted exchange was answered: each response paid, recorded in the ledger, with its ``cost_usd``."""
-        out = []
+        with self._ledger_lock:  # recorded and no longer in flight at one moment (see ``__init__``)
+            return self._settle(ticket, backend, keys, responses)
+
+    def _settle(self, ticket: Ticket, backend: LLMBackend, keys: Sequence[str],
+                responses: Sequence[LLMResponse]) -> list[LLMResponse]:
+        out: list[LLMResponse] = []
         try:
             for key, r in zip(keys, responses, strict=True):
                 cost = self._cost(backend.name, backend.model, r.prompt_tokens, r.completion_tokens, r.cached_prompt_tokens)
