@@ -34,6 +34,8 @@ CASES: list[tuple[str, str, str, dict[str, Any], list[int], list[int]]] = [
     ("flashlight", "assembly", "pomcp", {"simulations": 768, "expand_count": 2, "exploration": 2.0}, [0], [6]),
     ("flashlight", "troubleshooting", "pomcp", {"simulations": 256, "transforms": 0}, [0, 1], [7]),
     ("desk_lamp", "troubleshooting", "pomcp", {"simulations": 4, "transforms": 0}, [0, 1, 2, 3], [8, 9]),
+    ("kerosene_lamp", "assembly", "pomcp+hcm", {"simulations": 1024, "exploration": 0.0}, [0], [10, 11]),
+    ("bicycle", "troubleshooting", "pomcp", {"simulations": 2048, "exploration": 0.25, "start_particles": 1}, [9], [12]),
 ]
 
 

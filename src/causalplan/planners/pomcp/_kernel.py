@@ -28,8 +28,14 @@ actions first, ties broken uniformly); the (a, o) child of a Q-node is expanded 
 Q-node has already been visited ``expand_count`` times (at most one new node per
 simulation); below the tree a rollout picks uniformly among untried actions until the
 particle terminates or the horizon. States reaching depth 1 are stored per child node:
-they are the next root belief. All randomness comes from numba's generator, seeded at the
-start of every call.
+they are the next root belief. All randomness comes from numba's Mersenne Twister, seeded at
+the start of every call: ``sample_prior`` and ``update`` call ``np.random``; ``search`` runs the
+same generator inline (below) and draws the same numbers.
+
+Speed without changing what is played (tests/golden/pomcp_traces.json): the search's generator is
+inlined, ``_select`` screens actions with reciprocal tables before the exact UCB value and stops
+computing values once an action of infinite value is found, and the kernels use numpy's error model
+(a division does not test its divisor: every divisor here is nonzero).
 """
 
 from __future__ import annotations
@@ -46,6 +52,96 @@ OBS_TERMINAL = 1
 TRANSFORM_FLIP = 0
 TRANSFORM_PRIOR = 1
 
+# ----- the search's random numbers ------------------------------------------------------------------
+# numba's ``np.random`` is a Mersenne Twister (MT19937) in thread-local storage: every draw in compiled
+# code fetches that state through a function call, and ``randint`` is an out-of-line call that reports
+# errors; the search draws a few hundred numbers a simulation (rollouts, ties), and those calls were half
+# of its time. So the search runs the same generator itself: ``state[:624]`` are the twister's words,
+# seeded as numba's ``np.random.seed`` seeds them (Knuth's initialisation) and twisted as numba twists
+# them; each twist also tempers all 624 into ``state[624:]``, so a draw is one load from an index kept in
+# a local variable. ``randint(0, n)`` is drawn as numba draws it: the low bits of a word under the
+# smallest mask covering n - 1, rejected until below n, and no word at all for n = 1. The numbers are
+# those ``np.random.randint`` gives (``tests/planners/test_pomcp_rng.py`` compares them), so the search
+# plays what it played with numba's generator. A draw site reads::
+#
+#     if n > 1:
+#         mask = _mask(n)
+#         while True:
+#             if rix == MT_N:
+#                 rix = _mt_refill(state)
+#             r = state[MT_N + rix] & mask
+#             rix += 1
+#             if r < n:
+#                 break
+#     else:
+#         r = 0
+MT_N = 624
+MT_M = 397
+_MT_UPPER = 0x80000000
+_MT_LOWER = 0x7FFFFFFF
+_MT_MATRIX_A = 0x9908B0DF
+_MASK32 = 0xFFFFFFFF
+
+
+@njit(cache=True)
+def mt_seed(state: np.ndarray, seed: int) -> int:
+    """``np.random.seed(seed)`` as numba does it, into ``state`` (int64, length 2 * 624); returns the
+    index of the next draw (624: the first draw twists)."""
+    s = seed & _MASK32
+    for pos in range(MT_N):
+        state[pos] = s
+        s = (1812433253 * (s ^ (s >> 30)) + pos + 1) & _MASK32
+    return MT_N
+
+
+@njit(cache=True)
+def _mt_refill(state: np.ndarray) -> int:
+    """Twist the 624 words, temper them into ``state[624:]``; returns 0, the index of the next draw."""
+    for i in range(MT_N - MT_M):
+        y = (state[i] & _MT_UPPER) | (state[i + 1] & _MT_LOWER)
+        state[i] = state[i + MT_M] ^ (y >> 1) ^ (-(y & 1) & _MT_MATRIX_A)
+    for i in range(MT_N - MT_M, MT_N - 1):
+        y = (state[i] & _MT_UPPER) | (state[i + 1] & _MT_LOWER)
+        state[i] = state[i + MT_M - MT_N] ^ (y >> 1) ^ (-(y & 1) & _MT_MATRIX_A)
+    y = (state[MT_N - 1] & _MT_UPPER) | (state[0] & _MT_LOWER)
+    state[MT_N - 1] = state[MT_M - 1] ^ (y >> 1) ^ (-(y & 1) & _MT_MATRIX_A)
+    for i in range(MT_N):
+        y = state[i]
+        y ^= y >> 11
+        y ^= (y << 7) & 0x9D2C5680
+        y ^= (y << 15) & 0xEFC60000
+        y ^= y >> 18
+        state[MT_N + i] = y
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _mask(n: int) -> int:
+    """The smallest all-ones mask covering n - 1 (n - 1 < 2**32)."""
+    m = n - 1
+    m |= m >> 1
+    m |= m >> 2
+    m |= m >> 4
+    m |= m >> 8
+    m |= m >> 16
+    return m
+
+
+@njit(cache=True)
+def mt_randint(state: np.ndarray, rix: int, n: int) -> tuple[int, int]:
+    """``np.random.randint(0, n)`` as numba draws it (1 <= n <= 2**32): (the number, the next index). The
+    search inlines this by hand (see above); this copy is the one the tests compare with numba's."""
+    if n == 1:
+        return 0, rix
+    mask = _mask(n)
+    while True:
+        if rix == MT_N:
+            rix = _mt_refill(state)
+        r = state[MT_N + rix] & mask
+        rix += 1
+        if r < n:
+            return r, rix
+
 
 @njit(cache=True)
 def sample_prior(prior: np.ndarray, n: int, seed: int) -> np.ndarray:
@@ -60,7 +156,22 @@ def sample_prior(prior: np.ndarray, n: int, seed: int) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+#: Relative error allowed between a UCB value computed from the reciprocal tables and the exact one: a
+#: few units in the last place (about 1e-16 each) are possible, 1e-12 is far beyond them.
+_SCREEN = 1e-12
+
+
+@njit(cache=True, error_model="numpy")
+def reciprocals(n_max: int) -> np.ndarray:
+    """``out[n] = (1 / n, 1 / sqrt(n))`` for 1 <= n <= n_max (row 0 unused): the screening tables of :func:`_select`."""
+    out = np.zeros((n_max + 1, 2))
+    for n in range(1, n_max + 1):
+        out[n, 0] = 1.0 / n
+        out[n, 1] = 1.0 / math.sqrt(n)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def _select(
     node: int,
     visited: np.ndarray,
@@ -70,35 +181,81 @@ def _select(
     n_actions: int,
     exploration: float,
     ucb: bool,
-) -> int:
-    """GreedyUCB: argmax over untried a of Q(h, a) (+ the UCB1 bonus); uniform among ties.
+    recip: np.ndarray,
+    state: np.ndarray,
+    rix: int,
+) -> tuple[int, int]:
+    """GreedyUCB: argmax over untried a of Q(h, a) (+ the UCB1 bonus); uniform among ties, by reservoir
+    sampling in action order (the k-th tie replaces the best so far with probability 1/k).
 
-    An untried action never simulated has Q = 0 and, with the bonus, +inf.
+    An untried action never simulated has Q = 0 and, with the bonus, +inf: from the first such action on
+    no finite value can win or tie, so the rest of the scan only counts the other never-simulated ones.
+    Before the exact value (two divisions and a square root) an action is screened with the reciprocal
+    tables (multiplications): when even that estimate plus a bound on its error stays below the best so
+    far, the exact value cannot win or tie either, and it is skipped. The choice and the random draws are
+    those of comparing every exact value. Ties draw from the search's generator (``state``, next index
+    ``rix``); returns (the action, the next index).
     """
     log_n = math.log(n_count[node] + 1.0)
+    root_log_n = math.sqrt(log_n)
     base = node * n_actions
     best = -1
     best_q = -np.inf
     ties = 0
-    for a in range(n_actions):
-        if visited[a]:
-            continue
-        n = q_count[base + a]
-        q = q_total[base + a] / n if n > 0 else 0.0
-        if ucb:
+    a = 0
+    while a < n_actions:
+        if not visited[a]:
+            n = q_count[base + a]
             if n == 0:
-                q = np.inf
+                if ucb:
+                    break
+                q = 0.0
             else:
-                q += exploration * math.sqrt(log_n / n)
-        if q > best_q:
-            best_q = q
-            best = a
-            ties = 1
-        elif q == best_q:
-            ties += 1
-            if np.random.randint(0, ties) == 0:
+                total = q_total[base + a]
+                if ucb:
+                    mean = total * recip[n, 0]
+                    bonus = exploration * root_log_n * recip[n, 1]
+                    estimate = mean + bonus
+                    if estimate + (abs(mean) + bonus) * _SCREEN < best_q:
+                        a += 1
+                        continue
+                    q = total / n + exploration * math.sqrt(log_n / n)
+                else:
+                    q = total / n
+            if q > best_q:
+                best_q = q
                 best = a
-    return best
+                ties = 1
+            elif q == best_q:
+                ties += 1
+                mask = _mask(ties)
+                while True:
+                    if rix == MT_N:
+                        rix = _mt_refill(state)
+                    r = state[MT_N + rix] & mask
+                    rix += 1
+                    if r < ties:
+                        break
+                if r == 0:
+                    best = a
+        a += 1
+    if a < n_actions:  # the UCB value of action a is +inf
+        best = a
+        ties = 1
+        for b in range(a + 1, n_actions):
+            if not visited[b] and q_count[base + b] == 0:
+                ties += 1
+                mask = _mask(ties)
+                while True:
+                    if rix == MT_N:
+                        rix = _mt_refill(state)
+                    r = state[MT_N + rix] & mask
+                    rix += 1
+                    if r < ties:
+                        break
+                if r == 0:
+                    best = b
+    return best, rix
 
 
 @njit(cache=True)
@@ -110,8 +267,11 @@ def _rollout(
     horizon: int,
     n_actions: int,
     untried: np.ndarray,
-) -> float:
-    """Uniform over untried actions until the particle terminates or depth reaches the horizon."""
+    state: np.ndarray,
+    rix: int,
+) -> tuple[float, int]:
+    """Uniform over untried actions until the particle terminates or depth reaches the horizon; returns
+    (the return, the next index of the search's generator)."""
     m = 0
     for a in range(n_actions):
         if not visited[a]:
@@ -120,7 +280,16 @@ def _rollout(
     total = 0.0
     steps = 0
     while steps + depth < horizon and m > 0:
-        j = np.random.randint(0, m)
+        j = 0
+        if m > 1:
+            mask = _mask(m)
+            while True:
+                if rix == MT_N:
+                    rix = _mt_refill(state)
+                j = state[MT_N + rix] & mask
+                rix += 1
+                if j < m:
+                    break
         a = untried[j]
         m -= 1
         untried[j] = untried[m]
@@ -130,12 +299,12 @@ def _rollout(
             left -= 1
         if left == 0:
             total += n_actions - 1.0
-            return total
+            return total, rix
         total -= 1.0
-    return total
+    return total, rix
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def search(
     particles: np.ndarray,
     n_particles: int,
@@ -161,7 +330,9 @@ def search(
     Root is node 0. Every state that reaches a depth-1 node is appended to ``d1_states``
     with its node in ``d1_node`` (the first return value counts them).
     """
-    np.random.seed(seed)
+    state = np.empty(2 * MT_N, dtype=np.int64)
+    rix = mt_seed(state, seed)
+    recip = reciprocals(n_simulations)
     n_actions = root_visited.shape[0]
     # root node
     n_count[0] = 0
@@ -179,7 +350,16 @@ def search(
     path_q = np.empty(n_actions + 2, dtype=np.int64)
     path_r = np.empty(n_actions + 2, dtype=np.float64)
     for _ in range(n_simulations):
-        k = np.random.randint(0, n_particles)
+        k = 0
+        if n_particles > 1:
+            mask = _mask(n_particles)
+            while True:
+                if rix == MT_N:
+                    rix = _mt_refill(state)
+                k = state[MT_N + rix] & mask
+                rix += 1
+                if k < n_particles:
+                    break
         left = 0
         for i in range(n_actions):
             present[i] = particles[k, i]
@@ -193,7 +373,7 @@ def search(
         while True:
             if depth >= horizon:
                 break
-            a = _select(node, visited, n_count, q_count, q_total, n_actions, exploration, True)
+            a, rix = _select(node, visited, n_count, q_count, q_total, n_actions, exploration, True, recip, state, rix)
             if a < 0:  # nothing left to try (cannot happen before termination)
                 break
             if depth == 1:
@@ -240,7 +420,7 @@ def search(
             if nxt >= 0:
                 node = nxt
                 continue
-            delayed = _rollout(present, visited, left, depth, horizon, n_actions, untried)
+            delayed, rix = _rollout(present, visited, left, depth, horizon, n_actions, untried, state, rix)
             break
         total = delayed
         for j in range(n_path - 1, -1, -1):
@@ -248,7 +428,7 @@ def search(
             q_count[path_q[j]] += 1
             q_total[path_q[j]] += total
             n_count[path_node[j]] += 1
-    best = _select(0, root_visited, n_count, q_count, q_total, n_actions, exploration, False)
+    best, rix = _select(0, root_visited, n_count, q_count, q_total, n_actions, exploration, False, recip, state, rix)
     return best, n_nodes, n_d1
 
 
