@@ -27,6 +27,7 @@ import argparse
 import contextlib
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -100,9 +101,41 @@ def fresh_database(url: str, name: str) -> str:
 
 
 # ----- the measurements ----------------------------------------------------------------------------------
-def timed_run(config: Path, store: str, **kwargs: Any) -> dict[str, float]:
+def _children_cpu() -> float:
+    """CPU seconds of this process's reaped children (the worker processes, once their pool is shut down)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def server_cpu(pgdata: Path | None) -> float:
+    """CPU seconds the PostgreSQL server has used so far: the postmaster, its reaped children (backends of
+    closed connections) and its live ones, from /proc (0.0 without a server or /proc)."""
+    if pgdata is None:
+        return 0.0
+    try:
+        postmaster = int((pgdata / "postmaster.pid").read_text().split()[0])
+        tick = os.sysconf("SC_CLK_TCK")
+        total = 0
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            pid, ppid = int(stat.parent.name), int(fields[1])
+            if pid == postmaster:
+                total += sum(int(f) for f in fields[11:15])  # utime stime cutime cstime
+            elif ppid == postmaster:
+                total += int(fields[11]) + int(fields[12])
+        return total / tick
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def timed_run(config: Path, store: str, pgdata: Path | None = None, **kwargs: Any) -> dict[str, float]:
     """One run into ``store``: its wall time (with the start: store, workers), the episodes played, the mean
-    episode time and the rate over the second half of the episodes stored, and the rate over the whole run."""
+    episode time and the rate over the second half of the episodes stored, the rate over the whole run, and
+    CPU seconds per episode of this process (``cpu``: runner, store client, and the episodes when it plays
+    them itself), of the worker processes (``cpu_workers``, start included) and of the database server."""
     from causalplan.experiments import load_config, run_experiment
 
     elapsed: list[float] = []
@@ -112,15 +145,33 @@ def timed_run(config: Path, store: str, **kwargs: Any) -> dict[str, float]:
         stamps.append(time.perf_counter())
         elapsed.append(float(record["elapsed_s"]))
 
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu, children, server = time.perf_counter(), time.process_time(), _children_cpu(), server_cpu(pgdata)
     summary = run_experiment(load_config(config), store, progress=False, on_record=note, **kwargs)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    children, server = _children_cpu() - children, server_cpu(pgdata) - server
     # the second half of the episodes: every worker has started and loaded numba's compiled kernels
     half = stamps[len(stamps) // 2:]
     steady = (len(half) - 1) / (half[-1] - half[0]) if len(half) > 1 and half[-1] > half[0] else 0.0
     late = elapsed[len(elapsed) // 2:]
+    n = max(1, summary.played)
     return {"wall": wall, "played": summary.played, "mean": sum(late) / max(1, len(late)), "rate": steady,
-            "overall": summary.played / wall, "cpu": cpu / max(1, summary.played)}
+            "overall": summary.played / wall, "cpu": cpu / n, "cpu_workers": children / n, "cpu_server": server / n,
+            "episode_cpu": sum(elapsed) / n}
+
+
+def worker_start_cpu() -> tuple[float, float]:
+    """(wall, CPU) seconds of a fresh interpreter that imports what a worker process imports to play an episode
+    and loads the POMCP kernels from numba's cache: what every worker process pays before its first episode."""
+    child = ("import time, resource; t = time.perf_counter(); from causalplan.experiments.episode import play_spec;"
+             "from causalplan.objects import load_object; from causalplan.planners import run_episode;"
+             "from causalplan.planners.pomcp import pomcp_hcm_planner; from causalplan.pomdp import make_problems;"
+             "p = make_problems(load_object('wall_lamp'), 'troubleshooting')[0];"
+             "run_episode(p, pomcp_hcm_planner(simulations=16), seed=0);"
+             "r = resource.getrusage(resource.RUSAGE_SELF); print(time.perf_counter() - t, r.ru_utime + r.ru_stime)")
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=True, timeout=600)
+    wall = time.perf_counter() - t0
+    return wall, float(out.stdout.split()[1])
 
 
 class Replay:
@@ -144,11 +195,12 @@ class Replay:
         pass
 
 
-def store_overhead_ms(config: Path, records: dict[str, dict[str, Any]], store: str) -> tuple[float, float]:
+def store_overhead_ms(config: Path, records: dict[str, dict[str, Any]], store: str,
+                      pgdata: Path | None = None) -> tuple[float, float, float]:
     """Milliseconds per episode of the runner and the store alone: wall time over the second half of the
-    episodes, and this process's CPU time over the whole run (load-independent; not the database server's)."""
-    out = timed_run(config, store, executor=Replay(records))
-    return (1000 / out["rate"] if out["rate"] else float("nan")), 1000 * out["cpu"]
+    episodes, this process's CPU time over the whole run and the database server's (load-independent)."""
+    out = timed_run(config, store, pgdata, executor=Replay(records))
+    return (1000 / out["rate"] if out["rate"] else float("nan")), 1000 * out["cpu"], 1000 * out["cpu_server"]
 
 
 def ray_case(config: Path, store: str, cpus: int) -> dict[str, Any]:
@@ -226,9 +278,12 @@ def main(argv: Sequence[str] | None = None) -> None:
             except Exception as exc:
                 pg_error = f"{type(exc).__name__}: {exc}"
         with stack:
+            pgdata = {"SQLite": None, "PostgreSQL": folder / "pg" / "pgdata"}
             print(f"\n{'executor':24s} {'database':11s} {'episodes/s':>11s} {'mean episode ms':>16s} "
-                  f"{'with start: episodes/s':>23s} {'wall s':>7s}")
+                  f"{'with start: episodes/s':>23s} {'wall s':>7s}   CPU ms an episode: {'runner':>6s} {'workers':>7s} "
+                  f"{'database':>8s} {'total':>6s}")
             rates: dict[tuple[str, str], float] = {}
+            cpus: dict[tuple[str, str], dict[str, float]] = {}
             cases: list[tuple[str, dict[str, Any] | None]] = [
                 ("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
                 ("ray, 1 CPU", None), ("ray, 2 CPUs", None),
@@ -240,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                     else:
                         store = fresh_database(base, f"run{i}")
                     if kwargs is not None:
-                        out = timed_run(config, store, **kwargs)
+                        out = timed_run(config, store, pgdata[db_name], **kwargs)
                     elif args.skip_ray:
                         continue
                     else:
@@ -250,8 +305,12 @@ def main(argv: Sequence[str] | None = None) -> None:
                             continue
                         out = child
                     rates[(label, db_name)] = out["rate"]
+                    cpus[(label, db_name)] = out
+                    total = out["cpu"] + out.get("cpu_workers", 0.0) + out.get("cpu_server", 0.0)
                     print(f"{label:24s} {db_name:11s} {out['rate']:11.1f} {1000 * out['mean']:16.1f} "
-                          f"{out['overall']:23.1f} {out['wall']:7.1f}")
+                          f"{out['overall']:23.1f} {out['wall']:7.1f}   {'':18s} {1000 * out['cpu']:6.2f} "
+                          f"{1000 * out.get('cpu_workers', 0.0):7.2f} {1000 * out.get('cpu_server', 0.0):8.2f} "
+                          f"{1000 * total:6.2f}")
             if pg_error:
                 print(f"{'(all)':24s} {'PostgreSQL':11s} skipped: {pg_error}")
             print()
@@ -262,14 +321,37 @@ def main(argv: Sequence[str] | None = None) -> None:
                 r1, r2 = rates.get(("ray, 1 CPU", db_name)), rates.get(("ray, 2 CPUs", db_name))
                 if r1 and r2:
                     print(f"{db_name}: Ray 2 CPUs / 1 = {r2 / r1:.2f}×")
+            start_wall, start_cpu = worker_start_cpu()
+            print(f"\na worker process's start (imports + numba's cached kernels + a tiny episode): {start_wall:.2f} s wall, "
+                  f"{start_cpu:.2f} s CPU")
+            print("where the CPU of 2 local workers goes, per episode, against 1 worker (load-independent; "
+                  "the ratio a 2-core machine with nothing else running could reach is the last figure):")
+            for db_name, _ in databases:
+                one_c, two_c = cpus.get(("local, 1 worker", db_name)), cpus.get(("local, 2 workers", db_name))
+                if not (one_c and two_c):
+                    continue
+                n = two_c["played"]
+                played = two_c["episode_cpu"]  # the episodes' own time (planner and environment), in the workers
+                start = 2 * start_cpu / n
+                ipc = max(0.0, two_c["cpu_workers"] - played - start)
+                serial = two_c["cpu"] + two_c["cpu_server"]  # the runner, the store client and the database: one process each
+                total = two_c["cpu"] + two_c["cpu_workers"] + two_c["cpu_server"]
+                one_total = one_c["cpu"] + one_c["cpu_server"]
+                bound = one_total * n / max(total * n / 2, serial * n, 1e-9)
+                print(f"  {db_name:11s} episodes {1000 * played:.2f} ms, worker start {1000 * start:.2f} ms "
+                      f"(2 × {start_cpu:.2f} s over {n} episodes), worker rest (pickling, queues) {1000 * ipc:.2f} ms, "
+                      f"runner + store client "
+                      f"{1000 * two_c['cpu']:.2f} ms, database server {1000 * two_c['cpu_server']:.2f} ms; total "
+                      f"{1000 * total:.2f} ms against {1000 * one_total:.2f} ms with 1 worker; store and runner "
+                      f"{100 * serial / total:.1f} % of the CPU; CPU-bound 2 / 1 ≤ {bound:.2f}×")
             print(f"\nstore overhead per episode (runner + store, records replayed; mean episode {1000 * mean_s:.1f} ms "
                   "played in this process):")
             for db_name, base in databases:
                 store = f"sqlite:///{folder / 'replay.sqlite'}" if base is None else fresh_database(base, "replay")
-                ms, cpu_ms = store_overhead_ms(config, records, store)
+                ms, cpu_ms, server_ms = store_overhead_ms(config, records, store, pgdata[db_name])
                 print(f"  {db_name:11s} {ms:6.2f} ms = {100 * ms / 20:.1f} % of a 20 ms episode "
                       f"({100 * ms / (1000 * mean_s):.1f} % of this grid's) (target < 5 %); "
-                      f"CPU of this process {cpu_ms:.2f} ms an episode")
+                      f"CPU of this process {cpu_ms:.2f} ms an episode, of the database server {server_ms:.2f} ms")
         print(f"\nload after: {uptime()}")
 
 

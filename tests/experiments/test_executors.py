@@ -111,3 +111,29 @@ def test_every_episode_comes_back_even_when_all_in_flight_finish_together(tmp_pa
     finally:
         ex.close()
     assert sorted(keys) == sorted(s.key for s in specs)
+
+
+def test_the_last_episodes_of_a_grid_are_shared_out_among_the_workers(tmp_path: Path) -> None:
+    """Fast episodes go to workers in chunks (about 50 ms of work); once the source is exhausted a chunk is at most
+    a worker's share of what is left, so the end of a grid does not wait on one worker's long chunk."""
+    import concurrent.futures as cf
+
+    from causalplan.experiments import expand
+    from causalplan.experiments.executors import ListSource, _Schedule
+
+    specs = [s for s in expand(load_config(write_config(tmp_path / "c.yaml", runs=8))) if s.planner_label == "greedy"]
+    assert len(specs) >= 12
+    pool = cf.ThreadPoolExecutor(1)
+    try:
+        plan = _Schedule(2, 1, lambda kind, size: pool)
+        source = ListSource(specs[:12])
+        plan.refill(source)  # one per slot (4) until a time per episode is known
+        label = specs[0].planner_label
+        plan.chunks[label].mean_s = 0.005  # then 50 ms of work is ten episodes
+        plan.refill(source)
+        assert source.exhausted and len(plan.queues[label]) == 12
+        sizes = [len(batch) for _, batch in plan.batches()]
+        assert sizes == [6, 3, 2, 1], sizes  # before: 10 and 2; now at most half of what is left each
+        assert sum(sizes) == 12
+    finally:
+        pool.shutdown()

@@ -217,10 +217,14 @@ class _Schedule:
     """The local executor's queues: specs pulled from the source as slots free up, queued per planner
     label (source order within a label) and taken round-robin across labels; a future runs a chunk of one
     label's episodes, sized from that label's mean episode time (one for threads and for slow planners).
-    Enough is pulled to fill every free slot with a full chunk."""
+    Enough is pulled to fill every free slot with a full chunk. Once the source has nothing more to give,
+    the episodes left are shared out: a chunk is at most a worker's share of its label's queue, so that
+    the last episodes of a grid do not wait in one worker's chunk while the others are idle."""
 
     def __init__(self, workers: int, llm_concurrency: int, make_pool: Callable[[str, int | None], cf.Executor]):
         self.inline = workers == 1
+        self.workers = workers
+        self.draining = False  # the source is exhausted: what is queued is all there is
         self.queues: dict[str, deque[EpisodeSpec]] = {}
         self.kind_of: dict[str, str] = {}  # label -> process | thread | batch
         self.chunks: dict[str, _ChunkSize] = {}
@@ -245,6 +249,7 @@ class _Schedule:
 
     def refill(self, source: SpecSource) -> None:
         if source.exhausted:
+            self.draining = True
             return
         total = sum(  # in all, a full chunk of the kind's fastest label for every slot
             self.limits[kind] * max([self.chunk_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
@@ -257,6 +262,7 @@ class _Schedule:
             if spec.planner_label not in self.queues:
                 self._new_label(spec)
             self.queues[spec.planner_label].append(spec)
+        self.draining = source.exhausted
 
     def _new_label(self, spec: EpisodeSpec) -> None:
         label = spec.planner_label
@@ -280,8 +286,10 @@ class _Schedule:
         """The chunks to submit now, one per free slot of each pool."""
         for kind, pool in self.pools.items():
             while self.in_flight[kind] < self.limits[kind] and (label := self.next_label(kind)) is not None:
-                size = 1 if kind != "process" else self.chunks[label]()
                 queue = self.queues[label]
+                size = 1 if kind != "process" else self.chunks[label]()
+                if self.draining and size > 1:  # the end of the grid: a worker's share at most
+                    size = min(size, -(-len(queue) // self.workers))
                 self.in_flight[kind] += 1
                 yield pool, [queue.popleft() for _ in range(min(size, len(queue)))]
 
