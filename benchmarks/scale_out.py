@@ -1,7 +1,7 @@
 """How a POMCP grid scales out: episodes per second with 1 and 2 local workers and with Ray on 1 and 2 CPUs,
 each on SQLite and on PostgreSQL, and what the store costs per episode.
 
-- The grid: pomcp+hcm (``--simulations``, default 768: about 20 ms an episode on an idle core here) on
+- The grid: pomcp+hcm (``--simulations``, default 768: 3–5 ms an episode here since the search got faster) on
   four lamps, troubleshooting, every fault, ``--runs`` runs. A warm-up run first fills numba's on-disk cache, so no
   worker compiles during a measurement.
 - Throughput: ``run_experiment`` into a fresh store; episodes per second over the second half of the
@@ -11,6 +11,11 @@ each on SQLite and on PostgreSQL, and what the store costs per episode.
   on loopback only. PostgreSQL is a throw-away cluster in a temp folder on a
   unix socket (``initdb``; as root, run as the ``postgres`` user); without it, or without psycopg, those rows
   are skipped with the reason.
+- CPU per episode (load-independent, unlike the rates): this process (runner, store client; the episodes too
+  with 1 worker), the worker processes (their start included: they are reaped when the pool shuts down) and the
+  PostgreSQL server (its processes' times from /proc); a worker's start measured alone (a fresh interpreter that
+  imports what a worker imports and loads the cached kernels); from these, the store's and runner's share of the
+  CPU and the 2 / 1 ratio two idle cores would allow.
 - Store overhead: the runner and the store alone, with the episodes' records replayed by an executor that
   plays nothing (claims, one transaction per episode, lease release): time per episode over the second
   half, in ms and as a share of a 20 ms episode and of the measured mean episode time.
@@ -155,8 +160,7 @@ def timed_run(config: Path, store: str, pgdata: Path | None = None, **kwargs: An
     late = elapsed[len(elapsed) // 2:]
     n = max(1, summary.played)
     return {"wall": wall, "played": summary.played, "mean": sum(late) / max(1, len(late)), "rate": steady,
-            "overall": summary.played / wall, "cpu": cpu / n, "cpu_workers": children / n, "cpu_server": server / n,
-            "episode_cpu": sum(elapsed) / n}
+            "overall": summary.played / wall, "cpu": cpu / n, "cpu_workers": children / n, "cpu_server": server / n}
 
 
 def worker_start_cpu() -> tuple[float, float]:
@@ -324,26 +328,24 @@ def main(argv: Sequence[str] | None = None) -> None:
             start_wall, start_cpu = worker_start_cpu()
             print(f"\na worker process's start (imports + numba's cached kernels + a tiny episode): {start_wall:.2f} s wall, "
                   f"{start_cpu:.2f} s CPU")
-            print("where the CPU of 2 local workers goes, per episode, against 1 worker (load-independent; "
-                  "the ratio a 2-core machine with nothing else running could reach is the last figure):")
+            print("where the CPU of 2 local workers goes, per episode, against 1 worker (CPU time: load-independent, "
+                  "unlike the rates; the 1-worker run plays in this process, which the warm-up already warmed):")
             for db_name, _ in databases:
                 one_c, two_c = cpus.get(("local, 1 worker", db_name)), cpus.get(("local, 2 workers", db_name))
                 if not (one_c and two_c):
                     continue
                 n = two_c["played"]
-                played = two_c["episode_cpu"]  # the episodes' own time (planner and environment), in the workers
                 start = 2 * start_cpu / n
-                ipc = max(0.0, two_c["cpu_workers"] - played - start)
-                serial = two_c["cpu"] + two_c["cpu_server"]  # the runner, the store client and the database: one process each
+                serial = two_c["cpu"] + two_c["cpu_server"]  # the runner, the store client and the database
                 total = two_c["cpu"] + two_c["cpu_workers"] + two_c["cpu_server"]
                 one_total = one_c["cpu"] + one_c["cpu_server"]
                 bound = one_total * n / max(total * n / 2, serial * n, 1e-9)
-                print(f"  {db_name:11s} episodes {1000 * played:.2f} ms, worker start {1000 * start:.2f} ms "
-                      f"(2 × {start_cpu:.2f} s over {n} episodes), worker rest (pickling, queues) {1000 * ipc:.2f} ms, "
-                      f"runner + store client "
-                      f"{1000 * two_c['cpu']:.2f} ms, database server {1000 * two_c['cpu_server']:.2f} ms; total "
-                      f"{1000 * total:.2f} ms against {1000 * one_total:.2f} ms with 1 worker; store and runner "
-                      f"{100 * serial / total:.1f} % of the CPU; CPU-bound 2 / 1 ≤ {bound:.2f}×")
+                print(f"  {db_name:11s} workers {1000 * two_c['cpu_workers']:.2f} ms (of which their start "
+                      f"{1000 * start:.2f} ms: 2 × {start_cpu:.2f} s over {n} episodes; the rest: episodes, their first-time "
+                      f"costs in a fresh process, pickling), runner + store client {1000 * two_c['cpu']:.2f} ms, database "
+                      f"server {1000 * two_c['cpu_server']:.2f} ms; total {1000 * total:.2f} ms against {1000 * one_total:.2f} "
+                      f"ms with 1 worker; store and runner {100 * serial / total:.1f} % of the CPU; on 2 idle cores "
+                      f"2 / 1 ≤ {bound:.2f}×")
             print(f"\nstore overhead per episode (runner + store, records replayed; mean episode {1000 * mean_s:.1f} ms "
                   "played in this process):")
             for db_name, base in databases:
