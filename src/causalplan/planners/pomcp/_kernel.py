@@ -188,8 +188,9 @@ def _select(
     """GreedyUCB: argmax over untried a of Q(h, a) (+ the UCB1 bonus); uniform among ties, by reservoir
     sampling in action order (the k-th tie replaces the best so far with probability 1/k).
 
-    An untried action never simulated has Q = 0 and, with the bonus, +inf: from the first such action on
-    no finite value can win or tie, so the rest of the scan only counts the other never-simulated ones.
+    An untried action never simulated has Q = 0 and, with the bonus, +inf: after the first such action no
+    finite value can win or tie, so the rest of the scan computes no value, only counts the other
+    never-simulated ones.
     Before the exact value (two divisions and a square root) an action is screened with the reciprocal
     tables (multiplications): when even that estimate plus a bound on its error stays below the best so
     far, the exact value cannot win or tie either, and it is skipped. The choice and the random draws are
@@ -207,9 +208,10 @@ def _select(
         if not visited[a]:
             n = q_count[base + a]
             if n == 0:
-                if ucb:
-                    break
-                q = 0.0
+                q = np.inf if ucb else 0.0
+            elif best_q == np.inf:  # a never-simulated action came before: no finite value wins or ties
+                a += 1
+                continue
             else:
                 total = q_total[base + a]
                 if ucb:
@@ -239,22 +241,6 @@ def _select(
                 if r == 0:
                     best = a
         a += 1
-    if a < n_actions:  # the UCB value of action a is +inf
-        best = a
-        ties = 1
-        for b in range(a + 1, n_actions):
-            if not visited[b] and q_count[base + b] == 0:
-                ties += 1
-                mask = _mask(ties)
-                while True:
-                    if rix == MT_N:
-                        rix = _mt_refill(state)
-                    r = state[MT_N + rix] & mask
-                    rix += 1
-                    if r < ties:
-                        break
-                if r == 0:
-                    best = b
     return best, rix
 
 
