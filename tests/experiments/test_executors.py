@@ -137,3 +137,31 @@ def test_the_last_episodes_of_a_grid_are_shared_out_among_the_workers(tmp_path: 
         assert sum(sizes) == 12
     finally:
         pool.shutdown()
+
+
+def test_a_planners_warm_hook_runs_once_here_before_worker_processes_start(tmp_path: Path) -> None:
+    """The local executor runs a planner's ``warm`` (POMCP: numba's cache filled) once in its own process before it
+    makes the process pool, so worker processes load the compiled kernels instead of each compiling them."""
+    from dataclasses import replace
+
+    from causalplan.experiments import expand
+    from causalplan.experiments.executors import ListSource, _Schedule
+    from causalplan.planners.options import NoOptions
+    from causalplan.planners.registry import planner_info, register_planner
+
+    events: list[str] = []
+    register_planner("warmed", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions,
+                     warm=lambda: events.append("warm"))
+    specs = [replace(s, planner="warmed") for s in expand(load_config(write_config(tmp_path / "c.yaml", runs=2)))]
+
+    def make_pool(kind: str, size: int | None) -> object:
+        events.append(f"pool {kind}")
+        return object()
+
+    plan = _Schedule(2, 1, make_pool)  # type: ignore[arg-type]
+    plan.refill(ListSource(specs))
+    assert events == ["warm", "pool process"], events  # once, whatever the labels, and before the pool
+    inline = _Schedule(1, 1, make_pool)  # type: ignore[arg-type]
+    inline.refill(ListSource(specs))
+    assert events == ["warm", "pool process"]  # one worker plays here: nothing to warm for others
+    assert planner_info("pomcp").warm == planner_info("pomcp+hcm").warm == "causalplan.planners.pomcp:warm_kernels"

@@ -46,3 +46,23 @@ def test_reciprocal_tables():
     assert table.shape == (6, 2)
     assert table[4, 0] == 0.25 and table[4, 1] == 0.5
     assert table[3, 0] == 1.0 / 3 and table[3, 1] == 1.0 / np.sqrt(3)
+
+
+def test_warm_kernels_fills_an_empty_numba_cache_once(tmp_path):
+    """In a fresh interpreter with an empty cache folder: cold, then warm after warm_kernels(), and a second call
+    finds it warm (the local executor calls it before starting worker processes)."""
+    import os
+    import subprocess
+    import sys
+
+    child = (
+        "from causalplan.planners.pomcp import kernels_cached, warm_kernels; before = kernels_cached(); warm_kernels();"
+        "print(before, kernels_cached())"
+    )
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "True"]
+    assert len(list(tmp_path.rglob("*.nbi"))) >= 3
+    again = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, timeout=600)
+    assert again.stdout.split() == ["True", "True"], again.stderr[-2000:]

@@ -64,7 +64,8 @@ from causalplan.experiments.executor_base import (  # re-exported: the names run
     as_source,
 )
 from causalplan.experiments.grid import EpisodeSpec
-from causalplan.planners.registry import Registrations, install_registrations, runtime_registrations
+from causalplan.planners.registry import REGISTRY, Registrations, install_registrations, runtime_registrations
+from causalplan.plugins import load_factory
 
 __all__ = ["POLL_S", "EpisodeError", "Executor", "ListSource", "LocalExecutor", "Result", "SpecSource", "as_source",
            "batched_slots", "default_workers", "deferred_signals", "make_executor", "play_chunk"]
@@ -225,6 +226,7 @@ class _Schedule:
         self.inline = workers == 1
         self.workers = workers
         self.draining = False  # the source is exhausted: what is queued is all there is
+        self.warmed: set[str] = set()  # planners whose warm hook has run
         self.queues: dict[str, deque[EpisodeSpec]] = {}
         self.kind_of: dict[str, str] = {}  # label -> process | thread | batch
         self.chunks: dict[str, _ChunkSize] = {}
@@ -272,8 +274,20 @@ class _Schedule:
         self.chunks[label] = _ChunkSize()
         if slots:
             self.limits["batch"] = max(self.limits["batch"], slots)
+        if kind == "process" and not self.inline:
+            self._warm(spec.planner)
         if kind not in self.pools and not (kind == "process" and self.inline):
             self.pools[kind] = self._make_pool(kind, self.limits[kind] if kind == "batch" else None)
+
+    def _warm(self, planner: str) -> None:
+        """The planner's ``warm`` hook, once, here, before worker processes play it (a compile cache filled
+        once instead of by every worker at the same time)."""
+        if planner in self.warmed:
+            return
+        self.warmed.add(planner)
+        info = REGISTRY.get(planner)
+        if info is not None and info.warm is not None:
+            load_factory(info.warm, info.owner)()
 
     def next_label(self, kind: str) -> str | None:
         labels = [label for label, q in self.queues.items() if q and self.kind_of[label] == kind]

@@ -23,8 +23,9 @@ BUILTIN: tuple[PlannerInfo, ...] = (
                 "The paper's hybrid (§3.3): the LLM's suggestion weighed by the causal model through a factored belief.",
                 concurrency="backend", llm=True, uses_hcm=True, baseline="llm"),
     PlannerInfo("pomcp", "causalplan.planners.pomcp:pomcp_planner", POMCPOptions,
-                "POMCP of Basu et al. (2025) from the uninformative prior (numba).", requires=("numba",)),
+                "POMCP of Basu et al. (2025) from the uninformative prior (numba).", requires=("numba",),
+                warm="causalplan.planners.pomcp:warm_kernels"),
     PlannerInfo("pomcp+hcm", "causalplan.planners.pomcp:pomcp_hcm_planner", POMCPHCMOptions,
                 "POMCP of Basu et al. (2025) from the causal-model prior α / 1 − α (numba).", uses_hcm=True,
-                baseline="pomcp", requires=("numba",)),
+                baseline="pomcp", requires=("numba",), warm="causalplan.planners.pomcp:warm_kernels"),
 )

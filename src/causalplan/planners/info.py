@@ -35,6 +35,9 @@ class PlannerInfo:
     oracle       it reads the ground truth (not a real planner: a reference)
     baseline     the planner it is compared with in the report's headline comparison (it without the HCM)
     requires     modules it needs (checked without importing them: ``causalplan planners`` says what is missing)
+    warm         ``"module:callable"`` (or a callable) the local executor runs once in its own process before it
+                 starts worker processes for the planner: e.g. to fill a compile cache once, so that the workers
+                 load it instead of all compiling at the same time
     """
 
     name: str
@@ -47,6 +50,7 @@ class PlannerInfo:
     oracle: bool = False
     baseline: str | None = None
     requires: tuple[str, ...] = ()
+    warm: str | Callable[[], None] | None = None
 
     @property
     def owner(self) -> str:

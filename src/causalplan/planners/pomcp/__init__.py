@@ -14,9 +14,12 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 from causalplan.planners.pomcp.planner import (
     POMCPPlanner,
     POMCPPolicy,
+    kernels_cached,
     pomcp_hcm_planner,
     pomcp_planner,
     prior_probabilities,
+    warm_kernels,
 )
 
-__all__ = ["POMCPPlanner", "POMCPPolicy", "pomcp_hcm_planner", "pomcp_planner", "prior_probabilities"]
+__all__ = ["POMCPPlanner", "POMCPPolicy", "kernels_cached", "pomcp_hcm_planner", "pomcp_planner", "prior_probabilities",
+           "warm_kernels"]

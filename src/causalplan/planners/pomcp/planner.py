@@ -261,6 +261,32 @@ class POMCPPlanner:
         }
 
 
+#: The compiled kernels (``@njit(cache=True)``: numba keeps them on disk, beside the module or in NUMBA_CACHE_DIR).
+KERNELS: tuple[Any, ...] = (_kernel.sample_prior, _kernel.search, _kernel.update)
+
+
+def kernels_cached() -> bool:
+    """Whether numba's on-disk cache holds every kernel for this source (False if that cannot be told)."""
+    try:
+        return all(len(k._cache._cache_file._load_index()) > 0 for k in KERNELS)
+    except Exception:  # numba's cache internals: unknown to this numba version, say not
+        return False
+
+
+def warm_kernels() -> None:
+    """Fill numba's on-disk cache, compiling the kernels (about 6 s of CPU here) if it does not hold them yet: the
+    local executor calls this once before it starts worker processes, which then load the kernels from the cache
+    (a fraction of a second each) instead of each compiling them at the same time. Nothing when the cache is warm."""
+    if kernels_cached():
+        return
+    from causalplan.objects import load_object
+    from causalplan.planners.run import run_episode
+    from causalplan.pomdp import make_problems
+
+    problem = make_problems(load_object("wall_lamp"), Task.TROUBLESHOOTING)[0]
+    run_episode(problem, POMCPPlanner(prior="hcm", name="pomcp+hcm", simulations=16), seed=0)
+
+
 def pomcp_planner(**options: Any) -> POMCPPlanner:
     """``pomcp``: the uninformative prior, 0.5 for every attribute."""
     return POMCPPlanner(prior="none", name="pomcp", **options)
