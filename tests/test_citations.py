@@ -3,7 +3,8 @@ semantics are docs/design.md, cited by its anchors: ``docs/design.md#hybrid``), 
 "issues 18, 21"), no helper's branch name ("h19c"). Say what the code does and why instead.
 
 It reads the files as they are in the checkout — src/ (code, help text, the report's templates), docs/, the
-README, scripts/ and .ci/ — so a citation added on any branch fails here before it is merged.
+README, scripts/, .ci/, tests/ and benchmarks/ — so a citation added on any branch fails here before it is
+merged. This file is not read (it holds examples), nor are the files in ``NOT_YET``.
 """
 
 from __future__ import annotations
@@ -12,16 +13,31 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SCANNED = [ROOT / "src", ROOT / "docs", ROOT / "README.md", ROOT / "scripts", ROOT / ".ci", ROOT / "mkdocs.yml"]
+SCANNED = [ROOT / "src", ROOT / "docs", ROOT / "README.md", ROOT / "scripts", ROOT / ".ci", ROOT / "mkdocs.yml",
+           ROOT / "tests", ROOT / "benchmarks"]
+SELF = Path(__file__).resolve()  # this file holds the pattern's examples
+#: Files (or a folder: every file under it) not yet scanned, relative to the checkout: other branches are
+#: editing them now, and their citations are to be cleaned, and the entry removed, once those are merged.
+NOT_YET = {
+    "benchmarks/pomcp_speed.py",
+    "benchmarks/scale_out.py",
+    "benchmarks/reproduce_basu2025.py",
+    "tests/experiments",  # every file under it, test_ray_faults.py and ray_helpers.py among them
+}
 SUFFIXES = {".py", ".md", ".yaml", ".yml", ".html", ".sh", ".txt", ".toml", ".css", ".js", ""}
 
 CITATION = re.compile(
     r"(?-i:DESIGN(?:\.md)?\s*§|DESIGN\.md)"  # the specification behind the issues, not in this repository
     r"|\bissues?\s*#?\d+"  # issue 21, issues 18, 21, issue #7
     r"|\b(?:before|since|after|as of)\s+#\d+"  # since #21
-    r"|\bh\d{2}[a-z]?\b",  # a helper's branch (h17b, h19c)
+    r"|\bh(?!11\b)\d{2}[a-z]?\b",  # a helper's branch (h17b, h19c); not h11, the HTTP library uvicorn runs on
     re.IGNORECASE,
 )
+
+
+def _not_yet(path: Path) -> bool:
+    rel = path.relative_to(ROOT).as_posix()
+    return any(rel == entry or rel.startswith(entry + "/") for entry in NOT_YET)
 
 
 def _files() -> list[Path]:
@@ -32,7 +48,7 @@ def _files() -> list[Path]:
         elif base.is_dir():
             out += [p for p in sorted(base.rglob("*")) if p.is_file() and p.suffix in SUFFIXES
                     and not any(part == "__pycache__" or part.endswith(".egg-info") for part in p.parts)]
-    return out
+    return [p for p in out if p.resolve() != SELF and not _not_yet(p)]
 
 
 def citations(text: str) -> list[tuple[int, str]]:
@@ -42,8 +58,9 @@ def citations(text: str) -> list[tuple[int, str]]:
 
 def test_the_pattern_finds_what_it_must_and_nothing_else() -> None:
     found = [c for _, c in citations("as before issue 21 (DESIGN §5a); issues 18, 21; Issue 11 §2; since #21; h19c\n"
-                                     "DESIGN.md says; see docs/design.md#hybrid; a 2-issue fix; shape (h, w); h1 html")]
-    assert found == ["issue 21", "DESIGN §", "issues 18", "Issue 11", "since #21", "h19c", "DESIGN.md"]
+                                     "DESIGN.md says; see docs/design.md#hybrid; a 2-issue fix; shape (h, w); h1 html; "
+                                     "import h11; h11a")]
+    assert found == ["issue 21", "DESIGN §", "issues 18", "Issue 11", "since #21", "h19c", "DESIGN.md", "h11a"]
 
 
 def test_no_file_cites_an_issue_or_the_design_spec() -> None:

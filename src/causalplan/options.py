@@ -17,10 +17,10 @@ from __future__ import annotations
 import types
 import typing
 from collections.abc import Mapping
-from typing import Any, Literal, Self
+from typing import Any, ClassVar, Literal, Self
 
 import annotated_types
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic.fields import FieldInfo
 
 from causalplan.errors import ConfigError
@@ -53,6 +53,22 @@ class Options(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, arbitrary_types_allowed=True)
 
+    #: Options taken out of the declaration: name -> (the value every run now has, what to do instead).
+    #: Given at that value, one is accepted and dropped (a config that wrote it keeps its hash and its
+    #: store); at any other value it is refused in one line with the advice. The response cache keys on
+    #: it at that value (:meth:`~causalplan.llm.backends.registry.ResolvedBackend.cache_options`).
+    retired: ClassVar[Mapping[str, tuple[Any, str]]] = {}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, values: Any) -> Any:
+        if not cls.retired or not isinstance(values, Mapping) or not any(k in cls.retired for k in values):
+            return values
+        for name, value in values.items():
+            if name in cls.retired and not _same(value, cls.retired[name][0]):
+                raise ValueError(f"option {name}={show(value)} is no longer taken: {cls.retired[name][1]}")
+        return {k: v for k, v in values.items() if k not in cls.retired}
+
     @classmethod
     def validated(cls, owner: str, values: Mapping[str, Any]) -> Self:
         """The options ``values`` set, checked against the declaration (``owner`` names who takes them)."""
@@ -73,13 +89,13 @@ class Options(BaseModel):
         return out
 
 
-def _kinds(annotation: Any) -> set[Any]:
+def option_kinds(annotation: Any) -> set[Any]:
     """The plain types an annotation accepts (``int | None`` → {int, None}; a Literal → its values' types)."""
     origin = typing.get_origin(annotation)
     if origin is typing.Annotated:
-        return _kinds(typing.get_args(annotation)[0])
+        return option_kinds(typing.get_args(annotation)[0])
     if origin in (typing.Union, types.UnionType):
-        return set().union(*(_kinds(a) for a in typing.get_args(annotation)))
+        return set().union(*(option_kinds(a) for a in typing.get_args(annotation)))
     if origin is Literal:
         return {type(v) for v in typing.get_args(annotation)}
     return {annotation}
@@ -88,7 +104,7 @@ def _kinds(annotation: Any) -> set[Any]:
 def kind_error(annotation: Any, value: Any) -> str | None:
     """Why ``value`` is not of the kind the option declares (None: it is, or pydantic decides), as the
     end of "must be …": pydantic's lax mode would turn ``true`` into 1, ``1`` into true, ``"2"`` into 2."""
-    kinds = _kinds(annotation)
+    kinds = option_kinds(annotation)
     if value is None or Any in kinds or str in kinds:
         return None
     numeric = kinds & {int, float}
@@ -110,6 +126,11 @@ class OpenOptions(Options):
     factory's signature (:func:`causalplan.plugins.signature_options`); nothing is ever validated by it."""
 
     model_config = ConfigDict(extra="allow")
+
+
+def _same(value: Any, kept: Any) -> bool:
+    """Whether ``value`` is ``kept`` of the same kind (``0`` is not ``false``)."""
+    return type(value) is type(kept) and value == kept
 
 
 def show(value: Any) -> str:
@@ -173,12 +194,18 @@ def _describe(annotation: Any, metadata: list[Any]) -> str:
     return getattr(annotation, "__name__", str(annotation))
 
 
-def _range(metadata: list[Any]) -> str:
+def option_bounds(metadata: list[Any]) -> dict[str, Any]:
+    """The range a field's metadata sets: ``{"ge": 0, "le": 1}`` (any of ``ge``, ``gt``, ``le``, ``lt``)."""
     bounds: dict[str, Any] = {}
     for m in metadata:
         for kind in ("ge", "gt", "le", "lt"):
             if isinstance(m, getattr(annotated_types, kind.capitalize())):
                 bounds[kind] = getattr(m, kind)
+    return bounds
+
+
+def _range(metadata: list[Any]) -> str:
+    bounds = option_bounds(metadata)
     low = ("ge", bounds["ge"]) if "ge" in bounds else ("gt", bounds["gt"]) if "gt" in bounds else None
     high = ("le", bounds["le"]) if "le" in bounds else ("lt", bounds["lt"]) if "lt" in bounds else None
     if low and high and low[0] == "ge" and high[0] == "le":

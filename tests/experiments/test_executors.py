@@ -125,7 +125,7 @@ def test_the_last_episodes_of_a_grid_are_shared_out_among_the_workers(tmp_path: 
     assert len(specs) >= 12
     pool = cf.ThreadPoolExecutor(1)
     try:
-        plan = _Schedule(2, 1, lambda kind, size: pool)
+        plan = _Schedule(2, 1, lambda kind: pool)
         source = ListSource(specs[:12])
         plan.refill(source)  # one per slot (4) until a time per episode is known
         label = specs[0].planner_label
@@ -154,7 +154,7 @@ def test_a_planners_warm_hook_runs_once_here_before_worker_processes_start(tmp_p
                      warm=lambda: events.append("warm"))
     specs = [replace(s, planner="warmed") for s in expand(load_config(write_config(tmp_path / "c.yaml", runs=2)))]
 
-    def make_pool(kind: str, size: int | None) -> object:
+    def make_pool(kind: str) -> object:
         events.append(f"pool {kind}")
         return object()
 

@@ -149,8 +149,9 @@ def test_a_sound_default_cache_is_kept(tmp_path: Path, monkeypatch: pytest.Monke
     monkeypatch.setenv("CAUSALPLAN_CACHE_DIR", str(folder))
     _healthy_cache(folder / "llm_cache.sqlite", entries=3)
     result = CliRunner().invoke(app, _run_args(tmp_path))
-    assert result.exit_code == 0 and result.stderr.startswith("LLM: paid "), result.stderr  # the spend line only
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert result.exit_code == 0, result.stderr
+    # nothing on stderr but, where there is one, run's spend line (scripted answers without tokens have none)
+    assert [line for line in result.stderr.splitlines() if line.strip() and not line.startswith("LLM: paid ")] == []
     assert len(ResponseCache(folder / "llm_cache.sqlite", set_aside=False)) == 4
     assert not [p for p in folder.iterdir() if ".damaged-" in p.name]
 
