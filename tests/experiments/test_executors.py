@@ -111,3 +111,57 @@ def test_every_episode_comes_back_even_when_all_in_flight_finish_together(tmp_pa
     finally:
         ex.close()
     assert sorted(keys) == sorted(s.key for s in specs)
+
+
+def test_the_last_episodes_of_a_grid_are_shared_out_among_the_workers(tmp_path: Path) -> None:
+    """Fast episodes go to workers in chunks (about 50 ms of work); once the source is exhausted a chunk is at most
+    a worker's share of what is left, so the end of a grid does not wait on one worker's long chunk."""
+    import concurrent.futures as cf
+
+    from causalplan.experiments import expand
+    from causalplan.experiments.executors import ListSource, _Schedule
+
+    specs = [s for s in expand(load_config(write_config(tmp_path / "c.yaml", runs=8))) if s.planner_label == "greedy"]
+    assert len(specs) >= 12
+    pool = cf.ThreadPoolExecutor(1)
+    try:
+        plan = _Schedule(2, 1, lambda kind: pool)
+        source = ListSource(specs[:12])
+        plan.refill(source)  # one per slot (4) until a time per episode is known
+        label = specs[0].planner_label
+        plan.chunks[label].mean_s = 0.005  # then 50 ms of work is ten episodes
+        plan.refill(source)
+        assert source.exhausted and len(plan.queues[label]) == 12
+        sizes = [len(batch) for _, batch in plan.batches()]
+        assert sizes == [6, 3, 2, 1], sizes  # before: 10 and 2; now at most half of what is left each
+        assert sum(sizes) == 12
+    finally:
+        pool.shutdown()
+
+
+def test_a_planners_warm_hook_runs_once_here_before_worker_processes_start(tmp_path: Path) -> None:
+    """The local executor runs a planner's ``warm`` (POMCP: numba's cache filled) once in its own process before it
+    makes the process pool, so worker processes load the compiled kernels instead of each compiling them."""
+    from dataclasses import replace
+
+    from causalplan.experiments import expand
+    from causalplan.experiments.executors import ListSource, _Schedule
+    from causalplan.planners.options import NoOptions
+    from causalplan.planners.registry import planner_info, register_planner
+
+    events: list[str] = []
+    register_planner("warmed", "causalplan.planners.random_planner:RandomPlanner", options=NoOptions,
+                     warm=lambda: events.append("warm"))
+    specs = [replace(s, planner="warmed") for s in expand(load_config(write_config(tmp_path / "c.yaml", runs=2)))]
+
+    def make_pool(kind: str) -> object:
+        events.append(f"pool {kind}")
+        return object()
+
+    plan = _Schedule(2, 1, make_pool)  # type: ignore[arg-type]
+    plan.refill(ListSource(specs))
+    assert events == ["warm", "pool process"], events  # once, whatever the labels, and before the pool
+    inline = _Schedule(1, 1, make_pool)  # type: ignore[arg-type]
+    inline.refill(ListSource(specs))
+    assert events == ["warm", "pool process"]  # one worker plays here: nothing to warm for others
+    assert planner_info("pomcp").warm == planner_info("pomcp+hcm").warm == "causalplan.planners.pomcp:warm_kernels"
