@@ -124,7 +124,8 @@ def test_a_store_password_is_never_printed_logged_stored_or_reported(
 def test_sigterm_mid_run_on_postgresql_releases_everything_and_a_rerun_completes(tmp_path: Path, pg_url: str) -> None:
     from experiment_helpers import write_config
 
-    config = write_config(tmp_path / "sig.yaml", name="sig", objects=list(CATALOGUE), runs=1, seed=6)
+    # 4 runs: a run stores its fast episodes in batches, and a grid of 1 run was over before the signal came
+    config = write_config(tmp_path / "sig.yaml", name="sig", objects=list(CATALOGUE), runs=4, seed=6)
     total = len(expand(load_config(config)))
     cmd = [sys.executable, "-m", "causalplan", "experiment", "run", str(config), "--store", pg_url, "--workers", "2",
            "--no-progress"]

@@ -144,6 +144,9 @@ def run_command(
     lease_stale_s: float | None = typer.Option(
         None, "--lease-stale-s", metavar="SECONDS", help=_store_option_help("lease_stale_s")
     ),
+    db_flush_s: float | None = typer.Option(
+        None, "--db-flush-s", metavar="SECONDS", help=_store_option_help("flush_s")
+    ),
 ) -> None:
     """Run every episode of CONFIG not yet in the store (a rerun resumes)."""
     from causalplan.errors import plural
@@ -162,7 +165,8 @@ def run_command(
     if causal_model:
         models = causal_model[0] if len(causal_model) == 1 else list(causal_model)
     values: dict[str, float] = {}
-    for key, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s)):
+    for key, flag, value in (("retry_s", "--db-retry-s", db_retry_s), ("lease_stale_s", "--lease-stale-s", lease_stale_s),
+                             ("flush_s", "--db-flush-s", db_flush_s)):
         if value is not None:  # checked by the declaration: one line naming the flag
             values[key] = getattr(StoreOptions.validated(flag, {key: value}), key)
     store_options = StoreOptions(**values)

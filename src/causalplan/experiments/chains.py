@@ -67,9 +67,10 @@ class ChainLeaseSource(LeaseSource):
 
     def __init__(
         self, store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], todo: Sequence[EpisodeSpec], *,
-        limit: int | None = None,
+        limit: int | None = None, config_hash: str | None = None,
     ):
-        super().__init__(store, experiment_id, [s for s in todo if s.chain is None], limit=limit)
+        super().__init__(store, experiment_id, [s for s in todo if s.chain is None], limit=limit,
+                         config_hash=config_hash)
         self.chains = chains_of(specs)
         self._by_key = {s.key: c for c in self.chains.values() for s in c.specs}
         self._waiting: list[str] = []  # chain heads another run holds
@@ -131,16 +132,18 @@ class ChainLeaseSource(LeaseSource):
             chain.in_flight = False
 
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
-        super().finished(spec)
+        super().finished(spec, record)
         chain = self._by_key.get(spec.key)
         if chain is not None:
             chain.advance((record or {}).get("trajectory") or [])
 
 
 def make_source(
-    store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], todo: Sequence[EpisodeSpec], *, limit: int | None = None
+    store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], todo: Sequence[EpisodeSpec], *, limit: int | None = None,
+    config_hash: str | None = None,
 ) -> LeaseSource:
-    """The runner's source: a :class:`ChainLeaseSource` when the grid has chains, else a plain :class:`LeaseSource`."""
+    """The runner's source: a :class:`ChainLeaseSource` when the grid has chains, else a plain :class:`LeaseSource`
+    (``config_hash``: it stores the finished records, :meth:`LeaseSource.finished`)."""
     if any(s.chain is not None for s in specs):
-        return ChainLeaseSource(store, experiment_id, specs, todo, limit=limit)
-    return LeaseSource(store, experiment_id, todo, limit=limit)
+        return ChainLeaseSource(store, experiment_id, specs, todo, limit=limit, config_hash=config_hash)
+    return LeaseSource(store, experiment_id, todo, limit=limit, config_hash=config_hash)

@@ -238,16 +238,29 @@ class _Schedule:
         """Episodes of the label a future runs."""
         return self.chunks[label]() if self.kind_of.get(label, "process") == "process" and label in self.chunks else 1
 
+    #: Seconds of work the episodes queued for a worker process may hold at most when claimed: an episode of a
+    #: second is claimed a few at a time for each slot (fewer claims on the store), one of a minute one per slot
+    CLAIM_S = 2.0
+
+    def claim_of(self, label: str) -> int:
+        """Episodes of the label claimed for one slot: a chunk, or as many as take about :attr:`CLAIM_S` (process
+        labels whose episode time is known; threads and labels not seen yet: a chunk)."""
+        chunk = self.chunk_of(label)
+        mean_s = self.chunks[label].mean_s if label in self.chunks else None
+        if self.kind_of.get(label, "process") != "process" or mean_s is None:
+            return chunk
+        return max(chunk, min(_ChunkSize.MAX, int(self.CLAIM_S / max(mean_s, 1e-6))))
+
     def quota(self, label: str) -> int:
-        """A full chunk for every slot of the label's kind, less those queued: fast labels claim in big batches,
-        slow ones (and labels not seen yet) one per slot, so runs sharing a store share them too."""
-        return max(0, self.limits[self.kind_of.get(label, "process")] * self.chunk_of(label) - len(self.queues.get(label, ())))
+        """A full claim (:meth:`claim_of`) for every slot of the label's kind, less those queued: fast labels claim
+        in big batches, slow ones (and labels not seen yet) one per slot, so runs sharing a store share them too."""
+        return max(0, self.limits[self.kind_of.get(label, "process")] * self.claim_of(label) - len(self.queues.get(label, ())))
 
     def refill(self, source: SpecSource) -> None:
         if source.exhausted:
             return
-        total = sum(  # in all, a full chunk of the kind's fastest label for every slot
-            self.limits[kind] * max([self.chunk_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
+        total = sum(  # in all, a full claim of the kind's fastest label for every slot
+            self.limits[kind] * max([self.claim_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
             for kind in (set(self.kind_of.values()) or {"process"})
         )
         have = self.queued()

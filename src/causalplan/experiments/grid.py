@@ -21,6 +21,7 @@ cycle would teach an evolving model the cycle. Every episode records that index.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Container, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -86,8 +87,32 @@ def episode_order(
 
 def expand(experiment: Experiment) -> list[EpisodeSpec]:
     """Every episode of the grid, in order object → task → fault → run → planner → causal model."""
+    return list(iter_specs(experiment))
+
+
+def iter_specs(experiment: Experiment) -> Iterator[EpisodeSpec]:
+    """The episodes of :func:`expand`, one at a time (a writer of many stored episodes need not hold them all)."""
+    for _, spec in _walk(experiment, frozenset()):
+        assert spec is not None
+        yield spec
+
+
+def pending(experiment: Experiment, finished: Container[str]) -> tuple[int, list[EpisodeSpec]]:
+    """The grid's size and its episodes whose keys are not in ``finished``, in :func:`expand`'s order. The specs of
+    finished episodes are never built (their seeds are most of the cost): a resumed run of a large grid skips them
+    in a fraction of the time :func:`expand` takes."""
+    total = 0
+    todo: list[EpisodeSpec] = []
+    for _, spec in _walk(experiment, finished):
+        total += 1
+        if spec is not None:
+            todo.append(spec)
+    return total, todo
+
+
+def _walk(experiment: Experiment, skip: Container[str]) -> Iterator[tuple[str, EpisodeSpec | None]]:
+    """Every episode key of the grid in :func:`expand`'s order, with its spec (None for a key in ``skip``)."""
     cfg = experiment.config
-    specs: list[EpisodeSpec] = []
     multi = experiment.multi_model
     for obj in experiment.objects:
         for task in cfg.tasks:
@@ -95,42 +120,52 @@ def expand(experiment: Experiment) -> list[EpisodeSpec]:
                 list(experiment.faults[obj.name]) if Task(task) is Task.TROUBLESHOOTING else [None]
             )
             models = experiment.models_for(obj.name, str(task))
-            order = episode_order(cfg.seed, obj.name, str(task), faults, cfg.runs)
+            digests = {id(model): model.digest() for model in models}
+            order: dict[tuple[str | None, int], int] | None = None  # made when a spec needs it (a resumed grid: rarely)
             for fault in faults:
                 for run in range(cfg.runs):
                     cell = f"{obj.name}/{task}/{fault or '-'}/{run}"
-                    seed = episode_seed(cfg.seed, cell)
-                    index = order[(fault, run)]
+                    seed: int | None = None
+                    index = -1
                     for p in experiment.planners:
                         for model in models if p.uses_hcm else models[:1]:
                             segment = f"{model.name}/" if multi and p.uses_hcm else ""
+                            key = f"{cell}/{segment}{p.label}"
+                            if key in skip:
+                                yield key, None
+                                continue
+                            if seed is None:
+                                seed = episode_seed(cfg.seed, cell)
+                                if len(faults) == 1:  # one fault location (assembly): the runs in order
+                                    index = run
+                                else:
+                                    if order is None:
+                                        order = episode_order(cfg.seed, obj.name, str(task), faults, cfg.runs)
+                                    index = order[(fault, run)]
                             axes = {
                                 "planner": p.base_label or p.label,
                                 "causal_model": model.name,
-                                "causal_model_digest": model.digest(),
+                                "causal_model_digest": digests[id(model)],
                                 "alpha": p.options.get("alpha"),
                                 "beta": p.options.get("beta"),
                                 "evolve": p.evolve,
                                 "episode_index": index,
                             }
-                            specs.append(
-                                EpisodeSpec(
-                                    key=f"{cell}/{segment}{p.label}",
-                                    object_ref=obj.ref,
-                                    object=obj.name,
-                                    task=str(task),
-                                    fault=fault,
-                                    run_index=run,
-                                    planner=p.name,
-                                    planner_label=p.label,
-                                    options=p.options,
-                                    concurrency=p.concurrency,
-                                    causal_model=model.name,
-                                    seed=seed,
-                                    hcm=model,
-                                    axes=axes,
-                                    chain=f"{obj.name}/{task}/{model.name}/{p.label}" if p.evolve else None,
-                                    chain_index=index,
-                                )
+                            yield key, EpisodeSpec(
+                                key=key,
+                                object_ref=obj.ref,
+                                object=obj.name,
+                                task=str(task),
+                                fault=fault,
+                                run_index=run,
+                                planner=p.name,
+                                planner_label=p.label,
+                                options=p.options,
+                                concurrency=p.concurrency,
+                                causal_model=model.name,
+                                seed=seed,
+                                hcm=model,
+                                axes=axes,
+                                chain=f"{obj.name}/{task}/{model.name}/{p.label}" if p.evolve else None,
+                                chain_index=index,
                             )
-    return specs

@@ -8,12 +8,12 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any
 
 from causalplan.experiments.executors import deferred_signals
 from causalplan.experiments.grid import EpisodeSpec
-from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store, StoreUnavailableError
+from causalplan.experiments.store import LeaseOwner, ReadOnlyStoreError, Store, StoreFullError, StoreUnavailableError
 from causalplan.experiments.store.failures import record_failure
 
 log = logging.getLogger("causalplan.experiments")
@@ -34,6 +34,15 @@ def one_attempt() -> Iterator[None]:
         raise error
 
 
+class _Committed(Exception):
+    """A store write that committed and then raised (``error``, held back during it): ``count`` episodes are stored."""
+
+    def __init__(self, count: int, error: BaseException):
+        super().__init__(count)
+        self.count = count
+        self.error = error
+
+
 class LeaseSource:
     """The runner's episodes for an executor: each claimed on the store before it is handed out.
 
@@ -47,10 +56,23 @@ class LeaseSource:
 
     HEARTBEAT_S = 5.0
     POLL_S = 1.0
+    #: Seconds :meth:`close` waits for a store write of the background thread before it gives up on the last results
+    CLOSE_WAIT_S = 5.0
+    #: Finished records that are stored at once, in the caller's thread, whatever the time since the last flush
+    FLUSH_AT = 32
 
-    def __init__(self, store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], *, limit: int | None = None):
+    def __init__(self, store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], *, limit: int | None = None,
+                 config_hash: str | None = None):
         self.store = store
         self.experiment_id = experiment_id
+        #: the experiment's config hash: with it, :meth:`finished` stores the records (see there)
+        self.config_hash = config_hash
+        self.flush_s = store.options.flush_s
+        self._results: list[tuple[EpisodeSpec, dict[str, Any]]] = []  # finished, not yet stored (oldest first)
+        self._done: list[tuple[EpisodeSpec, dict[str, Any]]] = []  # stored since the last call of stored()
+        self._results_lock = threading.Lock()
+        self._writing = threading.Lock()  # one store write of results at a time
+        self._write_error: BaseException | None = None  # what stopped the background writes (raised in the caller)
         self.owner = LeaseOwner()
         #: a lease whose heartbeat is older than this (the database's clock) is another run's no more
         self.stale_after_s = store.options.lease_stale_s
@@ -65,7 +87,7 @@ class LeaseSource:
         self.by_others = 0
         self.lost_episodes: list[tuple[EpisodeSpec, str]] = []  # handed out, not played (SpecSource.lost)
         self._stop = threading.Event()
-        self._beat = threading.Thread(target=self._heartbeat, name="causalplan-lease-heartbeat", daemon=True)
+        self._beat = threading.Thread(target=self._background, name="causalplan-lease-heartbeat", daemon=True)
         self._beat.start()
 
     @property
@@ -73,6 +95,7 @@ class LeaseSource:
         return self._left == 0 or (not self._todo and not self._busy)
 
     def take(self, n: int, quota: Callable[[str], int] | None = None) -> list[EpisodeSpec]:
+        self._raise_write_error()
         if self.exhausted or n <= 0:
             return []
         n = n if self._left is None else min(n, self._left)
@@ -109,8 +132,91 @@ class LeaseSource:
         self._left = 0
 
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
-        """``spec`` is stored (its row is ``record``): its lease is released with the next claim (or at :meth:`close`)."""
-        self._stored.append(spec.key)
+        """``spec`` finished and its row is ``record``. With the experiment's ``config_hash`` the record is stored,
+        its lease released in the same transaction: at once when the store's ``flush_s`` is 0, else together with
+        the others that finished within ``flush_s`` seconds (by the background thread; :meth:`flush`; at once, with
+        them, when :attr:`FLUSH_AT` are waiting). Without it (the
+        caller stored the episode) its lease is released with the next claim (or at :meth:`close`). A store write
+        of the background thread that failed past the store's retry budget is raised here."""
+        self._raise_write_error()
+        if record is None or self.config_hash is None:
+            self._stored.append(spec.key)
+            return
+        with self._results_lock:
+            self._results.append((spec, record))
+            full = len(self._results) >= self.FLUSH_AT
+        if self.flush_s == 0 or full:
+            self.flush(guard=one_attempt)
+
+    def flush(self, *, guard: Callable[[], Any] | None = None, retry: bool = True) -> int:
+        """Store the finished records not yet stored, in one transaction that releases their leases; returns how
+        many. On a failure they stay, to be stored by the next flush."""
+        with self._writing:
+            return self._flush(guard=guard, retry=retry)
+
+    def _flush(self, *, guard: Callable[[], Any] | None, retry: bool) -> int:
+        with self._results_lock:
+            batch, self._results = self._results, []
+        if not batch:
+            return 0
+        assert self.config_hash is not None
+        stored = 0
+        try:
+            try:
+                stored = self._add(batch, guard, retry)
+            except StoreFullError:
+                if len(batch) == 1:
+                    raise
+                for item in batch:  # as many as fit, in order, each in its own transaction
+                    stored += self._add([item], guard, retry)
+                raise
+        except _Committed as done:  # an interrupt held back during a write that committed: the batch is stored
+            stored += done.count
+            with self._results_lock:
+                self._results[:0] = batch[stored:]
+                self._done.extend(batch[:stored])
+            raise done.error from None
+        except BaseException:
+            with self._results_lock:
+                self._results[:0] = batch[stored:]
+                self._done.extend(batch[:stored])
+            raise
+        with self._results_lock:
+            self._done.extend(batch)
+        return stored
+
+    def _add(self, batch: list[tuple[EpisodeSpec, dict[str, Any]]], guard: Callable[[], Any] | None, retry: bool) -> int:
+        """Store ``batch`` in one transaction; returns its size. An error the guard raises after the attempt committed
+        (a signal held back during it: :func:`one_attempt`) comes as :class:`_Committed`, so that the batch is not
+        stored a second time."""
+        assert self.config_hash is not None
+        committed: list[bool] = []
+
+        @contextmanager
+        def noting() -> Iterator[None]:
+            with guard() if guard is not None else nullcontext():
+                yield
+                committed.append(True)  # reached when the attempt returned: before the guard raises what it held
+
+        try:
+            self.store.add_episodes(self.experiment_id, self.config_hash, [record for _, record in batch], guard=noting,
+                                    release=self.owner.id, retry=retry)
+        except BaseException as exc:
+            if committed:
+                raise _Committed(len(batch), exc) from None
+            raise
+        return len(batch)
+
+    def stored(self) -> list[tuple[EpisodeSpec, dict[str, Any]]]:
+        """The episodes given to :meth:`finished` that have been stored since the last call, oldest first."""
+        with self._results_lock:
+            done, self._done = self._done, []
+        return done
+
+    def _raise_write_error(self) -> None:
+        if self._write_error is not None:
+            error, self._write_error = self._write_error, None
+            raise error
 
     def lost(self, spec: EpisodeSpec, reason: str) -> None:
         """``spec`` could not be played: noted for the summary, and its lease given up now (another run may
@@ -123,8 +229,20 @@ class LeaseSource:
         except Exception as exc:  # the lease goes with close(), or goes stale
             log.warning("could not note the failure of %s: %s: %s", spec.key, type(exc).__name__, exc)
 
-    def _heartbeat(self) -> None:
-        while not self._stop.wait(self._beat_s):
+    def _background(self) -> None:
+        """The run's heartbeat (every lease it holds, in one statement, every ``_beat_s``) and, every ``flush_s``,
+        the store writes of the records that finished meanwhile (:meth:`flush`)."""
+        step = self._beat_s if not self.flush_s else min(self._beat_s, self.flush_s)
+        last_beat = time.monotonic()
+        while not self._stop.wait(step):
+            if self.flush_s and self._write_error is None:
+                try:
+                    self.flush()  # within the store's retry budget: a database away is waited for here
+                except BaseException as exc:  # past the budget, or not transient: the run stops (raised by the caller)
+                    self._write_error = exc
+            if time.monotonic() - last_beat < self._beat_s:
+                continue
+            last_beat = time.monotonic()
             try:
                 self.store.heartbeat(self.owner, retry=False)  # one attempt: the next beat is the retry
             except StoreUnavailableError:  # the database is away: the run waits for it (or stops) in its own thread
@@ -132,12 +250,31 @@ class LeaseSource:
             except Exception as exc:  # never die
                 log.warning("lease heartbeat failed: %s: %s", type(exc).__name__, exc)
 
+    def _store_last(self) -> None:
+        """What :meth:`close` does first: the records not yet stored are stored (one attempt; a run that stopped
+        normally flushed them already, with retries)."""
+        if not self._writing.acquire(timeout=self.CLOSE_WAIT_S):  # the background write waits for the database
+            log.warning("could not store the last finished episodes of %s: the store is busy", self.experiment_id)
+            return
+        try:
+            self._flush(guard=one_attempt, retry=False)
+        except Exception as exc:  # a rerun plays them
+            with self._results_lock:
+                lost = len(self._results)
+            # a store that is away or full: the run's own error says so, in one line
+            say = log.info if isinstance(exc, (StoreUnavailableError, ReadOnlyStoreError)) else log.warning
+            say("could not store the last %d finished episodes of %s: %s: %s", lost, self.experiment_id,
+                type(exc).__name__, exc)
+        finally:
+            self._writing.release()
+
     def close(self) -> None:
-        """Stop the heartbeat, give up every lease this run holds (stored or not) and drop those
-        a dead run left on stored episodes. One attempt each (a run stopping does not wait for a
-        database that is away: its leases then go stale)."""
+        """Store the finished records not yet stored, stop the heartbeat, give up every lease this run holds
+        (stored or not) and drop those a dead run left on stored episodes. One attempt each (a run stopping does
+        not wait for a database that is away: its leases then go stale)."""
         self._stop.set()
         self._beat.join(timeout=5)
+        self._store_last()
         try:
             try:
                 self.store.release(self.experiment_id, self.owner, retry=False)

@@ -1,8 +1,11 @@
 """Run an experiment into a store: skip what is stored, play the rest, commit as they finish.
 
 Resuming is the same command: the episodes already in the store (same experiment id and
-config hash) are skipped. Finished episodes are written by this process only (workers
-return records), one transaction each, so a killed run loses at most the episodes in flight.
+config hash) are skipped, without building the specs of the stored ones (:func:`~causalplan.experiments.grid.pending`).
+Finished episodes are written by this process only (workers return records): those that finish within the store's
+``flush_s`` (half a second by default) in one transaction that also releases their leases, by the lease source's
+background thread (:meth:`~causalplan.experiments.leasing.LeaseSource.finished`), so a run killed with SIGKILL
+loses at most the episodes in flight and those of the last ``flush_s``; an interrupt or an error stores them first.
 
 Several runs of one experiment on one store (processes, or machines sharing a database)
 share the grid: an episode is claimed (a lease, :meth:`Store.claim`) before it is played, in
@@ -53,7 +56,7 @@ from causalplan.experiments.config import Experiment, load_config
 from causalplan.experiments.elicitations import stored_grid_models
 from causalplan.experiments.eta import CostEstimate, EtaEstimate
 from causalplan.experiments.executors import Executor, deferred_signals, make_executor
-from causalplan.experiments.grid import EpisodeSpec, expand
+from causalplan.experiments.grid import EpisodeSpec, expand, pending
 from causalplan.experiments.leasing import one_attempt
 from causalplan.experiments.store import Store, StoreOptions
 from causalplan.llm.meter import Meter, Spend
@@ -120,7 +123,8 @@ def run_experiment(
 ) -> RunSummary:
     """Play every episode of ``experiment`` not yet in ``store``.
 
-    ``limit`` stops after that many new episodes (for smoke tests). The config is validated
+    ``limit`` stops after that many new episodes (for smoke tests); ``on_record(spec, record)`` is called for each
+    episode this run stored, once it is stored. The config is validated
     and checked against the store before any episode starts. ``ray_address``: the cluster of the Ray
     executor; ``options``: the run's operational options (:class:`RunOptions`). Episodes the executor
     lost (a worker or node that died on every try) are in :attr:`RunSummary.failed`; the rest is played.
@@ -146,10 +150,16 @@ def run_experiment(
         stored_grid_models(exp, st)  # llm:SPEC causal models: the stored ones (elicited and stored on the first run)
         if any(not llm.free for llm in llms):  # a paid API: the plan this run starts from, for the report's "planned and paid"
             _store_plan(exp, st, prices)
-        specs = expand(exp)
         finished = st.finished_keys(exp.name)
-        todo = [s for s in specs if s.key not in finished]
-        summary = RunSummary(exp.name, exp.config_hash, st.url, len(specs), len(specs) - len(todo), 0)
+        if any(p.evolve for p in exp.planners):  # chains: their sources order every episode of the grid
+            specs = expand(exp)
+            todo = [s for s in specs if s.key not in finished]
+            total = len(specs)
+        else:  # the specs of stored episodes are not built: a resumed large grid skips them fast
+            total, todo = pending(exp, finished)
+            specs = todo
+        del finished
+        summary = RunSummary(exp.name, exp.config_hash, st.url, total, total - len(todo), 0)
         started = time.perf_counter()
         if not todo or limit == 0:
             ex.close()
@@ -160,7 +170,8 @@ def run_experiment(
             todo = [replace(s, llm_context=ctx) for s in todo]
             meter = install_context(ctx, store=st)
             summary.spend_before = summary.spend_total = meter.paid(fresh=True)
-        source = make_source(st, exp.name, specs, todo, limit=limit)  # it may find the database away
+        # it may find the database away; it stores the finished episodes (StoreOptions.flush_s)
+        source = make_source(st, exp.name, specs, todo, limit=limit, config_hash=exp.config_hash)
     except BaseException:
         with deferred_signals(redeliver=False):
             ex.close()
@@ -184,7 +195,7 @@ def run_experiment(
         disable=not progress or not console.is_terminal,
         refresh_per_second=4,
     )
-    plain = _PlainProgress(console, exp.name, len(specs), summary.skipped) if progress and not console.is_terminal else None
+    plain = _PlainProgress(console, exp.name, summary.total, summary.skipped) if progress and not console.is_terminal else None
     results: Iterator[tuple[EpisodeSpec, dict[str, Any]]] | None = None
 
     def cleanup() -> None:
@@ -211,7 +222,7 @@ def run_experiment(
 
     try:
         with bar:
-            task = bar.add_task(rich_escape(exp.name), total=len(specs), completed=summary.skipped, spend=spend.text(),
+            task = bar.add_task(rich_escape(exp.name), total=summary.total, completed=summary.skipped, spend=spend.text(),
                                 eta_at=None)
             results = ex.run(source)
             for spec, record in results:
@@ -220,9 +231,8 @@ def run_experiment(
                         summary.budget_stop = str(record[BUDGET_STOP])
                         source.stop()
                     continue
-                # one transaction per episode; a Ctrl-C / SIGTERM waits for it to end (not for a database
-                # that is away: between the attempts of a retried write it stops the run at once)
-                st.add_episodes(exp.name, exp.config_hash, [record], guard=one_attempt)
+                # stored with those that finish within the store's flush_s, in one transaction that releases their
+                # leases (0: at once, a Ctrl-C / SIGTERM waiting for it to end but not for a database that is away)
                 source.finished(spec, record)
                 summary.played += 1
                 summary.prompt_tokens += int(record["prompt_tokens"])
@@ -232,8 +242,9 @@ def run_experiment(
                 summary.episode_s += float(record["elapsed_s"])
                 summary.by_planner[spec.planner_label] = summary.by_planner.get(spec.planner_label, 0) + 1
                 spend.played(spec.planner_label, record)
-                if on_record is not None:
-                    on_record(spec, record)
+                if on_record is not None:  # called once the episode is stored
+                    for done_spec, done_record in source.stored():
+                        on_record(done_spec, done_record)
                 others = source.by_others - summary.by_others
                 summary.by_others = source.by_others
                 now = time.perf_counter()
@@ -242,6 +253,10 @@ def run_experiment(
                 bar.update(task, advance=1 + others, spend=spend.text(), eta_at=None if left is None else now + left)
                 if plain is not None:
                     plain.update(summary.played + summary.by_others, spend.text(), left)
+            source.flush(guard=one_attempt)  # the last ones, within the store's retry budget
+            if on_record is not None:
+                for done_spec, done_record in source.stored():
+                    on_record(done_spec, done_record)
     except BaseException:
         with deferred_signals(redeliver=False):  # already stopping: a second Ctrl-C changes nothing
             cleanup()

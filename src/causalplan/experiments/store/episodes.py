@@ -16,6 +16,7 @@ from sqlalchemy.exc import IntegrityError
 from causalplan.errors import ConfigError
 from causalplan.experiments.config import Experiment
 from causalplan.experiments.store.base import StoreBase, now_iso
+from causalplan.experiments.store.leases import release_leases
 from causalplan.experiments.store.schema import EPISODES, EXPERIMENTS, JSON_COLUMNS
 from causalplan.planners.record import EpisodeRecord
 from causalplan.redact import redact_json
@@ -98,20 +99,25 @@ class EpisodeStore(StoreBase):
 
     def add_episodes(
         self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord], *,
-        guard: Callable[[], AbstractContextManager[Any]] | None = None,
+        guard: Callable[[], AbstractContextManager[Any]] | None = None, release: str | None = None,
+        retry: bool = True,
     ) -> int:
         """Insert finished episodes (store rows or records) in one transaction; episodes already stored are skipped.
 
         On a transient database fault the whole insert is tried again (a commit whose answer was lost is
-        found stored and skipped). ``guard``: a context each attempt runs in (see :meth:`_transaction`)."""
+        found stored and skipped; ``retry=False``: one attempt). ``guard``: a context each attempt runs in (see
+        :meth:`_transaction`). ``release``: a lease owner's id whose leases on these episodes go in the same
+        transaction (a stored episode is never claimed again)."""
         rows = [self._row(experiment_id, config_hash, r.to_row() if isinstance(r, EpisodeRecord) else r) for r in records]
         if not rows:
             return 0
+        keys = [row["episode_key"] for row in rows]
 
         def insert() -> int:
             try:
                 with self._write() as conn:
                     conn.execute(sa.insert(EPISODES), rows)
+                    release_leases(conn, experiment_id, release, keys)
                 return len(rows)
             except IntegrityError:
                 pass  # some were stored already (e.g. a retried task): insert the others one by one
@@ -124,8 +130,9 @@ class EpisodeStore(StoreBase):
                         added += 1
                     except IntegrityError:
                         continue
+                release_leases(conn, experiment_id, release, keys)
             return added
-        return self._retrying(insert, guard=guard)
+        return self._retrying(insert, guard=guard, retry=retry)
 
     @staticmethod
     def _row(experiment_id: str, config_hash: str, record: dict[str, Any]) -> dict[str, Any]:
@@ -143,7 +150,9 @@ class EpisodeStore(StoreBase):
         self, experiment_id: str | None = None, *, with_trajectory: bool = True, keys: Iterable[str] | None = None
     ) -> list[dict[str, Any]]:
         """Stored episodes (JSON columns decoded), ordered by episode key; optionally only ``keys``.
-        ``with_trajectory=False`` leaves out the steps and the initial belief (the summary columns only)."""
+        ``with_trajectory=False`` leaves out the steps and the initial belief (the summary columns only). The JSON
+        values most rows repeat (:data:`SHARED_JSON_COLUMNS`: a planner's settings, the provenance…) are decoded
+        once per text and shared by the rows that hold it: read them, do not change them in place."""
         cols = [c for c in EPISODES.columns if with_trajectory or c.name not in ("trajectory", "initial_belief")]
         base = sa.select(*cols).order_by(EPISODES.c.experiment_id, EPISODES.c.episode_key)
         if experiment_id is not None:
@@ -157,10 +166,11 @@ class EpisodeStore(StoreBase):
         rows = self._read(read)
         if wanted is not None:
             rows.sort(key=lambda r: (r["experiment_id"], r["episode_key"]))
+        shared: dict[str, Any] = {}
         for row in rows:
             for name in JSON_COLUMNS:
                 if name in row:
-                    row[name] = None if row[name] is None else json.loads(row[name])  # NULL: a column added later (axes)
+                    row[name] = _decoded(row[name], shared if name in SHARED_JSON_COLUMNS else None)
         return rows
 
     def records(
@@ -168,6 +178,22 @@ class EpisodeStore(StoreBase):
     ) -> list[EpisodeRecord]:
         """Stored episodes as typed records (without the trajectory, ``steps`` is empty; the totals hold)."""
         return [EpisodeRecord.from_row(r) for r in self.episodes(experiment_id, with_trajectory=with_trajectory, keys=keys)]
+
+
+#: JSON columns whose text most episodes of an experiment repeat: decoded once per distinct text by :meth:`episodes`.
+SHARED_JSON_COLUMNS = ("planner_settings", "provenance", "causal_model", "initial_belief")
+
+
+def _decoded(text: str | None, shared: dict[str, Any] | None) -> Any:
+    """A JSON column's value (NULL: a column added later, such as ``axes``), from ``shared`` when decoded already."""
+    if text is None:
+        return None
+    if shared is None:
+        return json.loads(text)
+    value = shared.get(text)
+    if value is None:
+        value = shared[text] = json.loads(text)
+    return value
 
 
 _REDACTED: dict[str, str] = {}

@@ -29,6 +29,18 @@ from causalplan.experiments.store.schema import EPISODES, LEASES
 from causalplan.processes import host_id, is_gone, same_host, start_ticks
 
 
+def release_leases(conn: Connection, experiment_id: str, owner: str | None, keys: list[str] | None) -> None:
+    """Delete ``owner``'s leases of the experiment (on ``keys``, or all of them) in the transaction of ``conn``."""
+    if owner is None:
+        return
+    q = sa.delete(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.owner == owner)
+    if keys is None:
+        conn.execute(q)
+        return
+    for i in range(0, len(keys), 500):
+        conn.execute(q.where(LEASES.c.episode_key.in_(keys[i : i + 500])))
+
+
 def _token() -> str:
     """A new owner token: random, and this process's start time (a pid reused later is told apart)."""
     start = start_ticks(os.getpid())
@@ -150,12 +162,8 @@ class LeaseStore(StoreBase):
     def prune_leases(self, experiment_id: str, *, retry: bool = True) -> int:
         """Drop every lease, whoever holds it, on an episode already stored (they mean nothing: a
         stored episode is never claimed again); e.g. those a killed run left. Returns how many."""
-        stored = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
-
         def prune(conn: Connection) -> int:
-            result = conn.execute(sa.delete(LEASES).where(
-                LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stored)
-            ))
+            result = conn.execute(sa.delete(LEASES).where(LEASES.c.experiment_id == experiment_id, _stored_lease()))
             return int(result.rowcount or 0)
         return self._transaction(prune, retry=retry)
 
@@ -164,11 +172,9 @@ class LeaseStore(StoreBase):
         and every lease of an owner dead on ``owner``'s host (pid gone, a zombie, or reused), wherever
         its episode is in the grid — they are taken over at once, not when the claims reach them or
         their heartbeat grows old. One transaction. Returns how many leases went."""
-        stored = sa.select(EPISODES.c.episode_key).where(EPISODES.c.experiment_id == experiment_id)
-
         def drop(conn: Connection) -> int:
             gone = int(conn.execute(sa.delete(LEASES).where(
-                LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(stored)
+                LEASES.c.experiment_id == experiment_id, _stored_lease()
             )).rowcount or 0)
             here = conn.execute(sa.select(LEASES.c.owner, LEASES.c.pid, LEASES.c.host).distinct().where(
                 LEASES.c.experiment_id == experiment_id, LEASES.c.host == owner.host, LEASES.c.owner != owner.id
@@ -183,14 +189,7 @@ class LeaseStore(StoreBase):
 
     @staticmethod
     def _release(conn: Connection, experiment_id: str, owner: str | None, keys: list[str] | None) -> None:
-        if owner is None:
-            return
-        q = sa.delete(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.owner == owner)
-        if keys is None:
-            conn.execute(q)
-            return
-        for i in range(0, len(keys), 500):
-            conn.execute(q.where(LEASES.c.episode_key.in_(keys[i : i + 500])))
+        release_leases(conn, experiment_id, owner, keys)
 
     def leases(self, experiment_id: str | None = None) -> list[dict[str, Any]]:
         """The leases held now (for tests and diagnostics)."""
@@ -198,6 +197,13 @@ class LeaseStore(StoreBase):
         if experiment_id is not None:
             q = q.where(LEASES.c.experiment_id == experiment_id)
         return self._read(lambda conn: [dict(r) for r in conn.execute(q).mappings()])
+
+
+def _stored_lease() -> Any:
+    """The condition "the lease's episode is stored", looked up per lease in the episodes' unique index (a store of
+    a million episodes and a few leases: a few lookups, not a list of a million keys)."""
+    return sa.exists().where(EPISODES.c.experiment_id == LEASES.c.experiment_id,
+                             EPISODES.c.episode_key == LEASES.c.episode_key)
 
 
 def _owner_dead(lease: Any, owner: LeaseOwner) -> bool:

@@ -128,6 +128,12 @@ def _m009_llm_spend(conn: Connection) -> None:
         table.create(conn, checkfirst=True)
 
 
+def _m010_episode_time_index(conn: Connection) -> None:
+    """An index of the episodes by experiment and the time they were stored: ``status`` reads the episodes of its
+    rate window (and the first one) without scanning the experiment's rows."""
+    conn.execute(sa.text("CREATE INDEX IF NOT EXISTS ix_episodes_stored_at ON episodes (experiment_id, created_at)"))
+
+
 MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m001_initial", _m001_initial),
     ("m002_episode_cell_index", _m002_episode_cell_index),
@@ -138,5 +144,6 @@ MIGRATIONS: list[tuple[str, Callable[[Connection], None]]] = [
     ("m007_elicitations", _m007_elicitations),
     ("m008_episode_failures", _m008_episode_failures),  # read and written by causalplan.experiments.store.failures
     ("m009_llm_spend", _m009_llm_spend),  # read and written by causalplan.experiments.store.spend
+    ("m010_episode_time_index", _m010_episode_time_index),  # read by causalplan.experiments.store.progress
 ]
 

@@ -50,10 +50,12 @@ T = TypeVar("T")
 DEFAULT_RETRY_S = 300.0
 #: The default time (seconds) after its last heartbeat that a lease is stale.
 DEFAULT_LEASE_STALE_S = 60.0
+#: The default time (seconds) a run gathers finished episodes before it stores them together.
+DEFAULT_FLUSH_S = 0.5
 
 
 class StoreOptions(Options):
-    """How a run uses its results store. Both are operational: not part of any config or its hash,
+    """How a run uses its results store. All are operational: not part of any config or its hash,
     so a run stopped by its budget resumes on the same store with another."""
 
     retry_s: float = Field(
@@ -66,6 +68,13 @@ class StoreOptions(Options):
         default=DEFAULT_LEASE_STALE_S, gt=0, le=7 * 86400,
         description="Seconds after its last heartbeat, on the database's clock, that another run's lease is "
         "taken over (a lease of a dead process on this host is taken over at once).",
+        json_schema_extra={OPERATIONAL: True},
+    )
+    flush_s: float = Field(
+        default=DEFAULT_FLUSH_S, ge=0, le=60,
+        description="Seconds a run gathers its finished episodes before it stores them, in one transaction that also "
+        "releases their leases; 0: each as it finishes. A run killed with SIGKILL loses those of the last SECONDS "
+        "besides those in flight (a rerun plays them).",
         json_schema_extra={OPERATIONAL: True},
     )
 
