@@ -5,8 +5,8 @@ workers fit on 2 cores) played through the real runner, leases and store.
   of sleep), one object's assembly task, ``--episodes`` runs (default: 8 per worker, at least 64). The runner is
   :func:`~causalplan.experiments.run_experiment` with the local executor (worker processes) or, with
   ``--executor ray``, the Ray executor on a local Ray instance of as many CPUs as workers.
-- Efficiency: episodes per second over the middle half of the episodes stored (from the first quarter stored to
-  the third: none of the workers has run out of work) over the ideal ``workers / episode_s``; and over the whole
+- Efficiency: episodes per second over the middle half of the episodes (from the first quarter that reached the
+  runner to the third: none of the workers has run out of work) over the ideal ``workers / episode_s``; and over the whole
   run. The local executor's worker processes are started and warmed (one episode each) before the timed run
   (``--cold``: inside it, as ``experiment run`` starts them: 64 interpreters take a minute on 2 loaded cores).
 - Store round trips: counted on the store's engine, in the runner's process (the only one that talks to the
@@ -162,6 +162,23 @@ def warm_executor(folder: Path, workers: int) -> Any:
     return Warm()
 
 
+class Stamped:
+    """An executor that notes when each result reaches the runner (and the store round trips by then): the
+    throughput of the scheduler, which the store's writes (gathered for ``flush_s``) do not quantise."""
+
+    def __init__(self, inner: Any, meter: StoreMeter, stamps: list[tuple[float, int]]):
+        self.inner, self.meter, self.stamps = inner, meter, stamps
+        self.workers = getattr(inner, "workers", None)
+
+    def run(self, specs: Any) -> Iterator[Any]:
+        for result in self.inner.run(specs):
+            self.stamps.append((time.perf_counter(), self.meter.round_trips))
+            yield result
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 def measure(config: Path, store_url: str, workers: int, episode_s: float, executor: str,
             postmaster: int | None, folder: Path, cold: bool) -> dict[str, Any]:
     from causalplan.experiments import Store, load_config, run_experiment
@@ -170,21 +187,20 @@ def measure(config: Path, store_url: str, workers: int, episode_s: float, execut
     meter = StoreMeter(st)
     stamps: list[tuple[float, int]] = []
 
-    def note(spec: Any, record: dict[str, Any]) -> None:
-        stamps.append((time.perf_counter(), meter.round_trips))
-
     exp = load_config(config)
-    kwargs: dict[str, Any] = {"executor": "local", "workers": workers}
-    if executor == "local" and not cold:
-        kwargs = {"executor": warm_executor(folder, workers)}
+    from causalplan.experiments.executors import LocalExecutor
+
     if executor == "ray":
         from causalplan.experiments.ray_executor import RayExecutor
 
-        kwargs = {"executor": RayExecutor(workers)}
+        inner: Any = RayExecutor(workers)
+    else:
+        inner = LocalExecutor(workers) if cold else warm_executor(folder, workers)
+    kwargs: dict[str, Any] = {"executor": Stamped(inner, meter, stamps)}
     server_before = server_cpu_s(postmaster)
     cpu_before = meter.cpu_s
     started = time.perf_counter()
-    summary = run_experiment(exp, st, progress=False, on_record=note, **kwargs)
+    summary = run_experiment(exp, st, progress=False, **kwargs)
     wall = time.perf_counter() - started
     server_after = server_cpu_s(postmaster)
     n = len(stamps)
