@@ -14,7 +14,8 @@ workers fit on 2 cores) played through the real runner, leases and store.
   BEGIN PostgreSQL is sent, every COMMIT and ROLLBACK, every liveness ping of a pooled connection. Per episode:
   over the same middle half, and over the whole run (with the start: migrations, registration, the first claims,
   and the end: releasing the leases).
-- Store CPU per episode: the runner's CPU time inside the store's operations (every thread: the heartbeat's too),
+- CPU per episode of the runner's process (every thread: scheduling, collecting results, the store's client), and
+  of the store: the runner's CPU time inside the store's operations (every thread: the heartbeat's too),
   plus, on a PostgreSQL server this benchmark started, the server's CPU (its processes, those that ended too).
 
     .venv/bin/python benchmarks/scale_sim.py [--workers 1,2,4,8,16,32,64] [--store URL] [--episodes N]
@@ -199,9 +200,11 @@ def measure(config: Path, store_url: str, workers: int, episode_s: float, execut
     kwargs: dict[str, Any] = {"executor": Stamped(inner, meter, stamps)}
     server_before = server_cpu_s(postmaster)
     cpu_before = meter.cpu_s
+    runner_before = time.process_time()
     started = time.perf_counter()
     summary = run_experiment(exp, st, progress=False, **kwargs)
     wall = time.perf_counter() - started
+    runner_cpu = time.process_time() - runner_before
     server_after = server_cpu_s(postmaster)
     n = len(stamps)
     a, b = stamps[n // 4], stamps[(3 * n) // 4]
@@ -229,6 +232,7 @@ def measure(config: Path, store_url: str, workers: int, episode_s: float, execut
         "round_trips_per_episode": round((b[1] - a[1]) / max(1, steady_n), 3),
         "round_trips_per_episode_whole_run": round(meter.round_trips / max(1, summary.played), 3),
         "store_cpu_ms_per_episode": round(1000 * (meter.cpu_s - cpu_before) / max(1, summary.played), 3),
+        "runner_cpu_ms_per_episode": round(1000 * runner_cpu / max(1, summary.played), 3),
         "server_cpu_ms_per_episode": None if server_before is None or server_after is None else
         round(1000 * (server_after - server_before) / max(1, summary.played), 3),
         "results_digest": digest,
