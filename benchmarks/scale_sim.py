@@ -14,17 +14,17 @@ workers fit on 2 cores) played through the real runner, leases and store.
   BEGIN PostgreSQL is sent, every COMMIT and ROLLBACK, every liveness ping of a pooled connection. Per episode:
   over the same middle half, and over the whole run (with the start: migrations, registration, the first claims,
   and the end: releasing the leases).
-- CPU per episode of the runner's process (every thread: scheduling, collecting results, the store's client), and
-  of the store: the runner's CPU time inside the store's operations (every thread: the heartbeat's too),
-  plus, on a PostgreSQL server this benchmark started, the server's CPU (its processes, those that ended too).
+- CPU per episode: of the runner's process (every thread: scheduling, collecting results, the store's client); of
+  the store's client: the runner's CPU time inside the store's operations (every thread: the heartbeat's too); and,
+  on a PostgreSQL server this benchmark started, of the server (its processes, those that ended too).
 
     .venv/bin/python benchmarks/scale_sim.py [--workers 1,2,4,8,16,32,64] [--store URL] [--episodes N]
-        [--episode-s 0.5] [--executor local|ray] [--json]
+        [--episode-s 0.5] [--executor local|ray] [--cold] [--json]
 
 Without ``--store`` it measures a fresh SQLite file and a fresh database on a throw-away PostgreSQL server on a
 unix socket (``tests/pg_helpers.py``, the tests' own; skipped with the reason when no server can be started).
-With ``--store URL`` each worker count gets that store emptied of this benchmark's experiment first (a fresh
-experiment name per worker count). ``--json`` prints one JSON object per worker count and database.
+With ``--store URL`` each worker count plays a new experiment (a fresh name) on that store; nothing is deleted.
+``--json`` prints one JSON object per worker count and database.
 
 Targets: efficiency ≥ 0.9 at 64 workers on PostgreSQL and at 8 on SQLite; ≤ 2 store round trips per episode in
 steady state. The machine's load (``uptime``) is printed beside the figures: a loaded machine starts workers slowly.
