@@ -1,4 +1,4 @@
-"""Reproduce the POMCP numbers of Basu et al. (2025) (DESIGN §8) with ``pomcp`` and ``pomcp+hcm``.
+"""Reproduce the POMCP numbers of Basu et al. (2025) (docs/design.md#reference-numbers) with ``pomcp`` and ``pomcp+hcm``.
 
 For every cell (object × task) it runs both planners — troubleshooting: ``--runs`` episodes
 per fault location, averaged over the faults; assembly: ``--runs`` episodes — and prints our
@@ -36,7 +36,7 @@ from causalplan.pomdp import make_problems
 #: The authors' data (not needed here: the expert models ship in the object catalogue).
 BASU2025 = Path(__file__).resolve().parents[1].parent / "shared" / "basu2025"
 
-#: DESIGN §8: (object, task) -> (their max, no prior, expert HCM prior), their reward units.
+#: docs/design.md#reference-numbers: (object, task) -> (their max, no prior, expert HCM prior), their reward units.
 REFERENCE: dict[tuple[str, str], tuple[int, float | None, float | None]] = {
     ("wall_lamp", "troubleshooting"): (9, 4.69, 7.76),
     ("flashlight", "troubleshooting"): (9, 4.52, 6.10),

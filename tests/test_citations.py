@@ -4,7 +4,7 @@ semantics are docs/design.md, cited by its anchors: ``docs/design.md#hybrid``), 
 
 It reads the files as they are in the checkout — src/ (code, help text, the report's templates), docs/, the
 README, scripts/, .ci/, tests/ and benchmarks/ — so a citation added on any branch fails here before it is
-merged. This file is not read (it holds examples), nor are the files in ``NOT_YET``.
+merged. This file is not read (it holds examples).
 """
 
 from __future__ import annotations
@@ -16,14 +16,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SCANNED = [ROOT / "src", ROOT / "docs", ROOT / "README.md", ROOT / "scripts", ROOT / ".ci", ROOT / "mkdocs.yml",
            ROOT / "tests", ROOT / "benchmarks"]
 SELF = Path(__file__).resolve()  # this file holds the pattern's examples
-#: Files (or a folder: every file under it) not yet scanned, relative to the checkout: other branches are
-#: editing them now, and their citations are to be cleaned, and the entry removed, once those are merged.
-NOT_YET = {
-    "benchmarks/pomcp_speed.py",
-    "benchmarks/scale_out.py",
-    "benchmarks/reproduce_basu2025.py",
-    "tests/experiments",  # every file under it, test_ray_faults.py and ray_helpers.py among them
-}
 SUFFIXES = {".py", ".md", ".yaml", ".yml", ".html", ".sh", ".txt", ".toml", ".css", ".js", ""}
 
 CITATION = re.compile(
@@ -35,11 +27,6 @@ CITATION = re.compile(
 )
 
 
-def _not_yet(path: Path) -> bool:
-    rel = path.relative_to(ROOT).as_posix()
-    return any(rel == entry or rel.startswith(entry + "/") for entry in NOT_YET)
-
-
 def _files() -> list[Path]:
     out = []
     for base in SCANNED:
@@ -48,7 +35,7 @@ def _files() -> list[Path]:
         elif base.is_dir():
             out += [p for p in sorted(base.rglob("*")) if p.is_file() and p.suffix in SUFFIXES
                     and not any(part == "__pycache__" or part.endswith(".egg-info") for part in p.parts)]
-    return [p for p in out if p.resolve() != SELF and not _not_yet(p)]
+    return [p for p in out if p.resolve() != SELF]
 
 
 def citations(text: str) -> list[tuple[int, str]]:

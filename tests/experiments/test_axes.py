@@ -1,4 +1,4 @@
-"""Grid axes (issue 10): causal models, α and β sweeps, evolving models — parsing, validation, pairing, chains."""
+"""Grid axes: causal models, α and β sweeps, evolving models — parsing, validation, pairing, chains."""
 
 from __future__ import annotations
 

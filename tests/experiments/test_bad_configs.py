@@ -1,6 +1,6 @@
 """Bad experiment configs: each is one ConfigError line naming the file, before any episode runs.
 
-The fixture folder tests/fixtures/bad_configs/ is the probe set of issue 9 §10–§14; its
+The fixture folder tests/fixtures/bad_configs/ is the probe set of hand-written bad configs; its
 ``expected.tsv`` lists each file with a fragment of the error it must give.
 """
 
@@ -76,7 +76,7 @@ def test_an_oversized_config_file_is_refused_before_parsing(tmp_path: Path) -> N
 def test_a_bad_scripted_answers_file_fails_validation_before_any_episode(
     tmp_path: Path, content: bytes | None, fragment: str
 ) -> None:
-    """Issue 9 §13: the file a scripted backend names is read when the config is checked, not at the first
+    """The file a scripted backend names is read when the config is checked, not at the first
     episode (where 'rerun to resume' would fail again)."""
     from causalplan.experiments import run_experiment
 

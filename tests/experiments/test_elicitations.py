@@ -1,4 +1,4 @@
-"""LLM-made causal models in a grid (issue 10 §3): elicited once, stored with prompt and answers, reused on resume."""
+"""LLM-made causal models in a grid: elicited once, stored with prompt and answers, reused on resume."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 A lease whose owner ran on this host and is gone (its pid is free, a zombie, or now another process) is
 taken over at once by the next run, wherever its episode is in the grid and whether or not that episode
-was stored (issue 20 §8: such a lease stayed through 9 resumes). A lease's age is the database's clock
+was stored (such a lease once stayed through 9 resumes). A lease's age is the database's clock
 minus its heartbeat, so a host whose clock is off neither steals a live lease nor keeps a dead one.
 Both databases (the ``store_url`` fixture).
 """
