@@ -141,7 +141,7 @@ def test_the_sleep_grid_gives_the_same_rows_whatever_the_worker_count(tmp_path: 
 
 
 def test_claims_hold_a_few_seconds_of_work_per_slot() -> None:
-    plan = _Schedule(2, 4, lambda kind, size: None)  # type: ignore[arg-type,return-value]
+    plan = _Schedule(2, 4, lambda kind: None)  # type: ignore[arg-type,return-value]
     from causalplan.experiments.grid import EpisodeSpec
 
     spec = EpisodeSpec(key="k", object_ref="wall_lamp", object="wall_lamp", task="assembly", fault=None, run_index=0,
@@ -155,3 +155,6 @@ def test_claims_hold_a_few_seconds_of_work_per_slot() -> None:
     assert plan.claim_of("sleep") == 1 and plan.quota("sleep") == 4
     plan.chunks["sleep"].mean_s = 0.0001  # fast: a chunk (about 50 ms of work), at most 64
     assert plan.claim_of("sleep") == 64
+    plan.chunks["sleep"].mean_s = 0.5
+    plan.shared = True  # another run plays the grid too: a chunk a slot, so the two share the label's episodes
+    assert plan.claim_of("sleep") == 1 and plan.quota("sleep") == 4

@@ -234,6 +234,7 @@ class _Schedule:
         self.tries: dict[str, int] = {}  # episode key -> times its process pool broke under it (this run)
         self._make_pool = make_pool
         self._turn = 0
+        self.shared = False  # another run plays the same grid (the source says so at each refill)
 
     def queued(self) -> int:
         return sum(len(q) for q in self.queues.values())
@@ -248,10 +249,11 @@ class _Schedule:
 
     def claim_of(self, label: str) -> int:
         """Episodes of the label claimed for one slot: a chunk, or as many as take about :attr:`CLAIM_S` (process
-        labels whose episode time is known; threads and labels not seen yet: a chunk)."""
+        labels whose episode time is known; threads, labels not seen yet, and a grid another run is playing too —
+        :attr:`shared` — a chunk: two runs share a label's episodes instead of one claiming seconds of them)."""
         chunk = self.chunk_of(label)
         mean_s = self.chunks[label].mean_s if label in self.chunks else None
-        if self.kind_of.get(label, "process") != "process" or mean_s is None:
+        if self.kind_of.get(label, "process") != "process" or mean_s is None or self.shared:
             return chunk
         return max(chunk, min(_ChunkSize.MAX, int(self.CLAIM_S / max(mean_s, 1e-6))))
 
@@ -261,6 +263,7 @@ class _Schedule:
         return max(0, self.limits[self.kind_of.get(label, "process")] * self.claim_of(label) - len(self.queues.get(label, ())))
 
     def refill(self, source: SpecSource) -> None:
+        self.shared = bool(getattr(source, "shared", False))  # another live run holds or stored episodes of the grid
         if source.exhausted:
             self.draining = True
             return

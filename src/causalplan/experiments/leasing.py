@@ -123,6 +123,11 @@ class LeaseSource:
             self._left -= len(claim.claimed)
         return [self._specs[k] for k in claim.claimed]
 
+    @property
+    def shared(self) -> bool:
+        """Another live run plays this grid too: it held episodes when they were last examined, or stored some."""
+        return bool(self._busy) or self.by_others > 0
+
     def wait(self) -> None:
         self._stop.wait(self.POLL_S)
 
