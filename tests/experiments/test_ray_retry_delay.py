@@ -158,3 +158,29 @@ def test_no_retries_means_one_try_and_no_wait(monkeypatch: pytest.MonkeyPatch, s
     list(executor.run(source))
     assert fake.tries[dying] == [fake.tries[dying][0]] and [s.key for s, _ in source.lost_episodes] == [dying]
     assert "(tried 1 time)" in source.lost_episodes[0][1]
+
+
+def test_episodes_are_claimed_half_the_places_at_a_time(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A claim is a round trip to the store: the executor takes episodes from its source when half its places in
+    flight are free, not one each time an episode ends (which made 6.6 store round trips an episode on Ray)."""
+    config = write_config(tmp_path / "g.yaml", objects=["flashlight"], tasks=["troubleshooting"],
+                          planners=[{"name": "greedy"}, {"name": "random"}], runs=4)
+    specs = list(expand(load_config(config)))
+    assert len(specs) >= 24
+
+    class Counting(ListSource):
+        def __init__(self, specs: list[EpisodeSpec]):
+            super().__init__(specs)
+            self.takes: list[int] = []
+
+        def take(self, n: int, quota: Any = None) -> list[EpisodeSpec]:
+            self.takes.append(n)
+            return super().take(n, quota)
+
+    executor, _ = _executor(monkeypatch, {}, retries=2)
+    source = Counting(specs)
+    played = [spec.key for spec, _ in executor.run(source)]
+    assert sorted(played) == sorted(spec.key for spec in specs)  # every episode, once
+    half = executor.in_flight // 2
+    assert executor.in_flight == 4 and source.takes[0] == 4 and all(n >= half for n in source.takes)
+    assert len(source.takes) <= 1 + -(-(len(specs) - 4) // half)  # one claim per half a window, not per episode

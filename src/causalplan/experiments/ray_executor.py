@@ -187,7 +187,9 @@ class RayExecutor:
                     _, _, spec, replay = heapq.heappop(waiting)
                     pending[self._submit(spec)] = (spec, replay)
                 room = self.in_flight - len(pending) - len(waiting)  # a replay due later keeps its place
-                if room > 0 and not source.exhausted:
+                # claimed when half the places are free, not one episode per finished one (a claim is a round trip
+                # to the store): the other half keeps every CPU busy meanwhile
+                if room >= max(1, self.in_flight // 2) and not source.exhausted:
                     for spec in source.take(room):
                         pending[self._submit(spec)] = (spec, 0)
                 if not pending:
