@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.util
 import json
 import os
 import shutil
@@ -24,27 +23,19 @@ import tempfile
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from types import ModuleType
 
 from typer.testing import CliRunner
 
 from causalplan.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import fake_server_module  # noqa: E402
+
 SRC = ROOT / "src"
 RUN = ["run", "--object", "wall_lamp", "--task", "troubleshooting", "--fault", "Lightbulb"]
 RAW = ("\x1b", "\x07", "\u202e", "\u202c", "\r", "\x08", "\x9b")
 HOSTILE = "\x1b[2J\x1b]0;owned\x07 \u202eevil\u202c \r\x08\x9b31m"
-
-
-def _fake() -> ModuleType:
-    path = ROOT / "tests" / "llm" / "fake_server.py"
-    spec = importlib.util.spec_from_file_location("fake_server", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["fake_server"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def _outcome(args: list[str]) -> tuple[str, str]:
@@ -140,7 +131,7 @@ def _answer(reasoning: str, part: str = "Lightbulb", *, escaped: bool = False) -
 
 def server(tmp: Path) -> bool:
     fam = Family("what a server sends")
-    fake = _fake()
+    fake = fake_server_module()
     llm = [*RUN, "--planner", "llm", "--llm", "openai:fake", "--no-cache", "-o", "retries=2"]
     hybrid = [*RUN, "--planner", "llm+hcm", "--llm", "openai:fake", "--no-cache", "-o", "retries=2"]
     bodies: list[tuple[str, str, dict[str, object], str]] = [

@@ -34,6 +34,9 @@ from typing import Any
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import uptime  # noqa: E402
+
 #: What a resumed run prints when it is about to play its first new episode (the probe below).
 FIRST_EPISODE = "first-new-episode-at"
 
@@ -147,13 +150,6 @@ def resume_probe(config: str, store: str) -> None:
     summary = run_experiment(config, store, workers=1, progress=False)
     print(json.dumps({"played": summary.played, "skipped": summary.skipped, "total": summary.total,
                       "wall_s": time.perf_counter() - started}))
-
-
-def uptime() -> str:
-    try:
-        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=10).stdout.strip()
-    except OSError:
-        return f"load average {os.getloadavg()}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

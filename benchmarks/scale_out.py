@@ -45,6 +45,9 @@ from typing import Any
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import uptime  # noqa: E402
+
 OBJECTS = ["wall_lamp", "desk_lamp", "flashlight", "kerosene_lamp"]
 
 
@@ -234,13 +237,6 @@ def run_ray_child(config: Path, store: str, cpus: int) -> dict[str, float] | str
         if "unshare" not in proc.stderr:
             return f"failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}"
     return "skipped: no private network namespace can be made here"
-
-
-def uptime() -> str:
-    try:
-        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=10).stdout.strip()
-    except OSError:
-        return f"load average {os.getloadavg()}"
 
 
 def main(argv: Sequence[str] | None = None) -> None:

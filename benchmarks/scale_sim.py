@@ -48,6 +48,9 @@ from typing import Any
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import uptime  # noqa: E402
+
 sys.path.insert(0, str(ROOT / "tests"))  # the tests' throw-away PostgreSQL server (pg_helpers)
 
 DEFAULT_WORKERS = (1, 2, 4, 8, 16, 32, 64)
@@ -291,15 +294,6 @@ def _in_private_network(argv: list[str]) -> int:
         if proc.returncode != 1 or user:
             return proc.returncode
     return 1
-
-
-def uptime() -> str:
-    import subprocess
-
-    try:
-        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=10).stdout.strip()
-    except OSError:
-        return f"load average {os.getloadavg()}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

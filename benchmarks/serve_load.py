@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import importlib.util
 import os
 import re
 import secrets
@@ -49,9 +48,11 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
 
 import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import fake_server_module
 
 FORM = {"object": "wall_lamp", "task": "troubleshooting", "planner": "greedy", "seed": "1"}
 
@@ -297,16 +298,6 @@ def drops(port: int, n: int, log: Path) -> None:
           f"of log, {text.count('Traceback')} tracebacks in the whole log")
 
 
-def _fake_server_module() -> Any:
-    path = Path(__file__).resolve().parents[1] / "tests" / "llm" / "fake_server.py"
-    spec = importlib.util.spec_from_file_location("fake_server", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["fake_server"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--starts", type=int, default=500)
@@ -327,7 +318,7 @@ def main() -> None:
         form = dict(FORM)
         env = {"CAUSALPLAN_CACHE_DIR": str(Path(tmp) / "cache")}
         if args.llm_latency is not None:
-            fake = _fake_server_module()
+            fake = fake_server_module()
             srv = stack.enter_context(fake.fake_server("ok", latency_s=(args.llm_latency, args.llm_latency),
                                                        lifetime_s=7200, max_requests=10**6))
             env["OPENAI_BASE_URL"] = srv.url
