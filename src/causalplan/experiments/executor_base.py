@@ -40,6 +40,11 @@ class SpecSource(Protocol):
         """True when no episode will come any more."""
         ...
 
+    @property
+    def shared(self) -> bool:
+        """True while another live run plays the same grid (claims are then kept small, so the runs share it)."""
+        ...
+
     def wait(self) -> None:
         """Block a little while when nothing is available and nothing is in flight."""
         ...
@@ -63,6 +68,10 @@ class ListSource:
     @property
     def exhausted(self) -> bool:
         return not self._specs
+
+    @property
+    def shared(self) -> bool:
+        return False  # no other run takes from a list
 
     def wait(self) -> None:
         pass

@@ -263,7 +263,7 @@ class _Schedule:
         return max(0, self.limits[self.kind_of.get(label, "process")] * self.claim_of(label) - len(self.queues.get(label, ())))
 
     def refill(self, source: SpecSource) -> None:
-        self.shared = bool(getattr(source, "shared", False))  # another live run holds or stored episodes of the grid
+        self.shared = source.shared  # another live run holds or stored episodes of the grid
         if source.exhausted:
             self.draining = True
             return
