@@ -18,7 +18,7 @@ from causalplan.errors import TransientBackendError
 from causalplan.llm import LLMRequest, LLMResponse, Message, ResponseCache
 from causalplan.llm.backends.base import Backend
 from causalplan.llm.backends.openai_compat import OpenAICompatBackend
-from causalplan.llm.cache import CachedBackend
+from causalplan.llm.cache import MAX_FLIGHT_S, CachedBackend
 from causalplan.llm.resolve import wrap_backend
 from causalplan.processes import host_id
 
@@ -120,7 +120,8 @@ def test_a_request_left_in_flight_by_a_dead_process_is_not_waited_for(tmp_path):
     inner = Slow(delay_s=0.0)
     t0 = time.monotonic()
     assert CachedBackend(inner, cache).generate(REQ).text == "answer 1"
-    assert inner.calls == 1 and time.monotonic() - t0 < 5  # taken over at once, not after MAX_FLIGHT_S
+    # taken over at once, not after MAX_FLIGHT_S (900 s): a tenth of it is far from both on a machine of any load
+    assert inner.calls == 1 and time.monotonic() - t0 < MAX_FLIGHT_S / 10
 
 
 CLIENT = """
