@@ -193,6 +193,12 @@ class Meter:
         A request that would pass a limit only because of what the requests in flight were expected to cost waits
         for them to land (they may cost less: an answer shorter than its limit) and is looked at again; one that
         would pass it on what is paid alone is refused at once."""
+        if not self.budget.limited:  # nothing to check: no prompt counted, no ledger read on every request
+            with self._cond:
+                self._next += 1
+                ticket = Ticket(self._next, 0, 0.0)
+                self._in_flight[ticket.id] = ticket
+                return ticket
         prompt = counter_of(backend).count(requests[0].messages) if requests else 0
         answer_limit = max((r.settings.max_tokens or backend.capabilities.max_tokens for r in requests), default=0)
         if self.budget.max_cost is not None and not self.price_known(backend.name, backend.model):
