@@ -30,12 +30,14 @@ def _cli(*args: str) -> list[str]:
 
 
 def _run_and_kill_a_worker(tmp_path: Path, store: Path, *extra: str) -> tuple[subprocess.CompletedProcess[str], int]:
-    """Run the grid with 2 worker processes; once 2 episodes are stored, kill -9 one worker."""
+    """Run the grid with 2 worker processes; once 2 episodes are stored, kill -9 one worker (each episode stored as
+    it finishes, ``--db-flush-s 0``: the count stored is then how far the grid is, not how far its last write was)."""
     def victim(proc: subprocess.Popen[str]) -> psutil.Process | None:
         workers = [c for c in psutil.Process(proc.pid).children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
         return workers[0] if len(workers) >= 2 and store.exists() and stored_count(store) >= 2 else None
 
-    return run_and_kill(_cli(str(_grid(tmp_path)), "--store", str(store), "--workers", "2", "--no-progress", *extra), victim)
+    return run_and_kill(_cli(str(_grid(tmp_path)), "--store", str(store), "--workers", "2", "--no-progress", "--db-flush-s", "0",
+                                  *extra), victim)
 
 
 @pytest.mark.slow

@@ -149,8 +149,8 @@ def test_claims_hold_a_few_seconds_of_work_per_slot() -> None:
                        causal_model="expert", seed=1)
     plan._new_label(spec)
     assert plan.quota("sleep") == 4  # not seen yet: one per slot (2 × workers slots)
-    plan.chunks["sleep"].update(0.5)  # half a second an episode: CLAIM_S / 0.5 = 4 per slot
-    assert plan.claim_of("sleep") == 4 and plan.quota("sleep") == 16
+    plan.chunks["sleep"].update(0.5)  # half a second an episode: CLAIM_S / 0.5 = 8 per slot
+    assert plan.claim_of("sleep") == 8 and plan.quota("sleep") == 32
     plan.chunks["sleep"].mean_s = 30.0  # slow: one per slot
     assert plan.claim_of("sleep") == 1 and plan.quota("sleep") == 4
     plan.chunks["sleep"].mean_s = 0.0001  # fast: a chunk (about 50 ms of work), at most 64
@@ -158,3 +158,106 @@ def test_claims_hold_a_few_seconds_of_work_per_slot() -> None:
     plan.chunks["sleep"].mean_s = 0.5
     plan.shared = True  # another run plays the grid too: a chunk a slot, so the two share the label's episodes
     assert plan.claim_of("sleep") == 1 and plan.quota("sleep") == 4
+
+
+class _Statements:
+    """The statements sent on a store's engine (SQLAlchemy's ``before_cursor_execute``: an executemany is one)."""
+
+    def __init__(self, st: Store):
+        import sqlalchemy as sa
+
+        self.sent: list[str] = []
+        sa.event.listen(st.engine, "before_cursor_execute",
+                        lambda conn, cursor, statement, *rest: self.sent.append(statement))
+
+    def of(self, do: Any) -> list[str]:
+        """The first words of the statements ``do()`` sends, without the transaction's own (SQLite's BEGIN, the
+        write lock PostgreSQL's transactions take)."""
+        self.sent.clear()
+        do()
+        return [s.split()[0].upper() for s in self.sent
+                if not s.upper().startswith("BEGIN") and "pg_advisory_xact_lock" not in s]
+
+
+def test_a_claim_reads_each_window_and_the_clock_in_one_statement(tmp_path: Path, store_url: str) -> None:
+    """A claim of keys partly stored, partly leased by a live run: one SELECT (stored keys, leases and the database's
+    clock together) and the INSERT of the new leases. Before: three SELECTs (the clock, the stored, the leased)."""
+    exp = load_config(_sleep_config(tmp_path / "c.yaml", runs=6))
+    st = Store(store_url)
+    st.register(exp)
+    run_experiment(exp, st, workers=1, progress=False, limit=2)
+    from causalplan.experiments.grid import expand
+
+    keys = [s.key for s in expand(exp)]
+    other = LeaseOwner(token="other-run")
+    assert st.claim(exp.name, keys[2:3], other, n=1).claimed == keys[2:3]
+    me = LeaseOwner(token="me")
+    statements = _Statements(st)
+    sent = statements.of(lambda: setattr(statements, "claim", st.claim(exp.name, keys, me, n=2)))
+    claim = statements.claim  # type: ignore[attr-defined]
+    assert (claim.stored, claim.busy, claim.claimed) == (keys[:2], keys[2:3], keys[3:5])
+    assert [s for s in sent if s == "SELECT"] == ["SELECT"] and sent.count("INSERT") == 1, sent
+    # heartbeats: one UPDATE that reads the clock itself (before: a SELECT of the clock, then the UPDATE)
+    assert statements.of(lambda: st.heartbeat(me)) == ["UPDATE"]
+    st.close()
+
+
+def test_a_batch_of_episodes_can_carry_the_runs_heartbeat(tmp_path: Path, store_url: str) -> None:
+    """``add_episodes(..., release=owner, beat=True)`` refreshes the heartbeat of the owner's other leases in the
+    batch's transaction (the background thread's heartbeat rides on a store write instead of one of its own)."""
+    import sqlalchemy as sa
+
+    from causalplan.experiments.grid import expand
+    from causalplan.experiments.store import LEASES
+
+    exp = load_config(_sleep_config(tmp_path / "c.yaml", runs=3))
+    st = Store(store_url)
+    st.register(exp)
+    me = LeaseOwner(token="me")
+    keys = [s.key for s in expand(exp)]
+    assert st.claim(exp.name, keys, me, n=3).claimed == keys
+    with st.engine.begin() as conn:  # the leases' heartbeats a minute old
+        conn.execute(sa.update(LEASES).values(heartbeat_at=LEASES.c.heartbeat_at - 60))
+    record = _played_record(tmp_path, keys[0])
+    statements = _Statements(st)
+    assert statements.of(lambda: st.add_episodes(exp.name, "h", [record], release=me.id, beat=True)) == [
+        "INSERT", "DELETE", "UPDATE"]
+    with st.engine.connect() as conn:
+        now = st.db_now(conn)
+        ages = [now - row.heartbeat_at for row in conn.execute(sa.select(LEASES))]
+    assert len(ages) == 2 and all(age < 30 for age in ages), ages
+    st.close()
+
+
+def _played_record(tmp_path: Path, key: str) -> dict[str, Any]:
+    """The stored row of episode ``key`` of the 3-run sleep grid, played in a store of its own."""
+    exp = load_config(_sleep_config(tmp_path / "c.yaml", runs=3))
+    other = Store(tmp_path / "played.sqlite")
+    run_experiment(exp, other, workers=1, progress=False)
+    [row] = [r for r in other.episodes(exp.name) if r["episode_key"] == key]
+    other.close()
+    return row
+
+
+def test_episodes_that_finish_slowly_are_stored_a_few_at_a_time(tmp_path: Path, store_url: str) -> None:
+    """The background thread stores a batch once its oldest episode has waited ``flush_s`` and FLUSH_MIN are
+    waiting, or once the oldest has waited FLUSH_WAITS × ``flush_s``: episodes that finish every few flush periods
+    are not each a transaction (before: every ``flush_s``, whatever was waiting — one episode at a time here)."""
+    from causalplan.experiments.leasing import LeaseSource
+
+    exp = load_config(_sleep_config(tmp_path / "c.yaml", runs=3))
+    st = Store(store_url, options=StoreOptions(flush_s=0.5))
+    source = LeaseSource(st, exp.name, [], config_hash="h")
+    try:
+        assert not source._flush_due(1e9)  # nothing waiting
+        source._since, source._results = 100.0, [object()] * 2  # type: ignore[list-item]
+        assert not source._flush_due(100.4)  # not flush_s yet
+        assert not source._flush_due(100.6)  # flush_s, but fewer than FLUSH_MIN: waits
+        assert not source._flush_due(100.0 + LeaseSource.FLUSH_WAITS * 0.5 - 0.01)
+        assert source._flush_due(100.0 + LeaseSource.FLUSH_WAITS * 0.5)  # the longest wait
+        source._results = [object()] * LeaseSource.FLUSH_MIN  # type: ignore[list-item]
+        assert not source._flush_due(100.4) and source._flush_due(100.5)  # enough: stored after flush_s
+    finally:
+        source._results = []
+        source.close()
+        st.close()

@@ -245,7 +245,7 @@ class _Schedule:
 
     #: Seconds of work the episodes queued for a worker process may hold at most when claimed: an episode of a
     #: second is claimed a few at a time for each slot (fewer claims on the store), one of a minute one per slot
-    CLAIM_S = 2.0
+    CLAIM_S = 4.0
 
     def claim_of(self, label: str) -> int:
         """Episodes of the label claimed for one slot: a chunk, or as many as take about :attr:`CLAIM_S` (process

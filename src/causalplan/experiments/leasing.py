@@ -60,6 +60,11 @@ class LeaseSource:
     CLOSE_WAIT_S = 5.0
     #: Finished records that are stored at once, in the caller's thread, whatever the time since the last flush
     FLUSH_AT = 32
+    #: Finished records a batch holds before the background thread stores it once its oldest has waited ``flush_s``;
+    #: fewer wait until the oldest has waited :attr:`FLUSH_WAITS` times as long (episodes that finish slowly: a
+    #: transaction for several, not for each)
+    FLUSH_MIN = 8
+    FLUSH_WAITS = 8
 
     def __init__(self, store: Store, experiment_id: str, specs: Sequence[EpisodeSpec], *, limit: int | None = None,
                  config_hash: str | None = None):
@@ -69,6 +74,7 @@ class LeaseSource:
         self.config_hash = config_hash
         self.flush_s = store.options.flush_s
         self._results: list[tuple[EpisodeSpec, dict[str, Any]]] = []  # finished, not yet stored (oldest first)
+        self._since: float | None = None  # when the oldest of _results finished (time.monotonic)
         self._done: list[tuple[EpisodeSpec, dict[str, Any]]] = []  # stored since the last call of stored()
         self._results_lock = threading.Lock()
         self._writing = threading.Lock()  # one store write of results at a time
@@ -139,8 +145,8 @@ class LeaseSource:
     def finished(self, spec: EpisodeSpec, record: dict[str, Any] | None = None) -> None:
         """``spec`` finished and its row is ``record``. With the experiment's ``config_hash`` the record is stored,
         its lease released in the same transaction: at once when the store's ``flush_s`` is 0, else together with
-        the others that finished within ``flush_s`` seconds (by the background thread; :meth:`flush`; at once, with
-        them, when :attr:`FLUSH_AT` are waiting). Without it (the
+        the others that finished meanwhile, by the background thread (:meth:`_flush_due`), or at once, with them,
+        when :attr:`FLUSH_AT` are waiting. Without it (the
         caller stored the episode) its lease is released with the next claim (or at :meth:`close`). A store write
         of the background thread that failed past the store's retry budget is raised here."""
         self._raise_write_error()
@@ -148,27 +154,41 @@ class LeaseSource:
             self._stored.append(spec.key)
             return
         with self._results_lock:
+            if not self._results:
+                self._since = time.monotonic()
             self._results.append((spec, record))
             full = len(self._results) >= self.FLUSH_AT
         if self.flush_s == 0 or full:
             self.flush(guard=one_attempt)
 
-    def flush(self, *, guard: Callable[[], Any] | None = None, retry: bool = True) -> int:
-        """Store the finished records not yet stored, in one transaction that releases their leases; returns how
-        many. On a failure they stay, to be stored by the next flush."""
+    def flush(self, *, guard: Callable[[], Any] | None = None, retry: bool = True, beat: bool = False) -> int:
+        """Store the finished records not yet stored, in one transaction that releases their leases (and, with
+        ``beat``, refreshes the heartbeat of the others); returns how many. On a failure they stay, to be stored
+        by the next flush."""
         with self._writing:
-            return self._flush(guard=guard, retry=retry)
+            return self._flush(guard=guard, retry=retry, beat=beat)
 
-    def _flush(self, *, guard: Callable[[], Any] | None, retry: bool) -> int:
+    def _flush_due(self, now: float) -> bool:
+        """Whether the background thread stores the waiting records now: the oldest has waited ``flush_s`` and
+        :attr:`FLUSH_MIN` are waiting, or it has waited :attr:`FLUSH_WAITS` × ``flush_s``."""
+        with self._results_lock:
+            if self._since is None or not self._results:
+                return False
+            waited = now - self._since
+            return waited >= self.flush_s and (len(self._results) >= self.FLUSH_MIN
+                                               or waited >= self.FLUSH_WAITS * self.flush_s)
+
+    def _flush(self, *, guard: Callable[[], Any] | None, retry: bool, beat: bool = False) -> int:
         with self._results_lock:
             batch, self._results = self._results, []
+            since, self._since = self._since, None
         if not batch:
             return 0
         assert self.config_hash is not None
         stored = 0
         try:
             try:
-                stored = self._add(batch, guard, retry)
+                stored = self._add(batch, guard, retry, beat)
             except StoreFullError:
                 if len(batch) == 1:
                     raise
@@ -177,20 +197,25 @@ class LeaseSource:
                 raise
         except _Committed as done:  # an interrupt held back during a write that committed: the batch is stored
             stored += done.count
-            with self._results_lock:
-                self._results[:0] = batch[stored:]
-                self._done.extend(batch[:stored])
+            self._put_back(batch, stored, since)
             raise done.error from None
         except BaseException:
-            with self._results_lock:
-                self._results[:0] = batch[stored:]
-                self._done.extend(batch[:stored])
+            self._put_back(batch, stored, since)
             raise
         with self._results_lock:
             self._done.extend(batch)
         return stored
 
-    def _add(self, batch: list[tuple[EpisodeSpec, dict[str, Any]]], guard: Callable[[], Any] | None, retry: bool) -> int:
+    def _put_back(self, batch: list[tuple[EpisodeSpec, dict[str, Any]]], stored: int, since: float | None) -> None:
+        """After a write that failed: the first ``stored`` of ``batch`` are stored, the others wait again (first)."""
+        with self._results_lock:
+            if stored < len(batch):
+                self._since = since if self._since is None or since is None else min(since, self._since)
+            self._results[:0] = batch[stored:]
+            self._done.extend(batch[:stored])
+
+    def _add(self, batch: list[tuple[EpisodeSpec, dict[str, Any]]], guard: Callable[[], Any] | None, retry: bool,
+             beat: bool = False) -> int:
         """Store ``batch`` in one transaction; returns its size. An error the guard raises after the attempt committed
         (a signal held back during it: :func:`one_attempt`) comes as :class:`_Committed`, so that the batch is not
         stored a second time."""
@@ -205,7 +230,7 @@ class LeaseSource:
 
         try:
             self.store.add_episodes(self.experiment_id, self.config_hash, [record for _, record in batch], guard=noting,
-                                    release=self.owner.id, retry=retry)
+                                    release=self.owner.id, beat=beat, retry=retry)
         except BaseException as exc:
             if committed:
                 raise _Committed(len(batch), exc) from None
@@ -235,17 +260,22 @@ class LeaseSource:
             log.warning("could not note the failure of %s: %s: %s", spec.key, type(exc).__name__, exc)
 
     def _background(self) -> None:
-        """The run's heartbeat (every lease it holds, in one statement, every ``_beat_s``) and, every ``flush_s``,
-        the store writes of the records that finished meanwhile (:meth:`flush`)."""
-        step = self._beat_s if not self.flush_s else min(self._beat_s, self.flush_s)
+        """The run's heartbeat (every lease it holds, in one statement, every ``_beat_s``: in the transaction of a
+        store write when one is due, else on its own) and the store writes of the records that finished
+        (:meth:`flush`, when :meth:`_flush_due`)."""
+        step = self._beat_s if not self.flush_s else min(self._beat_s, self.flush_s / 2)
         last_beat = time.monotonic()
         while not self._stop.wait(step):
-            if self.flush_s and self._write_error is None:
+            since_beat = time.monotonic() - last_beat
+            if self.flush_s and self._write_error is None and self._flush_due(time.monotonic()):
+                beat = since_beat >= self._beat_s / 2  # half due: it rides on this write, not in one of its own
                 try:
-                    self.flush()  # within the store's retry budget: a database away is waited for here
+                    # within the store's retry budget: a database away is waited for here
+                    if self.flush(beat=beat) and beat:
+                        last_beat, since_beat = time.monotonic(), 0.0
                 except BaseException as exc:  # past the budget, or not transient: the run stops (raised by the caller)
                     self._write_error = exc
-            if time.monotonic() - last_beat < self._beat_s:
+            if since_beat < self._beat_s:
                 continue
             last_beat = time.monotonic()
             try:

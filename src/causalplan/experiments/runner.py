@@ -2,10 +2,11 @@
 
 Resuming is the same command: the episodes already in the store (same experiment id and
 config hash) are skipped, without building the specs of the stored ones (:func:`~causalplan.experiments.grid.pending`).
-Finished episodes are written by this process only (workers return records): those that finish within the store's
-``flush_s`` (half a second by default) in one transaction that also releases their leases, by the lease source's
-background thread (:meth:`~causalplan.experiments.leasing.LeaseSource.finished`), so a run killed with SIGKILL
-loses at most the episodes in flight and those of the last ``flush_s``; an interrupt or an error stores them first.
+Finished episodes are written by this process only (workers return records), in batches: one transaction that also
+releases their leases, by the lease source's background thread, once the oldest has waited the store's ``flush_s``
+(half a second by default) and a few are waiting, or has waited eight times as long
+(:meth:`~causalplan.experiments.leasing.LeaseSource.finished`); so a run killed with SIGKILL loses at most the
+episodes in flight and those of the last few seconds; an interrupt or an error stores them first.
 
 Several runs of one experiment on one store (processes, or machines sharing a database)
 share the grid: an episode is claimed (a lease, :meth:`Store.claim`) before it is played, in
@@ -231,7 +232,7 @@ def run_experiment(
                         summary.budget_stop = str(record[BUDGET_STOP])
                         source.stop()
                     continue
-                # stored with those that finish within the store's flush_s, in one transaction that releases their
+                # stored with others that finish about then (the store's flush_s), in one transaction that releases their
                 # leases (0: at once, a Ctrl-C / SIGTERM waiting for it to end but not for a database that is away)
                 source.finished(spec, record)
                 summary.played += 1

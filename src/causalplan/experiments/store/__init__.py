@@ -38,8 +38,8 @@ Tables
   the grid first expands; a resumed or concurrent run plans with the stored model.
 
 Writes are transactional: a batch of finished episodes is committed together, with the release of their
-leases (a run gathers them for ``StoreOptions.flush_s``), so a killed run loses only the episodes that were
-still in flight or finished within that time. A transient database fault (a lost
+leases (a run gathers them for ``StoreOptions.flush_s``, a few at least), so a killed run loses only the episodes
+that were still in flight or finished within that time. A transient database fault (a lost
 connection, a server restarting, a lock timeout…) is waited out: the operation is run again, whole,
 within a budget (:mod:`.retry`; ``StoreOptions.retry_s``), and past it the run stops with one line.
 Concurrent starts are safe: on SQLite

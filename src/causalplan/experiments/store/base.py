@@ -116,14 +116,19 @@ class StoreBase:
 
     def db_now(self, conn: Connection) -> float:
         """The database's clock, in seconds since the epoch: lease ages are measured on it, so runs on
-        machines whose clocks disagree agree on them (PostgreSQL's ``clock_timestamp()``; SQLite's own,
-        which is its host's; another database: this host's)."""
+        machines whose clocks disagree agree on them (:meth:`db_now_sql`)."""
+        return float(conn.execute(sa.select(self.db_now_sql())).scalar_one())
+
+    def db_now_sql(self) -> Any:
+        """The database's clock as an SQL expression (seconds since the epoch, a float), for a statement that reads
+        or writes lease times without a query of its own: PostgreSQL's ``clock_timestamp()``; SQLite's own, which
+        is its host's; another database: this host's, as a literal."""
         dialect = self.engine.dialect.name
         if dialect == "postgresql":
-            return float(conn.execute(sa.text("SELECT extract(epoch FROM clock_timestamp())")).scalar_one())
+            return sa.cast(sa.func.extract("epoch", sa.func.clock_timestamp()), sa.Float)
         if dialect == "sqlite":
-            return float(conn.execute(sa.text("SELECT (julianday('now') - 2440587.5) * 86400.0")).scalar_one())
-        return time.time()
+            return sa.cast((sa.func.julianday("now") - 2440587.5) * 86400.0, sa.Float)
+        return sa.literal(time.time(), sa.Float)
 
     # ----- schema ---------------------------------------------------------------------
     def applied_migrations(self) -> list[str]:

@@ -16,7 +16,7 @@ from sqlalchemy.exc import IntegrityError
 from causalplan.errors import ConfigError
 from causalplan.experiments.config import Experiment
 from causalplan.experiments.store.base import StoreBase, now_iso
-from causalplan.experiments.store.leases import release_leases
+from causalplan.experiments.store.leases import beat_leases, release_leases
 from causalplan.experiments.store.schema import EPISODES, EXPERIMENTS, JSON_COLUMNS
 from causalplan.planners.record import EpisodeRecord
 from causalplan.redact import redact_json
@@ -100,14 +100,15 @@ class EpisodeStore(StoreBase):
     def add_episodes(
         self, experiment_id: str, config_hash: str, records: Iterable[dict[str, Any] | EpisodeRecord], *,
         guard: Callable[[], AbstractContextManager[Any]] | None = None, release: str | None = None,
-        retry: bool = True,
+        beat: bool = False, retry: bool = True,
     ) -> int:
         """Insert finished episodes (store rows or records) in one transaction; episodes already stored are skipped.
 
         On a transient database fault the whole insert is tried again (a commit whose answer was lost is
         found stored and skipped; ``retry=False``: one attempt). ``guard``: a context each attempt runs in (see
         :meth:`_transaction`). ``release``: a lease owner's id whose leases on these episodes go in the same
-        transaction (a stored episode is never claimed again)."""
+        transaction (a stored episode is never claimed again); with ``beat``, the heartbeat of every other lease it
+        holds is refreshed in that transaction too (:meth:`heartbeat`, without a transaction of its own)."""
         rows = [self._row(experiment_id, config_hash, r.to_row() if isinstance(r, EpisodeRecord) else r) for r in records]
         if not rows:
             return 0
@@ -118,6 +119,8 @@ class EpisodeStore(StoreBase):
                 with self._write() as conn:
                     conn.execute(sa.insert(EPISODES), rows)
                     release_leases(conn, experiment_id, release, keys)
+                    if beat and release is not None:
+                        beat_leases(conn, release, self.db_now_sql())
                 return len(rows)
             except IntegrityError:
                 pass  # some were stored already (e.g. a retried task): insert the others one by one
@@ -131,6 +134,8 @@ class EpisodeStore(StoreBase):
                     except IntegrityError:
                         continue
                 release_leases(conn, experiment_id, release, keys)
+                if beat and release is not None:
+                    beat_leases(conn, release, self.db_now_sql())
             return added
         return self._retrying(insert, guard=guard, retry=retry)
 

@@ -41,6 +41,13 @@ def release_leases(conn: Connection, experiment_id: str, owner: str | None, keys
         conn.execute(q.where(LEASES.c.episode_key.in_(keys[i : i + 500])))
 
 
+def beat_leases(conn: Connection, owner: str, now: Any) -> int:
+    """Refresh the heartbeat of every lease ``owner`` holds to ``now`` (the database's clock, an SQL expression:
+    one statement), in the transaction of ``conn``; returns how many it holds."""
+    result = conn.execute(sa.update(LEASES).where(LEASES.c.owner == owner).values(heartbeat_at=now))
+    return int(result.rowcount or 0)
+
+
 def _token() -> str:
     """A new owner token: random, and this process's start time (a pid reused later is told apart)."""
     start = start_ticks(os.getpid())
@@ -94,7 +101,7 @@ class LeaseStore(StoreBase):
     ) -> Claim:
         out = Claim()
         left: dict[str, int] = {}
-        now = self.db_now(conn)
+        now: float | None = None  # the database's clock: read with the first window, in the same statement
         window = max(64, 2 * n)
         self._release(conn, experiment_id, owner.id, list(release))
         for start in range(0, len(keys), window):
@@ -103,14 +110,9 @@ class LeaseStore(StoreBase):
             part = [k for k in keys[start : start + window] if quota is None or left.get(quota[0](k), 1) > 0]
             if not part:  # every key of this window is of a full group: nothing to look up
                 continue
-            stored = {r[0] for r in conn.execute(
-                sa.select(EPISODES.c.episode_key).where(
-                    EPISODES.c.experiment_id == experiment_id, EPISODES.c.episode_key.in_(part)
-                )
-            )}
-            leases = {r.episode_key: r for r in conn.execute(
-                sa.select(LEASES).where(LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(part))
-            )}
+            stored, leases, clock = self._window(conn, experiment_id, part, clock=now is None)
+            now = clock if now is None else now
+            assert now is not None
             fresh: list[dict[str, Any]] = []
             stale: list[str] = []
             for key in part:
@@ -144,13 +146,42 @@ class LeaseStore(StoreBase):
                 conn.execute(sa.insert(LEASES), fresh)
         return out
 
+    def _window(self, conn: Connection, experiment_id: str, part: list[str], *, clock: bool
+                ) -> tuple[set[str], dict[str, Any], float | None]:
+        """What a claim needs to know of the keys ``part``, in one statement (one round trip): those stored, the
+        leases on the others and, with ``clock``, the database's clock (:meth:`db_now_sql`)."""
+        def blank(kind: Any) -> Any:
+            return sa.cast(sa.null(), kind)
+
+        parts: list[Any] = [
+            sa.select(EPISODES.c.episode_key.label("episode_key"), sa.literal_column("0").label("kind"),
+                      blank(sa.String).label("owner"), blank(sa.Integer).label("pid"), blank(sa.String).label("host"),
+                      blank(sa.Float).label("heartbeat_at"))
+            .where(EPISODES.c.experiment_id == experiment_id, EPISODES.c.episode_key.in_(part)),
+            sa.select(LEASES.c.episode_key, sa.literal_column("1"), LEASES.c.owner, LEASES.c.pid, LEASES.c.host,
+                      LEASES.c.heartbeat_at)
+            .where(LEASES.c.experiment_id == experiment_id, LEASES.c.episode_key.in_(part)),
+        ]
+        if clock:  # the clock's row: its time in heartbeat_at
+            parts.append(sa.select(blank(sa.String), sa.literal_column("2"), blank(sa.String), blank(sa.Integer),
+                                   blank(sa.String), self.db_now_sql()))
+        stored: set[str] = set()
+        leases: dict[str, Any] = {}
+        now: float | None = None
+        for row in conn.execute(sa.union_all(*parts)):
+            if row.kind == 0:
+                stored.add(row.episode_key)
+            elif row.kind == 1:
+                leases[row.episode_key] = row
+            else:
+                now = float(row.heartbeat_at)
+        return stored, leases, now
+
     def heartbeat(self, owner: LeaseOwner, *, retry: bool = True) -> int:
         """Refresh the heartbeat of every lease ``owner`` holds (the database's clock); return how many
         it holds. ``retry=False``: one attempt (a transient fault is :class:`StoreUnavailableError`)."""
         def beat(conn: Connection) -> int:
-            now = self.db_now(conn)
-            result = conn.execute(sa.update(LEASES).where(LEASES.c.owner == owner.id).values(heartbeat_at=now))
-            return int(result.rowcount or 0)
+            return beat_leases(conn, owner.id, self.db_now_sql())
         return self._transaction(beat, retry=retry)
 
     def release(self, experiment_id: str, owner: LeaseOwner, keys: Iterable[str] | None = None, *,

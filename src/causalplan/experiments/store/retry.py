@@ -73,8 +73,8 @@ class StoreOptions(Options):
     flush_s: float = Field(
         default=DEFAULT_FLUSH_S, ge=0, le=60,
         description="Seconds a run gathers its finished episodes before it stores them, in one transaction that also "
-        "releases their leases; 0: each as it finishes. A run killed with SIGKILL loses those of the last SECONDS "
-        "besides those in flight (a rerun plays them).",
+        "releases their leases (fewer than 8 wait up to 8 × SECONDS for others); 0: each as it finishes. A run "
+        "killed with SIGKILL loses those not stored yet besides those in flight (a rerun plays them).",
         json_schema_extra={OPERATIONAL: True},
     )
 
