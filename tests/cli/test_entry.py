@@ -93,3 +93,26 @@ def test_other_commands_behave_as_before_through_the_entry_point(tmp_path: Path)
     assert bad.returncode == 2 and bad.stderr == "error: No such option: --colour\n" and bad.stdout == ""
     helped = run("--help")
     assert helped.returncode == 0 and "assist" in helped.stdout and "experiment" in helped.stdout
+
+
+def test_a_worker_process_loads_no_store_runner_or_config_schema() -> None:
+    """What a local worker imports to play episodes (the executors module: its initializer and ``play_chunk``) loads
+    neither SQLAlchemy nor the runner, the store or the config schema (before, the package's ``__init__`` imported
+    them all: about half a worker's start)."""
+    out = _python("import sys, causalplan.experiments.executors\nprint(' '.join(sorted(sys.modules)))")
+    loaded = set(out.split())
+    slow = {"sqlalchemy", "causalplan.experiments.runner", "causalplan.experiments.store",
+            "causalplan.experiments.config", "causalplan.experiments.ray_executor"}
+    assert not slow & loaded, sorted(slow & loaded)
+
+
+def test_every_public_name_of_the_experiments_package_loads_and_is_listed() -> None:
+    import causalplan.experiments as experiments
+    from causalplan.experiments.store import Store
+
+    for name in experiments.__all__:
+        assert getattr(experiments, name) is not None, name
+    assert set(experiments.__all__) <= set(dir(experiments))
+    assert experiments.Store is Store and experiments.store.Store is Store  # a submodule as an attribute
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        _ = experiments.nothing_here

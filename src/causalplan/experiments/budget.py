@@ -19,10 +19,9 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from causalplan.errors import ConfigError
-from causalplan.experiments.config import Experiment
 from causalplan.llm.backends.registry import match_spec
 from causalplan.llm.meter import Meter, PaidRequest, Spend, install_meter
 from causalplan.llm.pricing import FREE_BACKENDS, PriceTable, no_price_hint
@@ -30,6 +29,9 @@ from causalplan.llm.ratelimit import install_rates
 from causalplan.planners.registry import planner_info
 from causalplan.redact import redact_password
 from causalplan.run_options import DEFAULT_BUDGET, DEFAULT_RATES, BudgetOptions, RateOptions
+
+if TYPE_CHECKING:
+    from causalplan.experiments.config import Experiment
 
 #: The key of the row a worker returns for an episode the budget stopped (:func:`budget_stop_row`).
 BUDGET_STOP = "budget_stop"

@@ -23,12 +23,14 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Container, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from causalplan.experiments.config import Experiment
 from causalplan.objects import Task
+
+if TYPE_CHECKING:
+    from causalplan.experiments.config import Experiment
 
 
 @dataclass(frozen=True)
