@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from experiment_helpers import REFERENCE_PLANNERS, first_difference, snapshot, write_config
@@ -165,3 +166,31 @@ def test_a_planners_warm_hook_runs_once_here_before_worker_processes_start(tmp_p
     inline.refill(ListSource(specs))
     assert events == ["warm", "pool process"]  # one worker plays here: nothing to warm for others
     assert planner_info("pomcp").warm == planner_info("pomcp+hcm").warm == "causalplan.planners.pomcp:warm_kernels"
+
+
+def test_this_process_plays_while_the_worker_processes_start(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With 2 workers, the runner's process plays episodes of its own until the first chunk comes back from a worker
+    (a second or so of imports each: a grid shorter than that was slower with 2 workers than with 1), and the
+    records are those of a run in one process. Before, it played none."""
+    from causalplan.experiments import executors
+
+    played_here: list[str] = []
+    real = executors.play_spec
+
+    def here(spec: Any) -> dict[str, Any]:
+        played_here.append(spec.key)
+        return real(spec)
+
+    monkeypatch.setattr(executors, "play_spec", here)
+    config = write_config(tmp_path / "c.yaml", name="start", objects=["wall_lamp"], tasks=["assembly"],
+                          planners=[{"name": "greedy"}], runs=40)
+    two = tmp_path / "two.sqlite"
+    summary = run_experiment(load_config(config), two, workers=2, progress=False)
+    assert summary.played == 40
+    # the first is played here before any worker could have answered (its spawn alone takes longer)
+    assert 1 <= len(played_here) < 40, played_here
+    one = tmp_path / "one.sqlite"
+    monkeypatch.setattr(executors, "play_spec", real)
+    run_experiment(load_config(config), one, workers=1, progress=False)
+    a, b = snapshot(two), snapshot(one)
+    assert a == b, first_difference(a, b)

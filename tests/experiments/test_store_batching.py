@@ -148,6 +148,8 @@ def test_claims_hold_a_few_seconds_of_work_per_slot() -> None:
                        planner="sleep", planner_label="sleep", options={}, concurrency="process",
                        causal_model="expert", seed=1)
     plan._new_label(spec)
+    assert plan.starting and plan.quota("sleep") == 5  # the workers starting: one per slot and one for this process
+    plan.starting = False  # a worker's chunk came back
     assert plan.quota("sleep") == 4  # not seen yet: one per slot (2 × workers slots)
     plan.chunks["sleep"].update(0.5)  # half a second an episode: CLAIM_S / 0.5 = 8 per slot
     assert plan.claim_of("sleep") == 8 and plan.quota("sleep") == 32

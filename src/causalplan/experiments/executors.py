@@ -218,7 +218,12 @@ class _Schedule:
     label's episodes, sized from that label's mean episode time (one for threads and for slow planners).
     Enough is pulled to fill every free slot with a full chunk. Once the source has nothing more to give,
     the episodes left are shared out: a chunk is at most a worker's share of its label's queue, so that
-    the last episodes of a grid do not wait in one worker's chunk while the others are idle."""
+    the last episodes of a grid do not wait in one worker's chunk while the others are idle.
+
+    While the worker processes start (``starting``: until the first chunk comes back; a second or so of imports
+    and cached kernels each), this process plays episodes of its own, one at a time, from a claim of its own:
+    a grid shorter than a worker's start is not slower with workers than without, and a longer one gains that
+    second (the records are the same whoever plays an episode: each has its own seed)."""
 
     def __init__(self, workers: int, llm_concurrency: int, make_pool: Callable[[str], cf.Executor]):
         self.inline = workers == 1
@@ -235,6 +240,7 @@ class _Schedule:
         self._make_pool = make_pool
         self._turn = 0
         self.shared = False  # another run plays the same grid (the source says so at each refill)
+        self.starting = workers > 1  # the worker processes are not up yet: this process plays meanwhile
 
     def queued(self) -> int:
         return sum(len(q) for q in self.queues.values())
@@ -258,17 +264,21 @@ class _Schedule:
         return max(chunk, min(_ChunkSize.MAX, int(self.CLAIM_S / max(mean_s, 1e-6))))
 
     def quota(self, label: str) -> int:
-        """A full claim (:meth:`claim_of`) for every slot of the label's kind, less those queued: fast labels claim
-        in big batches, slow ones (and labels not seen yet) one per slot, so runs sharing a store share them too."""
-        return max(0, self.limits[self.kind_of.get(label, "process")] * self.claim_of(label) - len(self.queues.get(label, ())))
+        """A full claim (:meth:`claim_of`) for every slot of the label's kind (this process too while the workers
+        start), less those queued: fast labels claim in big batches, slow ones (and labels not seen yet) one per
+        slot, so runs sharing a store share them too."""
+        kind = self.kind_of.get(label, "process")
+        slots = self.limits[kind] + (kind == "process" and self.starting)
+        return max(0, slots * self.claim_of(label) - len(self.queues.get(label, ())))
 
     def refill(self, source: SpecSource) -> None:
         self.shared = source.shared  # another live run holds or stored episodes of the grid
         if source.exhausted:
             self.draining = True
             return
-        total = sum(  # in all, a full claim of the kind's fastest label for every slot
-            self.limits[kind] * max([self.claim_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
+        total = sum(  # in all, a full claim of the kind's fastest label for every slot (and this process, starting)
+            (self.limits[kind] + (kind == "process" and self.starting))
+            * max([self.claim_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
             for kind in (set(self.kind_of.values()) or {"process"})
         )
         have = self.queued()
@@ -319,8 +329,9 @@ class _Schedule:
                 yield pool, [queue.popleft() for _ in range(min(size, len(queue)))]
 
     def inline_left(self) -> bool:
-        """Whether this process has episodes of its own to play (workers=1)."""
-        return self.inline and any(q and self.kind_of[label] == "process" for label, q in self.queues.items())
+        """Whether this process has episodes of its own to play (workers=1, or the workers are starting)."""
+        return (self.inline or self.starting) and any(
+            q and self.kind_of[label] == "process" for label, q in self.queues.items())
 
     def done(self, spec: EpisodeSpec, record: dict[str, Any]) -> None:
         self.chunks[spec.planner_label].update(float(record["elapsed_s"]))
@@ -415,6 +426,8 @@ class LocalExecutor:
             pool = self._futures.pop(fut, None)
             kind = plan.kind_of[batch[0].planner_label]
             plan.in_flight[kind] -= 1
+            if kind == "process":
+                plan.starting = False  # a worker process is up: this process only schedules from now on
             try:
                 records = fut.result()
             except BrokenProcessPool as exc:
