@@ -6,7 +6,7 @@ The layers, lowest first (docs/decisions.md, "Layers"):
 0. the helpers that import no package of causalplan: ``errors``, ``limits``, ``_yaml``, ``digest``,
    ``redact``, ``untrusted`` (text from outside made valid and printable), ``options`` (the base of declared
    options), ``plugins`` (entry-point loading), ``processes``
-   (is a pid still the process it was);
+   (is a pid still the process it was), ``lazy`` (a package's names loaded on first use);
 1. ``objects`` (data and loading); 2. ``pomdp`` (the two tasks, belief, reward);
 3. ``llm`` (prompts, parsing, backends, cache: it uses only the core types);
 4. ``planners`` (greedy, POMCP, the LLM planners; they use llm);
@@ -36,7 +36,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "causalplan"
 
 LAYERS: list[set[str]] = [
-    {"errors", "limits", "_yaml", "digest", "redact", "untrusted", "options", "run_options", "plugins", "processes"},
+    {"errors", "limits", "_yaml", "digest", "redact", "untrusted", "options", "run_options", "plugins", "processes", "lazy"},
     {"objects"},
     {"pomdp"},
     {"llm"},

@@ -55,6 +55,9 @@ class _FakeRay:
                                                 WorkerCrashedError=self.WorkerCrashedError)
         self._outcome: dict[int, Any] = {}
         self._refs = 0
+        self.cancelled: list[int] = []
+        self.b_dead = False  # node b declared dead (by Ray's health check)
+        self.hang: set[str] = set()  # episodes whose first try never ends (on node b, cut off from the network)
 
     def is_initialized(self) -> bool:
         return True
@@ -66,7 +69,11 @@ class _FakeRay:
         return value
 
     def cancel(self, ref: int, force: bool = False) -> None:
-        pass
+        self.cancelled.append(ref)
+
+    def nodes(self) -> list[dict[str, Any]]:
+        return [{"NodeID": "head", "NodeManagerAddress": "10.0.0.1", "Alive": True},
+                {"NodeID": "b", "NodeManagerAddress": "10.0.0.2", "Alive": not self.b_dead}]
 
     def remote(self, *, num_cpus: float, max_retries: int, retry_exceptions: bool) -> Any:
         fake = self
@@ -76,6 +83,9 @@ class _FakeRay:
                 fake._refs += 1
                 for _ in range(max_retries + 1):  # Ray's own retries: at once, on the same moment
                     fake.tries.setdefault(spec.key, []).append(fake.clock.now)
+                    if spec.key in fake.hang:
+                        fake.hang.discard(spec.key)
+                        break  # no outcome: never done
                     if fake.deaths.get(spec.key, 0) > 0:
                         fake.deaths[spec.key] -= 1
                         fake._outcome[fake._refs] = fake.WorkerCrashedError("The worker died unexpectedly")
@@ -89,10 +99,13 @@ class _FakeRay:
         return wrap
 
     def wait(self, refs: list[int], num_returns: int = 1, timeout: float | None = None) -> tuple[list[int], list[int]]:
-        if refs:  # every task has ended
-            return refs[:num_returns], refs[num_returns:]
-        if timeout is not None:
-            self.clock.sleep(timeout)
+        ended = [r for r in refs if r in self._outcome]
+        if ended:  # every task has ended but those that hang
+            return ended[:num_returns], [r for r in refs if r not in ended[:num_returns]]
+        assert timeout is not None, "waited for ever on a task that never ends"
+        self.clock.sleep(timeout)
+        if self.clock.now >= 1030:  # Ray's health check declares node b dead half a minute in
+            self.b_dead = True
         return [], refs
 
     def get(self, ref: int) -> Any:
@@ -184,3 +197,35 @@ def test_episodes_are_claimed_half_the_places_at_a_time(monkeypatch: pytest.Monk
     half = executor.in_flight // 2
     assert executor.in_flight == 4 and source.takes[0] == 4 and all(n >= half for n in source.takes)
     assert len(source.takes) <= 1 + -(-(len(specs) - 4) // half)  # one claim per half a window, not per episode
+
+
+def test_a_task_of_a_node_cut_off_is_played_again_once_the_node_is_declared_dead(
+        monkeypatch: pytest.MonkeyPatch, specs: list[EpisodeSpec]) -> None:
+    """A node cut off from the network: Ray declares it dead, but its task never fails (the driver waits for its
+    answer for ever). Once a node is declared dead, a task in flight then that has not come back within
+    DEAD_NODE_GRACE_S is cancelled and played again after RETRY_DELAY. Before, the run waited for ever (the fake
+    asserts on a wait without a timeout)."""
+    stuck = specs[1].key
+    executor, fake = _executor(monkeypatch, {}, retries=2)
+    fake.hang.add(stuck)
+    source = ListSource(specs)
+    results = list(executor.run(source))
+    assert sorted(spec.key for spec, _ in results) == sorted(s.key for s in specs)
+    assert source.lost_episodes == [] and len(fake.cancelled) == 1
+    first, second = fake.tries[stuck]
+    # declared dead at 1030 (seen within NODE_CHECK_S), given up DEAD_NODE_GRACE_S later, replayed 5 s after that
+    assert 1030 + rx.DEAD_NODE_GRACE_S + rx.RETRY_DELAY.before(1) <= second <= (
+        1030 + rx.NODE_CHECK_S + rx.DEAD_NODE_GRACE_S + rx.RETRY_DELAY.before(1) + 1), (first, second)
+    assert all(len(fake.tries[s.key]) == 1 for s in specs if s.key != stuck)
+
+
+def test_without_replays_left_a_task_of_a_node_cut_off_is_lost_and_the_run_ends(
+        monkeypatch: pytest.MonkeyPatch, specs: list[EpisodeSpec]) -> None:
+    stuck = specs[0].key
+    executor, fake = _executor(monkeypatch, {}, retries=0)
+    fake.hang.add(stuck)
+    source = ListSource(specs)
+    results = list(executor.run(source))
+    assert sorted(spec.key for spec, _ in results) == sorted(s.key for s in specs[1:])
+    [(lost, reason)] = source.lost_episodes
+    assert lost.key == stuck and "declared dead" in reason and "10.0.0.2" in reason, reason

@@ -7,7 +7,8 @@ token (Ray's token authentication) through ``RAY_AUTH_TOKEN_PATH``. Every server
 its namespace's private address or loopback (``ss -ltnp`` inside each), and none of them in the machine's own
 namespace. The grid's records equal a local run's; then host B is killed mid-run (every process of its node: a
 private process namespace) and its episodes are played again on host A after a growing wait, and the run ends
-with the whole grid stored, equal to the local run.
+with the whole grid stored, equal to the local run; and the same when host B is cut off from the network mid-run
+(its end of the veth pair down, its processes alive), which Ray declares dead but whose tasks never fail.
 
 Everything started here is stopped, and the namespaces and the veth pair removed, however the tests end.
 """
@@ -33,7 +34,7 @@ from netns_helpers import Host, addresses, listening, network, two_hosts, why_no
 from ray_helpers import cli, env
 
 from causalplan.experiments import load_config, run_experiment
-from causalplan.experiments.ray_executor import RETRY_DELAY
+from causalplan.experiments.ray_executor import DEAD_NODE_GRACE_S, RETRY_DELAY
 from pg_helpers import PgServer, find_server
 
 pytestmark = pytest.mark.slow
@@ -50,6 +51,10 @@ NODE_PORTS = {"--node-manager-port": 6380, "--object-manager-port": 6381, "--run
 WORKER_PORTS = range(10002, 10100)
 #: Seconds a Ray node may take to start: it tells a hang from a slow machine, never a speed.
 START_TIMEOUT_S = 180
+#: Ray's health check of the nodes, quicker than its defaults (a node silent for about a minute is declared dead):
+#: a node cut off from the network is declared dead within a few seconds (docs/cluster.md gives the settings).
+HEALTH_CHECK = {"RAY_health_check_period_ms": "1000", "RAY_health_check_timeout_ms": "1000",
+                "RAY_health_check_failure_threshold": "3"}
 #: POMCP episodes long enough (a few tenths of a second) that host B dies while it plays one.
 PLANNERS = [{"name": "pomcp+hcm", "options": {"simulations": 500}}, {"name": "greedy"}]
 
@@ -146,7 +151,8 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
         token.chmod(0o600)
         # the suite's conftest sets RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 (one-machine Ray, on loopback): here the
         # nodes are on two hosts, confined by their namespaces
-        environment = {**env(), "RAY_AUTH_TOKEN_PATH": str(token), "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1"}
+        environment = {**env(), "RAY_AUTH_TOKEN_PATH": str(token), "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1",
+                       **HEALTH_CHECK}
         head = _ray_start(a, root / "head", environment, "--head", "--port", str(GCS_PORT),
                           "--include-dashboard=false")
         stack.callback(_stop, head)
@@ -250,5 +256,35 @@ def test_a_lost_host_s_episodes_are_played_again_later_on_the_other(cluster: Clu
     assert replays, proc.stderr[-3000:]
     assert all(float(delay) == RETRY_DELAY.before(int(attempt) - 1) for _, delay, attempt in replays), replays
     assert stored_count(cluster.socket_url(store)) == len(cluster.local)
+    a, b = snapshot(cluster.socket_url(store)), cluster.local
+    assert a == b, first_difference(a, b)
+
+
+def test_a_host_cut_off_from_the_network_has_its_episodes_played_again_on_the_other(
+        cluster: Cluster, worker_node: subprocess.Popen[bytes]) -> None:
+    """Host B's link goes down while it plays an episode; its processes live on. Ray declares the node dead (its
+    health check), but the task B held never fails: the driver gives it up DEAD_NODE_GRACE_S later and plays it
+    again on host A. Before, the run waited for ever (it had not ended 80 s after the node was declared dead)."""
+    store = cluster.store_url()
+    cmd, environment = _driver(cluster, store)
+    link = ["ip", "-n", cluster.b.netns, "link", "set", "dev", cluster.b.device]
+    try:
+        with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment) as proc:
+            try:
+                deadline = time.monotonic() + START_TIMEOUT_S
+                while not any(_plays(p) for p in _node_processes(worker_node)):
+                    assert proc.poll() is None and time.monotonic() < deadline, "host B never played an episode"
+                    time.sleep(0.05)
+                subprocess.run([*link, "down"], check=True, timeout=60)
+                out, err = proc.communicate(timeout=START_TIMEOUT_S + 3 * DEAD_NODE_GRACE_S)
+            finally:
+                _stop(proc)
+    finally:
+        subprocess.run([*link, "up"], check=False, timeout=60)
+    assert worker_node.poll() is None, "host B's node was to stay alive, cut off"
+    assert proc.returncode == 0, err[-3000:]
+    assert f"{len(cluster.local)} episodes played, 0 already stored" in out, out
+    assert re.search(rf"its worker or node died \(NodeDiedError: node {re.escape(cluster.b.address)} was declared dead",
+                     err), err[-3000:]
     a, b = snapshot(cluster.socket_url(store)), cluster.local
     assert a == b, first_difference(a, b)

@@ -15,10 +15,12 @@ Faults. A task whose worker process crashed (``kill -9``, out of memory) or whos
 played again, up to ``retries`` times (the run option ``episode_retries``), each time after a longer wait
 (:data:`RETRY_DELAY`); an episode is claimed and seeded, so a retry gives the same record. The executor
 replays it itself (the tasks have Ray's ``max_retries=0``): Ray's own retries come at once, so a node that is
-lost but not yet declared dead (Ray's health check takes about 15 s) could fail every try of its episodes within
+lost but not yet declared dead (Ray's health check takes up to a minute) could fail every try of its episodes within
 seconds (a lost node once made 190 episodes fail that way at once). An episode waiting for its replay holds its
-place among those in flight, so a lost node does not let the rest of the grid be sent after it. One that still
-fails is *lost*: the source is told
+place among those in flight, so a lost node does not let the rest of the grid be sent after it. A node cut off
+from the network (its processes alive) is declared dead by Ray, but its tasks never fail: once a node is declared
+dead, a task that was in flight then and has not come back within :data:`DEAD_NODE_GRACE_S` is cancelled and
+played again the same way (:class:`_NodeWatch`). One that still fails is *lost*: the source is told
 (:meth:`~causalplan.experiments.executors.SpecSource.lost`; the runner records it in the store and reports
 it at the end) and the rest of the grid is played. An error the episode itself raised (a planner's bug, a
 backend that gave up) is not retried: it stops the run as with the local executor
@@ -27,6 +29,7 @@ backend that gave up) is not retried: it stops the run as with the local executo
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import logging
 import os
@@ -67,9 +70,49 @@ class RetryDelay:
 
 
 #: The wait before each replay of an episode whose worker process or node died: 5 s, then 10, 20, 40, at
-#: most 60. With the default two replays an episode's last try comes 15 s after its first failed, past the
-#: time Ray takes to declare a silent node dead (its health check: 5 misses 3 s apart) and stop sending work there.
+#: most 60. With the default two replays an episode's last try comes 15 s after its first failed; Ray may take up
+#: to about a minute to declare a silent node dead (its health check: 5 misses 3 s apart, each after a 10 s timeout)
+#: and stop sending work there: more replays (``--episode-retries 4``: the last 75 s after) outlast it.
 RETRY_DELAY = RetryDelay(first_s=5.0, factor=2.0, max_s=60.0)
+
+#: Seconds between two looks at the cluster's nodes (``ray.nodes()``, one call to the GCS) during a run.
+NODE_CHECK_S = 5.0
+#: Seconds a task in flight when a node was declared dead has to come back before it is taken for one of that
+#: node's, cancelled and played again (:class:`_NodeWatch`). Ray fails the tasks of a node that died (its
+#: processes gone) at once; a node cut off from the network, its processes alive, is declared dead by Ray's health
+#: check (about a minute with Ray's defaults), but the tasks it held never fail: the driver waits for their
+#: answer (seen with Ray 2.61 over a veth link taken down; the run had not ended 80 s after the node was declared
+#: dead). Ray does not tell which node runs a task without its state API (the dashboard), so every task in flight
+#: then gets this long, and those of live nodes that take longer are played again too (same seed, same record).
+DEAD_NODE_GRACE_S = 30.0
+
+
+class _NodeWatch:
+    """The cluster's nodes declared dead during a run (:data:`NODE_CHECK_S`, :data:`DEAD_NODE_GRACE_S`)."""
+
+    def __init__(self, ray: Any):
+        self.ray = ray
+        self.dead: set[str] = set(self._dead())
+        self._next = time.monotonic() + NODE_CHECK_S
+
+    def _dead(self) -> dict[str, str]:
+        """The dead nodes' ids and addresses (none when the GCS cannot be asked: looked at again later)."""
+        try:
+            nodes = self.ray.nodes()
+        except Exception as exc:  # a GCS that is away: nothing new is known
+            log.debug("ray.nodes() failed: %s: %s", type(exc).__name__, exc)
+            return {}
+        return {str(n.get("NodeID")): str(n.get("NodeManagerAddress", "?")) for n in nodes if not n.get("Alive", True)}
+
+    def newly_dead(self, now: float) -> list[str]:
+        """The addresses of the nodes declared dead since the last look (at most one look per NODE_CHECK_S)."""
+        if now < self._next:
+            return []
+        self._next = now + NODE_CHECK_S
+        dead = self._dead()
+        new = [address for node, address in dead.items() if node not in self.dead]
+        self.dead |= dead.keys()
+        return new
 
 
 def _play_registered(spec: EpisodeSpec, registrations: Registrations | None) -> dict[str, Any]:
@@ -179,7 +222,15 @@ class RayExecutor:
         source = as_source(specs)
         pending: dict[Any, tuple[EpisodeSpec, int]] = {}  # a task in flight: its episode, the replays before it
         waiting: list[tuple[float, int, EpisodeSpec, int]] = []  # a heap of replays due: (when, order, episode, replay)
+        suspects: dict[Any, tuple[float, str]] = {}  # in flight when a node was declared dead: (given up at, node)
+        watch = _NodeWatch(ray)
         order = 0
+
+        def replay_later(spec: EpisodeSpec, replay: int) -> None:
+            nonlocal order
+            order += 1
+            heapq.heappush(waiting, (time.monotonic() + RETRY_DELAY.before(replay + 1), order, spec, replay + 1))
+
         try:
             while not source.exhausted or pending or waiting:
                 now = time.monotonic()
@@ -198,20 +249,34 @@ class RayExecutor:
                     else:
                         source.wait()
                     continue
-                timeout = None if source.exhausted else POLL_S
-                if waiting:  # until the next replay is due at the latest
-                    due = max(0.0, waiting[0][0] - now)
-                    timeout = due if timeout is None else min(timeout, due)
+                # never longer than a look at the nodes: a task of a node cut off never comes back on its own
+                timeout = NODE_CHECK_S if source.exhausted else min(POLL_S, NODE_CHECK_S)
+                for due in [w[0] for w in waiting[:1]] + [given_up for given_up, _ in suspects.values()]:
+                    timeout = min(timeout, max(0.0, due - now))  # until the next replay or give-up is due
                 done, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
                 for ref in done:
                     spec, replay = pending.pop(ref)
+                    suspects.pop(ref, None)
                     record = self._result(ref, spec, replay, source)
                     if record is None and replay < self.retries:  # died: played again after a longer wait
-                        order += 1
-                        heapq.heappush(waiting, (time.monotonic() + RETRY_DELAY.before(replay + 1), order, spec,
-                                                 replay + 1))
+                        replay_later(spec, replay)
                     elif record is not None:
                         yield spec, record
+                now = time.monotonic()
+                for address in watch.newly_dead(now):
+                    for ref in pending:
+                        suspects.setdefault(ref, (now + DEAD_NODE_GRACE_S, address))
+                for ref, (given_up, address) in list(suspects.items()):
+                    if now < given_up:
+                        continue
+                    del suspects[ref]
+                    spec, replay = pending.pop(ref)
+                    with contextlib.suppress(Exception):  # the node may be out of reach: its task is dropped here
+                        ray.cancel(ref, force=True)
+                    reason = (f"NodeDiedError: node {address} was declared dead and this task, in flight then, did not "
+                              f"come back within {DEAD_NODE_GRACE_S:.0f} s")
+                    if self._died(spec, replay, reason, source):
+                        replay_later(spec, replay)
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -229,13 +294,18 @@ class RayExecutor:
             raise EpisodeError(spec, getattr(exc, "cause", None) or exc) from exc
         except self.ray.exceptions.RayError as exc:  # a crashed worker, a lost node, a lost object
             first = (str(exc).strip().splitlines() or [""])[0]
-            reason = f"{type(exc).__name__}: {first}"
-            if replay < self.retries:
-                log.warning("episode %s: its worker or node died (%s); played again in %.0f s (try %d of %d)",
-                            spec.key, reason, RETRY_DELAY.before(replay + 1), replay + 2, self.retries + 1)
-            else:
-                source.lost(spec, f"{reason} (tried {plural(replay + 1, 'time')})")
+            self._died(spec, replay, f"{type(exc).__name__}: {first}", source)
             return None
+
+    def _died(self, spec: EpisodeSpec, replay: int, reason: str, source: SpecSource) -> bool:
+        """An episode whose worker or node died: whether it is played again (said on stderr), else it is lost (told
+        to the source)."""
+        if replay < self.retries:
+            log.warning("episode %s: its worker or node died (%s); played again in %.0f s (try %d of %d)",
+                        spec.key, reason, RETRY_DELAY.before(replay + 1), replay + 2, self.retries + 1)
+            return True
+        source.lost(spec, f"{reason} (tried {plural(replay + 1, 'time')})")
+        return False
 
     def close(self) -> None:
         if self._started:
