@@ -1,4 +1,5 @@
-"""What several benchmarks share: the machine's load as ``uptime`` prints it, and the tests' fake LLM server.
+"""What several benchmarks share: the machine's load (as ``uptime`` prints it, or on one line), and the tests' fake
+LLM server.
 
 A benchmark run as ``python benchmarks/NAME.py`` finds this module beside it; one loaded from its path (a test)
 puts this folder on ``sys.path`` first, as the benchmarks that use it do.
@@ -22,6 +23,12 @@ def uptime() -> str:
         return subprocess.run(["uptime"], capture_output=True, text=True, timeout=10).stdout.strip()
     except OSError:
         return f"load average {os.getloadavg()}"
+
+
+def load_average() -> str:
+    """The load averages (1, 5, 15 min) and the cores, on one line: every figure of a benchmark moves with them."""
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
 
 
 def fake_server_module() -> ModuleType:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -48,6 +47,9 @@ from causalplan.llm.backends import embedded
 from causalplan.llm.backends._llama import new_context
 from causalplan.llm.backends._weights import LAYOUTS, layout_path
 from causalplan.llm.prompts import build_messages
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import load_average
 
 
 def prompt_tokens(llama: Any, n: int) -> list[int]:
@@ -185,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         mib = path.stat().st_size / 2**20
-        print(f"\nembedded {source.name}, weights {layout} ({path.name}, {mib:.0f} MiB); uptime: {uptime()}")
+        print(f"\nembedded {source.name}, weights {layout} ({path.name}, {mib:.0f} MiB); uptime: {load_average()}")
         for threads in (int(t) for t in args.threads.split(",")):
             rows.append({"weights": layout, **measure(path, threads, batches, args.kv, args.rounds, min(args.short, args.kv))})
             report(rows[-1], batches, args.kv)
@@ -207,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
             if 8 in row["decode_tok_s"]:
                 print(f"{layout}: 8 sequences, {row['threads']} thread(s), against 1 sequence with {mine[0]['threads']} "
                       f"thread(s): {row['decode_tok_s'][8] / one:.2f}× the tokens/s (the target was ≥ 4× the steps/s)")
-    print(f"uptime at the end: {uptime()}")
+    print(f"uptime at the end: {load_average()}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "args": vars(args)}, f, indent=2)
@@ -237,11 +239,6 @@ def report(row: dict[str, Any], batches: list[int], kv: int) -> None:
         print(f"  ⇒ a token of a 16-token forced span costs {jc[1] / jc[16]:.2f}× a one-token pass: jump-forward saves "
               f"at most {100 * (1 - jc[1] / jc[16]):.0f} % of a forced token's pass (plus its sampling)")
 
-
-def uptime() -> str:
-    """The load averages (1, 5, 15 min) and the cores: every figure here moves with them."""
-    one, five, fifteen = os.getloadavg()
-    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
 
 
 if __name__ == "__main__":

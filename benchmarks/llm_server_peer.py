@@ -52,10 +52,8 @@ from causalplan.llm.backends.embedded import EmbeddedBackend, default_model_path
 from causalplan.llm.parsing import answer_schema, parse_answer
 from causalplan.llm.prompts import HistoryEntry, build_messages
 
-
-def uptime() -> str:
-    one, five, fifteen = os.getloadavg()
-    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
+from _machine import load_average
 
 
 def episodes(n: int, steps: int) -> list[tuple[Any, list[LLMRequest]]]:
@@ -252,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     eps = episodes(args.episodes, args.steps)
     print(f"{args.episodes} episodes × {args.steps} steps, constrained, temperature 0, {args.threads} llama.cpp thread(s); "
-          f"uptime: {uptime()}", flush=True)
+          f"uptime: {load_average()}", flush=True)
     rows = []
     if "sequential" in ways:
         rows += [run_embedded(eps, args.threads, jump, w) for w in layouts for jump in (True, False)]
@@ -271,10 +269,10 @@ def main(argv: list[str] | None = None) -> int:
         for r in done[1:]:
             print(f"  {r['way']:<40} {r['steps_per_s'] / base['steps_per_s']:5.2f}× steps/s  "
                   f"{r['cpu_s_per_step'] / base['cpu_s_per_step']:5.2f}× CPU-s/step")
-    print(f"uptime at the end: {uptime()}")
+    print(f"uptime at the end: {load_average()}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "args": vars(args), "uptime": uptime()}, f, indent=2)
+            json.dump({"rows": rows, "args": vars(args), "uptime": load_average()}, f, indent=2)
     return 0
 
 

@@ -46,6 +46,9 @@ from causalplan.planners.record import llm_calls
 from causalplan.pomdp.problem import Environment
 from causalplan.pomdp.reward import StepKind
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # _machine, beside this file
+from _machine import load_average
+
 
 def n_p_eval(llama) -> int | None:
     try:
@@ -166,10 +169,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def uptime() -> str:
-    one, five, fifteen = os.getloadavg()
-    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
-
 
 def compare(model: str, steps: int, threads: int | None, rounds: int, json_path: str | None) -> int:
     """Jump-forward against today's decoding on the same requests (see the module docstring)."""
@@ -215,7 +214,7 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
         return decode(ctx, batch)
 
     llama_cpp.llama_decode = counted  # the jump-forward path's passes (llama-cpp-python's own calls bind their own)
-    print(f"bicycle assembly, {steps} timed requests (+1 to fill the cache) × {rounds} rounds per way; uptime: {uptime()}")
+    print(f"bicycle assembly, {steps} timed requests (+1 to fill the cache) × {rounds} rounds per way; uptime: {load_average()}")
     stats: dict[str, dict[str, list[float]]] = {w: {"cpu": [], "wall": [], "tokens": [], "passes": [], "ok": []} for w in ways}
     for r in range(rounds):
         for name, backend in ways.items():
@@ -249,10 +248,10 @@ def compare(model: str, steps: int, threads: int | None, rounds: int, json_path:
     print(f"CPU time per step: jump-forward {main / jump:.2f}× lower than the decoding before jump-forward (target ≥ 1.5×), "
           f"{fixed / jump:.2f}× lower than create_chat_completion with the thread fix, {check / jump:.2f}× lower than "
           f"check-first; check-first {fixed / check:.2f}× lower than create_chat_completion")
-    print(f"uptime at the end: {uptime()}")
+    print(f"uptime at the end: {load_average()}")
     if json_path:
         with open(json_path, "w") as f:
-            json.dump({"summary": summary, "stats": stats, "uptime": uptime()}, f, indent=2)
+            json.dump({"summary": summary, "stats": stats, "uptime": load_average()}, f, indent=2)
     return 0
 
 

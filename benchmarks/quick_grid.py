@@ -35,12 +35,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from _machine import load_average  # noqa: E402
 from same_episodes import episodes, report  # noqa: E402
-
-
-def uptime() -> str:
-    one, five, fifteen = os.getloadavg()
-    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
 
 
 def llm_work(store: Path) -> dict[str, int]:
@@ -95,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --rounds must be at least 1", file=sys.stderr)
         return 2
     cores = os.cpu_count() or 1
-    print(f"the quick grid as shipped, {args.rounds} round(s) on fresh caches; uptime: {uptime()}", flush=True)
+    print(f"the quick grid as shipped, {args.rounds} round(s) on fresh caches; uptime: {load_average()}", flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="causalplan-quick-") as tmp:
         for r in range(args.rounds):
@@ -108,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"(floor on {cores} cores: {row['cpu_s'] / cores:.1f} s); LLM {row['steps']} steps, "
                   f"{row['prompt_read']:,} of {row['prompt']:,} prompt tokens read, {row['answer']:,} answer tokens "
                   f"≈ {row['prompt_read'] / args.prompt_rate:.0f} + {row['answer'] / args.answer_rate:.0f} = "
-                  f"{llm_cpu:.0f} CPU-s at one thread; uptime: {uptime()}", flush=True)
+                  f"{llm_cpu:.0f} CPU-s at one thread; uptime: {load_average()}", flush=True)
         same = 0
         if len(rows) > 1:
             print("round 1 against each later round:")
@@ -121,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fastest round {best:.1f} s (target ≤ 60 s); CPU floor {min(r['cpu_s'] for r in rows) / cores:.1f} s; "
           f"identical later rounds: {same}/{len(rows) - 1}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rounds": rows, "args": vars(args), "uptime": uptime()}, indent=2))
+        Path(args.json).write_text(json.dumps({"rounds": rows, "args": vars(args), "uptime": load_average()}, indent=2))
     return 0
 
 
