@@ -44,10 +44,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _machine import load_average
 from causalplan.llm.backends._llama import new_context
 from causalplan.llm.backends._weights import LAYOUTS
 from causalplan.llm.backends.embedded import EmbeddedBackend
-from llm_server_peer import episodes, uptime
+from llm_server_peer import episodes
 
 Pass = tuple[list[int], list[int], list[bool]]  # tokens, positions, output rows
 
@@ -233,9 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     if min(args.episodes, args.steps, args.threads, args.batch, args.rounds) < 1 or (args.requests or 1) < 1:
         print("error: --episodes, --steps, --threads, --batch, --rounds and --requests must be at least 1", file=sys.stderr)
         return 2
-    print(f"{args.episodes} episodes × {args.steps} steps, {args.threads} llama.cpp thread(s); {uptime()}", flush=True)
+    print(f"{args.episodes} episodes × {args.steps} steps, {args.threads} llama.cpp thread(s); {load_average()}", flush=True)
     rows = [measure(w, args) for w in layouts]
-    print(f"uptime at the end: {uptime()}")
+    print(f"uptime at the end: {load_average()}")
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "args": vars(args)}, indent=2))
     return 0

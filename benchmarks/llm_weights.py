@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from _machine import load_average  # benchmarks/ is the script's folder
 from causalplan import assembly_problem, list_objects, load_object, troubleshooting_problem
 from causalplan.llm.backends._weights import LAYOUTS
 from causalplan.planners.llm import LLMPlanner
 from causalplan.pomdp.problem import StepKind, StepOutcome
-from llm_kernels import uptime  # benchmarks/ is the script's folder
 
 
 def problems(objects: list[str]) -> list[Any]:
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
     depths = [int(d) for d in args.depths.split(",")]
-    print(f"{len(objects) * 2 * len(depths)} prompts; uptime: {uptime()}")
+    print(f"{len(objects) * 2 * len(depths)} prompts; uptime: {load_average()}")
     results: dict[str, list[tuple[str, str, str]]] = {}
     for layout in ["shipped", *[w for w in layouts if w != "shipped"]]:
         wall, cpu = time.perf_counter(), time.process_time()
@@ -106,14 +106,14 @@ def main(argv: list[str] | None = None) -> int:
             for a, b in zip(base, results[layout], strict=True):
                 if a[1] != b[1]:
                     line += f"\n    {a[0]}: shipped {a[1]}, {layout} {b[1]}"
-        print(f"{line}; uptime: {uptime()}", flush=True)
+        print(f"{line}; uptime: {load_average()}", flush=True)
     if args.score:
         base_p = scores("shipped", objects, depths, args.threads)
         for layout in [w for w in layouts if w != "shipped"]:
             d = [distance(p, q) for p, q in zip(base_p, scores(layout, objects, depths, args.threads), strict=True)]
             print(f"{layout}, policy score: p_LLM total variation from shipped mean {sum(x[0] for x in d) / len(d):.3f} "
                   f"(max {max(x[0] for x in d):.3f}), largest |Δ log p| {max(x[1] for x in d):.2f}, same argmax "
-                  f"{sum(x[2] for x in d)}/{len(d)}; uptime: {uptime()}", flush=True)
+                  f"{sum(x[2] for x in d)}/{len(d)}; uptime: {load_average()}", flush=True)
     return 0
 
 
