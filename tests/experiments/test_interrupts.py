@@ -268,3 +268,39 @@ def test_a_run_started_with_sigint_ignored_keeps_it_ignored(tmp_path: Path) -> N
     total = len(expand(load_config(config)))
     assert _stored(store) == total
     assert query_store(store, "SELECT count(*) FROM episode_leases") == 0
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # ctypes reports what it drops
+def test_a_ctrl_c_swallowed_by_a_ctypes_callback_is_raised_after_it() -> None:
+    """numba's compiler calls Python from C through ctypes callbacks; a KeyboardInterrupt raised in one is printed and
+    dropped by ctypes, so a Ctrl-C while the runner's process loaded an episode's kernels was lost (the run went on
+    to the end, exit 0). :func:`surfaced_signals` raises it once the block ends; a handler that does not raise, or
+    a block that raised the exception itself, are left as they are."""
+    import ctypes
+
+    from causalplan.experiments.executors import surfaced_signals
+
+    callback = ctypes.CFUNCTYPE(None)(lambda: signal.raise_signal(signal.SIGINT))
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        callback()  # without the guard: the interrupt is dropped ("Exception ignored on calling ctypes callback")
+        reported: list[object] = []
+        hook, sys.unraisablehook = sys.unraisablehook, reported.append
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                with surfaced_signals():
+                    callback()
+        finally:
+            sys.unraisablehook = hook
+        assert reported == []  # ctypes's "Exception ignored …" of it is not printed: the run's own line says it stopped
+        with pytest.raises(KeyboardInterrupt):  # raised by the block itself: once, not again after it
+            with surfaced_signals():
+                signal.raise_signal(signal.SIGINT)
+        noted: list[int] = []
+        signal.signal(signal.SIGINT, lambda signum, frame: noted.append(signum))
+        with surfaced_signals():  # a handler that only notes the signal: nothing raised
+            callback()
+        assert noted == [signal.SIGINT]
+        assert signal.getsignal(signal.SIGINT) is not signal.default_int_handler  # the handler is put back
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -134,6 +134,48 @@ def deferred_signals(redeliver: bool = True) -> Iterator[None]:
 
 
 @contextmanager
+def surfaced_signals() -> Iterator[None]:
+    """Around code that may swallow the exception a signal's handler raises: numba's compiler calls Python from C
+    through ctypes callbacks, and a KeyboardInterrupt raised in one is printed ("Exception ignored on calling
+    ctypes callback function") and dropped, so a Ctrl-C while an episode loads its kernels was lost and the run
+    went on to the end. When a SIGINT or SIGTERM handler raised during the block and the block ended without an
+    exception, that exception is raised after it (and ctypes's report of dropping it is not printed: the run's
+    own line says it stopped). In the main thread only (elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    raised: list[BaseException] = []
+    previous: dict[int, Callable[[int, Any], Any]] = {}
+    report = sys.unraisablehook
+
+    def noted(signum: int, frame: Any) -> None:
+        try:
+            previous[signum](signum, frame)
+        except BaseException as exc:
+            raised.append(exc)
+            raise
+
+    def quiet(unraisable: Any) -> None:
+        if not any(unraisable.exc_value is exc for exc in raised):
+            report(unraisable)
+
+    sys.unraisablehook = quiet
+    try:
+        for signum in DEFERRED_SIGNALS:
+            handler = signal.getsignal(signum)
+            if callable(handler):
+                previous[signum] = handler
+                _set_handler(signum, noted)
+        yield
+    finally:
+        for held, handler in previous.items():
+            _set_handler(held, handler)
+        sys.unraisablehook = report
+    if raised:
+        raise raised[0]
+
+
+@contextmanager
 def _sigint_blocked() -> Iterator[None]:
     """Block SIGINT in this thread during the block: processes started in it inherit the blocked signal,
     so a Ctrl-C cannot interrupt them before their initializer ignores it (:func:`_worker_init`).
@@ -308,7 +350,8 @@ class _Schedule:
         self.warmed.add(planner)
         info = REGISTRY.get(planner)
         if info is not None and info.warm is not None:
-            load_factory(info.warm, info.owner)()
+            with surfaced_signals():  # numba compiles: a Ctrl-C meanwhile is not lost
+                load_factory(info.warm, info.owner)()
 
     def next_label(self, kind: str) -> str | None:
         labels = [label for label, q in self.queues.items() if q and self.kind_of[label] == kind]
@@ -338,12 +381,13 @@ class _Schedule:
 
 
 def _play_inline(plan: _Schedule) -> Result:
-    """The next CPU-bound episode, played in this process (``workers=1``)."""
+    """The next CPU-bound episode, played in this process (``workers=1``, or while the workers start)."""
     label = plan.next_label("process")
     assert label is not None
     spec = plan.queues[label].popleft()
     try:
-        record = play_spec(spec)
+        with surfaced_signals():  # a first episode loads numba's kernels: a Ctrl-C meanwhile is not lost
+            record = play_spec(spec)
     except Exception as exc:
         raise EpisodeError(spec, exc) from exc
     plan.done(spec, record)
