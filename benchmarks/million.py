@@ -10,7 +10,8 @@
 - Printed: the config file's path (``causalplan experiment run CONFIG --store URL`` resumes the grid), and, unless
   ``--no-measure``, the wall time and peak memory (RSS) of ``causalplan status``, of the resumed run (with its
   time to skip the stored episodes, up to the first new episode), and of ``causalplan report``, each a process of
-  its own.
+  its own; the report's peak RSS must stay under ``--report-rss-mib`` (default 512 MiB: it streams the rows, holding
+  their sums and no row), else the run fails (exit status 1).
 
     .venv/bin/python benchmarks/million.py [--episodes N] [--store URL] [--dir DIR] [--leave K] [--no-measure]
 
@@ -36,6 +37,13 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
 from _machine import uptime  # noqa: E402
+
+#: The report's peak RSS (MiB) above which ``--measure`` fails: the interpreter, numpy and matplotlib take ~120 MiB,
+#: the streamed pass a few more; a report that held every row of a million would need ~3,000 MiB.
+REPORT_RSS_MIB = 512
+#: KiB a stored episode row (without its steps) takes as a Python dict, as the report read them before it streamed
+#: (3,014 MiB peak at 1,000,000 rows).
+ROW_KIB = 3
 
 #: What a resumed run prints when it is about to play its first new episode (the probe below).
 FIRST_EPISODE = "first-new-episode-at"
@@ -166,6 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--measure-only", action="store_true",
                     help="Do not write: time the store a previous call wrote (its last --leave episodes are deleted "
                          "first, so that the resumed run has them to play again).")
+    ap.add_argument("--report-rss-mib", type=float, default=REPORT_RSS_MIB,
+                    help=f"The report's memory bound: its peak RSS above it fails the run (default {REPORT_RSS_MIB:g}).")
     ap.add_argument("--resume-probe", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.resume_probe:
@@ -211,8 +221,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     report_dir = folder / "report"
     wall, rss, _ = timed([*cli, "report", url, "--out", str(report_dir)])
     print(f"causalplan report: {wall:.2f} s, peak RSS {rss:.0f} MiB (target < 60 s)")
+    bounded = rss <= args.report_rss_mib
+    print(f"report memory {'bounded' if bounded else 'NOT BOUNDED'}: peak RSS {rss:.0f} MiB "
+          f"{'≤' if bounded else '>'} {args.report_rss_mib:g} MiB (--report-rss-mib; a report holding its "
+          f"{args.episodes:,} rows as dicts needs about {ROW_KIB * args.episodes / 1024:,.0f} MiB)")
     print(f"load after: {uptime()}")
-    return 0
+    return 0 if bounded else 1
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ its axis values in the ``axes`` column (:func:`axes_of`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from causalplan.errors import ConfigError
@@ -122,7 +122,7 @@ def variant_label(label: str, axes: dict[str, Any]) -> str:
     return label + "".join(f" {SYMBOL[k]}={format_value(v)}" for k, v in axes.items())
 
 
-def axes_of(row: dict[str, Any]) -> dict[str, Any]:
+def axes_of(row: Mapping[str, Any]) -> dict[str, Any]:
     """The axis values of a stored episode row (``axes`` column; rows written before it: derived from
     the planner label, the causal model and the settings)."""
     stored = row.get("axes")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,15 +26,15 @@ from causalplan.objects import CATALOGUE, ObjectModel, load_object
 from causalplan.planners.closed_form import references
 from causalplan.planners.decision_log import log_mapping
 from causalplan.planners.record import EpisodeRecord, iter_beliefs
-from causalplan.planners.registry import planners as registered_planners
 from causalplan.pomdp.belief import DEFAULT_ALPHA
 from causalplan.redact import redact_url
 from causalplan.report import figures
 from causalplan.report.elicitations import llm_f1, llm_models_report
 from causalplan.report.failures import failure_rows, failure_table, summarize_failures
 from causalplan.report.html import REWARD_DOCS, axes_html, render_page
-from causalplan.report.scaling import scaling_points, scaling_rows
-from causalplan.report.source import damaged_rows, open_store, pick_experiment, readable
+from causalplan.report.scaling import scaling_rows
+from causalplan.report.scan import ROW_COLUMNS, Scan, scan
+from causalplan.report.source import damaged_rows, open_store, pick_experiment, readable, readable_rows
 from causalplan.report.tables import (
     CLIPPED_NOTE,
     TASK_ORDER,
@@ -45,16 +45,12 @@ from causalplan.report.tables import (
     cell_rows,
     cells_markdown,
     ci_text,
-    compare,
     comparison_rows,
     comparisons_markdown,
     default_comparisons,
-    is_llm_hcm_row,
-    is_llm_row,
     markdown_table,
     md_cell,
     object_order,
-    summarize,
     write_csv,
 )
 
@@ -104,15 +100,17 @@ def finished_sessions(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]],
 
 @dataclass
 class _Build:
-    """What the steps of :func:`build_report` share: the store, the experiment and its episodes, the
-    output folder, and what has been written so far."""
+    """What the steps of :func:`build_report` share: the store, the experiment and the pass over its episodes
+    (:class:`~causalplan.report.scan.Scan`; the rows are not kept), the output folder, and what has been written
+    so far."""
 
     st: Store
     exp: dict[str, Any]
-    episodes: list[dict[str, Any]]
+    scan: Scan
     sessions: list[dict[str, Any]]  # the assistant's sessions, when they are the episodes shown
     out: Path
     result: ReportResult
+    pairs: list[tuple[str, str]]  # the paired comparisons (treatment, baseline)
     left_out: int = 0  # the assistant's unfinished sessions, not counted
     planners: list[str] = field(default_factory=list)
     tasks: list[str] = field(default_factory=list)
@@ -120,18 +118,23 @@ class _Build:
     avgs: list[AverageSummary] = field(default_factory=list)
     figs: list[tuple[str, Path]] = field(default_factory=list)
     md: str = ""
-    llm_records: list[EpisodeRecord] | None = None  # the LLM episodes with their steps, read once
 
     @property
     def of_sessions(self) -> bool:
-        return self.episodes is self.sessions
+        return self.exp["id"] == ASSIST_EXPERIMENT and bool(self.sessions)
 
     def rows(self, keys: list[str]) -> list[dict[str, Any]]:
         """The stored rows (with their steps) of the episodes ``keys``."""
         if self.of_sessions:
             wanted = set(keys)
-            return [e for e in self.episodes if e["episode_key"] in wanted]
+            return [e for e in self.sessions if e["episode_key"] in wanted]
         return self.st.episodes(self.exp["id"], keys=keys)
+
+    def stream(self) -> Iterator[dict[str, Any]]:
+        """The episodes again, one row at a time (without their steps), for a section that needs a pass of its own."""
+        if self.of_sessions:
+            return iter(self.sessions)
+        return readable_rows(redact_url(self.st.url), self.st.stream_episodes(self.exp["id"], ROW_COLUMNS))
 
 
 def build_report(
@@ -147,7 +150,7 @@ def build_report(
     ``sessions``: how to read the assistant's sessions (:data:`SessionRows`); with it they are the
     pseudo-experiment ``assist``, the default when the store holds no experiment."""
     with damaged_rows(store):
-        b = _open(store, out, experiment, sessions)
+        b = _open(store, out, experiment, sessions, max_log_episodes)
         _write_tables(b)
         _main_figures(b)
         _failures(b)
@@ -158,7 +161,7 @@ def build_report(
             title=f"causalplan experiment {b.exp['id']}",
             experiment=b.exp,
             provenance=_provenance(b),
-            n_episodes=len(b.episodes),
+            n_episodes=b.scan.n,
             figures=b.figs,
             averages=b.result.averages,
             cells=b.result.cells,
@@ -176,8 +179,10 @@ def build_report(
         return b.result
 
 
-def _open(store: Store | str | Path, out: str | Path, experiment: str | None, read_sessions: SessionRows | None) -> _Build:
-    """The store, the chosen experiment (or the assistant's sessions) and its episodes; the output folder, writable."""
+def _open(store: Store | str | Path, out: str | Path, experiment: str | None, read_sessions: SessionRows | None,
+          max_log_episodes: int) -> _Build:
+    """The store, the chosen experiment (or the assistant's sessions) and the pass over its episodes; the output
+    folder, writable."""
     st = open_store(store)
     with readable(store):
         # the assistant's sessions (causalplan assist / serve) are the pseudo-experiment "assist": the
@@ -187,12 +192,15 @@ def _open(store: Store | str | Path, out: str | Path, experiment: str | None, re
         sessions, left_out = finished_sessions(every)
         exp: dict[str, Any]
         if every and (experiment == ASSIST_EXPERIMENT or not st.experiments()):
-            exp, episodes = {"id": ASSIST_EXPERIMENT, "config_hash": "-", "planners": []}, sessions
+            exp = {"id": ASSIST_EXPERIMENT, "config_hash": "-", "planners": []}
+            rows: Iterable[dict[str, Any]] = sessions
         else:
             exp = pick_experiment(st, experiment)
-            episodes = st.episodes(exp["id"], with_trajectory=False)
-            sessions, left_out = [], 0
-    if not episodes:
+            rows, sessions, left_out = st.stream_episodes(exp["id"], ROW_COLUMNS), [], 0
+        pairs = [(str(t), str(base)) for t, base in exp.get("comparisons") or []] or default_comparisons(
+            exp.get("planners", []))
+    scanned = scan(readable_rows(store, rows), {label for pair in pairs for label in pair}, max_log_episodes)
+    if not scanned.n:
         if left_out:
             raise ConfigError(f"the assistant's sessions in {st.url}: none is finished yet ({left_out} unfinished, "
                               "which the report leaves out)")
@@ -204,10 +212,10 @@ def _open(store: Store | str | Path, out: str | Path, experiment: str | None, re
         (out / ".causalplan-write-check").unlink()
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot write the report there ({exc.strerror or exc})") from None
-    b = _Build(st, exp, episodes, sessions, out, ReportResult(out=out, html=out / "report.html"), left_out)
+    b = _Build(st, exp, scanned, sessions, out, ReportResult(out=out, html=out / "report.html"), pairs, left_out)
     stored_planners = [p["label"] for p in exp.get("planners", [])]
-    b.planners = stored_planners + sorted({e["planner_label"] for e in episodes} - set(stored_planners))
-    b.tasks = [t for t in TASK_ORDER if any(e["task"] == t for e in episodes)]
+    b.planners = stored_planners + sorted(scanned.labels - set(stored_planners))
+    b.tasks = [t for t in TASK_ORDER if t in scanned.tasks]
     return b
 
 
@@ -217,7 +225,7 @@ def _left_out_words(b: _Build) -> str:
         return ""
     many = "s are" if b.left_out != 1 else " is"
     return (f"{b.left_out} unfinished session{many} left out (started and not finished: not an episode); "
-            f"{len(b.episodes)} finished counted.")
+            f"{b.scan.n} finished counted.")
 
 
 def _grid_total(b: _Build) -> int | None:
@@ -227,10 +235,9 @@ def _grid_total(b: _Build) -> int | None:
 
 def _write_tables(b: _Build) -> None:
     """The cells, averages and paired comparisons: CSV files and the start of ``report.md``."""
-    cells = b.cells = summarize(b.episodes)
+    cells = b.cells = b.scan.cells.summaries()
     b.avgs = averages(cells)
-    pairs = [tuple(p) for p in b.exp.get("comparisons") or []] or default_comparisons(b.exp.get("planners", []))
-    comps = [c for t, base in pairs for c in compare(b.episodes, str(t), str(base))]
+    comps = [c for t, base in b.pairs for c in b.scan.pairs.compare(t, base)]
     result = b.result
     result.cells = cell_rows(cells, b.planners)
     result.averages = average_rows(b.avgs, b.planners)
@@ -247,7 +254,7 @@ def _write_tables(b: _Build) -> None:
     headline = comparisons_markdown(result.comparisons) if comps else "No treatment/baseline pair.\n"
     b.md = (
         f"# Experiment {md_cell(b.exp['id'])} (config {md_cell(b.exp.get('config_hash'))})\n\n"
-        f"{grid_line(len(b.episodes), _grid_total(b))}. Reward is the paper's reward as % of the maximum achievable "
+        f"{grid_line(b.scan.n, _grid_total(b))}. Reward is the paper's reward as % of the maximum achievable "
         f"(the project's {REWARD_DOCS}).{(' ' + _left_out_words(b)) if b.left_out else ''}\n\n"
         f"## Headline comparison\n\n{headline}\n"
         f"## Average over objects\n\n{avg_md}\n## Per planner, object and task\n\n{cells_markdown(result.cells)}"
@@ -296,7 +303,7 @@ def _references(b: _Build, task: str) -> tuple[float, float] | None:
         obj = _load(name, files)
         if obj is None:
             return None
-        played = sorted({str(e["fault"]) for e in b.episodes if e["task"] == task and e["object"] == name and e["fault"]})
+        played = sorted(b.scan.faults.get((task, name), ()))
         try:
             ref = references(obj, task, faults=played or None)
         except CausalplanError:  # a fault the object (changed since) no longer has
@@ -335,26 +342,20 @@ def _failures(b: _Build) -> None:
     b.result.failures = fail_rows
 
 
-def _llm_records(b: _Build) -> list[EpisodeRecord]:
-    """The episodes of LLM planners with their steps, for the failure and spend tables (other episodes are not read;
-    read once)."""
-    if b.llm_records is None:
-        b.llm_records = _read_llm_records(b)
-    return b.llm_records
+#: LLM episodes read with their steps at a time (the failure and spend tables read them in such batches).
+LLM_BATCH = 500
 
 
-def _read_llm_records(b: _Build) -> list[EpisodeRecord]:
-    known = registered_planners()
-    llm = [e for e in b.episodes if is_llm_row(e, known)]
-    if not llm:
-        return []
-    records = []
-    for row in b.rows([e["episode_key"] for e in llm]):
-        try:
-            records.append(EpisodeRecord.from_row(row))
-        except ValidationError:
-            continue  # a damaged row: shown as stored in the log, not counted
-    return records
+def _llm_records(b: _Build) -> Iterator[EpisodeRecord]:
+    """The episodes of LLM planners with their steps, for the failure and spend tables, :data:`LLM_BATCH` at a
+    time (other episodes are not read)."""
+    keys = b.scan.llm_keys
+    for i in range(0, len(keys), LLM_BATCH):
+        for row in b.rows(keys[i : i + LLM_BATCH]):
+            try:
+                yield EpisodeRecord.from_row(row)
+            except ValidationError:
+                continue  # a damaged row: shown as stored in the log, not counted
 
 
 def _spend(b: _Build) -> str:
@@ -377,7 +378,7 @@ def _spend(b: _Build) -> str:
 
 def _scaling(b: _Build) -> None:
     """Inference-time scaling: reward and tokens per step against k (samples) per selection rule, when k varies."""
-    scale = scaling_points(b.episodes)
+    scale = b.scan.scaling.points()
     if not scale:
         return
     write_csv(b.out / "scaling.csv", scaling_rows(scale))
@@ -394,8 +395,8 @@ def _axes_and_llm_models(b: _Build) -> str:
     """The grid axes: per causal model, reward vs α, α × β for llm+hcm, evolving vs fixed (only the axes the store
     has); §3: LLM-made causal models — edge F1 etc. against the expert model beside the reward each gives.
     Returns the HTML section; the Markdown goes to ``report.md``."""
-    llm_page, llm_md, b.result.llm_models, llm_files = llm_models_report(b.st, b.exp["id"], b.episodes, b.planners, b.out)
-    axes_page, axes_md = _axes_report(b.episodes, b.tasks, b.out, b.result, llm_f1(b.result.llm_models))
+    llm_page, llm_md, b.result.llm_models, llm_files = llm_models_report(b.st, b.exp["id"], b.stream(), b.planners, b.out)
+    axes_page, axes_md = _axes_report(b, llm_f1(b.result.llm_models))
     if axes_md or llm_md:
         b.md += axes_md + llm_md
         _write_md(b)
@@ -405,14 +406,14 @@ def _axes_and_llm_models(b: _Build) -> str:
 
 def _decision_log(b: _Build, max_log_episodes: int) -> tuple[list[dict[str, Any]], str]:
     """The episodes whose decision log the page shows (all, or run 0 of each cell up to the limit), and the note saying which."""
-    episodes = b.episodes
-    keys = [e["episode_key"] for e in episodes]
-    if len(keys) <= max_log_episodes:
+    n = b.scan.n
+    if n <= max_log_episodes:
+        keys = b.scan.keys
         note = f"All {len(keys)} episodes. Click one to see each step's decision."
     else:
-        first_runs = [e["episode_key"] for e in episodes if e["run_index"] == 0]
+        first_runs = b.scan.first_runs  # at most max_log_episodes + 1
         keys = first_runs[:max_log_episodes]
-        note = (f"{len(keys)} of {len(episodes)} episodes (run 0 of each cell"
+        note = (f"{len(keys)} of {n} episodes (run 0 of each cell"
                 + (", cut at --max-log-episodes" if len(first_runs) > max_log_episodes else "")
                 + "); every episode's log is in the store.")
     logged = [_log_row(row) for row in b.rows(keys)] if keys else []
@@ -424,19 +425,14 @@ def _decision_log(b: _Build, max_log_episodes: int) -> tuple[list[dict[str, Any]
 def _provenance(b: _Build) -> dict[str, Any]:
     """The first episode's provenance (a warning when the episodes come from several source versions, or used several
     versions of one plugin), the store and when the experiment was created."""
-    episodes, st = b.episodes, b.st
-    provenance = dict(episodes[0]["provenance"])
-    versions = {(e["provenance"].get("git_commit"), e["provenance"].get("source_sha256")) for e in episodes}
+    st = b.st
+    provenance = dict(b.scan.first_provenance or {})
+    versions = b.scan.versions
     warnings = []
     if len(versions) > 1:
         warnings.append(f"the episodes come from {len(versions)} different source versions "
                         "(git commit, source hash); this table shows the first episode's")
-    plugins: dict[str, set[str]] = {}
-    for e in episodes:
-        for dist in e["provenance"].get("plugins") or []:
-            if isinstance(dist, dict):
-                plugins.setdefault(str(dist.get("name")), set()).add(str(dist.get("version")))
-    mixed = {name: sorted(v) for name, v in sorted(plugins.items()) if len(v) > 1}
+    mixed = {name: sorted(v) for name, v in sorted(b.scan.plugins.items()) if len(v) > 1}
     if mixed:  # a study resumed after a plugin was upgraded: its config hash is the same, its episodes are not
         warnings.append("the episodes used several versions of a plugin (" +
                         "; ".join(f"{name} {', '.join(v)}" for name, v in mixed.items()) + ")")
@@ -448,22 +444,22 @@ def _provenance(b: _Build) -> dict[str, Any]:
     return provenance
 
 
-def _axes_report(
-    episodes: list[dict[str, Any]], tasks: list[str], out: Path, result: ReportResult,
-    f1: dict[tuple[str, str], float] | None = None,
-) -> tuple[str, str]:
+def _axes_report(b: _Build, f1: dict[tuple[str, str], float] | None = None) -> tuple[str, str]:
     """Figures and tables of the grid axes the store has, as an HTML section and Markdown:
     per causal model (the crowd's distribution beside the expert's), reward vs α, α × β for llm+hcm,
-    reward vs episode for evolving models. Nothing for an axis the store lacks."""
-    from causalplan.report.tables import axis_points, chain_points, has_axis, model_summaries, model_table_rows
+    reward vs episode for evolving models. Nothing for an axis the store lacks (each figure that is drawn reads the
+    episodes again: :meth:`_Build.stream`)."""
+    from causalplan.report.tables import axis_points, chain_points, model_summaries, model_table_rows
+
+    tasks, out, result, has_axis = b.tasks, b.out, b.result, b.scan.axes.has
 
     figs: list[tuple[str, Path]] = []
     md = ""
     models: list[dict[str, Any]] = []
     best_rows: list[dict[str, Any]] = []
     notes: list[str] = []
-    if has_axis(episodes, "causal_model"):
-        summaries = model_summaries(episodes)
+    if has_axis("causal_model"):
+        summaries = model_summaries(b.stream())
         models = model_table_rows(summaries, f1)
         write_csv(out / "causal_models.csv", models)
         result.files.append(out / "causal_models.csv")
@@ -479,18 +475,16 @@ def _axes_report(
                 paths = figures.participants_boxplot(summaries, task, out)
                 figs.append((f"{task}: reward % of each crowd participant's causal model (box) and the expert's (◆)", paths[1]))
                 result.files += paths
-    if has_axis(episodes, "alpha"):
-        points = axis_points(episodes, "alpha")
+    if has_axis("alpha"):
+        points = axis_points(b.stream(), "alpha")
         for task in tasks:
             paths = figures.alpha_lines(points, task, out)
             figs.append((f"{task}: reward % vs α per planner (band: 95 % t interval of the mean, cut to the possible range; "
                          "other axes pooled)", paths[1]))
             result.files += paths
-    if has_axis(episodes, "beta"):
-        grid = axis_points(episodes, "alpha_beta")
-        known = registered_planners()
-        hybrid = sorted({str((e.get("axes") or {}).get("planner")) for e in episodes if is_llm_hcm_row(e, known)})
-        for planner in hybrid:
+    if has_axis("beta"):
+        grid = axis_points(b.stream(), "alpha_beta")
+        for planner in sorted(b.scan.hybrid):
             for task in tasks:
                 if not any(p.task == task and p.planner == planner and p.beta is not None for p in grid):
                     continue
@@ -511,8 +505,8 @@ def _axes_report(
                 [[r["task"], r["planner"], r["alpha"], r["beta"], r["episodes"], r["reward_pct"],
                   "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]"] for r in best_rows],
             )
-    if has_axis(episodes, "evolve"):
-        chain = chain_points(episodes)
+    if has_axis("evolve"):
+        chain = chain_points(b.stream())
         for task in tasks:
             paths = figures.evolve_lines(chain, task, out)
             figs.append((f"{task}: reward % vs episode index, evolving vs fixed causal models (band: 95 % t interval "

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ def _model_of(e: dict[str, Any]) -> str:
 
 
 def quality_rows(
-    elicitations: Sequence[dict[str, Any]], episodes: Sequence[dict[str, Any]], planners: Sequence[str] = ()
+    elicitations: Sequence[dict[str, Any]], episodes: Iterable[dict[str, Any]], planners: Sequence[str] = ()
 ) -> list[dict[str, Any]]:
     """The table's rows (module docstring), by task, object, planner (in ``planners`` order), expert first."""
     by_cell: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
@@ -137,7 +137,7 @@ def quality_markdown(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def llm_models_report(
-    store: Any, experiment_id: str, episodes: Sequence[dict[str, Any]], planners: Sequence[str], out: Path
+    store: Any, experiment_id: str, episodes: Iterable[dict[str, Any]], planners: Sequence[str], out: Path
 ) -> tuple[str, str, list[dict[str, Any]], list[Path]]:
     """The section of :func:`causalplan.report.build.build_report`: (HTML, Markdown, rows, files written);
     all empty when the store has no elicitation for the experiment."""

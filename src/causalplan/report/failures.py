@@ -121,32 +121,32 @@ def summarize_failures(records: Iterable[EpisodeRecord], by: str = "cell") -> li
     if by not in _GROUP_FIELDS:
         raise ValueError(f"by must be one of {', '.join(GROUP_BY)}, got {by!r}")
     fields = _GROUP_FIELDS[by]
-    groups: dict[tuple[str, ...], list[tuple[EpisodeRecord, EpisodeFailures]]] = defaultdict(list)
+    groups: dict[tuple[str, ...], list[EpisodeFailures]] = defaultdict(list)  # not the records: they may be many
     for r in records:
         f = episode_failures(r)
         if f is None:
             continue
         values = {"planner": r.planner_label or r.planner, "llm": llm_label(r), "object": r.object, "task": r.task}
-        groups[tuple(values[k] for k in fields)].append((r, f))
+        groups[tuple(values[k] for k in fields)].append(f)
     rows = []
     for key, members in groups.items():
         counts = {c: 0 for c in FAILURE_CLASSES}
-        for _, f in members:
+        for f in members:
             for c in f.classes:
                 counts[c] += 1
-        useful = sum(f.useful_steps for _, f in members)
-        tokens = sum(f.tokens for _, f in members)
-        firsts = [f.first_valid_step if f.first_valid_step is not None else len(f.classes) + 1 for _, f in members]
+        useful = sum(f.useful_steps for f in members)
+        tokens = sum(f.tokens for f in members)
+        firsts = [f.first_valid_step if f.first_valid_step is not None else len(f.classes) + 1 for f in members]
         rows.append(
             FailureRow(
                 group=dict(zip(fields, key, strict=True)),
                 episodes=len(members),
-                answers=sum(len(f.classes) for _, f in members),
+                answers=sum(len(f.classes) for f in members),
                 counts=counts,
                 steps_to_first_valid=sum(firsts) / len(firsts),
-                longest_repeat_run=sum(f.longest_repeat_run for _, f in members) / len(members),
+                longest_repeat_run=sum(f.longest_repeat_run for f in members) / len(members),
                 tokens_per_useful_step=tokens / useful if useful else None,
-                beta_fallbacks=sum(f.beta_fallbacks for _, f in members),
+                beta_fallbacks=sum(f.beta_fallbacks for f in members),
             )
         )
     return rows

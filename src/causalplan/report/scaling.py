@@ -11,12 +11,12 @@ k = 1 point (``hcm`` at k = 1 is its own: B acts when the answer is not valid). 
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from causalplan.report.stats import MeanCI
-from causalplan.report.tables import reward_ci
+from causalplan.report.tables import RewardGroup
 
 #: The rules whose k = 1 point is the ``first`` planner's.
 SAME_AT_K1 = ("first", "vote", "logprob")
@@ -33,31 +33,56 @@ class ScalingPoint:
     tokens_per_step: float
 
 
-def scaling_points(episodes: Sequence[dict[str, Any]]) -> list[ScalingPoint]:
-    """The points of the scaling figure from stored episode rows (no trajectories needed); empty when
-    no (planner, rule) was played at two values of k."""
-    groups: dict[tuple[str, str, str, str, int], list[dict[str, Any]]] = defaultdict(list)
-    for e in episodes:
+class _Point(RewardGroup):
+    __slots__ = ("steps", "tokens")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.steps = self.tokens = 0
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        super().add(row)
+        self.steps += int(row["steps"])
+        self.tokens += int(row["prompt_tokens"]) + int(row["completion_tokens"])
+
+
+class Scaling:
+    """The scaling figure's points of episode rows added one at a time (:meth:`points`: :func:`scaling_points`'s);
+    keeps each point's sums, not the rows."""
+
+    def __init__(self) -> None:
+        self.groups: dict[tuple[str, str, str, str, int], _Point] = defaultdict(_Point)
+
+    def add(self, e: Mapping[str, Any]) -> None:
         s = e.get("planner_settings")
         if not isinstance(s, dict) or "llm" not in s:
-            continue
+            return
         k, rule = s.get("samples", 1), s.get("selection", "first")
         if not isinstance(k, int) or not isinstance(rule, str):
-            continue
+            return
         rules = SAME_AT_K1 if k == 1 and rule == "first" else (rule,)
         for r in rules:
-            groups[(str(e.get("planner")), r, str(e["object"]), str(e["task"]), k)].append(e)
-    ks: dict[tuple[str, str], set[int]] = defaultdict(set)
-    for planner, rule, _, _, k in groups:
-        ks[(planner, rule)].add(k)
-    out = []
-    for (planner, rule, obj, task, k), rows in sorted(groups.items()):
-        if len(ks[(planner, rule)]) < 2:
-            continue
-        steps = sum(int(r["steps"]) for r in rows)
-        tokens = sum(int(r["prompt_tokens"]) + int(r["completion_tokens"]) for r in rows)
-        out.append(ScalingPoint(planner, rule, obj, task, k, reward_ci(rows), tokens / steps if steps else 0.0))
-    return out
+            self.groups[(str(e.get("planner")), r, str(e["object"]), str(e["task"]), k)].add(e)
+
+    def points(self) -> list[ScalingPoint]:
+        ks: dict[tuple[str, str], set[int]] = defaultdict(set)
+        for planner, rule, _, _, k in self.groups:
+            ks[(planner, rule)].add(k)
+        out = []
+        for (planner, rule, obj, task, k), p in sorted(self.groups.items(), key=lambda kv: kv[0]):
+            if len(ks[(planner, rule)]) < 2:
+                continue
+            out.append(ScalingPoint(planner, rule, obj, task, k, p.ci(), p.tokens / p.steps if p.steps else 0.0))
+        return out
+
+
+def scaling_points(episodes: Iterable[Mapping[str, Any]]) -> list[ScalingPoint]:
+    """The points of the scaling figure from stored episode rows (no trajectories needed); empty when
+    no (planner, rule) was played at two values of k."""
+    scaling = Scaling()
+    for e in episodes:
+        scaling.add(e)
+    return scaling.points()
 
 
 def scaling_rows(points: Sequence[ScalingPoint]) -> list[dict[str, Any]]:

@@ -10,15 +10,17 @@ from __future__ import annotations
 import contextlib
 import os
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import sqlalchemy as sa
 from sqlalchemy.exc import SQLAlchemyError
 
 from causalplan.errors import ConfigError, one_line
 from causalplan.experiments.store import Store
+
+T = TypeVar("T")
 
 
 def pick_experiment(st: Store, experiment: str | None) -> dict[str, Any]:
@@ -92,6 +94,19 @@ def readable(store: object) -> Iterator[None]:
     except (SQLAlchemyError, ValueError) as exc:
         reason = getattr(exc, "orig", None) or exc
         raise ConfigError(f"{store}: not a readable causalplan results store ({one_line(reason)[:200]})") from None
+
+
+def readable_rows(store: object, rows: Iterable[T]) -> Iterator[T]:
+    """``rows`` (read from ``store`` as they are taken) with :func:`readable` around each read only: a database
+    error is that one line, a value that is read but is not what it should be is :func:`damaged_rows`'s."""
+    it = iter(rows)
+    while True:
+        with readable(store):
+            try:
+                row = next(it)
+            except StopIteration:
+                return
+        yield row
 
 
 @contextlib.contextmanager

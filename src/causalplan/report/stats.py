@@ -3,6 +3,7 @@
 - :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n; none (NaN
   bounds) from fewer than two values or from values that do not vary (:attr:`MeanCI.missing` says
   which); :func:`clip_ci` cuts it to the values' possible range (the report marks a cut interval).
+  :class:`Moments` gives the same interval from values read one at a time (count, sums, least and greatest).
 - :func:`mean_of_means_ci` — the mean of K means with the same kind of interval: the t interval of
   their sum of squared standard errors with Welch–Satterthwaite degrees of freedom (for K = 1 it *is*
   the one mean's interval: one definition of a cell's interval wherever the cell is shown).
@@ -116,15 +117,57 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
     x = np.asarray(values, dtype=float)
     n = int(x.size)
     if n == 0:
+        return t_interval(0, math.nan, math.nan, level)
+    return t_interval(n, float(x.mean()), float(x.std(ddof=1)) if n > 1 else math.nan, level)
+
+
+def t_interval(n: int, m: float, sd: float, level: float = 0.95, spread: bool = True) -> MeanCI:
+    """The t interval of a mean ``m`` of ``n`` values with standard deviation ``sd`` (:func:`mean_ci`'s, for values
+    read one at a time: :class:`Moments`). ``spread`` False: the values are all equal (no interval)."""
+    if n == 0:
         return MeanCI(0, math.nan, math.nan, math.nan, math.nan, TOO_FEW)
-    m = float(x.mean())
     if n < 2:
         return MeanCI(n, m, math.nan, math.nan, math.nan, TOO_FEW)
-    se = float(x.std(ddof=1)) / math.sqrt(n)
-    if se <= 1e-12 * max(1.0, abs(m)):
+    se = sd / math.sqrt(n)
+    if not spread or se <= 1e-12 * max(1.0, abs(m)):
         return MeanCI(n, m, math.nan, math.nan, 0.0, NO_SPREAD)
     half = t_ppf(0.5 + level / 2.0, n - 1) * se
     return MeanCI(n, m, m - half, m + half, se)
+
+
+class Moments:
+    """Values seen one at a time, kept as their count, sum and sum of squares (about the first value, so that
+    values far from 0 lose no digits), least and greatest: their mean and its t interval (:meth:`ci`, the
+    interval of :func:`mean_ci`) without keeping them. The report reads a store of a million episodes so."""
+
+    __slots__ = ("high", "low", "n", "shift", "squares", "total")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.shift = self.total = self.squares = 0.0
+        self.low, self.high = math.inf, -math.inf
+
+    def add(self, x: float) -> None:
+        if not self.n:
+            self.shift = x
+        self.n += 1
+        d = x - self.shift
+        self.total += d
+        self.squares += d * d
+        if x < self.low:
+            self.low = x
+        if x > self.high:
+            self.high = x
+
+    @property
+    def mean(self) -> float:
+        return self.shift + self.total / self.n if self.n else math.nan
+
+    def ci(self, level: float = 0.95) -> MeanCI:
+        if self.n < 2:
+            return t_interval(self.n, self.mean, math.nan, level)
+        var = max(self.squares - self.total * self.total / self.n, 0.0) / (self.n - 1)
+        return t_interval(self.n, self.mean, math.sqrt(var), level, spread=self.high > self.low)
 
 
 def mean_of_means_ci(cis: Sequence[MeanCI], level: float = 0.95) -> MeanCI:

@@ -21,10 +21,11 @@ average. One that would is cut to it and marked (``ci_clipped``: the bounds cut;
 from __future__ import annotations
 
 import csv
+import functools
 import html
 import math
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,7 @@ from causalplan.pomdp.reward import lowest_reward_pct
 from causalplan.report.stats import (
     MIN_PAIRS,
     MeanCI,
+    Moments,
     clip_ci,
     mean_ci,
     mean_of_means_ci,
@@ -98,36 +100,89 @@ def object_order(names: Sequence[str]) -> list[str]:
     return known + sorted(set(names) - set(known))
 
 
-def summarize(episodes: Sequence[dict[str, Any]]) -> list[CellSummary]:
-    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+class RewardGroup:
+    """The reward % of a group of episodes, added one row at a time: its :class:`~causalplan.report.stats.Moments`
+    and the lowest reward % an episode of the group could score (:meth:`ci`: the t interval cut to that range)."""
+
+    __slots__ = ("lowest", "reward")
+
+    def __init__(self) -> None:
+        self.reward = Moments()
+        self.lowest = math.inf
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        self.reward.add(float(row["reward_pct"]))
+        low = _lowest(row)
+        if low < self.lowest:
+            self.lowest = low
+
+    def clipped(self) -> tuple[MeanCI, str]:
+        return clip_ci(self.reward.ci(), self.lowest, 100.0)
+
+    def ci(self) -> MeanCI:
+        return self.clipped()[0]
+
+
+class _Cell(RewardGroup):
+    __slots__ = ("basu", "solved", "steps", "tokens")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.basu = 0.0
+        self.solved = self.steps = self.tokens = 0
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        super().add(row)
+        self.basu += float(row["basu_reward_pct"])
+        self.solved += bool(row["terminal"])
+        self.steps += int(row["steps"])
+        self.tokens += int(row["prompt_tokens"]) + int(row["completion_tokens"])
+
+
+class Cells:
+    """The cells (planner label, object, task) of episode rows added one at a time: :meth:`summaries` are
+    :func:`summarize`'s, and only the sums of each cell are kept (not the rows)."""
+
+    def __init__(self) -> None:
+        self.groups: dict[tuple[str, str, str], _Cell] = {}
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        key = (row["planner_label"], row["object"], row["task"])
+        cell = self.groups.get(key)
+        if cell is None:
+            cell = self.groups[key] = _Cell()
+        cell.add(row)
+
+    def summaries(self) -> list[CellSummary]:
+        out = []
+        for (planner, obj, task), c in self.groups.items():
+            reward, clipped = c.clipped()
+            n = c.reward.n
+            out.append(CellSummary(planner=planner, object=obj, task=task, reward=reward, basu_reward_pct=c.basu / n,
+                                   success=c.solved / n, steps=c.steps / n, tokens=c.tokens / n, lowest=c.lowest,
+                                   ci_clipped=clipped))
+        return out
+
+
+def summarize(episodes: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
+    """Mean reward % (95 % t interval, cut to the possible range), Basu reward %, share solved, steps and LLM tokens
+    per planner label × object × task, in the order the cells first appear."""
+    cells = Cells()
     for e in episodes:
-        groups[(e["planner_label"], e["object"], e["task"])].append(e)
-    out = []
-    for (planner, obj, task), rows in groups.items():
-        lowest = min(_lowest(r) for r in rows)
-        reward, clipped = clip_ci(mean_ci([r["reward_pct"] for r in rows]), lowest, 100.0)
-        out.append(
-            CellSummary(
-                planner=planner,
-                object=obj,
-                task=task,
-                reward=reward,
-                basu_reward_pct=float(np.mean([r["basu_reward_pct"] for r in rows])),
-                success=float(np.mean([bool(r["terminal"]) for r in rows])),
-                steps=float(np.mean([r["steps"] for r in rows])),
-                tokens=float(np.mean([r["prompt_tokens"] + r["completion_tokens"] for r in rows])),
-                lowest=lowest,
-                ci_clipped=clipped,
-            )
-        )
-    return out
+        cells.add(e)
+    return cells.summaries()
 
 
-def _lowest(row: dict[str, Any]) -> float:
+@functools.lru_cache(maxsize=4096)
+def _lowest_of(task: str, max_reward: float, basu_max_reward: float) -> float:
+    return lowest_reward_pct(task, max_reward, basu_max_reward)
+
+
+def _lowest(row: Mapping[str, Any]) -> float:
     """The lowest reward % the episode could have scored (-inf for a row without its maxima)."""
     if row.get("max_reward") is None or row.get("basu_max_reward") is None:
         return -math.inf
-    return lowest_reward_pct(str(row["task"]), float(row["max_reward"]), float(row["basu_max_reward"]))
+    return _lowest_of(str(row["task"]), float(row["max_reward"]), float(row["basu_max_reward"]))
 
 
 def averages(cells: Sequence[CellSummary]) -> list[AverageSummary]:
@@ -163,7 +218,7 @@ def default_comparisons(planners: Sequence[dict[str, Any]]) -> list[tuple[str, s
     return pairs
 
 
-def is_llm_row(row: dict[str, Any], known: Mapping[str, Any] | None = None) -> bool:
+def is_llm_row(row: Mapping[str, Any], known: Mapping[str, Any] | None = None) -> bool:
     """Whether an episode row is of an LLM planner, as its planner declares (``PlannerInfo.llm``); for a
     planner no longer registered (a store written with a plugin planner), whether its stored settings name an LLM.
     ``known``: the planner registry (:func:`~causalplan.planners.registry.planners`), looked up once by a caller
@@ -175,7 +230,7 @@ def is_llm_row(row: dict[str, Any], known: Mapping[str, Any] | None = None) -> b
     return bool(info.llm)
 
 
-def is_llm_hcm_row(row: dict[str, Any], known: Mapping[str, Any] | None = None) -> bool:
+def is_llm_hcm_row(row: Mapping[str, Any], known: Mapping[str, Any] | None = None) -> bool:
     """Whether an episode row is of an LLM planner with a declared baseline (``llm+hcm`` → ``llm``: the one
     with an HCM and β); for a planner no longer registered, an LLM row with a swept β."""
     info = _declared(row, known)
@@ -184,24 +239,46 @@ def is_llm_hcm_row(row: dict[str, Any], known: Mapping[str, Any] | None = None) 
     return bool(info.llm and info.baseline is not None)
 
 
-def _declared(row: dict[str, Any], known: Mapping[str, Any] | None) -> Any:
+def _declared(row: Mapping[str, Any], known: Mapping[str, Any] | None) -> Any:
     """The row's planner's declaration (``PlannerInfo``), None for a planner no longer registered."""
     from causalplan.planners.registry import planners
 
     return (known if known is not None else planners()).get(str(row.get("planner")))
 
 
+class Pairs:
+    """The reward % of the episodes of some planner labels (those of the comparisons), added one row at a time, by
+    (object, task, fault, run) and causal model: what :meth:`compare` pairs. Only those labels' rewards are kept."""
+
+    def __init__(self, labels: Iterable[str]) -> None:
+        self.labels = set(labels)
+        self.by_cell: dict[tuple[Any, ...], dict[str, dict[str, float]]] = defaultdict(lambda: defaultdict(dict))
+
+    def add(self, e: Mapping[str, Any]) -> None:
+        if e["planner_label"] in self.labels:
+            model = str((e.get("axes") or {}).get("causal_model") or (e.get("causal_model") or {}).get("name", ""))
+            self.by_cell[(e["object"], e["task"], e["fault"], e["run_index"])][e["planner_label"]][model] = e["reward_pct"]
+
+    def compare(self, treatment: str, baseline: str, seed: int = 0) -> list[Comparison]:
+        """:func:`compare` of the rows added (``treatment`` and ``baseline`` among the labels)."""
+        return _compare(self.by_cell, treatment, baseline, seed)
+
+
 def compare(
-    episodes: Sequence[dict[str, Any]], treatment: str, baseline: str, seed: int = 0
+    episodes: Iterable[Mapping[str, Any]], treatment: str, baseline: str, seed: int = 0
 ) -> list[Comparison]:
     """Paired comparison over matching episodes (same object, task, fault and run)."""
+    pairs = Pairs((treatment, baseline))
+    for e in episodes:
+        pairs.add(e)
+    return pairs.compare(treatment, baseline, seed)
+
+
+def _compare(
+    by_cell: Mapping[tuple[Any, ...], Mapping[str, Mapping[str, float]]], treatment: str, baseline: str, seed: int
+) -> list[Comparison]:
     # with a causal-model axis a cell holds one episode per model: pair equal models, or every model of one
     # side with the other side's single episode (a planner without the HCM plays once per cell)
-    by_cell: dict[tuple[Any, ...], dict[str, dict[str, float]]] = defaultdict(lambda: defaultdict(dict))
-    for e in episodes:
-        if e["planner_label"] in (treatment, baseline):
-            model = str((e.get("axes") or {}).get("causal_model") or (e.get("causal_model") or {}).get("name", ""))
-            by_cell[(e["object"], e["task"], e["fault"], e["run_index"])][e["planner_label"]][model] = e["reward_pct"]
     paired = []
     for k, v in sorted(by_cell.items(), key=str):
         t, b = v.get(treatment, {}), v.get(baseline, {})
@@ -422,21 +499,47 @@ def model_kind(name: str | None) -> str:
     return text if text in ("expert", "none") else "other"
 
 
-def _axes(e: dict[str, Any]) -> dict[str, Any]:
+def _axes(e: Mapping[str, Any]) -> dict[str, Any]:
     from causalplan.experiments.axes import axes_of
 
     return axes_of(e)
 
 
-def has_axis(episodes: Sequence[dict[str, Any]], axis: str) -> bool:
-    """Whether the episodes take more than one value of ``axis`` for some planner (``evolve``: any evolving one)."""
-    if axis == "evolve":
-        return any(_axes(e).get("evolve") for e in episodes)
-    seen: dict[tuple[Any, ...], set[str]] = defaultdict(set)
-    for e in episodes:
+#: The grid axes the report draws when the episodes have them (:func:`has_axis`).
+AXES = ("causal_model", "alpha", "beta", "evolve")
+
+
+class AxesSeen:
+    """Which of :data:`AXES` episode rows added one at a time take more than one value of for some planner, object
+    and task (``evolve``: any evolving episode); keeps the distinct values only."""
+
+    def __init__(self) -> None:
+        self.values: dict[tuple[Any, ...], tuple[set[str], ...]] = {}
+        self.evolve = False
+
+    def add(self, e: Mapping[str, Any]) -> None:
         a = _axes(e)
-        seen[(a.get("planner"), e["object"], e["task"])].add(str(a.get(axis)))
-    return any(len(v) > 1 for v in seen.values())
+        key = (a.get("planner"), e["object"], e["task"])
+        seen = self.values.get(key)
+        if seen is None:
+            seen = self.values[key] = (set(), set(), set())
+        for values, axis in zip(seen, AXES, strict=False):
+            values.add(str(a.get(axis)))
+        self.evolve = self.evolve or bool(a.get("evolve"))
+
+    def has(self, axis: str) -> bool:
+        if axis == "evolve":
+            return self.evolve
+        i = AXES.index(axis)
+        return any(len(v[i]) > 1 for v in self.values.values())
+
+
+def has_axis(episodes: Iterable[Mapping[str, Any]], axis: str) -> bool:
+    """Whether the episodes take more than one value of ``axis`` for some planner (``evolve``: any evolving one)."""
+    seen = AxesSeen()
+    for e in episodes:
+        seen.add(e)
+    return seen.has(axis)
 
 
 @dataclass(frozen=True)
@@ -454,17 +557,17 @@ class ModelSummary:
         return mean_ci(list(self.participants.values()))
 
 
-def model_summaries(episodes: Sequence[dict[str, Any]]) -> list[ModelSummary]:
+def model_summaries(episodes: Iterable[Mapping[str, Any]]) -> list[ModelSummary]:
     """Per task, object and planner label with several causal models: each model's mean reward %."""
-    groups: dict[tuple[str, str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    groups: dict[tuple[str, str, str], dict[str, Moments]] = defaultdict(lambda: defaultdict(Moments))
     for e in episodes:
-        groups[(e["task"], e["object"], e["planner_label"])][str(_axes(e).get("causal_model"))].append(e["reward_pct"])
+        groups[(e["task"], e["object"], e["planner_label"])][str(_axes(e).get("causal_model"))].add(float(e["reward_pct"]))
     out = []
     for (task, obj, planner), by_model in groups.items():
         if len(by_model) < 2:
             continue
-        participants = {m: float(np.mean(v)) for m, v in by_model.items() if model_kind(m) == "crowd"}
-        others = {m: mean_ci(v) for m, v in by_model.items() if model_kind(m) != "crowd"}
+        participants = {m: v.mean for m, v in by_model.items() if model_kind(m) == "crowd"}
+        others = {m: v.ci() for m, v in by_model.items() if model_kind(m) != "crowd"}
         out.append(ModelSummary(task, obj, planner, participants, others))
     objs = {o: i for i, o in enumerate(object_order([s.object for s in out]))}
     return sorted(out, key=lambda s: (TASK_ORDER.index(s.task) if s.task in TASK_ORDER else 9, objs[s.object], s.planner))
@@ -501,21 +604,24 @@ class AxisPoint:
     reward: MeanCI
 
 
-def reward_ci(rows: Sequence[dict[str, Any]]) -> MeanCI:
+def reward_ci(rows: Iterable[Mapping[str, Any]]) -> MeanCI:
     """Mean reward % of episode rows with its 95 % t interval, cut to the rows' possible range."""
-    return clip_ci(mean_ci([r["reward_pct"] for r in rows]), min(_lowest(r) for r in rows), 100.0)[0]
+    group = RewardGroup()
+    for r in rows:
+        group.add(r)
+    return group.ci()
 
 
-def axis_points(episodes: Sequence[dict[str, Any]], axis: str) -> list[AxisPoint]:
+def axis_points(episodes: Iterable[Mapping[str, Any]], axis: str) -> list[AxisPoint]:
     """Mean reward % per task, planner and value of ``axis`` (alpha, or alpha × beta), pooled over the rest."""
-    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = defaultdict(list)
+    groups: dict[tuple[Any, ...], RewardGroup] = defaultdict(RewardGroup)
     for e in episodes:
         a = _axes(e)
         if a.get("alpha") is None:
             continue
         beta = a.get("beta") if axis == "alpha_beta" else None
-        groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].append(e)
-    return [AxisPoint(t, p, al, b, reward_ci(v)) for (t, p, al, b), v in groups.items()]
+        groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].add(e)
+    return [AxisPoint(t, p, al, b, v.ci()) for (t, p, al, b), v in groups.items()]
 
 
 def best_cell(points: Sequence[AxisPoint]) -> AxisPoint | None:
@@ -531,14 +637,14 @@ class ChainPoint:
     reward: MeanCI
 
 
-def chain_points(episodes: Sequence[dict[str, Any]]) -> list[ChainPoint]:
+def chain_points(episodes: Iterable[Mapping[str, Any]]) -> list[ChainPoint]:
     """Mean reward % at each episode index, per task, planner label and starting model kind (evolving and fixed)."""
-    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = defaultdict(list)
+    groups: dict[tuple[Any, ...], RewardGroup] = defaultdict(RewardGroup)
     for e in episodes:
         a = _axes(e)
         index = a.get("episode_index")
         if index is None:
             continue
         line = f"{e['planner_label']} · {model_kind(a.get('causal_model'))}"
-        groups[(e["task"], line, bool(a.get("evolve")), int(index))].append(e)
-    return [ChainPoint(t, line, ev, i, reward_ci(v)) for (t, line, ev, i), v in sorted(groups.items(), key=str)]
+        groups[(e["task"], line, bool(a.get("evolve")), int(index))].add(e)
+    return [ChainPoint(t, line, ev, i, v.ci()) for (t, line, ev, i), v in sorted(groups.items(), key=lambda kv: str(kv[0]))]

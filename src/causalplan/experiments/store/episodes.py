@@ -4,7 +4,7 @@ batch), and reading them back as rows or typed records."""
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
@@ -172,6 +172,33 @@ class EpisodeStore(StoreBase):
                 if name in row:
                     row[name] = _decoded(row[name], shared if name in SHARED_JSON_COLUMNS else None)
         return rows
+
+    def stream_episodes(
+        self, experiment_id: str, columns: Sequence[str] | None = None, *, labels: Iterable[str] | None = None,
+        batch: int = 2000,
+    ) -> Iterator[dict[str, Any]]:
+        """The stored episodes of ``experiment_id`` one at a time, in :meth:`episodes`' order (by episode key), read
+        ``batch`` rows at a time (a server-side cursor on PostgreSQL): memory bounded by the batch, however many
+        the experiment has. ``columns``: the columns to read (default: all but the steps and the initial belief);
+        ``labels``: only these planner labels. JSON columns decoded as by :meth:`episodes` (the shared ones from a
+        cache of bounded size: read them, do not change them). Not retried: a database error ends the stream."""
+        names = list(columns) if columns is not None else [
+            c.name for c in EPISODES.columns if c.name not in ("trajectory", "initial_belief")]
+        q = (sa.select(*(EPISODES.c[n] for n in names)).where(EPISODES.c.experiment_id == experiment_id)
+             .order_by(EPISODES.c.episode_key))
+        if labels is not None:
+            q = q.where(EPISODES.c.planner_label.in_(sorted(set(labels))))
+        json_at = [(i, n, n in SHARED_JSON_COLUMNS) for i, n in enumerate(names) if n in JSON_COLUMNS]
+        shared: dict[str, Any] = {}
+        with self.engine.connect() as conn:
+            result = conn.execution_options(yield_per=batch).execute(q)
+            for r in result:
+                values = list(r)
+                for i, _, is_shared in json_at:
+                    if is_shared and len(shared) > 1024:
+                        shared.clear()
+                    values[i] = _decoded(values[i], shared if is_shared else None)
+                yield dict(zip(names, values, strict=True))
 
     def records(
         self, experiment_id: str | None = None, *, with_trajectory: bool = True, keys: Iterable[str] | None = None
