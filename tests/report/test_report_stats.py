@@ -78,3 +78,18 @@ def test_bootstrap_is_seeded_and_covers_the_mean() -> None:
     low, high = paired_bootstrap_ci(d)
     assert low < np.mean(d) < high
     assert all(math.isnan(x) for x in paired_bootstrap_ci([1.0]))
+
+
+def test_the_bootstrap_draws_in_chunks_what_it_drew_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Resamples drawn a few rows at a time (bounded memory: 10,000 resamples of a million pairs at once are 75 GiB)
+    are the draws of all at once: the interval is the same, to the bit."""
+    from causalplan.report import stats
+
+    d = np.random.default_rng(3).normal(2.0, 5.0, size=257)
+    rng = np.random.default_rng(0)
+    means = d[rng.integers(0, d.size, size=(10_000, d.size))].mean(axis=1)
+    alpha = (1.0 - 0.95) / 2.0
+    at_once = (float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha)))
+    assert paired_bootstrap_ci(d) == at_once  # 257 × 10,000 < BOOTSTRAP_CHUNK: one chunk
+    monkeypatch.setattr(stats, "BOOTSTRAP_CHUNK", 257 * 3 + 5)  # 3 resamples a chunk, the last chunk of 1
+    assert paired_bootstrap_ci(d) == at_once

@@ -240,6 +240,11 @@ def _normal_ppf(q: float) -> float:
 MIN_PAIRS = 6
 
 
+#: Resampled values drawn at a time by :func:`paired_bootstrap_ci` (32 MiB of indices): all 10,000 resamples of a
+#: million pairs at once would need 75 GiB.
+BOOTSTRAP_CHUNK = 1 << 22
+
+
 def paired_bootstrap_ci(
     diffs: Sequence[float], level: float = 0.95, resamples: int = 10_000, seed: int = 0,
     min_pairs: int = 2,
@@ -250,8 +255,9 @@ def paired_bootstrap_ci(
     if d.size < max(2, min_pairs):
         return (math.nan, math.nan)
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, d.size, size=(resamples, d.size))
-    means = d[idx].mean(axis=1)
+    rows = max(1, BOOTSTRAP_CHUNK // d.size)  # resamples drawn at a time: the same draws as all at once
+    means = np.concatenate([d[rng.integers(0, d.size, size=(min(rows, resamples - i), d.size))].mean(axis=1)
+                            for i in range(0, resamples, rows)])
     alpha = (1.0 - level) / 2.0
     return (float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha)))
 
