@@ -49,10 +49,21 @@ ROW_KIB = 3
 FIRST_EPISODE = "first-new-episode-at"
 
 
-def write_config(folder: Path, episodes: int, name: str = "million") -> Path:
+#: ``--paired``: two planners whose episodes the report pairs (its headline comparison), half the grid each.
+PAIRED = [{"name": "greedy", "label": "greedy+hcm"}, {"name": "greedy", "label": "greedy", "options": {"prior": "none"}}]
+
+
+def planners(paired: bool) -> list[dict[str, Any]]:
+    return PAIRED if paired else [{"name": "random"}]
+
+
+def write_config(folder: Path, episodes: int, name: str = "million", paired: bool = False) -> Path:
     path = folder / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({"name": name, "objects": ["wall_lamp"], "tasks": ["assembly"],
-                                    "planners": [{"name": "random"}], "runs": episodes, "seed": 1}))
+    config = {"name": name, "objects": ["wall_lamp"], "tasks": ["assembly"], "planners": planners(paired),
+              "runs": episodes // len(planners(paired)), "seed": 1}
+    if paired:
+        config["comparisons"] = [["greedy+hcm", "greedy"]]
+    path.write_text(yaml.safe_dump(config))
     return path
 
 
@@ -72,7 +83,7 @@ def generated_rows(config: Path, stored: int, templates: int) -> Iterator[dict[s
             played.append(row)
             yield row
             continue
-        row = dict(played[i % len(played)])
+        row = dict(played[i % len(played)])  # of the same planner: the planners alternate, --templates is even
         row.update(episode_key=spec.key, run_index=spec.run_index, seed=spec.seed, axes=spec.axes)
         yield row
 
@@ -110,7 +121,8 @@ def bulk_write(store_url: str, config: Path, stored: int, templates: int, batch:
 
 
 def forget_last(store_url: str, config: Path, leave: int) -> None:
-    """Delete the grid's last ``leave`` episodes from the store (what a resumed run played last time)."""
+    """Delete the grid's last ``leave`` episodes (runs, with ``--paired``) from the store (what a resumed run played
+    last time)."""
     import sqlalchemy as sa
 
     from causalplan.experiments import Store, load_config
@@ -118,7 +130,8 @@ def forget_last(store_url: str, config: Path, leave: int) -> None:
 
     exp = load_config(config)
     runs = int(exp.config.runs)
-    keys = [f"wall_lamp/assembly/-/{run}/random" for run in range(runs - leave, runs)]
+    labels = [p.label for p in exp.planners]
+    keys = [f"wall_lamp/assembly/-/{run}/{label}" for run in range(runs - leave, runs) for label in labels]
     with Store(store_url) as st, st.engine.begin() as conn:
         conn.execute(sa.delete(EPISODES).where(EPISODES.c.experiment_id == exp.name, EPISODES.c.episode_key.in_(keys)))
 
@@ -171,6 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--templates", type=int, default=256, help="Episodes played for real, copied for the rest.")
     ap.add_argument("--batch", type=int, default=5000, help="Rows per INSERT transaction.")
     ap.add_argument("--no-measure", action="store_true", help="Write the store only.")
+    ap.add_argument("--paired", action="store_true",
+                    help="Two greedy planners (with and without the HCM prior), --episodes / 2 runs each, compared "
+                         "in the report (its paired bootstrap and signed-rank test over every pair).")
     ap.add_argument("--measure-only", action="store_true",
                     help="Do not write: time the store a previous call wrote (its last --leave episodes are deleted "
                          "first, so that the resumed run has them to play again).")
@@ -190,6 +206,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.templates < 1 or args.batch < 1:
         print("--templates and --batch: give at least 1", file=sys.stderr)
         return 2
+    if args.paired and (args.templates % 2 or args.episodes % 2 or 2 * args.leave >= args.episodes):
+        print("--paired: give an even --episodes and --templates, and --leave (runs) below --episodes / 2",
+              file=sys.stderr)
+        return 2
     from causalplan.experiments.store import store_url
 
     folder = Path(args.dir).resolve()
@@ -197,8 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     url = store_url(args.store or folder / "million.sqlite")
     from causalplan.redact import redact_password
 
-    config = write_config(folder, args.episodes)
-    stored = args.episodes - args.leave
+    config = write_config(folder, args.episodes, paired=args.paired)
+    stored = args.episodes - args.leave * len(planners(args.paired))
     print(f"load before: {uptime()}")
     if args.measure_only:
         forget_last(url, config, args.leave)

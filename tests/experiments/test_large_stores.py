@@ -108,3 +108,20 @@ def test_the_bulk_writer_makes_a_store_status_report_and_a_resumed_run_read(
     assert [(c["planner"], c["episodes"]) for c in result.cells] == [("random", 280)]
     resumed = run_experiment(load_config(config), store_url, workers=1, progress=False)
     assert (resumed.skipped, resumed.played, resumed.total) == (280, 20, 300)
+
+
+def test_the_paired_bulk_store_copies_each_planner_from_its_own_templates(tmp_path: Path, store_url: str) -> None:
+    """``--paired``: two planners, half the grid each; every copied row is of its key's planner, and the report pairs
+    them all (its headline comparison over every run but the --leave last)."""
+    million = _benchmark("million")
+    folder = tmp_path / "p"
+    assert million.main(["--episodes", "40", "--leave", "3", "--templates", "4", "--batch", "16", "--paired",
+                         "--store", store_url, "--dir", str(folder), "--no-measure"]) == 0
+    with Store(store_url) as st:
+        rows = st.episodes("million", with_trajectory=False)
+    assert len(rows) == 34 and all(r["episode_key"].endswith("/" + r["planner_label"]) for r in rows)
+    from causalplan.report import build_report
+
+    result = build_report(store_url, tmp_path / "report", experiment="million")
+    assert [(c["treatment"], c["baseline"], c["pairs"]) for c in result.comparisons] == [("greedy+hcm", "greedy", 17)]
+    assert million.main(["--episodes", "41", "--paired", "--no-measure", "--dir", str(folder)]) == 2

@@ -93,3 +93,21 @@ def test_the_bootstrap_draws_in_chunks_what_it_drew_at_once(monkeypatch: pytest.
     assert paired_bootstrap_ci(d) == at_once  # 257 × 10,000 < BOOTSTRAP_CHUNK: one chunk
     monkeypatch.setattr(stats, "BOOTSTRAP_CHUNK", 257 * 3 + 5)  # 3 resamples a chunk, the last chunk of 1
     assert paired_bootstrap_ci(d) == at_once
+
+
+def test_many_differences_of_few_values_are_resampled_by_value(monkeypatch: pytest.MonkeyPatch) -> None:
+    """40,000 differences of 5 values: resampled as how often each value comes (multinomial), the interval is the one
+    of resampling the differences — both within Monte-Carlo error (the 2.5 % quantile of 10,000 resamples has a
+    standard error of ~0.03 standard errors of the mean) of the normal interval mean ± 1.96 · s/√n, and of each other."""
+    from causalplan.report import stats
+
+    d = np.random.default_rng(7).choice([-50.0, -12.5, 0.0, 12.5, 50.0], p=[0.2, 0.2, 0.2, 0.15, 0.25], size=40_000)
+    se = float(d.std(ddof=1)) / math.sqrt(d.size)
+    normal = (float(d.mean()) - 1.959964 * se, float(d.mean()) + 1.959964 * se)
+    by_value = paired_bootstrap_ci(d)
+    monkeypatch.setattr(stats, "BY_VALUE_FROM", 10**9)  # every difference resampled
+    by_difference = paired_bootstrap_ci(d)
+    for low, high in (by_value, by_difference):
+        assert abs(low - normal[0]) < 0.12 * se and abs(high - normal[1]) < 0.12 * se
+    assert by_value != by_difference  # two ways of drawing
+    assert abs(by_value[0] - by_difference[0]) < 0.15 * se and abs(by_value[1] - by_difference[1]) < 0.15 * se

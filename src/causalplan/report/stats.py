@@ -8,7 +8,8 @@
   their sum of squared standard errors with Welch–Satterthwaite degrees of freedom (for K = 1 it *is*
   the one mean's interval: one definition of a cell's interval wherever the cell is shown).
 - :func:`wilson_ci` — Wilson score 95 % interval of a proportion (failure-class rates).
-- :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference.
+- :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference (of many differences
+  with few distinct values, resampled as how often each value comes).
 - :func:`wilcoxon_signed_rank` — two-sided Wilcoxon signed-rank test of paired differences
   (zeros dropped, average ranks for ties). Exact (conditional on the ranks, so valid with
   ties) for up to :data:`EXACT_MAX_N` non-zero differences, else the normal approximation
@@ -245,19 +246,37 @@ MIN_PAIRS = 6
 BOOTSTRAP_CHUNK = 1 << 22
 
 
+#: From this many differences on, :func:`paired_bootstrap_ci` draws, when the differences take few distinct values
+#: (at most one in :data:`BY_VALUE_SHARE`), how many times each value is resampled instead of which differences are.
+BY_VALUE_FROM = 20_000
+BY_VALUE_SHARE = 8
+
+
 def paired_bootstrap_ci(
     diffs: Sequence[float], level: float = 0.95, resamples: int = 10_000, seed: int = 0,
     min_pairs: int = 2,
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of mean(diffs), from a seeded generator (NaN bounds below
-    ``min_pairs`` differences: the report asks for :data:`MIN_PAIRS`)."""
+    ``min_pairs`` differences: the report asks for :data:`MIN_PAIRS`).
+
+    A resample draws n differences with replacement. Of many differences (:data:`BY_VALUE_FROM`) that take few
+    distinct values, it draws instead how many times each value comes (multinomial over the values, with their
+    shares as probabilities): the same resampled means in distribution, in K draws a resample instead of n —
+    a million paired episodes whose rewards take a few hundred values are resampled in seconds, not minutes."""
     d = np.asarray(diffs, dtype=float)
     if d.size < max(2, min_pairs):
         return (math.nan, math.nan)
     rng = np.random.default_rng(seed)
-    rows = max(1, BOOTSTRAP_CHUNK // d.size)  # resamples drawn at a time: the same draws as all at once
-    means = np.concatenate([d[rng.integers(0, d.size, size=(min(rows, resamples - i), d.size))].mean(axis=1)
-                            for i in range(0, resamples, rows)])
+    values, counts = np.unique(d, return_counts=True) if d.size >= BY_VALUE_FROM else (d, None)
+    if counts is not None and values.size * BY_VALUE_SHARE <= d.size:
+        shares = counts / d.size
+        rows = max(1, BOOTSTRAP_CHUNK // values.size)
+        means = np.concatenate([rng.multinomial(d.size, shares, size=min(rows, resamples - i)) @ values / d.size
+                                for i in range(0, resamples, rows)])
+    else:
+        rows = max(1, BOOTSTRAP_CHUNK // d.size)  # resamples drawn at a time: the same draws as all at once
+        means = np.concatenate([d[rng.integers(0, d.size, size=(min(rows, resamples - i), d.size))].mean(axis=1)
+                                for i in range(0, resamples, rows)])
     alpha = (1.0 - level) / 2.0
     return (float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha)))
 
