@@ -24,6 +24,7 @@ import csv
 import functools
 import html
 import math
+from array import array
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -248,20 +249,82 @@ def _declared(row: Mapping[str, Any], known: Mapping[str, Any] | None) -> Any:
 
 class Pairs:
     """The reward % of the episodes of some planner labels (those of the comparisons), added one row at a time, by
-    (object, task, fault, run) and causal model: what :meth:`compare` pairs. Only those labels' rewards are kept."""
+    (object, task, fault, run) and causal model: what :meth:`compare` pairs. Only those labels' rewards are kept,
+    compactly (a cell's key once, its names shared; per label and cell the (model, reward) of its one model, a
+    mapping when it has several): a million compared episodes take ~200 MB, not the rows' 3 GB."""
 
     def __init__(self, labels: Iterable[str]) -> None:
         self.labels = set(labels)
-        self.by_cell: dict[tuple[Any, ...], dict[str, dict[str, float]]] = defaultdict(lambda: defaultdict(dict))
+        self._ids: dict[tuple[Any, ...], int] = {}  # (object, task, fault, run) -> its index in _keys
+        self._keys: list[tuple[Any, ...]] = []
+        self._names: dict[Any, Any] = {}  # one copy of each object, task, fault and model name
+        #: label -> cell index -> (model, reward) of the cell's one model, or {model: reward} in the order first seen
+        self._rewards: dict[str, dict[int, tuple[str, float] | dict[str, float]]] = {label: {} for label in self.labels}
 
     def add(self, e: Mapping[str, Any]) -> None:
-        if e["planner_label"] in self.labels:
-            model = str((e.get("axes") or {}).get("causal_model") or (e.get("causal_model") or {}).get("name", ""))
-            self.by_cell[(e["object"], e["task"], e["fault"], e["run_index"])][e["planner_label"]][model] = e["reward_pct"]
+        rewards = self._rewards.get(e["planner_label"])
+        if rewards is None:
+            return
+        names = self._names
+        key = (names.setdefault(e["object"], e["object"]), names.setdefault(e["task"], e["task"]),
+               names.setdefault(e["fault"], e["fault"]), e["run_index"])
+        cell = self._ids.get(key)
+        if cell is None:
+            cell = self._ids[key] = len(self._keys)
+            self._keys.append(key)
+        model = str((e.get("axes") or {}).get("causal_model") or (e.get("causal_model") or {}).get("name", ""))
+        model = names.setdefault(model, model)
+        reward = float(e["reward_pct"])
+        seen = rewards.get(cell)
+        if seen is None:
+            rewards[cell] = (model, reward)
+        elif isinstance(seen, tuple):  # a second episode of the cell: the same model (the last one counts) or another
+            rewards[cell] = (model, reward) if seen[0] == model else {seen[0]: seen[1], model: reward}
+        else:
+            seen[model] = reward
 
     def compare(self, treatment: str, baseline: str, seed: int = 0) -> list[Comparison]:
         """:func:`compare` of the rows added (``treatment`` and ``baseline`` among the labels)."""
-        return _compare(self.by_cell, treatment, baseline, seed)
+        return _compare(self._pairs(treatment, baseline), treatment, baseline, seed)
+
+    def _pairs(self, treatment: str, baseline: str) -> _Paired:
+        """The pairs, cell by cell (in the order of the cells' keys as text): with a causal-model axis a cell holds
+        one episode per model: pair equal models, or every model of one side with the other side's single episode
+        (a planner without the HCM plays once per cell)."""
+        t_rewards, b_rewards = self._rewards.get(treatment, {}), self._rewards.get(baseline, {})
+        cells = sorted(set(t_rewards) | set(b_rewards), key=lambda c: str(self._keys[c]))
+        groups: dict[tuple[str, str], int] = {}  # (object, task) -> index, in the order first paired
+        group, t_values, b_values = array("l"), array("d"), array("d")
+        for cell in cells:
+            t, b = _by_model(t_rewards.get(cell)), _by_model(b_rewards.get(cell))
+            if len(t) == 1 or len(b) == 1:
+                pairs = [(x, y) for x in t.values() for y in b.values()] if min(len(t), len(b)) == 1 else []
+            else:
+                pairs = [(t[m], b[m]) for m in sorted(set(t) & set(b))]
+            if pairs:
+                obj, task = self._keys[cell][:2]
+                g = groups.setdefault((obj, task), len(groups))
+                for x, y in pairs:
+                    group.append(g)
+                    t_values.append(x)
+                    b_values.append(y)
+        return _Paired(list(groups), np.asarray(group, dtype=int), np.asarray(t_values), np.asarray(b_values))
+
+
+def _by_model(rewards: tuple[str, float] | dict[str, float] | None) -> dict[str, float]:
+    if rewards is None:
+        return {}
+    return {rewards[0]: rewards[1]} if isinstance(rewards, tuple) else rewards
+
+
+@dataclass(frozen=True)
+class _Paired:
+    """Paired rewards: pair i is of group ``groups[group[i]]`` (object, task), treatment ``t[i]``, baseline ``b[i]``."""
+
+    groups: list[tuple[str, str]]
+    group: np.ndarray
+    t: np.ndarray
+    b: np.ndarray
 
 
 def compare(
@@ -274,45 +337,36 @@ def compare(
     return pairs.compare(treatment, baseline, seed)
 
 
-def _compare(
-    by_cell: Mapping[tuple[Any, ...], Mapping[str, Mapping[str, float]]], treatment: str, baseline: str, seed: int
-) -> list[Comparison]:
-    # with a causal-model axis a cell holds one episode per model: pair equal models, or every model of one
-    # side with the other side's single episode (a planner without the HCM plays once per cell)
-    paired = []
-    for k, v in sorted(by_cell.items(), key=str):
-        t, b = v.get(treatment, {}), v.get(baseline, {})
-        if len(t) == 1 or len(b) == 1:
-            paired += [(k, a, c) for a in t.values() for c in b.values()] if min(len(t), len(b)) == 1 else []
-        else:
-            paired += [(k, t[m], b[m]) for m in sorted(set(t) & set(b))]
-    tasks = [t for t in TASK_ORDER if any(k[1] == t for k, _, _ in paired)]
+def _compare(paired: _Paired, treatment: str, baseline: str, seed: int) -> list[Comparison]:
+    group_task = np.asarray([task for _, task in paired.groups], dtype=object)
+    pair_task = group_task[paired.group] if paired.group.size else np.asarray([], dtype=object)
+    tasks = [t for t in TASK_ORDER if bool((pair_task == t).any())]
     out = []
     for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
-        rows = [(k, a, b) for k, a, b in paired if task in ("all", k[1])]
-        if not rows:
+        chosen = np.ones(paired.group.size, dtype=bool) if task == "all" else pair_task == task
+        if not chosen.any():
             continue
-        diffs = [a - b for _, a, b in rows]
+        t_values, b_values, group = paired.t[chosen], paired.b[chosen], paired.group[chosen]
+        diffs = t_values - b_values
+        n = int(diffs.size)
         low, high = paired_bootstrap_ci(diffs, seed=seed, min_pairs=MIN_PAIRS)
         test = wilcoxon_signed_rank(diffs)
         # the paper's "improvement over the baseline": of the means over objects
-        per_obj: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
-        for k, x, y in rows:
-            per_obj[(k[0], k[1])].append((x, y))
-        t_mean = float(np.mean([np.mean([a for a, _ in v]) for v in per_obj.values()]))
-        b_mean = float(np.mean([np.mean([b for _, b in v]) for v in per_obj.values()]))
+        present = [g for g in range(len(paired.groups)) if bool((group == g).any())]
+        t_mean = float(np.mean([np.mean(t_values[group == g]) for g in present]))
+        b_mean = float(np.mean([np.mean(b_values[group == g]) for g in present]))
         rel = 100.0 * (t_mean - b_mean) / b_mean if b_mean > 1e-12 else math.nan
         notes = []
-        if len(rows) < MIN_PAIRS:
-            notes.append(f"too few pairs ({len(rows)} < {MIN_PAIRS}): no interval")
+        if n < MIN_PAIRS:
+            notes.append(f"too few pairs ({n} < {MIN_PAIRS}): no interval")
         if 0 < test.n < MIN_PAIRS:
             notes.append(f"too few non-zero differences ({test.n} < {MIN_PAIRS}): p cannot be below 0.05")
         if not b_mean > 1e-12:
             notes.append(f"baseline {b_mean:.1f} % ≤ 0: no relative change (see Δ in pp)")
         out.append(
             Comparison(
-                treatment, baseline, task, len(rows), t_mean, b_mean, float(np.mean(diffs)), low, high, rel,
-                sum(d > 1e-12 for d in diffs), sum(abs(d) <= 1e-12 for d in diffs), sum(d < -1e-12 for d in diffs),
+                treatment, baseline, task, n, t_mean, b_mean, float(np.mean(diffs)), low, high, rel,
+                int((diffs > 1e-12).sum()), int((np.abs(diffs) <= 1e-12).sum()), int((diffs < -1e-12).sum()),
                 test.p_value, f"Wilcoxon signed-rank ({test.method})", "; ".join(notes),
             )
         )
