@@ -251,7 +251,7 @@ class Pairs:
     """The reward % of the episodes of some planner labels (those of the comparisons), added one row at a time, by
     (object, task, fault, run) and causal model: what :meth:`compare` pairs. Only those labels' rewards are kept,
     compactly (a cell's key once, its names shared; per label and cell the (model, reward) of its one model, a
-    mapping when it has several): a million compared episodes take ~200 MB, not the rows' 3 GB."""
+    mapping when it has several): a million compared episodes (500,000 cells) take ~300 MB, not the rows' 3 GB."""
 
     def __init__(self, labels: Iterable[str]) -> None:
         self.labels = set(labels)
