@@ -58,3 +58,12 @@ def test_the_report_holds_one_streamed_row_at_a_time_and_reads_whole_rows_only_f
     assert counts["whole"] == 3  # run 0 of each of the 3 cells, with its steps
     assert "3 of 120 episodes (run 0 of each cell)" in result.html.read_text(encoding="utf-8")
     assert [r["episodes"] for r in result.cells] == [40, 40, 40]
+
+    swept = make_store(tmp_path / "swept", store_url, name="swept", objects=["wall_lamp"], tasks=["assembly"], runs=4,
+                       alpha=[0.7, 0.9], causal_model=["expert", "none"], comparisons=None,
+                       planners=[{"name": "greedy"}, {"name": "greedy", "label": "evolving", "options": {"evolve": True}}])
+    counts.update(made=0, freed=0, alive=0, whole=0)
+    result = build_report(swept, tmp_path / "swept-out", experiment="swept", max_log_episodes=5)
+    assert counts["made"] == 2 * 32 and counts["alive"] <= 1  # the axes (causal model, α, evolving) in one more pass
+    assert {p.name for p in (tmp_path / "swept-out").glob("fig_*.svg")} >= {"fig_alpha_assembly.svg",
+                                                                          "fig_evolve_assembly.svg"}

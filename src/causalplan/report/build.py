@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -447,11 +447,16 @@ def _provenance(b: _Build) -> dict[str, Any]:
 def _axes_report(b: _Build, f1: dict[tuple[str, str], float] | None = None) -> tuple[str, str]:
     """Figures and tables of the grid axes the store has, as an HTML section and Markdown:
     per causal model (the crowd's distribution beside the expert's), reward vs α, α × β for llm+hcm,
-    reward vs episode for evolving models. Nothing for an axis the store lacks (each figure that is drawn reads the
-    episodes again: :meth:`_Build.stream`)."""
-    from causalplan.report.tables import axis_points, chain_points, model_summaries, model_table_rows
+    reward vs episode for evolving models. Nothing for an axis the store lacks (the axes the store has are summed
+    in one more pass over its episodes: :meth:`_Build.stream`)."""
+    from causalplan.report.tables import AxisGroups, ChainGroups, ModelGroups, fed, model_table_rows
 
     tasks, out, result, has_axis = b.tasks, b.out, b.result, b.scan.axes.has
+    models_of, alpha_of, grid_of, chain_of = ModelGroups(), AxisGroups("alpha"), AxisGroups("alpha_beta"), ChainGroups()
+    wanted = [acc for axis, acc in (("causal_model", models_of), ("alpha", alpha_of), ("beta", grid_of),
+                                    ("evolve", chain_of)) if has_axis(axis)]
+    if wanted:
+        fed(_Each(wanted), b.stream())
 
     figs: list[tuple[str, Path]] = []
     md = ""
@@ -459,7 +464,7 @@ def _axes_report(b: _Build, f1: dict[tuple[str, str], float] | None = None) -> t
     best_rows: list[dict[str, Any]] = []
     notes: list[str] = []
     if has_axis("causal_model"):
-        summaries = model_summaries(b.stream())
+        summaries = models_of.summaries()
         models = model_table_rows(summaries, f1)
         write_csv(out / "causal_models.csv", models)
         result.files.append(out / "causal_models.csv")
@@ -476,14 +481,14 @@ def _axes_report(b: _Build, f1: dict[tuple[str, str], float] | None = None) -> t
                 figs.append((f"{task}: reward % of each crowd participant's causal model (box) and the expert's (◆)", paths[1]))
                 result.files += paths
     if has_axis("alpha"):
-        points = axis_points(b.stream(), "alpha")
+        points = alpha_of.points()
         for task in tasks:
             paths = figures.alpha_lines(points, task, out)
             figs.append((f"{task}: reward % vs α per planner (band: 95 % t interval of the mean, cut to the possible range; "
                          "other axes pooled)", paths[1]))
             result.files += paths
     if has_axis("beta"):
-        grid = axis_points(b.stream(), "alpha_beta")
+        grid = grid_of.points()
         for planner in sorted(b.scan.hybrid):
             for task in tasks:
                 if not any(p.task == task and p.planner == planner and p.beta is not None for p in grid):
@@ -506,7 +511,7 @@ def _axes_report(b: _Build, f1: dict[tuple[str, str], float] | None = None) -> t
                   "–" if r["ci_low"] is None else f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]"] for r in best_rows],
             )
     if has_axis("evolve"):
-        chain = chain_points(b.stream())
+        chain = chain_of.points()
         for task in tasks:
             paths = figures.evolve_lines(chain, task, out)
             figs.append((f"{task}: reward % vs episode index, evolving vs fixed causal models (band: 95 % t interval "
@@ -516,3 +521,14 @@ def _axes_report(b: _Build, f1: dict[tuple[str, str], float] | None = None) -> t
                      "index is the same (run, fault) order for every planner, so evolving and fixed lines are paired.")
     return axes_html(figs, models, best_rows, notes), md
 
+
+
+class _Each:
+    """Several accumulators fed by one pass (:func:`~causalplan.report.tables.fed`)."""
+
+    def __init__(self, accs: list[Any]) -> None:
+        self.accs = accs
+
+    def add(self, e: Mapping[str, Any]) -> None:
+        for acc in self.accs:
+            acc.add(e)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from causalplan.report.stats import MeanCI
-from causalplan.report.tables import RewardGroup
+from causalplan.report.tables import RewardGroup, fed
 
 #: The rules whose k = 1 point is the ``first`` planner's.
 SAME_AT_K1 = ("first", "vote", "logprob")
@@ -79,10 +79,7 @@ class Scaling:
 def scaling_points(episodes: Iterable[Mapping[str, Any]]) -> list[ScalingPoint]:
     """The points of the scaling figure from stored episode rows (no trajectories needed); empty when
     no (planner, rule) was played at two values of k."""
-    scaling = Scaling()
-    for e in episodes:
-        scaling.add(e)
-    return scaling.points()
+    return fed(Scaling(), episodes).points()
 
 
 def scaling_rows(points: Sequence[ScalingPoint]) -> list[dict[str, Any]]:

@@ -17,7 +17,7 @@ from typing import Any
 
 from causalplan.planners.registry import planners as registered_planners
 from causalplan.report.scaling import Scaling
-from causalplan.report.tables import AxesSeen, Cells, Pairs, is_llm_hcm_row, is_llm_row
+from causalplan.report.tables import AxesSeen, Cells, Pairs, fed, is_llm_hcm_row, is_llm_row
 
 #: The columns of an episode row the report reads for every episode: all but the steps and the initial belief,
 #: and the timing and bookkeeping columns no table shows.
@@ -93,7 +93,4 @@ class Scan:
 
 def scan(rows: Iterable[Mapping[str, Any]], pair_labels: Iterable[str], max_log_episodes: int) -> Scan:
     """:class:`Scan` of ``rows`` (in key order)."""
-    s = Scan(pair_labels, max_log_episodes)
-    for row in rows:
-        s.add(row)
-    return s
+    return fed(Scan(pair_labels, max_log_episodes), rows)

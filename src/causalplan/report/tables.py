@@ -29,7 +29,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -168,10 +168,7 @@ class Cells:
 def summarize(episodes: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
     """Mean reward % (95 % t interval, cut to the possible range), Basu reward %, share solved, steps and LLM tokens
     per planner label × object × task, in the order the cells first appear."""
-    cells = Cells()
-    for e in episodes:
-        cells.add(e)
-    return cells.summaries()
+    return fed(Cells(), episodes).summaries()
 
 
 @functools.lru_cache(maxsize=4096)
@@ -331,10 +328,7 @@ def compare(
     episodes: Iterable[Mapping[str, Any]], treatment: str, baseline: str, seed: int = 0
 ) -> list[Comparison]:
     """Paired comparison over matching episodes (same object, task, fault and run)."""
-    pairs = Pairs((treatment, baseline))
-    for e in episodes:
-        pairs.add(e)
-    return pairs.compare(treatment, baseline, seed)
+    return fed(Pairs((treatment, baseline)), episodes).compare(treatment, baseline, seed)
 
 
 def _compare(paired: _Paired, treatment: str, baseline: str, seed: int) -> list[Comparison]:
@@ -590,10 +584,7 @@ class AxesSeen:
 
 def has_axis(episodes: Iterable[Mapping[str, Any]], axis: str) -> bool:
     """Whether the episodes take more than one value of ``axis`` for some planner (``evolve``: any evolving one)."""
-    seen = AxesSeen()
-    for e in episodes:
-        seen.add(e)
-    return seen.has(axis)
+    return fed(AxesSeen(), episodes).has(axis)
 
 
 @dataclass(frozen=True)
@@ -611,11 +602,26 @@ class ModelSummary:
         return mean_ci(list(self.participants.values()))
 
 
+class ModelGroups:
+    """:func:`model_summaries` of episode rows added one at a time (the sums per group, not the rows)."""
+
+    def __init__(self) -> None:
+        self.groups: dict[tuple[str, str, str], dict[str, Moments]] = defaultdict(lambda: defaultdict(Moments))
+
+    def add(self, e: Mapping[str, Any]) -> None:
+        self.groups[(e["task"], e["object"], e["planner_label"])][str(_axes(e).get("causal_model"))].add(
+            float(e["reward_pct"]))
+
+    def summaries(self) -> list[ModelSummary]:
+        return _model_summaries(self.groups)
+
+
 def model_summaries(episodes: Iterable[Mapping[str, Any]]) -> list[ModelSummary]:
     """Per task, object and planner label with several causal models: each model's mean reward %."""
-    groups: dict[tuple[str, str, str], dict[str, Moments]] = defaultdict(lambda: defaultdict(Moments))
-    for e in episodes:
-        groups[(e["task"], e["object"], e["planner_label"])][str(_axes(e).get("causal_model"))].add(float(e["reward_pct"]))
+    return fed(ModelGroups(), episodes).summaries()
+
+
+def _model_summaries(groups: Mapping[tuple[str, str, str], Mapping[str, Moments]]) -> list[ModelSummary]:
     out = []
     for (task, obj, planner), by_model in groups.items():
         if len(by_model) < 2:
@@ -660,22 +666,30 @@ class AxisPoint:
 
 def reward_ci(rows: Iterable[Mapping[str, Any]]) -> MeanCI:
     """Mean reward % of episode rows with its 95 % t interval, cut to the rows' possible range."""
-    group = RewardGroup()
-    for r in rows:
-        group.add(r)
-    return group.ci()
+    return fed(RewardGroup(), rows).ci()
+
+
+class AxisGroups:
+    """:func:`axis_points` of episode rows added one at a time (the sums per point, not the rows)."""
+
+    def __init__(self, axis: str) -> None:
+        self.axis = axis
+        self.groups: dict[tuple[Any, ...], RewardGroup] = defaultdict(RewardGroup)
+
+    def add(self, e: Mapping[str, Any]) -> None:
+        a = _axes(e)
+        if a.get("alpha") is None:
+            return
+        beta = a.get("beta") if self.axis == "alpha_beta" else None
+        self.groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].add(e)
+
+    def points(self) -> list[AxisPoint]:
+        return [AxisPoint(t, p, al, b, v.ci()) for (t, p, al, b), v in self.groups.items()]
 
 
 def axis_points(episodes: Iterable[Mapping[str, Any]], axis: str) -> list[AxisPoint]:
     """Mean reward % per task, planner and value of ``axis`` (alpha, or alpha × beta), pooled over the rest."""
-    groups: dict[tuple[Any, ...], RewardGroup] = defaultdict(RewardGroup)
-    for e in episodes:
-        a = _axes(e)
-        if a.get("alpha") is None:
-            continue
-        beta = a.get("beta") if axis == "alpha_beta" else None
-        groups[(e["task"], a.get("planner"), a.get("alpha"), beta)].add(e)
-    return [AxisPoint(t, p, al, b, v.ci()) for (t, p, al, b), v in groups.items()]
+    return fed(AxisGroups(axis), episodes).points()
 
 
 def best_cell(points: Sequence[AxisPoint]) -> AxisPoint | None:
@@ -691,14 +705,41 @@ class ChainPoint:
     reward: MeanCI
 
 
-def chain_points(episodes: Iterable[Mapping[str, Any]]) -> list[ChainPoint]:
-    """Mean reward % at each episode index, per task, planner label and starting model kind (evolving and fixed)."""
-    groups: dict[tuple[Any, ...], RewardGroup] = defaultdict(RewardGroup)
-    for e in episodes:
+class ChainGroups:
+    """:func:`chain_points` of episode rows added one at a time (the sums per point, not the rows)."""
+
+    def __init__(self) -> None:
+        self.groups: dict[tuple[Any, ...], RewardGroup] = defaultdict(RewardGroup)
+
+    def add(self, e: Mapping[str, Any]) -> None:
         a = _axes(e)
         index = a.get("episode_index")
         if index is None:
-            continue
+            return
         line = f"{e['planner_label']} · {model_kind(a.get('causal_model'))}"
-        groups[(e["task"], line, bool(a.get("evolve")), int(index))].add(e)
-    return [ChainPoint(t, line, ev, i, v.ci()) for (t, line, ev, i), v in sorted(groups.items(), key=lambda kv: str(kv[0]))]
+        self.groups[(e["task"], line, bool(a.get("evolve")), int(index))].add(e)
+
+    def points(self) -> list[ChainPoint]:
+        return [ChainPoint(t, line, ev, i, v.ci())
+                for (t, line, ev, i), v in sorted(self.groups.items(), key=lambda kv: str(kv[0]))]
+
+
+def chain_points(episodes: Iterable[Mapping[str, Any]]) -> list[ChainPoint]:
+    """Mean reward % at each episode index, per task, planner label and starting model kind (evolving and fixed)."""
+    return fed(ChainGroups(), episodes).points()
+
+
+class Adds(Protocol):
+    """An accumulator of episode rows (:class:`Cells`, :class:`Pairs`, :class:`AxisGroups`…)."""
+
+    def add(self, e: Mapping[str, Any]) -> None: ...
+
+
+A = TypeVar("A", bound=Adds)
+
+
+def fed(acc: A, episodes: Iterable[Mapping[str, Any]]) -> A:
+    """``acc`` with every one of ``episodes`` added."""
+    for e in episodes:
+        acc.add(e)
+    return acc
