@@ -10,7 +10,8 @@
 - Printed: the config file's path (``causalplan experiment run CONFIG --store URL`` resumes the grid), and, unless
   ``--no-measure``, the wall time and peak memory (RSS) of ``causalplan status``, of the resumed run (with its
   time to skip the stored episodes, up to the first new episode), and of ``causalplan report``, each a process of
-  its own.
+  its own; the report's peak RSS must stay under ``--report-rss-mib`` (default 512 MiB: it streams the rows, holding
+  their sums and no row), else the run fails (exit status 1).
 
     .venv/bin/python benchmarks/million.py [--episodes N] [--store URL] [--dir DIR] [--leave K] [--no-measure]
 
@@ -37,14 +38,32 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _machine, beside this file
 from _machine import uptime  # noqa: E402
 
+#: The report's peak RSS (MiB) above which ``--measure`` fails: the interpreter, numpy and matplotlib take ~120 MiB,
+#: the streamed pass a few more; a report that held every row of a million would need ~3,000 MiB.
+REPORT_RSS_MIB = 512
+#: KiB a stored episode row (without its steps) takes as a Python dict, as the report read them before it streamed
+#: (3,014 MiB peak at 1,000,000 rows).
+ROW_KIB = 3
+
 #: What a resumed run prints when it is about to play its first new episode (the probe below).
 FIRST_EPISODE = "first-new-episode-at"
 
 
-def write_config(folder: Path, episodes: int, name: str = "million") -> Path:
+#: ``--paired``: two planners whose episodes the report pairs (its headline comparison), half the grid each.
+PAIRED = [{"name": "greedy", "label": "greedy+hcm"}, {"name": "greedy", "label": "greedy", "options": {"prior": "none"}}]
+
+
+def planners(paired: bool) -> list[dict[str, Any]]:
+    return PAIRED if paired else [{"name": "random"}]
+
+
+def write_config(folder: Path, episodes: int, name: str = "million", paired: bool = False) -> Path:
     path = folder / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({"name": name, "objects": ["wall_lamp"], "tasks": ["assembly"],
-                                    "planners": [{"name": "random"}], "runs": episodes, "seed": 1}))
+    config = {"name": name, "objects": ["wall_lamp"], "tasks": ["assembly"], "planners": planners(paired),
+              "runs": episodes // len(planners(paired)), "seed": 1}
+    if paired:
+        config["comparisons"] = [["greedy+hcm", "greedy"]]
+    path.write_text(yaml.safe_dump(config))
     return path
 
 
@@ -64,7 +83,7 @@ def generated_rows(config: Path, stored: int, templates: int) -> Iterator[dict[s
             played.append(row)
             yield row
             continue
-        row = dict(played[i % len(played)])
+        row = dict(played[i % len(played)])  # of the same planner: the planners alternate, --templates is even
         row.update(episode_key=spec.key, run_index=spec.run_index, seed=spec.seed, axes=spec.axes)
         yield row
 
@@ -102,7 +121,8 @@ def bulk_write(store_url: str, config: Path, stored: int, templates: int, batch:
 
 
 def forget_last(store_url: str, config: Path, leave: int) -> None:
-    """Delete the grid's last ``leave`` episodes from the store (what a resumed run played last time)."""
+    """Delete the grid's last ``leave`` episodes (runs, with ``--paired``) from the store (what a resumed run played
+    last time)."""
     import sqlalchemy as sa
 
     from causalplan.experiments import Store, load_config
@@ -110,7 +130,8 @@ def forget_last(store_url: str, config: Path, leave: int) -> None:
 
     exp = load_config(config)
     runs = int(exp.config.runs)
-    keys = [f"wall_lamp/assembly/-/{run}/random" for run in range(runs - leave, runs)]
+    labels = [p.label for p in exp.planners]
+    keys = [f"wall_lamp/assembly/-/{run}/{label}" for run in range(runs - leave, runs) for label in labels]
     with Store(store_url) as st, st.engine.begin() as conn:
         conn.execute(sa.delete(EPISODES).where(EPISODES.c.experiment_id == exp.name, EPISODES.c.episode_key.in_(keys)))
 
@@ -163,9 +184,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--templates", type=int, default=256, help="Episodes played for real, copied for the rest.")
     ap.add_argument("--batch", type=int, default=5000, help="Rows per INSERT transaction.")
     ap.add_argument("--no-measure", action="store_true", help="Write the store only.")
+    ap.add_argument("--paired", action="store_true",
+                    help="Two greedy planners (with and without the HCM prior), --episodes / 2 runs each, compared "
+                         "in the report (its paired bootstrap and signed-rank test over every pair).")
     ap.add_argument("--measure-only", action="store_true",
                     help="Do not write: time the store a previous call wrote (its last --leave episodes are deleted "
                          "first, so that the resumed run has them to play again).")
+    ap.add_argument("--report-rss-mib", type=float, default=REPORT_RSS_MIB,
+                    help=f"The report's memory bound: its peak RSS above it fails the run (default {REPORT_RSS_MIB:g}).")
     ap.add_argument("--resume-probe", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.resume_probe:
@@ -180,6 +206,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.templates < 1 or args.batch < 1:
         print("--templates and --batch: give at least 1", file=sys.stderr)
         return 2
+    if args.paired and (args.templates % 2 or args.episodes % 2 or 2 * args.leave >= args.episodes):
+        print("--paired: give an even --episodes and --templates, and --leave (runs) below --episodes / 2",
+              file=sys.stderr)
+        return 2
     from causalplan.experiments.store import store_url
 
     folder = Path(args.dir).resolve()
@@ -187,8 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     url = store_url(args.store or folder / "million.sqlite")
     from causalplan.redact import redact_password
 
-    config = write_config(folder, args.episodes)
-    stored = args.episodes - args.leave
+    config = write_config(folder, args.episodes, paired=args.paired)
+    stored = args.episodes - args.leave * len(planners(args.paired))
     print(f"load before: {uptime()}")
     if args.measure_only:
         forget_last(url, config, args.leave)
@@ -211,8 +241,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     report_dir = folder / "report"
     wall, rss, _ = timed([*cli, "report", url, "--out", str(report_dir)])
     print(f"causalplan report: {wall:.2f} s, peak RSS {rss:.0f} MiB (target < 60 s)")
+    bounded = rss <= args.report_rss_mib
+    print(f"report memory {'bounded' if bounded else 'NOT BOUNDED'}: peak RSS {rss:.0f} MiB "
+          f"{'≤' if bounded else '>'} {args.report_rss_mib:g} MiB (--report-rss-mib; a report holding its "
+          f"{args.episodes:,} rows as dicts needs about {ROW_KIB * args.episodes / 1024:,.0f} MiB)")
     print(f"load after: {uptime()}")
-    return 0
+    return 0 if bounded else 1
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@
 - :func:`mean_ci` — mean with the Student-t 95 % interval, m ± t(0.975, n−1) · s/√n; none (NaN
   bounds) from fewer than two values or from values that do not vary (:attr:`MeanCI.missing` says
   which); :func:`clip_ci` cuts it to the values' possible range (the report marks a cut interval).
+  :class:`Moments` gives the same interval from values read one at a time (count, sums, least and greatest).
 - :func:`mean_of_means_ci` — the mean of K means with the same kind of interval: the t interval of
   their sum of squared standard errors with Welch–Satterthwaite degrees of freedom (for K = 1 it *is*
   the one mean's interval: one definition of a cell's interval wherever the cell is shown).
 - :func:`wilson_ci` — Wilson score 95 % interval of a proportion (failure-class rates).
-- :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference.
+- :func:`paired_bootstrap_ci` — percentile bootstrap interval of a mean paired difference (of many differences
+  with few distinct values, resampled as how often each value comes).
 - :func:`wilcoxon_signed_rank` — two-sided Wilcoxon signed-rank test of paired differences
   (zeros dropped, average ranks for ties). Exact (conditional on the ranks, so valid with
   ties) for up to :data:`EXACT_MAX_N` non-zero differences, else the normal approximation
@@ -116,15 +118,57 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> MeanCI:
     x = np.asarray(values, dtype=float)
     n = int(x.size)
     if n == 0:
+        return t_interval(0, math.nan, math.nan, level)
+    return t_interval(n, float(x.mean()), float(x.std(ddof=1)) if n > 1 else math.nan, level)
+
+
+def t_interval(n: int, m: float, sd: float, level: float = 0.95, spread: bool = True) -> MeanCI:
+    """The t interval of a mean ``m`` of ``n`` values with standard deviation ``sd`` (:func:`mean_ci`'s, for values
+    read one at a time: :class:`Moments`). ``spread`` False: the values are all equal (no interval)."""
+    if n == 0:
         return MeanCI(0, math.nan, math.nan, math.nan, math.nan, TOO_FEW)
-    m = float(x.mean())
     if n < 2:
         return MeanCI(n, m, math.nan, math.nan, math.nan, TOO_FEW)
-    se = float(x.std(ddof=1)) / math.sqrt(n)
-    if se <= 1e-12 * max(1.0, abs(m)):
+    se = sd / math.sqrt(n)
+    if not spread or se <= 1e-12 * max(1.0, abs(m)):
         return MeanCI(n, m, math.nan, math.nan, 0.0, NO_SPREAD)
     half = t_ppf(0.5 + level / 2.0, n - 1) * se
     return MeanCI(n, m, m - half, m + half, se)
+
+
+class Moments:
+    """Values seen one at a time, kept as their count, sum and sum of squares (about the first value, so that
+    values far from 0 lose no digits), least and greatest: their mean and its t interval (:meth:`ci`, the
+    interval of :func:`mean_ci`) without keeping them. The report reads a store of a million episodes so."""
+
+    __slots__ = ("high", "low", "n", "shift", "squares", "total")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.shift = self.total = self.squares = 0.0
+        self.low, self.high = math.inf, -math.inf
+
+    def add(self, x: float) -> None:
+        if not self.n:
+            self.shift = x
+        self.n += 1
+        d = x - self.shift
+        self.total += d
+        self.squares += d * d
+        if x < self.low:
+            self.low = x
+        if x > self.high:
+            self.high = x
+
+    @property
+    def mean(self) -> float:
+        return self.shift + self.total / self.n if self.n else math.nan
+
+    def ci(self, level: float = 0.95) -> MeanCI:
+        if self.n < 2:
+            return t_interval(self.n, self.mean, math.nan, level)
+        var = max(self.squares - self.total * self.total / self.n, 0.0) / (self.n - 1)
+        return t_interval(self.n, self.mean, math.sqrt(var), level, spread=self.high > self.low)
 
 
 def mean_of_means_ci(cis: Sequence[MeanCI], level: float = 0.95) -> MeanCI:
@@ -197,18 +241,42 @@ def _normal_ppf(q: float) -> float:
 MIN_PAIRS = 6
 
 
+#: Resampled values drawn at a time by :func:`paired_bootstrap_ci` (32 MiB of indices): all 10,000 resamples of a
+#: million pairs at once would need 75 GiB.
+BOOTSTRAP_CHUNK = 1 << 22
+
+
+#: From this many differences on, :func:`paired_bootstrap_ci` draws, when the differences take few distinct values
+#: (at most one in :data:`BY_VALUE_SHARE`), how many times each value is resampled instead of which differences are.
+BY_VALUE_FROM = 20_000
+BY_VALUE_SHARE = 8
+
+
 def paired_bootstrap_ci(
     diffs: Sequence[float], level: float = 0.95, resamples: int = 10_000, seed: int = 0,
     min_pairs: int = 2,
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of mean(diffs), from a seeded generator (NaN bounds below
-    ``min_pairs`` differences: the report asks for :data:`MIN_PAIRS`)."""
+    ``min_pairs`` differences: the report asks for :data:`MIN_PAIRS`).
+
+    A resample draws n differences with replacement. Of many differences (:data:`BY_VALUE_FROM`) that take few
+    distinct values, it draws instead how many times each value comes (multinomial over the values, with their
+    shares as probabilities): the same resampled means in distribution, in K draws a resample instead of n —
+    a million paired episodes whose rewards take a few hundred values are resampled in seconds, not minutes."""
     d = np.asarray(diffs, dtype=float)
     if d.size < max(2, min_pairs):
         return (math.nan, math.nan)
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, d.size, size=(resamples, d.size))
-    means = d[idx].mean(axis=1)
+    values, counts = np.unique(d, return_counts=True) if d.size >= BY_VALUE_FROM else (d, None)
+    if counts is not None and values.size * BY_VALUE_SHARE <= d.size:
+        shares = counts / d.size
+        rows = max(1, BOOTSTRAP_CHUNK // values.size)
+        means = np.concatenate([rng.multinomial(d.size, shares, size=min(rows, resamples - i)) @ values / d.size
+                                for i in range(0, resamples, rows)])
+    else:
+        rows = max(1, BOOTSTRAP_CHUNK // d.size)  # resamples drawn at a time: the same draws as all at once
+        means = np.concatenate([d[rng.integers(0, d.size, size=(min(rows, resamples - i), d.size))].mean(axis=1)
+                                for i in range(0, resamples, rows)])
     alpha = (1.0 - level) / 2.0
     return (float(np.quantile(means, alpha)), float(np.quantile(means, 1.0 - alpha)))
 
