@@ -100,6 +100,23 @@ def _set_handler(signum: int, handler: Any) -> None:
 
 
 @contextmanager
+def _python_handlers(handler: Callable[[int, Any], Any], previous: dict[int, Callable[[int, Any], Any]]) -> Iterator[None]:
+    """``handler`` in place of the Python-level handler of each of :data:`DEFERRED_SIGNALS` that has one, during the
+    block; ``previous`` is filled with the handlers replaced (each before its replacement is set) and they are put
+    back after it. A signal left to its default action or ignored is not touched."""
+    try:
+        for signum in DEFERRED_SIGNALS:
+            current = signal.getsignal(signum)
+            if callable(current):
+                previous[signum] = current
+                _set_handler(signum, handler)
+        yield
+    finally:
+        for held, replaced in previous.items():
+            _set_handler(held, replaced)
+
+
+@contextmanager
 def deferred_signals(redeliver: bool = True) -> Iterator[None]:
     """Hold back SIGINT and SIGTERM during the block, so that it is not cut short (by a KeyboardInterrupt,
     say): one that arrives is noted, and after the block its handler runs (``redeliver``; not if the block
@@ -112,21 +129,9 @@ def deferred_signals(redeliver: bool = True) -> Iterator[None]:
         yield
         return
     caught: list[tuple[int, Any]] = []
-
-    def note(signum: int, frame: Any) -> None:
-        caught.append((signum, frame))
-
     previous: dict[int, Callable[[int, Any], Any]] = {}
-    try:
-        for signum in DEFERRED_SIGNALS:
-            handler = signal.getsignal(signum)
-            if callable(handler):
-                previous[signum] = handler
-                _set_handler(signum, note)
+    with _python_handlers(lambda signum, frame: caught.append((signum, frame)), previous):
         yield
-    finally:
-        for held, handler in previous.items():
-            _set_handler(held, handler)
     if redeliver:
         for arrived, frame in caught:
             if arrived in previous:
@@ -161,15 +166,9 @@ def surfaced_signals() -> Iterator[None]:
 
     sys.unraisablehook = quiet
     try:
-        for signum in DEFERRED_SIGNALS:
-            handler = signal.getsignal(signum)
-            if callable(handler):
-                previous[signum] = handler
-                _set_handler(signum, noted)
-        yield
+        with _python_handlers(noted, previous):
+            yield
     finally:
-        for held, handler in previous.items():
-            _set_handler(held, handler)
         sys.unraisablehook = report
     if raised:
         raise raised[0]
