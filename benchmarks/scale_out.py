@@ -1,9 +1,10 @@
 """How a POMCP grid scales out: episodes per second with 1 and 2 local workers and with Ray on 1 and 2 CPUs,
 each on SQLite and on PostgreSQL, and what the store costs per episode.
 
-- The grid: pomcp+hcm (``--simulations``, default 768: 3–5 ms an episode here since the search got faster) on
-  four lamps, troubleshooting, every fault, ``--runs`` runs. A warm-up run first fills numba's on-disk cache, so no
-  worker compiles during a measurement.
+- The grid: pomcp+hcm (``--simulations``, default 4096: about 13 ms an episode here) on four lamps,
+  troubleshooting, every fault, ``--runs`` runs (default 32: 768 episodes, about 10 s in one process; a grid
+  shorter than a worker process's start, a second or so, cannot gain from workers). A warm-up run first fills
+  numba's on-disk cache, so no worker compiles during a measurement.
 - Throughput: ``run_experiment`` into a fresh store; episodes per second over the second half of the
   episodes stored (the steady rate: worker processes start and load numba's kernels during the first ones),
   and over the whole run with its start (store, worker processes; the Ray instance is started before).
@@ -20,9 +21,12 @@ each on SQLite and on PostgreSQL, and what the store costs per episode.
   plays nothing (claims, one transaction per episode, lease release): time per episode over the second
   half, in ms and as a share of a 20 ms episode and of the measured mean episode time.
 
-    .venv/bin/python benchmarks/scale_out.py [--runs 8] [--simulations 768] [--skip-ray] [--skip-postgres]
+    .venv/bin/python benchmarks/scale_out.py [--runs 32] [--simulations 4096] [--skip-ray] [--skip-postgres]
 
 Targets on 2 cores: store overhead under 5 % of a 20 ms episode on both databases; 2 workers ≥ 1.8 × one.
+Two POMCP processes at once run 8.5–15 % slower each here than one alone (``pomcp_speed.py``, alone and two at once:
+shared cache and memory bandwidth), and the runner's process needs some of the two cores: that bounds 2 / 1 near
+1.7× on this machine.
 Timings on a shared machine are noisy: the load (``uptime``) is printed beside them.
 """
 
@@ -241,8 +245,8 @@ def run_ray_child(config: Path, store: str, cpus: int) -> dict[str, float] | str
 
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=8)
-    ap.add_argument("--simulations", type=int, default=768)
+    ap.add_argument("--runs", type=int, default=32)
+    ap.add_argument("--simulations", type=int, default=4096)
     ap.add_argument("--skip-ray", action="store_true")
     ap.add_argument("--skip-postgres", action="store_true")
     ap.add_argument("--ray-child", help=argparse.SUPPRESS)
