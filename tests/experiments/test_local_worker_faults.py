@@ -29,11 +29,20 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "causalplan", "experiment", "run", *args]
 
 
+def _cmdline(process: psutil.Process) -> str:
+    """A child's command line, or "" for one that ended meanwhile (the runner's own short-lived children, e.g. the
+    provenance's one-off commands while it plays an episode itself)."""
+    try:
+        return " ".join(process.cmdline())
+    except psutil.NoSuchProcess:
+        return ""
+
+
 def _run_and_kill_a_worker(tmp_path: Path, store: Path, *extra: str) -> tuple[subprocess.CompletedProcess[str], int]:
     """Run the grid with 2 worker processes; once 2 episodes are stored, kill -9 one worker (each episode stored as
     it finishes, ``--db-flush-s 0``: the count stored is then how far the grid is, not how far its last write was)."""
     def victim(proc: subprocess.Popen[str]) -> psutil.Process | None:
-        workers = [c for c in psutil.Process(proc.pid).children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
+        workers = [c for c in psutil.Process(proc.pid).children(recursive=True) if "spawn_main" in _cmdline(c)]
         return workers[0] if len(workers) >= 2 and store.exists() and stored_count(store) >= 2 else None
 
     return run_and_kill(_cli(str(_grid(tmp_path)), "--store", str(store), "--workers", "2", "--no-progress", "--db-flush-s", "0",
