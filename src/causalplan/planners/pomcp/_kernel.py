@@ -130,7 +130,9 @@ def _mask(n: int) -> int:
 @njit(cache=True)
 def mt_randint(state: np.ndarray, rix: int, n: int) -> tuple[int, int]:
     """``np.random.randint(0, n)`` as numba draws it (1 <= n <= 2**32): (the number, the next index). The
-    search inlines this by hand (see above); this copy is the one the tests compare with numba's."""
+    search inlines this by hand (see above): calling it, even with numba's ``inline="always"``, made the bicycle
+    search 0.77× as fast (``benchmarks/pomcp_speed.py --against``); this copy is the one the tests compare with
+    numba's."""
     if n == 1:
         return 0, rix
     mask = _mask(n)
