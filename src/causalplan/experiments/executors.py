@@ -308,9 +308,13 @@ class _Schedule:
         """A full claim (:meth:`claim_of`) for every slot of the label's kind (this process too while the workers
         start), less those queued: fast labels claim in big batches, slow ones (and labels not seen yet) one per
         slot, so runs sharing a store share them too."""
-        kind = self.kind_of.get(label, "process")
-        slots = self.limits[kind] + (kind == "process" and self.starting)
-        return max(0, slots * self.claim_of(label) - len(self.queues.get(label, ())))
+        return max(0, self.slots(self.kind_of.get(label, "process")) * self.claim_of(label)
+                   - len(self.queues.get(label, ())))
+
+    def slots(self, kind: str) -> int:
+        """Claims of the kind (process or thread) held at once: one per place in flight, and one for this process
+        while the worker processes start (it plays meanwhile)."""
+        return self.limits[kind] + (1 if kind == "process" and self.starting else 0)
 
     def refill(self, source: SpecSource) -> None:
         self.shared = source.shared  # another live run holds or stored episodes of the grid
@@ -318,8 +322,7 @@ class _Schedule:
             self.draining = True
             return
         total = sum(  # in all, a full claim of the kind's fastest label for every slot (and this process, starting)
-            (self.limits[kind] + (kind == "process" and self.starting))
-            * max([self.claim_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
+            self.slots(kind) * max([self.claim_of(label) for label in self.queues if self.kind_of[label] == kind] or [1])
             for kind in (set(self.kind_of.values()) or {"process"})
         )
         have = self.queued()
